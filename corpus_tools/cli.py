@@ -1,0 +1,77 @@
+"""`corpus-tools <stage>`: one command per pipeline stage.
+
+Each stage module defines `configure(parser)` (adds its arguments) and
+`run(args) -> int`. Modules are imported only for the stage being run, so
+`corpus-tools --help` stays fast (no torch import). Bad input raises
+`InputError`, reported here as one line on stderr with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from corpus_tools import __version__
+from corpus_tools.errors import InputError
+
+#: command -> (module, one-line help)
+STAGES: dict[str, tuple[str, str]] = {
+    "synth": ("corpus_tools.synth", "generate a synthetic Find-task corpus as ELAN .eaf files"),
+    "parse": ("corpus_tools.parse", "parse .eaf annotations into the sessions/tasks/moves/da_examples tables"),
+    "split": ("corpus_tools.split", "80/10/10 stratified (or by-session) split of da_examples"),
+    "augment": ("corpus_tools.augment", "augment the training split of da_examples with nlpaug"),
+    "train-da": ("corpus_tools.da_classifier", "train the ALBERT dialogue-act classifier on any (text, label) table"),
+    "predict-da": ("corpus_tools.predict", "classify utterances with a trained DA classifier folder"),
+    "extract": ("corpus_tools.extractor", "run/evaluate the NLTK action extractor on the moves table"),
+    "fit-simulator": ("corpus_tools.simulator", "fit the behaviour-cloned ELD user simulator"),
+    "record": ("corpus_tools.record", "record simulated episodes or corpus sessions to MCAP"),
+    "fidelity": ("corpus_tools.fidelity", "compare simulated dialogues with held-out corpus dialogues"),
+    "train-policy": ("corpus_tools.train_policy", "train the interaction manager (dagger | dqn)"),
+    "evaluate": ("corpus_tools.evaluate", "evaluate policies like the seed's Tables I and II"),
+    "chat": ("corpus_tools.chat", "play ELD by typing; a trained policy answers as HEL"),
+    "info": ("corpus_tools.info", "summarise a Parquet table or MCAP file"),
+}
+
+
+def _stage_parser(name: str, module: str, help_: str) -> tuple[argparse.ArgumentParser, object]:
+    mod = importlib.import_module(module)
+    parser = argparse.ArgumentParser(prog=f"corpus-tools {name}", description=(mod.__doc__ or help_).strip(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    mod.configure(parser)
+    return parser, mod
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        lines = [f"  {n:<14} {h}" for n, (_, h) in STAGES.items()]
+        print("usage: corpus-tools <stage> [options]   (corpus-tools <stage> --help for one stage)\n\n"
+              "Turns annotated Find-task dialogues into a trained robot interaction manager.\n\n"
+              "stages:\n" + "\n".join(lines))
+        return 0
+    if argv[0] == "--version":
+        print(__version__)
+        return 0
+    name = argv[0]
+    if name not in STAGES:
+        print(f"corpus-tools: unknown stage {name!r}; see corpus-tools --help", file=sys.stderr)
+        return 2
+    parser, mod = _stage_parser(name, *STAGES[name])
+    args = parser.parse_args(argv[1:])
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    try:
+        return int(mod.run(args) or 0)
+    except InputError as exc:
+        print(f"corpus-tools {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"corpus-tools {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,128 @@
+"""Scene inventory, tag sets and tier naming: the one config section every stage reads.
+
+The defaults here equal the `inventory:` and `tiers:` sections of
+`pipelines/config/default.yaml`; a YAML file may override any key, so another
+corpus's tier naming or scene maps in without code changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from corpus_tools.errors import InputError
+
+SPEAKERS = ("ELD", "HEL")
+
+#: HCRC Map Task move set (the corpus's DA scheme derives from it).
+DEFAULT_DA_TAGS = (
+    "instruct", "explain", "check", "align", "query-yn", "query-w",
+    "acknowledge", "reply-y", "reply-n", "reply-w", "clarify", "ready",
+)
+DEFAULT_HO_ACTIONS = ("open", "close", "take-out", "show", "hand-over", "put-back")
+
+
+@dataclass(frozen=True)
+class Inventory:
+    """Closed sets the parser checks values against, plus synonyms for perception and synthesis."""
+
+    da_tags: tuple[str, ...] = DEFAULT_DA_TAGS
+    ho_actions: tuple[str, ...] = DEFAULT_HO_ACTIONS
+    types: tuple[str, ...] = ("cup", "ball", "bottle", "plate", "spoon")
+    attributes: tuple[str, ...] = ("red", "blue", "green", "yellow", "white")
+    locations: tuple[str, ...] = ("drawer", "shelf", "cabinet")
+    synonyms: dict[str, tuple[str, ...]] = field(default_factory=lambda: {
+        "cup": ("mug",), "ball": (), "bottle": ("flask",), "plate": ("dish",), "spoon": (),
+        "drawer": (), "shelf": ("rack",), "cabinet": ("cupboard",),
+        "red": (), "blue": (), "green": (), "yellow": (), "white": (),
+    })
+
+    def object_id(self, attribute: str, type_: str) -> str:
+        return f"{attribute}-{type_}"
+
+    def split_object(self, object_id: str) -> tuple[str, str] | None:
+        """`red-cup` -> (`red`, `cup`), or None if the id is not an inventory object."""
+        attr, sep, typ = object_id.partition("-")
+        if sep and attr in self.attributes and typ in self.types:
+            return attr, typ
+        return None
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        return tuple(self.object_id(a, t) for t in self.types for a in self.attributes)
+
+    def is_target(self, value: str) -> bool:
+        """A pointing or H-O target: a location id or an object id."""
+        return value in self.locations or self.split_object(value) is not None
+
+
+@dataclass(frozen=True)
+class TierNames:
+    """Tier names per role; `{speaker}` is replaced by ELD or HEL."""
+
+    utt: str = "{speaker}-utt"
+    da: str = "{speaker}-da"
+    ref: str = "{speaker}-ref"
+    point: str = "{speaker}-point"
+    ho: str = "{speaker}-ho"
+    task: str = "task"
+
+    def name(self, kind: str, speaker: str | None = None) -> str:
+        pattern = getattr(self, kind)
+        return pattern.format(speaker=speaker) if speaker else pattern
+
+
+@dataclass(frozen=True)
+class CorpusConfig:
+    inventory: Inventory = field(default_factory=Inventory)
+    tiers: TierNames = field(default_factory=TierNames)
+
+
+def _build(cls: type, data: dict[str, Any], source: str) -> Any:
+    known = {f.name for f in fields(cls)}
+    unknown = set(data) - known
+    if unknown:
+        raise InputError(source, f"unknown key(s) in {cls.__name__}: {sorted(unknown)}")
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == "synonyms":
+            kwargs[key] = {k: tuple(v or ()) for k, v in value.items()}
+        elif isinstance(value, list):
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def corpus_config_from_dict(data: dict[str, Any] | None, source: str = "<config>") -> CorpusConfig:
+    data = data or {}
+    inv = _build(Inventory, data.get("inventory") or {}, source)
+    tiers = _build(TierNames, data.get("tiers") or {}, source)
+    return CorpusConfig(inventory=inv, tiers=tiers)
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(p, "config file not found") from None
+    except yaml.YAMLError as exc:
+        raise InputError(p, f"not valid YAML ({exc.__class__.__name__})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise InputError(p, "config must be a mapping")
+    return data
+
+
+def load_corpus_config(path: str | Path | None) -> CorpusConfig:
+    """Read the `inventory`/`tiers` sections of a YAML file (other keys are ignored)."""
+    if path is None:
+        return CorpusConfig()
+    data = load_yaml(path)
+    return corpus_config_from_dict(
+        {k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))

@@ -69,10 +69,12 @@ class TierNames:
     point: str = "{speaker}-point"
     ho: str = "{speaker}-ho"
     task: str = "task"
+    #: how each role is written in tier names, e.g. {"ELD": "Elder", "HEL": "Helper"}
+    speaker_labels: dict[str, str] = field(default_factory=lambda: {"ELD": "ELD", "HEL": "HEL"})
 
     def name(self, kind: str, speaker: str | None = None) -> str:
         pattern = getattr(self, kind)
-        return pattern.format(speaker=speaker) if speaker else pattern
+        return pattern.format(speaker=self.speaker_labels.get(speaker, speaker)) if speaker else pattern
 
 
 @dataclass(frozen=True)
@@ -90,6 +92,8 @@ def _build(cls: type, data: dict[str, Any], source: str) -> Any:
     for key, value in data.items():
         if key == "synonyms":
             kwargs[key] = {k: tuple(v or ()) for k, v in value.items()}
+        elif key == "speaker_labels":
+            kwargs[key] = {"ELD": "ELD", "HEL": "HEL", **value}
         elif isinstance(value, list):
             kwargs[key] = tuple(value)
         else:
@@ -126,3 +130,17 @@ def load_corpus_config(path: str | Path | None) -> CorpusConfig:
     data = load_yaml(path)
     return corpus_config_from_dict(
         {k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))
+
+
+def write_corpus_config(path: str | Path, inventory: dict[str, Any], tiers: dict[str, Any],
+                        log_path: str | Path | None = None) -> None:
+    """Validate and write the effective `inventory`/`tiers` sections (the pipeline's merged config)."""
+    from corpus_tools.tables import atomic_write_text
+
+    cfg = corpus_config_from_dict({"inventory": inventory, "tiers": tiers}, str(path))
+    text = yaml.safe_dump({"inventory": inventory or {}, "tiers": tiers or {}}, sort_keys=True)
+    atomic_write_text(text, path)
+    if log_path is not None:
+        inv = cfg.inventory
+        atomic_write_text(f"corpus config: {len(inv.da_tags)} DA tags, {len(inv.types)} types, "
+                          f"{len(inv.attributes)} attributes, {len(inv.locations)} locations\n", log_path)

@@ -48,6 +48,12 @@ def to_table(df: pd.DataFrame, name: str) -> pa.Table:
     return pa.Table.from_pandas(df[[f.name for f in schema]], schema=schema, preserve_index=False)
 
 
+def _umask_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_table(table: pa.Table, path: str | Path) -> None:
     """Write Parquet to a temporary file in the same folder, fsync, then os.replace."""
     path = Path(path)
@@ -58,6 +64,7 @@ def atomic_write_table(table: pa.Table, path: str | Path) -> None:
         pq.write_table(table, tmp, compression="zstd")
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -97,6 +104,7 @@ def atomic_write_bytes(data: bytes, path: str | Path) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

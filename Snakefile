@@ -1,0 +1,25 @@
+# corpus-tools workflow: annotations -> tables -> perception -> simulator -> policies -> evaluation.
+# Thin by design: config, validation, includes, `rule all`. Every rule calls one `corpus-tools` stage.
+from snakemake.utils import min_version, validate
+
+min_version("9.0")
+
+configfile: "pipelines/config/default.yaml"
+validate(config, "pipelines/config/schema.yaml")
+
+CORPUS = config["corpus"]
+RAW = config["raw_dir"]
+PROC = f"data/processed/{CORPUS}"
+MODELS = f"models/{CORPUS}"
+RESULTS = f"results/{CORPUS}"
+LOGS = f"logs/{CORPUS}"
+SEEDS = config["seeds"]
+
+include: "pipelines/rules/common.smk"
+include: "pipelines/rules/synth.smk"
+include: "pipelines/rules/parse.smk"
+
+
+rule all:
+    input:
+        ALL_TARGETS,

@@ -1,0 +1,29 @@
+# Default pipeline config: the bundled synthetic fixture corpus (tiny, for CI and a quick look).
+# Validated against pipelines/config/schema.yaml. Every stage section maps onto a documented
+# dataclass in corpus_tools/ (the module named in the comment).
+corpus: fixture                 # name of the output folders under data/processed/ and models/
+raw_dir: data/raw/fixture       # folder of .eaf files (committed for the fixture)
+synth: null                     # a real or committed corpus: no synthesis step
+seeds: [0, 1, 2]                # training seeds of the policies (evaluation reports mean and 95 % CI)
+
+# Scene inventory and tag sets (corpus_tools/config.py: Inventory). Override to bring another scene.
+inventory:
+  da_tags: [instruct, explain, check, align, query-yn, query-w, acknowledge, reply-y, reply-n, reply-w, clarify, ready]
+  ho_actions: [open, close, take-out, show, hand-over, put-back]
+  types: [cup, ball, bottle, plate, spoon]
+  attributes: [red, blue, green, yellow, white]
+  locations: [drawer, shelf, cabinet]
+  synonyms: {cup: [mug], bottle: [flask], plate: [dish], shelf: [rack], cabinet: [cupboard]}
+
+# Tier names (corpus_tools/config.py: TierNames); {speaker} is ELD or HEL.
+tiers:
+  utt: "{speaker}-utt"
+  da: "{speaker}-da"
+  ref: "{speaker}-ref"
+  point: "{speaker}-point"
+  ho: "{speaker}-ho"
+  task: task
+
+split:            # corpus_tools/split.py
+  seed: 0
+  by_session: false

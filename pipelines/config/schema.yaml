@@ -1,0 +1,30 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: corpus-tools pipeline config
+type: object
+required: [corpus, raw_dir, seeds]
+properties:
+  corpus: {type: string, pattern: "^[A-Za-z0-9_.-]+$", description: output folder name}
+  raw_dir: {type: string}
+  synth:
+    description: null for a real/committed corpus; otherwise the synthetic corpus to generate into raw_dir
+    oneOf:
+      - type: "null"
+      - type: object
+        required: [preset]
+        additionalProperties: false
+        properties:
+          preset: {type: string, enum: [fixture, paper]}
+          seed: {type: integer, minimum: 0, default: 0}
+  seeds:
+    type: array
+    minItems: 1
+    items: {type: integer, minimum: 0}
+  inventory: {type: object}
+  tiers: {type: object}
+  split:
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      seed: {type: integer, minimum: 0, default: 0}
+      by_session: {type: boolean, default: false}

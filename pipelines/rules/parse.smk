@@ -1,0 +1,26 @@
+# EAF annotations -> sessions / tasks / moves / da_examples Parquet tables.
+TABLES = {t: f"{PROC}/{t}.parquet" for t in ("sessions", "tasks", "moves", "da_examples")}
+
+
+rule parse:
+    input:
+        raw=raw_annotations(),
+        config=CORPUS_CONFIG,
+    output:
+        **TABLES,
+        report=f"{PROC}/parse_report.json",
+    params:
+        raw=RAW,
+        out=PROC,
+    log:
+        f"{LOGS}/parse.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "corpus-tools parse {params.raw} --out {params.out} --config {input.config}"
+        " --report {output.report} > {log} 2>&1"
+
+
+ALL_TARGETS += list(TABLES.values())

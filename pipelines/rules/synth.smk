@@ -1,0 +1,21 @@
+# Synthetic corpora only (config `synth:` set): generate the .eaf files into raw_dir.
+if config.get("synth"):
+
+    rule synth:
+        input:
+            CORPUS_CONFIG,
+        output:
+            report=f"{RAW}/synth_report.json",
+        params:
+            preset=config["synth"]["preset"],
+            seed=config["synth"].get("seed", 0),
+            out=RAW,
+        log:
+            f"{LOGS}/synth.log",
+        threads: 1
+        resources:
+            mem_mb=1000,
+            runtime=10,
+        shell:
+            "corpus-tools synth --preset {params.preset} --seed {params.seed} --config {input}"
+            " --out {params.out} > {log} 2>&1"

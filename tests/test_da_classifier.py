@@ -1,0 +1,192 @@
+"""train-da (tiny ALBERT + SentencePiece), its bad-input handling, and DAClassifier / predict-da."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import sentencepiece as spm
+from transformers import AlbertTokenizer
+
+from corpus_tools.cli import main
+from corpus_tools.da_classifier import DATrainConfig, prepare_table, train_da, train_sentencepiece
+from corpus_tools.predict import DAClassifier
+
+ASR_CSV = Path(__file__).resolve().parent / "data" / "asr_like_utterances.csv"
+FAST = DATrainConfig(epochs=12, batch_size=16, patience=0, eval_batch_size=128)
+
+KEYWORDS = {
+    "instruct": ["open the {loc}", "give me the {obj}", "get the {obj} please"],
+    "query-w": ["where is the {obj}", "which {obj} is it", "what colour is the {obj}"],
+    "reply-y": ["yes", "yeah that one", "yes the {obj}"],
+    "reply-n": ["no", "no not that", "nope not the {obj}"],
+    "explain": ["i need the {obj}", "i think it is in the {loc}", "i want the {obj}"],
+    "acknowledge": ["okay", "alright then", "mhm okay"],
+}
+OBJECTS = ("red cup", "blue ball", "green bottle", "white plate")
+LOCATIONS = ("drawer", "shelf", "cabinet")
+FILLERS = ("um", "uh", "well", "so", "and", "hmm")
+
+
+def synthetic_table(n: int = 360, seed: int = 0, noise: float = 0.05) -> pd.DataFrame:
+    """Six labels with their own keyword patterns, filler words and a few random labels."""
+    rng = np.random.default_rng(seed)
+    labels = list(KEYWORDS)
+    rows = []
+    for i in range(n):
+        label = labels[i % len(labels)]
+        text = rng.choice(KEYWORDS[label]).format(obj=rng.choice(OBJECTS), loc=rng.choice(LOCATIONS))
+        if rng.random() < 0.5:
+            text = f"{rng.choice(FILLERS)} {text}"
+        if rng.random() < noise:
+            label = labels[rng.integers(len(labels))]
+        rows.append({"text": text, "label": label})
+    return pd.DataFrame(rows)
+
+
+def write_config(path: Path, cfg: DATrainConfig) -> Path:
+    import yaml
+
+    fields = {k: v for k, v in dataclasses.asdict(cfg).items() if k in ("epochs", "batch_size", "patience")}
+    path.write_text(yaml.safe_dump({"train_da": fields}), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One train-da run through the CLI on a CSV without a split column."""
+    tmp = tmp_path_factory.mktemp("train_da")
+    synthetic_table().to_csv(tmp / "table.csv", index=False)
+    cfg_path = write_config(tmp / "cfg.yaml", FAST)
+    assert main(["train-da", "--data", str(tmp / "table.csv"), "--out", str(tmp / "model"),
+                 "--config", str(cfg_path), "--seed", "0"]) == 0
+    return tmp / "model"
+
+
+def test_learns_beyond_the_majority_class(trained) -> None:
+    metrics = json.loads((trained / "metrics.json").read_text())
+    table = synthetic_table()
+    majority = table["label"].value_counts(normalize=True).max()
+    assert metrics["accuracy"] >= majority + 0.4
+    assert metrics["macro_f1"] > 0.6
+    assert metrics["n_train"] + metrics["n_val"] + metrics["n_test"] == len(table)
+    assert metrics["n_test"] == pytest.approx(0.1 * len(table), abs=2)
+
+
+def test_output_folder(trained) -> None:
+    names = {p.name for p in trained.iterdir()}
+    assert {"model.safetensors", "config.json", "tokenizer.json", "metrics.json", "baseline.json",
+            "confusion_matrix.png"} <= names
+    assert not any(n.endswith((".bin", ".pt", ".pkl")) for n in names)
+    config = json.loads((trained / "config.json").read_text())
+    assert sorted(config["label2id"]) == sorted(KEYWORDS)
+    assert {config["id2label"][str(i)]: i for i in range(6)} == config["label2id"]
+    metrics = json.loads((trained / "metrics.json").read_text())
+    baseline = json.loads((trained / "baseline.json").read_text())
+    assert metrics["baseline"] == {"accuracy": baseline["accuracy"], "macro_f1": baseline["macro_f1"]}
+    cm = metrics["confusion_matrix"]
+    assert cm["labels"] == metrics["labels"] and np.sum(cm["matrix"]) == metrics["n_test"]
+    assert set(metrics["per_class"]) == set(KEYWORDS)
+    assert (trained / "confusion_matrix.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in trained.parent.iterdir() if p.name.startswith(".")]
+
+
+def test_tokenizer_length_equals_sentencepiece_pieces(tmp_path, trained) -> None:
+    tok = train_sentencepiece(synthetic_table()["text"].tolist(), tmp_path, vocab_size=5000)
+    n_pieces = spm.SentencePieceProcessor(model_file=str(tmp_path / "spiece.model")).get_piece_size()
+    assert len(tok) == n_pieces < 5000  # hard_vocab_limit=False: the corpus supports fewer
+    assert tok.unk_token_id not in tok("where is the red cup")["input_ids"]
+    saved = AlbertTokenizer.from_pretrained(trained)
+    saved_pieces = spm.SentencePieceProcessor(model_file=str(trained / "spiece.model")).get_piece_size()
+    assert len(saved) == saved_pieces
+
+
+def test_round_trip_and_determinism(tmp_path) -> None:
+    table = prepare_table(synthetic_table(120, seed=1), "synthetic")
+    cfg = dataclasses.replace(FAST, epochs=2)
+    first = train_da(table, tmp_path / "a", cfg)
+    again = train_da(table, tmp_path / "b", cfg)
+    texts = synthetic_table(50, seed=9)["text"].tolist()
+    loaded = DAClassifier.load(tmp_path / "a")
+    assert loaded.labels == first.classifier.labels
+    np.testing.assert_array_equal(loaded.predict_proba(texts), first.classifier.predict_proba(texts))
+    np.testing.assert_array_equal(again.classifier.predict_proba(texts), first.classifier.predict_proba(texts))
+    assert first.metrics["history"] == again.metrics["history"]
+
+
+def test_predict_cache_and_batches(trained) -> None:
+    cached = DAClassifier.load(trained, batch_size=4, cache_size=8)
+    plain = DAClassifier.load(trained, batch_size=64, cache_size=0)
+    texts = synthetic_table(30, seed=3)["text"].tolist()
+    np.testing.assert_allclose(cached.predict_proba(texts + texts), plain.predict_proba(texts + texts), atol=1e-6)
+    assert len(cached._cache) == 8
+    assert cached.predict(["where is the red cup", "open the drawer"]) == ["query-w", "instruct"]
+    assert cached.predict_proba([]).shape == (0, 6)
+
+
+def test_predict_cli(trained, tmp_path, capsys) -> None:
+    assert main(["predict-da", str(trained), "where is the blue ball", "yes"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [line.split("\t") for line in lines] == [["query-w", "where is the blue ball"], ["reply-y", "yes"]]
+    assert main(["predict-da", str(trained), "--input", str(ASR_CSV), "--out", str(tmp_path / "pred.parquet")]) == 0
+    pred = pd.read_parquet(tmp_path / "pred.parquet")
+    assert len(pred) == len(pd.read_csv(ASR_CSV)) and set(pred["pred_label"]) <= set(KEYWORDS)
+    assert pred["pred_prob"].between(0, 1).all()
+    assert main(["predict-da", str(tmp_path), "okay"]) == 2
+
+
+def test_local_backbone_folder_and_split_column(trained, tmp_path) -> None:
+    table = synthetic_table(120, seed=2).assign(label=lambda d: d["label"].str.upper())
+    table["split"] = np.resize(["train"] * 8 + ["val", "test"], len(table))
+    table.to_parquet(tmp_path / "t.parquet")
+    assert main(["train-da", "--data", str(tmp_path / "t.parquet"), "--out", str(tmp_path / "m"),
+                 "--backbone", str(trained), "--epochs", "1"]) == 0
+    metrics = json.loads((tmp_path / "m" / "metrics.json").read_text())
+    assert metrics["backbone"] == str(trained) and metrics["labels"][0].isupper()
+    assert (metrics["n_train"], metrics["n_val"], metrics["n_test"]) == (96, 12, 12)
+
+
+def _bad_tables(tmp: Path) -> dict[str, tuple[Path, str]]:
+    good = synthetic_table(60)
+    cases: dict[str, tuple[Path, str]] = {}
+
+    def csv(name: str, df: pd.DataFrame, reason: str) -> None:
+        df.to_csv(tmp / f"{name}.csv", index=False)
+        cases[name] = (tmp / f"{name}.csv", reason)
+
+    csv("missing_column", good.rename(columns={"label": "tag"}), "missing column 'label'")
+    csv("one_label", good.assign(label="okay"), "only one label")
+    csv("empty", good.iloc[:0], "no rows")
+    csv("unknown_split", good.assign(split="dev"), "unknown values ['dev']")
+    csv("no_val_rows", good.assign(split=np.resize(["train", "test"], len(good))), "no 'val' rows")
+    csv("too_few_rows", good.head(4), "too few rows")
+    (tmp / "garbage.parquet").write_bytes(b"not parquet at all")
+    cases["unreadable"] = (tmp / "garbage.parquet", "unreadable parquet")
+    (tmp / "table.json").write_text("{}")
+    cases["not_a_table"] = (tmp / "table.json", "not a Parquet or CSV")
+    cases["missing_file"] = (tmp / "nope.csv", "table not found")
+    return cases
+
+
+def test_bad_tables_exit_2_and_write_nothing(tmp_path, capsys) -> None:
+    for name, (path, reason) in _bad_tables(tmp_path).items():
+        out = tmp_path / f"out_{name}"
+        assert main(["train-da", "--data", str(path), "--out", str(out)]) == 2, name
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and str(path) in err and reason in err, (name, err)
+        assert not out.exists(), name
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_hub_name_fails_fast(tmp_path, capsys) -> None:
+    synthetic_table(60).to_csv(tmp_path / "t.csv", index=False)
+    start = time.perf_counter()
+    code = main(["train-da", "--data", str(tmp_path / "t.csv"), "--out", str(tmp_path / "m"),
+                 "--backbone", "albert-base-v2"])
+    assert code == 2 and time.perf_counter() - start < 10
+    assert "albert-base-v2" in capsys.readouterr().err and not (tmp_path / "m").exists()

@@ -1,0 +1,387 @@
+"""FindTaskEnv / BatchedFindTaskEnv and the user-model interface."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from corpus_tools.config import Inventory
+from corpus_tools.env import (ENV_ID, OBSERVATION_LAYOUT, BatchedFindTaskEnv, EnvConfig, FindTaskEnv,
+                              action_mask, sample_scenes)
+from corpus_tools.spec import ACTION_ID, N_ACTIONS, Intent, RewardConfig, Var, legal
+from corpus_tools.state import Goal, Scene
+from corpus_tools.usermodel import (USER_HEADS, FeatureLayout, IntentCodec, RuleUser, realise, realise_batch,
+                                    sample_heads, sample_heads_row)
+
+A = ACTION_ID
+INV = Inventory()
+NOISY = EnvConfig(error_rate=0.3, ssre=0.2, wrong_da=0.2, wrong_point=0.3)
+
+
+def scripted(state: tuple[int, int, int]) -> int:
+    """The obvious good policy: get the type, then the location, show, fix mismatches, hand over."""
+    o_t, loc, obj = state
+    if o_t == Var.UNKNOWN:
+        return A["ask_object"]
+    if o_t == Var.MISMATCH:
+        return A["verify_type"]
+    if obj == Var.MATCH:
+        return A["hand_over"]
+    if obj == Var.MISMATCH:
+        return A["put_back"]
+    if loc == Var.UNKNOWN:
+        return A["ask_location"]
+    if loc == Var.MISMATCH:
+        return A["verify_location"]
+    return A["verify_object"]
+
+
+def run_episode(env: FindTaskEnv, seed: int, policy, rng: np.random.Generator) -> tuple[bool, int, float]:
+    obs, info = env.reset(seed=seed)
+    total, done = 0.0, False
+    while not done:
+        obs, r, term, trunc, info = env.step(policy(info, rng))
+        total += r
+        done = term or trunc
+    return bool(term), info["turn"], total
+
+
+# --------------------------------------------------------------------------- gymnasium contract
+
+def test_check_env_and_registration():
+    check_env(FindTaskEnv(NOISY), skip_render_check=True)
+    env = gymnasium.make(ENV_ID)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert obs in env.observation_space and obs.shape == (OBSERVATION_LAYOUT.size,) == (35,)
+    assert info["action_mask"].dtype == np.int8
+
+
+def test_deterministic_given_seed():
+    def trajectory(seed):
+        env = FindTaskEnv(NOISY)
+        obs, info = env.reset(seed=seed)
+        out = [obs]
+        for a in np.random.default_rng(0).integers(0, N_ACTIONS, 15):
+            obs, r, term, trunc, info = env.step(int(a))
+            out += [obs, np.array([r, term, trunc])]
+            if term or trunc:
+                obs, info = env.reset()
+                out.append(obs)
+        return np.concatenate(out)
+
+    assert np.array_equal(trajectory(11), trajectory(11))
+    assert not np.array_equal(trajectory(11), trajectory(12))
+
+
+@given(st.tuples(st.integers(0, 2), st.integers(0, 2), st.integers(0, 2)))
+def test_action_mask_equals_spec_legal(state):
+    assert action_mask(state).tolist() == [int(legal(a, *state)) for a in range(N_ACTIONS)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.lists(st.integers(0, N_ACTIONS - 1), min_size=1, max_size=25))
+def test_env_masks_follow_states(seed, actions):
+    env = FindTaskEnv(NOISY)
+    obs, info = env.reset(seed=seed)
+    for a in actions:
+        mask_before, state_before = info["action_mask"], info["state"]
+        assert mask_before.tolist() == [int(legal(x, *state_before)) for x in range(N_ACTIONS)]
+        assert obs[:9].reshape(3, 3).argmax(1).tolist() == list(state_before)
+        obs, r, term, trunc, info = env.step(a)
+        assert info["illegal"] == (not legal(a, *state_before))
+        if term or trunc:
+            break
+
+
+# --------------------------------------------------------------------------- reward cases
+
+def test_reward_success_illegal_and_step_cost():
+    env = FindTaskEnv()
+    obs, info = env.reset(seed=5)
+    rewards = []
+    illegal_seen = False
+    while True:
+        state = info["state"]
+        if not illegal_seen and state[2] == Var.UNKNOWN:
+            hyp, turn = info["hypotheses"], info["turn"]
+            obs, r, term, trunc, info = env.step(A["hand_over"])  # nothing in hand: illegal
+            assert r == -50.0 and info["illegal"] and info["turn"] == turn + 1 and not term
+            assert info["hypotheses"].object == hyp.object and info["hel_target"] is None
+            illegal_seen = True
+            continue
+        obs, r, term, trunc, info = env.step(scripted(state))
+        rewards.append(r)
+        if term or trunc:
+            break
+    assert term and info["success"] and rewards[-1] == 2.0
+    assert all(r == -1.0 for r in rewards[:-1])
+    assert info["clean_intent"] == Intent() and info["hypotheses"].object == info["goal"].object
+
+
+def test_truncation_at_max_turns():
+    env = FindTaskEnv(EnvConfig(reward=RewardConfig(max_turns=4)))
+    env.reset(seed=1)
+    out = [env.step(A["acknowledge"]) for _ in range(4)]
+    assert [o[1] for o in out] == [-1.0, -1.0, -1.0, -2.0]
+    assert [o[3] for o in out] == [False, False, False, True] and not any(o[2] for o in out)
+    with pytest.raises(RuntimeError):
+        env.step(A["acknowledge"])
+    env2 = FindTaskEnv(EnvConfig(max_turns=2))
+    env2.reset(seed=1)
+    assert env2.step(A["acknowledge"])[3] is False and env2.step(A["acknowledge"])[3] is True
+
+
+def test_illegal_action_changes_nothing_and_user_responds_as_to_acknowledge():
+    """An illegal action costs -Z and a turn; the world and ELD react exactly as to 'okay'."""
+    for seed in range(20):
+        a_env, b_env = FindTaskEnv(NOISY), FindTaskEnv(NOISY)
+        a_env.reset(seed=seed)
+        b_env.reset(seed=seed)
+        illegal_obs, r, term, trunc, info = a_env.step(A["hand_over"])  # nothing in hand yet
+        ack_obs, r_ack, _, _, ack_info = b_env.step(A["acknowledge"])
+        assert (r, r_ack, info["illegal"], ack_info["illegal"]) == (-50.0, -1.0, True, False)
+        assert info["turn"] == 1 and not term and not trunc
+        assert np.array_equal(illegal_obs, ack_obs)
+        assert info["clean_intent"] == ack_info["clean_intent"]
+        assert info["hypotheses"] == ack_info["hypotheses"]
+
+
+# --------------------------------------------------------------------------- policies
+
+def test_scripted_policy_succeeds_fast_and_random_does_much_worse():
+    env = FindTaskEnv()
+    rng = np.random.default_rng(0)
+    good = [run_episode(env, s, lambda info, _: scripted(info["state"]), rng) for s in range(200)]
+    rand = [run_episode(env, s, lambda info, g: int(g.integers(N_ACTIONS)), rng) for s in range(200)]
+    good_success, good_turns = np.mean([g[0] for g in good]), np.mean([g[1] for g in good])
+    assert good_success >= 0.95 and good_turns <= 6.0
+    assert np.mean([g[0] for g in rand]) < good_success - 0.3
+    assert np.mean([g[2] for g in rand]) < np.mean([g[2] for g in good]) - 50
+
+
+def test_scripted_policy_copes_with_noise_and_errors():
+    env = FindTaskEnv(EnvConfig(error_rate=0.25, ssre=0.064, wrong_da=0.151, wrong_point=0.136))
+    rng = np.random.default_rng(1)
+    res = [run_episode(env, s, lambda info, _: scripted(info["state"]), rng) for s in range(200)]
+    clean = [run_episode(FindTaskEnv(), s, lambda info, _: scripted(info["state"]), rng) for s in range(200)]
+    assert np.mean([r[0] for r in res]) >= 0.85
+    assert np.mean([r[1] for r in res]) > np.mean([r[1] for r in clean])  # errors cost turns
+
+
+# --------------------------------------------------------------------------- error injection in the env
+
+def test_error_injection_turns_match_into_mismatch_and_user_reacts():
+    env = FindTaskEnv(EnvConfig(error_rate=1.0))
+    replies_err, replies_clean = [], []
+    for seed in range(60):
+        obs, info = env.reset(seed=seed)
+        if info["clean_intent"].type is None:
+            continue
+        goal = info["goal"]
+        assert info["state"][0] == Var.MISMATCH and info["hypotheses"].type != goal.type
+        assert ("O_T", goal.type, info["hypotheses"].type) in info["errors"]
+        obs, r, term, trunc, info = env.step(A["verify_type"])
+        replies_err.append(info["clean_intent"].da)
+    clean_env = FindTaskEnv()
+    for seed in range(60):
+        obs, info = clean_env.reset(seed=seed)
+        if info["clean_intent"].type is None:
+            continue
+        assert info["state"][0] == Var.MATCH and info["errors"] == ()
+        replies_clean.append(clean_env.step(A["verify_type"])[4]["clean_intent"].da)
+    assert len(replies_err) >= 30
+    assert np.mean([d in ("reply-n", "clarify") for d in replies_err]) >= 0.8
+    assert np.mean([d == "reply-y" for d in replies_clean]) >= 0.7
+
+
+def test_error_injection_shows_a_wrong_object():
+    env = FindTaskEnv(EnvConfig(error_rate=0.5, p_know=1.0))
+    hits = 0
+    for seed in range(60):
+        obs, info = env.reset(seed=seed)
+        goal = info["goal"]
+        for _ in range(20):
+            obs, r, term, trunc, info = env.step(scripted(info["state"]))
+            errs = [e for e in info["errors"] if e[0] == "O"]
+            if errs:
+                hits += 1
+                assert errs[0][1] == goal.object and errs[0][2] != goal.object
+                assert info["state"][2] == Var.MISMATCH and info["hel_target"] == errs[0][2]
+                assert info["hel_target"] in info["scene"].objects_at(info["hypotheses"].location)
+                break
+            if term or trunc:
+                break
+    assert hits >= 10
+
+
+def test_perceive_hook_replaces_perception():
+    deaf = FindTaskEnv(perceive=lambda intent, rng: Intent(da=intent.da))
+    obs, info = deaf.reset(seed=0)
+    for _ in range(5):
+        obs, r, term, trunc, info = deaf.step(A["ask_object"])
+        assert info["hypotheses"].type is None and info["perceived_intent"].type is None
+
+
+# --------------------------------------------------------------------------- scene and belief
+
+def test_scenes_hold_the_goal_and_distinct_distractors():
+    keys = np.arange(1, 501, dtype=np.uint64) * np.uint64(7919)
+    sc = sample_scenes(keys, INV, EnvConfig())
+    objs = sc["objects"]
+    for i in range(len(keys)):
+        flat = objs[i].ravel()
+        assert len(set(flat.tolist())) == flat.size
+        assert sc["goal_obj"][i] in objs[i, sc["goal_loc"][i]]
+        assert (flat == sc["goal_obj"][i]).sum() == 1
+    same_type = (objs // len(INV.attributes) == sc["goal_type"][:, None, None]).sum((1, 2)) - 1
+    assert same_type.mean() > 1.0  # goal-type distractors are common
+    assert 0.7 < np.mean(sc["belief"] == sc["goal_loc"]) < 0.9  # p_know 0.7 + lucky guesses
+
+
+def test_wrong_belief_moves_after_hel_opens_it():
+    env = FindTaskEnv(EnvConfig(p_know=0.0, p_recall=1.0))
+    for seed in range(80):
+        obs, info = env.reset(seed=seed)
+        goal, belief = info["goal"], info["believed_location"]
+        if belief == goal.location:
+            continue
+        obs, r, term, trunc, info = env.step(A["ask_location"])
+        if info["hypotheses"].location != belief:
+            continue
+        obs, r, term, trunc, info = env.step(A["search_location"])
+        assert info["hel_target"] == belief
+        assert info["believed_location"] == goal.location  # p_recall = 1
+        assert info["state"][1] == Var.MISMATCH or info["hypotheses"].location == goal.location
+        return
+    pytest.fail("no episode with a wrong guess was found")
+
+
+# --------------------------------------------------------------------------- batched == single
+
+def compare_batched_single(config: EnvConfig, n: int, steps: int, seed: int, policy: str) -> int:
+    rng = np.random.default_rng(seed)
+    batched = BatchedFindTaskEnv(n, config)
+    b_obs, b_info = batched.reset(seed=seed)
+    singles = [FindTaskEnv(config) for _ in range(n)]
+    s_info = []
+    for i, env in enumerate(singles):
+        obs, info = env.reset(seed=seed + i)
+        assert np.array_equal(obs, b_obs[i])
+        s_info.append(info)
+    finished = 0
+    for _ in range(steps):
+        if policy == "random":
+            actions = rng.integers(0, N_ACTIONS, n)
+        else:
+            actions = np.array([scripted(info["state"]) if rng.random() < 0.8 else int(rng.integers(N_ACTIONS))
+                                for info in s_info])
+        b_obs, b_rew, b_term, b_trunc, b_info = batched.step(actions)
+        for i, env in enumerate(singles):
+            obs, r, term, trunc, info = env.step(int(actions[i]))
+            assert np.array_equal(obs, b_info["final_obs"][i])
+            assert (r, term, trunc) == (b_rew[i], b_term[i], b_trunc[i])
+            assert info["illegal"] == b_info["illegal"][i]
+            assert info["clean_intent"] == batched.codec.decode(tuple(c[i] for c in b_info["clean"]))
+            if term or trunc:
+                finished += 1
+                obs, info = env.reset()
+            assert np.array_equal(obs, b_obs[i])
+            assert np.array_equal(info["action_mask"], b_info["action_mask"][i])
+            s_info[i] = info
+    return finished
+
+
+@pytest.mark.parametrize("config", [EnvConfig(), NOISY, EnvConfig(p_know=0.2, n_objects=4, error_rate=0.5)])
+def test_batched_equals_single(config):
+    assert compare_batched_single(config, n=24, steps=40, seed=100, policy="scripted") > 40
+    compare_batched_single(config, n=16, steps=25, seed=7, policy="random")
+
+
+def test_batched_without_autoreset_freezes_finished_episodes():
+    env = BatchedFindTaskEnv(8, EnvConfig(max_turns=3), autoreset=False)
+    obs, info = env.reset(seed=0)
+    dones = np.zeros(8, bool)
+    for _ in range(3):
+        obs, rew, term, trunc, info = env.step(np.full(8, A["acknowledge"]))
+        dones |= term | trunc
+    assert dones.all() and not info["active"].any()
+    frozen = obs.copy()
+    obs, rew, term, trunc, info = env.step(np.zeros(8, int))
+    assert np.array_equal(obs, frozen) and not rew.any() and not (term | trunc).any()
+    obs, info = env.reset(seed=0)
+    assert info["action_mask"].shape == (8, N_ACTIONS)
+    assert env.single_observation_space.shape == (35,) and obs in env.observation_space
+
+
+# --------------------------------------------------------------------------- user model interface
+
+def test_feature_layout_encodings_agree():
+    layout = FeatureLayout(INV)
+    assert layout.size == len(layout.names) == 44
+    rng = np.random.default_rng(0)
+    b = 200
+    hel = rng.integers(0, N_ACTIONS + 1, b)
+    view = rng.integers(0, 3, (b, 3))
+    provided = rng.random((b, 3)) < 0.5
+    prev = rng.integers(0, len(INV.da_tags) + 1, b)
+    ref = rng.integers(0, 3, b)
+    turn = rng.integers(0, 25, b)
+    batch = layout.encode_batch(hel, view, provided, prev, ref, turn)
+    for i in range(b):
+        single = layout.encode(None if hel[i] == N_ACTIONS else int(hel[i]), tuple(view[i]), tuple(provided[i]),
+                               None if prev[i] == len(INV.da_tags) else INV.da_tags[prev[i]], int(ref[i]),
+                               int(turn[i]))
+        assert np.array_equal(single, batch[i])
+    dec = layout.decode_batch(batch)
+    assert np.array_equal(dec["hel_last"], hel) and np.array_equal(dec["view"], view)
+
+
+def test_rule_user_probabilities_and_sampling():
+    user = RuleUser(INV)
+    layout = user.layout
+    feats = np.stack([layout.encode(h, (1, 1, 0), (True, False, False), None, 0, 1) for h in range(N_ACTIONS)]
+                     + [layout.encode(None, (0, 0, 0), (False,) * 3, None, 0, 0)])
+    p = user.probs(feats)
+    assert p["da"].shape == (10, len(USER_HEADS["da"])) and p["ho"].shape == (10, len(USER_HEADS["ho"]))
+    for head in ("da", "point", "ho"):
+        assert np.allclose(p[head].sum(1), 1.0)
+    assert ((p["slots"] >= 0) & (p["slots"] <= 1)).all()
+    assert p["da"][A["ask_object"]].argmax() == INV.da_tags.index("reply-w")
+    u = np.random.default_rng(1).random((10, 6))
+    batch = sample_heads(p, u)
+    for i in range(10):
+        row = sample_heads_row({k: v[i:i + 1] for k, v in p.items()}, u[i].tolist())
+        assert row == (batch["da"][i], tuple(batch["slots"][i]), batch["point"][i], batch["ho"][i])
+
+
+def test_rule_user_confirms_and_denies_truthfully():
+    user, layout = RuleUser(INV), FeatureLayout(INV)
+    match = layout.encode(A["verify_object"], (1, 1, 1), (True, True, True), None, 1, 3)
+    mismatch = layout.encode(A["verify_object"], (1, 1, 2), (True, True, True), None, 2, 3)
+    p = user.probs(np.stack([match, mismatch]))["da"]
+    assert p[0].argmax() == INV.da_tags.index("reply-y") and p[1].argmax() == INV.da_tags.index("reply-n")
+
+
+def test_realise_fills_slots_from_goal_and_belief():
+    goal = Goal("red-cup", "cup", "red", "drawer")
+    scene = Scene(INV.locations, (("red-cup", "blue-cup"), ("green-ball", "white-cup"), ("red-plate", "blue-ball")))
+    rng = np.random.default_rng(0)
+    da = INV.da_tags.index("instruct")
+    it = realise({"da": da, "slots": [True, True, True], "point": 1, "ho": 0}, goal, "shelf", scene, rng, INV)
+    assert it == Intent("instruct", "cup", "red", "shelf", "red-cup", "shelf", None)
+    silent = realise({"da": len(INV.da_tags), "slots": [True, True, True], "point": 2, "ho": 1}, goal, "shelf",
+                     scene, rng, INV)
+    assert silent == Intent(point_target="red-cup", ho_action=INV.ho_actions[0])
+    elsewhere = {realise({"da": da, "slots": [False] * 3, "point": 3, "ho": 0}, goal, "shelf", scene, rng,
+                         INV).point_target for _ in range(50)}
+    assert elsewhere == {"drawer", "cabinet"}
+    codec = IntentCodec(INV)
+    heads = {"da": np.array([da]), "slots": np.array([[True, False, True]]), "point": np.array([3]),
+             "ho": np.array([0])}
+    codes = realise_batch(heads, np.array([0]), np.array([0]), np.array([1]), codec, np.array([0.9]))
+    assert codec.decode(tuple(c[0] for c in codes)) == Intent("instruct", "cup", None, "shelf", None, "cabinet")

@@ -1,0 +1,274 @@
+"""Action extractor: lexicon lookups, negation, pointing fusion, corpus-learned words, metrics, CLI."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from nltk.stem import SnowballStemmer
+
+import corpus_tools.extractor as extractor_module
+
+from corpus_tools.cli import main
+from corpus_tools.config import Inventory
+from corpus_tools.extractor import (
+    ActionExtractor,
+    ExtractorConfig,
+    Extraction,
+    Lexicon,
+    evaluate,
+    extract_moves,
+    lemma,
+    slot_scores,
+)
+from corpus_tools.tables import SCHEMAS, write_df
+
+
+@pytest.fixture(params=["installed", "snowball"])
+def extractor(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[ActionExtractor]:
+    """The extractor with the lemmatiser found here, and with the Snowball fallback used without WordNet."""
+    if request.param == "snowball":
+        monkeypatch.setattr(extractor_module, "_lemmatizer", lambda: ("snowball", SnowballStemmer("english").stem))
+    lemma.cache_clear()
+    yield ActionExtractor(Lexicon.from_inventory(Inventory()))
+    lemma.cache_clear()
+
+
+def test_deictic_resolved_by_pointing_at_an_object(extractor: ActionExtractor) -> None:
+    assert extractor.extract("is it that one", point_target="red-cup") == Extraction(
+        type="cup", attribute="red", location=None, object="red-cup")
+
+
+def test_deictic_without_pointing_gives_nothing(extractor: ActionExtractor) -> None:
+    assert extractor.extract("is it that one") == Extraction()
+
+
+@pytest.mark.parametrize(("text", "slot", "value"), [
+    ("the blue mug please", "type", "cup"),
+    ("I think it's in the cupboard", "location", "cabinet"),
+    ("on the rack", "location", "shelf"),
+    ("a flask", "type", "bottle"),
+])
+def test_synonyms(extractor: ActionExtractor, text: str, slot: str, value: str) -> None:
+    assert getattr(extractor.extract(text), slot) == value
+
+
+@pytest.mark.parametrize(("text", "slot", "value"), [
+    ("one of the cups", "type", "cup"),
+    ("look on the shelves", "location", "shelf"),
+    ("the mugs", "type", "cup"),
+    ("in one of the cupboards", "location", "cabinet"),
+    ("the DISHES", "type", "plate"),
+    ("Spoons", "type", "spoon"),
+])
+def test_plurals_and_case(extractor: ActionExtractor, text: str, slot: str, value: str) -> None:
+    assert getattr(extractor.extract(text), slot) == value
+
+
+def test_lemma_maps_inflections_together() -> None:
+    assert lemma("bottles") == lemma("bottle")
+    assert lemma("drawers") == lemma("drawer")
+
+
+def test_disfluent_repair_prefers_last_mention(extractor: ActionExtractor) -> None:
+    assert extractor.extract("um the uh red- no the blue mug") == Extraction(
+        type="cup", attribute="blue", location=None, object="blue-cup")
+
+
+def test_negated_mention_is_dropped(extractor: ActionExtractor) -> None:
+    assert extractor.extract("no not the red one the blue one").attribute == "blue"
+    assert extractor.extract("not the red cup").attribute is None
+    assert extractor.extract("it's not in the drawer it's in the cabinet").location == "cabinet"
+    assert extractor.extract("isn't it that one?", point_target="green-ball").object == "green-ball"
+
+
+def test_negated_deictic_ignores_the_pointing(extractor: ActionExtractor) -> None:
+    got = extractor.extract("no not that one, the blue one", point_target="red-cup")
+    assert (got.type, got.attribute) == (None, "blue")
+
+
+def test_location_phrase(extractor: ActionExtractor) -> None:
+    assert extractor.extract("in the top drawer") == Extraction(location="drawer")
+
+
+def test_pointing_at_a_location_with_over_there(extractor: ActionExtractor) -> None:
+    assert extractor.extract("it's over there", point_target="shelf") == Extraction(location="shelf")
+
+
+def test_the_one_there_takes_the_pointed_object(extractor: ActionExtractor) -> None:
+    assert extractor.extract("the one there", point_target="white-spoon").object == "white-spoon"
+
+
+def test_no_deictic_no_content_is_empty(extractor: ActionExtractor) -> None:
+    assert extractor.extract("okay thank you") == Extraction()
+    assert extractor.extract(None) == Extraction()
+    assert extractor.extract("") == Extraction()
+    assert extractor.extract(float("nan"), float("nan")) == Extraction()  # missing cells of a table
+
+
+def test_pointing_without_deictic_fills_only_uncontradicted_slots(extractor: ActionExtractor) -> None:
+    assert extractor.extract("the cup", point_target="drawer") == Extraction(type="cup", location="drawer")
+    assert extractor.extract("the red one", point_target="red-cup").object == "red-cup"
+    assert extractor.extract("the ball", point_target="red-cup") == Extraction(type="ball")
+
+def test_move_without_words_yields_nothing_unless_configured(extractor: ActionExtractor) -> None:
+    assert extractor.extract(None, point_target="cabinet") == Extraction()
+    ex = ActionExtractor(Lexicon.from_inventory(Inventory(), ExtractorConfig(point_only_moves=True)))
+    assert ex.extract(None, point_target="red-cup") == Extraction(type="cup", attribute="red", object="red-cup")
+
+
+def test_deictic_resolved_by_own_ho_action_without_pointing(extractor: ActionExtractor) -> None:
+    assert extractor.extract("it's in here", ho_target="drawer") == Extraction(location="drawer")
+    assert extractor.extract("it's in here", point_target="shelf", ho_target="drawer").location == "shelf"
+    assert extractor.extract("the cup", ho_target="drawer") == Extraction(type="cup")
+
+
+def test_pointing_without_deictic_can_be_switched_off() -> None:
+    ex = ActionExtractor(Lexicon.from_inventory(Inventory(), ExtractorConfig(point_without_deictic=False)))
+    assert ex.extract("the cup", point_target="drawer") == Extraction(type="cup")
+    assert ex.extract("that one", point_target="drawer") == Extraction(location="drawer")
+
+
+def _moves(rows: list[tuple[str, str | None, str | None, str | None]], session: str = "s1") -> pd.DataFrame:
+    """A moves table from (text, point_target, ref_type, ref_attribute) rows of ELD."""
+    n = len(rows)
+    df = pd.DataFrame({
+        "session_id": session, "task_id": 0, "move_idx": range(n), "speaker": "ELD",
+        "start_s": [float(i) for i in range(n)], "end_s": [i + 0.5 for i in range(n)],
+        "text": [r[0] for r in rows], "da": "instruct", "point_target": [r[1] for r in rows],
+        "ho_action": None, "ho_target": None, "ref_type": [r[2] for r in rows],
+        "ref_attribute": [r[3] for r in rows], "ref_location": None, "ref_object": None,
+    })
+    df["ref_object"] = [f"{a}-{t}" if a and t else None for t, a in zip(df["ref_type"], df["ref_attribute"])]
+    return df[[f.name for f in SCHEMAS["moves"]]]
+
+
+def _learning_corpus() -> pd.DataFrame:
+    rows = ([("bring the beaker", None, "cup", None)] * 8 + [("bring the ball", None, "ball", None)] * 8
+            + [("get me the plate", None, "plate", None)] * 6 + [("my flagon", None, "cup", None)] * 2)
+    return _moves(rows)
+
+
+def test_corpus_extension_learns_a_precise_frequent_word() -> None:
+    base = Lexicon.from_inventory(Inventory())
+    lexicon = base.extend_from_moves(_learning_corpus(), ExtractorConfig(min_count=5, min_precision=0.9))
+    learned = {e.phrase: (e.slot, e.value, e.count) for e in lexicon.learned}
+    assert learned == {"beaker": ("type", "cup", 8)}  # "bring": 50 % cup; "flagon": too rare; "the": stop word
+    assert ActionExtractor(lexicon).extract("the red beaker") == Extraction(
+        type="cup", attribute="red", object="red-cup")
+    assert ActionExtractor(base).extract("the red beaker").type is None
+
+
+def test_min_precision_controls_learning() -> None:
+    lexicon = Lexicon.from_inventory(Inventory()).extend_from_moves(
+        _learning_corpus(), ExtractorConfig(min_count=5, min_precision=0.5))
+    assert {e.phrase for e in lexicon.learned} == {"beaker", "bring"}
+
+
+def test_lexicon_round_trips_through_json(tmp_path: Path) -> None:
+    lexicon = Lexicon.from_inventory(Inventory()).extend_from_moves(_learning_corpus())
+    lexicon.save(tmp_path / "lexicon.json")
+    loaded = Lexicon.load(tmp_path / "lexicon.json")
+    assert loaded.entries == lexicon.entries
+    assert ActionExtractor(loaded).extract("that beaker", "shelf") == Extraction(type="cup", location="shelf")
+
+
+def test_slot_scores_exact_counts() -> None:
+    gold = ["cup", "cup", None, "ball", None, "plate"]
+    pred = ["cup", "ball", "cup", None, None, "plate"]
+    # tp=2 (rows 0, 5); fp: row 1 (wrong), row 2 (gold null) -> 2; fn: row 1, row 3 -> 2
+    got = slot_scores(gold, pred)
+    assert (got["tp"], got["fp"], got["fn"]) == (2, 2, 2)
+    assert got["precision"] == pytest.approx(0.5)
+    assert got["recall"] == pytest.approx(0.5)
+    assert got["f1"] == pytest.approx(0.5)
+
+
+def test_evaluate_on_a_hand_made_frame() -> None:
+    df = pd.DataFrame({
+        "ref_type": ["cup", "cup", None, "ball"], "pred_type": ["cup", "cup", None, "ball"],
+        "ref_attribute": ["red", None, None, "blue"], "pred_attribute": ["red", "red", None, None],
+        "ref_location": [None, "drawer", "shelf", None], "pred_location": [None, "drawer", "shelf", None],
+        "ref_object": ["red-cup", None, None, "blue-ball"], "pred_object": ["red-cup", "red-cup", None, None],
+    })
+    got = evaluate(df)
+    assert got["slots"]["type"]["f1"] == 1.0
+    attr = got["slots"]["attribute"]
+    assert (attr["tp"], attr["fp"], attr["fn"]) == (1, 1, 1)
+    assert attr["precision"] == pytest.approx(0.5) and attr["recall"] == pytest.approx(0.5)
+    # micro: tp = 3 + 1 + 2 + 1 = 7, fp = 0 + 1 + 0 + 1 = 2, fn = 0 + 1 + 0 + 1 = 2
+    assert got["micro"]["precision"] == pytest.approx(7 / 9)
+    assert got["micro"]["f1"] == pytest.approx(7 / 9)
+    assert got["exact_match"] == pytest.approx(2 / 4)
+
+
+def test_extract_moves_adds_prediction_columns() -> None:
+    moves = _moves([("is it that one", "red-cup", "cup", "red"), ("hello", None, None, None)])
+    out = extract_moves(moves, ActionExtractor(Lexicon.from_inventory(Inventory())))
+    assert out["pred_object"].tolist() == ["red-cup", None]
+    assert out["pred_type"].tolist() == ["cup", None]
+    assert len(out) == len(moves) and "text" in out
+
+
+def _cli_corpus() -> pd.DataFrame:
+    rows = [("the beaker please", None, "cup", None), ("that one", "blue-ball", "ball", "blue"),
+            ("the red mug", None, "cup", "red"), ("okay", None, None, None)] * 3
+    return pd.concat([_moves(rows, f"s{i}") for i in range(5)], ignore_index=True)
+
+
+def test_cli_writes_lexicon_metrics_and_extractions(tmp_path: Path) -> None:
+    write_df(_cli_corpus(), "moves", tmp_path / "moves.parquet")
+    out = tmp_path / "ext"
+    args = ["extract", "--moves", str(tmp_path / "moves.parquet"), "--out", str(out), "--seed", "3"]
+    assert main(args) == 0
+    metrics = json.loads((out / "extractor_metrics.json").read_text())
+    assert metrics["n_test_sessions"] == 1 and metrics["n_train_sessions"] == 4
+    assert metrics["test"]["slots"]["type"]["f1"] == 1.0
+    assert metrics["test"]["slots"]["type"]["f1"] > metrics["baseline_inventory_lexicon_test"]["slots"]["type"]["f1"]
+    assert [w["phrase"] for w in metrics["learned_words"]] == ["beaker"]
+    assert "beaker" in {e.phrase for e in Lexicon.load(out / "lexicon.json").learned}
+    assert set(pd.read_parquet(out / "extractions.parquet")["split"]) == {"train", "test"}
+    first = (out / "extractor_metrics.json").read_bytes()
+    assert main(args) == 0  # rerun replaces the folder, same bytes
+    assert (out / "extractor_metrics.json").read_bytes() == first
+
+
+def test_cli_missing_column_exits_2_without_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "moves.parquet"
+    _cli_corpus().drop(columns=["point_target"]).to_parquet(path)
+    out = tmp_path / "ext"
+    assert main(["extract", "--moves", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "point_target" in err and str(path) in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_missing_file_exits_2(tmp_path: Path) -> None:
+    assert main(["extract", "--moves", str(tmp_path / "nope.parquet"), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_cli_split_sessions_file(tmp_path: Path) -> None:
+    write_df(_cli_corpus(), "moves", tmp_path / "moves.parquet")
+    (tmp_path / "test_sessions.txt").write_text("# held out\ns0\ns1\n")
+    out = tmp_path / "ext"
+    assert main(["extract", "--moves", str(tmp_path / "moves.parquet"), "--out", str(out), "--no-extractions",
+                 "--split-sessions", str(tmp_path / "test_sessions.txt")]) == 0
+    metrics = json.loads((out / "extractor_metrics.json").read_text())
+    assert (metrics["n_train_sessions"], metrics["n_test_sessions"]) == (3, 2)
+    assert not (out / "extractions.parquet").exists()
+    (tmp_path / "bad.txt").write_text("s9\n")
+    assert main(["extract", "--moves", str(tmp_path / "moves.parquet"), "--out", str(tmp_path / "e2"),
+                 "--split-sessions", str(tmp_path / "bad.txt")]) == 2
+
+
+def test_cli_reads_csv_and_refuses_a_foreign_output_folder(tmp_path: Path) -> None:
+    _cli_corpus().to_csv(tmp_path / "moves.csv", index=False)
+    out = tmp_path / "ext"
+    assert main(["extract", "--moves", str(tmp_path / "moves.csv"), "--out", str(out)]) == 0
+    assert json.loads((out / "extractor_metrics.json").read_text())["test"]["slots"]["type"]["f1"] == 1.0
+    (out / "notes.txt").write_text("mine")
+    assert main(["extract", "--moves", str(tmp_path / "moves.csv"), "--out", str(out)]) == 2
+    assert (out / "notes.txt").read_text() == "mine"

@@ -1,0 +1,238 @@
+"""State tracking rules and the corpus replay (HEL action mapping, turns, features)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from corpus_tools.config import Inventory
+from corpus_tools.errors import InputError
+from corpus_tools.replay import REPLAY_COLUMNS, hel_action_of, replay_corpus, replay_task
+from corpus_tools.spec import ACTION_ID, Intent, Var
+from corpus_tools.state import (REF_MATCH, REF_MISMATCH, REF_NONE, Goal, Hypotheses, StateTracker,
+                                referent_match, state_of, update_from_hel, update_from_user)
+from corpus_tools.usermodel import FeatureLayout, POINT_BELIEF, POINT_ELSEWHERE, POINT_GOAL, POINT_NONE
+
+INV = Inventory()
+GOAL = Goal("red-cup", "cup", "red", "drawer")
+A = ACTION_ID
+U, M, X = Var.UNKNOWN, Var.MATCH, Var.MISMATCH
+
+
+# --------------------------------------------------------------------------- state
+
+def test_state_of_compares_each_hypothesis_with_elds_side():
+    assert state_of(Hypotheses(), GOAL, "drawer") == (U, U, U)
+    assert state_of(Hypotheses("cup", "blue", "drawer", "red-cup"), GOAL, "drawer") == (M, M, M)
+    assert state_of(Hypotheses("ball", None, "drawer", "blue-cup"), GOAL, "shelf") == (X, X, X)
+
+
+@pytest.mark.parametrize("intent, expected", [
+    (Intent(da="instruct", type="cup", attribute="red"), Hypotheses("cup", "red", None, None)),
+    (Intent(da="reply-w", location="shelf"), Hypotheses(None, None, "shelf", None)),
+    (Intent(da=None, point_target="cabinet"), Hypotheses(None, None, "cabinet", None)),
+    (Intent(da="clarify", point_target="blue-ball"), Hypotheses("ball", "blue", None, None)),
+    (Intent(da="clarify", object="green-plate"), Hypotheses("plate", "green", None, None)),
+    (Intent(da="instruct", location="drawer", point_target="shelf"), Hypotheses(None, None, "drawer", None)),
+])
+def test_user_slots_and_pointing_set_hypotheses(intent, expected):
+    assert update_from_user(Hypotheses(), intent, None, INV) == expected
+
+
+def test_reply_n_without_slot_clears_only_the_verified_hypothesis():
+    hyp = Hypotheses("ball", "red", "shelf", None)
+    no = Intent(da="reply-n")
+    assert update_from_user(hyp, no, A["verify_type"], INV) == hyp._replace(type=None)
+    assert update_from_user(hyp, no, A["verify_location"], INV) == hyp._replace(location=None)
+    assert update_from_user(hyp, no, A["verify_object"], INV) == hyp
+    # a correction carries a slot: it sets, it does not clear
+    assert update_from_user(hyp, Intent(da="reply-n", type="cup"), A["verify_type"], INV).type == "cup"
+
+
+def test_hel_actions_update_hypotheses_and_success():
+    hyp = Hypotheses("cup", "red", None, None)
+    assert update_from_hel(hyp, A["search_location"], "shelf").location == "shelf"
+    assert update_from_hel(hyp, A["verify_object"], "blue-cup").object == "blue-cup"
+    assert update_from_hel(hyp._replace(object="blue-cup"), A["put_back"], None).object is None
+    tr = StateTracker(GOAL, inventory=INV)
+    tr.observe_hel(A["verify_object"], "blue-cup")
+    tr.observe_hel(A["hand_over"])
+    assert not tr.success and tr.referent_match() == REF_MISMATCH
+    tr.observe_hel(A["put_back"])
+    assert tr.hyp.object is None and tr.last_target == "blue-cup"
+    tr.observe_hel(A["verify_object"], "red-cup")
+    tr.observe_hel(A["hand_over"])
+    assert tr.success and tr.referent_match() == REF_MATCH
+
+
+def test_referent_match_uses_the_believed_location():
+    assert referent_match(A["search_location"], "shelf", GOAL, "shelf") == REF_MATCH
+    assert referent_match(A["verify_location"], "drawer", GOAL, "shelf") == REF_MISMATCH
+    assert referent_match(A["verify_type"], "cup", GOAL, "shelf") == REF_MATCH
+    assert referent_match(A["ask_object"], None, GOAL, "shelf") == REF_NONE
+    assert referent_match(None, None, GOAL, "shelf") == REF_NONE
+
+
+# --------------------------------------------------------------------------- HEL move mapping
+
+def move(speaker: str, da: str | None = None, text: str | None = None, point: str | None = None,
+         ho: str | None = None, ho_target: str | None = None, type_: str | None = None,
+         attr: str | None = None, loc: str | None = None, obj: str | None = None) -> dict:
+    return {"speaker": speaker, "text": text, "da": da, "point_target": point, "ho_action": ho,
+            "ho_target": ho_target, "ref_type": type_, "ref_attribute": attr, "ref_location": loc,
+            "ref_object": obj}
+
+
+@pytest.mark.parametrize("m, action", [
+    (move("HEL", ho="show", ho_target="red-cup"), "verify_object"),
+    (move("HEL", "query-yn", "this one?", ho="take-out", ho_target="red-cup"), "verify_object"),
+    (move("HEL", "explain", "let me look", ho="open", ho_target="drawer"), "search_location"),
+    (move("HEL", "acknowledge", "here", ho="hand-over", ho_target="red-cup"), "hand_over"),
+    (move("HEL", ho="put-back", ho_target="red-cup"), "put_back"),
+    (move("HEL", "check", "in there?", point="drawer"), "verify_location"),
+    (move("HEL", "query-yn", "this one here?", point="shelf"), "verify_location"),
+    (move("HEL", "align", "over there?", point="cabinet"), "verify_location"),
+    (move("HEL", "check", "a cup, right?", type_="cup"), "verify_type"),
+    (move("HEL", "query-yn", "the red one?", attr="red"), "verify_type"),
+    (move("HEL", "query-w", "Where is it?"), "ask_location"),
+    (move("HEL", "query-w", "What do you need?"), "ask_object"),
+    (move("HEL", "query-w", "Somewhere else?"), "ask_object"),
+    (move("HEL", ho="close", ho_target="drawer"), "acknowledge"),
+    (move("HEL", "acknowledge", "okay"), "acknowledge"),
+    (move("HEL", "explain", "it's not here"), "acknowledge"),
+    (move("HEL", "check", "right?"), "acknowledge"),
+    (move("HEL", "check", "that one?", point="red-cup"), "acknowledge"),
+])
+def test_hel_move_mapping(m, action):
+    assert hel_action_of(m, INV) == A[action]
+
+
+# --------------------------------------------------------------------------- replay of hand-made tasks
+
+def frame(moves: list[dict], session: str = "s1", task: int = 0) -> pd.DataFrame:
+    rows = [{"session_id": session, "task_id": task, "move_idx": i, "start_s": float(i), "end_s": i + 0.5, **m}
+            for i, m in enumerate(moves)]
+    return pd.DataFrame(rows)
+
+
+TASK = {"session_id": "s1", "task_id": 0, "target_object": "red-cup", "target_type": "cup",
+        "target_attribute": "red", "target_location": "drawer", "success": True, "n_moves": 17}
+
+DIALOGUE = [
+    move("ELD", "instruct", "I need the red cup", type_="cup", attr="red"),
+    move("HEL", "query-w", "Where is it?"),
+    move("ELD", "reply-w", "on the shelf", loc="shelf"),  # a wrong guess
+    move("HEL", "explain", "let me look", ho="open", ho_target="shelf"),
+    move("HEL", ho="take-out", ho_target="blue-cup"),
+    move("HEL", "query-yn", "this one?", ho="show", ho_target="blue-cup"),
+    move("ELD", "reply-n", "no"),
+    move("ELD", "clarify", "maybe in the drawer", point="drawer", loc="drawer"),
+    move("HEL", ho="put-back", ho_target="blue-cup"),
+    move("HEL", ho="close", ho_target="shelf"),
+    move("HEL", "check", "in there?", point="drawer"),
+    move("ELD", "reply-y", "yes"),
+    move("HEL", ho="open", ho_target="drawer"),
+    move("HEL", ho="take-out", ho_target="red-cup"),
+    move("ELD", "reply-y", "that's it"),
+    move("HEL", "acknowledge", "here you are", ho="hand-over", ho_target="red-cup"),
+    move("ELD", "acknowledge", "thanks"),
+]
+
+
+def test_replay_turns_collapse_silence_and_trailing_act():
+    steps = replay_task(frame(DIALOGUE), TASK, INV)
+    assert [s.hel_action for s in steps] == [A["ask_location"], A["search_location"], A["verify_object"],
+                                             A["put_back"], A["verify_location"], A["search_location"],
+                                             A["verify_object"], A["hand_over"], -1]
+    assert [s.hel_target for s in steps] == [None, "shelf", "blue-cup", "blue-cup", "drawer", "drawer",
+                                             "red-cup", "red-cup", None]
+    silent = [s.turn for s in steps if s.intent == Intent()]
+    assert silent == [2, 4, 6]
+    merged = steps[3].intent
+    assert merged.da == "reply-n" and merged.location == "drawer" and merged.point_target == "drawer"
+    assert [s.turn for s in steps] == list(range(9))
+
+
+def test_replay_states_follow_elds_believed_location():
+    steps = replay_task(frame(DIALOGUE), TASK, INV)
+    states = [s.state for s in steps]
+    assert states[0] == (M, U, U)  # type given, no location yet
+    assert states[1] == (M, M, U)  # ELD believes shelf, HEL's hypothesis shelf
+    assert states[2] == (M, M, U)
+    assert states[3] == (M, M, X)  # blue cup in hand; ELD now says drawer (HEL's hypothesis too)
+    assert states[4] == (M, M, U)  # put back
+    assert states[7] == (M, M, M)  # red cup in hand, ELD confirms
+    assert [s.y_point for s in steps[:4]] == [POINT_NONE, POINT_NONE, POINT_NONE, POINT_BELIEF]
+
+
+def test_replay_features_and_heads():
+    layout = FeatureLayout(INV)
+    steps = replay_task(frame(DIALOGUE), TASK, INV)
+    names = layout.names
+
+    def active(step):
+        return {names[i] for i in np.flatnonzero(step.features)}
+
+    assert active(steps[0]) == {"hel_last=none", "state.O_T=unknown", "state.L=unknown", "state.O=unknown",
+                                "prev_da=none", "ref=none", "turn=0"}
+    assert active(steps[1]) == {"hel_last=ask_location", "state.O_T=match", "state.L=unknown",
+                                "state.O=unknown", "provided.type", "provided.attribute", "prev_da=instruct",
+                                "ref=none", "turn=1"}
+    f3 = active(steps[3])
+    assert {"hel_last=verify_object", "ref=mismatch", "state.O=mismatch", "provided.location",
+            "prev_da=none", "turn=3-4"} <= f3
+    assert "ref=match" in active(steps[5])  # HEL pointed at the drawer, ELD believes the drawer
+    s1 = steps[1]
+    assert s1.y_da == INV.da_tags.index("reply-w") and s1.y_slots == (False, False, True) and s1.y_ho == 0
+    assert steps[2].y_da == len(INV.da_tags) and steps[2].y_slots == (False, False, False)
+    assert steps[0].obs.shape == (35,) and steps[0].obs[[0 + 1, 3 + 0, 6 + 0]].tolist() == [1, 1, 1]
+
+
+def test_reply_n_after_verify_type_clears_type_in_replay():
+    moves = [move("ELD", "instruct", "I want a ball", type_="ball"),
+             move("HEL", "check", "a ball, right?", type_="ball"),
+             move("ELD", "reply-n", "no"),
+             move("HEL", "query-w", "what do you need?")]
+    steps = replay_task(frame(moves), TASK, INV)
+    assert [s.hel_action for s in steps] == [A["verify_type"], A["ask_object"]]
+    assert steps[0].state[0] == X and steps[1].state[0] == U
+    assert "ref=mismatch" in {FeatureLayout(INV).names[i] for i in np.flatnonzero(steps[1].features)}
+
+
+def test_pointing_classes_and_hel_first():
+    moves = [move("HEL", "query-w", "what can I get you?"),
+             move("ELD", "instruct", "that one", point="red-cup"),
+             move("HEL", ho="open", ho_target="drawer"),
+             move("ELD", None, None, point="green-ball", ho="close")]
+    steps = replay_task(frame(moves), TASK, INV)
+    assert steps[0].intent == Intent() and steps[0].hel_action == A["ask_object"]
+    assert steps[1].y_point == POINT_GOAL and steps[1].state[0] == M
+    assert steps[2].y_point == POINT_ELSEWHERE and steps[2].y_ho == INV.ho_actions.index("close") + 1
+    assert steps[2].hel_action == -1 and steps[2].state[0] == Var.MISMATCH  # pointed at a green ball
+
+
+def test_replay_corpus_rows_columns_and_order():
+    t2 = {**TASK, "task_id": 1, "target_object": "blue-ball", "target_type": "ball",
+          "target_attribute": "blue", "target_location": "shelf", "success": False}
+    m1 = frame(DIALOGUE, task=0)
+    m2 = frame([move("ELD", "instruct", "the blue ball", type_="ball", attr="blue"),
+                move("HEL", ho="open", ho_target="shelf")], task=1)
+    stray = frame([move("ELD", "acknowledge", "hm")]).assign(task_id=None)
+    moves = pd.concat([m2, m1, stray], ignore_index=True).sample(frac=1.0, random_state=0)
+    tasks = pd.DataFrame([t2, TASK])
+    df = replay_corpus(moves, tasks, INV)
+    assert tuple(df.columns) == REPLAY_COLUMNS
+    assert df.groupby("task_id").size().to_dict() == {0: 9, 1: 1}
+    assert df["task_id"].is_monotonic_increasing
+    assert df.loc[df.task_id == 1, "task_success"].tolist() == [False]
+    assert len(df.iloc[0]["features"]) == FeatureLayout(INV).size
+    assert df.loc[df.task_id == 0, "hel_action"].tolist()[-1] == -1
+
+
+def test_replay_rejects_values_outside_the_inventory():
+    bad = frame([move("ELD", "greet", "hello")])
+    with pytest.raises(InputError, match="da 'greet'"):
+        replay_task(bad, TASK, INV)
+    with pytest.raises(InputError, match="target"):
+        replay_task(frame(DIALOGUE), {**TASK, "target_object": "golden-harp"}, INV)

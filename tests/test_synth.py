@@ -1,0 +1,343 @@
+"""Synthetic Find-task corpus: EAF layout, determinism, coverage of phenomena and calibration."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from corpus_tools import synth
+from corpus_tools.cli import main
+from corpus_tools.config import Inventory, TierNames
+from corpus_tools.eaf_write import AlignedAnnotation, EafDocument, LinguisticType, RefAnnotation, Tier, render_eaf
+from corpus_tools.spec import ACTION_ID
+
+REPO = Path(__file__).resolve().parents[1]
+FIXTURE = REPO / "data" / "raw" / "fixture"
+XSD = Path(__file__).resolve().parents[2] / "shared" / "schemas" / "EAFv3.0.xsd"
+INV = Inventory()
+SPEAKERS = ("ELD", "HEL")
+
+
+@pytest.fixture(scope="module")
+def fixture_truth() -> list[synth.Session]:
+    return synth.generate_corpus(synth.PRESETS["fixture"], INV, synth.DEFAULT_SEED)
+
+
+@pytest.fixture(scope="module")
+def paper_truth() -> list[synth.Session]:
+    return synth.generate_corpus(synth.PRESETS["paper"], INV, synth.DEFAULT_SEED)
+
+
+def _utterances(sessions: list[synth.Session]) -> list[synth.Move]:
+    return [m for s in sessions for m in s.moves if m.text]
+
+
+# ----------------------------------------------------------------------------- determinism
+
+
+def test_regenerated_fixture_is_byte_identical(tmp_path: Path) -> None:
+    committed = sorted(FIXTURE.glob("*.eaf"))
+    assert len(committed) >= 4, "data/raw/fixture/*.eaf must be generated and committed"
+    out = tmp_path / "fixture"
+    assert main(["synth", "--preset", "fixture", "--out", str(out)]) == 0
+    fresh = sorted(out.glob("*.eaf"))
+    assert [p.name for p in fresh] == [p.name for p in committed]
+    for new, old in zip(fresh, committed):
+        assert new.read_bytes() == old.read_bytes(), new.name
+    assert (out / "synth_report.json").read_bytes() == (FIXTURE / "synth_report.json").read_bytes()
+
+
+def test_seed_determines_bytes_and_sessions_do_not_depend_on_corpus_size() -> None:
+    cfg = synth.PRESETS["paper"]
+    render = lambda ss: [render_eaf(synth.session_document(s)) for s in ss]  # noqa: E731
+    a = render(synth.generate_corpus(replace(cfg, n_sessions=3), INV, 11))
+    b = render(synth.generate_corpus(replace(cfg, n_sessions=3), INV, 11))
+    c = render(synth.generate_corpus(replace(cfg, n_sessions=1), INV, 11))
+    d = render(synth.generate_corpus(replace(cfg, n_sessions=1), INV, 12))
+    assert a == b
+    assert c[0] == a[0]
+    assert d[0] != a[0]
+
+
+# ----------------------------------------------------------------------------- the EAF files
+
+
+@pytest.mark.skipif(not XSD.exists(), reason="EAF 3.0 schema not available beside the repository")
+def test_written_files_validate_against_eaf_schema(tmp_path: Path) -> None:
+    etree = pytest.importorskip("lxml.etree")
+    schema = etree.XMLSchema(etree.parse(str(XSD)))
+    config = tmp_path / "c.yaml"
+    config.write_text("tiers:\n  utt: '{speaker}_speech'\n  da: '{speaker}_dialogue-act'\n  task: episodes\n")
+    out = tmp_path / "custom"
+    assert main(["synth", "--sessions", "2", "--seed", "5", "--config", str(config), "--out", str(out)]) == 0
+    files = sorted(FIXTURE.glob("*.eaf")) + sorted(out.glob("*.eaf"))
+    assert len(files) >= 6
+    for path in files:
+        doc = etree.parse(str(path))
+        assert schema.validate(doc), f"{path.name}: {schema.error_log}"
+    names = {t.get("TIER_ID") for t in etree.parse(str(out / "session_000.eaf")).iter("TIER")}
+    assert {"ELD_speech", "HEL_dialogue-act", "episodes", "HEL-point"} <= names
+
+
+def test_pympi_reads_fixture_with_ground_truth_values(fixture_truth: list[synth.Session]) -> None:
+    pympi = pytest.importorskip("pympi")
+    tiers = TierNames()
+    assert len(fixture_truth) == len(list(FIXTURE.glob("*.eaf")))
+    for session in fixture_truth:
+        eaf = pympi.Elan.Eaf(str(FIXTURE / f"{session.session_id}.eaf"))
+        expected_tiers = {tiers.name(k, s) for k in ("utt", "da", "ref", "point", "ho") for s in SPEAKERS}
+        assert set(eaf.get_tier_names()) == expected_tiers | {"task"}
+        for spk in SPEAKERS:
+            moves = [m for m in session.moves if m.speaker == spk]
+            utts = [m for m in moves if m.text]
+            got = lambda kind: sorted(eaf.get_annotation_data_for_tier(tiers.name(kind, spk)))  # noqa: E731
+            assert got("utt") == sorted((*m.utt_span, m.text) for m in utts)
+            assert got("da") == sorted((*m.utt_span, m.da, m.text) for m in utts)
+            assert got("ref") == sorted((*m.utt_span, m.ref_value, m.text) for m in utts if m.ref_value)
+            assert got("point") == sorted((*m.point_span, m.point) for m in moves if m.point)
+            assert got("ho") == sorted((*m.ho_span, m.ho_value) for m in moves if m.ho_action)
+            assert eaf.get_parameters_for_tier(tiers.name("da", spk))["PARENT_REF"] == tiers.name("utt", spk)
+        assert sorted(eaf.get_annotation_data_for_tier("task")) == [
+            (t.start_ms, t.end_ms, f"find {t.target_object} at {t.target_location}") for t in session.tasks]
+        lt = eaf.get_parameters_for_linguistic_type("dialogue-act")
+        assert lt["CONSTRAINTS"] == "Symbolic_Association" and lt["TIME_ALIGNABLE"] == "false"
+
+
+def test_ref_values_use_the_convention_keys(fixture_truth: list[synth.Session]) -> None:
+    values = [m.ref_value for m in _utterances(fixture_truth) if m.ref_value]
+    assert values
+    for value in values:
+        pairs = dict(p.split("=") for p in value.split())
+        assert set(pairs) <= {"type", "color", "location", "object"}
+        assert pairs.get("type", "cup") in INV.types and pairs.get("color", "red") in INV.attributes
+        assert pairs.get("location", "shelf") in INV.locations
+        assert "object" not in pairs or pairs["object"] == f"{pairs['color']}-{pairs['type']}"
+
+
+def test_eaf_writer_numbers_slots_in_time_order_and_refuses_bad_documents() -> None:
+    lts = (LinguisticType("utterance"), LinguisticType("da", False, "Symbolic_Association"))
+    utt = Tier("A-utt", "utterance", (AlignedAnnotation(500, 900, "b & <c>"), AlignedAnnotation(100, 300, "a")))
+    doc = EafDocument("x", "2015-01-01T00:00:00+01:00", (utt, Tier("A-da", "da", (RefAnnotation(1, "ready"),),
+                                                                      parent="A-utt")), lts)
+    xml = render_eaf(doc).decode()
+    assert '<TIME_SLOT TIME_SLOT_ID="ts1" TIME_VALUE="100"/>' in xml
+    assert 'ANNOTATION_ID="a1" TIME_SLOT_REF1="ts3" TIME_SLOT_REF2="ts4"' in xml
+    assert 'ANNOTATION_ID="a3" ANNOTATION_REF="a2"' in xml
+    assert "b &amp; &lt;c&gt;" in xml and '<PROPERTY NAME="lastUsedAnnotationId">3</PROPERTY>' in xml
+    bad_ref = EafDocument("x", doc.date, (utt, Tier("A-da", "da", (RefAnnotation(2, "x"),), parent="A-utt")), lts)
+    bad_span = EafDocument("x", doc.date, (Tier("A-utt", "utterance", (AlignedAnnotation(5, 5, "x"),)),), lts)
+    for bad in (bad_ref, bad_span):
+        with pytest.raises(ValueError):
+            render_eaf(bad)
+
+
+# ----------------------------------------------------------------------------- the model
+
+
+def test_fixture_covers_every_tier_and_phenomenon(fixture_truth: list[synth.Session]) -> None:
+    assert 4 <= len(fixture_truth) <= 6
+    n_utts = len(_utterances(fixture_truth))
+    assert 150 <= n_utts <= 300
+    report = synth.corpus_report(fixture_truth)
+    assert all(count > 0 for count in report["tiers"].values()), report["tiers"]
+    assert set(report["da_distribution"]) == set(INV.da_tags)
+    seen = report["phenomena"]
+    required = [
+        "task_misunderstanding", "task_unsuccessful", "task_wrong_guess", "task_eld_knows_location",
+        "task_eld_guesses_location", "opening_type_only", "opening_location_only", "opening_both",
+        "opening_neither", "filler", "repetition", "false_start", "repair", "synonym", "deixis",
+        "ELD_point_location", "ELD_point_object", "HEL_point_location", "ELD_ho_open", "annotation_noise",
+        "context_dependent_texts", "speechless_move",
+    ] + [f"HEL_ho_{a}" for a in INV.ho_actions] + [f"hel_{a}" for a in ACTION_ID]
+    missing = [k for k in required if seen.get(k, 0) == 0]
+    assert not missing, missing
+    texts = [m.text for m in _utterances(fixture_truth)]
+    assert any("- " in t for t in texts)                      # cut-offs / repairs are transcribed
+    assert any(w in t.split() for t in texts for w in ("mug", "cupboard", "rack", "dish", "flask"))
+
+
+def test_timing_is_consistent(paper_truth: list[synth.Session]) -> None:
+    cfg = synth.PRESETS["paper"]
+    for session in paper_truth[:20]:
+        prev_end = -1
+        for task in session.tasks:
+            assert task.start_ms > prev_end
+            prev_end = task.end_ms
+            starts = [m.start_ms for m in task.moves]
+            assert starts == sorted(starts) and len(set(starts)) == len(starts)
+            for m in task.moves:
+                assert task.start_ms <= m.start_ms < m.end_ms <= task.end_ms
+                if m.ho_span:
+                    assert cfg.ho_duration_s[0] * 1000 - 1 <= m.ho_span[1] - m.ho_span[0] <= 3001
+                if m.utt_span:
+                    for span in (m.point_span, m.ho_span):
+                        if span:  # gestures overlap their own utterance
+                            assert span[0] < m.utt_span[1] and span[1] > m.utt_span[0]
+        for spk in SPEAKERS:   # a gesture never reaches into another utterance of the same speaker
+            own = [m for m in session.moves if m.speaker == spk]
+            assert all(a.end_ms < b.start_ms for a, b in zip(own, own[1:]))
+
+
+def _mapped_action(m: synth.Move) -> int:
+    """The brief's corpus-to-action mapping, applied to the generator's clean labels."""
+    ho = {"show": 5, "take-out": 5, "open": 4, "hand-over": 6, "put-back": 7}
+    if m.ho_action in ho:
+        return ho[m.ho_action]
+    da = m.da_clean
+    if m.point in INV.locations and da in ("check", "query-yn", "align"):
+        return ACTION_ID["verify_location"]
+    if da in ("check", "query-yn") and {"type", "color"} & set(m.refs) and not m.point:
+        return ACTION_ID["verify_type"]
+    if da == "query-w":
+        return ACTION_ID["ask_location"] if "where" in m.text.lower() else ACTION_ID["ask_object"]
+    return ACTION_ID["acknowledge"]
+
+
+def test_hel_moves_follow_the_action_mapping(paper_truth: list[synth.Session]) -> None:
+    n = 0
+    for task in (t for s in paper_truth for t in s.tasks):
+        hel = [m for m in task.moves if m.speaker == "HEL"]
+        for prev, m in zip([None] + hel, hel):
+            n += 1
+            if m.ho_action == "close" and prev is not None and prev.ho_action == "put-back" and m.text is None:
+                assert m.hel_action == ACTION_ID["put_back"]   # a close right after put-back belongs to it
+            else:
+                assert _mapped_action(m) == m.hel_action, (m.text, m.da_clean, m.ho_value, m.point)
+    assert n > 4000
+
+
+def test_hel_acts_sensibly(paper_truth: list[synth.Session]) -> None:
+    """Preconditions hold in the corpus: verify/show only once ELD gave a type, hand-over after a show."""
+    obj_pointed = lambda m: m.point is not None and INV.split_object(m.point) is not None  # noqa: E731
+    for task in (t for s in paper_truth for t in s.tasks):
+        type_given = shown = False
+        for m in task.moves:
+            if m.speaker == "ELD" and ("type" in m.refs or obj_pointed(m)):
+                type_given = True
+            if m.hel_action in (ACTION_ID["verify_type"], ACTION_ID["verify_object"]):
+                assert type_given
+            shown = shown or m.ho_action == "show" or m.ho_action == "take-out"
+            if m.ho_action == "hand-over":
+                assert shown and m.ho_target == task.target_object
+        assert task.success == any(m.ho_action == "hand-over" for m in task.moves)
+
+
+def test_phrasing_variety_and_context_dependent_labels(paper_truth: list[synth.Session]) -> None:
+    utts = _utterances(paper_truth)
+    by_act: dict[tuple[str, str], set[str]] = {}
+    labels: dict[str, Counter[str]] = {}
+    for m in utts:
+        by_act.setdefault((m.speaker, m.da_clean), set()).add(m.text.lower())
+        labels.setdefault(m.text.lower(), Counter())[m.da_clean] += 1
+    thin = {k: len(v) for k, v in by_act.items() if len(v) < 5}
+    assert not thin, thin
+    assert {"acknowledge", "ready", "reply-y"} <= set(labels["okay"])
+    assert any({"reply-w", "clarify"} <= set(labels.get(f"the {a} one", ())) for a in INV.attributes)
+    hel_where = [m.text for m in utts if m.hel_action == ACTION_ID["ask_location"]]
+    hel_what = [m.text for m in utts if m.hel_action == ACTION_ID["ask_object"]]
+    assert all("where" in t for t in hel_where) and not any("where" in t for t in hel_what)
+
+
+def test_annotation_noise_rate_and_neighbours() -> None:
+    base = replace(synth.PRESETS["paper"], n_sessions=20)
+    clean = _utterances(synth.generate_corpus(replace(base, da_noise=0.0), INV, 3))
+    assert all(m.da == m.da_clean for m in clean)
+    noisy = _utterances(synth.generate_corpus(replace(base, da_noise=0.2), INV, 3))
+    swapped = [m for m in noisy if m.da != m.da_clean]
+    assert 0.15 < len(swapped) / len(noisy) < 0.25
+    assert all(m.da in synth.DA_NEIGHBOURS[m.da_clean] for m in swapped)
+    assert [m.text for m in clean] == [m.text for m in noisy]   # noise touches labels only
+
+
+def test_paper_preset_calibration(paper_truth: list[synth.Session]) -> None:
+    r = synth.corpus_report(paper_truth)
+    assert abs(r["n_utterances"] - 7617) / 7617 < 0.08
+    mpt = r["moves_per_task"]
+    assert 10 <= mpt["mean"] <= 16 and mpt["max"] >= 2 * mpt["mean"] and mpt["p90"] > mpt["p50"]
+    assert 0.15 <= r["misunderstanding_share"] <= 0.30
+    assert 0.01 <= r["unsuccessful_share"] <= 0.07
+    assert r["da_max_share"] <= 0.30
+    op = r["opening_shares"]
+    with_type, with_loc = op["type_only"] + op["both"], op["location_only"] + op["both"]
+    assert with_type > 0.5 and with_loc < with_type and op["both"] > 0.1 and op["neither"] > 0.1
+    assert r["hel_asks_object_when_type_missing"] > 0.8
+
+
+def test_tfidf_text_classifier_is_good_but_not_perfect(paper_truth: list[synth.Session]) -> None:
+    """DESIGN §3: a TF-IDF + logistic-regression classifier lands between 80 % and 93 %."""
+    from sklearn.feature_extraction.text import TfidfVectorizer
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import train_test_split
+
+    utts = _utterances(paper_truth)
+    x, y = [m.text for m in utts], [m.da for m in utts]
+    x_tr, x_te, y_tr, y_te = train_test_split(x, y, test_size=0.2, stratify=y, random_state=0)
+    vec = TfidfVectorizer(ngram_range=(1, 2))
+    clf = LogisticRegression(max_iter=2000).fit(vec.fit_transform(x_tr), y_tr)
+    acc = float(np.mean(clf.predict(vec.transform(x_te)) == np.asarray(y_te)))
+    majority = Counter(y_te).most_common(1)[0][1] / len(y_te)
+    assert 0.80 <= acc <= 0.93, acc
+    assert acc > majority + 0.4
+
+
+def test_paper_generation_is_fast() -> None:
+    t0 = time.perf_counter()
+    sessions = synth.generate_corpus(synth.PRESETS["paper"], INV, 7)
+    docs = [render_eaf(synth.session_document(s)) for s in sessions]
+    assert time.perf_counter() - t0 < 10 and len(docs) == synth.PRESETS["paper"].n_sessions
+
+
+# ----------------------------------------------------------------------------- CLI and outputs
+
+
+def test_cli_writes_report_matching_ground_truth(tmp_path: Path) -> None:
+    out = tmp_path / "corpus"
+    assert main(["synth", "--sessions", "3", "--seed", "9", "--out", str(out)]) == 0
+    report = json.loads((out / "synth_report.json").read_text())
+    truth = synth.generate_corpus(replace(synth.PRESETS["paper"], n_sessions=3), INV, 9)
+    assert report["n_utterances"] == len(_utterances(truth)) and report["seed"] == 9
+    assert report["corpus"] == "synthetic" and report["n_sessions"] == 3
+    assert sorted(p.name for p in out.glob("*.eaf")) == ["session_000.eaf", "session_001.eaf", "session_002.eaf"]
+
+
+def test_existing_folder_keeps_other_files_and_drops_stale_sessions(tmp_path: Path) -> None:
+    out = tmp_path / "corpus"
+    out.mkdir()
+    (out / "README.md").write_text("keep me")
+    (out / "session_007.eaf").write_text("stale")
+    assert main(["synth", "--sessions", "2", "--out", str(out)]) == 0
+    assert (out / "README.md").read_text() == "keep me"
+    assert sorted(p.name for p in out.glob("*.eaf")) == ["session_000.eaf", "session_001.eaf"]
+
+
+@pytest.mark.parametrize("yaml_text", ["synth:\n  bogus: 1\n", "synth:\n  p_mishear: 1.5\n",
+                                       "inventory:\n  da_tags: [instruct, explain]\n"])
+def test_bad_config_exits_2_and_writes_nothing(tmp_path: Path, yaml_text: str,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "bad.yaml"
+    config.write_text(yaml_text)
+    out = tmp_path / "out"
+    assert main(["synth", "--config", str(config), "--out", str(out)]) == 2
+    assert str(config) in capsys.readouterr().err
+    assert not out.exists() and list(tmp_path.iterdir()) == [config]
+
+
+def test_failure_while_rendering_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = []
+
+    def flaky(doc: EafDocument) -> bytes:
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("disk on fire")
+        return render_eaf(doc)
+
+    monkeypatch.setattr(synth, "render_eaf", flaky)
+    with pytest.raises(RuntimeError):
+        main(["synth", "--sessions", "3", "--out", str(tmp_path / "out")])
+    assert list(tmp_path.iterdir()) == []

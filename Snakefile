@@ -18,6 +18,7 @@ SEEDS = config["seeds"]
 include: "pipelines/rules/common.smk"
 include: "pipelines/rules/synth.smk"
 include: "pipelines/rules/parse.smk"
+include: "pipelines/rules/perception.smk"
 
 
 rule all:

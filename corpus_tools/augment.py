@@ -97,12 +97,13 @@ class AugmentConfig:
     keyboard: Noise = Noise(p=0.1, rate=0.1)
     keyboard_char_rate: float = 0.1
     asr: float = 0.5
-    protected_words: tuple[str, ...] = field(default=PROTECTED_WORDS)
+    protected_words: tuple[str, ...] = PROTECTED_WORDS
 
     def __post_init__(self) -> None:
         if self.copies < 0:
             raise ValueError("copies must be >= 0")
-        probs = [self.asr, self.keyboard_char_rate] + [x for k in KINDS[:-1] for x in dataclasses.astuple(getattr(self, k))]
+        noises = [dataclasses.astuple(getattr(self, kind)) for kind in KINDS[:-1]]
+        probs = [self.asr, self.keyboard_char_rate, *(x for noise in noises for x in noise)]
         if not all(0.0 <= x <= 1.0 for x in probs):
             raise ValueError("probabilities and rates must lie in [0, 1]")
 
@@ -269,7 +270,8 @@ class AugmentStats:
     def summary(self) -> str:
         kinds = ", ".join(f"{k} {self.by_kind[k]}" for k in KINDS if self.by_kind[k])
         return (f"{self.copies} augmented copies of {self.train_rows} training rows ({kinds}); dropped "
-                f"{self.unchanged} unchanged, {self.duplicate} duplicate, {self.held_out_text} equal to a val/test text")
+                f"{self.unchanged} unchanged, {self.duplicate} duplicate, "
+                f"{self.held_out_text} equal to a val/test text")
 
 
 def _check_table(df: pd.DataFrame, source: object) -> None:

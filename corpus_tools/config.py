@@ -132,15 +132,17 @@ def load_corpus_config(path: str | Path | None) -> CorpusConfig:
         {k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))
 
 
-def write_corpus_config(path: str | Path, inventory: dict[str, Any], tiers: dict[str, Any],
-                        log_path: str | Path | None = None) -> None:
-    """Validate and write the effective `inventory`/`tiers` sections (the pipeline's merged config)."""
+
+def write_stage_config(path: str | Path, sections: dict[str, Any], log_path: str | Path | None = None) -> None:
+    """Write one stage's effective config: the corpus sections (inventory, tiers) plus its own section.
+
+    The pipeline gives each stage a file of its own, so changing one stage's
+    parameters reruns only that stage and what depends on it.
+    """
     from corpus_tools.tables import atomic_write_text
 
-    cfg = corpus_config_from_dict({"inventory": inventory, "tiers": tiers}, str(path))
-    text = yaml.safe_dump({"inventory": inventory or {}, "tiers": tiers or {}}, sort_keys=True)
-    atomic_write_text(text, path)
+    data = {k: v for k, v in sections.items() if v is not None}
+    corpus_config_from_dict({k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))
+    atomic_write_text(yaml.safe_dump(data, sort_keys=True), path)
     if log_path is not None:
-        inv = cfg.inventory
-        atomic_write_text(f"corpus config: {len(inv.da_tags)} DA tags, {len(inv.types)} types, "
-                          f"{len(inv.attributes)} attributes, {len(inv.locations)} locations\n", log_path)
+        atomic_write_text(f"stage config {Path(path).name}: sections {sorted(data)}\n", log_path)

@@ -110,13 +110,24 @@ class DATrainConfig:
     seed: int = 0
     threads: int = 1
 
+    def __post_init__(self) -> None:
+        positive = ("embedding_size", "hidden_size", "num_layers", "num_heads", "intermediate_size", "max_length",
+                    "vocab_size", "epochs", "batch_size", "eval_batch_size", "threads")
+        bad = [name for name in positive if not (isinstance(getattr(self, name), int) and getattr(self, name) > 0)]
+        if bad or not (self.lr > 0 and 0 <= self.dropout < 1 and 0 <= self.warmup_ratio < 1 and self.patience >= 0):
+            raise ValueError(f"invalid train_da values {bad or ''} (sizes, epochs, threads must be positive integers; "
+                             "lr > 0; dropout and warmup_ratio in [0, 1); patience >= 0)")
+
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> DATrainConfig:
         data = data or {}
         unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise InputError(source, f"unknown key(s) in train_da: {sorted(unknown)}")
-        return cls(**data)
+        try:
+            return cls(**data)
+        except (TypeError, ValueError) as exc:
+            raise InputError(source, f"bad train_da section: {exc}") from None
 
 
 # ---------------------------------------------------------------- input table
@@ -130,7 +141,7 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
             raise InputError(source, f"missing column {col!r} (columns: {list(df.columns)})")
     out = pd.DataFrame({"text": df[text_col], "label": df[label_col]})
     out["split"] = df[split_col] if split_col in df.columns else None
-    out["augmented"] = df["augmented"].fillna(False).astype(bool) if "augmented" in df.columns else False
+    out["augmented"] = _as_bool(df["augmented"]) if "augmented" in df.columns else False
     blank = out["text"].isna() | out["label"].isna()
     out = out.loc[~blank].astype({"text": str, "label": str}).reset_index(drop=True)
     blank = out["text"].str.strip().eq("") | out["label"].str.strip().eq("")
@@ -150,6 +161,13 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     if out.loc[out["split"] == "train", "label"].nunique() < 2:
         raise InputError(source, "the training split holds fewer than two labels")
     return out
+
+
+def _as_bool(values: pd.Series) -> pd.Series:
+    """A boolean column from Parquet (bool) or CSV (text such as "True"/"false"/"1")."""
+    if pd.api.types.is_bool_dtype(values):
+        return values.fillna(False).astype(bool)
+    return values.astype(str).str.strip().str.lower().isin({"true", "1", "yes"})
 
 
 def _check_split(df: pd.DataFrame, source: object, split_col: str) -> None:
@@ -406,13 +424,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def load_config(args: argparse.Namespace) -> DATrainConfig:
     """The YAML `train_da:` section with the command-line overrides applied."""
     section = load_yaml(args.config).get("train_da") if args.config else None
+    cfg = DATrainConfig.from_dict(section, args.config)
+    overrides = {k: getattr(args, k) for k in ("backbone", "epochs", "seed", "threads") if getattr(args, k) is not None}
     try:
-        cfg = DATrainConfig.from_dict(section, args.config)
-        overrides = {k: getattr(args, k) for k in ("backbone", "epochs", "seed", "threads")
-                     if getattr(args, k) is not None}
         return dataclasses.replace(cfg, **overrides)
-    except TypeError as exc:
-        raise InputError(args.config, f"bad train_da section: {exc}") from None
+    except ValueError as exc:
+        raise InputError("command line", f"bad option: {exc}") from None
 
 
 def run(args: argparse.Namespace) -> int:

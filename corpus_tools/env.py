@@ -261,7 +261,16 @@ BatchPerceiveHook = Callable[[IntentCodes, np.random.Generator], IntentCodes]
 # --------------------------------------------------------------------------- single environment
 
 class FindTaskEnv(gymnasium.Env):
-    """One Find-task episode at a time (see the module docstring for the semantics)."""
+    """One Find-task episode at a time (see the module docstring for the semantics).
+
+    info: action_mask (np.int8 [9], `spec.legal` on `state`), clean_intent and
+    perceived_intent (ELD's act this turn; Intent() after success), state (O_T, L, O
+    ints), hypotheses, goal, believed_location (ELD's current belief), scene, turn,
+    success, illegal, hel_target (what HEL's action acted on), errors (tuple of
+    (variable, clean value, injected value) for this turn's error injections).
+    `user` is any UserPolicy (default RuleUser); `perceive(clean_intent, np_random)`
+    replaces the built-in perception noise when given.
+    """
 
     metadata = {"render_modes": []}
 
@@ -463,8 +472,15 @@ class BatchedFindTaskEnv:
     reset(seed=s) seeds slot i like FindTaskEnv.reset(seed=s + i) (a list gives one seed per
     slot). With `autoreset` a finished slot starts its next episode in the same step (its key
     drawn from the slot's generator, like FindTaskEnv.reset() without a seed); the returned
-    observation is then the new episode's and info["final_obs"] holds the last one. Without
-    it, finished slots stay finished (info["active"] False; reward 0) until reset().
+    observation is then the new episode's and info["final_obs"] holds the step's own. Without
+    it, finished slots stay finished (info["active"] False, reward 0, flags False) until
+    reset() or reset_finished().
+
+    info (arrays over slots, describing the step before any autoreset): state [n, 3],
+    clean / perceived (IntentCodes), hypotheses [n, 4] codes (type, attribute, location,
+    object; -1 none), belief, goal_obj, success, illegal, turn, final_obs; plus action_mask
+    [n, 9] int8 and active for the returned observations. `perceive(clean_codes, rng)`
+    replaces the built-in perception noise when given.
     """
 
     def __init__(self, n: int, config: EnvConfig | None = None, inventory: Inventory | None = None,
@@ -539,6 +555,17 @@ class BatchedFindTaskEnv:
         state = self._state(slice(None))
         info = self._info(np.zeros(self.n, bool), np.zeros(self.n, bool), state)
         info["action_mask"] = self._mask(state)
+        return self.obs.copy(), info
+
+    def reset_finished(self) -> tuple[np.ndarray, dict]:
+        """Start the next episode in every finished slot (the explicit form of autoreset)."""
+        ended = np.flatnonzero(~self.active)
+        if len(ended):
+            self._start(ended)
+        state = self._state(slice(None))
+        info = self._info(np.zeros(self.n, bool), np.zeros(self.n, bool), state)
+        info["action_mask"] = self._mask(state)
+        info["active"] = self.active.copy()
         return self.obs.copy(), info
 
     def _start(self, rows: np.ndarray) -> None:
@@ -675,8 +702,7 @@ class BatchedFindTaskEnv:
         for act, target, wanted in ((VERIFY_TYPE, h_t, self.goal_type[sel]), (VERIFY_LOCATION, h_l, belief),
                                     (SEARCH_LOCATION, h_l, belief), (VERIFY_OBJECT, h_o, goal_o),
                                     (HAND_OVER, held_before, goal_o), (PUT_BACK, held_before, goal_o)):
-            sel = ok & (a == act)
-            ref = np.where(sel, self._ref(target, wanted), ref)
+            ref = np.where(ok & (a == act), self._ref(target, wanted), ref)
         self.hyp[sel, 2], self.hyp[sel, 3] = h_l, h_o
         self.opened[sel], self.belief[sel] = opened, belief
         self.last_hel[sel] = np.where(ok, a, ACKNOWLEDGE)

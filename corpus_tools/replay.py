@@ -11,11 +11,13 @@ are the shared ones (team semantics):
   and no pointing -> verify_type; query-w with "where" -> ask_location, other
   query-w -> ask_object; anything else (a close alone too) -> acknowledge.
   Consecutive HEL moves with the same action collapse into one.
-- consecutive ELD moves merge into one act: the first DA (the reply to HEL),
-  the last value of each slot, pointing target and H-O action.
+- consecutive ELD moves merge into one act: the first DA that is not a mere
+  acknowledge / ready (else the first DA), the last value of each slot,
+  pointing target and H-O action.
 - a turn is an ELD act and HEL's next action; HEL acting twice in a row puts a
   silent ELD act ("none") between; an ELD act left without HEL response at the
-  end of a task gives a row with hel_action = -1.
+  end of a task gives a row with hel_action = -1. The replay stops at the
+  turn whose hand-over succeeds (the environment ends the episode there too).
 - ELD's believed location is its latest stated (said or pointed-at) location,
   else the task's target location.
 
@@ -46,6 +48,7 @@ _HO_ACTION = {"open": ACTION_ID["search_location"], "hand-over": ACTION_ID["hand
               "put-back": ACTION_ID["put_back"], **{h: ACTION_ID["verify_object"] for h in _SHOW}}
 _POINT_CHECK = ("check", "query-yn", "align")
 _VERIFY_DA = ("check", "query-yn")
+_FILLER_DA = ("acknowledge", "ready")
 _MOVE_FIELDS = ("speaker", "text", "da", "point_target", "ho_action", "ho_target",
                 "ref_type", "ref_attribute", "ref_location", "ref_object")
 REPLAY_COLUMNS = ("session_id", "task_id", "turn", "features", "y_da", "y_type", "y_attribute", "y_location",
@@ -115,7 +118,8 @@ def _merge_eld(moves: list[dict[str, str | None]]) -> Intent:
     def last(key: str) -> str | None:
         return next((m[key] for m in reversed(moves) if m[key] is not None), None)
 
-    return Intent(da=next((m["da"] for m in moves if m["da"] is not None), None),
+    das = [m["da"] for m in moves if m["da"] is not None]
+    return Intent(da=next((d for d in das if d not in _FILLER_DA), das[0] if das else None),
                   type=last("ref_type"), attribute=last("ref_attribute"), location=last("ref_location"),
                   object=last("ref_object"), point_target=last("point_target"), ho_action=last("ho_action"))
 
@@ -235,6 +239,8 @@ def _replay_turns(turns: list[tuple[Intent, int, str | None]], goal: Goal, inv: 
         prev_da = intent.da
         if action >= 0:
             tracker.observe_hel(action, target)
+            if tracker.success:
+                break
     return steps
 
 

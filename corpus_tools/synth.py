@@ -8,9 +8,9 @@ people, not of templates: ELD may know where the object is or only guess
 initiative, HEL mishears or guesses a colour and gets corrected, words vary
 (synonyms, fillers, false starts, repairs, ellipsis, deixis with pointing),
 and the same words carry different dialogue acts in different contexts, with
-a configurable rate of annotation noise. Everything is drawn from one numpy
-Generator per session, so the same seed and configuration give byte-identical
-files. Besides the files the stage writes `synth_report.json` with the
+a configurable rate of annotation noise. Each session draws from numpy
+Generators seeded from (seed, session index), so the same seed and
+configuration give byte-identical files. Besides the files the stage writes `synth_report.json` with the
 corpus statistics the design calibrates against; `generate_corpus` returns
 the ground truth in memory for tests.
 

@@ -165,6 +165,8 @@ def _bad_tables(tmp: Path) -> dict[str, tuple[Path, str]]:
     csv("unknown_split", good.assign(split="dev"), "unknown values ['dev']")
     csv("no_val_rows", good.assign(split=np.resize(["train", "test"], len(good))), "no 'val' rows")
     csv("too_few_rows", good.head(4), "too few rows")
+    splits = np.resize(["train"] * 8 + ["val", "test"], len(good))
+    csv("augmented_held_out", good.assign(split=splits, augmented=splits == "test"), "augmented rows outside")
     (tmp / "garbage.parquet").write_bytes(b"not parquet at all")
     cases["unreadable"] = (tmp / "garbage.parquet", "unreadable parquet")
     (tmp / "table.json").write_text("{}")
@@ -181,6 +183,15 @@ def test_bad_tables_exit_2_and_write_nothing(tmp_path, capsys) -> None:
         assert len(err.splitlines()) == 1 and str(path) in err and reason in err, (name, err)
         assert not out.exists(), name
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_bad_options_exit_2(tmp_path) -> None:
+    synthetic_table(60).to_csv(tmp_path / "t.csv", index=False)
+    (tmp_path / "cfg.yaml").write_text("train_da:\n  learning_rate: 0.1\n", encoding="utf-8")
+    base = ["train-da", "--data", str(tmp_path / "t.csv"), "--out", str(tmp_path / "m")]
+    assert main(base + ["--epochs", "0"]) == 2
+    assert main(base + ["--config", str(tmp_path / "cfg.yaml")]) == 2
+    assert not (tmp_path / "m").exists()
 
 
 def test_hub_name_fails_fast(tmp_path, capsys) -> None:

@@ -313,6 +313,8 @@ def test_batched_without_autoreset_freezes_finished_episodes():
     frozen = obs.copy()
     obs, rew, term, trunc, info = env.step(np.zeros(8, int))
     assert np.array_equal(obs, frozen) and not rew.any() and not (term | trunc).any()
+    obs, info = env.reset_finished()
+    assert info["active"].all() and (info["turn"] == 0).all() and not np.array_equal(obs, frozen)
     obs, info = env.reset(seed=0)
     assert info["action_mask"].shape == (8, N_ACTIONS)
     assert env.single_observation_space.shape == (35,) and obs in env.observation_space

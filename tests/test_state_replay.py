@@ -140,18 +140,27 @@ DIALOGUE = [
 ]
 
 
-def test_replay_turns_collapse_silence_and_trailing_act():
+def test_replay_turns_collapse_silence_and_stop_at_success():
     steps = replay_task(frame(DIALOGUE), TASK, INV)
     assert [s.hel_action for s in steps] == [A["ask_location"], A["search_location"], A["verify_object"],
                                              A["put_back"], A["verify_location"], A["search_location"],
-                                             A["verify_object"], A["hand_over"], -1]
+                                             A["verify_object"], A["hand_over"]]
     assert [s.hel_target for s in steps] == [None, "shelf", "blue-cup", "blue-cup", "drawer", "drawer",
-                                             "red-cup", "red-cup", None]
+                                             "red-cup", "red-cup"]
     silent = [s.turn for s in steps if s.intent == Intent()]
     assert silent == [2, 4, 6]
     merged = steps[3].intent
     assert merged.da == "reply-n" and merged.location == "drawer" and merged.point_target == "drawer"
-    assert [s.turn for s in steps] == list(range(9))
+    assert [s.turn for s in steps] == list(range(8))
+
+
+def test_merged_eld_act_keeps_the_contentful_da():
+    moves = [move("ELD", "ready", "well okay"), move("ELD", "instruct", "get me the red cup", type_="cup"),
+             move("HEL", ho="open", ho_target="drawer"), move("ELD", "acknowledge", "okay"),
+             move("ELD", "ready", "go on"), move("HEL", "acknowledge", "sure")]
+    steps = replay_task(frame(moves), TASK, INV)
+    assert [s.intent.da for s in steps] == ["instruct", "acknowledge"]
+    assert steps[0].intent.type == "cup"
 
 
 def test_replay_states_follow_elds_believed_location():
@@ -223,11 +232,11 @@ def test_replay_corpus_rows_columns_and_order():
     tasks = pd.DataFrame([t2, TASK])
     df = replay_corpus(moves, tasks, INV)
     assert tuple(df.columns) == REPLAY_COLUMNS
-    assert df.groupby("task_id").size().to_dict() == {0: 9, 1: 1}
+    assert df.groupby("task_id").size().to_dict() == {0: 8, 1: 1}
     assert df["task_id"].is_monotonic_increasing
     assert df.loc[df.task_id == 1, "task_success"].tolist() == [False]
     assert len(df.iloc[0]["features"]) == FeatureLayout(INV).size
-    assert df.loc[df.task_id == 0, "hel_action"].tolist()[-1] == -1
+    assert df.loc[df.task_id == 0, "hel_action"].tolist()[-1] == A["hand_over"]
 
 
 def test_replay_rejects_values_outside_the_inventory():

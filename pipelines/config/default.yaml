@@ -27,3 +27,7 @@ tiers:
 split:            # corpus_tools/split.py
   seed: 0
   by_session: false
+
+augment: {}       # corpus_tools/augment.py: AugmentConfig (copies, per-augmenter p and rate)
+train_da: {}      # corpus_tools/da_classifier.py: DATrainConfig (backbone tiny | local ALBERT folder, epochs...)
+extractor: {}     # corpus_tools/extractor.py: ExtractorConfig

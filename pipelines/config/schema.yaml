@@ -28,3 +28,6 @@ properties:
     properties:
       seed: {type: integer, minimum: 0, default: 0}
       by_session: {type: boolean, default: false}
+  augment: {type: object, default: {}, description: "AugmentConfig fields (corpus_tools/augment.py)"}
+  train_da: {type: object, default: {}, description: "DATrainConfig fields (corpus_tools/da_classifier.py)"}
+  extractor: {type: object, default: {}, description: "ExtractorConfig fields (corpus_tools/extractor.py)"}

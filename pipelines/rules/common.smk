@@ -1,9 +1,17 @@
-# Shared wiring: the effective corpus config (inventory + tier names) every stage reads,
-# and the list of final targets that the stage files extend.
+# Shared wiring: one effective config file per stage (corpus inventory + tier names + that
+# stage's own section), so a parameter change reruns only that stage and what depends on it.
 from pathlib import Path
 
-CORPUS_CONFIG = f"{PROC}/corpus_config.yaml"
 ALL_TARGETS = []
+#: config section each stage reads (None: only the corpus sections)
+STAGE_SECTIONS = {
+    "synth": None, "parse": None, "augment": "augment", "train_da": "train_da", "extract": "extractor",
+    "simulator": "simulator", "policy": "policy", "evaluate": "evaluate",
+}
+
+
+def stage_config(stage):
+    return f"{PROC}/config/{stage}.yaml"
 
 
 def raw_annotations():
@@ -13,19 +21,24 @@ def raw_annotations():
     return sorted(str(p) for p in Path(RAW).glob("*.eaf"))
 
 
-rule corpus_config:
+rule stage_config:
     output:
-        CORPUS_CONFIG,
+        f"{PROC}/config/{{stage}}.yaml",
+    wildcard_constraints:
+        stage="|".join(STAGE_SECTIONS),
     params:
-        inventory=config.get("inventory", {}),
-        tiers=config.get("tiers", {}),
+        sections=lambda wc: {
+            "inventory": config.get("inventory"),
+            "tiers": config.get("tiers"),
+            **({STAGE_SECTIONS[wc.stage]: config.get(STAGE_SECTIONS[wc.stage])} if STAGE_SECTIONS[wc.stage] else {}),
+        },
     log:
-        f"{LOGS}/corpus_config.log",
+        f"{LOGS}/stage_config_{{stage}}.log",
     threads: 1
     resources:
         mem_mb=200,
         runtime=5,
     run:
-        from corpus_tools.config import write_corpus_config
+        from corpus_tools.config import write_stage_config
 
-        write_corpus_config(output[0], params.inventory, params.tiers, log[0])
+        write_stage_config(output[0], params.sections, log[0])

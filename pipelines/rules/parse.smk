@@ -5,7 +5,7 @@ TABLES = {t: f"{PROC}/{t}.parquet" for t in ("sessions", "tasks", "moves", "da_e
 rule parse:
     input:
         raw=raw_annotations(),
-        config=CORPUS_CONFIG,
+        config=stage_config("parse"),
     output:
         **TABLES,
         report=f"{PROC}/parse_report.json",

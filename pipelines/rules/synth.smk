@@ -3,7 +3,7 @@ if config.get("synth"):
 
     rule synth:
         input:
-            CORPUS_CONFIG,
+            stage_config("synth"),
         output:
             report=f"{RAW}/synth_report.json",
         params:

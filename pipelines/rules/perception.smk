@@ -1,0 +1,82 @@
+# Perception: split da_examples, augment the training split, train the ALBERT DA classifier,
+# fit and score the action extractor.
+SPLIT = f"{PROC}/split/split.parquet"
+DA_TRAIN = f"{PROC}/da_train.parquet"
+DA_MODEL = f"{MODELS}/da_classifier"
+EXTRACTOR = f"{MODELS}/extractor"
+
+
+rule split:
+    input:
+        TABLES["da_examples"],
+    output:
+        SPLIT,
+    params:
+        out=f"{PROC}/split",
+        seed=config["split"]["seed"],
+        by_session="--by-session" if config["split"]["by_session"] else "",
+    log:
+        f"{LOGS}/split.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    shell:
+        "corpus-tools split --data {input} --out {params.out} --seed {params.seed} {params.by_session}"
+        " > {log} 2>&1"
+
+
+rule augment:
+    input:
+        data=SPLIT,
+        config=stage_config("augment"),
+    output:
+        DA_TRAIN,
+    params:
+        seed=config["split"]["seed"],
+    log:
+        f"{LOGS}/augment.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=15,
+    shell:
+        "corpus-tools augment --data {input.data} --config {input.config} --seed {params.seed}"
+        " --out {output} > {log} 2>&1"
+
+
+rule train_da:
+    input:
+        data=DA_TRAIN,
+        config=stage_config("train_da"),
+    output:
+        model=directory(DA_MODEL),
+    log:
+        f"{LOGS}/train_da.log",
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=30,
+    shell:
+        "OMP_NUM_THREADS=1 corpus-tools train-da --data {input.data} --config {input.config}"
+        " --threads {threads} --out {output.model} > {log} 2>&1"
+
+
+rule extract:
+    input:
+        moves=TABLES["moves"],
+        config=stage_config("extract"),
+    output:
+        directory(EXTRACTOR),
+    log:
+        f"{LOGS}/extract.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "corpus-tools extract --moves {input.moves} --config {input.config} --out {output}"
+        " > {log} 2>&1"
+
+
+ALL_TARGETS += [DA_MODEL, EXTRACTOR]

@@ -269,7 +269,8 @@ class FindTaskEnv(gymnasium.Env):
     success, illegal, hel_target (what HEL's action acted on), errors (tuple of
     (variable, clean value, injected value) for this turn's error injections).
     `user` is any UserPolicy (default RuleUser); `perceive(clean_intent, np_random)`
-    replaces the built-in perception noise when given.
+    replaces the built-in perception noise when given (a hook drawing from np_random
+    also shifts the keys of later unseeded episodes, so the batched twin then differs).
     """
 
     metadata = {"render_modes": []}
@@ -517,7 +518,10 @@ class BatchedFindTaskEnv:
 
     def _alloc(self) -> None:
         n, n_l, n_s = self.n, self._n_l, self.config.n_objects
-        z = lambda: np.zeros(n, np.int64)  # noqa: E731
+
+        def z() -> np.ndarray:
+            return np.zeros(n, np.int64)
+
         self.keys = np.zeros(n, np.uint64)
         self.turn, self.goal_type, self.goal_attr, self.goal_loc, self.goal_obj = z(), z(), z(), z(), z()
         self.belief = z()
@@ -538,8 +542,7 @@ class BatchedFindTaskEnv:
         return IntentCodes(*(np.full(b, -1, np.int64) for _ in range(7)))
 
     # ------------------------------------------------------------------ reset
-    def reset(self, seed: int | Sequence[int] | None = None, options: dict | None = None
-              ) -> tuple[np.ndarray, dict]:
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, dict]:
         if seed is None:
             seeds: list[int | None] = [None] * self.n
         elif isinstance(seed, (int, np.integer)):
@@ -555,6 +558,7 @@ class BatchedFindTaskEnv:
         state = self._state(slice(None))
         info = self._info(np.zeros(self.n, bool), np.zeros(self.n, bool), state)
         info["action_mask"] = self._mask(state)
+        info["active"] = self.active.copy()
         return self.obs.copy(), info
 
     def reset_finished(self) -> tuple[np.ndarray, dict]:

@@ -225,6 +225,8 @@ class TextAugmenter:
         self.augmenters["swap"] = naw.RandomWordAug(action="swap", aug_p=config.swap.rate, **io)
         self.augmenters["delete"] = naw.RandomWordAug(action="delete", aug_p=config.delete.rate, stopwords=stop, **io)
         self.augmenters["spelling"] = naw.SpellingAug(aug_p=config.spelling.rate, stopwords=stop, **io)
+        for candidates in self.augmenters["spelling"].model.dict.values():
+            candidates.sort()  # nlpaug builds these lists from sets: order would follow the hash seed
         self.augmenters["keyboard"] = nac.KeyboardAug(
             aug_word_p=config.keyboard.rate, aug_char_p=config.keyboard_char_rate, stopwords=stop,
             include_special_char=False, include_numeric=False, include_upper_case=False, **io)

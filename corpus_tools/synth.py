@@ -14,6 +14,25 @@ configuration give byte-identical files. Besides the files the stage writes `syn
 corpus statistics the design calibrates against; `generate_corpus` returns
 the ground truth in memory for tests.
 
+Annotation rule of the `{speaker}-ref` tier (`annotate_referents`, applied to
+every utterance): a referent is annotated only when the move itself shows it.
+1. The words name it: the inventory word or a synonym ("mug" -> type=cup),
+   negated or not ("it's not on the shelf" refers to the shelf).
+2. The speaker points during the utterance: the pointed location, or the
+   pointed object's type and colour, unless the words name another value for
+   one of those slots. A pointing gesture is communicative, so it is annotated
+   with or without a deictic word ("the other one" + pointing at red-cup).
+3. A deictic word (this, that, these, those, here, there) with no pointing is
+   resolved by the target of the speaker's own H-O action in the same move
+   ("it's in here" while opening the drawer; "here you go" while handing over
+   the red cup). An H-O action without a deictic word adds nothing.
+Nothing comes from the conversation: a bare "there" / "in there" / "here"
+with no gesture of the speaker ("yes in there", "is it there?", "it should
+be there, the white plate" about the place HEL just searched) gets no
+location, even though the listener resolves it from the context. A move
+without words (a silent gesture) has no ref annotation; `object=` is written
+whenever both type and colour are annotated.
+
     corpus-tools synth --out DIR [--sessions N --seed S | --preset fixture|paper] [--config YAML]
 """
 
@@ -23,6 +42,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -145,7 +165,7 @@ class Move:
     """One move: an utterance of one speaker with the gestures/actions overlapping it, or a lone gesture.
 
     `da` is the annotated label (after annotation noise), `da_clean` the label
-    the generator meant. `refs` are the gold referents (keys of REF_KEYS),
+    the generator meant. `refs` are the gold referents (REF_KEYS, by the annotation rule),
     `hel_action` the spec.HEL_ACTIONS id a HEL move was generated as.
     """
 
@@ -290,7 +310,7 @@ ELD_QUERY_W = ("what's in there?", "what do you see?", "what else is there?", "w
                "what's there?")
 ELD_ALIGN = ("you see it?", "okay?", "got it?", "you know which one?", "see?", "alright?")
 ELD_CHECK = ("is that {one}?", "that's {np}, right?", "is that {np}?", "that's {one}?", "the {attr}?")
-ELD_CLARIFY_OTHER = ("the other one", "the other one there", "not that, the other", "the one next to it")
+ELD_CLARIFY_OTHER = ("the other one", "the other one there", "that other one", "the one next to it")
 ELD_OPEN_SELF = ("it's in here", "here, look", "in here", "it's right here", "look in here")
 
 HEL_READY = ("okay", "alright", "so", "okay then", "alright then", "right")
@@ -455,9 +475,8 @@ def _phrase(talk: _Talk, bank: Sequence[Phrase]) -> tuple[str, str]:
     return template, da[0] if talk.chance(0.8) else talk.pick(da[1:])
 
 
-def _slots(type_: str | None = None, attr: str | None = None, loc: str | None = None,
-           obj: bool = False) -> dict[str, str]:
-    """Gold referents; `object` is added when both type and colour are determined."""
+def _slots(type_: str | None = None, attr: str | None = None, loc: str | None = None) -> dict[str, str]:
+    """The referents a speaker means (`annotate_referents` decides which of them are annotated)."""
     refs: dict[str, str] = {}
     if type_:
         refs["type"] = type_
@@ -465,9 +484,47 @@ def _slots(type_: str | None = None, attr: str | None = None, loc: str | None = 
         refs["color"] = attr
     if loc:
         refs["location"] = loc
-    if obj and type_ and attr:
-        refs["object"] = f"{attr}-{type_}"
     return refs
+
+
+#: Words that refer only through a gesture or the context (rule 3 of the module docstring).
+DEICTIC_WORDS = frozenset({"this", "that", "these", "those", "here", "there"})
+
+
+def _words(text: str) -> list[str]:
+    """Lower-case letter runs: "there's" -> there, s; "red-" -> red."""
+    return re.findall(r"[a-z]+", text.lower())
+
+
+def _target_slots(target: str | None, inv: Inventory) -> dict[str, str]:
+    """Slots a gesture target shows: a location id, or an object id's type and colour."""
+    if target is None:
+        return {}
+    if target in inv.locations:
+        return {"location": target}
+    attr, type_ = inv.split_object(target) or (None, None)
+    return _slots(type_, attr)
+
+
+def annotate_referents(text: str, meant: Mapping[str, str], point: str | None, ho_target: str | None,
+                       inv: Inventory) -> dict[str, str]:
+    """The `{speaker}-ref` annotation of one utterance under the module docstring's rule.
+
+    `meant` holds what the speaker means; a meant value is annotated when the
+    words name it, the speaker's pointing adds what it shows (unless the words
+    name another value for a slot it shows), and a deictic word without
+    pointing takes the target of the speaker's own H-O action.
+    """
+    words = _words(text)
+    joined = f" {' '.join(words)} "
+    named = {k: v for k, v in meant.items()
+             if any(f" {' '.join(_words(w))} " in joined for w in (v, *inv.synonyms.get(v, ())))}
+    gesture = _target_slots(point, inv) if point is not None else (
+        _target_slots(ho_target, inv) if DEICTIC_WORDS.intersection(words) else {})
+    refs = {**gesture, **named} if all(named.get(k, v) == v for k, v in gesture.items()) else named
+    if "type" in refs and "color" in refs:
+        refs["object"] = inv.object_id(refs["color"], refs["type"])
+    return {k: refs[k] for k in REF_KEYS if k in refs}
 
 
 # ----------------------------------------------------------------------------- the dialogue model
@@ -520,11 +577,15 @@ class _TaskSim:
     def _say(self, speaker: str, template: str, da: str | None = None, refs: Mapping[str, str] | None = None,
              feats: list[str] | None = None, point: str | None = None, ho: tuple[str, str] | None = None,
              action: str | None = None, **fill: Any) -> _Act:
-        """Append one move. Fill values may be callables, evaluated only when the template uses them."""
+        """Append one move; `refs` are the meant referents, the act keeps the annotated ones.
+
+        Fill values may be callables, evaluated only when the template uses them.
+        """
         feats = [] if feats is None else feats
         values = {k: (v() if callable(v) else v) for k, v in fill.items() if "{" + k + "}" in template}
         text = self.t.finish(template.format(**values), feats, speaker) if template else None
-        act = _Act(speaker, text, da if text else None, dict(refs or {}) if text else {}, point, ho,
+        gold = annotate_referents(text, refs or {}, point, ho[1] if ho else None, self.inv) if text else {}
+        act = _Act(speaker, text, da if text else None, gold, point, ho,
                    ACTION_ID[action] if action else None, tuple(sorted(set(feats))))
         self.acts.append(act)
         return act
@@ -593,7 +654,7 @@ class _TaskSim:
         attr = self.attr if with_attr else None
         self.told_type = True
         self.told_attr = self.told_attr or with_attr
-        return self.t.np(self.type, attr, feats, ELD), _slots(self.type, attr, obj=True)
+        return self.t.np(self.type, attr, feats, ELD), _slots(self.type, attr)
 
     def _one(self, feats: list[str]) -> str:
         self.told_attr = True
@@ -673,7 +734,7 @@ class _TaskSim:
         template = self.t.pick(HEL_ACK)
         if "{np}" in template and h.type_hyp is None:
             template = "okay"
-        refs = _slots(h.type_hyp, h.attr_hyp, obj=True) if "{np}" in template else {}
+        refs = _slots(h.type_hyp, h.attr_hyp) if "{np}" in template else {}
         self._say(HEL, template, "acknowledge", refs, feats, action="acknowledge",
                   np=lambda: self.t.np(h.type_hyp, h.attr_hyp, feats, HEL))
 
@@ -703,7 +764,7 @@ class _TaskSim:
         feats: list[str] = []
         h = self.h
         template, da = _phrase(self.t, HEL_VERIFY_TYPE)
-        self._say(HEL, template, da, _slots(h.type_hyp, h.attr_hyp, obj=True), feats, action="verify_type",
+        self._say(HEL, template, da, _slots(h.type_hyp, h.attr_hyp), feats, action="verify_type",
                   np=lambda: self.t.np(h.type_hyp, h.attr_hyp, feats, HEL, det=self.t.pick(("the", "a"))))
         h.verified_type = True
         self.pending = "verify_type"
@@ -770,7 +831,7 @@ class _TaskSim:
         if named:
             has_type = "{np}" in template or "{type}" in template
             has_attr = any(k in template for k in ("{np}", "{attr}", "{one}"))
-            q_refs = _slots(type_ if has_type else None, attr if has_attr else None, obj=True)
+            q_refs = _slots(type_ if has_type else None, attr if has_attr else None)
         fill = dict(np=lambda: t.np(type_, attr, feats, HEL), one=lambda: t.np(None, attr, feats, HEL),
                     type=self._word(type_, feats), attr=attr)
         style = int(t.rng.choice(4, p=[0.45, 0.25, 0.15, 0.15]))
@@ -878,7 +939,7 @@ class _TaskSim:
     def _point_at_goal(self, da: str) -> None:
         """Deixis: 'that one' while pointing at the goal object."""
         self.told_type = self.told_attr = True
-        self._answer(self.t.pick(ELD_DEICTIC_OBJ), da, _slots(self.type, self.attr, obj=True), ["deixis"],
+        self._answer(self.t.pick(ELD_DEICTIC_OBJ), da, _slots(self.type, self.attr), ["deixis"],
                      point=self.target)
 
     def _answer_object(self) -> None:
@@ -1035,7 +1096,7 @@ class _TaskSim:
             else:
                 attr, type_ = self.inv.split_object(t.pick(inside))  # type: ignore[misc]
                 feats: list[str] = []
-                self._say(HEL, t.pick(HEL_DESCRIBE), "reply-w", _slots(type_, attr, obj=True), feats,
+                self._say(HEL, t.pick(HEL_DESCRIBE), "reply-w", _slots(type_, attr), feats,
                           action="acknowledge", a_np=lambda: t.np(type_, attr, feats, HEL, det="a"))
         self.pending = "quiet"
 
@@ -1046,11 +1107,16 @@ class _TaskSim:
             self.misunderstanding = True
             feats: list[str] = []
             np_text, refs = self._goal_np(feats, with_attr=True)
-            refs["location"] = loc
+            point = loc if t.chance(self.cfg.p_eld_point) else None
+            if point:
+                feats.append("deixis")
             template = t.pick(("but it's there, {np}", "it is in there, {np}", "it should be there, {np}",
                                "look again, {np}", "it's there, {np}"))
-            act = self._say(ELD, template, t.pick(("explain", "clarify")), refs, feats, np=np_text)
-            self._hear(act.refs)
+            act = self._say(ELD, template, t.pick(("explain", "clarify")), {**refs, "location": loc}, feats,
+                            point=point, np=np_text)
+            self._hear(act.refs, point)
+            if self.h.loc_hyp != loc:   # "there" is the place HEL just searched: understood, not annotated
+                self.h.loc_hyp, self.h.verified_loc = loc, False
             self.pending = "answer"
             return
         if loc not in self.excluded:
@@ -1080,7 +1146,7 @@ class _TaskSim:
                 return
             feats: list[str] = []   # ELD double-checks before accepting
             template = t.pick(ELD_CHECK)
-            refs = _slots(self.type if "{np}" in template else None, self.attr, obj="{np}" in template)
+            refs = _slots(self.type if "{np}" in template else None, self.attr)
             self._say(ELD, template, "check", refs, feats, np=lambda: t.np(self.type, self.attr, feats, ELD, "the"),
                       one=lambda: t.np(None, self.attr, feats, ELD, "the"), attr=self.attr)
             self._say(HEL, t.pick(HEL_YES), "reply-y", action="acknowledge")

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import random
+import subprocess
+import sys
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -179,6 +183,21 @@ def test_augmentation_is_deterministic_and_seeded(split_df) -> None:
     c, _ = augment_examples(split_df, config, seed=6)
     pd.testing.assert_frame_equal(a, b)
     assert not a["text"].equals(c["text"]) and stats.copies > 0
+
+
+def test_augment_cli_is_independent_of_the_hash_seed(tmp_path, split_df) -> None:
+    """nlpaug builds some candidate lists from sets; the output must not follow PYTHONHASHSEED."""
+    tables.write_df(split_df.head(120), "da_examples", tmp_path / "split.parquet")
+    repo = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, "-m", "corpus_tools.cli", "augment", "--data", str(tmp_path / "split.parquet"),
+           "--seed", "2"]
+    procs = [subprocess.Popen(cmd + ["--out", str(tmp_path / f"aug{h}.parquet")], cwd=repo, stderr=subprocess.DEVNULL,
+                              env={**os.environ, "PYTHONHASHSEED": str(h)})
+             for h in (1, 2)]
+    assert [p.wait(timeout=120) for p in procs] == [0, 0]
+    a, b = (tables.read_df(tmp_path / f"aug{h}.parquet") for h in (1, 2))
+    assert a["augmented"].sum() > 0
+    pd.testing.assert_frame_equal(a, b)
 
 
 def test_augmentation_leaves_global_random_state_alone(split_df) -> None:

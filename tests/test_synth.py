@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from collections import Counter
 from dataclasses import replace
@@ -118,6 +119,58 @@ def test_ref_values_use_the_convention_keys(fixture_truth: list[synth.Session]) 
         assert pairs.get("type", "cup") in INV.types and pairs.get("color", "red") in INV.attributes
         assert pairs.get("location", "shelf") in INV.locations
         assert "object" not in pairs or pairs["object"] == f"{pairs['color']}-{pairs['type']}"
+
+
+@pytest.mark.parametrize(("text", "meant", "point", "ho", "expected"), [
+    ("it should be there, the white plate", {"type": "plate", "color": "white", "location": "drawer"}, None, None,
+     "type=plate color=white object=white-plate"),
+    ("it should be there, the white plate", {"type": "plate", "color": "white", "location": "drawer"}, "drawer",
+     None, "type=plate color=white location=drawer object=white-plate"),
+    ("look again, my red flask", {"type": "bottle", "color": "red", "location": "shelf"}, None, None,
+     "type=bottle color=red object=red-bottle"),
+    ("yes in there", {}, None, None, ""),
+    ("is it there?", {}, None, None, ""),
+    ("the other one", {}, "red-cup", None, "type=cup color=red object=red-cup"),
+    ("it's in here", {"location": "cabinet"}, None, "cabinet", "location=cabinet"),
+    ("here you go", {}, None, "green-ball", "type=ball color=green object=green-ball"),
+    ("let's see", {}, None, "green-ball", ""),
+    ("the red- the blue mug", {"type": "cup", "color": "blue"}, None, None, "type=cup color=blue object=blue-cup"),
+    ("look in the cupboard", {"type": "cup", "location": "cabinet"}, None, None, "location=cabinet"),
+    ("the ball", {"type": "ball"}, "red-cup", None, "type=ball"),
+    ("in the drawer", {"location": "drawer"}, "drawer", None, "location=drawer"),
+])
+def test_annotation_rule_examples(text: str, meant: dict[str, str], point: str | None, ho: str | None,
+                                  expected: str) -> None:
+    refs = synth.annotate_referents(text, meant, point, ho, INV)
+    assert " ".join(f"{k}={v}" for k, v in refs.items()) == expected
+
+
+def _shown_by(target: str | None) -> dict[str, str]:
+    if target is None:
+        return {}
+    if target in INV.locations:
+        return {"location": target}
+    color, type_ = INV.split_object(target)
+    return {"type": type_, "color": color}
+
+
+def test_every_gold_referent_is_named_or_shown_by_a_gesture(paper_truth: list[synth.Session]) -> None:
+    """The module's annotation rule holds for every utterance (never a referent taken from the context)."""
+    n_bare_deixis = 0
+    for m in _utterances(paper_truth):
+        words = re.findall(r"[a-z]+", m.text.lower())
+        deictic = bool(synth.DEICTIC_WORDS & set(words))
+        shown = _shown_by(m.point) if m.point else _shown_by(m.ho_target) if deictic else {}
+        assert shown.items() <= m.refs.items(), (m.text, m.point, m.ho_value, m.refs)
+        for key, value in m.refs.items():
+            if key == "object":
+                assert value == f"{m.refs['color']}-{m.refs['type']}"
+                continue
+            named = any(w in words for w in (value, *INV.synonyms.get(value, ())))
+            assert named or shown.get(key) == value, (m.text, m.point, m.ho_value, m.refs)
+        assert ("object" in m.refs) == ({"type", "color"} <= set(m.refs))
+        n_bare_deixis += deictic and not shown and not m.refs.get("location")
+    assert n_bare_deixis > 100   # "is it there?", "yes in there", "it's there, the blue ball"
 
 
 def test_eaf_writer_numbers_slots_in_time_order_and_refuses_bad_documents() -> None:

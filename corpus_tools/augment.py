@@ -218,8 +218,9 @@ class TextAugmenter:
                 self.augmenters["synonym"] = syn
             else:
                 log.info("WordNet is not installed: synonym augmentation skipped (see scripts/install_wordnet.sh)")
-        groups = homophone_groups(w for text in vocabulary for w in tokenize(text.lower()))
-        if config.homophone.p > 0 and groups:
+        groups = homophone_groups(w for text in vocabulary for w in tokenize(text.lower())) \
+            if config.homophone.p > 0 else []
+        if groups:
             self.augmenters["homophone"] = naw.ReservedAug(reserved_tokens=groups, aug_p=config.homophone.rate,
                                                           case_sensitive=False, **io)
         self.augmenters["swap"] = naw.RandomWordAug(action="swap", aug_p=config.swap.rate, **io)

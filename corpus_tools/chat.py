@@ -247,6 +247,7 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
     for turn in range(max_turns):
         line = console.read("ELD> ")
         if line is None or line.strip().lower() in QUIT_WORDS:
+            console.print("End of input." if line is None else "Bye.")
             return ChatOutcome(False, turn, "eof" if line is None else "quit")
         intent, notes = perceive(line)
         for note in notes:

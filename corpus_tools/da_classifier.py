@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import io
 import json
 import logging
 import os
@@ -79,7 +80,7 @@ class DATrainConfig:
     dropout: hidden and classifier dropout of the `tiny` model.
     vocab_size: SentencePiece vocabulary asked for (a soft limit: small corpora get fewer pieces).
     epochs, batch_size, lr, weight_decay, warmup_ratio, max_grad_norm: the AdamW loop with a
-        linear warm-up (warmup_ratio of all steps) then linear decay; lr 1e-3 suits `tiny`,
+        linear warm-up (warmup_ratio of all steps) then linear decay; lr 2e-3 suits `tiny`,
         use about 3e-5 for a pretrained backbone.
     patience: stop after this many epochs without a better validation score (0: never).
     val, test: fractions of the split made when the table has no split column.
@@ -98,7 +99,7 @@ class DATrainConfig:
     vocab_size: int = 2000
     epochs: int = 15
     batch_size: int = 32
-    lr: float = 1e-3
+    lr: float = 2e-3
     weight_decay: float = 0.01
     warmup_ratio: float = 0.1
     max_grad_norm: float = 1.0
@@ -205,11 +206,13 @@ def train_sentencepiece(texts: list[str], folder: Path, vocab_size: int) -> Albe
     """A unigram SentencePiece model on `texts`, wrapped as an ALBERT tokenizer (ids match the pieces)."""
     lowered = [t.lower() for t in texts]  # the ALBERT tokenizer lower-cases before SentencePiece
     n_chars = len(set("".join(lowered)))
+    model = io.BytesIO()  # not model_prefix: the model would record that (temporary) path
     spm.SentencePieceTrainer.train(
-        sentence_iterator=iter(lowered), model_prefix=str(folder / Path(SPIECE).stem),
+        sentence_iterator=iter(lowered), model_writer=model,
         vocab_size=max(vocab_size, n_chars + 8), model_type="unigram", hard_vocab_limit=False,
         character_coverage=1.0, pad_id=0, unk_id=1, bos_id=-1, eos_id=-1,
         control_symbols=["[CLS]", "[SEP]", "[MASK]"], num_threads=1, minloglevel=2)
+    (folder / SPIECE).write_bytes(model.getvalue())
     tokenizer = AlbertTokenizer.from_pretrained(folder, local_files_only=True)
     n_pieces = spm.SentencePieceProcessor(model_file=str(folder / SPIECE)).get_piece_size()
     if len(tokenizer) != n_pieces:

@@ -100,7 +100,7 @@ class DAggerConfig:
     beta0: float = 1.0
     beta_decay: float = 0.0
     epochs: int = 4
-    batch_size: int = 64
+    batch_size: int = 128
     lr: float = 1e-3
     hidden1: int = 128
     hidden2: int = 64
@@ -193,9 +193,11 @@ def _fit(net: QNetwork, opt: torch.optim.Optimizer, obs: np.ndarray, labels: np.
 def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = None, user: UserPolicy | None = None,
                  inventory: Inventory | None = None, progress: bool = False,
                  on_episode: Callable[[dict[str, float]], None] | None = None) -> DAggerResult:
-    """Run DAgger; with `out`, write `ckpt_XX` folders and metrics.json / metrics.csv into it."""
+    """Run DAgger (one torch thread); with `out`, write `ckpt_XX` folders and metrics.json /
+    metrics.csv into it. `on_episode` receives each episode's metrics row."""
     inv = inventory or Inventory()
     layout = ObservationLayout(inv)
+    torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)

@@ -81,7 +81,7 @@ class DQNConfig:
     None = the initial evaluation's mean return). hidden1,
     hidden2, dropout: the network for a random init (a checkpoint brings its own). log_every:
     episodes per metrics window; eval_every: greedy evaluation on eval_episodes fixed dialogues
-    (a multiple of log_every); checkpoint_every: episodes between checkpoints (0 = final only).
+    (a multiple of log_every; the last window is always evaluated); checkpoint_every: episodes between checkpoints (0 = final only).
     """
 
     episodes: int = 6000
@@ -92,7 +92,7 @@ class DQNConfig:
     lr: float = 1e-3
     batch_size: int = 128
     loss: str = "mse"
-    max_grad_norm: float = 10.0
+    max_grad_norm: float = 0.0
     buffer_size: int = 50_000
     learning_starts: int = 1000
     train_every_episodes: int = 500
@@ -144,7 +144,7 @@ class DQNConfig:
         if self.eps_decay_episodes == 0:
             return self.eps_end
         frac = min(finished / self.eps_decay_episodes, 1.0)
-        return self.eps_start + frac * (self.eps_end - self.eps_start)
+        return (1.0 - frac) * self.eps_start + frac * self.eps_end
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -157,7 +157,7 @@ class DQNConfig:
         """Per-step DQN (our choice): an update every 4 transitions, Huber loss, target copy every
         1,000 transitions, masked argmax, 6,000 episodes from the same warm start."""
         return cls(loss="huber", train_every_episodes=0, gradient_steps=0, target_sync_episodes=0,
-                   train_every_steps=4, target_sync_steps=1000, lr=5e-4, masked=True)
+                   train_every_steps=4, target_sync_steps=1000, lr=5e-4, masked=True, max_grad_norm=10.0)
 
     @classmethod
     def cold(cls) -> DQNConfig:
@@ -200,11 +200,12 @@ class ReplayBuffer:
         self.pos = int((self.pos + len(obs)) % self.capacity)
         self.size = min(self.size + len(obs), self.capacity)
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
-        i = rng.integers(0, self.size, batch_size)
-        return (torch.from_numpy(self.obs[i]), torch.from_numpy(self.actions[i]),
-                torch.from_numpy(self.rewards[i]), torch.from_numpy(self.next_obs[i]),
-                torch.from_numpy(self.dones[i]), torch.from_numpy(self.next_mask[i]))
+    def sample(self, batch_size: int, rng: np.random.Generator, k: int | None = None) -> tuple[torch.Tensor, ...]:
+        """A uniform minibatch (with replacement); with `k`, k minibatches stacked on a leading axis
+        (drawn at once for a burst of updates on an unchanged buffer)."""
+        i = rng.integers(0, self.size, batch_size if k is None else (k, batch_size))
+        return tuple(torch.from_numpy(x[i]) for x in (self.obs, self.actions, self.rewards, self.next_obs,
+                                                      self.dones, self.next_mask))
 
 
 # --------------------------------------------------------------------------- one update
@@ -296,7 +297,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     net = initial_network(cfg, layout.size, init)
     if net.cfg.obs_dim != layout.size or net.cfg.n_actions != N_ACTIONS:
         raise ValueError("the initial network does not fit this observation / action space")
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
     rng = np.random.default_rng(cfg.seed)
     buf = ReplayBuffer(cfg.buffer_size, layout.size)
     env = BatchedFindTaskEnv(cfg.n_envs, cfg.env, inv, user, autoreset=True)
@@ -326,11 +327,14 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     transitions = updates = 0
     step_credit = 0.0
 
-    def update() -> None:
+    def update(k: int) -> None:
+        """k gradient steps (none before learning_starts), their minibatches drawn at once."""
         nonlocal updates
         if buf.size >= max(cfg.learning_starts, cfg.batch_size):
-            win.losses.append(td_update(net, target, opt, buf.sample(cfg.batch_size, rng), cfg))
-            updates += 1
+            batches = buf.sample(cfg.batch_size, rng, k)
+            for j in range(k):
+                win.losses.append(td_update(net, target, opt, tuple(x[j] for x in batches), cfg))
+            updates += k
 
     bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)
     while len(rec_ret) < cfg.episodes:
@@ -363,16 +367,15 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
 
         if cfg.train_every_steps:  # alternative: one update per train_every_steps transitions
             step_credit += n / cfg.train_every_steps
-            while step_credit >= 1:
-                step_credit -= 1
-                update()
+            if step_credit >= 1:
+                update(int(step_credit))
+                step_credit -= int(step_credit)
             if transitions // cfg.target_sync_steps > (transitions - n) // cfg.target_sync_steps:
                 target.load_state_dict(net.state_dict())
         now = min(len(rec_ret), cfg.episodes)
         for ep in range(finished + 1, now + 1):  # episode-count events, in order
             if cfg.train_every_episodes and ep % cfg.train_every_episodes == 0:
-                for _ in range(cfg.gradient_steps):
-                    update()
+                update(cfg.gradient_steps)
             if cfg.target_sync_episodes and ep % cfg.target_sync_episodes == 0:
                 target.load_state_dict(net.state_dict())
             if ep % cfg.log_every == 0 or ep == cfg.episodes:
@@ -380,7 +383,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                 row = {"episode": ep, "transitions": transitions, "updates": updates,
                        "epsilon": cfg.epsilon(ep),
                        **win.row(rec_ret[lo:ep], rec_success[lo:ep], rec_turns[lo:ep]), "buffer": buf.size}
-                is_eval = cfg.eval_every and (ep % cfg.eval_every == 0 or ep == cfg.episodes)
+                is_eval = ep == cfg.episodes or (cfg.eval_every and ep % cfg.eval_every == 0)
                 row.update(evaluate() if is_eval else dict.fromkeys(WINDOW_COLUMNS[-4:]))
                 windows.append(row)
                 win = _Window()

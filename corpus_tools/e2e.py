@@ -9,9 +9,9 @@ deictic slot: such a template is used only when the intent points at that
 very value. Utterances whose gold slot words cannot be found are left out.
 
 `UtterancePool.realise_text(intent, rng)` picks a template of the intent's DA
-and slot pattern (back-off: the same DA with the largest subset of the slots,
-so a slot may go unsaid, never one invented; no template of the DA at all:
-the slot values alone) and fills in the intent's values, keeping each
+and slot pattern (back-off: the same DA with the largest subsets of the
+slots, so a slot may go unsaid, never one invented; no template of the DA at
+all: the slot values alone) and fills in the intent's values, keeping each
 placeholder's surface kind (a synonym stays a synonym when the new value has
 one).
 
@@ -163,15 +163,16 @@ class UtterancePool:
         return True
 
     def candidates(self, intent: Intent) -> tuple[int, ...]:
-        """Template indices for the intent: its (DA, slots) or the DA's largest slot subset."""
+        """Template indices for the intent: those of its (DA, slots), else of the same DA with the
+        largest subsets of the slots (all patterns of that size); deictic templates only when they fit."""
         want = tuple(getattr(intent, s) is not None for s in SLOTS)
         key = (intent.da, want, intent.point_target, intent.location, intent.type, intent.attribute)
         if key not in self._choices:
-            subsets = sorted((p for (da, p) in self._by_key if da == intent.da
-                              and all(w or not h for w, h in zip(want, p))), key=lambda p: (-sum(p), p))
+            subsets = [p for (da, p) in self._by_key if da == intent.da and all(w or not h for w, h in zip(want, p))]
             found: tuple[int, ...] = ()
-            for pattern in subsets:
-                found = tuple(i for i in self._by_key[(intent.da, pattern)] if self._fits(self.templates[i], intent))
+            for size in sorted({sum(p) for p in subsets}, reverse=True):  # every pattern of the largest size
+                found = tuple(i for p in sorted(subsets) if sum(p) == size for i in self._by_key[(intent.da, p)]
+                              if self._fits(self.templates[i], intent))
                 if found:
                     break
             self._choices[key] = found

@@ -36,10 +36,11 @@ Metrics (per run; turn = one ELD act + HEL's response):
 Outputs in DIR (built beside it and renamed into place): results.csv, results.json,
 results.md (Markdown tables per perception condition), results.png (success, turns and
 system accuracy per policy with the intervals), mcap/<policy>.mcap (K recorded episodes
-per policy under the user-study noise, through `record.record_episodes`), and for each
+per policy under the user-study noise, the first episodes of run 0, through
+`record.record_episodes`; a `{seed}` policy's first training seed), and for each
 `--curves NAME=DIR` (a DAgger / DQN output folder with metrics.csv; `{seed}` allowed)
-curves_<NAME>.png (loss [+ reward] and success + turns per episode) and, for two or more
-non-DAgger curves, warm_vs_cold.png (success per episode). Every number comes from
+curves_<NAME>.png (loss [+ reward] and success + turns per episode; mean and range over the
+training seeds) and, for two or more non-DAgger curves, warm_vs_cold.png (success per episode). Every number comes from
 simulated dialogues (synthetic data), never from the seed's user study.
 """
 
@@ -87,7 +88,6 @@ CONDITIONS: dict[str, tuple[str, str]] = {
 #: Seeds of evaluation episodes start here (disjoint from training rollouts < 2**31 and
 #: from DAgger's checkpoint evaluation at 2**40).
 EVAL_SEED_BASE = 2**41
-OUTPUT_FILES = ("results.csv", "results.json", "results.md", "results.png")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 SYNTHETIC_NOTE = ("All numbers come from simulated dialogues (a user simulator and synthetic perception "
                   "noise at the seed's user-study rates); they are synthetic, not the seed paper's "
@@ -96,6 +96,8 @@ SYNTHETIC_NOTE = ("All numbers come from simulated dialogues (a user simulator a
 
 @dataclass(frozen=True)
 class Metric:
+    """A reported column: its key in the run summaries, its table label, shown as a percentage?"""
+
     key: str
     label: str
     percent: bool
@@ -486,10 +488,11 @@ def plot_results(frame: pd.DataFrame, corpus: str) -> bytes:
     return _png(fig)
 
 
-#: metrics.csv columns of the trainers, first present wins.
+#: metrics.csv columns of the trainers, first present wins: DQN's training windows (success, turns,
+#: reward per logged window), then DAgger's greedy checkpoint evaluation, then its rollouts.
 CURVE_COLUMNS: dict[str, tuple[str, ...]] = {
-    "loss": ("loss",), "reward": ("eval_reward", "reward", "rollout_reward"),
-    "success": ("eval_success", "success", "rollout_success"), "turns": ("eval_turns", "turns", "rollout_turns"),
+    "loss": ("loss",), "reward": ("reward", "eval_reward", "rollout_reward"),
+    "success": ("success", "eval_success", "rollout_success"), "turns": ("turns", "eval_turns", "rollout_turns"),
 }
 
 
@@ -501,18 +504,14 @@ class Curve:
     algo: str | None
     frames: list[pd.DataFrame]
 
-    def series(self, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """(episode, mean, half-width of the 95 % interval over seeds) of a CURVE_COLUMNS entry."""
+    def series(self, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(episode, mean, min, max over the training seeds) of a CURVE_COLUMNS entry, or None."""
         column = next((c for c in CURVE_COLUMNS[what] if all(c in f for f in self.frames)), None)
         if column is None:
             return None
         joined = pd.concat([f.set_index("episode")[column].rename(i) for i, f in enumerate(self.frames)], axis=1)
-        joined = joined.dropna()
-        values = joined.to_numpy(float)
-        half = np.zeros(len(joined))
-        if values.shape[1] > 1:
-            half = stats.t.ppf(0.975, values.shape[1] - 1) * stats.sem(values, axis=1)
-        return joined.index.to_numpy(), values.mean(axis=1), np.nan_to_num(half)
+        values = joined.dropna().to_numpy(float)
+        return joined.dropna().index.to_numpy(), values.mean(axis=1), values.min(axis=1), values.max(axis=1)
 
 
 def load_curve(name: str, folder: str, seeds: Sequence[int]) -> Curve:
@@ -540,11 +539,12 @@ def load_curve(name: str, folder: str, seeds: Sequence[int]) -> Curve:
     return Curve(name, algo, frames)
 
 
-def _band(ax: Any, series: tuple[np.ndarray, np.ndarray, np.ndarray], label: str, color: str) -> Any:
-    x, mean, half = series
+def _band(ax: Any, series: tuple[np.ndarray, ...], label: str, color: str) -> Any:
+    """The mean over seeds as a line, their range as a shaded band."""
+    x, mean, low, high = series
     (line,) = ax.plot(x, mean, color=color, label=label)
-    if half.any():
-        ax.fill_between(x, mean - half, mean + half, color=color, alpha=0.2)
+    if (high > low).any():
+        ax.fill_between(x, low, high, color=color, alpha=0.2)
     return line
 
 
@@ -568,7 +568,7 @@ def plot_curve(curve: Curve) -> bytes:
             ax.legend(handles=handles, labels=[h.get_label() for h in handles], fontsize=8, loc="best")
     runs = len(curve.frames)
     fig.suptitle(f"{curve.name} ({curve.algo or 'training'}; {runs} seed{'s' if runs > 1 else ''}"
-                 f"{', mean and 95 % interval' if runs > 1 else ''}; synthetic data)", fontsize=10)
+                 f"{', mean and range over seeds' if runs > 1 else ''}; synthetic data)", fontsize=10)
     return _png(fig)
 
 
@@ -584,7 +584,7 @@ def plot_warm_vs_cold(curves: Sequence[Curve]) -> bytes:
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=8)
-    ax.set_title("Warm-up vs no warm-up (synthetic data)", fontsize=10)
+    ax.set_title("Warm-up vs no warm-up (synthetic data; mean and range over seeds)", fontsize=10)
     return _png(fig)
 
 
@@ -658,8 +658,11 @@ def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     from corpus_tools.policies import CorpusExpert, load_policy
 
+    torch.set_num_threads(1)  # Q-network inference on small batches: one thread (see ENVIRONMENT.md)
     cfg = load_config(args)
     inventory = load_corpus_config(args.config).inventory
     layout = ObservationLayout(inventory)

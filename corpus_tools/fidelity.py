@@ -157,7 +157,8 @@ def plot(corpus: dict[str, Any], sims: dict[str, dict[str, Any]], labels: tuple[
     for name, stats in series.items():
         h = np.asarray(stats["length_histogram"], float)
         ax_len.step(bins, h / h.sum(), where="mid", label=f"{name} (mean {stats['length_mean']:.1f})")
-    ax_len.set_xticks(bins[::2], [str(b) if b <= max_turns else f">{max_turns}" for b in bins[::2]])
+    ticks = [*range(0, max_turns, 2), max_turns + 1]
+    ax_len.set_xticks(ticks, [str(b) if b <= max_turns else f">{max_turns}" for b in ticks])
     ax_len.set_xlabel("turns per task (HEL actions)")
     ax_len.set_ylabel("share of tasks")
     ax_len.set_title("dialogue length")
@@ -215,8 +216,7 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     for name, user in tqdm(users.items(), desc="fidelity", unit="user model", disable=not progress):
         stats = dialogue_stats(*simulate(user, expert, episodes, seed, inv, config), labels, m)
         sims[name] = {**stats, **compare(corpus, stats)}
-    result = {"tables_note": "corpus numbers are the held-out sessions of the tables given",
-              "simulator": str(simulator_dir), "episodes": episodes, "seed": seed, "max_turns": m,
+    result = {"simulator": str(simulator_dir), "episodes": episodes, "seed": seed, "max_turns": m,
               "hel_policy": "CorpusExpert fit on the simulator's training sessions",
               "heldout_sessions": sorted(heldout), "labels": list(labels), "corpus": corpus, "simulated": sims}
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,8 @@ Two modes of `corpus-tools record`:
 
     corpus-tools record --policy SPEC --out FILE.mcap --episodes N --seed S
                         [--simulator MODEL_DIR] [--noise user-study|none] [--tables DIR]
-    corpus-tools record --corpus TABLES_DIR --out DIR
+                        [--corpus-name NAME] [--max-turns M] [--config YAML]
+    corpus-tools record --corpus TABLES_DIR --out DIR [--corpus-name NAME]
 
 The first runs N episodes of `FindTaskEnv` (episode i reset with seed S + i)
 with the policy playing HEL against the rule user or a behaviour-cloned
@@ -211,15 +212,15 @@ def template_utterance(intent: Intent, inventory: Inventory) -> str | None:
     return frame.format(obj=obj, bare=bare[0].upper() + bare[1:], tail=f", {bare}" if has_words else "")
 
 
-def utterance_realiser(tables: Path | None, inventory: Inventory, seed: int) -> tuple[Realiser, str]:
-    """ELD's words: corpus utterances from `e2e.UtterancePool` when `tables` is given, else templates.
-    Returns the realiser and a name for the metadata."""
+def utterance_realiser(tables: Path | None, inventory: Inventory) -> tuple[Realiser, str]:
+    """ELD's words: corpus utterances (`e2e.UtterancePool` from the moves table in `tables`) when
+    given, else templates. Returns the realiser and a name for the metadata."""
     if tables is None:
         return (lambda intent, rng: template_utterance(intent, inventory)), "template"
     from corpus_tools.e2e import UtterancePool  # only needed with --tables
 
-    pool = UtterancePool.from_tables(tables, inventory, seed=seed)
-    return pool.realise, f"corpus:{tables.name}"
+    pool = UtterancePool.from_moves(read_df(Path(tables) / "moves.parquet", "moves"), inventory)
+    return (lambda intent, rng: pool.realise_text(intent, rng) or None), f"corpus:{Path(tables).name}"
 
 
 # --------------------------------------------------------------------------- simulated episodes
@@ -240,7 +241,7 @@ def hel_slots(action: int, hyp: Hypotheses, target: str | None, inventory: Inven
     action's own target (the location it opens, the object it shows)."""
     location = target if target in inventory.locations else hyp.location
     obj = target if target is not None and inventory.split_object(target) else hyp.object
-    type_ = hyp.type if hyp.type is not None else (obj.partition("-")[2] if obj else None)
+    type_ = hyp.type if hyp.type is not None or obj is None else inventory.split_object(obj)[1]
     return {"type_": type_, "location": location, "obj": obj}
 
 
@@ -283,6 +284,8 @@ def record_episodes(policy: Policy, out: str | Path, *, episodes: int, seed: int
 def _record_one(env: FindTaskEnv, policy: Policy, logger: EpisodeLogger, perception: NoisyPerception,
                 realise: Realiser, index: int, seed: int, rng: np.random.Generator,
                 text_rng: np.random.Generator) -> tuple[bool, int]:
+    """Play and log one episode; (success, turns). Turn k logs ELD's act k (from the reset or the
+    previous step's info), HEL's action on it and the step's reward."""
     inv = env.inventory
     perception.last_kinds = ()
     obs, info = env.reset(seed=seed)
@@ -349,7 +352,7 @@ def load_user(simulator: Path | None, inventory: Inventory) -> UserPolicy | None
         return None
     from corpus_tools.simulator import BCUser
 
-    return BCUser.load(simulator)
+    return BCUser.load(simulator, inventory)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -361,12 +364,15 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--episodes", "must be >= 1")
     if args.out.suffix != ".mcap":
         raise InputError(args.out, "output of --policy must be a .mcap file")
+    import torch
+
     from corpus_tools.policies import load_policy
 
+    torch.set_num_threads(1)  # Q-network inference one observation at a time
     inventory = load_corpus_config(args.config).inventory
     env_config = with_noise(EnvConfig(max_turns=args.max_turns), args.noise)
     policy = load_policy(args.policy)
-    realise, words = utterance_realiser(args.tables, inventory, args.seed)
+    realise, words = utterance_realiser(args.tables, inventory)
     corpus = args.corpus_name or (args.tables.name if args.tables else
                                   args.simulator.name if args.simulator else "none (rule user)")
     settings = {"policy": args.policy, "episodes": args.episodes, "seed": args.seed, "noise": args.noise,

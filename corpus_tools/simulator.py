@@ -19,7 +19,8 @@ Output folder (built in a temporary folder beside it, then renamed into place):
     config.json        feature layout, heads, hidden sizes, inventory (+ hash), split, config
     metrics.json       held-out accuracy and mean log-likelihood per head for the model, a
                        majority baseline and a bigram baseline (conditional on HEL's previous
-                       act only), counts, training history
+                       act only; both counted on the real training + validation rows, smoothed),
+                       counts, the augmentation's counts, training history
 
 CLI: `corpus-tools fit-simulator --tables DIR --out MODEL_DIR [--config YAML] [--seed S]
 [--epochs N] [--misunderstanding-ratio R]` (YAML section `simulator:` = SimulatorConfig).
@@ -43,14 +44,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
+import torch
 from safetensors.numpy import load_file, save
+from torch import nn
+from tqdm import tqdm
 
 from corpus_tools.config import Inventory, load_corpus_config, load_yaml
 from corpus_tools.errors import InputError
 from corpus_tools.misunderstand import TARGET_COLUMNS, synthesize
 from corpus_tools.replay import replay_corpus
 from corpus_tools.tables import atomic_write_bytes, atomic_write_text, read_df
-from corpus_tools.usermodel import FeatureLayout, user_heads
+from corpus_tools.usermodel import FeatureLayout, UserPolicy, user_heads
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +130,7 @@ def inventory_hash(inventory: Inventory) -> str:
 
 
 def inventory_from_dict(data: dict[str, Any]) -> Inventory:
+    """The Inventory stored in a config.json (lists back to tuples)."""
     return Inventory(**{k: ({s: tuple(v) for s, v in val.items()} if k == "synonyms" else tuple(val))
                         for k, val in data.items()})
 
@@ -140,9 +145,6 @@ class Targets(NamedTuple):
     point: np.ndarray
     ho: np.ndarray
 
-    def take(self, idx: np.ndarray) -> Targets:
-        return Targets(*(a[idx] for a in self))
-
 
 def to_arrays(rows: pd.DataFrame, n_features: int) -> tuple[np.ndarray, Targets]:
     """Features [n, F] float32 and head targets of replay rows (or synthetic rows)."""
@@ -154,6 +156,8 @@ def to_arrays(rows: pd.DataFrame, n_features: int) -> tuple[np.ndarray, Targets]
 
 
 class Split(NamedTuple):
+    """Session ids: training, validation (early stopping), held-out (reported metrics, fidelity)."""
+
     train: list[str]
     val: list[str]
     heldout: list[str]
@@ -198,7 +202,7 @@ class BCUser:
     """The behaviour-cloned ELD as a `UserPolicy`: the MLP evaluated with numpy.
 
     Matrix products run in float32 (the weights' precision; 3-4x faster than float64 on a
-    batch of 1024), the returned probabilities are float64 like RuleUser's.
+    batch of 1024); softmax / sigmoid and the returned probabilities are float64 like RuleUser's.
     """
 
     def __init__(self, weights: dict[str, np.ndarray], head_sizes: dict[str, int], layout: FeatureLayout) -> None:
@@ -255,10 +259,10 @@ class BCUser:
         return z
 
     def probs(self, features: np.ndarray) -> dict[str, np.ndarray]:
-        z = self.logits(features)
+        z = self.logits(features).astype(np.float64)
         s = self._slices
-        out = {h: _softmax(z[:, s[h]]).astype(np.float64) for h in ("da", "point", "ho")}
-        out["slots"] = (1.0 / (1.0 + np.exp(-z[:, s["slots"]]))).astype(np.float64)
+        out = {h: _softmax(z[:, s[h]]) for h in ("da", "point", "ho")}
+        out["slots"] = 1.0 / (1.0 + np.exp(-z[:, s["slots"]]))
         return out
 
 
@@ -301,7 +305,7 @@ class CountUser:
 
 # --------------------------------------------------------------------------- scoring
 
-def score(policy: Any, x: np.ndarray, y: Targets) -> dict[str, Any]:
+def score(policy: UserPolicy, x: np.ndarray, y: Targets) -> dict[str, Any]:
     """Accuracy (argmax, slots thresholded at 0.5) and mean log-likelihood (nats) per head; `move`
     accuracy needs every head right; the slots head's log-likelihood sums its three Bernoullis."""
     p = policy.probs(x)
@@ -326,39 +330,30 @@ def score(policy: Any, x: np.ndarray, y: Targets) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- torch model and training
 
-def _torch():
-    import torch
+class SimulatorNet(nn.Module):
+    """Shared trunk (Linear + ReLU + Dropout per width) and one linear layer holding every head's logits."""
 
-    return torch
+    def __init__(self, n_features: int, hidden: tuple[int, ...], n_out: int, dropout: float) -> None:
+        super().__init__()
+        widths = (n_features, *hidden)
+        self.trunk = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        self.drop = nn.Dropout(dropout)
+        self.out = nn.Linear(widths[-1], n_out)
 
-
-def build_net(n_features: int, hidden: tuple[int, ...], n_out: int, dropout: float):
-    """Shared trunk (Linear + ReLU + Dropout per width) and one linear output layer."""
-    nn = _torch().nn
-
-    class SimulatorNet(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            widths = (n_features, *hidden)
-            self.trunk = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
-            self.drop = nn.Dropout(dropout)
-            self.out = nn.Linear(widths[-1], n_out)
-
-        def forward(self, x):
-            for layer in self.trunk:
-                x = self.drop(_torch().relu(layer(x)))
-            return self.out(x)
-
-    return SimulatorNet()
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self.trunk:
+            x = self.drop(torch.relu(layer(x)))
+        return self.out(x)
 
 
-def export_weights(net) -> dict[str, np.ndarray]:
+def export_weights(net: SimulatorNet) -> dict[str, np.ndarray]:
     """The net's parameters as float32 numpy arrays named trunk.<i>.weight/bias, out.weight/bias."""
     return {k: v.detach().cpu().numpy().astype(np.float32).copy() for k, v in net.state_dict().items()}
 
 
-def _loss(torch, logits, y: tuple, slices: dict[str, slice]):
-    f = torch.nn.functional
+def _loss(logits: torch.Tensor, y: tuple[torch.Tensor, ...], slices: dict[str, slice]) -> torch.Tensor:
+    """Sum of the heads' negative log-likelihoods (the slots head: three Bernoullis)."""
+    f = nn.functional
     da, slots, point, ho = y
     return (f.cross_entropy(logits[:, slices["da"]], da)
             + f.binary_cross_entropy_with_logits(logits[:, slices["slots"]], slots, reduction="none").sum(1).mean()
@@ -366,14 +361,12 @@ def _loss(torch, logits, y: tuple, slices: dict[str, slice]):
 
 
 def train_net(x: np.ndarray, y: Targets, x_val: np.ndarray, y_val: Targets, head_sizes: dict[str, int],
-              layout: FeatureLayout, cfg: SimulatorConfig, progress: bool = False):
+              layout: FeatureLayout, cfg: SimulatorConfig,
+              progress: bool = False) -> tuple[SimulatorNet, list[dict[str, float]], int]:
     """Adam with early stopping on the validation log-likelihood; returns (net, history, best_epoch)."""
-    from tqdm import tqdm
-
-    torch = _torch()
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    net = build_net(x.shape[1], cfg.hidden, sum(head_sizes.values()), cfg.dropout)
+    net = SimulatorNet(x.shape[1], cfg.hidden, sum(head_sizes.values()), cfg.dropout)
     bounds = np.cumsum([0] + [head_sizes[h] for h in HEADS])
     slices = {h: slice(int(bounds[i]), int(bounds[i + 1])) for i, h in enumerate(HEADS)}
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -388,7 +381,7 @@ def train_net(x: np.ndarray, y: Targets, x_val: np.ndarray, y_val: Targets, head
         total = 0.0
         for start in range(0, len(x), cfg.batch_size):
             idx = perm[start:start + cfg.batch_size]
-            loss = _loss(torch, net(xt[idx]), tuple(t[idx] for t in yt), slices)
+            loss = _loss(net(xt[idx]), tuple(t[idx] for t in yt), slices)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -415,7 +408,7 @@ class FitResult:
 
     metrics: dict[str, Any]
     user: BCUser
-    net: Any
+    net: SimulatorNet
 
 
 def _check_out(out: Path) -> None:
@@ -429,6 +422,7 @@ def _check_out(out: Path) -> None:
 
 
 def _publish(tmp: Path, out: Path) -> None:
+    """Move the finished temporary folder into place, replacing an earlier output of this stage."""
     _check_out(out)
     if out.exists():
         old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
@@ -440,6 +434,7 @@ def _publish(tmp: Path, out: Path) -> None:
 
 
 def _json(data: Any) -> str:
+    """Indented JSON; numpy scalars become Python numbers."""
     return json.dumps(data, indent=1, default=lambda o: o.item() if hasattr(o, "item") else list(o)) + "\n"
 
 
@@ -474,7 +469,7 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     baselines = {"majority": CountUser(x_real, y_real, head_sizes, layout, False, cfg.smoothing),
                  "bigram": CountUser(x_real, y_real, head_sizes, layout, True, cfg.smoothing)}
     metrics = {
-        "data": str(source), "corpus_note": "numbers are for the corpus named in `data`",
+        "data": str(source),
         "heldout": {"model": score(user, x_ho, y_ho), **{k: score(b, x_ho, y_ho) for k, b in baselines.items()}},
         "validation": {"model": score(user, x_val, y_val)},
         "counts": {"train_turns": len(part["train"]), "val_turns": len(part["val"]),
@@ -486,9 +481,8 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
         "wall_time_s": round(time.perf_counter() - start, 2),
     }
     config = {"format": FORMAT, "features": list(layout.names), "n_features": layout.size,
-              "heads": {h: list(heads[h]) for h in HEADS}, "head_kinds": {"da": "categorical",
-                                                                        "slots": "bernoulli", "point": "categorical",
-                                                                        "ho": "categorical"},
+              "heads": {h: list(heads[h]) for h in HEADS},
+              "head_kinds": {h: "bernoulli" if h == "slots" else "categorical" for h in HEADS},
               "hidden": list(cfg.hidden), "activation": "relu", "inventory": dataclasses.asdict(inv),
               "inventory_hash": inventory_hash(inv), "split": split._asdict(),
               "config": dataclasses.asdict(cfg)}
@@ -529,6 +523,8 @@ def load_config(args: argparse.Namespace) -> tuple[Inventory, SimulatorConfig]:
     """The inventory and the `simulator:` section with command-line overrides."""
     inventory = load_corpus_config(args.config).inventory
     section = load_yaml(args.config).get("simulator") if args.config else None
+    if section is not None and not isinstance(section, dict):
+        raise InputError(args.config, "simulator: must be a mapping")
     cfg = SimulatorConfig.from_dict(section, args.config)
     overrides = {k: getattr(args, k) for k in ("seed", "epochs", "misunderstanding_ratio")
                  if getattr(args, k) is not None}

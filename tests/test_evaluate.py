@@ -20,9 +20,10 @@ from corpus_tools.mcap_io import read_mcap
 from corpus_tools.parse import parse_corpus
 from corpus_tools.policies import CorpusExpert, RandomPolicy, RulePolicy
 from corpus_tools.qnet import QNetConfig, QNetwork
-from corpus_tools.record import NoiseTally, with_noise
+from corpus_tools.record import NoiseTally, record_episodes, with_noise
 from corpus_tools.replay import replay_corpus
 
+torch.set_num_threads(1)
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CLEAN = with_noise(EnvConfig(), "none")
@@ -74,6 +75,16 @@ def test_runs_are_deterministic_and_episode_seeds_disjoint(expert) -> None:
     assert a == pytest.approx(b, nan_ok=True)
     assert not set(episode_seeds(0, 0, 50)) & set(episode_seeds(0, 1, 50))
     assert not set(episode_seeds(0, 0, 50)) & set(episode_seeds(1, 0, 50))
+
+
+def test_recorded_episodes_are_the_evaluation_episodes(tmp_path: Path) -> None:
+    """Under clean perception the single-env recording replays the batched run's first episodes."""
+    run = run_policy(RulePolicy(), RulePolicy(), SEEDS[:5], CLEAN)
+    record_episodes(RulePolicy(), tmp_path / "r.mcap", episodes=5, seed=SEEDS[0], corpus="x", env_config=CLEAN)
+    df = read_mcap(tmp_path / "r.mcap")
+    ends = [m for m in df.loc[df["topic"] == "/episode", "message"] if m["event"] == "end"]
+    assert [e["turns"] for e in ends] == run.turns.tolist()
+    assert [e["total_reward"] for e in ends] == pytest.approx(run.reward.tolist())
 
 
 def test_summary_arithmetic_on_a_constructed_log() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from corpus_tools.cli import main
@@ -126,11 +127,32 @@ def test_template_utterances_carry_the_slots() -> None:
     assert "that one" in template_utterance(Intent(da="clarify", point_target="red-cup"), INV)
 
 
-def test_record_corpus_sessions_with_real_timing(tmp_path: Path) -> None:
-    tables = parse_corpus(FIXTURE_RAW, CorpusConfig())
-    write_tables(tables, tmp_path / "tables")
+@pytest.fixture(scope="module")
+def tables_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("parsed") / "tables"
+    write_tables(parse_corpus(FIXTURE_RAW, CorpusConfig()), out)
+    return out
+
+
+def test_record_with_corpus_utterances(tables_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "words.mcap"
+    assert main(["record", "--policy", "rule", "--tables", str(tables_dir), "--out", str(out), "--episodes", "4",
+                 "--noise", "none"]) == 0
+    assert read_metadata(out)["eld_words"] == "corpus:tables" and read_metadata(out)["corpus"] == "tables"
+    df = read_mcap(out)
+    intents = df[df["topic"] == "/eld/intent"].set_index("log_time_ns")["message"]
+    said = df[df["topic"] == "/eld/utterance"]
+    assert len(said) > 5
+    # each utterance belongs to its turn's intent, and the words are the corpus's, not the templates'
+    templated = [template_utterance(Intent(**intents[t]), INV) for t in said["log_time_ns"]]
+    assert all(intents[t]["da"] is not None for t in said["log_time_ns"])
+    assert np.mean([a != b for a, b in zip(said["text"], templated, strict=True)]) > 0.5
+
+
+def test_record_corpus_sessions_with_real_timing(tables_dir: Path, tmp_path: Path) -> None:
+    tables = {name: pd.read_parquet(tables_dir / f"{name}.parquet") for name in ("sessions", "tasks")}
     out = tmp_path / "sessions"
-    assert main(["record", "--corpus", str(tmp_path / "tables"), "--out", str(out)]) == 0
+    assert main(["record", "--corpus", str(tables_dir), "--out", str(out)]) == 0
     files = sorted(out.glob("*.mcap"))
     assert len(files) == len(tables["sessions"])
     first = tables["sessions"]["session_id"].iloc[0]

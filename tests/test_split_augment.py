@@ -185,19 +185,26 @@ def test_augmentation_is_deterministic_and_seeded(split_df) -> None:
     assert not a["text"].equals(c["text"]) and stats.copies > 0
 
 
-def test_augment_cli_is_independent_of_the_hash_seed(tmp_path, split_df) -> None:
-    """nlpaug builds some candidate lists from sets; the output must not follow PYTHONHASHSEED."""
-    tables.write_df(split_df.head(120), "da_examples", tmp_path / "split.parquet")
-    repo = Path(__file__).resolve().parents[1]
-    cmd = [sys.executable, "-m", "corpus_tools.cli", "augment", "--data", str(tmp_path / "split.parquet"),
-           "--seed", "2"]
-    procs = [subprocess.Popen(cmd + ["--out", str(tmp_path / f"aug{h}.parquet")], cwd=repo, stderr=subprocess.DEVNULL,
+HASH_PROBE = """
+import sys
+from corpus_tools.augment import AugmentConfig, Noise, TextAugmenter
+cfg = AugmentConfig(synonym=Noise(0, 0), homophone=Noise(0, 0), spelling=Noise(1.0, 0.5), keyboard=Noise(0.5, 0.3))
+texts = sys.argv[1:]
+aug = TextAugmenter(cfg, texts)
+print([aug.augment(t, (0, i, k)) for i, t in enumerate(texts) for k in range(3)])
+"""
+
+
+def test_augmentation_is_independent_of_the_hash_seed() -> None:
+    """nlpaug builds its misspelling lists from sets: the output must not follow PYTHONHASHSEED."""
+    texts = sorted(set(make_examples(n_sessions=2)["text"]))
+    procs = [subprocess.Popen([sys.executable, "-c", HASH_PROBE, *texts], stdout=subprocess.PIPE, text=True,
+                              stderr=subprocess.DEVNULL, cwd=Path(__file__).resolve().parents[1],
                               env={**os.environ, "PYTHONHASHSEED": str(h)})
              for h in (1, 2)]
-    assert [p.wait(timeout=120) for p in procs] == [0, 0]
-    a, b = (tables.read_df(tmp_path / f"aug{h}.parquet") for h in (1, 2))
-    assert a["augmented"].sum() > 0
-    pd.testing.assert_frame_equal(a, b)
+    outs = [p.communicate(timeout=120)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0]
+    assert "spelling" in outs[0] and outs[0] == outs[1]
 
 
 def test_augmentation_leaves_global_random_state_alone(split_df) -> None:

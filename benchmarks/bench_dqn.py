@@ -1,0 +1,119 @@
+"""Wall time of DQN, paper preset, on one core: ours vs stable-baselines3 on the same env steps.
+
+    python benchmarks/bench_dqn.py [--episodes 6000] [--init CKPT_DIR] [--no-sb3]
+
+1. ours: `dqn.train_dqn` with `DQNConfig.paper()` (6,000 dialogues, 100 stepped together,
+   K = 500 updates every 500 episodes, target copy every 2,000) from a DAgger checkpoint
+   (--init, else a DAgger run of 10 episodes on the fixture corpus, timed separately).
+2. stable-baselines3's DQN on a single `FindTaskEnv` for the same number of env steps, set
+   up like ours: the same network sizes and initial weights (rescaled DAgger outputs; SB3's
+   network has no dropout), replay size, batch, learning rate, gamma, epsilon schedule,
+   learning starts, train_freq = (500, "episode") with gradient_steps = 500, and the target
+   copy every (env steps of our run) / 3 steps (our 2,000 episodes). SB3 is an optional
+   extra: `pip install stable-baselines3 torch==2.13.0` (keep the torch pin).
+
+Prints a table and the ratio (target: ours >= 5x faster); target for ours: <= 60 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import torch  # noqa: E402
+
+from corpus_tools.config import CorpusConfig  # noqa: E402
+from corpus_tools.dagger import DAggerConfig, train_dagger  # noqa: E402
+from corpus_tools.dqn import DQNConfig, rescale_outputs, train_dqn  # noqa: E402
+from corpus_tools.env import FindTaskEnv  # noqa: E402
+from corpus_tools.parse import parse_corpus  # noqa: E402
+from corpus_tools.policies import CorpusExpert  # noqa: E402
+from corpus_tools.qnet import QNetwork  # noqa: E402
+from corpus_tools.replay import replay_corpus  # noqa: E402
+
+TARGET_OURS_S, TARGET_RATIO = 60.0, 5.0
+
+
+def one_core() -> None:
+    """Pin the process to one CPU so the figures are single-core ones."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    torch.set_num_threads(1)
+
+
+def warm_start(init: Path | None) -> tuple[QNetwork, float]:
+    """The DQN initial network and the seconds spent making it (0 when loaded)."""
+    if init is not None:
+        return QNetwork.load(init), 0.0
+    t0 = time.perf_counter()
+    tables = parse_corpus(ROOT / "data" / "raw" / "fixture", CorpusConfig())
+    expert = CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"]))
+    net = train_dagger(expert, dataclasses.replace(DAggerConfig(), episodes=10)).net
+    return net, time.perf_counter() - t0
+
+
+def run_sb3(cfg: DQNConfig, init: QNetwork, value_offset: float, steps: int) -> tuple[float, int, int]:
+    """stable-baselines3 DQN for `steps` env steps, set up like `cfg`; (seconds, episodes, updates)."""
+    from stable_baselines3 import DQN
+
+    env = FindTaskEnv(cfg.env)
+    model = DQN("MlpPolicy", env, learning_rate=cfg.lr, buffer_size=cfg.buffer_size,
+                learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, gamma=cfg.gamma,
+                train_freq=(cfg.train_every_episodes, "episode"), gradient_steps=cfg.gradient_steps,
+                target_update_interval=max(steps * cfg.target_sync_episodes // cfg.episodes, 1),
+                exploration_fraction=cfg.eps_decay_episodes / cfg.episodes, exploration_initial_eps=cfg.eps_start,
+                exploration_final_eps=cfg.eps_end, max_grad_norm=cfg.max_grad_norm,
+                policy_kwargs={"net_arch": [init.cfg.hidden1, init.cfg.hidden2]}, seed=cfg.seed, device="cpu")
+    net = QNetwork(init.cfg)
+    net.load_state_dict(init.state_dict())
+    rescale_outputs(net, cfg.logit_scale, value_offset)
+    ours = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    for q in (model.q_net.q_net, model.q_net_target.q_net):
+        for theirs, mine in zip([m for m in q if isinstance(m, torch.nn.Linear)], ours, strict=True):
+            theirs.load_state_dict(mine.state_dict())
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    seconds = time.perf_counter() - t0
+    return seconds, model._episode_num, model._n_updates
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=6000)
+    parser.add_argument("--init", type=Path, help="DAgger checkpoint folder (default: a 10-episode DAgger here)")
+    parser.add_argument("--no-sb3", action="store_true", help="time ours only")
+    args = parser.parse_args()
+    one_core()
+    init, dagger_s = warm_start(args.init)
+    cfg = dataclasses.replace(DQNConfig.paper(), episodes=args.episodes)
+    ours = train_dqn(cfg, init)
+    rows = [("ours (BatchedFindTaskEnv x100)", cfg.episodes, ours.transitions, ours.updates, ours.wall_time_s)]
+    if not args.no_sb3:
+        sb3_s, sb3_episodes, updates = run_sb3(cfg, init, ours.value_offset, ours.transitions)
+        rows.append(("stable-baselines3 (FindTaskEnv)", sb3_episodes, ours.transitions, updates, sb3_s))
+    if dagger_s:
+        print(f"warm start: DAgger 10 episodes on the fixture corpus in {dagger_s:.1f} s (not counted below)")
+    print(f"{'implementation':<34}{'episodes':>9}{'env steps':>11}{'updates':>9}{'wall s':>9}{'steps/s':>10}")
+    for name, episodes, steps, updates, seconds in rows:
+        print(f"{name:<34}{episodes:>9}{steps:>11}{updates:>9}{seconds:>9.1f}{steps / seconds:>10.0f}")
+    last = ours.windows[-1]
+    print(f"ours: final greedy success {last['eval_success']:.3f}, turns {last['eval_turns']:.2f} "
+          f"(initial {ours.initial_eval['eval_success']:.3f}, {ours.initial_eval['eval_turns']:.2f}); "
+          f"target <= {TARGET_OURS_S:.0f} s: {'met' if ours.wall_time_s <= TARGET_OURS_S else 'MISSED'}")
+    if len(rows) > 1:
+        ratio = rows[1][-1] / rows[0][-1]
+        print(f"ratio sb3 / ours = {ratio:.1f}x (target >= {TARGET_RATIO:.0f}x: "
+              f"{'met' if ratio >= TARGET_RATIO else 'MISSED'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""chat: goal parsing, the scene, gestures, and scripted console sessions (stub and trained perception)."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from corpus_tools.chat import ChatWorld, Perceiver, build_scene, chat, parse_goal
+from corpus_tools.cli import main
+from corpus_tools.config import CorpusConfig, Inventory
+from corpus_tools.da_classifier import DATrainConfig, prepare_table, train_da
+from corpus_tools.extractor import ActionExtractor, Lexicon
+from corpus_tools.parse import parse_corpus
+from corpus_tools.policies import CorpusExpert, RulePolicy
+from corpus_tools.replay import replay_corpus
+from corpus_tools.spec import ACTION_ID
+from corpus_tools.state import Goal
+
+FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
+INV = Inventory()
+SCRIPT = "goal: red-cup at drawer\nI want the red cup\nit is in the drawer\nyes\nyes that one\n"
+
+
+def keyword_da(texts: Sequence[str]) -> list[str]:
+    """A stub DA classifier: yes/no/where by keyword, instruct otherwise."""
+    out = []
+    for t in texts:
+        words = t.lower().split()
+        out.append("reply-y" if "yes" in words else "reply-n" if "no" in words else
+                   "query-w" if "where" in words else "instruct")
+    return out
+
+
+def perceiver() -> Perceiver:
+    return Perceiver(keyword_da, ActionExtractor(Lexicon.from_inventory(INV)), INV)
+
+
+class Always:
+    """A policy that always proposes the same action (to exercise the illegal-action path)."""
+
+    name = "always"
+
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return np.full(len(obs), self.action)
+
+
+@pytest.mark.parametrize("text", ["red-cup@drawer", "goal: red-cup at drawer", "Goal: red cup in the drawer",
+                                  "red cup on the drawer."])
+def test_parse_goal(text: str) -> None:
+    assert parse_goal(text, INV) == Goal("red-cup", "cup", "red", "drawer")
+
+
+@pytest.mark.parametrize("text", ["a red cup please", "purple-cup@drawer", "red-cup@garden"])
+def test_parse_goal_rejects(text: str) -> None:
+    with pytest.raises(ValueError):
+        parse_goal(text, INV)
+
+
+def test_scene_holds_the_goal_at_its_location() -> None:
+    goal = parse_goal("blue-ball@shelf", INV)
+    scene = build_scene(goal, INV, 3, np.random.default_rng(4))
+    objects = [o for row in scene.objects for o in row]
+    assert goal.object in scene.objects_at("shelf") and len(objects) == len(set(objects)) == 9
+    assert scene == build_scene(goal, INV, 3, np.random.default_rng(4))
+
+
+def test_gestures_are_perceived_as_pointing() -> None:
+    intent, notes = perceiver()("that one @red-cup")
+    assert intent.point_target == "red-cup" and intent.object == "red-cup" and intent.da == "instruct"
+    silent, _ = perceiver()("@shelf")
+    assert silent.da is None and silent.point_target == "shelf"
+    _, notes = perceiver()("there @sofa")
+    assert notes and "@sofa" in notes[0]
+
+
+def test_world_shows_the_best_match_at_the_location() -> None:
+    goal = parse_goal("red-cup@drawer", INV)
+    world = ChatWorld(goal, build_scene(goal, INV, 3, np.random.default_rng(0)), INV)
+    world.tracker.observe_user(perceiver()("the red cup in the drawer")[0])
+    target, what = world.execute(ACTION_ID["verify_object"])
+    assert target == "red-cup" and "drawer" in what and world.tracker.hyp.object == "red-cup"
+    world.execute(ACTION_ID["hand_over"])
+    assert world.tracker.success
+
+
+def test_scripted_session_with_rule_policy_succeeds() -> None:
+    out = io.StringIO()
+    outcome = chat(io.StringIO(SCRIPT), out, RulePolicy(), perceiver(), INV)
+    text = out.getvalue()
+    assert outcome.success and outcome.turns == 4 and outcome.ended_by == "success"
+    assert "ELD> it is in the drawer" in text and "search_location: opens the drawer" in text
+    assert "state: O_T=MATCH L=MATCH O=MATCH" in text and "Task complete" in text
+
+
+def test_scripted_session_with_the_corpus_expert_succeeds() -> None:
+    tables = parse_corpus(FIXTURE_RAW, CorpusConfig())
+    expert = CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"]))
+    lines = ["I want the red cup", "it is in the drawer", "that one @red-cup", "yes"]
+    out = io.StringIO()
+    outcome = chat(io.StringIO("\n".join(lines) + "\n"), out, expert, perceiver(), INV,
+                   parse_goal("red-cup@drawer", INV))
+    assert outcome.success and outcome.turns == len(lines)
+    assert "verify_object: takes the red-cup out of the drawer" in out.getvalue()
+
+
+def test_session_ends_on_quit_eof_and_turn_limit() -> None:
+    goal = parse_goal("red-cup@drawer", INV)
+    assert chat(io.StringIO("hello\nquit\n"), io.StringIO(), RulePolicy(), perceiver(), INV, goal).ended_by == "quit"
+    assert chat(io.StringIO("hello\n"), io.StringIO(), RulePolicy(), perceiver(), INV, goal).ended_by == "eof"
+    limited = chat(io.StringIO("\n" * 5), io.StringIO(), RulePolicy(), perceiver(), INV, goal, max_turns=3)
+    assert (limited.ended_by, limited.turns, limited.success) == ("max_turns", 3, False)
+    bad_then_good = chat(io.StringIO("goal: a thing\nred-cup@drawer\nquit\n"), io.StringIO(), RulePolicy(),
+                         perceiver(), INV)
+    assert bad_then_good.ended_by == "quit"
+    assert chat(io.StringIO("no goal here\n"), io.StringIO(), RulePolicy(), perceiver(), INV).ended_by == "no_goal"
+
+
+def test_illegal_action_is_reported_and_acknowledged() -> None:
+    out = io.StringIO()
+    chat(io.StringIO("hello\n"), out, Always(ACTION_ID["hand_over"]), perceiver(), INV,
+         parse_goal("red-cup@drawer", INV))
+    assert "hand_over is illegal" in out.getvalue() and "[acknowledge:" in out.getvalue()
+
+
+@pytest.fixture(scope="module")
+def trained_perception(tmp_path_factory) -> tuple[Path, Path]:
+    """A tiny DA classifier trained briefly on the fixture corpus and the inventory lexicon."""
+    tmp = tmp_path_factory.mktemp("chat")
+    tables = parse_corpus(FIXTURE_RAW, CorpusConfig())
+    data = prepare_table(tables["da_examples"][["text", "label"]], "fixture da_examples")
+    train_da(data, tmp / "da", DATrainConfig(epochs=4, batch_size=16, patience=0))
+    (tmp / "extractor").mkdir()
+    Lexicon.from_inventory(INV).save(tmp / "extractor" / "lexicon.json")
+    return tmp / "da", tmp / "extractor"
+
+
+def test_cli_session_with_the_trained_classifier(trained_perception, monkeypatch, capsys) -> None:
+    da, extractor = trained_perception
+    monkeypatch.setattr("sys.stdin", io.StringIO(SCRIPT))
+    assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor)]) == 0
+    text = capsys.readouterr().out
+    assert "Task complete: HEL handed over the red-cup in 4 turns." in text
+    assert text.count("HEL: ") == 4 and "perceived: da=" in text
+
+
+def test_cli_without_a_goal_is_bad_input(trained_perception, monkeypatch, capsys) -> None:
+    da, extractor = trained_perception
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))
+    assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor)]) == 2
+    assert "goal" in capsys.readouterr().err
+    assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor),
+                 "--goal", "purple-cup@drawer"]) == 2

@@ -1,0 +1,242 @@
+"""DAgger warm-up and DQN: learning on the fixture corpus, schedules, checkpoints, the CLI stage."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+import yaml
+
+from corpus_tools.cli import main
+from corpus_tools.config import CorpusConfig
+from corpus_tools.dagger import EVAL_SEED_OFFSET, DAggerConfig, ckpt_name, train_dagger
+from corpus_tools.dqn import DQNConfig, ReplayBuffer, rescale_outputs, td_update, train_dqn
+from corpus_tools.env import OBSERVATION_LAYOUT, BatchedFindTaskEnv, EnvConfig
+from corpus_tools.errors import InputError
+from corpus_tools.parse import parse_corpus, write_tables
+from corpus_tools.policies import CorpusExpert, QPolicy, RandomPolicy, evaluate_policy
+from corpus_tools.qnet import QNetConfig, QNetwork
+from corpus_tools.replay import replay_corpus
+
+FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
+TINY_DAGGER = DAggerConfig(episodes=4, rollouts=32, epochs=4, batch_size=64, eval_rollouts=100, init_episode=3)
+#: the paper's schedule scaled down: optimise every 100 episodes, target copy every 200
+TINY_DQN = {"episodes": 300, "n_envs": 20, "train_every_episodes": 100, "gradient_steps": 40,
+            "target_sync_episodes": 200, "learning_starts": 200, "log_every": 50, "eval_every": 100,
+            "eval_episodes": 50, "checkpoint_every": 100}
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tables() -> dict[str, pd.DataFrame]:
+    return parse_corpus(FIXTURE_RAW, CorpusConfig())
+
+
+@pytest.fixture(scope="module")
+def expert(tables) -> CorpusExpert:
+    return CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"]))
+
+
+@pytest.fixture(scope="module")
+def dagger_run(expert, tmp_path_factory):
+    out = tmp_path_factory.mktemp("dagger")
+    return out, train_dagger(expert, TINY_DAGGER, out)
+
+
+# --------------------------------------------------------------------------- DAgger
+
+def test_dagger_policy_beats_random_on_the_fixture_corpus(dagger_run):
+    _, result = dagger_run
+    cfg = TINY_DAGGER
+    env = BatchedFindTaskEnv(cfg.eval_rollouts, cfg.env, autoreset=False)
+    seed = EVAL_SEED_OFFSET + cfg.seed
+    learned = evaluate_policy(QPolicy(result.net), env, seed)
+    rand = evaluate_policy(RandomPolicy(), env, seed)
+    assert learned.success >= rand.success + 0.3
+    assert learned.reward > rand.reward + 50 and learned.turns < rand.turns
+    assert result.history[-1]["eval_success"] == pytest.approx(learned.success)
+
+
+def test_dagger_history_checkpoints_and_metrics(dagger_run):
+    out, result = dagger_run
+    h = result.history
+    assert [r["episode"] for r in h] == [1, 2, 3, 4] and h[0]["beta"] == 1.0 and h[1]["beta"] == 0.0
+    sizes = [r["dataset_size"] for r in h]
+    assert sizes == sorted(sizes) and sizes[-1] == len(result.labels) == len(result.obs)
+    assert h[0]["rollout_success"] >= 0.9  # episode 1: the expert drives (beta_0 = 1)
+    assert h[-1]["expert_agreement"] > h[0]["expert_agreement"]
+    assert all((out / ckpt_name(e) / "model.safetensors").is_file() for e in range(1, 5))
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["algo"] == "dagger" and len(saved["history"]) == 4
+    assert saved["config"]["env"]["error_rate"] == 0.25 and saved["config"]["env"]["max_turns"] == 25
+    csv = pd.read_csv(out / "metrics.csv")
+    assert len(csv) == 4 and {"loss", "eval_success", "expert_agreement", "dataset_size"} <= set(csv.columns)
+
+
+def test_checkpoint_reloads_with_identical_greedy_actions(dagger_run):
+    out, result = dagger_run
+    env = BatchedFindTaskEnv(64, EnvConfig(error_rate=0.25), autoreset=False)
+    obs, _ = env.reset(seed=3)
+    obs = np.concatenate([obs, np.stack(result.obs[:500])])
+    loaded = QNetwork.load(out / ckpt_name(4))
+    assert np.array_equal(loaded.greedy(obs), result.net.greedy(obs))
+    with torch.no_grad():
+        assert torch.equal(loaded(torch.as_tensor(obs)), result.net(torch.as_tensor(obs)))
+
+
+def test_dagger_is_deterministic_given_a_seed(expert):
+    cfg = dataclasses.replace(TINY_DAGGER, episodes=2, rollouts=8, eval_rollouts=20)
+    a, b = train_dagger(expert, cfg), train_dagger(expert, cfg)
+    assert a.history == b.history and np.array_equal(a.labels, b.labels)
+    c = train_dagger(expert, dataclasses.replace(cfg, seed=1))
+    assert not np.array_equal(a.labels, c.labels)
+
+
+def test_dagger_config_validation():
+    assert DAggerConfig().episodes == 25 and DAggerConfig().init_episode == 10
+    assert DAggerConfig().beta(1) == 1.0 and DAggerConfig().beta(2) == 0.0
+    assert DAggerConfig(beta_decay=0.5).beta(3) == 0.25
+    with pytest.raises(ValueError):
+        DAggerConfig(rollouts=0)
+    with pytest.raises(InputError, match="unknown key"):
+        DAggerConfig.from_dict({"episodez": 3})
+    assert DAggerConfig.from_dict({"env": {"error_rate": 0.1, "reward": {"z": 10}}}).env.reward.z == 10
+
+
+# --------------------------------------------------------------------------- DQN pieces
+
+def test_replay_buffer_is_a_ring():
+    buf = ReplayBuffer(5, 2)
+    for start in (0, 3, 6):
+        x = np.arange(start, start + 3, dtype=np.float32)
+        buf.add(np.stack([x, x], 1), x.astype(np.int64), x, np.stack([x, x], 1), np.zeros(3), np.ones((3, 9), bool))
+    assert buf.size == 5 and sorted(buf.actions.tolist()) == [4, 5, 6, 7, 8]  # the oldest were replaced
+    obs, actions, rewards, *_ = buf.sample(64, np.random.default_rng(0))
+    assert obs.shape == (64, 2) and set(actions.tolist()) <= {4, 5, 6, 7, 8}
+    assert torch.equal(rewards, actions.float())
+
+
+def test_td_update_moves_q_to_the_bellman_target():
+    torch.manual_seed(0)
+    cfg = DQNConfig(gamma=0.5, lr=1e-2, max_grad_norm=0.0)
+    net = QNetwork(QNetConfig(2, 9, 16, 16, 0.0))
+    target = QNetwork(QNetConfig(2, 9, 16, 16, 0.0))
+    with torch.no_grad():
+        for p in target.parameters():
+            p.zero_()
+        target.net[-1].bias.fill_(4.0)  # max_a' q_target(s', a') = 4
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    s = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    batch = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
+             torch.ones(2, 9, dtype=torch.bool))
+    for _ in range(300):
+        loss = td_update(net, target, opt, batch, cfg)
+    q = net(s).detach()
+    assert loss < 1e-3
+    assert q[0, 3].item() == pytest.approx(-1 + 0.5 * 4, abs=0.05)  # bootstraps
+    assert q[1, 5].item() == pytest.approx(2.0, abs=0.05)  # terminal: no bootstrap
+
+
+def test_rescale_keeps_greedy_actions():
+    torch.manual_seed(1)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
+    x = np.random.default_rng(0).random((50, OBSERVATION_LAYOUT.size)).astype(np.float32)
+    before = net.greedy(x)
+    with torch.no_grad():
+        q0 = net.eval()(torch.as_tensor(x))
+    rescale_outputs(net, 0.1, -3.0)
+    with torch.no_grad():
+        assert torch.allclose(net(torch.as_tensor(x)), 0.1 * q0 - 3.0, atol=1e-5)
+    assert np.array_equal(net.greedy(x), before)
+
+
+def test_dqn_presets_and_epsilon_schedule():
+    p, alt, cold = DQNConfig.paper(), DQNConfig.alternative(), DQNConfig.cold()
+    assert (p.train_every_episodes, p.target_sync_episodes, p.episodes, p.init) == (500, 2000, 6000, "checkpoint")
+    assert not p.masked and p.env.reward.max_turns == 20 and p.env.reward.z == 50
+    assert (alt.train_every_steps, alt.target_sync_steps, alt.loss, alt.masked) == (4, 1000, "huber", True)
+    assert (cold.init, cold.episodes) == ("random", 10_000)
+    assert dataclasses.replace(cold, init="checkpoint", episodes=6000) == p
+    assert p.epsilon(0) == p.eps_start and p.epsilon(p.eps_decay_episodes) == p.eps_end == p.epsilon(10**6)
+    assert p.epsilon(p.eps_decay_episodes // 2) == pytest.approx((p.eps_start + p.eps_end) / 2)
+    with pytest.raises(ValueError, match="exactly one"):
+        dataclasses.replace(p, train_every_steps=4)
+    with pytest.raises(ValueError):
+        DQNConfig.preset("fast")
+    with pytest.raises(InputError, match="unknown key"):
+        DQNConfig.from_dict({"gama": 0.9})
+
+
+def test_dqn_improves_reward_over_its_random_init():
+    cfg = dataclasses.replace(DQNConfig.alternative(), init="random", episodes=300, n_envs=20, env=EnvConfig(),
+                              learning_starts=200, target_sync_steps=200, eps_start=0.5, eps_decay_episodes=200,
+                              masked=False, log_every=50, eval_every=100, eval_episodes=100, checkpoint_every=0)
+    result = train_dqn(cfg)
+    final = result.windows[-1]
+    assert result.initial_eval["eval_success"] == 0.0
+    assert final["eval_reward"] > result.initial_eval["eval_reward"] + 10 and final["eval_success"] >= 0.5
+    assert len(result.episodes["reward"]) == 300 and [w["episode"] for w in result.windows][-1] == 300
+
+
+def test_dqn_is_deterministic_and_checkpoints(dagger_run):
+    out, _ = dagger_run
+    init = QNetwork.load(out / ckpt_name(3))
+    cfg = dataclasses.replace(DQNConfig.paper(), **{**TINY_DQN, "episodes": 200})
+    saved: dict[int, dict] = {}
+    a = train_dqn(cfg, init, checkpoint=lambda ep, net: saved.setdefault(ep, copy.deepcopy(net.state_dict())))
+    b = train_dqn(cfg, init)
+    assert a.windows == b.windows and np.array_equal(a.episodes["reward"], b.episodes["reward"])
+    assert sorted(saved) == [100, 200] and a.updates == 2 * cfg.gradient_steps
+    assert all(torch.equal(saved[200][k], v) for k, v in a.net.state_dict().items())
+    assert a.value_offset == pytest.approx(a.initial_eval["eval_reward"])
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _write_tables(tables, folder: Path) -> Path:
+    write_tables(tables, folder)
+    return folder
+
+
+def test_cli_dagger_then_dqn_writes_everything(tables, tmp_path):
+    tab = _write_tables(tables, tmp_path / "tables")
+    config = tmp_path / "train.yaml"
+    config.write_text(yaml.safe_dump({"dagger": {**dataclasses.asdict(TINY_DAGGER), "env": {"error_rate": 0.25}},
+                                      "dqn": TINY_DQN}))
+    dag = tmp_path / "dagger"
+    assert main(["train-policy", "--algo", "dagger", "--tables", str(tab), "--out", str(dag),
+                 "--config", str(config)]) == 0
+    assert {"expert.json", "metrics.json", "metrics.csv", "loss.png", "success_turns.png", "ckpt_04"} <= {
+        p.name for p in dag.iterdir()}
+    dqn = tmp_path / "dqn"
+    assert main(["train-policy", "--algo", "dqn", "--tables", str(tab), "--init", str(dag), "--out", str(dqn),
+                 "--config", str(config), "--seed", "3"]) == 0
+    names = {p.name for p in dqn.iterdir()}
+    assert {"metrics.json", "metrics.csv", "episodes.csv", "loss_reward.png", "success_turns.png", "final",
+            "ckpt_00100", "ckpt_00300"} <= names
+    metrics = json.loads((dqn / "metrics.json").read_text())
+    assert metrics["config"]["seed"] == 3 and metrics["preset"] == "paper" and metrics["init"].endswith("dagger")
+    windows = pd.read_csv(dqn / "metrics.csv")
+    assert len(windows) == 6 and windows["expert_agreement"].between(0, 1).all()
+    assert len(pd.read_csv(dqn / "episodes.csv")) == 300
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folders left
+
+
+def test_cli_bad_input_exits_2_without_output(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["train-policy", "--algo", "dagger", "--tables", str(tmp_path / "nope"), "--out", str(out)]) == 2
+    assert "tables folder not found" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["train-policy", "--algo", "dagger", "--tables", str(tmp_path / "empty"), "--out", str(out)]) == 2
+    assert "moves" in capsys.readouterr().err
+    assert main(["train-policy", "--algo", "dqn", "--out", str(out)]) == 2  # paper preset needs --init
+    assert main(["train-policy", "--algo", "dqn", "--preset", "cold", "--init", str(tmp_path), "--out", str(out)]) == 2
+    assert main(["train-policy", "--algo", "dqn", "--init", str(tmp_path / "empty"), "--out", str(out)]) == 2
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

@@ -1,0 +1,88 @@
+"""Fidelity of simulated dialogues against held-out corpus dialogues."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from corpus_tools.cli import main
+from corpus_tools.config import CorpusConfig, Inventory
+from corpus_tools.fidelity import da_labels, dialogue_stats, js_distance, simulate
+from corpus_tools.parse import parse_corpus, write_tables
+from corpus_tools.policies import RulePolicy
+from corpus_tools.env import EnvConfig
+from corpus_tools.usermodel import RuleUser
+
+REPO = Path(__file__).resolve().parents[1]
+FIXTURE = REPO / "data" / "raw" / "fixture"
+INV = Inventory()
+LABELS = da_labels(INV)
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("fidelity")
+    write_tables(parse_corpus(FIXTURE, CorpusConfig()), tmp / "tables")
+    assert main(["fit-simulator", "--tables", str(tmp / "tables"), "--out", str(tmp / "sim"), "--epochs", "5"]) == 0
+    return tmp / "tables", tmp / "sim"
+
+
+def test_fidelity_on_the_fixture_writes_json_and_png(fitted, tmp_path):
+    tables, sim = fitted
+    out = tmp_path / "fid"
+    assert main(["fidelity", "--tables", str(tables), "--simulator", str(sim), "--out", str(out),
+                 "--episodes", "60", "--seed", "3"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["fidelity.json", "fidelity.png"]
+    assert (out / "fidelity.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    res = json.loads((out / "fidelity.json").read_text())
+    held = json.loads((sim / "config.json").read_text())["split"]["heldout"]
+    assert res["heldout_sessions"] == sorted(held) and res["episodes"] == 60
+    assert res["corpus"]["n_dialogues"] > 0
+    for name in ("bc", "rule"):
+        s = res["simulated"][name]
+        assert s["n_dialogues"] == 60 and 0.0 <= s["success_rate"] <= 1.0
+        for key in ("js_da_unigram", "js_da_bigram", "js_length"):
+            assert math.isfinite(s[key]) and 0.0 <= s[key] <= 1.0
+        assert sum(s["length_histogram"]) == 60 and len(s["length_histogram"]) == res["max_turns"] + 2
+        assert sum(s["da_unigram"].values()) == s["n_acts"]
+        assert sum(s["da_bigram"].values()) == s["n_acts"]  # one bigram per act ("<s>" starts a dialogue)
+    # same seed, same numbers
+    again = tmp_path / "fid2"
+    assert main(["fidelity", "--tables", str(tables), "--simulator", str(sim), "--out", str(again),
+                 "--episodes", "60", "--seed", "3"]) == 0
+    assert json.loads((again / "fidelity.json").read_text())["simulated"] == res["simulated"]
+
+
+def test_fidelity_bad_simulator_folder(fitted, tmp_path, capsys):
+    tables, _ = fitted
+    assert main(["fidelity", "--tables", str(tables), "--simulator", str(tmp_path), "--out",
+                 str(tmp_path / "o")]) == 2
+    assert "config.json" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_dialogue_stats_and_js_distance():
+    n = len(LABELS) - 1  # the "none" code
+    instruct, reply_y = LABELS.index("instruct"), LABELS.index("reply-y")
+    stats = dialogue_stats([[instruct, n, reply_y], [instruct]], [2, 25], [True, False], LABELS, max_turns=20)
+    assert stats["da_unigram"]["instruct"] == 2 and stats["da_unigram"]["none"] == 1
+    assert stats["da_bigram"] == {"<s>->instruct": 2, "instruct->none": 1, "none->reply-y": 1}
+    assert stats["length_histogram"][2] == 1 and stats["length_histogram"][21] == 1  # 25 > M: overflow bin
+    assert stats["length_mean"] == 13.5 and stats["success_rate"] == 0.5
+    assert js_distance({"a": 3, "b": 1}, {"a": 6, "b": 2}) == pytest.approx(0.0, abs=1e-12)
+    assert js_distance({"a": 1}, {"b": 5}) == pytest.approx(1.0)
+    assert 0.0 < js_distance([1, 2, 3], [3, 2, 1]) < 1.0
+    with pytest.raises(ValueError):
+        js_distance({"a": 0}, {"a": 1})
+
+
+def test_simulate_records_every_user_act():
+    acts, turns, success = simulate(RuleUser(INV), RulePolicy(), 40, 0, INV, EnvConfig())
+    assert len(acts) == len(turns) == 40 and np.mean(success) > 0.8
+    for a, t, ok in zip(acts, turns, success):
+        # the opening act plus one act per turn, except after the successful hand-over
+        assert len(a) == t + 1 - int(ok)

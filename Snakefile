@@ -19,6 +19,10 @@ include: "pipelines/rules/common.smk"
 include: "pipelines/rules/synth.smk"
 include: "pipelines/rules/parse.smk"
 include: "pipelines/rules/perception.smk"
+include: "pipelines/rules/simulator.smk"
+include: "pipelines/rules/policy.smk"
+include: "pipelines/rules/record.smk"
+include: "pipelines/rules/evaluate.smk"
 
 
 rule all:

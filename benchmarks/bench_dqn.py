@@ -12,7 +12,12 @@
    copy every (env steps of our run) / 3 steps (our 2,000 episodes). SB3 is an optional
    extra: `pip install stable-baselines3 torch==2.13.0` (keep the torch pin).
 
-Prints a table and the ratio (target: ours >= 5x faster); target for ours: <= 60 s.
+Both run on one pinned core with one torch thread; torch's one-time lazy imports (the first
+optimiser pulls in torch._dynamo, about 2 s) are paid before any timing. SB3 evaluates
+nothing while it learns, so ours is timed twice: as the CLI runs it (greedy evaluation of
+200 dialogues every 500 episodes) and without the periodic evaluation (like for like; the
+ratio uses this one). Prints a table and the ratio (target: ours >= 5x faster); target for
+ours: <= 60 s.
 """
 
 from __future__ import annotations
@@ -43,10 +48,11 @@ TARGET_OURS_S, TARGET_RATIO = 60.0, 5.0
 
 
 def one_core() -> None:
-    """Pin the process to one CPU so the figures are single-core ones."""
+    """Pin the process to one CPU so the figures are single-core ones; pay torch's lazy imports."""
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     torch.set_num_threads(1)
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)], fused=True)
 
 
 def warm_start(init: Path | None) -> tuple[QNetwork, float]:
@@ -94,8 +100,12 @@ def main() -> int:
     one_core()
     init, dagger_s = warm_start(args.init)
     cfg = dataclasses.replace(DQNConfig.paper(), episodes=args.episodes)
-    ours = train_dqn(cfg, init)
-    rows = [("ours (BatchedFindTaskEnv x100)", cfg.episodes, ours.transitions, ours.updates, ours.wall_time_s)]
+    with_eval = train_dqn(cfg, init)
+    ours = train_dqn(dataclasses.replace(cfg, eval_every=0), init)
+    rows = [(f"ours, with evaluation (x{cfg.n_envs})", cfg.episodes, with_eval.transitions, with_eval.updates,
+             with_eval.wall_time_s),
+            (f"ours (BatchedFindTaskEnv x{cfg.n_envs})", cfg.episodes, ours.transitions, ours.updates,
+             ours.wall_time_s)]
     if not args.no_sb3:
         sb3_s, sb3_episodes, updates = run_sb3(cfg, init, ours.value_offset, ours.transitions)
         rows.append(("stable-baselines3 (FindTaskEnv)", sb3_episodes, ours.transitions, updates, sb3_s))
@@ -104,12 +114,13 @@ def main() -> int:
     print(f"{'implementation':<34}{'episodes':>9}{'env steps':>11}{'updates':>9}{'wall s':>9}{'steps/s':>10}")
     for name, episodes, steps, updates, seconds in rows:
         print(f"{name:<34}{episodes:>9}{steps:>11}{updates:>9}{seconds:>9.1f}{steps / seconds:>10.0f}")
-    last = ours.windows[-1]
+    last = with_eval.windows[-1]
+    met = with_eval.wall_time_s <= TARGET_OURS_S
     print(f"ours: final greedy success {last['eval_success']:.3f}, turns {last['eval_turns']:.2f} "
-          f"(initial {ours.initial_eval['eval_success']:.3f}, {ours.initial_eval['eval_turns']:.2f}); "
-          f"target <= {TARGET_OURS_S:.0f} s: {'met' if ours.wall_time_s <= TARGET_OURS_S else 'MISSED'}")
-    if len(rows) > 1:
-        ratio = rows[1][-1] / rows[0][-1]
+          f"(initial {with_eval.initial_eval['eval_success']:.3f}, {with_eval.initial_eval['eval_turns']:.2f}); "
+          f"target <= {TARGET_OURS_S:.0f} s: {'met' if met else 'MISSED'}")
+    if len(rows) > 2:
+        ratio = rows[2][-1] / rows[1][-1]
         print(f"ratio sb3 / ours = {ratio:.1f}x (target >= {TARGET_RATIO:.0f}x: "
               f"{'met' if ratio >= TARGET_RATIO else 'MISSED'})")
     return 0

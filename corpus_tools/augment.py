@@ -201,9 +201,12 @@ def _seeded_globals(seed: int) -> Iterator[None]:
 
 
 class TextAugmenter:
-    """The configured nlpaug augmenters, applied to one text at a time with an explicit seed."""
+    """The configured nlpaug augmenters, applied to one text at a time with an explicit seed.
 
-    def __init__(self, config: AugmentConfig, vocabulary: Iterable[str]) -> None:
+    `texts` are the training texts: their words are the vocabulary the homophone groups cover.
+    """
+
+    def __init__(self, config: AugmentConfig, texts: Iterable[str]) -> None:
         import nlpaug.augmenter.char as nac
         import nlpaug.augmenter.word as naw
 
@@ -218,7 +221,7 @@ class TextAugmenter:
                 self.augmenters["synonym"] = syn
             else:
                 log.info("WordNet is not installed: synonym augmentation skipped (see scripts/install_wordnet.sh)")
-        groups = homophone_groups(w for text in vocabulary for w in tokenize(text.lower())) \
+        groups = homophone_groups(w for text in texts for w in tokenize(text.lower())) \
             if config.homophone.p > 0 else []
         if groups:
             self.augmenters["homophone"] = naw.ReservedAug(reserved_tokens=groups, aug_p=config.homophone.rate,

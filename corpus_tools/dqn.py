@@ -262,9 +262,9 @@ class _Window:
 def initial_network(cfg: DQNConfig, obs_dim: int, init: QNetwork | None) -> QNetwork:
     """The policy network: a copy of `init` (checkpoint) or fresh random weights (seeded)."""
     torch.manual_seed(cfg.seed)
-    if cfg.init == "checkpoint":
-        if init is None:
-            raise ValueError("init='checkpoint' needs an initial network")
+    if (cfg.init == "checkpoint") != (init is not None):
+        raise ValueError(f"init={cfg.init!r} needs {'an' if cfg.init == 'checkpoint' else 'no'} initial network")
+    if init is not None:
         net = copy.deepcopy(init)
     else:
         net = QNetwork(QNetConfig(obs_dim, N_ACTIONS, cfg.hidden1, cfg.hidden2, cfg.dropout))
@@ -282,6 +282,19 @@ def rescale_outputs(net: QNetwork, scale: float, offset: float) -> None:
 def masks_of(obs: np.ndarray, codec: ObsCodec) -> np.ndarray:
     """Legal-action masks [B, 9] of observations (from the state block)."""
     return LEGAL_BY_STATE[codec.fields(obs).state_index]
+
+
+def epsilon_greedy(greedy: np.ndarray, mask: np.ndarray, epsilon: float, masked: bool,
+                   rng: np.random.Generator) -> np.ndarray:
+    """With probability epsilon per row a uniform action (among the legal ones if `masked`),
+    else the greedy one."""
+    n = len(greedy)
+    if masked:
+        k = (rng.random(n) * mask.sum(1)).astype(np.int64)
+        random_a = np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
+    else:
+        random_a = rng.integers(0, N_ACTIONS, n)
+    return np.where(rng.random(n) < epsilon, random_a, greedy)
 
 
 def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | None = None,
@@ -343,12 +356,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         if expert is not None:
             win.agree += int((greedy == expert.act(obs)).sum())
             win.agree_n += n
-        if cfg.masked:
-            k = (rng.random(n) * mask.sum(1)).astype(np.int64)
-            random_a = np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
-        else:
-            random_a = rng.integers(0, N_ACTIONS, n)
-        actions = np.where(rng.random(n) < cfg.epsilon(finished), random_a, greedy)
+        actions = epsilon_greedy(greedy, mask, cfg.epsilon(finished), cfg.masked, rng)
         next_obs, rewards, term, trunc, info = env.step(actions)
         final_obs = info["final_obs"]
         buf.add(obs, actions, rewards, final_obs, term, masks_of(final_obs, codec))

@@ -52,6 +52,7 @@ from tqdm import tqdm
 from corpus_tools import __version__
 from corpus_tools.errors import InputError
 from corpus_tools.spec import HEL_ACTIONS, STATE_VARS, Intent, Var
+from corpus_tools.tables import umask_mode
 
 NS_PER_S = 1_000_000_000
 LOG_LEVEL_INFO = 2
@@ -217,6 +218,7 @@ class TrajectoryWriter:
             self._fh.flush()
             os.fsync(self._fh.fileno())
             self._fh.close()
+            os.chmod(self._tmp, umask_mode())
             os.replace(self._tmp, self.path)
         except BaseException:
             self._discard()

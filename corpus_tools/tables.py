@@ -48,7 +48,8 @@ def to_table(df: pd.DataFrame, name: str) -> pa.Table:
     return pa.Table.from_pandas(df[[f.name for f in schema]], schema=schema, preserve_index=False)
 
 
-def _umask_mode() -> int:
+def umask_mode() -> int:
+    """The mode a plain `open()` would give a new file (mkstemp's files are 0600)."""
     mask = os.umask(0)
     os.umask(mask)
     return 0o666 & ~mask
@@ -64,7 +65,7 @@ def atomic_write_table(table: pa.Table, path: str | Path) -> None:
         pq.write_table(table, tmp, compression="zstd")
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
-        os.chmod(tmp, _umask_mode())
+        os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -104,7 +105,7 @@ def atomic_write_bytes(data: bytes, path: str | Path) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.chmod(tmp, _umask_mode())
+        os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

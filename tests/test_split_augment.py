@@ -22,8 +22,10 @@ from corpus_tools.augment import (
     asr_normalise,
     augment_examples,
     homophone_groups,
+    scene_words,
 )
 from corpus_tools.cli import main
+from corpus_tools.config import Inventory
 from corpus_tools.errors import InputError
 from corpus_tools.split import session_split, split_examples, stratified_split
 from corpus_tools.wordnet_offline import wordnet_available, wordnet_pos_tag
@@ -174,6 +176,7 @@ def test_homophones_and_asr_normalisation() -> None:
     groups = [set(g) for g in homophone_groups(["no", "there"])]
     assert any({"no", "know"} <= g for g in groups) and any({"there", "their"} <= g for g in groups)
     assert asr_normalise("That's it, THANKS!") == "thats it thanks"
+    assert {"cup", "mug", "drawer", "cupboard", "red"} <= set(scene_words(Inventory()))
 
 
 def test_augmentation_is_deterministic_and_seeded(split_df) -> None:

@@ -31,3 +31,11 @@ split:            # corpus_tools/split.py
 augment: {}       # corpus_tools/augment.py: AugmentConfig (copies, per-augmenter p and rate)
 train_da: {}      # corpus_tools/da_classifier.py: DATrainConfig (backbone tiny | local ALBERT folder, epochs...)
 extractor: {}     # corpus_tools/extractor.py: ExtractorConfig
+simulator: {}     # corpus_tools/simulator.py: SimulatorConfig (hidden sizes, epochs, misunderstanding_ratio...)
+fidelity:
+  episodes: 300   # simulated dialogues per user model in the fidelity report
+dagger: {}        # corpus_tools/dagger.py: DAggerConfig (25 episodes of at most 25 turns, init_episode 10...)
+dqn: {}           # corpus_tools/dqn.py: DQNConfig overrides on top of the chosen preset
+record:
+  episodes: 20    # simulated episodes recorded to MCAP with the corpus expert playing HEL
+evaluate: {}      # corpus_tools/evaluate.py: EvalConfig (episodes, record_episodes...)

@@ -9,3 +9,5 @@ seeds: [0, 1, 2]
 split:
   seed: 0
   by_session: false
+fidelity:
+  episodes: 1000

@@ -3,10 +3,10 @@
 from pathlib import Path
 
 ALL_TARGETS = []
-#: config section each stage reads (None: only the corpus sections)
+#: config sections each stage reads besides the corpus sections (inventory, tiers)
 STAGE_SECTIONS = {
-    "synth": None, "parse": None, "augment": "augment", "train_da": "train_da", "extract": "extractor",
-    "simulator": "simulator", "policy": "policy", "evaluate": "evaluate",
+    "synth": (), "parse": (), "augment": ("augment",), "train_da": ("train_da",), "extract": ("extractor",),
+    "simulator": ("simulator",), "policy": ("dagger", "dqn"), "evaluate": ("evaluate",),
 }
 
 
@@ -30,7 +30,7 @@ rule stage_config:
         sections=lambda wc: {
             "inventory": config.get("inventory"),
             "tiers": config.get("tiers"),
-            **({STAGE_SECTIONS[wc.stage]: config.get(STAGE_SECTIONS[wc.stage])} if STAGE_SECTIONS[wc.stage] else {}),
+            **{section: config.get(section) for section in STAGE_SECTIONS[wc.stage]},
         },
     log:
         f"{LOGS}/stage_config_{{stage}}.log",

@@ -1,0 +1,72 @@
+# Interaction manager: DAgger warm-up, DQN from DAgger episode 10 (paper and alternative presets),
+# DQN without warm-up (ablation). One job per training seed (wildcard), so seeds fan out.
+POLICY_DIR = f"{MODELS}/policy"
+DQN_PRESETS = ["paper", "alternative"]
+
+
+rule dagger:
+    input:
+        tables=[TABLES["moves"], TABLES["tasks"]],
+        simulator=SIMULATOR,
+        config=stage_config("policy"),
+    output:
+        directory(f"{POLICY_DIR}/dagger_s{{seed}}"),
+    params:
+        tables=PROC,
+    log:
+        f"{LOGS}/dagger_s{{seed}}.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=15,
+    shell:
+        "OMP_NUM_THREADS=1 corpus-tools train-policy --algo dagger --tables {params.tables}"
+        " --simulator {input.simulator} --config {input.config} --seed {wildcards.seed}"
+        " --out {output} > {log} 2>&1"
+
+
+rule dqn:
+    input:
+        init=f"{POLICY_DIR}/dagger_s{{seed}}",
+        simulator=SIMULATOR,
+        config=stage_config("policy"),
+    output:
+        directory(f"{POLICY_DIR}/dqn_{{preset}}_s{{seed}}"),
+    wildcard_constraints:
+        preset="|".join(DQN_PRESETS),
+    log:
+        f"{LOGS}/dqn_{{preset}}_s{{seed}}.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=30,
+    shell:
+        "OMP_NUM_THREADS=1 corpus-tools train-policy --algo dqn --preset {wildcards.preset}"
+        " --init {input.init}/ckpt_10 --simulator {input.simulator} --config {input.config}"
+        " --seed {wildcards.seed} --out {output} > {log} 2>&1"
+
+
+rule dqn_cold:
+    input:
+        simulator=SIMULATOR,
+        config=stage_config("policy"),
+    output:
+        directory(f"{POLICY_DIR}/dqn_cold_s{{seed}}"),
+    log:
+        f"{LOGS}/dqn_cold_s{{seed}}.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=45,
+    shell:
+        "OMP_NUM_THREADS=1 corpus-tools train-policy --algo dqn --preset cold"
+        " --simulator {input.simulator} --config {input.config} --seed {wildcards.seed}"
+        " --out {output} > {log} 2>&1"
+
+
+POLICIES = (
+    expand(f"{POLICY_DIR}/dagger_s{{seed}}", seed=SEEDS)
+    + expand(f"{POLICY_DIR}/dqn_{{preset}}_s{{seed}}", preset=DQN_PRESETS, seed=SEEDS)
+    + expand(f"{POLICY_DIR}/dqn_cold_s{{seed}}", seed=SEEDS)
+)
+ALL_TARGETS += POLICIES

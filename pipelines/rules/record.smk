@@ -1,0 +1,46 @@
+# MCAP recordings: the corpus expert playing HEL against the simulator, and the parsed corpus
+# sessions themselves (real timing), viewable side by side in Foxglove.
+MCAP_DIR = f"{PROC}/mcap"
+
+
+rule record_expert:
+    input:
+        policy=f"{POLICY_DIR}/dagger_s{SEEDS[0]}",
+        simulator=SIMULATOR,
+        config=stage_config("parse"),
+    output:
+        f"{MCAP_DIR}/expert_simulated.mcap",
+    params:
+        tables=PROC,
+        episodes=config["record"]["episodes"],
+        corpus=CORPUS,
+    log:
+        f"{LOGS}/record_expert.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "corpus-tools record --policy expert:{input.policy}/expert.json --simulator {input.simulator}"
+        " --tables {params.tables} --episodes {params.episodes} --seed 0 --noise user-study"
+        " --corpus-name {params.corpus} --config {input.config} --out {output} > {log} 2>&1"
+
+
+rule record_corpus:
+    input:
+        [TABLES["sessions"], TABLES["tasks"], TABLES["moves"]],
+    output:
+        directory(f"{MCAP_DIR}/corpus_sessions"),
+    params:
+        tables=PROC,
+    log:
+        f"{LOGS}/record_corpus.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "corpus-tools record --corpus {params.tables} --out {output} > {log} 2>&1"
+
+
+ALL_TARGETS += [f"{MCAP_DIR}/expert_simulated.mcap", f"{MCAP_DIR}/corpus_sessions"]

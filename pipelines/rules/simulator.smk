@@ -1,0 +1,45 @@
+# Behaviour-cloned ELD simulator (with synthetic misunderstandings) and its fidelity report.
+SIMULATOR = f"{MODELS}/simulator"
+FIDELITY = f"{RESULTS}/fidelity"
+
+
+rule fit_simulator:
+    input:
+        tables=[TABLES["moves"], TABLES["tasks"]],
+        config=stage_config("simulator"),
+    output:
+        directory(SIMULATOR),
+    params:
+        tables=PROC,
+    log:
+        f"{LOGS}/fit_simulator.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=15,
+    shell:
+        "OMP_NUM_THREADS=1 corpus-tools fit-simulator --tables {params.tables} --config {input.config}"
+        " --out {output} > {log} 2>&1"
+
+
+rule fidelity:
+    input:
+        tables=[TABLES["moves"], TABLES["tasks"]],
+        simulator=SIMULATOR,
+    output:
+        directory(FIDELITY),
+    params:
+        tables=PROC,
+        episodes=config["fidelity"]["episodes"],
+    log:
+        f"{LOGS}/fidelity.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=15,
+    shell:
+        "OMP_NUM_THREADS=1 corpus-tools fidelity --tables {params.tables} --simulator {input.simulator}"
+        " --episodes {params.episodes} --out {output} > {log} 2>&1"
+
+
+ALL_TARGETS += [SIMULATOR, FIDELITY]

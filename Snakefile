@@ -5,6 +5,7 @@ from snakemake.utils import min_version, validate
 min_version("9.0")
 
 configfile: "pipelines/config/default.yaml"
+report: "pipelines/report/workflow.rst"
 validate(config, "pipelines/config/schema.yaml")
 
 CORPUS = config["corpus"]
@@ -16,6 +17,7 @@ LOGS = f"logs/{CORPUS}"
 SEEDS = config["seeds"]
 
 include: "pipelines/rules/common.smk"
+include: "pipelines/rules/stage_config.smk"
 include: "pipelines/rules/synth.smk"
 include: "pipelines/rules/parse.smk"
 include: "pipelines/rules/perception.smk"

@@ -9,11 +9,19 @@ folder holding a pretrained ALBERT (and its tokenizer) may be named instead.
 The model hub is never contacted: a name that is not a local folder or cached
 model is an input error.
 
+Texts are normalised to an ASR-like form first (`corpus_tools.textnorm`:
+lower-case, no punctuation, fragments, fillers or immediate repetitions), the
+same for training, validation, test and the baseline; the settings are saved in
+the model folder (`textnorm.json`) and `predict` applies them to every text it
+classifies, so the model is usable on speech-recogniser output and never
+learns cues (such as "?") that such output lacks. `normalise: false` trains
+on the texts as they are.
+
 Training: AdamW with a linear warm-up schedule, the epoch with the best
 validation macro-F1 (then accuracy) is kept; one torch thread by default;
 seeded. Output folder (built in a temporary folder, then renamed into place):
 the model and tokenizer (`save_pretrained`, safetensors, label2id/id2label in
-config.json), `metrics.json` (test accuracy, macro-F1, per-class P/R/F1,
+config.json), `textnorm.json` (when normalising), `metrics.json` (test accuracy, macro-F1, per-class P/R/F1,
 confusion matrix, sizes, epochs, wall time, baseline), `baseline.json`
 (TF-IDF word 1-2-grams + char 2-5-grams with logistic regression, same split)
 and `confusion_matrix.png`.
@@ -47,7 +55,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from sklearn.feature_extraction.text import TfidfVectorizer  # noqa: E402
 from sklearn.linear_model import LogisticRegression  # noqa: E402
 from sklearn.metrics import accuracy_score, confusion_matrix, f1_score, precision_recall_fscore_support  # noqa: E402
-from sklearn.pipeline import FeatureUnion, make_pipeline  # noqa: E402
+from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline  # noqa: E402
 from torch.utils.data import DataLoader  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 from transformers import (  # noqa: E402
@@ -63,6 +71,7 @@ from corpus_tools.config import load_yaml  # noqa: E402
 from corpus_tools.errors import InputError  # noqa: E402
 from corpus_tools.predict import DAClassifier, read_text_table  # noqa: E402
 from corpus_tools.split import SPLITS, stratified_split  # noqa: E402
+from corpus_tools.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +84,7 @@ class DATrainConfig:
     """Hyperparameters of `train-da` (YAML section `train_da:`).
 
     backbone: `tiny` (random init, sizes below) or a local folder with a pretrained ALBERT.
+    normalise: train and predict on ASR-like normalised text (`textnorm.TextNormConfig` defaults).
     embedding_size, hidden_size, num_layers, num_heads, intermediate_size, max_length:
         the `tiny` AlbertConfig (max_length = max_position_embeddings; texts are truncated to it).
     dropout: hidden and classifier dropout of the `tiny` model.
@@ -89,6 +99,7 @@ class DATrainConfig:
     """
 
     backbone: str = TINY
+    normalise: bool = True
     embedding_size: int = 64
     hidden_size: int = 128
     num_layers: int = 2
@@ -260,14 +271,18 @@ def score(y_true: list[str], y_pred: list[str], labels: list[str]) -> dict[str, 
     }
 
 
-def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str], c: float) -> dict[str, Any]:
-    """TF-IDF (word 1-2-grams + char_wb 2-5-grams) + logistic regression, scored on the test rows."""
+def fit_baseline(texts: list[str], labels: list[str], c: float) -> Pipeline:
+    """TF-IDF (word 1-2-grams + char_wb 2-5-grams) + logistic regression fitted on (texts, labels)."""
     features = FeatureUnion([
         ("word", TfidfVectorizer(ngram_range=(1, 2), sublinear_tf=True)),
         ("char", TfidfVectorizer(analyzer="char_wb", ngram_range=(2, 5), sublinear_tf=True)),
     ])
-    pipe = make_pipeline(features, LogisticRegression(C=c, max_iter=3000))
-    pipe.fit(train["text"], train["label"])
+    return make_pipeline(features, LogisticRegression(C=c, max_iter=3000)).fit(texts, labels)
+
+
+def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str], c: float) -> dict[str, Any]:
+    """`fit_baseline` on the training rows, scored on the test rows."""
+    pipe = fit_baseline(train["text"].tolist(), train["label"].tolist(), c)
     result = score(test["label"].tolist(), pipe.predict(test["text"]).tolist(), labels)
     return {"model": "tfidf(word 1-2, char_wb 2-5) + logistic regression", "C": c,
             "n_train": len(train), "n_test": len(test), **result}
@@ -371,14 +386,18 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     set_seed(cfg.seed)
+    normaliser = TextNormaliser() if cfg.normalise else None
     parts = {name: data.loc[data["split"] == name].reset_index(drop=True) for name in SPLITS}
+    if normaliser is not None:
+        parts = {name: part.assign(text=part["text"].map(normaliser)) for name, part in parts.items()}
     labels = sorted(data["label"].unique())
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
         model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
         tokenizer.model_max_length = max_length
-        classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0)
+        classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
+                                  normaliser=normaliser)
         train_ds = _encode(parts["train"], tokenizer, model.config.label2id, max_length)
         history, best_epoch = _fit(model, classifier, train_ds, parts["val"], labels, cfg)
         test_score = score(parts["test"]["label"].tolist(), classifier.predict(parts["test"]["text"].tolist()), labels)
@@ -400,6 +419,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         }
         model.save_pretrained(tmp, safe_serialization=True)
         tokenizer.save_pretrained(tmp)
+        if normaliser is not None:
+            normaliser.save(tmp)
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",

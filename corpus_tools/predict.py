@@ -2,7 +2,10 @@
 
 `DAClassifier.load(folder)` reads the model and tokenizer with
 `from_pretrained` (safetensors only, no pickle, never the network) and
-classifies texts in batches. Results are cached per distinct string (LRU), since
+classifies texts in batches. A folder trained on normalised text holds the
+normaliser's settings (`textnorm.json`, see `corpus_tools.textnorm`): every text
+is normalised the same way before it is classified, so raw transcripts can be
+passed as they come. Results are cached per distinct string (LRU), since
 callers such as the user simulator classify a finite pool of utterances many
 times.
 
@@ -30,6 +33,7 @@ from transformers import AlbertForSequenceClassification, AlbertTokenizer, PreTr
 
 from corpus_tools import tables  # noqa: E402
 from corpus_tools.errors import InputError  # noqa: E402
+from corpus_tools.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -64,12 +68,18 @@ def write_text_table(df: pd.DataFrame, path: str | Path) -> None:
 
 
 class DAClassifier:
-    """A sequence-classification model and its tokenizer, with batching and a per-string LRU cache."""
+    """A sequence-classification model and its tokenizer, with batching and a per-string LRU cache.
+
+    `normaliser` (None: texts as given) is applied to every text before tokenisation; it must be
+    the one the model was trained with.
+    """
 
     def __init__(self, model: AlbertForSequenceClassification, tokenizer: PreTrainedTokenizerBase,
-                 max_length: int = 64, batch_size: int = 64, cache_size: int = 4096) -> None:
+                 max_length: int = 64, batch_size: int = 64, cache_size: int = 4096,
+                 normaliser: TextNormaliser | None = None) -> None:
         self.model = model.eval()
         self.tokenizer = tokenizer
+        self.normaliser = normaliser
         self.max_length = max_length
         self.batch_size = batch_size
         self.cache_size = cache_size
@@ -92,11 +102,14 @@ class DAClassifier:
         except (OSError, ValueError) as exc:
             raise InputError(path, f"cannot load the classifier ({exc.__class__.__name__}: {exc})") from None
         max_length = min(tokenizer.model_max_length, model.config.max_position_embeddings)
-        return cls(model, tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size)
+        return cls(model, tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size,
+                   normaliser=TextNormaliser.load(path))
 
     @torch.inference_mode()
     def _compute(self, texts: Sequence[str]) -> np.ndarray:
         """Class probabilities, batched over texts sorted by length (less padding)."""
+        if self.normaliser is not None:
+            texts = [self.normaliser(t) for t in texts]
         order = np.argsort([len(t) for t in texts], kind="stable")
         out = np.empty((len(texts), len(self.labels)), dtype=np.float32)
         for start in range(0, len(texts), self.batch_size):

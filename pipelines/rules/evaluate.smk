@@ -1,7 +1,6 @@
 # Evaluation of every policy on the same seeds, clean and under the user-study perception noise
 # (the seed's Tables I and II), with training curves, plots and MCAP recordings.
 EVALUATION = f"{RESULTS}/evaluation"
-P = POLICY_DIR + "/"
 
 
 rule evaluate:
@@ -10,9 +9,10 @@ rule evaluate:
         simulator=SIMULATOR,
         config=stage_config("evaluate"),
     output:
-        directory(EVALUATION),
+        report(directory(EVALUATION), patterns=["{name}.png", "{name}.md"],
+               caption="../report/evaluation.rst", category="Evaluation"),
     params:
-        expert=f"{P}dagger_s{SEEDS[0]}/expert.json",
+        expert=f"{POLICY_DIR}/dagger_s{SEEDS[0]}/expert.json",
         seeds=" ".join(str(s) for s in SEEDS),
         corpus=CORPUS,
         policies=lambda wildcards: " ".join(
@@ -20,22 +20,24 @@ rule evaluate:
             for name, spec in [
                 ("random", "random"),
                 ("rule", "rule"),
-                ("expert", f"expert:{P}dagger_s{SEEDS[0]}/expert.json"),
-                ("dagger_10", f"qnet:{P}dagger_s{{seed}}/ckpt_10"),
-                ("dagger_25", f"qnet:{P}dagger_s{{seed}}/ckpt_25"),
-                ("dqn_warm", f"qnet:{P}dqn_paper_s{{seed}}/final"),
-                ("dqn_cold", f"qnet:{P}dqn_cold_s{{seed}}/final"),
-                ("dqn_alternative", f"qnet:{P}dqn_alternative_s{{seed}}/final"),
+                ("expert", f"expert:{POLICY_DIR}/dagger_s{SEEDS[0]}/expert.json"),
+                ("dagger_10", f"qnet:{POLICY_DIR}/dagger_s{{seed}}/ckpt_10"),
+                ("dagger_25", f"qnet:{POLICY_DIR}/dagger_s{{seed}}/ckpt_25"),
+                ("dqn_warm", f"qnet:{POLICY_DIR}/dqn_paper_s{{seed}}/final"),
+                ("dqn_cold", f"qnet:{POLICY_DIR}/dqn_cold_s{{seed}}/final"),
+                ("dqn_alternative", f"qnet:{POLICY_DIR}/dqn_alternative_s{{seed}}/final"),
             ]
         ),
         curves=lambda wildcards: " ".join(
-            f"--curves {name}={P}{folder}_s{{seed}}"
+            f"--curves {name}={POLICY_DIR}/{folder}_s{{seed}}"
             for name, folder in [("dagger", "dagger"), ("dqn_warm", "dqn_paper"), ("dqn_cold", "dqn_cold"),
                                  ("dqn_alternative", "dqn_alternative")]
         ),
     log:
         f"{LOGS}/evaluate.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=4000,
         runtime=30,

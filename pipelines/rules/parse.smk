@@ -10,11 +10,13 @@ rule parse:
         **TABLES,
         report=f"{PROC}/parse_report.json",
     params:
-        raw=RAW,
-        out=PROC,
+        raw=lambda w, input: os.path.dirname(input.raw[0]),
+        out=lambda w, output: os.path.dirname(output.report),
     log:
         f"{LOGS}/parse.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=10,

@@ -12,12 +12,14 @@ rule split:
     output:
         SPLIT,
     params:
-        out=f"{PROC}/split",
+        out=lambda w, output: os.path.dirname(output[0]),
         seed=config["split"]["seed"],
         by_session="--by-session" if config["split"]["by_session"] else "",
     log:
         f"{LOGS}/split.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=1000,
         runtime=5,
@@ -37,6 +39,8 @@ rule augment:
     log:
         f"{LOGS}/augment.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=15,
@@ -50,10 +54,13 @@ rule train_da:
         data=DA_TRAIN,
         config=stage_config("train_da"),
     output:
-        model=directory(DA_MODEL),
+        model=report(directory(DA_MODEL), patterns=["{name}.png"],
+                     caption="../report/da_classifier.rst", category="Perception"),
     log:
         f"{LOGS}/train_da.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=4000,
         runtime=30,
@@ -71,6 +78,8 @@ rule extract:
     log:
         f"{LOGS}/extract.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=10,

@@ -12,10 +12,12 @@ rule dagger:
     output:
         directory(f"{POLICY_DIR}/dagger_s{{seed}}"),
     params:
-        tables=PROC,
+        tables=lambda w, input: os.path.dirname(input.tables[0]),
     log:
         f"{LOGS}/dagger_s{{seed}}.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=15,
@@ -37,6 +39,8 @@ rule dqn:
     log:
         f"{LOGS}/dqn_{{preset}}_s{{seed}}.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=30,
@@ -55,6 +59,8 @@ rule dqn_cold:
     log:
         f"{LOGS}/dqn_cold_s{{seed}}.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=45,

@@ -5,18 +5,21 @@ MCAP_DIR = f"{PROC}/mcap"
 
 rule record_expert:
     input:
+        tables=[TABLES["moves"], TABLES["tasks"]],
         policy=f"{POLICY_DIR}/dagger_s{SEEDS[0]}",
         simulator=SIMULATOR,
         config=stage_config("parse"),
     output:
         f"{MCAP_DIR}/expert_simulated.mcap",
     params:
-        tables=PROC,
+        tables=lambda w, input: os.path.dirname(input.tables[0]),
         episodes=config["record"]["episodes"],
         corpus=CORPUS,
     log:
         f"{LOGS}/record_expert.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=10,
@@ -28,14 +31,16 @@ rule record_expert:
 
 rule record_corpus:
     input:
-        [TABLES["sessions"], TABLES["tasks"], TABLES["moves"]],
+        tables=[TABLES["sessions"], TABLES["tasks"], TABLES["moves"]],
     output:
         directory(f"{MCAP_DIR}/corpus_sessions"),
     params:
-        tables=PROC,
+        tables=lambda w, input: os.path.dirname(input.tables[0]),
     log:
         f"{LOGS}/record_corpus.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=10,

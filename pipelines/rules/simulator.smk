@@ -10,10 +10,12 @@ rule fit_simulator:
     output:
         directory(SIMULATOR),
     params:
-        tables=PROC,
+        tables=lambda w, input: os.path.dirname(input.tables[0]),
     log:
         f"{LOGS}/fit_simulator.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=15,
@@ -27,13 +29,16 @@ rule fidelity:
         tables=[TABLES["moves"], TABLES["tasks"]],
         simulator=SIMULATOR,
     output:
-        directory(FIDELITY),
+        report(directory(FIDELITY), patterns=["{name}.png"], caption="../report/fidelity.rst",
+               category="User simulator"),
     params:
-        tables=PROC,
+        tables=lambda w, input: os.path.dirname(input.tables[0]),
         episodes=config["fidelity"]["episodes"],
     log:
         f"{LOGS}/fidelity.log",
     threads: 1
+    conda:
+        CONDA_ENV
     resources:
         mem_mb=2000,
         runtime=15,

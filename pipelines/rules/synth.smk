@@ -9,7 +9,7 @@ if config.get("synth"):
         params:
             preset=config["synth"]["preset"],
             seed=config["synth"].get("seed", 0),
-            out=RAW,
+            out=lambda w, output: os.path.dirname(output.report),
         log:
             f"{LOGS}/synth.log",
         threads: 1

@@ -215,7 +215,6 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
         data_y = np.concatenate([data_y, labels])
         loss, accuracy = _fit(net, opt, data_obs, data_y, cfg, gen)
         ev = evaluate_policy(QPolicy(net), eval_env, EVAL_SEED_OFFSET + cfg.seed)
-        net.train()
         row = {"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
                "dataset_size": len(data_y), **stats, **ev.as_dict("eval_")}
         history.append(row)

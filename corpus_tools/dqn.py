@@ -9,14 +9,15 @@ The policy and target networks start from a checkpoint (the DAgger policy after 
 10, `dagger.py`) or from random weights (the cold-start ablation). A DAgger network's
 outputs are cross-entropy logits (about +10 for the expert's action, -10 for others), not
 returns (about -4 here): bootstrapping from them makes every non-terminal action look
-better than succeeding (-1 + 0.9 * 10 > +2) and the warm start collapses at the first
-update. So a checkpoint's output layer is first rescaled, q0 = logit_scale * logits +
-value_offset, which keeps its greedy policy (logit_scale > 0) and puts its outputs on the
-scale of returns (value_offset default: the warm-start policy's mean return on the
-initial evaluation). logit_scale = 1 and value_offset = 0 give the raw initialisation. Transitions
-(s, a, r, s', done) go to a numpy ring-buffer replay memory. `done` is True only on
-success (termination); a dialogue cut at M turns is a time limit, so its last transition
-bootstraps from s' (its reward already holds the -2r penalty).
+better than succeeding (-1 + 0.9 * 10 > +2). So a checkpoint's output layer is first
+rescaled, q0 = logit_scale * logits + value_offset, which keeps its greedy policy
+(logit_scale > 0) and puts its outputs on the scale of returns (value_offset default: the
+warm-start policy's mean return on the initial evaluation); logit_scale = 1 and
+value_offset = 0 give the raw initialisation.
+
+Transitions (s, a, r, s', done) go to a numpy ring-buffer replay memory. `done` is True
+only on success (termination); a dialogue cut at M turns is a time limit, so its last
+transition bootstraps from s' (its reward already holds the -2r penalty).
 
 The environment is `BatchedFindTaskEnv` with `n_envs` dialogues stepped together (autoreset);
 an *episode* is still one finished dialogue, counted in the order they end. The reward and
@@ -24,13 +25,15 @@ preconditions are the environment's (the paper's: -r per turn, +2r success, -2r 
 -Z for an illegal action).
 
 Schedules (`DQNConfig`):
-- paper: every C = 500 finished episodes run K = `gradient_steps` minibatch updates; copy
-  the policy network into the target network every mC = 2000 episodes; 6,000 episodes;
-  replay capacity 50,000 transitions (about 8 turns per dialogue, so it fills, and starts
-  replacing the oldest transitions, near the end of the 6,000 episodes, where the seed saw
-  the degradation).
-- alternative: one update every 4 transitions, Huber loss, target copy every 1,000
-  transitions, masked argmax (acting and target), Adam with gradient clipping.
+- paper: every C = 500 finished episodes run K = 500 minibatch updates (batch 128, Adam
+  1e-3, squared TD error, gamma 0.9, no clipping); copy the policy network into the target
+  network every mC = 2000 episodes; 6,000 episodes; epsilon 0.3 -> 0.02 over the first
+  3,000; unmasked argmax. Replay capacity 50,000 transitions: at 8 to 12 turns per training
+  dialogue it fills between episodes 4,000 and 6,000 and then replaces the oldest
+  transitions, about where the seed saw the degradation. With a target frozen for mC
+  episodes, each block of 2,000 episodes is one Bellman backup: three in 6,000 episodes.
+- alternative (ours): one update every 4 transitions, Huber loss, target copy every 1,000
+  transitions, masked argmax (acting and target), Adam 5e-4 with gradient clipping at 10.
 - cold: the paper preset from random weights, 10,000 episodes.
 """
 
@@ -78,10 +81,11 @@ class DQNConfig:
     schedule off. eps_start, eps_end, eps_decay_episodes: the epsilon-greedy schedule. masked:
     restrict argmax (acting and target) and random exploration to legal actions. logit_scale,
     value_offset: the output rescaling of a checkpoint init (module docstring; value_offset
-    None = the initial evaluation's mean return). hidden1,
-    hidden2, dropout: the network for a random init (a checkpoint brings its own). log_every:
-    episodes per metrics window; eval_every: greedy evaluation on eval_episodes fixed dialogues
-    (a multiple of log_every; the last window is always evaluated); checkpoint_every: episodes between checkpoints (0 = final only).
+    None = the initial evaluation's mean return). hidden1, hidden2, dropout: the network for a
+    random init (a checkpoint brings its own). log_every: episodes per metrics window;
+    eval_every: greedy evaluation on eval_episodes fixed dialogues (a multiple of log_every;
+    the last window is always evaluated); checkpoint_every: episodes between checkpoints
+    (0 = the final one only).
     """
 
     episodes: int = 6000
@@ -318,9 +322,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
 
     def evaluate() -> dict[str, float]:
-        stats = evaluate_policy(QPolicy(net, masked=cfg.masked), eval_env, eval_seed)
-        net.train()
-        return stats.as_dict("eval_")
+        return evaluate_policy(QPolicy(net, masked=cfg.masked), eval_env, eval_seed).as_dict("eval_")
 
     initial_eval = evaluate()
     offset = None

@@ -338,7 +338,7 @@ class QPolicy:
     """
 
     def __init__(self, net: QNetwork, masked: bool = False, name: str = "qnet") -> None:
-        self.net = net.eval()
+        self.net = net  # greedy() runs it in eval mode (no dropout) and restores the mode
         self.masked = masked
         self.name = name
 

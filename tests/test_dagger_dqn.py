@@ -15,8 +15,8 @@ import yaml
 
 from corpus_tools.cli import main
 from corpus_tools.config import CorpusConfig
-from corpus_tools.dagger import EVAL_SEED_OFFSET, DAggerConfig, ckpt_name, train_dagger
-from corpus_tools.dqn import DQNConfig, ReplayBuffer, rescale_outputs, td_update, train_dqn
+from corpus_tools.dagger import EVAL_SEED_OFFSET, HISTORY_COLUMNS, DAggerConfig, ckpt_name, train_dagger
+from corpus_tools.dqn import WINDOW_COLUMNS, DQNConfig, ReplayBuffer, rescale_outputs, td_update, train_dqn
 from corpus_tools.env import OBSERVATION_LAYOUT, BatchedFindTaskEnv, EnvConfig
 from corpus_tools.errors import InputError
 from corpus_tools.parse import parse_corpus, write_tables
@@ -77,7 +77,7 @@ def test_dagger_history_checkpoints_and_metrics(dagger_run):
     assert saved["algo"] == "dagger" and len(saved["history"]) == 4
     assert saved["config"]["env"]["error_rate"] == 0.25 and saved["config"]["env"]["max_turns"] == 25
     csv = pd.read_csv(out / "metrics.csv")
-    assert len(csv) == 4 and {"loss", "eval_success", "expert_agreement", "dataset_size"} <= set(csv.columns)
+    assert len(csv) == 4 and tuple(csv.columns) == HISTORY_COLUMNS
 
 
 def test_checkpoint_reloads_with_identical_greedy_actions(dagger_run):
@@ -224,7 +224,7 @@ def test_cli_dagger_then_dqn_writes_everything(tables, tmp_path):
     metrics = json.loads((dqn / "metrics.json").read_text())
     assert metrics["config"]["seed"] == 3 and metrics["preset"] == "paper" and metrics["init"].endswith("dagger")
     windows = pd.read_csv(dqn / "metrics.csv")
-    assert len(windows) == 6 and windows["expert_agreement"].between(0, 1).all()
+    assert tuple(windows.columns) == WINDOW_COLUMNS and len(windows) == 6 and windows["expert_agreement"].between(0, 1).all()
     assert len(pd.read_csv(dqn / "episodes.csv")) == 300
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folders left
 

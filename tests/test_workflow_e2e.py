@@ -1,0 +1,82 @@
+"""The whole fixture pipeline as users run it: `snakemake -j2` end to end in a copy of the
+workflow, then a no-op rerun, a one-parameter change that reruns only its stage, and
+`snakemake train_da` retraining the classifier alone."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from corpus_tools.mcap_io import read_mcap
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+pytestmark = pytest.mark.slow
+
+
+def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {"OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1", "PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin"}
+    return subprocess.run([str(SNAKEMAKE), *args], cwd=workdir, capture_output=True, text=True, env=env,
+                          timeout=1800)
+
+
+def _jobs(dry_run_output: str) -> set[str]:
+    """Rule names of the jobs a dry run would execute."""
+    return {line.split("rule ", 1)[1].rstrip(":") for line in dry_run_output.splitlines()
+            if line.startswith("rule ") or line.startswith("localrule ")}
+
+
+@pytest.fixture(scope="module")
+def workflow(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    work = tmp_path_factory.mktemp("workflow")
+    shutil.copy(REPO / "Snakefile", work / "Snakefile")
+    shutil.copytree(REPO / "pipelines", work / "pipelines")
+    shutil.copytree(REPO / "data" / "raw" / "fixture", work / "data" / "raw" / "fixture")
+    run = _snakemake(work, "-j2")
+    assert run.returncode == 0, run.stderr[-4000:]
+    return work
+
+
+def test_end_to_end_outputs(workflow: Path) -> None:
+    proc, models, results = (workflow / d / "fixture" for d in ("data/processed", "models", "results"))
+    moves = pd.read_parquet(proc / "moves.parquet")
+    assert len(moves) > 200 and set(moves["speaker"]) == {"ELD", "HEL"}
+    da = json.loads((models / "da_classifier" / "metrics.json").read_text())
+    assert 0.0 <= da["accuracy"] <= 1.0 and "baseline" in json.dumps(da)
+    for seed in (0, 1, 2):
+        assert (models / "policy" / f"dagger_s{seed}" / "ckpt_10" / "model.safetensors").is_file()
+        for name in ("dqn_paper", "dqn_alternative", "dqn_cold"):
+            assert (models / "policy" / f"{name}_s{seed}" / "final" / "model.safetensors").is_file()
+    table = pd.read_csv(results / "evaluation" / "results.csv")
+    assert {"random", "rule", "expert", "dagger_10", "dqn_warm", "dqn_cold"} <= set(table["policy"])
+    assert (results / "evaluation" / "results.md").read_text().startswith("# Policy evaluation")
+    assert (results / "fidelity" / "fidelity.png").stat().st_size > 0
+    recorded = read_mcap(proc / "mcap" / "expert_simulated.mcap")
+    assert {"/eld/utterance", "/hel/action", "/im/state", "/episode"} <= set(recorded["topic"])
+    assert list((proc / "mcap" / "corpus_sessions").glob("*.mcap"))
+
+
+def test_rerun_does_nothing(workflow: Path) -> None:
+    run = _snakemake(workflow, "-j2", "-n")
+    assert run.returncode == 0
+    assert "Nothing to be done" in run.stdout + run.stderr
+
+
+def test_parameter_change_reruns_only_its_stage(workflow: Path) -> None:
+    override = workflow / "override.yaml"
+    override.write_text("fidelity:\n  episodes: 50\n")
+    run = _snakemake(workflow, "-j2", "-n", "--configfile", str(override))
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert _jobs(run.stdout) == {"fidelity", "all"}
+
+
+def test_train_da_alone(workflow: Path) -> None:
+    run = _snakemake(workflow, "-j2", "-n", "train_da", "--forcerun", "train_da")
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert _jobs(run.stdout) == {"train_da"}

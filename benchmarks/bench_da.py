@@ -1,12 +1,20 @@
-"""Benchmark the DA classifier: train-da wall time, test accuracy vs the TF-IDF baseline, prediction speed.
+"""Benchmark the DA classifier: train-da wall time, accuracy vs the TF-IDF baseline, robustness, speed.
 
     python benchmarks/bench_da.py --data data/processed/paper/augmented.parquet [--epochs N] [--out DIR]
+                                  [--no-ablation] [--no-normalise]
 
-Trains with one torch thread (the CI setting), then measures single-utterance
-prediction latency (median and 90th percentile over 200 calls on distinct test
+Trains with one torch thread (the CI setting) on the table as given (training
+split with its augmented rows), then measures single-utterance prediction
+latency (median and 90th percentile over 200 calls on distinct test
 utterances, cache disabled) and batch throughput (all test utterances, batches
-of 64, cache disabled). Also scores the hand-written ASR-like utterances in
-tests/data/asr_like_utterances.csv where the model knows their labels.
+of 64, cache disabled). Both the ALBERT model and the TF-IDF baseline are
+scored on the synthetic test split and on the hand-written ASR-like
+utterances of tests/data/asr_like_utterances.csv (lower-case, unpunctuated,
+disfluent; only those whose label the model knows), next to the majority-class
+accuracy there; the TF-IDF baseline is also fitted on the raw (unnormalised)
+texts for reference. The ablation trains again on the same split without the
+augmented rows, to show what augmentation does. The ASR-like set is small:
+one utterance is about 2.3 points of accuracy.
 Targets: train-da under 5 minutes on about 7,600 rows; latency under 5 ms.
 """
 
@@ -21,10 +29,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from corpus_tools.da_classifier import DATrainConfig, prepare_table, train_da  # noqa: E402
+from corpus_tools.da_classifier import DATrainConfig, TrainResult, fit_baseline, prepare_table, train_da  # noqa: E402
 from corpus_tools.predict import DAClassifier, read_text_table  # noqa: E402
 
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
@@ -53,16 +64,31 @@ def throughput(clf: DAClassifier, texts: list[str], min_texts: int = 2000) -> fl
     return len(batch) / (time.perf_counter() - start)
 
 
-def asr_accuracy(clf: DAClassifier) -> tuple[float, int] | None:
-    """Accuracy on the ASR-like utterances whose label the model knows, and their count."""
+def asr_table(labels: tuple[str, ...]) -> pd.DataFrame:
+    """The ASR-like utterances whose label is one of `labels` (empty when the file is missing)."""
     if not ASR_CSV.is_file():
-        return None
+        return pd.DataFrame(columns=["text", "label"])
     df = read_text_table(ASR_CSV)
-    df = df[df["label"].isin(clf.labels)]
-    if df.empty:
-        return None
-    pred = clf.predict(df["text"].tolist())
-    return float((df["label"].to_numpy() == pred).mean()), len(df)
+    return df[df["label"].isin(labels)].reset_index(drop=True)
+
+
+def accuracy(gold: pd.Series, pred: list[str]) -> float:
+    return float((gold.to_numpy() == np.asarray(pred)).mean()) if len(gold) else float("nan")
+
+
+def robustness(result: TrainResult, asr: pd.DataFrame) -> dict[str, float]:
+    """ASR-like accuracy of the trained ALBERT model and of its TF-IDF baseline (same normalisation)."""
+    norm = result.classifier.normaliser or (lambda t: t)
+    return {"albert": accuracy(asr["label"], result.classifier.predict(asr["text"].tolist())),
+            "tfidf": accuracy(asr["label"], result.baseline.predict([norm(t) for t in asr["text"]]).tolist())}
+
+
+def raw_tfidf(table: pd.DataFrame, asr: pd.DataFrame, c: float) -> tuple[float, float]:
+    """(test, ASR-like) accuracy of the TF-IDF baseline fitted on the unnormalised training texts."""
+    train, test = table[table["split"] == "train"], table[table["split"] == "test"]
+    pipe = fit_baseline(train["text"].tolist(), train["label"].tolist(), c)
+    return (accuracy(test["label"], pipe.predict(test["text"].tolist()).tolist()),
+            accuracy(asr["label"], pipe.predict(asr["text"].tolist()).tolist()))
 
 
 def main() -> None:
@@ -71,10 +97,12 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, help="override DATrainConfig.epochs")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, help="keep the model here (default: a temporary folder)")
+    ap.add_argument("--no-ablation", action="store_true", help="skip the run without augmented rows")
+    ap.add_argument("--no-normalise", action="store_true", help="train on the texts as they are")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
 
-    cfg = dataclasses.replace(DATrainConfig(threads=1, seed=args.seed),
+    cfg = dataclasses.replace(DATrainConfig(threads=1, seed=args.seed, normalise=not args.no_normalise),
                               **({"epochs": args.epochs} if args.epochs else {}))
     table = prepare_table(read_text_table(args.data), args.data, seed=cfg.seed)
     with tempfile.TemporaryDirectory() as tmp:
@@ -86,23 +114,48 @@ def main() -> None:
         test_texts = table.loc[table["split"] == "test", "text"].tolist()
         med, p90 = latency_ms(clf, test_texts)
         rate = throughput(clf, test_texts)
-        asr = asr_accuracy(clf)
+        asr = asr_table(clf.labels)
+        robust = robustness(result, asr)
+        raw = raw_tfidf(table, asr, cfg.baseline_c)
+        plain = None
+        if not args.no_ablation and table["augmented"].any():
+            plain = train_da(table[~table["augmented"]], Path(tmp) / "no_aug", cfg, source=args.data)
     m = result.metrics
+    majority = m["majority_class"]["label"]
+    text_kind = "normalised" if m["normalised"] else "raw"
     rows = [
         ("rows (train incl. augmented / val / test)",
          f"{m['n_train']} ({m['n_train_augmented']} aug) / {m['n_val']} / {m['n_test']}", ""),
+        ("text fed to the models", text_kind, ""),
         ("train-da wall time, 1 thread", f"{train_s:.1f} s ({m['epochs']} epochs, best {m['best_epoch']})",
          "ok" if train_s < TRAIN_TARGET_S else f"over {TRAIN_TARGET_S:.0f} s"),
-        ("test accuracy / macro-F1 (ALBERT tiny)", f"{m['accuracy']:.4f} / {m['macro_f1']:.4f}", ""),
-        ("test accuracy / macro-F1 (TF-IDF + LR)",
+        ("test accuracy / macro-F1 (ALBERT tiny)", f"{m['accuracy']:.4f} / {m['macro_f1']:.4f}",
+         "ok" if m["accuracy"] >= m["baseline"]["accuracy"] - 0.01 else "over 1 point below TF-IDF"),
+        (f"test accuracy / macro-F1 (TF-IDF + LR, {text_kind})",
          f"{m['baseline']['accuracy']:.4f} / {m['baseline']['macro_f1']:.4f}", ""),
+        ("test accuracy (TF-IDF + LR, raw text)", f"{raw[0]:.4f}", ""),
         ("majority-class test accuracy", f"{m['majority_class']['accuracy']:.4f}", ""),
         ("latency, 1 utterance (median / p90)", f"{med:.2f} / {p90:.2f} ms",
          "ok" if med < LATENCY_TARGET_MS else f"over {LATENCY_TARGET_MS} ms"),
         ("batch throughput (batches of 64)", f"{rate:,.0f} utt/s", ""),
     ]
-    if asr is not None:
-        rows.append(("ASR-like hand-written utterances", f"accuracy {asr[0]:.3f} on {asr[1]}", ""))
+    if len(asr):
+        rows += [
+            (f"ASR-like accuracy on {len(asr)}: ALBERT / TF-IDF",
+             f"{robust['albert']:.3f} / {robust['tfidf']:.3f}", ""),
+            ("ASR-like accuracy: TF-IDF raw text / majority",
+             f"{raw[1]:.3f} / {accuracy(asr['label'], [majority] * len(asr)):.3f} ({majority})", ""),
+        ]
+    if plain is not None:
+        p = plain.metrics
+        rows += [
+            ("without augmentation: test ALBERT / TF-IDF", f"{p['accuracy']:.4f} / {p['baseline']['accuracy']:.4f}",
+             "ok" if p["accuracy"] >= p["baseline"]["accuracy"] - 0.01 else "over 1 point below TF-IDF"),
+        ]
+        if len(asr):
+            r = robustness(plain, asr)
+            rows.append(("without augmentation: ASR-like ALBERT / TF-IDF", f"{r['albert']:.3f} / {r['tfidf']:.3f}",
+                         ""))
     width = max(len(r[0]) for r in rows)
     print(f"DA classifier benchmark on {args.data}")
     for name, value, verdict in rows:

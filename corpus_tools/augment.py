@@ -12,7 +12,15 @@ augmenters below in a fixed order, each applied with its own probability:
 - `swap`, `delete`: random word order / dropped words (nlpaug RandomWordAug);
 - `spelling`: common misspellings (nlpaug SpellingAug, bundled dictionary);
 - `keyboard`: typing slips of neighbouring keys (nlpaug KeyboardAug);
+- `filler`: filled pauses of spontaneous speech ("uh", "um", "er", "hmm")
+  inserted between words;
+- `repeat`: restarts, a word or two said twice ("i need i need the cup");
 - `asr`: lower-casing and stripping punctuation, as ASR output comes.
+
+`filler`, `repeat` and `asr` imitate speech-recogniser output of spontaneous
+speech; a classifier trained with `train-da`'s normaliser removes some of this
+again (fillers, single-word repeats, punctuation), the two-word restarts and
+the hesitations it keeps ("hmm") remain.
 
 Copies that come out unchanged, duplicate another copy of the same row, or equal
 a val/test text are dropped, so nothing of the held-out splits reaches
@@ -51,7 +59,11 @@ from corpus_tools.wordnet_offline import wordnet_available, wordnet_pos_tag
 log = logging.getLogger(__name__)
 
 #: order in which a copy passes through the augmenters
-KINDS = ("synonym", "homophone", "swap", "delete", "spelling", "keyboard", "asr")
+KINDS = ("synonym", "homophone", "swap", "delete", "spelling", "keyboard", "filler", "repeat", "asr")
+#: the kinds implemented here rather than by nlpaug: they draw from an explicit generator
+SPEECH_KINDS = ("filler", "repeat")
+#: filled pauses `filler` inserts
+FILLER_WORDS = ("uh", "um", "er", "hmm")
 
 #: words that carry the dialogue act itself: no synonym, spelling noise or deletion for them
 PROTECTED_WORDS = (
@@ -81,8 +93,13 @@ class AugmentConfig:
     """Hyperparameters of the augmentation (YAML section `augment:`).
 
     copies: augmented copies made per training row.
-    synonym, homophone, swap, delete, spelling, keyboard: per-augmenter `Noise`.
+    synonym, homophone, swap, delete, spelling, keyboard, filler, repeat: per-augmenter `Noise`
+        (filler: rate = share of word gaps that get a filled pause; repeat: share of words
+        that start a restart of one or two words; both change at least one place). Both are off
+        by default: with train-da's normaliser they did not raise accuracy on hand-written
+        ASR-like transcripts or on the synthetic test split (benchmarks/bench_da.py); set p to use them.
     keyboard_char_rate: share of the characters of a chosen word that KeyboardAug changes.
+    filler_words: the filled pauses `filler` draws from.
     asr: probability that a copy is lower-cased and unpunctuated like ASR output.
     protected_words: never replaced by a synonym or misspelling and never deleted (the CLI
         adds the scene words of the inventory: types, attributes, locations, synonyms).
@@ -95,7 +112,10 @@ class AugmentConfig:
     delete: Noise = Noise(p=0.15, rate=0.15)
     spelling: Noise = Noise(p=0.15, rate=0.15)
     keyboard: Noise = Noise(p=0.1, rate=0.1)
+    filler: Noise = Noise(p=0.0, rate=0.15)
+    repeat: Noise = Noise(p=0.0, rate=0.1)
     keyboard_char_rate: float = 0.1
+    filler_words: tuple[str, ...] = FILLER_WORDS
     asr: float = 0.5
     protected_words: tuple[str, ...] = PROTECTED_WORDS
 
@@ -106,6 +126,8 @@ class AugmentConfig:
         probs = [self.asr, self.keyboard_char_rate, *(x for noise in noises for x in noise)]
         if not all(0.0 <= x <= 1.0 for x in probs):
             raise ValueError("probabilities and rates must lie in [0, 1]")
+        if self.filler.p > 0 and not self.filler_words:
+            raise ValueError("filler needs filler_words")
 
     def probability(self, kind: str) -> float:
         return self.asr if kind == "asr" else getattr(self, kind).p
@@ -121,8 +143,9 @@ class AugmentConfig:
             for kind in KINDS[:-1]:
                 if kind in data:
                     data[kind] = dataclasses.replace(getattr(cls(), kind), **data[kind])
-            if "protected_words" in data:
-                data["protected_words"] = tuple(data["protected_words"])
+            for key in ("protected_words", "filler_words"):
+                if key in data:
+                    data[key] = tuple(data[key])
             return cls(**data)
         except (TypeError, ValueError) as exc:
             raise InputError(source, f"bad augment section: {exc}") from None
@@ -141,6 +164,44 @@ def asr_normalise(text: str) -> str:
     """Lower-case and drop punctuation (apostrophes too: "that's" -> "thats"), as ASR returns text."""
     kept = "".join(ch for ch in text.lower() if ch not in string.punctuation)
     return " ".join(kept.split())
+
+
+def _word_places(tokens: list[str], rate: float, rng: np.random.Generator) -> set[int]:
+    """Distinct positions of word tokens (not punctuation), about `rate` of them and at least one."""
+    words = [i for i, tok in enumerate(tokens) if tok[0].isalnum()]
+    if not words:
+        return set()
+    k = min(len(words), max(1, int(round(rate * len(words)))))
+    return {words[j] for j in rng.choice(len(words), size=k, replace=False)}
+
+
+def insert_fillers(text: str, rate: float, fillers: tuple[str, ...], rng: np.random.Generator) -> str:
+    """Filled pauses inserted before some words (never before punctuation)."""
+    tokens = tokenize(text)
+    chosen = _word_places(tokens, rate, rng)
+    out: list[str] = []
+    for i, tok in enumerate(tokens):
+        if i in chosen:
+            out.append(fillers[int(rng.integers(len(fillers)))])
+        out.append(tok)
+    return detokenize(out)
+
+
+def repeat_words(text: str, rate: float, rng: np.random.Generator) -> str:
+    """Restarts: one or two words (at some positions) said twice, as in "i need i need the cup"."""
+    tokens = tokenize(text)
+    starts = _word_places(tokens, rate, rng)
+    out: list[str] = []
+    i = 0
+    while i < len(tokens):
+        span = [tokens[i]]
+        if i in starts:
+            if rng.random() < 0.5 and i + 1 < len(tokens) and tokens[i + 1][0].isalnum():
+                span.append(tokens[i + 1])
+            out += span
+        out += span
+        i += len(span)
+    return detokenize(out)
 
 
 @functools.cache
@@ -238,9 +299,13 @@ class TextAugmenter:
     @property
     def kinds(self) -> tuple[str, ...]:
         """The augmenter kinds available here (synonym needs WordNet)."""
-        return tuple(k for k in KINDS if k in self.augmenters)
+        return tuple(k for k in KINDS if k in self.augmenters or k in SPEECH_KINDS)
 
-    def _apply(self, kind: str, text: str) -> str:
+    def _apply(self, kind: str, text: str, rng: np.random.Generator) -> str:
+        if kind == "filler":
+            return insert_fillers(text, self.config.filler.rate, self.config.filler_words, rng)
+        if kind == "repeat":
+            return repeat_words(text, self.config.repeat.rate, rng)
         aug = self.augmenters[kind]
         if kind == "asr":
             return aug(text)
@@ -252,10 +317,11 @@ class TextAugmenter:
         rng = np.random.default_rng(np.random.SeedSequence(list(seed)))
         draws = rng.random(len(KINDS))
         applied: list[str] = []
+        kinds = self.kinds
         with _seeded_globals(int(rng.integers(2**32))):
             for kind, u in zip(KINDS, draws):
-                if kind in self.augmenters and u < self.config.probability(kind):
-                    new = self._apply(kind, text)
+                if kind in kinds and u < self.config.probability(kind):
+                    new = self._apply(kind, text, rng)
                     if new != text:
                         applied.append(kind)
                         text = new

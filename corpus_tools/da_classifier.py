@@ -280,12 +280,13 @@ def fit_baseline(texts: list[str], labels: list[str], c: float) -> Pipeline:
     return make_pipeline(features, LogisticRegression(C=c, max_iter=3000)).fit(texts, labels)
 
 
-def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str], c: float) -> dict[str, Any]:
-    """`fit_baseline` on the training rows, scored on the test rows."""
+def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str],
+                   c: float) -> tuple[dict[str, Any], Pipeline]:
+    """`fit_baseline` on the training rows: (its scores on the test rows, the fitted pipeline)."""
     pipe = fit_baseline(train["text"].tolist(), train["label"].tolist(), c)
     result = score(test["label"].tolist(), pipe.predict(test["text"]).tolist(), labels)
     return {"model": "tfidf(word 1-2, char_wb 2-5) + logistic regression", "C": c,
-            "n_train": len(train), "n_test": len(test), **result}
+            "n_train": len(train), "n_test": len(test), **result}, pipe
 
 
 def plot_confusion(matrix: list[list[int]], labels: list[str], path: Path, title: str) -> None:
@@ -370,10 +371,14 @@ def _publish(tmp: Path, out: Path) -> None:
 
 @dataclass
 class TrainResult:
-    """What `train_da` saved: its metrics and the trained classifier (in memory, cache off)."""
+    """What `train_da` saved: its metrics and the trained classifier (in memory, cache off).
+
+    baseline: the fitted TF-IDF pipeline; it expects normalised text (`classifier.normaliser`).
+    """
 
     metrics: dict[str, Any]
     classifier: DAClassifier
+    baseline: Pipeline
 
 
 def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainConfig(),
@@ -402,10 +407,11 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         history, best_epoch = _fit(model, classifier, train_ds, parts["val"], labels, cfg)
         test_score = score(parts["test"]["label"].tolist(), classifier.predict(parts["test"]["text"].tolist()), labels)
         val_score = score(parts["val"]["label"].tolist(), classifier.predict(parts["val"]["text"].tolist()), labels)
-        baseline = train_baseline(parts["train"], parts["test"], labels, cfg.baseline_c)
+        baseline, baseline_pipe = train_baseline(parts["train"], parts["test"], labels, cfg.baseline_c)
         majority = parts["train"]["label"].value_counts().idxmax()
         metrics = {
-            "data": str(source), "backbone": cfg.backbone, "labels": labels, "vocab_size": len(tokenizer),
+            "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None,
+            "labels": labels, "vocab_size": len(tokenizer),
             "n_train": len(parts["train"]), "n_train_augmented": int(parts["train"]["augmented"].sum()),
             "n_val": len(parts["val"]), "n_test": len(parts["test"]),
             "epochs": len(history), "best_epoch": best_epoch,
@@ -429,7 +435,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return TrainResult(metrics, classifier)
+    return TrainResult(metrics, classifier, baseline_pipe)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -26,11 +26,12 @@ target="$target_root/corpora/wordnet"
 if [[ ! -f "$src/data.noun" || ! -f "$src/index.sense" ]]; then
   if [[ "$src" == /usr/share/wordnet ]] && command -v apt-get >/dev/null 2>&1; then
     echo "install_wordnet: installing Debian packages wordnet-base wordnet-sense-index"
-    if [[ "$(id -u)" == 0 ]]; then
-      apt-get install -y wordnet-base wordnet-sense-index
-    else
-      sudo apt-get install -y wordnet-base wordnet-sense-index
-    fi
+    sudo=""
+    [[ "$(id -u)" == 0 ]] || sudo="sudo"
+    # --no-install-recommends: the database only, not the WordNet GUI; a fresh machine needs
+    # its package lists first.
+    $sudo apt-get install -y --no-install-recommends wordnet-base wordnet-sense-index ||
+      { $sudo apt-get update && $sudo apt-get install -y --no-install-recommends wordnet-base wordnet-sense-index; }
   fi
 fi
 if [[ ! -f "$src/data.noun" || ! -f "$src/index.sense" ]]; then

@@ -1,4 +1,4 @@
-"""train-da (tiny ALBERT + SentencePiece), its bad-input handling, and DAClassifier / predict-da."""
+"""train-da (tiny ALBERT + SentencePiece), text normalisation, bad input, DAClassifier / predict-da, ASR-like text."""
 
 from __future__ import annotations
 
@@ -11,13 +11,23 @@ import numpy as np
 import pandas as pd
 import pytest
 import sentencepiece as spm
+from hypothesis import given
+from hypothesis import strategies as st
 from transformers import AlbertTokenizer
 
+from corpus_tools.augment import AugmentConfig, augment_examples
 from corpus_tools.cli import main
-from corpus_tools.da_classifier import DATrainConfig, prepare_table, train_da, train_sentencepiece
+from corpus_tools.config import CorpusConfig
+from corpus_tools.da_classifier import DATrainConfig, TrainResult, prepare_table, train_da, train_sentencepiece
+from corpus_tools.errors import InputError
+from corpus_tools.parse import parse_corpus
 from corpus_tools.predict import DAClassifier
+from corpus_tools.split import split_examples
+from corpus_tools.textnorm import NORM_FILE, NORM_KEY, TextNormaliser, TextNormConfig, normalise
 
-ASR_CSV = Path(__file__).resolve().parent / "data" / "asr_like_utterances.csv"
+REPO = Path(__file__).resolve().parents[1]
+ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
+FIXTURE_RAW = REPO / "data" / "raw" / "fixture"
 FAST = DATrainConfig(epochs=12, batch_size=16, patience=0, eval_batch_size=128)
 
 KEYWORDS = {
@@ -81,7 +91,7 @@ def test_learns_beyond_the_majority_class(trained) -> None:
 def test_output_folder(trained) -> None:
     names = {p.name for p in trained.iterdir()}
     assert {"model.safetensors", "config.json", "tokenizer.json", "metrics.json", "baseline.json",
-            "confusion_matrix.png"} <= names
+            "confusion_matrix.png", NORM_FILE} <= names
     assert not any(n.endswith((".bin", ".pt", ".pkl")) for n in names)
     config = json.loads((trained / "config.json").read_text())
     assert sorted(config["label2id"]) == sorted(KEYWORDS)
@@ -117,6 +127,48 @@ def test_round_trip_and_determinism(tmp_path) -> None:
     np.testing.assert_array_equal(loaded.predict_proba(texts), first.classifier.predict_proba(texts))
     np.testing.assert_array_equal(again.classifier.predict_proba(texts), first.classifier.predict_proba(texts))
     assert first.metrics["history"] == again.metrics["history"]
+    raw = train_da(table, tmp_path / "raw", dataclasses.replace(cfg, normalise=False))
+    assert not (tmp_path / "raw" / NORM_FILE).exists() and not raw.metrics["normalised"]
+    assert DAClassifier.load(tmp_path / "raw").normaliser is None
+
+
+# ---------------------------------------------------------------- normalisation
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("Um, I need the uh, the red cup.", "i need the red cup"),
+    ("Uh huh", "mhm"),
+    ("uh-huh, okay", "mhm okay"),
+    ("Mm-hmm.", "mhm"),
+    ("y- you mean this one?", "you mean this one"),
+    ("I need you to find uh the green- the blue ball, it's on the shelf",
+     "i need you to find the blue ball its on the shelf"),
+    ("That's it, THANKS!", "thats it thanks"),
+    ("you mean mean this shelf?", "you mean this shelf"),
+    ("What colour is it? OK.", "what color is it okay"),
+    ("hmm, oh, here?", "hmm oh here"),
+    ("um.", ""),
+])
+def test_normalise(text: str, expected: str) -> None:
+    assert normalise(text) == expected
+
+
+@given(st.lists(st.sampled_from(list("ab '-,.?!") + ["uh", " um ", "Uh-huh", "the ", "OK"]), max_size=30).map("".join))
+def test_normalise_is_idempotent_and_clean(text: str) -> None:
+    once = normalise(text)
+    assert normalise(once) == once
+    assert not set(once) & set(",.?!'-") and once == once.lower() and "  " not in once
+
+
+def test_normaliser_settings_round_trip_and_bad_files(tmp_path) -> None:
+    custom = TextNormaliser(TextNormConfig(fillers=("uh",), collapse_repeats=False))
+    custom.save(tmp_path)
+    loaded = TextNormaliser.load(tmp_path)
+    assert loaded.config == custom.config and loaded("Um, the the cup") == "um the the cup"
+    assert TextNormaliser.load(tmp_path / "missing") is None
+    for bad in ('{"other": {}}', f'{{"{NORM_KEY}": {{"shout": true}}}}', f'{{"{NORM_KEY}": 3}}', "not json"):
+        (tmp_path / NORM_FILE).write_text(bad, encoding="utf-8")
+        with pytest.raises(InputError, match=NORM_FILE):
+            TextNormaliser.load(tmp_path)
 
 
 def test_predict_cache_and_batches(trained) -> None:
@@ -127,6 +179,22 @@ def test_predict_cache_and_batches(trained) -> None:
     assert len(cached._cache) == 8
     assert cached.predict(["where is the red cup", "open the drawer"]) == ["query-w", "instruct"]
     assert cached.predict_proba([]).shape == (0, 6)
+
+
+def test_predict_applies_the_stored_normaliser(trained, tmp_path, capsys) -> None:
+    saved = json.loads((trained / NORM_FILE).read_text())
+    assert list(saved) == [NORM_KEY] and TextNormConfig.from_dict(saved[NORM_KEY]) == TextNormConfig()
+    clf = DAClassifier.load(trained, cache_size=0)
+    assert clf.normaliser is not None and json.loads((trained / "metrics.json").read_text())["normalised"]
+    np.testing.assert_array_equal(clf.predict_proba(["Where is the, uh, RED cup?", "Um, yes."]),
+                                  clf.predict_proba(["where is the red cup", "yes"]))
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for item in trained.iterdir():
+        (broken / item.name).write_bytes(item.read_bytes())
+    (broken / NORM_FILE).write_text("{}", encoding="utf-8")
+    assert main(["predict-da", str(broken), "okay"]) == 2
+    assert NORM_FILE in capsys.readouterr().err
 
 
 def test_predict_cli(trained, tmp_path, capsys) -> None:
@@ -201,3 +269,27 @@ def test_hub_name_fails_fast(tmp_path, capsys) -> None:
                  "--backbone", "albert-base-v2"])
     assert code == 2 and time.perf_counter() - start < 10
     assert "albert-base-v2" in capsys.readouterr().err and not (tmp_path / "m").exists()
+
+
+# ---------------------------------------------------------------- ASR-like transcripts
+
+@pytest.fixture(scope="module")
+def fixture_model(tmp_path_factory) -> TrainResult:
+    """The DA classifier trained on the committed fixture corpus (split, augmented, normalised)."""
+    examples = parse_corpus(FIXTURE_RAW, CorpusConfig())["da_examples"]
+    augmented, _ = augment_examples(split_examples(examples, seed=0), AugmentConfig(), seed=0)
+    return train_da(prepare_table(augmented, "fixture"), tmp_path_factory.mktemp("fixture") / "da", FAST,
+                    source="fixture")
+
+
+def test_asr_like_transcripts_beat_the_majority_class(fixture_model) -> None:
+    """Hand-written lower-case, unpunctuated, disfluent transcripts: better than any constant label."""
+    asr = pd.read_csv(ASR_CSV)
+    gold = asr["label"].to_numpy()
+    best_constant = asr["label"].value_counts(normalize=True).max()
+    albert = float((np.asarray(fixture_model.classifier.predict(asr["text"].tolist())) == gold).mean())
+    tfidf = float((fixture_model.baseline.predict([normalise(t) for t in asr["text"]]) == gold).mean())
+    print(f"ASR-like accuracy on {len(asr)}: ALBERT {albert:.3f}, TF-IDF {tfidf:.3f}, "
+          f"best constant {best_constant:.3f}")
+    assert albert >= best_constant + 0.1
+    assert tfidf >= best_constant + 0.2

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import subprocess
 import sys
 from collections import Counter
@@ -22,6 +23,8 @@ from corpus_tools.augment import (
     asr_normalise,
     augment_examples,
     homophone_groups,
+    insert_fillers,
+    repeat_words,
     scene_words,
 )
 from corpus_tools.cli import main
@@ -177,6 +180,29 @@ def test_homophones_and_asr_normalisation() -> None:
     assert any({"no", "know"} <= g for g in groups) and any({"there", "their"} <= g for g in groups)
     assert asr_normalise("That's it, THANKS!") == "thats it thanks"
     assert {"cup", "mug", "drawer", "cupboard", "red"} <= set(scene_words(Inventory()))
+
+
+def test_fillers_and_restarts_keep_the_words_and_their_order() -> None:
+    text = "Could you open the drawer, please?"
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        filled = insert_fillers(text, 0.3, ("uh", "um"), rng)
+        kept = [w for w in filled.split() if w not in ("uh", "um")]
+        assert " ".join(kept) == text and len(filled.split()) > len(text.split())
+        assert not {"uh,", "um,", "uh?", "um?"} & set(filled.split())
+        restarted = repeat_words(text, 0.2, rng)
+        assert len(restarted) > len(text) and restarted.endswith("please?")
+        assert set(re.findall(r"\w+", restarted)) == set(re.findall(r"\w+", text))
+    assert insert_fillers("?", 0.5, ("uh",), rng) == repeat_words("?", 0.5, rng) == "?"
+    assert any(repeat_words("i need the cup", 0.3, np.random.default_rng(s)).startswith("i need i need")
+               for s in range(20))
+
+
+def test_speech_augmenters_need_filler_words() -> None:
+    with pytest.raises(ValueError, match="filler_words"):
+        AugmentConfig(filler=Noise(0.5, 0.1), filler_words=())
+    assert AugmentConfig().filler.p == AugmentConfig().repeat.p == 0.0  # off unless asked for
+    assert AugmentConfig.from_dict({"filler_words": ["hmm"]}).filler_words == ("hmm",)
 
 
 def test_augmentation_is_deterministic_and_seeded(split_df) -> None:

@@ -69,6 +69,7 @@ from transformers import (  # noqa: E402
 
 from corpus_tools.config import load_yaml  # noqa: E402
 from corpus_tools.errors import InputError  # noqa: E402
+from corpus_tools.tables import publish_dir  # noqa: E402
 from corpus_tools.predict import DAClassifier, read_text_table  # noqa: E402
 from corpus_tools.split import SPLITS, stratified_split  # noqa: E402
 from corpus_tools.textnorm import TextNormaliser  # noqa: E402
@@ -358,15 +359,6 @@ def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train
     return history, best_epoch
 
 
-def _publish(tmp: Path, out: Path) -> None:
-    """Move the finished folder into place, replacing an older one."""
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
 
 
 @dataclass
@@ -431,7 +423,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
                        f"DA test confusion (accuracy {test_score['accuracy']:.3f})")
-        _publish(tmp, out)
+        publish_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

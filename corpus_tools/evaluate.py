@@ -52,7 +52,6 @@ import io
 import json
 import logging
 import math
-import os
 import re
 import shutil
 import tempfile
@@ -72,7 +71,7 @@ from corpus_tools.errors import InputError
 from corpus_tools.record import (NOISE_PRESETS, NoiseTally, NoisyPerception, clean_state, config_hash,
                                  load_user, record_episodes, with_noise)
 from corpus_tools.state import Goal, Hypotheses
-from corpus_tools.tables import atomic_write_bytes, atomic_write_text
+from corpus_tools.tables import atomic_write_bytes, atomic_write_text, publish_dir
 from corpus_tools.usermodel import HEL_NONE, IntentCodec, IntentCodes, UserPolicy
 
 if TYPE_CHECKING:
@@ -626,18 +625,6 @@ def _check_out(out: Path) -> None:
         raise InputError(out, "exists and is not an earlier evaluate output; choose another --out")
 
 
-def _publish(tmp: Path, out: Path) -> None:
-    """Rename the finished temp folder into place (with the umask's permissions, not mkdtemp's)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / out.name)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
 
 
 def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta: dict[str, Any],
@@ -696,7 +683,7 @@ def run(args: argparse.Namespace) -> int:
                                 seed=record_seed, corpus=args.corpus, env_config=with_noise(cfg.env, "user-study"),
                                 inventory=inventory, user=user,
                                 metadata={"config_hash": meta["config_hash"], "policy": name, "noise": "user-study"})
-        _publish(tmp, out)
+        publish_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     noisy = frame[frame["condition"] == "user-study"].set_index("policy")

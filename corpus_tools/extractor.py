@@ -15,7 +15,6 @@ import argparse
 import functools
 import json
 import logging
-import os
 import re
 import shutil
 import tempfile
@@ -35,7 +34,7 @@ from tqdm import tqdm
 
 from corpus_tools.config import Inventory, load_corpus_config, load_yaml
 from corpus_tools.errors import InputError
-from corpus_tools.tables import atomic_write_table, atomic_write_text, read_df
+from corpus_tools.tables import atomic_write_table, atomic_write_text, check_output_dir, publish_dir, read_df
 
 log = logging.getLogger(__name__)
 
@@ -564,26 +563,8 @@ def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig)
     }
 
 
-def _check_out(out: Path) -> None:
-    """An existing output folder is replaced only if it holds nothing but this stage's files."""
-    if out.exists():
-        if not out.is_dir():
-            raise InputError(out, "output path exists and is not a folder")
-        other = sorted(p.name for p in out.iterdir() if p.name not in OUTPUT_FILES)
-        if other:
-            raise InputError(out, f"output folder holds other files {other[:5]}; choose another --out")
 
 
-def _publish(tmp: Path, out: Path) -> None:
-    """Move the finished temp folder into place, replacing an earlier output of this stage."""
-    _check_out(out)
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / out.name)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -606,7 +587,7 @@ def _load_config(path: Path | None, seed: int | None, test_frac: float | None) -
 
 def run(args: argparse.Namespace) -> int:
     inventory, cfg = _load_config(args.config, args.seed, args.test_frac)
-    _check_out(args.out)
+    check_output_dir(args.out, OUTPUT_FILES)
     moves = read_moves(args.moves)
     train_ids, test_ids = split_sessions(moves, cfg, args.split_sessions, str(args.moves))
     split = moves["session_id"].astype(str).map(lambda s: "test" if s in test_ids else "train")
@@ -628,7 +609,8 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(json.dumps(metrics, indent=1) + "\n", tmp / "extractor_metrics.json")
         if not args.no_extractions:
             atomic_write_table(pa.Table.from_pandas(scored, preserve_index=False), tmp / "extractions.parquet")
-        _publish(tmp, out)
+        check_output_dir(out, OUTPUT_FILES)
+        publish_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     f1 = {s: round(metrics["test"]["slots"][s]["f1"], 4) for s in SLOTS}

@@ -28,7 +28,6 @@ import argparse
 import io
 import json
 import logging
-import os
 import shutil
 import tempfile
 from collections import Counter
@@ -46,7 +45,7 @@ from corpus_tools.errors import InputError
 from corpus_tools.policies import CorpusExpert, Policy
 from corpus_tools.replay import replay_corpus
 from corpus_tools.simulator import BCUser, load_heldout_sessions, read_tables
-from corpus_tools.tables import atomic_write_bytes, atomic_write_text
+from corpus_tools.tables import atomic_write_bytes, atomic_write_text, check_output_dir, publish_dir
 from corpus_tools.usermodel import RuleUser, UserPolicy
 
 log = logging.getLogger(__name__)
@@ -170,24 +169,8 @@ def plot(corpus: dict[str, Any], sims: dict[str, dict[str, Any]], labels: tuple[
 
 # --------------------------------------------------------------------------- the stage
 
-def _check_out(out: Path) -> None:
-    if out.exists():
-        if not out.is_dir():
-            raise InputError(out, "output path exists and is not a folder")
-        other = sorted(p.name for p in out.iterdir() if p.name not in OUTPUT_FILES)
-        if other:
-            raise InputError(out, f"output folder holds other files {other[:5]}; choose another --out")
 
 
-def _publish(tmp: Path, out: Path) -> None:
-    _check_out(out)
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / out.name)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
 
 
 def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path, out: str | Path,
@@ -195,7 +178,7 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
              progress: bool = False) -> dict[str, Any]:
     """Compare simulated with held-out corpus dialogues; writes fidelity.json / .png into `out`."""
     out = Path(out)
-    _check_out(out)
+    check_output_dir(out, OUTPUT_FILES)
     if episodes < 1:
         raise InputError("--episodes", f"must be >= 1, got {episodes}")
     config = config or EnvConfig()
@@ -224,7 +207,8 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     try:
         atomic_write_text(json.dumps(result, indent=1) + "\n", tmp / "fidelity.json")
         plot(corpus, sims, labels, tmp / "fidelity.png", m)
-        _publish(tmp, out)
+        check_output_dir(out, OUTPUT_FILES)
+        publish_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return result

@@ -113,6 +113,8 @@ def _decode(path: Path, data: bytes) -> str:
     except UnicodeDecodeError as exc:
         raise InputError(path, f"bytes are not valid {enc} text (byte {exc.start}: {exc.reason}); "
                                "ELAN writes UTF-8") from None
+    except UnicodeError as exc:  # codecs such as punycode raise the base class
+        raise InputError(path, f"bytes are not valid {enc} text ({exc}); ELAN writes UTF-8") from None
 
 
 def _parse_xml(path: Path, text: str) -> Element:
@@ -182,8 +184,9 @@ def _read_slots(path: Path, order: Element, slots: dict[str, int | None]) -> Non
         if sid in slots:
             raise InputError(path, f"time slot {sid!r} defined twice")
         value = ts.get("TIME_VALUE")
-        if value is not None and not (value.isascii() and value.isdecimal()):
-            raise InputError(path, f"time slot {sid!r}: TIME_VALUE {value!r} is not a non-negative integer")
+        if value is not None and not (value.isascii() and value.isdecimal() and len(value) <= 15):
+            raise InputError(path, f"time slot {sid!r}: TIME_VALUE {value[:20]!r} is not a non-negative "
+                                   "integer of at most 15 digits (milliseconds)")
         slots[sid] = None if value is None else int(value)
 
 

@@ -34,7 +34,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
 import shutil
 import tempfile
 import time
@@ -53,7 +52,7 @@ from corpus_tools.config import Inventory, load_corpus_config, load_yaml
 from corpus_tools.errors import InputError
 from corpus_tools.misunderstand import TARGET_COLUMNS, synthesize
 from corpus_tools.replay import replay_corpus
-from corpus_tools.tables import atomic_write_bytes, atomic_write_text, read_df
+from corpus_tools.tables import atomic_write_bytes, atomic_write_text, check_output_dir, publish_dir, read_df
 from corpus_tools.usermodel import FeatureLayout, UserPolicy, user_heads
 
 log = logging.getLogger(__name__)
@@ -411,26 +410,8 @@ class FitResult:
     net: SimulatorNet
 
 
-def _check_out(out: Path) -> None:
-    """An existing output folder is replaced only if it holds nothing but this stage's files."""
-    if out.exists():
-        if not out.is_dir():
-            raise InputError(out, "output path exists and is not a folder")
-        other = sorted(p.name for p in out.iterdir() if p.name not in OUTPUT_FILES)
-        if other:
-            raise InputError(out, f"output folder holds other files {other[:5]}; choose another --out")
 
 
-def _publish(tmp: Path, out: Path) -> None:
-    """Move the finished temporary folder into place, replacing an earlier output of this stage."""
-    _check_out(out)
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / out.name)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
 
 
 def _json(data: Any) -> str:
@@ -443,7 +424,7 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     """Replay, split, augment, train, score and save (see the module docstring)."""
     start = time.perf_counter()
     out = Path(out)
-    _check_out(out)
+    check_output_dir(out, OUTPUT_FILES)
     inv = inventory or Inventory()
     layout = FeatureLayout(inv)
     heads = user_heads(inv)
@@ -492,7 +473,8 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
         atomic_write_bytes(save(weights, metadata={"format": str(FORMAT)}), tmp / WEIGHTS_FILE)
         atomic_write_text(_json(config), tmp / CONFIG_FILE)
         atomic_write_text(_json(metrics), tmp / METRICS_FILE)
-        _publish(tmp, out)
+        check_output_dir(out, OUTPUT_FILES)
+        publish_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return FitResult(metrics, user, net)

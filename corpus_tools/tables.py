@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -114,3 +115,32 @@ def atomic_write_bytes(data: bytes, path: str | Path) -> None:
 
 def atomic_write_text(text: str, path: str | Path) -> None:
     atomic_write_bytes(text.encode("utf-8"), path)
+
+
+def check_output_dir(out: Path, allowed: frozenset[str] | set[str] | tuple[str, ...]) -> None:
+    """An existing output folder may be replaced only if it holds nothing but this stage's files."""
+    if out.exists():
+        if not out.is_dir():
+            raise InputError(out, "output path exists and is not a folder")
+        other = sorted(p.name for p in out.iterdir() if p.name not in allowed)
+        if other:
+            raise InputError(out, f"output folder holds other files {other[:5]}; choose another --out")
+
+
+def publish_dir(tmp: Path, out: Path) -> None:
+    """Move a finished temporary folder (built next to `out`) into place, replacing an earlier
+    output: the old folder is first renamed aside, so `out` is always either old or new, whole."""
+    os.chmod(tmp, _dir_mode())
+    if out.exists():
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.replace(out, old / out.name)
+        os.replace(tmp, out)
+        shutil.rmtree(old)
+    else:
+        os.replace(tmp, out)
+
+
+def _dir_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o777 & ~mask

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -46,7 +45,7 @@ from corpus_tools.errors import InputError  # noqa: E402
 from corpus_tools.policies import CorpusExpert  # noqa: E402
 from corpus_tools.qnet import QNetwork  # noqa: E402
 from corpus_tools.replay import replay_corpus  # noqa: E402
-from corpus_tools.tables import read_df  # noqa: E402
+from corpus_tools.tables import publish_dir, read_df  # noqa: E402
 from corpus_tools.usermodel import RuleUser, UserPolicy  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -155,15 +154,6 @@ def plot_dqn(windows: list[dict[str, Any]], out: Path, title: str) -> None:
 
 # --------------------------------------------------------------------------- stages
 
-def _publish(tmp: Path, out: Path) -> None:
-    """Move the finished folder into place, replacing an older one."""
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / out.name)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
 
 
 def _build(out: Path, work) -> Any:
@@ -174,7 +164,7 @@ def _build(out: Path, work) -> Any:
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
         result = work(tmp)
-        _publish(tmp, out)
+        publish_dir(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return result

@@ -148,7 +148,7 @@ class EafBuilder:
                          + (f">\n{body}    </TIER>\n" if body else "/>\n"))
         ltypes = "".join(
             f'    <LINGUISTIC_TYPE GRAPHIC_REFERENCES="false" LINGUISTIC_TYPE_ID="{lt}" '
-            + (f'CONSTRAINTS="Symbolic_Association" TIME_ALIGNABLE="false"/>\n' if kind in _REFERENCE_KINDS
+            + ('CONSTRAINTS="Symbolic_Association" TIME_ALIGNABLE="false"/>\n' if kind in _REFERENCE_KINDS
                else 'TIME_ALIGNABLE="true"/>\n')
             for kind, lt in _LTYPES.items())
         constraints = "".join(f"    <CONSTRAINT DESCRIPTION={quoteattr(d)} STEREOTYPE=\"{s}\"/>\n"

@@ -184,7 +184,8 @@ def test_batched_env_with_bc_user_equals_single(small_fit):
     batched = BatchedFindTaskEnv(n, user=user)
     b_obs, b_info = batched.reset(seed=seed)
     singles = [FindTaskEnv(user=user) for _ in range(n)]
-    infos = [env.reset(seed=seed + i)[1] for i, env in enumerate(singles)]
+    for i, env in enumerate(singles):
+        env.reset(seed=seed + i)
     rng = np.random.default_rng(0)
     for _ in range(25):
         actions = np.argmax(rng.random((n, 9)) * b_info["action_mask"], axis=1)

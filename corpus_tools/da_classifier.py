@@ -156,7 +156,10 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     out["split"] = df[split_col] if split_col in df.columns else None
     out["augmented"] = _as_bool(df["augmented"]) if "augmented" in df.columns else False
     blank = out["text"].isna() | out["label"].isna()
-    out = out.loc[~blank].astype({"text": str, "label": str}).reset_index(drop=True)
+    try:
+        out = out.loc[~blank].astype({"text": str, "label": str}).reset_index(drop=True)
+    except UnicodeDecodeError as exc:
+        raise InputError(source, f"text or label column holds bytes that are not UTF-8 ({exc.reason})") from None
     blank = out["text"].str.strip().eq("") | out["label"].str.strip().eq("")
     if blank.any():
         log.warning("%s: %d rows without text or label ignored", source, int(blank.sum()))
@@ -387,6 +390,9 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     parts = {name: data.loc[data["split"] == name].reset_index(drop=True) for name in SPLITS}
     if normaliser is not None:
         parts = {name: part.assign(text=part["text"].map(normaliser)) for name, part in parts.items()}
+    if not parts["train"]["text"].str.contains(r"\w\w", regex=True).any():
+        raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
+                                 "nothing to tokenise")
     labels = sorted(data["label"].unique())
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))

@@ -203,7 +203,11 @@ class TrajectoryWriter:
         channel_id = self._channel_ids.get(topic)
         if channel_id is None:
             channel_id = self._register(topic)
-        self._add(channel_id, log_time_ns, _encode_json(obj).encode(), log_time_ns)
+        try:
+            self._add(channel_id, log_time_ns, _encode_json(obj).encode(), log_time_ns)
+        except BaseException:  # interrupted inside the mcap Writer (e.g. mid-chunk): its state is unknown
+            self._discard()
+            raise
         self.n_messages += 1
 
     def close(self, complete: bool = True, end_reason: str = "closed") -> None:

@@ -29,6 +29,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import torch  # noqa: E402
+from safetensors import SafetensorError  # noqa: E402
 from transformers import AlbertForSequenceClassification, AlbertTokenizer, PreTrainedTokenizerBase  # noqa: E402
 
 from corpus_tools import tables  # noqa: E402
@@ -99,7 +100,7 @@ class DAClassifier:
         try:
             tokenizer = AlbertTokenizer.from_pretrained(path, local_files_only=True)
             model = AlbertForSequenceClassification.from_pretrained(path, use_safetensors=True, local_files_only=True)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, SafetensorError) as exc:
             raise InputError(path, f"cannot load the classifier ({exc.__class__.__name__}: {exc})") from None
         max_length = min(tokenizer.model_max_length, model.config.max_position_embeddings)
         return cls(model, tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size,

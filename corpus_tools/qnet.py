@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -71,7 +72,7 @@ class QNetwork(nn.Module):
             meta = json.loads((folder / "config.json").read_text())
             net = cls(QNetConfig(**meta["qnet"]))
             net.load_state_dict(load_file(str(folder / "model.safetensors")))
-        except (OSError, KeyError, TypeError, json.JSONDecodeError, RuntimeError) as exc:
+        except (OSError, KeyError, TypeError, json.JSONDecodeError, RuntimeError, SafetensorError) as exc:
             raise InputError(folder, f"not a Q-network checkpoint ({exc.__class__.__name__}: {exc})") from None
         net.eval()
         return net

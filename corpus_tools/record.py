@@ -38,11 +38,14 @@ timing (`mcap_io.corpus_sessions_to_mcap`).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import hashlib
 import json
 import logging
-from collections.abc import Callable, Mapping
+import signal
+import threading
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -271,14 +274,31 @@ def record_episodes(policy: Policy, out: str | Path, *, episodes: int, seed: int
                                         "policy": getattr(policy, "name", "policy")}),
             **(metadata or {})}
     successes = turns = 0
-    with TrajectoryWriter(out, meta) as writer:
+    with _interrupt_between_episodes() as interrupted, TrajectoryWriter(out, meta) as writer:
         logger = EpisodeLogger(writer)
         for i in tqdm(range(episodes), desc="record", unit="episode", disable=not progress):
             success, n = _record_one(env, policy, logger, perception, realise, i, seed + i, rng, text_rng)
             successes += success
             turns += n
+            if interrupted.is_set():
+                raise KeyboardInterrupt
         n_messages = writer.n_messages
     return RecordSummary(Path(out), episodes, successes, turns, n_messages)
+
+
+@contextlib.contextmanager
+def _interrupt_between_episodes() -> Iterator[threading.Event]:
+    """Ctrl-C (SIGINT, main thread only) sets the yielded event instead of raising wherever the
+    code is, so the recording stops after a whole episode and never inside the MCAP writer."""
+    interrupted = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield interrupted
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    try:
+        yield interrupted
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _record_one(env: FindTaskEnv, policy: Policy, logger: EpisodeLogger, perception: NoisyPerception,

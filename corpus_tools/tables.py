@@ -129,7 +129,8 @@ def check_output_dir(out: Path, allowed: frozenset[str] | set[str] | tuple[str, 
 
 def publish_dir(tmp: Path, out: Path) -> None:
     """Move a finished temporary folder (built next to `out`) into place, replacing an earlier
-    output: the old folder is first renamed aside, so `out` is always either old or new, whole."""
+    output: the old folder is renamed aside first, so `out` is never a mix of old and new files;
+    a kill between the two renames leaves `out` absent and the old one under `.NAME.old-*`."""
     os.chmod(tmp, _dir_mode())
     if out.exists():
         old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))

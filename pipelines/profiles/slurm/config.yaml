@@ -2,8 +2,8 @@
 #   pip install -e ".[slurm]"
 #   snakemake --profile pipelines/profiles/slurm --configfile pipelines/config/paper.yaml
 # Each rule declares threads, mem_mb and runtime (minutes); they become sbatch requests.
-# Set your account/partition here or on the command line:
-#   --default-resources slurm_account=myacct slurm_partition=cpu
+# Set your account and partition below (a --default-resources on the command line would replace
+# this whole block, cpus_per_task included).
 executor: slurm
 jobs: 64
 latency-wait: 60
@@ -11,6 +11,8 @@ retries: 1
 rerun-incomplete: true
 printshellcmds: true
 default-resources:
+  # slurm_account: myaccount     # uncomment and set
+  # slurm_partition: cpu         # uncomment and set
   mem_mb: 2000
   runtime: 30
   cpus_per_task: 1

@@ -1,7 +1,7 @@
 """Benchmark the DA classifier: train-da wall time, accuracy vs the TF-IDF baseline, robustness, speed.
 
     python benchmarks/bench_da.py --data data/processed/paper/augmented.parquet [--epochs N] [--out DIR]
-                                  [--no-ablation] [--no-normalise]
+                                  [--no-ablation] [--no-normalise] [--by-session]
 
 Trains with one torch thread (the CI setting) on the table as given (training
 split with its augmented rows), then measures single-utterance prediction
@@ -13,7 +13,9 @@ utterances of tests/data/asr_like_utterances.csv (lower-case, unpunctuated,
 disfluent; only those whose label the model knows), next to the majority-class
 accuracy there; the TF-IDF baseline is also fitted on the raw (unnormalised)
 texts for reference. The ablation trains again on the same split without the
-augmented rows, to show what augmentation does. The ASR-like set is small:
+augmented rows, to show what augmentation does; `--by-session` also trains on
+the non-augmented rows re-split by session (no session on both sides), beside
+the seed paper's random split. The ASR-like set is small:
 one utterance is about 2.3 points of accuracy.
 Targets: train-da under 5 minutes on about 7,600 rows; latency under 5 ms.
 """
@@ -37,6 +39,7 @@ sys.path.insert(0, str(REPO))
 
 from corpus_tools.da_classifier import DATrainConfig, TrainResult, fit_baseline, prepare_table, train_da  # noqa: E402
 from corpus_tools.predict import DAClassifier, read_text_table  # noqa: E402
+from corpus_tools.split import split_examples  # noqa: E402
 
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
 TRAIN_TARGET_S = 300.0
@@ -99,12 +102,15 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="keep the model here (default: a temporary folder)")
     ap.add_argument("--no-ablation", action="store_true", help="skip the run without augmented rows")
     ap.add_argument("--no-normalise", action="store_true", help="train on the texts as they are")
+    ap.add_argument("--by-session", action="store_true",
+                    help="also train on a by-session split of the non-augmented rows (needs session_id)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
 
     cfg = dataclasses.replace(DATrainConfig(threads=1, seed=args.seed, normalise=not args.no_normalise),
                               **({"epochs": args.epochs} if args.epochs else {}))
-    table = prepare_table(read_text_table(args.data), args.data, seed=cfg.seed)
+    raw_table = read_text_table(args.data)
+    table = prepare_table(raw_table, args.data, seed=cfg.seed)
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp) / "model"
         start = time.perf_counter()
@@ -120,6 +126,12 @@ def main() -> None:
         plain = None
         if not args.no_ablation and table["augmented"].any():
             plain = train_da(table[~table["augmented"]], Path(tmp) / "no_aug", cfg, source=args.data)
+        by_session = None
+        if args.by_session:
+            originals = raw_table[~raw_table["augmented"].astype(bool)] if "augmented" in raw_table else raw_table
+            resplit = split_examples(originals.reset_index(drop=True), 0.1, 0.1, cfg.seed, True, args.data)
+            by_session = train_da(prepare_table(resplit, args.data, seed=cfg.seed), Path(tmp) / "by_session",
+                                  cfg, source=args.data)
     m = result.metrics
     majority = m["majority_class"]["label"]
     text_kind = "normalised" if m["normalised"] else "raw"
@@ -156,6 +168,10 @@ def main() -> None:
             r = robustness(plain, asr)
             rows.append(("without augmentation: ASR-like ALBERT / TF-IDF", f"{r['albert']:.3f} / {r['tfidf']:.3f}",
                          ""))
+    if by_session is not None:
+        b = by_session.metrics
+        rows.append(("by-session split, no augmentation: test ALBERT / TF-IDF",
+                     f"{b['accuracy']:.4f} / {b['baseline']['accuracy']:.4f}", ""))
     width = max(len(r[0]) for r in rows)
     print(f"DA classifier benchmark on {args.data}")
     for name, value, verdict in rows:

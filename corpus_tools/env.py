@@ -57,7 +57,7 @@ from corpus_tools.spec import N_ACTIONS, Intent, RewardConfig, Var, legal, rewar
 from corpus_tools.state import (ACKNOWLEDGE, HAND_OVER, PUT_BACK, REF_MATCH, REF_MISMATCH, REF_NONE,
                                 SEARCH_LOCATION, VERIFY_LOCATION, VERIFY_OBJECT, VERIFY_TYPE, Goal,
                                 Hypotheses, Scene, StateTracker)
-from corpus_tools.usermodel import (HEL_NONE, FeatureLayout, IntentCodec, IntentCodes, RuleUser,
+from corpus_tools.usermodel import (HEL_NONE, FeatureLayout, block_slices, IntentCodec, IntentCodes, RuleUser,
                                     UserPolicy, realise_batch, realise_u, sample_heads,
                                     sample_heads_row)
 
@@ -121,12 +121,7 @@ class ObservationLayout:
         inv = self.inventory = inventory or Inventory()
         self.n_da = len(inv.da_tags)
         sizes = {"state": 9, "da": self.n_da + 1, "slots": 3, "point": 3, "ho": len(inv.ho_actions) + 1}
-        self.slices: dict[str, slice] = {}
-        start = 0
-        for name, size in sizes.items():
-            self.slices[name] = slice(start, start + size)
-            start += size
-        self.size = start
+        self.slices, self.size = block_slices(sizes)
         self.names = (tuple(f"state.{v}={x.name.lower()}" for v in ("O_T", "L", "O") for x in Var)
                       + tuple(f"da={t}" for t in inv.da_tags + ("none",))
                       + ("slot.type", "slot.attribute", "slot.location", "point.present",

@@ -55,6 +55,16 @@ def user_heads(inventory: Inventory) -> dict[str, tuple[str, ...]]:
 USER_HEADS = user_heads(Inventory())
 
 
+def block_slices(sizes: dict[str, int]) -> tuple[dict[str, slice], int]:
+    """Consecutive slices of a flat vector made of named blocks, and the vector's length."""
+    slices: dict[str, slice] = {}
+    start = 0
+    for name, size in sizes.items():
+        slices[name] = slice(start, start + size)
+        start += size
+    return slices, start
+
+
 class FeatureLayout:
     """Fixed encoding of ELD's context; block offsets follow the module docstring."""
 
@@ -64,12 +74,7 @@ class FeatureLayout:
         self.da_index = {t: i for i, t in enumerate(self.inventory.da_tags)}
         sizes = {"hel_last": N_ACTIONS + 1, "state": 9, "provided": 3, "prev_da": self.n_da + 1,
                  "ref": 3, "turn": len(TURN_BUCKETS)}
-        self.slices: dict[str, slice] = {}
-        start = 0
-        for name, size in sizes.items():
-            self.slices[name] = slice(start, start + size)
-            start += size
-        self.size = start
+        self.slices, self.size = block_slices(sizes)
         self.names = (tuple(f"hel_last={a}" for a in ACTION_NAMES + ("none",))
                       + tuple(f"state.{v}={x.name.lower()}" for v in STATE_VARS for x in Var)
                       + tuple(f"provided.{s}" for s in SLOT_NAMES)

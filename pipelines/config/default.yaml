@@ -23,6 +23,7 @@ tiers:
   point: "{speaker}-point"
   ho: "{speaker}-ho"
   task: task
+  speaker_labels: {ELD: ELD, HEL: HEL}   # how each role is written in the tier names
 
 split:            # corpus_tools/split.py
   seed: 0

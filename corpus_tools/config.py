@@ -132,7 +132,6 @@ def load_corpus_config(path: str | Path | None) -> CorpusConfig:
         {k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))
 
 
-
 def write_stage_config(path: str | Path, sections: dict[str, Any], log_path: str | Path | None = None) -> None:
     """Write one stage's effective config: the corpus sections (inventory, tiers) plus its own section.
 

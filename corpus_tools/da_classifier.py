@@ -362,8 +362,6 @@ def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train
     return history, best_epoch
 
 
-
-
 @dataclass
 class TrainResult:
     """What `train_da` saved: its metrics and the trained classifier (in memory, cache off).

@@ -625,8 +625,6 @@ def _check_out(out: Path) -> None:
         raise InputError(out, "exists and is not an earlier evaluate output; choose another --out")
 
 
-
-
 def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta: dict[str, Any],
                   curves: Sequence[Curve]) -> pd.DataFrame:
     """results.csv / .json / .md / .png and the curve plots into `folder`."""

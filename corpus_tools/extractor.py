@@ -563,10 +563,6 @@ def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig)
     }
 
 
-
-
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--moves", required=True, type=Path, help="moves table (Parquet or CSV)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (lexicon, metrics, extractions)")

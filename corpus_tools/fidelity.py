@@ -170,9 +170,6 @@ def plot(corpus: dict[str, Any], sims: dict[str, dict[str, Any]], labels: tuple[
 # --------------------------------------------------------------------------- the stage
 
 
-
-
-
 def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path, out: str | Path,
              episodes: int = 1000, seed: int = 0, config: EnvConfig | None = None,
              progress: bool = False) -> dict[str, Any]:

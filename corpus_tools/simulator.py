@@ -410,10 +410,6 @@ class FitResult:
     net: SimulatorNet
 
 
-
-
-
-
 def _json(data: Any) -> str:
     """Indented JSON; numpy scalars become Python numbers."""
     return json.dumps(data, indent=1, default=lambda o: o.item() if hasattr(o, "item") else list(o)) + "\n"

@@ -155,7 +155,6 @@ def plot_dqn(windows: list[dict[str, Any]], out: Path, title: str) -> None:
 # --------------------------------------------------------------------------- stages
 
 
-
 def _build(out: Path, work) -> Any:
     """Run `work(tmp)` in a temporary folder next to `out`, then publish it."""
     if out.exists() and not out.is_dir():

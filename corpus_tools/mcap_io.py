@@ -52,7 +52,7 @@ from tqdm import tqdm
 from corpus_tools import __version__
 from corpus_tools.errors import InputError
 from corpus_tools.spec import HEL_ACTIONS, STATE_VARS, Intent, Var
-from corpus_tools.tables import umask_mode
+from corpus_tools.tables import publish_dir, umask_mode
 
 NS_PER_S = 1_000_000_000
 LOG_LEVEL_INFO = 2
@@ -634,16 +634,6 @@ def _write_move(writer: TrajectoryWriter, session_id: str, move: Any) -> None:
         "target": _value(move.ho_target) if ho_action is not None else point}, t)
 
 
-def _replace_dir(tmp: Path, out_dir: Path) -> None:
-    """Move the finished temp folder into place, replacing an old folder of MCAP files."""
-    if not out_dir.exists():
-        os.replace(tmp, out_dir)
-        return
-    old = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.", suffix=".old.tmp"))
-    os.replace(out_dir, old / out_dir.name)
-    os.replace(tmp, out_dir)
-    shutil.rmtree(old)
-
 
 def corpus_sessions_to_mcap(moves_df: pd.DataFrame, tasks_df: pd.DataFrame, sessions_df: pd.DataFrame,
                             out_dir: str | Path, corpus_name: str, *, config_hash: str = "none",
@@ -686,7 +676,7 @@ def corpus_sessions_to_mcap(moves_df: pd.DataFrame, tasks_df: pd.DataFrame, sess
             with TrajectoryWriter(tmp / f"{sid}.mcap", meta) as writer:
                 _write_session(writer, sid, tasks_by.get(sid, tasks_df.iloc[:0]), moves_by.get(sid, moves_df.iloc[:0]))
             names.append(f"{sid}.mcap")
-        _replace_dir(tmp, out_dir)
+        publish_dir(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -49,11 +49,15 @@ def to_table(df: pd.DataFrame, name: str) -> pa.Table:
     return pa.Table.from_pandas(df[[f.name for f in schema]], schema=schema, preserve_index=False)
 
 
-def umask_mode() -> int:
-    """The mode a plain `open()` would give a new file (mkstemp's files are 0600)."""
+def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
-    return 0o666 & ~mask
+    return mask
+
+
+def umask_mode() -> int:
+    """The mode a plain `open()` would give a new file (mkstemp's files are 0600)."""
+    return 0o666 & ~_umask()
 
 
 def atomic_write_table(table: pa.Table, path: str | Path) -> None:
@@ -131,7 +135,7 @@ def publish_dir(tmp: Path, out: Path) -> None:
     """Move a finished temporary folder (built next to `out`) into place, replacing an earlier
     output: the old folder is renamed aside first, so `out` is never a mix of old and new files;
     a kill between the two renames leaves `out` absent and the old one under `.NAME.old-*`."""
-    os.chmod(tmp, _dir_mode())
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp's folders are 0700
     if out.exists():
         old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
         os.replace(out, old / out.name)
@@ -139,9 +143,3 @@ def publish_dir(tmp: Path, out: Path) -> None:
         shutil.rmtree(old)
     else:
         os.replace(tmp, out)
-
-
-def _dir_mode() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o777 & ~mask

@@ -37,9 +37,15 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from corpus_tools.da_classifier import DATrainConfig, TrainResult, fit_baseline, prepare_table, train_da  # noqa: E402
-from corpus_tools.predict import DAClassifier, read_text_table  # noqa: E402
-from corpus_tools.split import split_examples  # noqa: E402
+from corpus_tools.corpus.split import split_examples  # noqa: E402
+from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
+from corpus_tools.perception.train_da import (  # noqa: E402
+    DATrainConfig,
+    TrainResult,
+    fit_baseline,
+    prepare_table,
+    train_da,
+)
 
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
 TRAIN_TARGET_S = 300.0

@@ -35,14 +35,14 @@ sys.path.insert(0, str(ROOT))
 
 import torch  # noqa: E402
 
-from corpus_tools.config import CorpusConfig  # noqa: E402
-from corpus_tools.dagger import DAggerConfig, train_dagger  # noqa: E402
-from corpus_tools.dqn import DQNConfig, rescale_outputs, train_dqn  # noqa: E402
-from corpus_tools.env import FindTaskEnv  # noqa: E402
-from corpus_tools.parse import parse_corpus  # noqa: E402
-from corpus_tools.policies import CorpusExpert  # noqa: E402
-from corpus_tools.qnet import QNetwork  # noqa: E402
-from corpus_tools.replay import replay_corpus  # noqa: E402
+from corpus_tools.core.config import CorpusConfig  # noqa: E402
+from corpus_tools.corpus.parse import parse_corpus  # noqa: E402
+from corpus_tools.dialogue.replay import replay_corpus  # noqa: E402
+from corpus_tools.env.find_task import FindTaskEnv  # noqa: E402
+from corpus_tools.policy.dagger import DAggerConfig, train_dagger  # noqa: E402
+from corpus_tools.policy.dqn import DQNConfig, rescale_outputs, train_dqn  # noqa: E402
+from corpus_tools.policy.policies import CorpusExpert  # noqa: E402
+from corpus_tools.policy.qnet import QNetwork  # noqa: E402
 
 TARGET_OURS_S, TARGET_RATIO = 60.0, 5.0
 

@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from corpus_tools.env import BatchedFindTaskEnv, EnvConfig, FindTaskEnv  # noqa: E402
+from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, FindTaskEnv  # noqa: E402
 
 TARGET_SINGLE, TARGET_BATCHED = 5_000.0, 100_000.0
 SETTINGS = {"clean": EnvConfig(),

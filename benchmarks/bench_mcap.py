@@ -29,8 +29,13 @@ from mcap.writer import CompressionType, Writer
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from corpus_tools.mcap_io import (  # noqa: E402
-    DEFAULT_CHUNK_SIZE, TOPIC_SCHEMAS, EpisodeLogger, TrajectoryWriter, read_mcap, state_message,
+from corpus_tools.core.mcap_io import (  # noqa: E402
+    DEFAULT_CHUNK_SIZE,
+    TOPIC_SCHEMAS,
+    EpisodeLogger,
+    TrajectoryWriter,
+    read_mcap,
+    state_message,
 )
 
 TARGET_WRITE_PER_S = 100_000

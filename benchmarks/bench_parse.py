@@ -25,8 +25,8 @@ from typing import Callable
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from corpus_tools.config import CorpusConfig  # noqa: E402
-from corpus_tools.parse import parse_corpus_summary  # noqa: E402
+from corpus_tools.core.config import CorpusConfig  # noqa: E402
+from corpus_tools.corpus.parse import parse_corpus_summary  # noqa: E402
 
 TARGET_S = 5.0
 
@@ -39,7 +39,7 @@ def one_core() -> None:
 
 def build_corpus(out: Path, sessions: int = 80, tasks_per_session: int = 16) -> str:
     """Write a paper-scale corpus into `out`; returns how it was made."""
-    if importlib.util.find_spec("corpus_tools.synth") is not None:
+    if importlib.util.find_spec("corpus_tools.corpus.synth") is not None:
         subprocess.run([sys.executable, "-m", "corpus_tools.cli", "synth", "--preset", "paper", "--out", str(out)],
                        check=True, cwd=ROOT)
         return "corpus-tools synth --preset paper"

@@ -14,24 +14,24 @@ import logging
 import sys
 
 from corpus_tools import __version__
-from corpus_tools.errors import InputError
+from corpus_tools.core.errors import InputError
 
 #: command -> (module, one-line help)
 STAGES: dict[str, tuple[str, str]] = {
-    "synth": ("corpus_tools.synth", "generate a synthetic Find-task corpus as ELAN .eaf files"),
-    "parse": ("corpus_tools.parse", "parse .eaf annotations into the sessions/tasks/moves/da_examples tables"),
-    "split": ("corpus_tools.split", "80/10/10 stratified (or by-session) split of da_examples"),
-    "augment": ("corpus_tools.augment", "augment the training split of da_examples with nlpaug"),
-    "train-da": ("corpus_tools.da_classifier", "train the ALBERT dialogue-act classifier on any (text, label) table"),
-    "predict-da": ("corpus_tools.predict", "classify utterances with a trained DA classifier folder"),
-    "extract": ("corpus_tools.extractor", "run/evaluate the NLTK action extractor on the moves table"),
-    "fit-simulator": ("corpus_tools.simulator", "fit the behaviour-cloned ELD user simulator"),
-    "record": ("corpus_tools.record", "record simulated episodes or corpus sessions to MCAP"),
-    "fidelity": ("corpus_tools.fidelity", "compare simulated dialogues with held-out corpus dialogues"),
-    "train-policy": ("corpus_tools.train_policy", "train the interaction manager (dagger | dqn)"),
-    "evaluate": ("corpus_tools.evaluate", "evaluate policies like the seed's Tables I and II"),
-    "chat": ("corpus_tools.chat", "play ELD by typing; a trained policy answers as HEL"),
-    "info": ("corpus_tools.info", "summarise a Parquet table or MCAP file"),
+    "synth": ("corpus_tools.corpus.synth", "generate a synthetic Find-task corpus as ELAN .eaf files"),
+    "parse": ("corpus_tools.corpus.parse", "parse .eaf annotations into the sessions/tasks/moves/da_examples tables"),
+    "split": ("corpus_tools.corpus.split", "80/10/10 stratified (or by-session) split of da_examples"),
+    "augment": ("corpus_tools.perception.augment", "augment the training split of da_examples with nlpaug"),
+    "train-da": ("corpus_tools.perception.train_da", "train the ALBERT dialogue-act classifier on any (text, label) table"),
+    "predict-da": ("corpus_tools.perception.classifier", "classify utterances with a trained DA classifier folder"),
+    "extract": ("corpus_tools.perception.extractor", "run/evaluate the NLTK action extractor on the moves table"),
+    "fit-simulator": ("corpus_tools.simulator.bc_user", "fit the behaviour-cloned ELD user simulator"),
+    "record": ("corpus_tools.evaluation.record", "record simulated episodes or corpus sessions to MCAP"),
+    "fidelity": ("corpus_tools.evaluation.fidelity", "compare simulated dialogues with held-out corpus dialogues"),
+    "train-policy": ("corpus_tools.policy.train_policy", "train the interaction manager (dagger | dqn)"),
+    "evaluate": ("corpus_tools.evaluation.evaluate", "evaluate policies like the seed's Tables I and II"),
+    "chat": ("corpus_tools.evaluation.chat", "play ELD by typing; a trained policy answers as HEL"),
+    "info": ("corpus_tools.evaluation.info", "summarise a Parquet table or MCAP file"),
 }
 
 

@@ -9,16 +9,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from corpus_tools.chat import ChatWorld, Perceiver, build_scene, chat, parse_goal
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig, Inventory
-from corpus_tools.da_classifier import DATrainConfig, prepare_table, train_da
-from corpus_tools.extractor import ActionExtractor, Lexicon
-from corpus_tools.parse import parse_corpus
-from corpus_tools.policies import CorpusExpert, RulePolicy
-from corpus_tools.replay import replay_corpus
-from corpus_tools.spec import ACTION_ID
-from corpus_tools.state import Goal
+from corpus_tools.core.config import CorpusConfig, Inventory
+from corpus_tools.core.spec import ACTION_ID
+from corpus_tools.corpus.parse import parse_corpus
+from corpus_tools.dialogue.belief import Goal
+from corpus_tools.dialogue.replay import replay_corpus
+from corpus_tools.evaluation.chat import (
+    ChatWorld,
+    Perceiver,
+    build_scene,
+    chat,
+    parse_goal,
+)
+from corpus_tools.perception.extractor import ActionExtractor, Lexicon
+from corpus_tools.perception.train_da import DATrainConfig, prepare_table, train_da
+from corpus_tools.policy.policies import CorpusExpert, RulePolicy
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 INV = Inventory()

@@ -15,15 +15,27 @@ from hypothesis import given
 from hypothesis import strategies as st
 from transformers import AlbertTokenizer
 
-from corpus_tools.augment import AugmentConfig, augment_examples
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig
-from corpus_tools.da_classifier import DATrainConfig, TrainResult, prepare_table, train_da, train_sentencepiece
-from corpus_tools.errors import InputError
-from corpus_tools.parse import parse_corpus
-from corpus_tools.predict import DAClassifier
-from corpus_tools.split import split_examples
-from corpus_tools.textnorm import NORM_FILE, NORM_KEY, TextNormaliser, TextNormConfig, normalise
+from corpus_tools.core.config import CorpusConfig
+from corpus_tools.core.errors import InputError
+from corpus_tools.corpus.parse import parse_corpus
+from corpus_tools.corpus.split import split_examples
+from corpus_tools.perception.augment import AugmentConfig, augment_examples
+from corpus_tools.perception.classifier import DAClassifier
+from corpus_tools.perception.textnorm import (
+    NORM_FILE,
+    NORM_KEY,
+    TextNormaliser,
+    TextNormConfig,
+    normalise,
+)
+from corpus_tools.perception.train_da import (
+    DATrainConfig,
+    TrainResult,
+    prepare_table,
+    train_da,
+    train_sentencepiece,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"

@@ -14,15 +14,34 @@ import torch
 import yaml
 
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig
-from corpus_tools.dagger import EVAL_SEED_OFFSET, HISTORY_COLUMNS, DAggerConfig, ckpt_name, train_dagger
-from corpus_tools.dqn import WINDOW_COLUMNS, DQNConfig, ReplayBuffer, rescale_outputs, td_update, train_dqn
-from corpus_tools.env import OBSERVATION_LAYOUT, BatchedFindTaskEnv, EnvConfig
-from corpus_tools.errors import InputError
-from corpus_tools.parse import parse_corpus, write_tables
-from corpus_tools.policies import CorpusExpert, QPolicy, RandomPolicy, evaluate_policy
-from corpus_tools.qnet import QNetConfig, QNetwork
-from corpus_tools.replay import replay_corpus
+from corpus_tools.core.config import CorpusConfig
+from corpus_tools.core.errors import InputError
+from corpus_tools.corpus.parse import parse_corpus, write_tables
+from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
+from corpus_tools.dialogue.replay import replay_corpus
+from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
+from corpus_tools.policy.dagger import (
+    HISTORY_COLUMNS,
+    DAggerConfig,
+    ckpt_name,
+    train_dagger,
+)
+from corpus_tools.policy.dqn import (
+    WINDOW_COLUMNS,
+    DQNConfig,
+    ReplayBuffer,
+    rescale_outputs,
+    td_update,
+    train_dqn,
+)
+from corpus_tools.policy.history import EVAL_SEED_OFFSET
+from corpus_tools.policy.policies import (
+    CorpusExpert,
+    QPolicy,
+    RandomPolicy,
+    evaluate_policy,
+)
+from corpus_tools.policy.qnet import QNetConfig, QNetwork
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 TINY_DAGGER = DAggerConfig(episodes=4, rollouts=32, epochs=4, batch_size=64, eval_rollouts=100, init_episode=3)

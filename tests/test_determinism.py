@@ -16,7 +16,7 @@ from typing import Any
 from conftest import TABLE_NAMES, PipelineRun, visible_files
 
 from corpus_tools.cli import main
-from corpus_tools.tables import read_df
+from corpus_tools.core.tables import read_df
 
 #: file (relative to the run's out/) -> top-level keys ignored when comparing it.
 #:   models/da_classifier/metrics.json "wall_time_s": seconds train-da took (time.perf_counter)

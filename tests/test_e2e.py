@@ -8,14 +8,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from corpus_tools.config import CorpusConfig, Inventory
-from corpus_tools.da_classifier import DATrainConfig, prepare_table, train_da
-from corpus_tools.e2e import EndToEndPerception, UtterancePool, make_template
-from corpus_tools.env import BatchedFindTaskEnv, FindTaskEnv
-from corpus_tools.extractor import Lexicon
-from corpus_tools.parse import parse_corpus
-from corpus_tools.spec import Intent
-from corpus_tools.usermodel import IntentCodes
+from corpus_tools.core.config import CorpusConfig, Inventory
+from corpus_tools.core.spec import Intent, IntentCodes
+from corpus_tools.corpus.parse import parse_corpus
+from corpus_tools.env.find_task import BatchedFindTaskEnv, FindTaskEnv
+from corpus_tools.perception.end_to_end import (
+    EndToEndPerception,
+    UtterancePool,
+    make_template,
+)
+from corpus_tools.perception.extractor import Lexicon
+from corpus_tools.perception.train_da import DATrainConfig, prepare_table, train_da
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE = REPO / "data" / "raw" / "fixture"

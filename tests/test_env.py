@@ -9,13 +9,33 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from corpus_tools.config import Inventory
-from corpus_tools.env import (ENV_ID, OBSERVATION_LAYOUT, BatchedFindTaskEnv, EnvConfig, FindTaskEnv,
-                              action_mask, sample_scenes)
-from corpus_tools.spec import ACTION_ID, N_ACTIONS, Intent, RewardConfig, Var, legal
-from corpus_tools.state import Goal, Scene
-from corpus_tools.usermodel import (USER_HEADS, FeatureLayout, IntentCodec, RuleUser, realise, realise_batch,
-                                    sample_heads, sample_heads_row)
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.spec import (
+    ACTION_ID,
+    N_ACTIONS,
+    Intent,
+    IntentCodec,
+    RewardConfig,
+    Var,
+    legal,
+)
+from corpus_tools.dialogue.belief import Goal, Scene
+from corpus_tools.dialogue.features import OBSERVATION_LAYOUT, USER_HEADS, FeatureLayout
+from corpus_tools.env.find_task import (
+    ENV_ID,
+    BatchedFindTaskEnv,
+    EnvConfig,
+    FindTaskEnv,
+    action_mask,
+    sample_scenes,
+)
+from corpus_tools.simulator.usermodel import (
+    RuleUser,
+    realise,
+    realise_batch,
+    sample_heads,
+    sample_heads_row,
+)
 
 A = ACTION_ID
 INV = Inventory()

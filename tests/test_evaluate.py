@@ -13,15 +13,24 @@ import torch
 from scipy import stats
 
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig
-from corpus_tools.env import EnvConfig
-from corpus_tools.evaluate import (CONDITIONS, METRICS, RunLog, episode_seeds, mean_ci, run_policy, summarise)
-from corpus_tools.mcap_io import read_mcap
-from corpus_tools.parse import parse_corpus
-from corpus_tools.policies import CorpusExpert, RandomPolicy, RulePolicy
-from corpus_tools.qnet import QNetConfig, QNetwork
-from corpus_tools.record import NoiseTally, record_episodes, with_noise
-from corpus_tools.replay import replay_corpus
+from corpus_tools.core.config import CorpusConfig
+from corpus_tools.core.mcap_io import read_mcap
+from corpus_tools.corpus.parse import parse_corpus
+from corpus_tools.dialogue.replay import replay_corpus
+from corpus_tools.env.find_task import EnvConfig
+from corpus_tools.env.noise import NoiseTally, with_noise
+from corpus_tools.evaluation.evaluate import (
+    CONDITIONS,
+    METRICS,
+    RunLog,
+    episode_seeds,
+    mean_ci,
+    run_policy,
+    summarise,
+)
+from corpus_tools.evaluation.record import record_episodes
+from corpus_tools.policy.policies import CorpusExpert, RandomPolicy, RulePolicy
+from corpus_tools.policy.qnet import QNetConfig, QNetwork
 
 torch.set_num_threads(1)
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"

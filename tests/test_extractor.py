@@ -10,21 +10,20 @@ import pandas as pd
 import pytest
 from nltk.stem import SnowballStemmer
 
-import corpus_tools.extractor as extractor_module
-
+import corpus_tools.perception.extractor as extractor_module
 from corpus_tools.cli import main
-from corpus_tools.config import Inventory
-from corpus_tools.extractor import (
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.tables import SCHEMAS, write_df
+from corpus_tools.perception.extractor import (
     ActionExtractor,
-    ExtractorConfig,
     Extraction,
+    ExtractorConfig,
     Lexicon,
     evaluate,
     extract_moves,
     lemma,
     slot_scores,
 )
-from corpus_tools.tables import SCHEMAS, write_df
 
 
 @pytest.fixture(params=["installed", "snowball"])

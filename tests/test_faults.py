@@ -24,18 +24,27 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import (DA_EPOCHS, FIXTURE_RAW, TABLE_NAMES, PipelineRun, cli_command, cli_env, hidden_entries,
-                      run_cli, visible_files)
+from conftest import (
+    DA_EPOCHS,
+    FIXTURE_RAW,
+    TABLE_NAMES,
+    PipelineRun,
+    cli_command,
+    cli_env,
+    hidden_entries,
+    run_cli,
+    visible_files,
+)
 
 from corpus_tools.cli import main
-from corpus_tools.errors import InputError
-from corpus_tools.extractor import Lexicon
-from corpus_tools.mcap_io import read_mcap, read_metadata
-from corpus_tools.policies import CorpusExpert, QPolicy, load_policy
-from corpus_tools.predict import DAClassifier
-from corpus_tools.qnet import QNetwork
-from corpus_tools.simulator import BCUser
-from corpus_tools.tables import read_df
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.mcap_io import read_mcap, read_metadata
+from corpus_tools.core.tables import read_df
+from corpus_tools.perception.classifier import DAClassifier
+from corpus_tools.perception.extractor import Lexicon
+from corpus_tools.policy.policies import CorpusExpert, QPolicy, load_policy
+from corpus_tools.policy.qnet import QNetwork
+from corpus_tools.simulator.bc_user import BCUser
 
 #: Runs a CLI stage with `os.replace` and `pq.write_table` instrumented: every call is appended
 #: to the event log (number, kind, target); at event number `kill_at` the process SIGKILLs itself

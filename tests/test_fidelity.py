@@ -10,12 +10,17 @@ import numpy as np
 import pytest
 
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig, Inventory
-from corpus_tools.fidelity import da_labels, dialogue_stats, js_distance, simulate
-from corpus_tools.parse import parse_corpus, write_tables
-from corpus_tools.policies import RulePolicy
-from corpus_tools.env import EnvConfig
-from corpus_tools.usermodel import RuleUser
+from corpus_tools.core.config import CorpusConfig, Inventory
+from corpus_tools.corpus.parse import parse_corpus, write_tables
+from corpus_tools.env.find_task import EnvConfig
+from corpus_tools.evaluation.fidelity import (
+    da_labels,
+    dialogue_stats,
+    js_distance,
+    simulate,
+)
+from corpus_tools.policy.policies import RulePolicy
+from corpus_tools.simulator.usermodel import RuleUser
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE = REPO / "data" / "raw" / "fixture"

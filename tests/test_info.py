@@ -11,9 +11,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from corpus_tools.cli import main
-from corpus_tools.info import summarize
-from corpus_tools.mcap_io import EpisodeLogger, TrajectoryWriter
-from corpus_tools.tables import write_df
+from corpus_tools.core.mcap_io import EpisodeLogger, TrajectoryWriter
+from corpus_tools.core.tables import write_df
+from corpus_tools.evaluation.info import summarize
 
 
 def moves_table(path: Path) -> pd.DataFrame:

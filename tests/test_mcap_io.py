@@ -16,13 +16,22 @@ from mcap.records import Chunk, Message, Schema
 from mcap.stream_reader import breakup_chunk
 
 from corpus_tools import __version__
-from corpus_tools.errors import InputError
-from corpus_tools.mcap_io import (
-    INTENT_FIELDS, NS_PER_S, TOPIC_SCHEMAS, EpisodeLogger, JsonDecoderFactory, MessageDecodeError,
-    TrajectoryWriter, TruncatedMcapError, corpus_sessions_to_mcap, iter_messages_recover, read_mcap,
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.mcap_io import (
+    INTENT_FIELDS,
+    NS_PER_S,
+    TOPIC_SCHEMAS,
+    EpisodeLogger,
+    JsonDecoderFactory,
+    MessageDecodeError,
+    TrajectoryWriter,
+    TruncatedMcapError,
+    corpus_sessions_to_mcap,
+    iter_messages_recover,
+    read_mcap,
     read_metadata,
 )
-from corpus_tools.spec import ACTION_NAMES, N_ACTIONS, Var
+from corpus_tools.core.spec import ACTION_NAMES, N_ACTIONS, Var
 
 META = {"corpus": "fixture", "config_hash": "c0ffee", "seed": 7, "run": "test"}
 GOALS = [{"object": "red-cup", "type": "cup", "attribute": "red", "location": "drawer"},
@@ -191,7 +200,7 @@ def test_failure_while_finishing_leaves_nothing(tmp_path: Path, monkeypatch: pyt
     def full_disk(fd: int) -> None:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr("corpus_tools.mcap_io.os.fsync", full_disk)
+    monkeypatch.setattr("corpus_tools.core.mcap_io.os.fsync", full_disk)
     with pytest.raises(OSError):
         with TrajectoryWriter(tmp_path / "run.mcap", META) as writer:
             writer.log("/reward", {"value": 1.0, "illegal": False}, 0)

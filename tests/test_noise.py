@@ -7,10 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from corpus_tools.config import Inventory
-from corpus_tools.noise import N_NOISE_UNIFORMS, ErrorInjector, PerceptionNoise
-from corpus_tools.spec import Intent
-from corpus_tools.usermodel import IntentCodec
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.spec import Intent, IntentCodec
+from corpus_tools.env.noise import N_NOISE_UNIFORMS, ErrorInjector, PerceptionNoise
 
 INV = Inventory()
 N = 20_000

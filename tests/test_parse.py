@@ -10,14 +10,20 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from eaf_builder import EafBuilder, sample_session
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig, TierNames
-from corpus_tools.parse import TABLES, parse_corpus, parse_corpus_summary, parse_file, write_tables
-from corpus_tools.tables import SCHEMA_KEY, SCHEMA_VERSION, SCHEMAS, read_df
-from eaf_builder import EafBuilder, sample_session
+from corpus_tools.core.config import CorpusConfig, TierNames
+from corpus_tools.core.tables import SCHEMA_KEY, SCHEMA_VERSION, SCHEMAS, read_df
+from corpus_tools.corpus.parse import (
+    TABLES,
+    parse_corpus,
+    parse_corpus_summary,
+    parse_file,
+    write_tables,
+)
 
 XSD = Path(__file__).resolve().parents[2] / "shared" / "schemas" / "EAFv3.0.xsd"
 CFG = CorpusConfig()

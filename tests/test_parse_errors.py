@@ -7,9 +7,9 @@ from pathlib import Path
 from typing import Callable
 
 import pytest
+from eaf_builder import EafBuilder
 
 from corpus_tools.cli import main
-from eaf_builder import EafBuilder
 
 BAD = "b_bad.eaf"
 

@@ -10,15 +10,25 @@ import pandas as pd
 import pytest
 import torch
 
-from corpus_tools.config import CorpusConfig
-from corpus_tools.env import OBSERVATION_LAYOUT, BatchedFindTaskEnv, EnvConfig, action_mask
-from corpus_tools.errors import InputError
-from corpus_tools.parse import parse_corpus
-from corpus_tools.policies import (EXPERT_LEVELS, LEGAL_BY_STATE, CorpusExpert, ObsCodec, QPolicy, RandomPolicy,
-                                   RulePolicy, evaluate_policy, load_policy)
-from corpus_tools.qnet import QNetConfig, QNetwork
-from corpus_tools.replay import replay_corpus
-from corpus_tools.spec import ACTION_ID, N_ACTIONS, Intent, Var
+from corpus_tools.core.config import CorpusConfig
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import ACTION_ID, N_ACTIONS, Intent, Var
+from corpus_tools.corpus.parse import parse_corpus
+from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
+from corpus_tools.dialogue.replay import replay_corpus
+from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_mask
+from corpus_tools.policy.policies import (
+    EXPERT_LEVELS,
+    LEGAL_BY_STATE,
+    CorpusExpert,
+    ObsCodec,
+    QPolicy,
+    RandomPolicy,
+    RulePolicy,
+    evaluate_policy,
+    load_policy,
+)
+from corpus_tools.policy.qnet import QNetConfig, QNetwork
 
 A = ACTION_ID
 U, M, X = Var.UNKNOWN, Var.MATCH, Var.MISMATCH

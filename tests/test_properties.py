@@ -34,12 +34,12 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from corpus_tools.cli import main
-from corpus_tools.config import Inventory
-from corpus_tools.da_classifier import prepare_table
-from corpus_tools.errors import InputError
-from corpus_tools.predict import DAClassifier, read_text_table
-from corpus_tools.split import SPLITS
-from corpus_tools.tables import read_df
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.tables import read_df
+from corpus_tools.corpus.split import SPLITS
+from corpus_tools.perception.classifier import DAClassifier, read_text_table
+from corpus_tools.perception.train_da import prepare_table
 
 SOURCE = FIXTURE_RAW / "session_000.eaf"
 INTACT = FIXTURE_RAW / "session_001.eaf"

@@ -9,17 +9,20 @@ import pandas as pd
 import pytest
 
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig, Inventory
-from corpus_tools.env import EnvConfig
-from corpus_tools.mcap_io import read_mcap, read_metadata
-from corpus_tools.noise import PerceptionNoise
-from corpus_tools.parse import parse_corpus, write_tables
-from corpus_tools.policies import RulePolicy
-from corpus_tools.record import (NOISE_PRESETS, NoisyPerception, clean_state, config_hash, record_episodes,
-                                 template_utterance, with_noise)
-from corpus_tools.spec import Intent, Var
-from corpus_tools.state import Goal, Hypotheses
-from corpus_tools.usermodel import IntentCodec
+from corpus_tools.core.config import CorpusConfig, Inventory, config_hash
+from corpus_tools.core.mcap_io import read_mcap, read_metadata
+from corpus_tools.core.spec import Intent, IntentCodec, Var
+from corpus_tools.corpus.parse import parse_corpus, write_tables
+from corpus_tools.dialogue.belief import Goal, Hypotheses, clean_state
+from corpus_tools.env.find_task import EnvConfig
+from corpus_tools.env.noise import (
+    NOISE_PRESETS,
+    NoisyPerception,
+    PerceptionNoise,
+    with_noise,
+)
+from corpus_tools.evaluation.record import record_episodes, template_utterance
+from corpus_tools.policy.policies import RulePolicy
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 INV = Inventory()

@@ -14,11 +14,11 @@ from typing import Any
 import pandas as pd
 import pytest
 
-from corpus_tools import synth
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig, Inventory, TierNames
-from corpus_tools.parse import parse_corpus
-from corpus_tools.tables import read_df
+from corpus_tools.core.config import CorpusConfig, Inventory, TierNames
+from corpus_tools.core.tables import read_df
+from corpus_tools.corpus import synth
+from corpus_tools.corpus.parse import parse_corpus
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE = REPO / "data" / "raw" / "fixture"

@@ -13,19 +13,30 @@ import torch
 import yaml
 from gymnasium.utils.env_checker import check_env
 
-from corpus_tools import synth
 from corpus_tools.cli import main
-from corpus_tools.config import CorpusConfig, Inventory
-from corpus_tools.env import BatchedFindTaskEnv, EnvConfig, FindTaskEnv
-from corpus_tools.errors import InputError
-from corpus_tools.misunderstand import REFERENT_VAR, TARGET_COLUMNS, context_codes, synthesize
-from corpus_tools.parse import parse_corpus, write_tables
-from corpus_tools.replay import replay_corpus
-from corpus_tools.simulator import (OUTPUT_FILES, BCUser, SimulatorConfig, fit_simulator, inventory_hash,
-                                    split_sessions)
-from corpus_tools.spec import Var
-from corpus_tools.state import REF_MATCH, REF_MISMATCH
-from corpus_tools.usermodel import FeatureLayout, user_heads
+from corpus_tools.core.config import CorpusConfig, Inventory
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import Var
+from corpus_tools.corpus import synth
+from corpus_tools.corpus.parse import parse_corpus, write_tables
+from corpus_tools.dialogue.belief import REF_MATCH, REF_MISMATCH
+from corpus_tools.dialogue.features import FeatureLayout, user_heads
+from corpus_tools.dialogue.replay import replay_corpus
+from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, FindTaskEnv
+from corpus_tools.simulator.bc_user import (
+    OUTPUT_FILES,
+    BCUser,
+    SimulatorConfig,
+    fit_simulator,
+    inventory_hash,
+    split_sessions,
+)
+from corpus_tools.simulator.misunderstand import (
+    REFERENT_VAR,
+    TARGET_COLUMNS,
+    context_codes,
+    synthesize,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE = REPO / "data" / "raw" / "fixture"

@@ -14,8 +14,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from corpus_tools import tables
-from corpus_tools.augment import (
+from corpus_tools.cli import main
+from corpus_tools.core import tables
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.errors import InputError
+from corpus_tools.corpus.split import session_split, split_examples, stratified_split
+from corpus_tools.perception.augment import (
     KINDS,
     AugmentConfig,
     Noise,
@@ -27,11 +31,7 @@ from corpus_tools.augment import (
     repeat_words,
     scene_words,
 )
-from corpus_tools.cli import main
-from corpus_tools.config import Inventory
-from corpus_tools.errors import InputError
-from corpus_tools.split import session_split, split_examples, stratified_split
-from corpus_tools.wordnet_offline import wordnet_available, wordnet_pos_tag
+from corpus_tools.perception.wordnet_offline import wordnet_available, wordnet_pos_tag
 
 LABELS = ("instruct", "query-w", "reply-y", "reply-n", "explain", "acknowledge")
 TEMPLATES = {
@@ -161,7 +161,7 @@ def test_augmenter_probability_is_respected(kind: str) -> None:
 
 
 def test_synonym_skipped_without_wordnet(monkeypatch, caplog) -> None:
-    import corpus_tools.augment as augment_mod
+    import corpus_tools.perception.augment as augment_mod
 
     monkeypatch.setattr(augment_mod, "wordnet_available", lambda: False)
     with caplog.at_level("INFO"):
@@ -216,7 +216,7 @@ def test_augmentation_is_deterministic_and_seeded(split_df) -> None:
 
 HASH_PROBE = """
 import sys
-from corpus_tools.augment import AugmentConfig, Noise, TextAugmenter
+from corpus_tools.perception.augment import AugmentConfig, Noise, TextAugmenter
 cfg = AugmentConfig(synonym=Noise(0, 0), homophone=Noise(0, 0), spelling=Noise(1.0, 0.5), keyboard=Noise(0.5, 0.3))
 texts = sys.argv[1:]
 aug = TextAugmenter(cfg, texts)

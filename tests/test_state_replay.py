@@ -6,13 +6,34 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from corpus_tools.config import Inventory
-from corpus_tools.errors import InputError
-from corpus_tools.replay import REPLAY_COLUMNS, hel_action_of, replay_corpus, replay_task
-from corpus_tools.spec import ACTION_ID, Intent, Var
-from corpus_tools.state import (REF_MATCH, REF_MISMATCH, REF_NONE, Goal, Hypotheses, StateTracker,
-                                referent_match, state_of, update_from_hel, update_from_user)
-from corpus_tools.usermodel import FeatureLayout, POINT_BELIEF, POINT_ELSEWHERE, POINT_GOAL, POINT_NONE
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import ACTION_ID, Intent, Var
+from corpus_tools.dialogue.belief import (
+    REF_MATCH,
+    REF_MISMATCH,
+    REF_NONE,
+    Goal,
+    Hypotheses,
+    StateTracker,
+    referent_match,
+    state_of,
+    update_from_hel,
+    update_from_user,
+)
+from corpus_tools.dialogue.features import (
+    POINT_BELIEF,
+    POINT_ELSEWHERE,
+    POINT_GOAL,
+    POINT_NONE,
+    FeatureLayout,
+)
+from corpus_tools.dialogue.replay import (
+    REPLAY_COLUMNS,
+    hel_action_of,
+    replay_corpus,
+    replay_task,
+)
 
 INV = Inventory()
 GOAL = Goal("red-cup", "cup", "red", "drawer")

@@ -12,11 +12,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from corpus_tools import synth
 from corpus_tools.cli import main
-from corpus_tools.config import Inventory, TierNames
-from corpus_tools.eaf_write import AlignedAnnotation, EafDocument, LinguisticType, RefAnnotation, Tier, render_eaf
-from corpus_tools.spec import ACTION_ID
+from corpus_tools.core.config import Inventory, TierNames
+from corpus_tools.core.spec import ACTION_ID
+from corpus_tools.corpus import synth
+from corpus_tools.corpus.eaf_writer import (
+    AlignedAnnotation,
+    EafDocument,
+    LinguisticType,
+    RefAnnotation,
+    Tier,
+    render_eaf,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE = REPO / "data" / "raw" / "fixture"

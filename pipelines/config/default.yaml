@@ -6,7 +6,7 @@ raw_dir: data/raw/fixture       # folder of .eaf files (committed for the fixtur
 synth: null                     # a real or committed corpus: no synthesis step
 seeds: [0, 1, 2]                # training seeds of the policies (evaluation reports mean and 95 % CI)
 
-# Scene inventory and tag sets (corpus_tools/config.py: Inventory). Override to bring another scene.
+# Scene inventory and tag sets (corpus_tools/core/config.py: Inventory). Override to bring another scene.
 inventory:
   da_tags: [instruct, explain, check, align, query-yn, query-w, acknowledge, reply-y, reply-n, reply-w, clarify, ready]
   ho_actions: [open, close, take-out, show, hand-over, put-back]
@@ -15,7 +15,7 @@ inventory:
   locations: [drawer, shelf, cabinet]
   synonyms: {cup: [mug], bottle: [flask], plate: [dish], shelf: [rack], cabinet: [cupboard]}
 
-# Tier names (corpus_tools/config.py: TierNames); {speaker} is ELD or HEL.
+# Tier names (corpus_tools/core/config.py: TierNames); {speaker} is ELD or HEL.
 tiers:
   utt: "{speaker}-utt"
   da: "{speaker}-da"
@@ -25,18 +25,18 @@ tiers:
   task: task
   speaker_labels: {ELD: ELD, HEL: HEL}   # how each role is written in the tier names
 
-split:            # corpus_tools/split.py
+split:            # corpus_tools/corpus/split.py
   seed: 0
   by_session: false
 
-augment: {}       # corpus_tools/augment.py: AugmentConfig (copies, per-augmenter p and rate)
-train_da: {}      # corpus_tools/da_classifier.py: DATrainConfig (backbone tiny | local ALBERT folder, epochs...)
-extractor: {}     # corpus_tools/extractor.py: ExtractorConfig
-simulator: {}     # corpus_tools/simulator.py: SimulatorConfig (hidden sizes, epochs, misunderstanding_ratio...)
+augment: {}       # corpus_tools/perception/augment.py: AugmentConfig (copies, per-augmenter p and rate)
+train_da: {}      # corpus_tools/perception/train_da.py: DATrainConfig (backbone tiny | local ALBERT folder, epochs...)
+extractor: {}     # corpus_tools/perception/extractor.py: ExtractorConfig
+simulator: {}     # corpus_tools/simulator/bc_user.py: SimulatorConfig (hidden sizes, epochs, misunderstanding_ratio...)
 fidelity:
   episodes: 300   # simulated dialogues per user model in the fidelity report
-dagger: {}        # corpus_tools/dagger.py: DAggerConfig (25 episodes of at most 25 turns, init_episode 10...)
-dqn: {}           # corpus_tools/dqn.py: DQNConfig overrides on top of the chosen preset
+dagger: {}        # corpus_tools/policy/dagger.py: DAggerConfig (25 episodes of at most 25 turns, init_episode 10...)
+dqn: {}           # corpus_tools/policy/dqn.py: DQNConfig overrides on top of the chosen preset
 record:
   episodes: 20    # simulated episodes recorded to MCAP with the corpus expert playing HEL
-evaluate: {}      # corpus_tools/evaluate.py: EvalConfig (episodes, record_episodes...)
+evaluate: {}      # corpus_tools/evaluation/evaluate.py: EvalConfig (episodes, record_episodes...)

@@ -28,20 +28,20 @@ properties:
     properties:
       seed: {type: integer, minimum: 0, default: 0}
       by_session: {type: boolean, default: false}
-  augment: {type: object, default: {}, description: "AugmentConfig fields (corpus_tools/augment.py)"}
-  train_da: {type: object, default: {}, description: "DATrainConfig fields (corpus_tools/da_classifier.py)"}
-  extractor: {type: object, default: {}, description: "ExtractorConfig fields (corpus_tools/extractor.py)"}
-  simulator: {type: object, default: {}, description: "SimulatorConfig fields (corpus_tools/simulator.py)"}
+  augment: {type: object, default: {}, description: "AugmentConfig fields (corpus_tools/perception/augment.py)"}
+  train_da: {type: object, default: {}, description: "DATrainConfig fields (corpus_tools/perception/train_da.py)"}
+  extractor: {type: object, default: {}, description: "ExtractorConfig fields (corpus_tools/perception/extractor.py)"}
+  simulator: {type: object, default: {}, description: "SimulatorConfig fields (corpus_tools/simulator/bc_user.py)"}
   fidelity:
     type: object
     default: {episodes: 300}
     properties:
       episodes: {type: integer, minimum: 1, default: 300}
-  dagger: {type: object, default: {}, description: "DAggerConfig fields (corpus_tools/dagger.py)"}
-  dqn: {type: object, default: {}, description: "DQNConfig overrides (corpus_tools/dqn.py)"}
+  dagger: {type: object, default: {}, description: "DAggerConfig fields (corpus_tools/policy/dagger.py)"}
+  dqn: {type: object, default: {}, description: "DQNConfig overrides (corpus_tools/policy/dqn.py)"}
   record:
     type: object
     default: {episodes: 20}
     properties:
       episodes: {type: integer, minimum: 1, default: 20}
-  evaluate: {type: object, default: {}, description: "EvalConfig fields (corpus_tools/evaluate.py)"}
+  evaluate: {type: object, default: {}, description: "EvalConfig fields (corpus_tools/evaluation/evaluate.py)"}

@@ -21,6 +21,6 @@ rule stage_config:
         mem_mb=200,
         runtime=5,
     run:
-        from corpus_tools.config import write_stage_config
+        from corpus_tools.core.config import write_stage_config
 
         write_stage_config(output[0], params.sections, log[0])

@@ -1,0 +1,193 @@
+"""Scene inventory, tag sets and tier naming: the one config section every stage reads.
+
+The defaults here equal the `inventory:` and `tiers:` sections of
+`pipelines/config/default.yaml`; a YAML file may override any key, so another
+corpus's tier naming or scene maps in without code changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from corpus_tools.core.errors import InputError
+
+T = TypeVar("T")
+
+SPEAKERS = ("ELD", "HEL")
+
+#: HCRC Map Task move set (the corpus's DA scheme derives from it).
+DEFAULT_DA_TAGS = (
+    "instruct", "explain", "check", "align", "query-yn", "query-w",
+    "acknowledge", "reply-y", "reply-n", "reply-w", "clarify", "ready",
+)
+DEFAULT_HO_ACTIONS = ("open", "close", "take-out", "show", "hand-over", "put-back")
+
+
+@dataclass(frozen=True)
+class Inventory:
+    """Closed sets the parser checks values against, plus synonyms for perception and synthesis."""
+
+    da_tags: tuple[str, ...] = DEFAULT_DA_TAGS
+    ho_actions: tuple[str, ...] = DEFAULT_HO_ACTIONS
+    types: tuple[str, ...] = ("cup", "ball", "bottle", "plate", "spoon")
+    attributes: tuple[str, ...] = ("red", "blue", "green", "yellow", "white")
+    locations: tuple[str, ...] = ("drawer", "shelf", "cabinet")
+    synonyms: dict[str, tuple[str, ...]] = field(default_factory=lambda: {
+        "cup": ("mug",), "ball": (), "bottle": ("flask",), "plate": ("dish",), "spoon": (),
+        "drawer": (), "shelf": ("rack",), "cabinet": ("cupboard",),
+        "red": (), "blue": (), "green": (), "yellow": (), "white": (),
+    })
+
+    def object_id(self, attribute: str, type_: str) -> str:
+        return f"{attribute}-{type_}"
+
+    def split_object(self, object_id: str) -> tuple[str, str] | None:
+        """`red-cup` -> (`red`, `cup`), or None if the id is not an inventory object."""
+        attr, sep, typ = object_id.partition("-")
+        if sep and attr in self.attributes and typ in self.types:
+            return attr, typ
+        return None
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        return tuple(self.object_id(a, t) for t in self.types for a in self.attributes)
+
+    def is_target(self, value: str) -> bool:
+        """A pointing or H-O target: a location id or an object id."""
+        return value in self.locations or self.split_object(value) is not None
+
+
+@dataclass(frozen=True)
+class TierNames:
+    """Tier names per role; `{speaker}` is replaced by ELD or HEL."""
+
+    utt: str = "{speaker}-utt"
+    da: str = "{speaker}-da"
+    ref: str = "{speaker}-ref"
+    point: str = "{speaker}-point"
+    ho: str = "{speaker}-ho"
+    task: str = "task"
+    #: how each role is written in tier names, e.g. {"ELD": "Elder", "HEL": "Helper"}
+    speaker_labels: dict[str, str] = field(default_factory=lambda: {"ELD": "ELD", "HEL": "HEL"})
+
+    def name(self, kind: str, speaker: str | None = None) -> str:
+        pattern = getattr(self, kind)
+        return pattern.format(speaker=self.speaker_labels.get(speaker, speaker)) if speaker else pattern
+
+
+@dataclass(frozen=True)
+class CorpusConfig:
+    inventory: Inventory = field(default_factory=Inventory)
+    tiers: TierNames = field(default_factory=TierNames)
+
+
+def _build(cls: type, data: dict[str, Any], source: str) -> Any:
+    known = {f.name for f in fields(cls)}
+    unknown = set(data) - known
+    if unknown:
+        raise InputError(source, f"unknown key(s) in {cls.__name__}: {sorted(unknown)}")
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == "synonyms":
+            kwargs[key] = {k: tuple(v or ()) for k, v in value.items()}
+        elif key == "speaker_labels":
+            kwargs[key] = {"ELD": "ELD", "HEL": "HEL", **value}
+        elif isinstance(value, list):
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: object, *,
+                      base: T | None = None, section: str | None = None) -> T:
+    """One config section as a frozen dataclass: `base` (default `cls()`) with the keys of `data` replaced.
+
+    The one loader every stage's config uses: unknown keys, wrong types and
+    invalid values (the dataclass's own `__post_init__` checks) are an
+    InputError naming `source` and the section; YAML lists become tuples;
+    a mapping given for a field whose value is a dataclass replaces that
+    nested dataclass's fields the same way (e.g. `env: {reward: {Z: 10}}`).
+    """
+    name = section or cls.__name__
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise InputError(source, f"the {name} section must be a mapping, not {type(data).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise InputError(source, f"unknown key(s) in the {name} section: {unknown}")
+    try:
+        current = base if base is not None else cls()
+        kwargs: dict[str, Any] = {}
+        for key, value in data.items():
+            old = getattr(current, key)
+            if dataclasses.is_dataclass(old) and isinstance(value, Mapping):
+                value = section_from_dict(type(old), value, source, base=old, section=f"{name}.{key}")
+            elif isinstance(value, list):
+                value = tuple(value)
+            kwargs[key] = value
+        return dataclasses.replace(current, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise InputError(source, f"bad {name} section: {exc}") from None
+
+
+def corpus_config_from_dict(data: dict[str, Any] | None, source: str = "<config>") -> CorpusConfig:
+    data = data or {}
+    inv = _build(Inventory, data.get("inventory") or {}, source)
+    tiers = _build(TierNames, data.get("tiers") or {}, source)
+    return CorpusConfig(inventory=inv, tiers=tiers)
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(p, "config file not found") from None
+    except yaml.YAMLError as exc:
+        raise InputError(p, f"not valid YAML ({exc.__class__.__name__})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise InputError(p, "config must be a mapping")
+    return data
+
+
+def load_corpus_config(path: str | Path | None) -> CorpusConfig:
+    """Read the `inventory`/`tiers` sections of a YAML file (other keys are ignored)."""
+    if path is None:
+        return CorpusConfig()
+    data = load_yaml(path)
+    return corpus_config_from_dict(
+        {k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))
+
+
+def write_stage_config(path: str | Path, sections: dict[str, Any], log_path: str | Path | None = None) -> None:
+    """Write one stage's effective config: the corpus sections (inventory, tiers) plus its own section.
+
+    The pipeline gives each stage a file of its own, so changing one stage's
+    parameters reruns only that stage and what depends on it.
+    """
+    from corpus_tools.core.tables import atomic_write_text
+
+    data = {k: v for k, v in sections.items() if v is not None}
+    corpus_config_from_dict({k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))
+    atomic_write_text(yaml.safe_dump(data, sort_keys=True), path)
+    if log_path is not None:
+        atomic_write_text(f"stage config {Path(path).name}: sections {sorted(data)}\n", log_path)
+
+
+def config_hash(settings: Mapping[str, Any]) -> str:
+    """sha256 of the canonical JSON of `settings` (what a recording or report depends on)."""
+    blob = json.dumps(settings, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()

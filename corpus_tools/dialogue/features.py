@@ -1,0 +1,217 @@
+"""Fixed vector encodings shared by the corpus replay, the simulator and the env.
+
+`FeatureLayout` is ELD's context (what the user model conditions on),
+`ObservationLayout` is HEL's observation (what the policy sees). Both are
+built from named one-hot blocks (`block_slices`). Context features
+(`FeatureLayout`, default inventory: 44 floats, one-hot blocks):
+
+    [0:10)   hel_last   HEL's last action id 0..8 (an illegal action counts as acknowledge), 9 = none (start)
+    [10:19)  state      IM state from ELD's side: O_T, L, O, each (unknown, match, mismatch)
+    [19:22)  provided   ELD has already given: type, attribute, location (speech or pointing)
+    [22:35)  prev_da    ELD's previous dialogue act: the 12 inventory tags, 12 = none (silence / start)
+    [35:38)  ref        HEL's last referent (type / location / object) vs ELD's goal: none, match, mismatch
+    [38:44)  turn       turn index bucket: 0, 1, 2, 3-4, 5-7, 8+
+
+Observation (`ObservationLayout`, default inventory: 35 floats):
+
+    [0:9)    state     O_T, L, O, each (unknown, match, mismatch)
+    [9:22)   da        perceived DA: the 12 inventory tags, 21 = none (silence)
+    [22:25)  slots     perceived speech slots present: type, attribute, location
+    [25:28)  point     pointing present, at a location, at an object
+    [28:35)  ho        ELD's H-O action: none, then the inventory's H-O actions
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.spec import (
+    ACTION_NAMES,
+    N_ACTIONS,
+    STATE_VARS,
+    Intent,
+    IntentCodes,
+    Var,
+)
+from corpus_tools.dialogue.belief import REF_NAMES, Goal
+
+SLOT_NAMES = ("type", "attribute", "location")
+
+
+POINT_NONE, POINT_BELIEF, POINT_GOAL, POINT_ELSEWHERE = 0, 1, 2, 3
+
+
+POINT_CLASSES = ("none", "belief", "goal", "elsewhere")
+
+
+HEL_NONE = N_ACTIONS  # "no HEL action yet" in the hel_last block
+
+
+TURN_EDGES = (1, 2, 3, 5, 8)
+
+
+TURN_BUCKETS = ("0", "1", "2", "3-4", "5-7", "8+")
+
+
+_TURN_LOOKUP = np.array([sum(t >= e for e in TURN_EDGES) for t in range(TURN_EDGES[-1] + 1)])
+
+
+def turn_bucket(turn: int) -> int:
+    return int(_TURN_LOOKUP[min(turn, TURN_EDGES[-1])])
+
+
+def user_heads(inventory: Inventory) -> dict[str, tuple[str, ...]]:
+    """Labels of every output head for an inventory (categorical heads; `slots` = 3 Bernoullis)."""
+    return {"da": tuple(inventory.da_tags) + ("none",), "slots": SLOT_NAMES,
+            "point": POINT_CLASSES, "ho": ("none",) + tuple(inventory.ho_actions)}
+
+
+USER_HEADS = user_heads(Inventory())
+
+
+def block_slices(sizes: dict[str, int]) -> tuple[dict[str, slice], int]:
+    """Consecutive slices of a flat vector made of named blocks, and the vector's length."""
+    slices: dict[str, slice] = {}
+    start = 0
+    for name, size in sizes.items():
+        slices[name] = slice(start, start + size)
+        start += size
+    return slices, start
+
+
+class FeatureLayout:
+    """Fixed encoding of ELD's context; block offsets follow the module docstring."""
+
+    def __init__(self, inventory: Inventory | None = None) -> None:
+        self.inventory = inventory or Inventory()
+        self.n_da = len(self.inventory.da_tags)
+        self.da_index = {t: i for i, t in enumerate(self.inventory.da_tags)}
+        sizes = {"hel_last": N_ACTIONS + 1, "state": 9, "provided": 3, "prev_da": self.n_da + 1,
+                 "ref": 3, "turn": len(TURN_BUCKETS)}
+        self.slices, self.size = block_slices(sizes)
+        self.names = (tuple(f"hel_last={a}" for a in ACTION_NAMES + ("none",))
+                      + tuple(f"state.{v}={x.name.lower()}" for v in STATE_VARS for x in Var)
+                      + tuple(f"provided.{s}" for s in SLOT_NAMES)
+                      + tuple(f"prev_da={t}" for t in self.inventory.da_tags + ("none",))
+                      + tuple(f"ref={r}" for r in REF_NAMES)
+                      + tuple(f"turn={b}" for b in TURN_BUCKETS))
+
+    def active(self, hel_last: int | None, view: tuple[int, int, int], provided: tuple[bool, bool, bool],
+               prev_da: str | None, ref: int, turn: int) -> list[int]:
+        """Indices of the features that are 1 (everything else is 0)."""
+        s = self.slices
+        idx = [s["hel_last"].start + (HEL_NONE if hel_last is None else hel_last),
+               s["state"].start + int(view[0]), s["state"].start + 3 + int(view[1]),
+               s["state"].start + 6 + int(view[2]),
+               s["prev_da"].start + (self.n_da if prev_da is None else self.da_index[prev_da]),
+               s["ref"].start + ref, s["turn"].start + turn_bucket(turn)]
+        idx.extend(s["provided"].start + i for i in range(3) if provided[i])
+        return idx
+
+    def encode(self, hel_last: int | None, view: tuple[int, int, int], provided: tuple[bool, bool, bool],
+               prev_da: str | None, ref: int, turn: int) -> np.ndarray:
+        out = np.zeros(self.size, np.float32)
+        out[self.active(hel_last, view, provided, prev_da, ref, turn)] = 1.0
+        return out
+
+    def encode_batch(self, hel_last: np.ndarray, view: np.ndarray, provided: np.ndarray,
+                     prev_da: np.ndarray, ref: np.ndarray, turn: np.ndarray) -> np.ndarray:
+        """Batched encode. hel_last in 0..9 (9 = none), view [B,3] Var codes, provided [B,3] bool,
+        prev_da in 0..n_da (n_da = none), ref REF_* codes, turn indices."""
+        b = len(hel_last)
+        out = np.zeros((b, self.size), np.float32)
+        rows = np.arange(b)
+        s = self.slices
+        out[rows, s["hel_last"].start + hel_last] = 1.0
+        for i in range(3):
+            out[rows, s["state"].start + 3 * i + view[:, i]] = 1.0
+        out[:, s["provided"]] = provided
+        out[rows, s["prev_da"].start + prev_da] = 1.0
+        out[rows, s["ref"].start + ref] = 1.0
+        out[rows, s["turn"].start + _TURN_LOOKUP[np.minimum(turn, TURN_EDGES[-1])]] = 1.0
+        return out
+
+    def decode_batch(self, features: np.ndarray) -> dict[str, np.ndarray]:
+        """Block-wise argmax back to codes (what `encode_batch` took)."""
+        s = self.slices
+        st = features[:, s["state"]].reshape(-1, 3, 3)
+        return {"hel_last": features[:, s["hel_last"]].argmax(1), "view": st.argmax(2),
+                "provided": features[:, s["provided"]] > 0.5,
+                "prev_da": features[:, s["prev_da"]].argmax(1), "ref": features[:, s["ref"]].argmax(1),
+                "turn_bucket": features[:, s["turn"]].argmax(1)}
+
+
+def point_class(point_target: str | None, goal: Goal, believed_location: str | None) -> int:
+    """POINT_* class of a pointing target relative to ELD's goal and belief."""
+    if point_target is None:
+        return POINT_NONE
+    if point_target == believed_location:
+        return POINT_BELIEF
+    if point_target == goal.object:
+        return POINT_GOAL
+    return POINT_ELSEWHERE
+
+
+class ObservationLayout:
+    """Offsets of the observation blocks (see the module docstring)."""
+
+    def __init__(self, inventory: Inventory | None = None) -> None:
+        inv = self.inventory = inventory or Inventory()
+        self.n_da = len(inv.da_tags)
+        sizes = {"state": 9, "da": self.n_da + 1, "slots": 3, "point": 3, "ho": len(inv.ho_actions) + 1}
+        self.slices, self.size = block_slices(sizes)
+        self.names = (tuple(f"state.{v}={x.name.lower()}" for v in ("O_T", "L", "O") for x in Var)
+                      + tuple(f"da={t}" for t in inv.da_tags + ("none",))
+                      + ("slot.type", "slot.attribute", "slot.location", "point.present",
+                         "point.location", "point.object")
+                      + tuple(f"ho={h}" for h in ("none",) + inv.ho_actions))
+        self._da = {t: self.slices["da"].start + i for i, t in enumerate(inv.da_tags)}
+        self._ho = {h: self.slices["ho"].start + 1 + i for i, h in enumerate(inv.ho_actions)}
+        self._locations = frozenset(inv.locations)
+
+    def active(self, state: tuple[int, int, int], intent: Intent) -> list[int]:
+        s = self.slices
+        idx = [int(state[0]), 3 + int(state[1]), 6 + int(state[2]),
+               self._da[intent.da] if intent.da is not None else s["da"].stop - 1,
+               self._ho[intent.ho_action] if intent.ho_action is not None else s["ho"].start]
+        base = s["slots"].start
+        if intent.type is not None:
+            idx.append(base)
+        if intent.attribute is not None:
+            idx.append(base + 1)
+        if intent.location is not None:
+            idx.append(base + 2)
+        if intent.point_target is not None:
+            p = s["point"].start
+            idx.append(p)
+            idx.append(p + 1 if intent.point_target in self._locations else p + 2)
+        return idx
+
+    def encode(self, state: tuple[int, int, int], intent: Intent) -> np.ndarray:
+        """Observation of an IM state and a (perceived) user act."""
+        out = np.zeros(self.size, np.float32)
+        out[self.active(state, intent)] = 1.0
+        return out
+
+    def encode_batch(self, state: np.ndarray, codes: IntentCodes) -> np.ndarray:
+        n_loc = len(self.inventory.locations)
+        b = len(state)
+        rows = np.arange(b)
+        s = self.slices
+        out = np.zeros((b, self.size), np.float32)
+        for i in range(3):
+            out[rows, 3 * i + state[:, i]] = 1.0
+        out[rows, np.where(codes.da >= 0, s["da"].start + codes.da, s["da"].stop - 1)] = 1.0
+        out[:, s["slots"].start] = codes.type >= 0
+        out[:, s["slots"].start + 1] = codes.attribute >= 0
+        out[:, s["slots"].start + 2] = codes.location >= 0
+        p = s["point"].start
+        out[:, p] = codes.point >= 0
+        out[:, p + 1] = (codes.point >= 0) & (codes.point < n_loc)
+        out[:, p + 2] = codes.point >= n_loc
+        out[rows, s["ho"].start + 1 + codes.ho] = 1.0
+        return out
+
+
+OBSERVATION_LAYOUT = ObservationLayout()

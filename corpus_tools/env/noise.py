@@ -1,0 +1,332 @@
+"""Synthetic errors: error injection in HEL's state and perception noise on ELD's acts.
+
+Two separate, seeded components; each returns the clean and the corrupted value
+so records keep both.
+
+- `ErrorInjector` (the seed's error module): in `rate` of the *applicable*
+  cases, a hypothesis update that would newly produce MATCH (the value changes
+  and equals ELD's) is replaced by a wrong value, so the state reads MISMATCH
+  and the user later reacts to the wrong hypothesis.
+- `PerceptionNoise` (the user study's error rates): serious speech-recognition
+  errors (SSRE: the DA becomes another tag and each speech slot is dropped or
+  garbled), wrong DAs (another tag, uniformly or from a confusion matrix), and
+  wrong pointing (another location or object). Pointing is not speech, so SSRE
+  leaves it alone; a wrong DA is drawn only where no SSRE happened, so its rate
+  is the rate among otherwise correctly heard utterances.
+
+Every component has a single-value form (uniforms drawn from a Generator, or
+passed in) and a batched numpy form that makes the same choice for the same
+uniforms, which keeps the single and batched environments identical.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from bisect import bisect_right
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, TypeVar
+
+import numpy as np
+
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.spec import Intent, IntentCodec, IntentCodes, other_index
+
+if TYPE_CHECKING:
+    from corpus_tools.env.find_task import EnvConfig
+
+T = TypeVar("T")
+
+
+def _other_batch(u: np.ndarray, n_values: int, excluded: np.ndarray) -> np.ndarray:
+    """Vectorised `other_index`."""
+    k = (u * (n_values - 1)).astype(np.int64)
+    return k + (k >= excluded)
+
+
+def kth_true(mask: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Column of the k-th (0-based) True in each row of `mask` (rows need > k Trues)."""
+    return np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
+
+
+class ErrorInjector:
+    """MATCH -> MISMATCH in `rate` of the applicable hypothesis updates."""
+
+    def __init__(self, rate: float = 0.25, seed: int | None = None) -> None:
+        if not 0.0 <= rate <= 1.0:
+            raise ValueError(f"error rate must lie in [0, 1], got {rate}")
+        self.rate = rate
+        self.rng = np.random.default_rng(seed)
+
+    @staticmethod
+    def applicable(old: T | None, new: T | None, target: T) -> bool:
+        """An update that changes the hypothesis to ELD's value (it would newly read MATCH)."""
+        return new is not None and new != old and new == target
+
+    def inject_u(self, old: T | None, new: T | None, target: T, candidates: Sequence[T],
+                 u_apply: float, u_choice: float) -> tuple[T | None, T | None]:
+        """(clean, corrupted): the wrong value is candidates[floor(u_choice * len)], where
+        `candidates` are the wrong values in a fixed order."""
+        if self.rate > 0 and candidates and self.applicable(old, new, target) and u_apply < self.rate:
+            return new, candidates[int(u_choice * len(candidates))]
+        return new, new
+
+    def __call__(self, old: T | None, new: T | None, target: T, candidates: Sequence[T],
+                 rng: np.random.Generator | None = None) -> tuple[T | None, T | None]:
+        u = (rng or self.rng).random(2)
+        return self.inject_u(old, new, target, candidates, float(u[0]), float(u[1]))
+
+    def inject_batch(self, old: np.ndarray, new: np.ndarray, target: np.ndarray, candidates: np.ndarray,
+                     u_apply: np.ndarray, u_choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Codes (-1 = none). `candidates` [B, V] marks the wrong values (column = code, or a
+        caller's slot index). Returns (clean, corrupted, applied); where applied, corrupted is
+        the floor(u_choice * count)-th candidate."""
+        count = candidates.sum(axis=1)
+        applied = (new >= 0) & (new != old) & (new == target) & (count > 0) & (u_apply < self.rate)
+        k = (u_choice * count).astype(np.int64)
+        corrupted = np.where(applied, kth_true(candidates, k), new)
+        return new, corrupted, applied
+
+
+#: Columns of the uniforms one perception-noise draw consumes, in order.
+NOISE_UNIFORMS = ("ssre", "ssre_da", "drop_type", "value_type", "drop_attribute", "value_attribute",
+                  "drop_location", "value_location", "wrong_da", "wrong_da_value",
+                  "wrong_point", "wrong_point_value")
+N_NOISE_UNIFORMS = len(NOISE_UNIFORMS)
+
+
+class PerceptionNoise:
+    """SSRE / wrong-DA / wrong-pointing corruption of ELD's acts; a `perceive` hook.
+
+    Defaults are the seed's user-study rates (6.4 % SSRE, 15.1 % wrong DA, 13.6 %
+    wrong pointing). `ssre_drop` is the share of slots an SSRE drops rather than
+    garbles. `confusion[i, j]` (optional) weights perceiving tag j for clean tag i;
+    the diagonal is ignored.
+    """
+
+    def __init__(self, inventory: Inventory | None = None, ssre: float = 0.064, wrong_da: float = 0.151,
+                 wrong_point: float = 0.136, ssre_drop: float = 0.5, confusion: np.ndarray | None = None,
+                 seed: int | None = None) -> None:
+        for name, rate in (("ssre", ssre), ("wrong_da", wrong_da), ("wrong_point", wrong_point),
+                           ("ssre_drop", ssre_drop)):
+            if not 0.0 <= rate <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {rate}")
+        self.inventory = inventory or Inventory()
+        self.codec = IntentCodec(self.inventory)
+        self.ssre, self.wrong_da, self.wrong_point, self.ssre_drop = ssre, wrong_da, wrong_point, ssre_drop
+        self.rng = np.random.default_rng(seed)
+        self._cum, self._last = self._confusion_table(confusion)
+        self._cum_rows = [list(row) for row in self._cum] if self._cum is not None else None
+        inv = self.inventory
+        self._index = {"da": {t: i for i, t in enumerate(inv.da_tags)},
+                       "type": {t: i for i, t in enumerate(inv.types)},
+                       "attribute": {a: i for i, a in enumerate(inv.attributes)},
+                       "location": {loc: i for i, loc in enumerate(inv.locations)},
+                       "object": {o: i for i, o in enumerate(inv.objects)}}
+
+    @property
+    def active(self) -> bool:
+        return self.ssre > 0 or self.wrong_da > 0 or self.wrong_point > 0
+
+    def _confusion_table(self, confusion: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Cumulative off-diagonal rows and each row's last positive column."""
+        if confusion is None:
+            return None, None
+        n = len(self.inventory.da_tags)
+        m = np.array(confusion, dtype=np.float64)
+        if m.shape != (n, n) or (m < 0).any():
+            raise ValueError(f"confusion matrix must be a non-negative {n}x{n} array")
+        np.fill_diagonal(m, 0.0)
+        empty = m.sum(axis=1) == 0
+        m[empty] = 1.0
+        m[empty, np.flatnonzero(empty)] = 0.0
+        m /= m.sum(axis=1, keepdims=True)
+        last = np.array([np.flatnonzero(row > 0)[-1] for row in m])
+        return np.cumsum(m, axis=1), last
+
+    # ----------------------------------------------------------------- single intents
+    def _other(self, value: str | None, kind: str, values: Sequence[str], u: float) -> str | None:
+        return None if value is None else values[other_index(u, len(values), self._index[kind][value])]
+
+    def _garble(self, value: str | None, kind: str, values: Sequence[str], u_drop: float, u_value: float):
+        if value is None or u_drop < self.ssre_drop:
+            return None
+        return self._other(value, kind, values, u_value)
+
+    def _confused_da(self, da: str, u: float) -> str:
+        tags = self.inventory.da_tags
+        i = self._index["da"][da]
+        if self._cum_rows is None:
+            return tags[other_index(u, len(tags), i)]
+        row = self._cum_rows[i]
+        return tags[min(bisect_right(row, u * row[-1]), int(self._last[i]))]
+
+    def corrupt_u(self, intent: Intent, u: Sequence[float]) -> Intent:
+        """Perceived version of `intent` from N_NOISE_UNIFORMS uniforms (order NOISE_UNIFORMS)."""
+        inv = self.inventory
+        da, type_, attr, loc, obj, point = (intent.da, intent.type, intent.attribute, intent.location,
+                                            intent.object, intent.point_target)
+        if da is not None:
+            if u[0] < self.ssre:
+                da = self._other(da, "da", inv.da_tags, u[1])
+                type_ = self._garble(type_, "type", inv.types, u[2], u[3])
+                attr = self._garble(attr, "attribute", inv.attributes, u[4], u[5])
+                loc = self._garble(loc, "location", inv.locations, u[6], u[7])
+                if obj is not None:
+                    obj = inv.object_id(attr, type_) if type_ is not None and attr is not None else None
+            elif u[8] < self.wrong_da:
+                da = self._confused_da(da, u[9])
+        if point is not None and u[10] < self.wrong_point:
+            if point in self._index["location"]:
+                point = self._other(point, "location", inv.locations, u[11])
+            else:
+                point = self._other(point, "object", inv.objects, u[11])
+        return Intent(da=da, type=type_, attribute=attr, location=loc, object=obj,
+                      point_target=point, ho_action=intent.ho_action)
+
+    def corrupt(self, intent: Intent, rng: np.random.Generator | None = None) -> tuple[Intent, Intent]:
+        """(clean, perceived)."""
+        u = (rng or self.rng).random(N_NOISE_UNIFORMS).tolist()
+        return intent, self.corrupt_u(intent, u)
+
+    def __call__(self, intent: Intent, rng: np.random.Generator | None = None) -> Intent:
+        return self.corrupt(intent, rng)[1]
+
+    # ----------------------------------------------------------------- batches of codes
+    def _garble_batch(self, value: np.ndarray, n: int, u_drop: np.ndarray, u_value: np.ndarray) -> np.ndarray:
+        return np.where((value >= 0) & (u_drop >= self.ssre_drop), _other_batch(u_value, n, value), -1)
+
+    def _confused_batch(self, da: np.ndarray, u: np.ndarray) -> np.ndarray:
+        n = self.codec.n_da
+        if self._cum is None:
+            return _other_batch(u, n, da)
+        safe = np.maximum(da, 0)
+        rows = self._cum[safe]
+        idx = (rows <= (u * rows[:, -1])[:, None]).sum(axis=1)
+        return np.minimum(idx, self._last[safe])
+
+    def corrupt_batch(self, codes: IntentCodes, u: np.ndarray) -> IntentCodes:
+        """Perceived codes for a batch; u [B, N_NOISE_UNIFORMS] (same choices as `corrupt_u`)."""
+        c = self.codec
+        da, t, a, loc, obj, point, ho = codes
+        speech = da >= 0
+        ssre = speech & (u[:, 0] < self.ssre)
+        t2 = np.where(ssre, self._garble_batch(t, c.n_types, u[:, 2], u[:, 3]), t)
+        a2 = np.where(ssre, self._garble_batch(a, c.n_attrs, u[:, 4], u[:, 5]), a)
+        loc2 = np.where(ssre, self._garble_batch(loc, c.n_locs, u[:, 6], u[:, 7]), loc)
+        rederived = np.where((obj >= 0) & (t2 >= 0) & (a2 >= 0), c.object_code(t2, a2), -1)
+        obj2 = np.where(ssre, rederived, obj)
+        wrong_da = speech & ~ssre & (u[:, 8] < self.wrong_da)
+        da2 = np.where(ssre, _other_batch(u[:, 1], c.n_da, da),
+                       np.where(wrong_da, self._confused_batch(da, u[:, 9]), da))
+        wrong_point = (point >= 0) & (u[:, 10] < self.wrong_point)
+        is_loc = point < c.n_locs
+        moved = np.where(is_loc, _other_batch(u[:, 11], c.n_locs, point),
+                         c.n_locs + _other_batch(u[:, 11], c.n_objects, point - c.n_locs))
+        point2 = np.where(wrong_point, moved, point)
+        return IntentCodes(da2, t2, a2, loc2, obj2, point2, ho)
+
+    def corrupt_batch_rng(self, codes: IntentCodes, rng: np.random.Generator | None = None
+                          ) -> tuple[IntentCodes, IntentCodes]:
+        """(clean, perceived) for a batch, uniforms drawn from `rng` (or the component's own)."""
+        u = (rng or self.rng).random((len(codes.da), N_NOISE_UNIFORMS))
+        return codes, self.corrupt_batch(codes, u)
+
+
+_USER_STUDY = PerceptionNoise()
+
+
+#: Perception-noise presets: (ssre, wrong_da, wrong_point). "user-study" = the seed's measured rates
+#: (PerceptionNoise's defaults: 6.4 % SSRE, 15.1 % wrong DAs, 13.6 % wrong pointing).
+NOISE_PRESETS: dict[str, tuple[float, float, float]] = {
+    "none": (0.0, 0.0, 0.0),
+    "user-study": (_USER_STUDY.ssre, _USER_STUDY.wrong_da, _USER_STUDY.wrong_point),
+}
+
+
+NOISE_KINDS = ("ssre", "wrong_da", "wrong_pointing")
+
+
+_U_SSRE, _U_WRONG_DA, _U_WRONG_POINT = (NOISE_UNIFORMS.index(k) for k in ("ssre", "wrong_da", "wrong_point"))
+
+
+def with_noise(config: EnvConfig, preset: str) -> EnvConfig:
+    """`config` with the perception-noise rates of `preset` (a NOISE_PRESETS key)."""
+    ssre, wrong_da, wrong_point = NOISE_PRESETS[preset]
+    return dataclasses.replace(config, ssre=ssre, wrong_da=wrong_da, wrong_point=wrong_point)
+
+
+@dataclass
+class NoiseTally:
+    """How many ELD acts could be corrupted, and how many were, per noise kind.
+
+    SSRE and wrong-DA rates are per speech act (an act with a DA); as in
+    `PerceptionNoise`, a wrong DA is drawn only for acts without an SSRE, so
+    `wrong_da_rate` is over those. The wrong-pointing rate is per pointing act.
+    """
+
+    speech: int = 0
+    ssre: int = 0
+    wrong_da: int = 0
+    pointing: int = 0
+    wrong_point: int = 0
+
+    def add(self, speech: np.ndarray, ssre: np.ndarray, wrong_da: np.ndarray, pointing: np.ndarray,
+            wrong_point: np.ndarray) -> None:
+        self.speech += int(speech.sum())
+        self.ssre += int(ssre.sum())
+        self.wrong_da += int(wrong_da.sum())
+        self.pointing += int(pointing.sum())
+        self.wrong_point += int(wrong_point.sum())
+
+    def rates(self) -> dict[str, float]:
+        def ratio(a: int, b: int) -> float:
+            return a / b if b else float("nan")
+
+        return {"ssre_rate": ratio(self.ssre, self.speech),
+                "wrong_da_rate": ratio(self.wrong_da, self.speech - self.ssre),
+                "wrong_point_rate": ratio(self.wrong_point, self.pointing)}
+
+
+class NoisyPerception:
+    """A perceive hook for either environment: `PerceptionNoise` with the kinds applied kept.
+
+    `single` is FindTaskEnv's hook (Intent), `batch` BatchedFindTaskEnv's (IntentCodes).
+    Uniforms come from the generator the environment passes (seeded by its reset).
+    After each call `last_kinds` (single) or `last_flags` (batch: ssre, wrong_da,
+    wrong_point boolean arrays) say what was injected; `tally` accumulates the counts.
+    """
+
+    def __init__(self, noise: PerceptionNoise) -> None:
+        self.noise = noise
+        self.codec = noise.codec
+        self.tally = NoiseTally()
+        self.last_kinds: tuple[str, ...] = ()
+        self.last_flags: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def from_config(cls, config: EnvConfig, inventory: Inventory) -> NoisyPerception:
+        return cls(PerceptionNoise(inventory, ssre=config.ssre, wrong_da=config.wrong_da,
+                                   wrong_point=config.wrong_point))
+
+    def _flags(self, da: np.ndarray, point: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
+        n = self.noise
+        speech = da >= 0
+        pointing = point >= 0
+        ssre = speech & (u[:, _U_SSRE] < n.ssre)
+        wrong_da = speech & ~ssre & (u[:, _U_WRONG_DA] < n.wrong_da)
+        wrong_point = pointing & (u[:, _U_WRONG_POINT] < n.wrong_point)
+        self.tally.add(speech, ssre, wrong_da, pointing, wrong_point)
+        return ssre, wrong_da, wrong_point
+
+    def batch(self, clean: IntentCodes, rng: np.random.Generator) -> IntentCodes:
+        u = rng.random((len(clean.da), N_NOISE_UNIFORMS))
+        self.last_flags = self._flags(clean.da, clean.point, u)
+        return self.noise.corrupt_batch(clean, u)
+
+    def single(self, clean: Intent, rng: np.random.Generator) -> Intent:
+        u = rng.random((1, N_NOISE_UNIFORMS))
+        codes = self.codec.encode(clean)
+        flags = self._flags(np.array([codes[0]]), np.array([codes[5]]), u)
+        self.last_kinds = tuple(k for k, f in zip(NOISE_KINDS, flags, strict=True) if f[0])
+        return self.noise.corrupt_u(clean, u[0].tolist())

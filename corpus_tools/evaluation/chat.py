@@ -1,0 +1,331 @@
+"""Play ELD by typing; a trained policy answers as HEL.
+
+    corpus-tools chat --policy SPEC --da-model DIR --extractor DIR [--goal red-cup@drawer]
+                      [--seed S] [--max-turns M] [--objects N] [--config YAML]
+
+The goal must be known to compute the IM state as the seed defines it (O_T, L and O
+compare HEL's hypotheses with the goal and ELD's believed location), so it comes first:
+`--goal red-cup@drawer`, or else the first input line, e.g. `goal: red-cup at drawer`
+(also `red cup in the drawer`). The goal's location is where the object lies and what
+ELD believes. The scene holds `--objects` objects per location: the goal at its
+location and distractors drawn with the seed (same-type objects weighted up, as in the
+environment).
+
+Then every input line is one ELD act, answered by one HEL action:
+
+- words are classified by the trained DA classifier (`--da-model`, a train-da folder) and
+  read by the action extractor (`--extractor`, an extract folder with lexicon.json, or the
+  lexicon file itself);
+- a gesture is written inline as `@<target>`: `@drawer` points at a location, `@red-cup`
+  at an object; the extractor fuses it with the words ("that one @red-cup");
+- an empty line is silence (HEL acts again); `quit` or `exit` ends; so do end of input,
+  success (HEL hands over the goal object) and the turn limit.
+
+HEL's tracker applies the shared update rules (`state.StateTracker`); HEL's physical
+actions follow the environment: search_location opens the hypothesised location (the
+first unopened one when L is UNKNOWN), verify_object takes out and shows the best match
+there (type match, then not yet shown, then attribute match, then scene order), put_back
+puts the object in hand back, hand_over hands it over. An action whose preconditions fail
+is reported and HEL only acknowledges (as in the environment). After each turn the
+console prints what was perceived, HEL's utterance (`hel_text`) and physical action, and
+the state (O_T, L, O). Input is read line by line, so piped input works.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
+
+import numpy as np
+
+from corpus_tools.core.config import Inventory, load_corpus_config
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import ACTION_NAMES, STATE_VARS, Intent, Var
+from corpus_tools.dialogue.belief import (
+    ACKNOWLEDGE,
+    HAND_OVER,
+    PUT_BACK,
+    SEARCH_LOCATION,
+    VERIFY_LOCATION,
+    VERIFY_OBJECT,
+    Goal,
+    Scene,
+    StateTracker,
+)
+from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
+from corpus_tools.env.find_task import EnvConfig, action_mask
+
+if TYPE_CHECKING:
+    from corpus_tools.perception.extractor import ActionExtractor
+    from corpus_tools.policy.policies import Policy
+
+log = logging.getLogger(__name__)
+
+QUIT_WORDS = ("quit", "exit")
+GESTURE = re.compile(r"@([A-Za-z][\w-]*)")
+_GOAL = re.compile(r"^\s*(?:goal\s*:?\s*)?(?P<attr>[a-z]+)[-\s]+(?P<type>[a-z]+)\s*(?:@|\bat\b|\bin\b|\bon\b)\s*"
+                   r"(?:the\s+)?(?P<loc>[a-z]+)\s*\.?\s*$", re.IGNORECASE)
+
+#: DA classifier: texts -> labels.
+Classify = Callable[[Sequence[str]], Sequence[str]]
+
+
+def parse_goal(text: str, inventory: Inventory) -> Goal:
+    """`red-cup@drawer`, `goal: red-cup at drawer` or `red cup in the drawer` -> Goal (ValueError if not)."""
+    m = _GOAL.match(text)
+    if m is None:
+        raise ValueError(f"cannot read a goal from {text.strip()!r}; write e.g. 'goal: red-cup at drawer'")
+    attr, type_, loc = (m[g].lower() for g in ("attr", "type", "loc"))
+    for value, options, what in ((attr, inventory.attributes, "attribute"), (type_, inventory.types, "type"),
+                                 (loc, inventory.locations, "location")):
+        if value not in options:
+            raise ValueError(f"unknown {what} {value!r} (known: {', '.join(options)})")
+    return Goal.from_object(inventory.object_id(attr, type_), loc, inventory)
+
+
+def build_scene(goal: Goal, inventory: Inventory, n_objects: int, rng: np.random.Generator,
+                same_type_weight: float = EnvConfig.same_type_weight) -> Scene:
+    """`n_objects` objects per location: the goal at its location, distractors drawn without
+    replacement (goal-type objects weighted by `same_type_weight`), positions shuffled."""
+    others = [o for o in inventory.objects if o != goal.object]
+    n_loc = len(inventory.locations)
+    if not 1 <= n_objects or n_loc * n_objects - 1 > len(others):
+        raise ValueError(f"cannot place {n_objects} objects at each of {n_loc} locations")
+    weights = np.array([same_type_weight if inventory.split_object(o)[1] == goal.type else 1.0 for o in others])
+    picks = list(rng.choice(others, size=n_loc * n_objects - 1, replace=False, p=weights / weights.sum()))
+    gi = inventory.locations.index(goal.location)
+    slots: list[list[str]] = [[str(picks.pop()) for _ in range(n_objects - (i == gi))] for i in range(n_loc)]
+    slots[gi].insert(int(rng.integers(n_objects)), goal.object)
+    return Scene(tuple(inventory.locations), tuple(tuple(row) for row in slots))
+
+
+class Perceiver:
+    """One typed line -> the perceived Intent: `@target` gestures, DA classifier, action extractor."""
+
+    def __init__(self, classify: Classify, extractor: ActionExtractor, inventory: Inventory) -> None:
+        self.classify = classify
+        self.extractor = extractor
+        self.inventory = inventory
+
+    def __call__(self, line: str) -> tuple[Intent, list[str]]:
+        """(intent, notes): the last valid gesture is the pointing; unknown targets give a note."""
+        notes: list[str] = []
+        point = None
+        for target in GESTURE.findall(line):
+            if self.inventory.is_target(target):
+                point = target
+            else:
+                notes.append(f"unknown gesture target @{target} ignored (a location or an object id, e.g. "
+                             f"@{self.inventory.locations[0]} or @{self.inventory.objects[0]})")
+        text = " ".join(GESTURE.sub(" ", line).split())
+        if not text:
+            return Intent(point_target=point), notes
+        ex = self.extractor.extract(text, point)
+        return Intent(da=str(self.classify([text])[0]), type=ex.type, attribute=ex.attribute,
+                      location=ex.location, object=ex.object, point_target=point), notes
+
+
+@dataclass
+class ChatWorld:
+    """The scene, HEL's tracker and what HEL has opened and shown; executes HEL's actions."""
+
+    goal: Goal
+    scene: Scene
+    inventory: Inventory
+    tracker: StateTracker = field(init=False)
+    opened: set[str] = field(default_factory=set)
+    shown: set[tuple[str, int]] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self.tracker = StateTracker(self.goal, self.goal.location, self.inventory)
+
+    def _best_slot(self, location: str) -> int:
+        hyp = self.tracker.hyp
+        scores = []
+        for j, obj in enumerate(self.scene.objects_at(location)):
+            attr, type_ = self.inventory.split_object(obj)
+            scores.append(4 * (type_ == hyp.type) + 2 * ((location, j) not in self.shown) + (attr == hyp.attribute))
+        return int(np.argmax(scores))
+
+    def execute(self, action: int) -> tuple[str | None, str]:
+        """Carry out HEL's (legal) action: (its target, a description of the physical part)."""
+        hyp = self.tracker.hyp
+        target: str | None = None
+        what = "speaks only"
+        if action == SEARCH_LOCATION:
+            target = hyp.location or next((x for x in self.scene.locations if x not in self.opened),
+                                          self.scene.locations[0])
+            self.opened.add(target)
+            what = f"opens the {target}; inside: {', '.join(self.scene.objects_at(target))}"
+        elif action == VERIFY_OBJECT:
+            if hyp.object is not None:
+                target, what = hyp.object, f"shows the {hyp.object} again"
+            else:
+                slot = self._best_slot(hyp.location)
+                target = self.scene.objects_at(hyp.location)[slot]
+                self.shown.add((hyp.location, slot))
+                self.opened.add(hyp.location)
+                what = f"takes the {target} out of the {hyp.location} and shows it"
+        elif action == VERIFY_LOCATION:
+            what = f"points at the {hyp.location}"
+        elif action == HAND_OVER:
+            what = f"hands over the {hyp.object}"
+        elif action == PUT_BACK:
+            what = f"puts the {hyp.object} back"
+        self.tracker.observe_hel(action, target)
+        return self.tracker.last_target, what
+
+
+@dataclass(frozen=True)
+class ChatOutcome:
+    """How a session ended: success, turns played, and why it stopped (success / quit / eof / max_turns)."""
+
+    success: bool
+    turns: int
+    ended_by: str
+
+
+def _describe(intent: Intent) -> str:
+    parts = [f"{k}={v}" for k, v in intent.to_dict().items() if v is not None]
+    return " ".join(parts) if parts else "silence"
+
+
+def _state_line(state: Sequence[int]) -> str:
+    return "state: " + " ".join(f"{v}={Var(s).name}" for v, s in zip(STATE_VARS, state, strict=True))
+
+
+class _Console:
+    """Reads lines (echoing them when the input is not a terminal) and prints."""
+
+    def __init__(self, stdin: TextIO, out: TextIO) -> None:
+        self.stdin, self.out = stdin, out
+        self.interactive = stdin.isatty()
+
+    def print(self, text: str = "") -> None:
+        print(text, file=self.out, flush=True)
+
+    def read(self, prompt: str) -> str | None:
+        if self.interactive:
+            self.out.write(prompt)
+            self.out.flush()
+        line = self.stdin.readline()
+        if not line:
+            return None
+        line = line.rstrip("\r\n")
+        if not self.interactive:
+            self.print(prompt + line)
+        return line
+
+
+def read_goal(console: _Console, inventory: Inventory) -> Goal | None:
+    """Ask until a valid goal line arrives; None at end of input."""
+    console.print("What is ELD looking for? Write e.g. 'goal: red-cup at drawer'.")
+    while True:
+        line = console.read("goal> ")
+        if line is None:
+            return None
+        try:
+            return parse_goal(line, inventory)
+        except ValueError as exc:
+            console.print(f"  {exc}")
+
+
+def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, inventory: Inventory,
+         goal: Goal | None = None, *, seed: int = 0, max_turns: int = 20, n_objects: int = 3) -> ChatOutcome:
+    """One console session (module docstring). Returns how it ended; ended_by `no_goal` when the
+    input ends before a goal is given."""
+    console = _Console(stdin, out)
+    goal = goal or read_goal(console, inventory)
+    if goal is None:
+        return ChatOutcome(False, 0, "no_goal")
+    rng = np.random.default_rng(seed)
+    world = ChatWorld(goal, build_scene(goal, inventory, n_objects, rng), inventory)
+    layout = ObservationLayout(inventory)
+    text_rng = np.random.default_rng([seed, 1])
+    console.print(f"Goal: the {goal.attribute} {goal.type} in the {goal.location}. Scene: "
+                  + "; ".join(f"{loc}: {', '.join(objs)}" for loc, objs in zip(world.scene.locations,
+                                                                               world.scene.objects, strict=True)))
+    console.print("Type what ELD says; point with @target (e.g. @drawer, @red-cup); empty line = silence; quit ends.")
+    for turn in range(max_turns):
+        line = console.read("ELD> ")
+        if line is None or line.strip().lower() in QUIT_WORDS:
+            console.print("End of input." if line is None else "Bye.")
+            return ChatOutcome(False, turn, "eof" if line is None else "quit")
+        intent, notes = perceive(line)
+        for note in notes:
+            console.print(f"  ({note})")
+        tracker = world.tracker
+        tracker.observe_user(intent)
+        console.print(f"  perceived: {_describe(intent)}")
+        state = tracker.state
+        action = int(policy.act(layout.encode(state, intent)[None], action_mask(state)[None], rng)[0])
+        hyp_before = tracker.hyp
+        if not action_mask(state)[action]:
+            console.print(f"  ({ACTION_NAMES[action]} is illegal in this state: its preconditions fail; "
+                          "HEL only acknowledges)")
+            action = ACKNOWLEDGE
+        target, what = world.execute(action)
+        utterance = hel_utterance(action, text_rng, **hel_slots(action, hyp_before, target, inventory))
+        console.print(f"HEL: {utterance}  [{ACTION_NAMES[action]}: {what}]")
+        console.print(f"  {_state_line(tracker.state)}")
+        if tracker.success:
+            console.print(f"Task complete: HEL handed over the {goal.object} in {turn + 1} turns.")
+            return ChatOutcome(True, turn + 1, "success")
+    console.print(f"Turn limit ({max_turns}) reached without success.")
+    return ChatOutcome(False, max_turns, "max_turns")
+
+
+# --------------------------------------------------------------------------- CLI
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", required=True, help="HEL policy spec: random | rule | expert:PATH | qnet:PATH")
+    parser.add_argument("--da-model", required=True, type=Path, help="DA classifier folder (train-da)")
+    parser.add_argument("--extractor", required=True, type=Path,
+                        help="action extractor folder (extract, holding lexicon.json) or a lexicon.json")
+    parser.add_argument("--goal", help="ELD's goal, e.g. red-cup@drawer (default: asked for first)")
+    parser.add_argument("--seed", type=int, default=0, help="scene and phrasing seed")
+    parser.add_argument("--max-turns", type=int, default=EnvConfig().turn_limit, help="turn limit (default M = 20)")
+    parser.add_argument("--objects", type=int, default=EnvConfig.n_objects, help="objects per location (default 3)")
+    parser.add_argument("--config", type=Path, help="YAML with the `inventory:` section")
+
+
+def load_extractor(path: Path) -> ActionExtractor:
+    from corpus_tools.perception.extractor import ActionExtractor, Lexicon
+
+    return ActionExtractor(Lexicon.load(path / "lexicon.json" if path.is_dir() else path))
+
+
+def run(args: argparse.Namespace) -> int:
+    from corpus_tools.perception.classifier import DAClassifier
+    from corpus_tools.policy.policies import load_policy
+
+    inventory = load_corpus_config(args.config).inventory
+    goal = None
+    if args.goal is not None:
+        try:
+            goal = parse_goal(args.goal, inventory)
+        except ValueError as exc:
+            raise InputError("--goal", str(exc)) from None
+    if args.max_turns < 1:
+        raise InputError("--max-turns", "must be >= 1")
+    try:
+        EnvConfig(n_objects=args.objects).check(inventory)
+    except ValueError as exc:
+        raise InputError("--objects", str(exc)) from None
+    policy = load_policy(args.policy, ObservationLayout(inventory))
+    classifier = DAClassifier.load(args.da_model)
+    perceive = Perceiver(classifier.predict, load_extractor(args.extractor), inventory)
+    outcome = chat(sys.stdin, sys.stdout, policy, perceive, inventory, goal, seed=args.seed,
+                   max_turns=args.max_turns, n_objects=args.objects)
+    if outcome.ended_by == "no_goal":
+        raise InputError("stdin", "input ended before a goal was given (e.g. 'goal: red-cup at drawer')")
+    log.info("chat: %s after %d turns (%s) with %s", "success" if outcome.success else "no success",
+             outcome.turns, outcome.ended_by, args.policy)
+    return 0

@@ -1,0 +1,267 @@
+"""End-to-end perception: the simulator's clean intent -> a corpus utterance -> trained perception.
+
+`UtterancePool.from_moves` turns ELD's corpus utterances into templates
+indexed by (dialogue act, slots provided): the words naming the gold referents
+(`ref_*` columns; the inventory word, a synonym or a plural) become
+placeholders, so another goal's values can be put in. A gold slot that the
+words leave to a pointing gesture ("that one", "over there") is kept as a
+deictic slot: such a template is used only when the intent points at that
+very value. Utterances whose gold slot words cannot be found are left out.
+
+`UtterancePool.realise_text(intent, rng)` picks a template of the intent's DA
+and slot pattern (back-off: the same DA with the largest subsets of the
+slots, so a slot may go unsaid, never one invented; no template of the DA at
+all: the slot values alone) and fills in the intent's values, keeping each
+placeholder's surface kind (a synonym stays a synonym when the new value has
+one).
+
+`EndToEndPerception(pool, da_model_dir, extractor_dir)` is the environment's
+`perceive` hook: it realises the text, classifies it with the trained DA
+classifier (`predict.DAClassifier`) and reads the slots with the action
+extractor (`extractor.ActionExtractor`, fusing the intent's pointing), so the
+interaction manager sees realistic perception errors. The pool is finite, so
+results are cached per distinct string; `perceive_batch` (the batched
+environment's hook) classifies a batch's new strings in one call. Pointing and
+H-O actions pass through unchanged (their noise is `noise.PerceptionNoise`'s).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import Intent, IntentCodec, IntentCodes
+from corpus_tools.perception.classifier import DAClassifier
+from corpus_tools.perception.extractor import (
+    ActionExtractor,
+    Extraction,
+    Lexicon,
+    plural_forms,
+)
+
+SLOTS = ("type", "attribute", "location")
+_MARKER = re.compile(r"\{(type|attribute|location)(?::(syn|pl|synpl))?\}")
+
+
+def _cell(value: object) -> str | None:
+    return value if isinstance(value, str) and value.strip() else None
+
+
+@dataclass(frozen=True)
+class Template:
+    """One corpus utterance with placeholders `{slot}` / `{slot:syn}` / `{slot:pl}` / `{slot:synpl}`.
+
+    `deictic` names the slots the words leave to pointing ("location", "object").
+    """
+
+    text: str
+    da: str
+    slots: tuple[bool, bool, bool]
+    deictic: frozenset[str]
+    source_row: int
+
+
+def _surface_forms(value: str, slot: str, inventory: Inventory) -> list[tuple[str, str]]:
+    """(surface word, placeholder kind) for a slot value: inventory word, synonyms, plurals."""
+    forms = [(value, "")] + [(s, "syn") for s in inventory.synonyms.get(value, ())]
+    if slot != "attribute":
+        forms += [(p, "pl" if kind == "" else "synpl") for word, kind in list(forms) for p in plural_forms(word)]
+    return sorted(forms, key=lambda f: -len(f[0]))
+
+
+def _supplied(point: str | None, inventory: Inventory) -> frozenset[str]:
+    """What a pointing target can stand for: a location, or an object (type and attribute)."""
+    if point is None:
+        return frozenset()
+    return frozenset({"location"} if point in inventory.locations else {"object"})
+
+
+def make_template(text: str, da: str, refs: dict[str, str | None], point: str | None, inventory: Inventory,
+                  source_row: int) -> Template | None:
+    """The template of one utterance, or None when a gold slot is neither said nor pointed at."""
+    out = text
+    deictic: set[str] = set()
+    pointed = _supplied(point, inventory)
+    for slot in SLOTS:
+        value = refs[slot]
+        if value is None:
+            continue
+        found = False
+        for word, kind in _surface_forms(value, slot, inventory):
+            pattern = re.compile(rf"(?<![\w{{]){re.escape(word)}(?![\w}}])", re.IGNORECASE)
+            marker = "{" + slot + (f":{kind}" if kind else "") + "}"
+            out, n = pattern.subn(marker, out)
+            found |= n > 0
+        if not found:
+            need = "location" if slot == "location" else "object"
+            if need not in pointed:
+                return None
+            deictic.add(need)
+    slots = tuple(refs[s] is not None for s in SLOTS)
+    return Template(out, da, slots, frozenset(deictic), source_row)  # type: ignore[arg-type]
+
+
+class UtterancePool:
+    """ELD's corpus utterances as templates keyed by (DA, slots provided); see the module docstring."""
+
+    def __init__(self, templates: Sequence[Template], inventory: Inventory | None = None,
+                 n_dropped: int = 0) -> None:
+        self.inventory = inventory or Inventory()
+        self.templates = tuple(templates)
+        self.n_dropped = n_dropped
+        self.n_fallbacks = 0
+        self._by_key: dict[tuple[str, tuple[bool, ...]], list[int]] = {}
+        for i, t in enumerate(self.templates):
+            self._by_key.setdefault((t.da, t.slots), []).append(i)
+        self._choices: dict[tuple, tuple[int, ...]] = {}
+
+    @classmethod
+    def from_moves(cls, moves: pd.DataFrame, inventory: Inventory | None = None,
+                   speaker: str = "ELD") -> UtterancePool:
+        """Templates from the `speaker`'s moves with text and a DA (gold slots from `ref_*`)."""
+        inv = inventory or Inventory()
+        missing = [c for c in ("speaker", "text", "da", "point_target", "ref_type", "ref_attribute",
+                               "ref_location", "ref_object") if c not in moves.columns]
+        if missing:
+            raise InputError("moves table", f"lacks columns {missing}")
+        templates, dropped = [], 0
+        mine = (moves["speaker"] == speaker).to_numpy()
+        for pos, rec in zip(np.flatnonzero(mine).tolist(), moves[mine].to_dict("records")):
+            text, da = _cell(rec["text"]), _cell(rec["da"])
+            if text is None or da is None:
+                continue
+            refs = {s: _cell(rec[f"ref_{s}"]) for s in SLOTS}
+            obj = _cell(rec["ref_object"])
+            parts = inv.split_object(obj) if obj else None
+            if parts is not None:
+                refs["attribute"], refs["type"] = refs["attribute"] or parts[0], refs["type"] or parts[1]
+            template = make_template(text, da, refs, _cell(rec["point_target"]), inv, pos)
+            if template is None:
+                dropped += 1
+            else:
+                templates.append(template)
+        if not templates:
+            raise InputError("moves table", f"no {speaker} utterance with a dialogue act to build a pool from")
+        return cls(templates, inv, dropped)
+
+    def __len__(self) -> int:
+        return len(self.templates)
+
+    # ------------------------------------------------------------------ choosing and filling
+    def _fits(self, t: Template, intent: Intent) -> bool:
+        """A template's deictic slots must be pointed at, at the intent's own values."""
+        point = intent.point_target
+        if "location" in t.deictic and (point is None or point != intent.location):
+            return False
+        if "object" in t.deictic:
+            parts = self.inventory.split_object(point or "")
+            if parts is None or intent.attribute not in (None, parts[0]) or intent.type not in (None, parts[1]):
+                return False
+        return True
+
+    def candidates(self, intent: Intent) -> tuple[int, ...]:
+        """Template indices for the intent: those of its (DA, slots), else of the same DA with the
+        largest subsets of the slots (all patterns of that size); deictic templates only when they fit."""
+        want = tuple(getattr(intent, s) is not None for s in SLOTS)
+        key = (intent.da, want, intent.point_target, intent.location, intent.type, intent.attribute)
+        if key not in self._choices:
+            subsets = [p for (da, p) in self._by_key if da == intent.da and all(w or not h for w, h in zip(want, p))]
+            found: tuple[int, ...] = ()
+            for size in sorted({sum(p) for p in subsets}, reverse=True):  # every pattern of the largest size
+                found = tuple(i for p in sorted(subsets) if sum(p) == size for i in self._by_key[(intent.da, p)]
+                              if self._fits(self.templates[i], intent))
+                if found:
+                    break
+            self._choices[key] = found
+        return self._choices[key]
+
+    def _fill(self, template: Template, intent: Intent, rng: np.random.Generator) -> str:
+        def value(m: re.Match) -> str:
+            slot, kind = m.group(1), m.group(2) or ""
+            word = getattr(intent, slot)
+            if word is None:  # a slot this intent does not say
+                return m.group(0)
+            if kind in ("syn", "synpl"):
+                syns = self.inventory.synonyms.get(word, ())
+                word = syns[int(rng.integers(len(syns)))] if syns else word
+            return plural_forms(word)[-1] if kind in ("pl", "synpl") else word
+
+        return _MARKER.sub(value, template.text)
+
+    def realise_text(self, intent: Intent, rng: np.random.Generator) -> str:
+        """A corpus-like utterance for a clean intent ("" for silence)."""
+        if intent.da is None:
+            return ""
+        found = self.candidates(intent)
+        if not found:
+            self.n_fallbacks += 1
+            return " ".join(v for v in (intent.attribute, intent.type, intent.location) if v)
+        return self._fill(self.templates[found[int(rng.integers(len(found)))]], intent, rng)
+
+
+# --------------------------------------------------------------------------- the perception hook
+
+class EndToEndPerception:
+    """`perceive(clean_intent, rng) -> Intent`: realise, classify, extract (module docstring)."""
+
+    def __init__(self, pool: UtterancePool, da_model_dir: str | Path, extractor_dir: str | Path,
+                 batch_size: int = 64) -> None:
+        self.pool = pool
+        self.inventory = pool.inventory
+        self.classifier = DAClassifier.load(da_model_dir, batch_size=batch_size, cache_size=0)
+        unknown = sorted(set(self.classifier.labels) - set(self.inventory.da_tags))
+        if unknown:
+            raise InputError(da_model_dir, f"classifier labels {unknown} are not in the DA inventory")
+        path = Path(extractor_dir)
+        self.extractor = ActionExtractor(Lexicon.load(path / "lexicon.json" if path.is_dir() else path))
+        self.codec = IntentCodec(self.inventory)
+        self._da: dict[str, str] = {}
+        self._ext: dict[tuple[str, str | None], Extraction] = {}
+        self.last_text: str | None = None
+        self.last_texts: list[str] = []
+
+    @property
+    def n_classified(self) -> int:
+        """Distinct strings the classifier has seen so far."""
+        return len(self._da)
+
+    def classify(self, texts: Sequence[str]) -> list[str]:
+        """DA per text; the strings not classified before go to the classifier in one batch."""
+        new = [t for t in dict.fromkeys(texts) if t and t not in self._da]
+        if new:
+            self._da.update(zip(new, self.classifier.predict(new)))
+        return [self._da[t] if t else None for t in texts]
+
+    def _extract(self, text: str, point: str | None) -> Extraction:
+        key = (text, point)
+        if key not in self._ext:
+            self._ext[key] = self.extractor.extract(text, point)
+        return self._ext[key]
+
+    def _perceived(self, clean: Intent, text: str, da: str | None) -> Intent:
+        ext = self._extract(text, clean.point_target) if text else Extraction()
+        return Intent(da=da, type=ext.type, attribute=ext.attribute, location=ext.location, object=ext.object,
+                      point_target=clean.point_target, ho_action=clean.ho_action)
+
+    def perceive(self, clean: Intent, rng: np.random.Generator) -> Intent:
+        """The single environment's hook."""
+        text = self.pool.realise_text(clean, rng)
+        self.last_text = text
+        return self._perceived(clean, text, self.classify([text])[0])
+
+    __call__ = perceive
+
+    def perceive_batch(self, codes: IntentCodes, rng: np.random.Generator) -> IntentCodes:
+        """The batched environment's hook (codes in, codes out)."""
+        intents = self.codec.decode_many(codes)
+        texts = [self.pool.realise_text(i, rng) for i in intents]
+        self.last_texts = texts
+        das = self.classify(texts)
+        return self.codec.encode_many([self._perceived(i, t, d) for i, t, d in zip(intents, texts, das)])

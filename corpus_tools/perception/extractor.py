@@ -1,0 +1,622 @@
+"""Action extractor: the type, attribute, location and object a move refers to.
+
+NLTK tokenisation and lemmatisation, a lexicon built from the scene inventory
+(synonyms and plural forms included) and extended from the training corpus's
+gold referents, and fusion with the pointing gesture of the same move: a
+deictic word ("that one", "over there") is resolved by what the speaker points
+at (DESIGN §5). The `extract` stage builds the lexicon on training sessions,
+runs the extractor over the moves table and scores per-slot precision, recall
+and F1 against the gold `ref_*` columns on held-out sessions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import logging
+import re
+import shutil
+import tempfile
+from collections import Counter, defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+from nltk.stem import SnowballStemmer, WordNetLemmatizer
+from nltk.tokenize import TreebankWordTokenizer
+from sklearn.feature_extraction.text import ENGLISH_STOP_WORDS
+from sklearn.model_selection import GroupShuffleSplit
+from tqdm import tqdm
+
+from corpus_tools.core.config import (
+    Inventory,
+    load_corpus_config,
+    load_yaml,
+    section_from_dict,
+)
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.tables import (
+    atomic_write_table,
+    atomic_write_text,
+    check_output_dir,
+    publish_dir,
+    read_df,
+)
+
+log = logging.getLogger(__name__)
+
+#: Slots read from words; `object` is derived from attribute + type (or the pointed object id).
+WORD_SLOTS = ("type", "attribute", "location")
+SLOTS = (*WORD_SLOTS, "object")
+REQUIRED_COLUMNS = ("session_id", "speaker", "text", "point_target",
+                    "ref_type", "ref_attribute", "ref_location", "ref_object")
+OUTPUT_FILES = ("lexicon.json", "extractor_metrics.json", "extractions.parquet")
+LEXICON_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class ExtractorConfig:
+    """Hyperparameters of the lexicon and the extractor (YAML section `extractor:`).
+
+    min_count / min_precision: a corpus word joins the lexicon when it occurs in at
+        least `min_count` training moves and at least `min_precision` of those moves
+        carry the same gold value for one slot (e.g. "beaker" -> type cup).
+    speakers: whose moves the lexicon learns from and the metrics score (the
+        extractor perceives ELD, the user; every move is still extracted).
+    deictic: phrases resolved by the move's pointing target, a location or an object
+        ("that one", "the one there", "over there").
+    negators: words that negate the mentions after them ("not the red one").
+    scope_breakers: tokens that end a negation's scope ("no, the blue one").
+    determiners: a determiner after a negated mention starts a new noun phrase,
+        ending the scope ("not the red one the blue one").
+    question_subjects: "n't" right before one of these asks rather than negates
+        ("isn't it the red one?").
+    stop_words: added to scikit-learn's English stop-word list; neither list is ever learned.
+    point_without_deictic: pointing during words with no deictic still fills slots
+        that no spoken value contradicts ("the cup" + pointing at the drawer).
+    point_only_moves: a move with no words takes its slots from the pointing. Off by
+        default: the gold referents annotate utterances, and the pointing reaches the
+        interaction manager as the move's point_target anyway.
+    ho_deixis: a deictic with no pointing is resolved by the target of the move's own
+        H-O action ("it's in here" while opening the drawer).
+    seed / test_frac: the seeded by-session split of the `extract` stage.
+    """
+
+    min_count: int = 5
+    min_precision: float = 0.9
+    speakers: tuple[str, ...] = ("ELD",)
+    deictic: tuple[str, ...] = ("this one", "that one", "this", "that", "these", "those",
+                                "over there", "in there", "over here", "in here", "there", "here")
+    negators: tuple[str, ...] = ("not", "n't", "never")
+    scope_breakers: tuple[str, ...] = ("no", "but", "yes", "yeah", ",", ".", ";", "!", "?", "...", "--")
+    determiners: tuple[str, ...] = ("the", "a", "an", "this", "that", "these", "those", "it")
+    question_subjects: tuple[str, ...] = ("it", "that", "this", "there", "you", "i", "we")
+    stop_words: tuple[str, ...] = ("um", "uh", "er", "erm", "hm", "hmm", "mm", "okay", "ok", "yeah")
+    point_without_deictic: bool = True
+    point_only_moves: bool = False
+    ho_deixis: bool = True
+    seed: int = 0
+    test_frac: float = 0.2
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None, source: str = "<config>") -> ExtractorConfig:
+        """Build from a YAML mapping; unknown keys are an InputError naming `source`."""
+        cfg = section_from_dict(cls, data, source, section="extractor")
+        if not 0.0 < cfg.test_frac < 1.0:
+            raise InputError(source, f"extractor test_frac must lie in (0, 1), got {cfg.test_frac}")
+        if cfg.min_count < 1 or not 0.0 < cfg.min_precision <= 1.0:
+            raise InputError(source, "extractor min_count must be >= 1 and min_precision in (0, 1]")
+        return cfg
+
+
+# ---------------------------------------------------------------- tokens and lemmas
+
+_TOKENIZER = TreebankWordTokenizer()
+
+
+def tokenize(text: str) -> list[str]:
+    """Lower-case Treebank tokens; hyphens split words and mark cut-offs ("red-" -> "red")."""
+    tokens: list[str] = []
+    for tok in _TOKENIZER.tokenize(text.lower()):
+        parts = [p for p in tok.split("-") if p] if re.search(r"\w", tok) else [tok]
+        tokens.extend(parts)
+    return tokens
+
+
+@functools.cache
+def _lemmatizer() -> tuple[str, Callable[[str], str]]:
+    """WordNet's noun lemmatiser when its data is installed, else the Snowball stemmer."""
+    try:
+        from nltk.corpus import wordnet
+
+        wordnet.ensure_loaded()
+        name, fn = "wordnet", WordNetLemmatizer().lemmatize
+    except LookupError:
+        name, fn = "snowball", SnowballStemmer("english").stem
+    log.info("extractor lemmatisation: %s", name)
+    return name, fn
+
+
+def lemmatizer_name() -> str:
+    return _lemmatizer()[0]
+
+
+@functools.lru_cache(maxsize=65536)
+def lemma(token: str) -> str:
+    """The form lexicon lookups compare (a WordNet lemma or a Snowball stem)."""
+    return _lemmatizer()[1](token)
+
+
+def phrase_key(phrase: str) -> tuple[str, ...]:
+    return tuple(lemma(t) for t in tokenize(phrase))
+
+
+def plural_forms(noun: str) -> tuple[str, ...]:
+    """English plural(s) of a noun, or of a phrase's last word ("shelf" -> shelfs, shelves)."""
+    head, _, last = noun.rpartition(" ")
+    prefix = f"{head} " if head else ""
+    if last.endswith(("s", "x", "z", "ch", "sh")):
+        forms = [last + "es"]
+    elif last.endswith("y") and last[-2:-1] not in tuple("aeiou"):
+        forms = [last[:-1] + "ies"]
+    elif last.endswith("fe"):
+        forms = [last + "s", last[:-2] + "ves"]
+    elif last.endswith("f"):
+        forms = [last + "s", last[:-1] + "ves"]
+    else:
+        forms = [last + "s"]
+    return tuple(prefix + f for f in forms)
+
+
+# ---------------------------------------------------------------- lexicon
+
+
+@dataclass(frozen=True)
+class LexEntry:
+    """One phrase of the lexicon and the slot value it names."""
+
+    phrase: str
+    slot: str
+    value: str
+    source: str  # inventory | synonym | plural | corpus
+    count: int = 0  # corpus entries: training moves containing the word
+    precision: float = 1.0  # corpus entries: share of them with this gold value
+
+
+@dataclass(frozen=True)
+class Rules:
+    """The closed word lists and fusion switches the extractor needs besides the content lexicon."""
+
+    deictic: tuple[str, ...]
+    negators: tuple[str, ...]
+    scope_breakers: tuple[str, ...]
+    determiners: tuple[str, ...]
+    question_subjects: tuple[str, ...]
+    point_without_deictic: bool
+    point_only_moves: bool
+    ho_deixis: bool
+
+    @classmethod
+    def from_config(cls, cfg: ExtractorConfig) -> Rules:
+        return cls(**{f.name: getattr(cfg, f.name) for f in fields(cls)})
+
+
+class Lexicon:
+    """Phrase -> (slot, value) map plus the scene's ids and function words; saved as JSON."""
+
+    def __init__(self, entries: Iterable[LexEntry], inventory: Inventory, rules: Rules) -> None:
+        self.entries: tuple[LexEntry, ...] = tuple(entries)
+        self.inventory = inventory
+        self.rules = rules
+        self._index: dict[tuple[str, ...], LexEntry] = {}
+        for entry in self.entries:  # the first entry of a key wins: inventory before corpus
+            key = phrase_key(entry.phrase)
+            if key:
+                self._index.setdefault(key, entry)
+        self._deictic = {tuple(tokenize(p)) for p in rules.deictic}
+        self._max_len = max((len(k) for k in [*self._index, *self._deictic]), default=1)
+
+    # construction
+    @classmethod
+    def from_inventory(cls, inventory: Inventory, config: ExtractorConfig | None = None) -> Lexicon:
+        """Inventory values, their synonyms and the plural forms of the nouns."""
+        cfg = config or ExtractorConfig()
+        slot_of = {v: "type" for v in inventory.types}
+        slot_of.update({v: "attribute" for v in inventory.attributes})
+        slot_of.update({v: "location" for v in inventory.locations})
+        entries: list[LexEntry] = []
+        for value, slot in slot_of.items():
+            entries.append(LexEntry(value, slot, value, "inventory"))
+            entries.extend(LexEntry(s, slot, value, "synonym") for s in inventory.synonyms.get(value, ()))
+        for entry in list(entries):
+            if entry.slot != "attribute":
+                entries.extend(LexEntry(p, entry.slot, entry.value, "plural") for p in plural_forms(entry.phrase))
+        return cls(entries, inventory, Rules.from_config(cfg))
+
+    def extend_from_moves(self, moves: pd.DataFrame, config: ExtractorConfig | None = None) -> Lexicon:
+        """A copy with the words the gold referents of `moves` tie to one slot value.
+
+        Counted once per move over the configured speakers; stop words, function
+        words and words already in the lexicon are never learned.
+        """
+        cfg = config or ExtractorConfig()
+        learned = learn_words(moves, self, cfg)
+        return Lexicon([*self.entries, *learned], self.inventory, self.rules)
+
+    # lookups
+    def knows(self, token: str) -> bool:
+        return (lemma(token),) in self._index
+
+    def match(self, tokens: Sequence[str], lemmas: Sequence[str], i: int) -> tuple[int, LexEntry | None] | None:
+        """Longest deictic phrase or lexicon phrase starting at token i: (length, entry, or None for a deictic)."""
+        for n in range(min(self._max_len, len(tokens) - i), 0, -1):
+            if tuple(tokens[i:i + n]) in self._deictic:
+                return n, None
+            entry = self._index.get(tuple(lemmas[i:i + n]))
+            if entry is not None:
+                return n, entry
+        return None
+
+    def target_values(self, target: str | None) -> dict[str, str]:
+        """Slot values a pointing target names: a location id, or an object id's type and attribute."""
+        if not target:
+            return {}
+        if target in self.inventory.locations:
+            return {"location": target}
+        parts = self.inventory.split_object(target)
+        if parts is None:
+            return {}
+        return {"attribute": parts[0], "type": parts[1]}
+
+    @property
+    def learned(self) -> tuple[LexEntry, ...]:
+        return tuple(e for e in self.entries if e.source == "corpus")
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    # persistence
+    def to_dict(self) -> dict[str, Any]:
+        inv = self.inventory
+        return {
+            "format": LEXICON_FORMAT,
+            "lemmatizer": lemmatizer_name(),
+            "inventory": {"types": list(inv.types), "attributes": list(inv.attributes),
+                          "locations": list(inv.locations)},
+            "rules": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.rules).items()},
+            "entries": [asdict(e) for e in self.entries],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "<lexicon>") -> Lexicon:
+        try:
+            if data["format"] != LEXICON_FORMAT:
+                raise InputError(source, f"lexicon format {data['format']} is not {LEXICON_FORMAT}")
+            inv = Inventory(**{k: tuple(v) for k, v in data["inventory"].items()})
+            rules = Rules(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["rules"].items()})
+            entries = [LexEntry(**e) for e in data["entries"]]
+            return cls(entries, inv, rules)
+        except (KeyError, TypeError) as exc:
+            raise InputError(source, f"not a lexicon file ({exc.__class__.__name__}: {exc})") from None
+
+    def save(self, path: str | Path) -> None:
+        atomic_write_text(json.dumps(self.to_dict(), indent=1) + "\n", path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Lexicon:
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(p, "lexicon file not found") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(p, f"not valid JSON (line {exc.lineno})") from None
+        return cls.from_dict(data, str(p))
+
+
+def _clean(value: object) -> str | None:
+    """Table cell -> value or None (NaN, None and "" are all missing)."""
+    if value is None or (isinstance(value, float) and value != value) or value is pd.NA:
+        return None
+    text = str(value)
+    return text or None
+
+
+def learn_words(moves: pd.DataFrame, lexicon: Lexicon, cfg: ExtractorConfig) -> list[LexEntry]:
+    """Corpus words whose moves mostly carry one gold slot value (frequent and precise enough)."""
+    blocked = ENGLISH_STOP_WORDS | set(cfg.stop_words)
+    for phrase in (*cfg.deictic, *cfg.negators):
+        blocked |= set(tokenize(phrase))
+    rows = moves[moves["speaker"].isin(cfg.speakers)] if "speaker" in moves else moves
+    n_moves: Counter[str] = Counter()
+    surface: dict[str, Counter[str]] = defaultdict(Counter)
+    with_value: Counter[tuple[str, str, str]] = Counter()
+    for rec in rows[["text", *(f"ref_{s}" for s in WORD_SLOTS)]].itertuples(index=False):
+        text = _clean(rec[0])
+        if text is None:
+            continue
+        gold = {s: _clean(v) for s, v in zip(WORD_SLOTS, rec[1:], strict=True)}
+        keys: set[str] = set()
+        for tok in tokenize(text):
+            if tok.isalpha() and len(tok) > 1 and tok not in blocked and not lexicon.knows(tok):
+                keys.add(lemma(tok))
+                surface[lemma(tok)][tok] += 1
+        for key in keys:
+            n_moves[key] += 1
+            with_value.update((key, s, v) for s, v in gold.items() if v is not None)
+    best: dict[str, LexEntry] = {}
+    for (key, slot, value), hits in sorted(with_value.items()):
+        count = n_moves[key]
+        precision = hits / count
+        if count < cfg.min_count or precision < cfg.min_precision:
+            continue
+        entry = LexEntry(surface[key].most_common(1)[0][0], slot, value, "corpus", count, round(precision, 4))
+        if key not in best or precision > best[key].precision:
+            best[key] = entry
+    return [best[k] for k in sorted(best)]
+
+
+# ---------------------------------------------------------------- extraction
+
+
+@dataclass(frozen=True)
+class Extraction:
+    """What a move refers to; `object` is `<attribute>-<type>` when both are known."""
+
+    type: str | None = None
+    attribute: str | None = None
+    location: str | None = None
+    object: str | None = None
+
+
+@dataclass
+class Mention:
+    """Slot values named at one point of an utterance (a deictic carries the pointed target's)."""
+
+    values: dict[str, str]
+    negated: bool
+    deictic: bool
+
+
+@dataclass
+class _Scope:
+    """Negation scope while scanning left to right."""
+
+    open: bool = False
+    has_mention: bool = False
+
+
+class ActionExtractor:
+    """Words + pointing (+ the move's own H-O action) -> Extraction, using one Lexicon."""
+
+    def __init__(self, lexicon: Lexicon) -> None:
+        self.lexicon = lexicon
+        self._rules = lexicon.rules
+
+    def mentions(self, text: str | None, deixis_target: str | None = None) -> list[Mention]:
+        """Slot mentions in text order, each marked negated or not; deictics carry `deixis_target`'s values."""
+        tokens = tokenize(text) if text else []
+        lemmas = [lemma(t) for t in tokens]
+        found: list[Mention] = []
+        scope = _Scope()
+        i = 0
+        while i < len(tokens):
+            tok = tokens[i]
+            if tok in self._rules.negators and not self._is_question(tokens, i):
+                scope = _Scope(open=True)
+            elif tok in self._rules.scope_breakers or (scope.has_mention and tok in self._rules.determiners):
+                scope = _Scope()
+            hit = self.lexicon.match(tokens, lemmas, i)
+            if hit is None:
+                i += 1
+                continue
+            length, entry = hit
+            if entry is not None:
+                found.append(Mention({entry.slot: entry.value}, scope.open, deictic=False))
+            else:
+                found.append(Mention(self.lexicon.target_values(deixis_target), scope.open, deictic=True))
+            if scope.open:
+                scope.has_mention = True
+            i += length
+        return found
+
+    def _is_question(self, tokens: Sequence[str], i: int) -> bool:
+        """ "isn't it ...?" / "wasn't that ...?": an auxiliary's n't before its subject asks, not negates."""
+        return tokens[i] == "n't" and i + 1 < len(tokens) and tokens[i + 1] in self._rules.question_subjects
+
+    def extract(self, text: str | None, point_target: str | None = None,
+                ho_target: str | None = None) -> Extraction:
+        """The last non-negated mention of each slot wins; deictics take the pointed target
+        (else, with `ho_deixis`, the target of the move's H-O action); pointing without a
+        deictic fills the slots no spoken value contradicts."""
+        rules = self._rules
+        text, point_target, ho_target = _clean(text), _clean(point_target), _clean(ho_target)
+        words = bool(text and text.strip())
+        if not words and not rules.point_only_moves:
+            return Extraction()
+        deixis_target = point_target or (ho_target if rules.ho_deixis else None)
+        mentions = self.mentions(text, deixis_target)
+        chosen: dict[str, str] = {}
+        for m in mentions:
+            if not m.negated:
+                chosen.update(m.values)
+        if (rules.point_without_deictic or not words) and not any(m.deictic for m in mentions):
+            pointed = self.lexicon.target_values(point_target)
+            if all(chosen.get(slot, value) == value for slot, value in pointed.items()):
+                chosen = {**pointed, **chosen}
+        attr, typ = chosen.get("attribute"), chosen.get("type")
+        obj = self.lexicon.inventory.object_id(attr, typ) if attr and typ else None
+        return Extraction(type=typ, attribute=attr, location=chosen.get("location"), object=obj)
+
+
+def extract_moves(moves: pd.DataFrame, extractor: ActionExtractor, progress: bool = False) -> pd.DataFrame:
+    """A copy of `moves` with pred_type/pred_attribute/pred_location/pred_object columns.
+
+    Reads text, point_target and (when present) ho_target; each distinct
+    combination is extracted once.
+    """
+    missing = [c for c in ("text", "point_target") if c not in moves.columns]
+    if missing:
+        raise ValueError(f"moves lack columns {missing}")
+    no_ho = pd.Series(None, index=moves.index, dtype=object)
+    columns = (moves["text"], moves["point_target"], moves["ho_target"] if "ho_target" in moves.columns else no_ho)
+    keys = list(zip(*(map(_clean, col) for col in columns), strict=True))
+    cache = {k: extractor.extract(*k) for k in tqdm(dict.fromkeys(keys), desc="extract", unit="move",
+                                                    disable=not progress)}
+    out = moves.copy()
+    for slot in SLOTS:
+        out[f"pred_{slot}"] = pd.Series([getattr(cache[k], slot) for k in keys], index=moves.index, dtype=object)
+    return out
+
+
+# ---------------------------------------------------------------- evaluation
+
+
+def slot_scores(gold: Sequence[object], pred: Sequence[object]) -> dict[str, float | int]:
+    """Precision/recall/F1 of one slot.
+
+    TP: prediction equals the non-null gold value. Every other non-null prediction
+    is a FP (gold null or different); every non-null gold value not predicted
+    exactly is a FN (so a wrong value counts as both). Undefined ratios are 0.
+    """
+    g = [_clean(v) for v in gold]
+    p = [_clean(v) for v in pred]
+    tp = sum(1 for a, b in zip(g, p, strict=True) if a is not None and a == b)
+    n_pred = sum(b is not None for b in p)
+    n_gold = sum(a is not None for a in g)
+    return _prf(tp, n_pred - tp, n_gold - tp)
+
+
+def _prf(tp: int, fp: int, fn: int) -> dict[str, float | int]:
+    precision = tp / (tp + fp) if tp + fp else 0.0
+    recall = tp / (tp + fn) if tp + fn else 0.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return {"precision": precision, "recall": recall, "f1": f1, "tp": tp, "fp": fp, "fn": fn}
+
+
+def evaluate(df: pd.DataFrame) -> dict[str, Any]:
+    """Per-slot scores of pred_* against ref_*, their micro average, and whole-move exact match."""
+    per_slot = {s: slot_scores(df[f"ref_{s}"].tolist(), df[f"pred_{s}"].tolist()) for s in SLOTS}
+    micro = _prf(*(sum(int(per_slot[s][k]) for s in SLOTS) for k in ("tp", "fp", "fn")))
+    exact = [all(_clean(r[f"ref_{s}"]) == _clean(r[f"pred_{s}"]) for s in SLOTS)
+             for r in df[[f"{c}_{s}" for c in ("ref", "pred") for s in SLOTS]].to_dict("records")]
+    return {"n_moves": len(df), "slots": per_slot, "micro": micro,
+            "exact_match": sum(exact) / len(exact) if exact else 0.0}
+
+
+# ---------------------------------------------------------------- the `extract` stage
+
+
+def split_sessions(moves: pd.DataFrame, cfg: ExtractorConfig, test_file: Path | None,
+                   source: str) -> tuple[set[str], set[str]]:
+    """(train, test) session ids: listed in `test_file` (one per line), else a seeded by-session shuffle."""
+    sessions = set(moves["session_id"].astype(str))
+    if test_file is not None:
+        try:
+            lines = test_file.read_text(encoding="utf-8").splitlines()
+        except FileNotFoundError:
+            raise InputError(test_file, "split-sessions file not found") from None
+        test = {ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")}
+        unknown = sorted(test - sessions)
+        if unknown:
+            raise InputError(test_file, f"session ids not in the moves table: {unknown[:5]}")
+    else:
+        if len(sessions) < 2:
+            raise InputError(source, "need at least 2 sessions to split into train and test")
+        ids = sorted(sessions)
+        splitter = GroupShuffleSplit(n_splits=1, test_size=cfg.test_frac, random_state=cfg.seed)
+        _, test_idx = next(splitter.split(ids, groups=ids))
+        test = {ids[i] for i in test_idx}
+    train = sessions - test
+    if not train or not test:
+        raise InputError(test_file or source, "split leaves no training or no test session")
+    return train, test
+
+
+def read_moves(path: Path) -> pd.DataFrame:
+    """A moves table (Parquet, or CSV) with the columns the extractor needs."""
+    if not path.exists():
+        raise InputError(path, "moves table not found")
+    if path.suffix.lower() == ".csv":
+        try:
+            df = pd.read_csv(path, dtype=str, keep_default_na=True)
+        except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
+            raise InputError(path, f"not a readable CSV file ({exc.__class__.__name__})") from None
+    else:
+        df = read_df(path)
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise InputError(path, f"moves table lacks columns {missing}")
+    return df
+
+
+def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig) -> dict[str, Any]:
+    """Held-out scores over the configured speakers, plus train/by-speaker views and the baseline."""
+    def part(df: pd.DataFrame, split: str) -> pd.DataFrame:
+        return df[(df["split"] == split) & df["speaker"].isin(cfg.speakers)]
+
+    test = part(scored, "test")
+    return {
+        "test": evaluate(test),
+        "train": evaluate(part(scored, "train")),
+        "test_by_speaker": {sp: evaluate(g) for sp, g in scored[scored["split"] == "test"].groupby("speaker")},
+        "baseline_inventory_lexicon_test": evaluate(part(baseline, "test")),
+        "test_moves_with_text": int(test["text"].map(_clean).notna().sum()),
+        "test_moves_with_pointing": int(test["point_target"].map(_clean).notna().sum()),
+    }
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--moves", required=True, type=Path, help="moves table (Parquet or CSV)")
+    parser.add_argument("--out", required=True, type=Path, help="output folder (lexicon, metrics, extractions)")
+    parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `extractor:` sections")
+    parser.add_argument("--split-sessions", type=Path, help="file listing the held-out session ids, one per line")
+    parser.add_argument("--seed", type=int, help="seed of the by-session split (default: config, 0)")
+    parser.add_argument("--test-frac", type=float, help="share of sessions held out (default: config, 0.2)")
+    parser.add_argument("--no-extractions", action="store_true", help="do not write extractions.parquet")
+
+
+def _load_config(path: Path | None, seed: int | None, test_frac: float | None) -> tuple[Inventory, ExtractorConfig]:
+    inventory = load_corpus_config(path).inventory
+    section = (load_yaml(path).get("extractor") if path else None) or {}
+    cfg = ExtractorConfig.from_dict(section, str(path or "<defaults>"))
+    overrides = {k: v for k, v in (("seed", seed), ("test_frac", test_frac)) if v is not None}
+    return inventory, ExtractorConfig.from_dict({**asdict(cfg), **overrides}, "--seed/--test-frac")
+
+
+def run(args: argparse.Namespace) -> int:
+    inventory, cfg = _load_config(args.config, args.seed, args.test_frac)
+    check_output_dir(args.out, OUTPUT_FILES)
+    moves = read_moves(args.moves)
+    train_ids, test_ids = split_sessions(moves, cfg, args.split_sessions, str(args.moves))
+    split = moves["session_id"].astype(str).map(lambda s: "test" if s in test_ids else "train")
+    base_lexicon = Lexicon.from_inventory(inventory, cfg)
+    lexicon = base_lexicon.extend_from_moves(moves[split == "train"], cfg)
+    scored = extract_moves(moves, ActionExtractor(lexicon), progress=True).assign(split=split)
+    baseline = extract_moves(moves, ActionExtractor(base_lexicon)).assign(split=split)
+    metrics = {
+        "config": asdict(cfg), "lemmatizer": lemmatizer_name(),
+        "n_train_sessions": len(train_ids), "n_test_sessions": len(test_ids),
+        "lexicon_size": len(lexicon), "learned_words": [asdict(e) for e in lexicon.learned],
+        **_metrics(scored, baseline, cfg),
+    }
+    out: Path = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        lexicon.save(tmp / "lexicon.json")
+        atomic_write_text(json.dumps(metrics, indent=1) + "\n", tmp / "extractor_metrics.json")
+        if not args.no_extractions:
+            atomic_write_table(pa.Table.from_pandas(scored, preserve_index=False), tmp / "extractions.parquet")
+        check_output_dir(out, OUTPUT_FILES)
+        publish_dir(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    f1 = {s: round(metrics["test"]["slots"][s]["f1"], 4) for s in SLOTS}
+    log.info("extract: %d moves (%d test sessions), lexicon %d entries (%d learned); test slot F1 %s -> %s",
+             len(moves), len(test_ids), len(lexicon), len(lexicon.learned), f1, out)
+    return 0

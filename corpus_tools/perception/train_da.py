@@ -1,0 +1,471 @@
+"""Train the ALBERT dialogue-act classifier on any (text, label) table.
+
+Input: a Parquet or CSV table with a text and a label column. With a split
+column (train/val/test) that split is used; without one (or with it empty) an
+80/10/10 split stratified by label is made here. The default `tiny` backbone is
+a randomly initialised `AlbertForSequenceClassification` sized for a CPU, with
+a SentencePiece unigram tokenizer trained on the training texts only; a local
+folder holding a pretrained ALBERT (and its tokenizer) may be named instead.
+The model hub is never contacted: a name that is not a local folder or cached
+model is an input error.
+
+Texts are normalised to an ASR-like form first (`corpus_tools.perception.textnorm`:
+lower-case, no punctuation, fragments, fillers or immediate repetitions), the
+same for training, validation, test and the baseline; the settings are saved in
+the model folder (`textnorm.json`) and `predict` applies them to every text it
+classifies, so the model is usable on speech-recogniser output and never
+learns cues (such as "?") that such output lacks. `normalise: false` trains
+on the texts as they are.
+
+Training: AdamW with a linear warm-up schedule, the epoch with the best
+validation macro-F1 (then accuracy) is kept; one torch thread by default;
+seeded. Output folder (built in a temporary folder, then renamed into place):
+the model and tokenizer (`save_pretrained`, safetensors, label2id/id2label in
+config.json), `textnorm.json` (when normalising), `metrics.json` (test accuracy, macro-F1, per-class P/R/F1,
+confusion matrix, sizes, epochs, wall time, baseline), `baseline.json`
+(TF-IDF word 1-2-grams + char 2-5-grams with logistic regression, same split)
+and `confusion_matrix.png`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import io
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import sentencepiece as spm  # noqa: E402
+import torch  # noqa: E402
+from datasets import Dataset  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from sklearn.feature_extraction.text import TfidfVectorizer  # noqa: E402
+from sklearn.linear_model import LogisticRegression  # noqa: E402
+from sklearn.metrics import (  # noqa: E402
+    accuracy_score,
+    confusion_matrix,
+    f1_score,
+    precision_recall_fscore_support,
+)
+from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline  # noqa: E402
+from torch.utils.data import DataLoader  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+from transformers import (  # noqa: E402
+    AlbertConfig,
+    AlbertForSequenceClassification,
+    AlbertTokenizer,
+    DataCollatorWithPadding,
+    get_linear_schedule_with_warmup,
+    set_seed,
+)
+
+from corpus_tools.core.config import (
+    load_yaml,  # noqa: E402
+    section_from_dict,
+)
+from corpus_tools.core.errors import InputError  # noqa: E402
+from corpus_tools.core.tables import publish_dir  # noqa: E402
+from corpus_tools.corpus.split import SPLITS, stratified_split  # noqa: E402
+from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
+from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+TINY = "tiny"
+SPIECE = "spiece.model"
+
+
+@dataclass(frozen=True)
+class DATrainConfig:
+    """Hyperparameters of `train-da` (YAML section `train_da:`).
+
+    backbone: `tiny` (random init, sizes below) or a local folder with a pretrained ALBERT.
+    normalise: train and predict on ASR-like normalised text (`textnorm.TextNormConfig` defaults).
+    embedding_size, hidden_size, num_layers, num_heads, intermediate_size, max_length:
+        the `tiny` AlbertConfig (max_length = max_position_embeddings; texts are truncated to it).
+    dropout: hidden and classifier dropout of the `tiny` model.
+    vocab_size: SentencePiece vocabulary asked for (a soft limit: small corpora get fewer pieces).
+    epochs, batch_size, lr, weight_decay, warmup_ratio, max_grad_norm: the AdamW loop with a
+        linear warm-up (warmup_ratio of all steps) then linear decay; lr 2e-3 suits `tiny`,
+        use about 3e-5 for a pretrained backbone.
+    patience: stop after this many epochs without a better validation score (0: never).
+    val, test: fractions of the split made when the table has no split column.
+    baseline_c: inverse regularisation of the TF-IDF logistic-regression baseline.
+    eval_batch_size, seed, threads: inference batch size, seed of everything, torch threads.
+    """
+
+    backbone: str = TINY
+    normalise: bool = True
+    embedding_size: int = 64
+    hidden_size: int = 128
+    num_layers: int = 2
+    num_heads: int = 2
+    intermediate_size: int = 256
+    max_length: int = 64
+    dropout: float = 0.1
+    vocab_size: int = 2000
+    epochs: int = 15
+    batch_size: int = 32
+    lr: float = 2e-3
+    weight_decay: float = 0.01
+    warmup_ratio: float = 0.1
+    max_grad_norm: float = 1.0
+    patience: int = 5
+    val: float = 0.1
+    test: float = 0.1
+    baseline_c: float = 10.0
+    eval_batch_size: int = 256
+    seed: int = 0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        positive = ("embedding_size", "hidden_size", "num_layers", "num_heads", "intermediate_size", "max_length",
+                    "vocab_size", "epochs", "batch_size", "eval_batch_size", "threads")
+        bad = [name for name in positive if not (isinstance(getattr(self, name), int) and getattr(self, name) > 0)]
+        if bad or not (self.lr > 0 and 0 <= self.dropout < 1 and 0 <= self.warmup_ratio < 1 and self.patience >= 0):
+            raise ValueError(f"invalid train_da values {bad or ''} (sizes, epochs, threads must be positive integers; "
+                             "lr > 0; dropout and warmup_ratio in [0, 1); patience >= 0)")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> DATrainConfig:
+        return section_from_dict(cls, data, source, section="train_da")
+
+
+# ---------------------------------------------------------------- input table
+
+def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", label_col: str = "label",
+                  split_col: str = "split", val: float = 0.1, test: float = 0.1,
+                  seed: int = 0) -> pd.DataFrame:
+    """Columns text/label/split/augmented, the split taken from the table or made here; InputError if unusable."""
+    for col in (text_col, label_col):
+        if col not in df.columns:
+            raise InputError(source, f"missing column {col!r} (columns: {list(df.columns)})")
+    out = pd.DataFrame({"text": df[text_col], "label": df[label_col]})
+    out["split"] = df[split_col] if split_col in df.columns else None
+    out["augmented"] = _as_bool(df["augmented"]) if "augmented" in df.columns else False
+    blank = out["text"].isna() | out["label"].isna()
+    try:
+        out = out.loc[~blank].astype({"text": str, "label": str}).reset_index(drop=True)
+    except UnicodeDecodeError as exc:
+        raise InputError(source, f"text or label column holds bytes that are not UTF-8 ({exc.reason})") from None
+    blank = out["text"].str.strip().eq("") | out["label"].str.strip().eq("")
+    if blank.any():
+        log.warning("%s: %d rows without text or label ignored", source, int(blank.sum()))
+        out = out.loc[~blank].reset_index(drop=True)
+    if out.empty:
+        raise InputError(source, "no rows with a text and a label")
+    if out["label"].nunique() < 2:
+        raise InputError(source, f"only one label ({out['label'].iloc[0]!r}); a classifier needs at least two")
+    if out["split"].isna().all():
+        if out["augmented"].any():
+            raise InputError(source, "augmented rows but no split column: split before augmenting")
+        out["split"] = stratified_split(out["label"], val, test, seed, source)
+    else:
+        _check_split(out, source, split_col)
+    if out.loc[out["split"] == "train", "label"].nunique() < 2:
+        raise InputError(source, "the training split holds fewer than two labels")
+    return out
+
+
+def _as_bool(values: pd.Series) -> pd.Series:
+    """A boolean column from Parquet (bool) or CSV (text such as "True"/"false"/"1")."""
+    if pd.api.types.is_bool_dtype(values):
+        return values.fillna(False).astype(bool)
+    return values.astype(str).str.strip().str.lower().isin({"true", "1", "yes"})
+
+
+def _check_split(df: pd.DataFrame, source: object, split_col: str) -> None:
+    values = df["split"]
+    if values.isna().any():
+        raise InputError(source, f"split column {split_col!r} has {int(values.isna().sum())} empty values")
+    unknown = sorted(set(values) - set(SPLITS))
+    if unknown:
+        raise InputError(source, f"split column {split_col!r} has unknown values {unknown} (allowed: {list(SPLITS)})")
+    for name in SPLITS:
+        if not (values == name).any():
+            raise InputError(source, f"split column {split_col!r} has no {name!r} rows (too few rows for a split)")
+    if (df["augmented"] & (values != "train")).any():
+        raise InputError(source, "augmented rows outside the training split")
+
+
+# ---------------------------------------------------------------- backbone
+
+def check_backbone(backbone: str) -> Path | None:
+    """None for `tiny`, else the local folder (or cached model folder) of a pretrained ALBERT."""
+    if backbone == TINY:
+        return None
+    path = Path(backbone)
+    if path.is_dir():
+        return path
+    try:
+        from huggingface_hub import snapshot_download
+        return Path(snapshot_download(backbone, local_files_only=True))
+    except Exception:  # not cached / not a valid repo name: either way unusable offline
+        raise InputError(backbone, "not a local folder and not in the local model cache; the model hub is "
+                                   "not used (offline): download the model and pass its folder") from None
+
+
+def train_sentencepiece(texts: list[str], folder: Path, vocab_size: int) -> AlbertTokenizer:
+    """A unigram SentencePiece model on `texts`, wrapped as an ALBERT tokenizer (ids match the pieces)."""
+    lowered = [t.lower() for t in texts]  # the ALBERT tokenizer lower-cases before SentencePiece
+    n_chars = len(set("".join(lowered)))
+    model = io.BytesIO()  # not model_prefix: the model would record that (temporary) path
+    spm.SentencePieceTrainer.train(
+        sentence_iterator=iter(lowered), model_writer=model,
+        vocab_size=max(vocab_size, n_chars + 8), model_type="unigram", hard_vocab_limit=False,
+        character_coverage=1.0, pad_id=0, unk_id=1, bos_id=-1, eos_id=-1,
+        control_symbols=["[CLS]", "[SEP]", "[MASK]"], num_threads=1, minloglevel=2)
+    (folder / SPIECE).write_bytes(model.getvalue())
+    tokenizer = AlbertTokenizer.from_pretrained(folder, local_files_only=True)
+    n_pieces = spm.SentencePieceProcessor(model_file=str(folder / SPIECE)).get_piece_size()
+    if len(tokenizer) != n_pieces:
+        raise RuntimeError(f"tokenizer has {len(tokenizer)} entries but SentencePiece {n_pieces} pieces")
+    return tokenizer
+
+
+def build_model(cfg: DATrainConfig, backbone: Path | None, tokenizer_dir: Path, train_texts: list[str],
+                labels: list[str]) -> tuple[AlbertForSequenceClassification, AlbertTokenizer, int]:
+    """(model, tokenizer, max_length) for the backbone, with a fresh classification head."""
+    label2id = {lab: i for i, lab in enumerate(labels)}
+    id2label = dict(enumerate(labels))
+    if backbone is None:
+        tokenizer = train_sentencepiece(train_texts, tokenizer_dir, cfg.vocab_size)
+        config = AlbertConfig(
+            vocab_size=len(tokenizer), embedding_size=cfg.embedding_size, hidden_size=cfg.hidden_size,
+            num_hidden_layers=cfg.num_layers, num_attention_heads=cfg.num_heads,
+            intermediate_size=cfg.intermediate_size, max_position_embeddings=cfg.max_length,
+            hidden_dropout_prob=cfg.dropout, attention_probs_dropout_prob=cfg.dropout,
+            classifier_dropout_prob=cfg.dropout, pad_token_id=tokenizer.pad_token_id,
+            num_labels=len(labels), label2id=label2id, id2label=id2label)
+        return AlbertForSequenceClassification(config), tokenizer, cfg.max_length
+    try:
+        tokenizer = AlbertTokenizer.from_pretrained(backbone, local_files_only=True)
+        model = AlbertForSequenceClassification.from_pretrained(
+            backbone, num_labels=len(labels), label2id=label2id, id2label=id2label,
+            ignore_mismatched_sizes=True, local_files_only=True)
+    except (OSError, ValueError) as exc:
+        raise InputError(backbone, f"not a loadable ALBERT folder ({exc.__class__.__name__})") from None
+    return model, tokenizer, min(cfg.max_length, model.config.max_position_embeddings)
+
+
+# ---------------------------------------------------------------- scoring
+
+def score(y_true: list[str], y_pred: list[str], labels: list[str]) -> dict[str, Any]:
+    """Accuracy, macro-F1, per-class P/R/F1/support and the confusion matrix (rows: gold, in `labels` order)."""
+    p, r, f, s = precision_recall_fscore_support(y_true, y_pred, labels=labels, zero_division=0)
+    return {
+        "accuracy": float(accuracy_score(y_true, y_pred)),
+        "macro_f1": float(f1_score(y_true, y_pred, labels=labels, average="macro", zero_division=0)),
+        "per_class": {lab: {"precision": float(p[i]), "recall": float(r[i]), "f1": float(f[i]), "support": int(s[i])}
+                      for i, lab in enumerate(labels)},
+        "confusion_matrix": {"labels": labels,
+                             "matrix": confusion_matrix(y_true, y_pred, labels=labels).tolist()},
+    }
+
+
+def fit_baseline(texts: list[str], labels: list[str], c: float) -> Pipeline:
+    """TF-IDF (word 1-2-grams + char_wb 2-5-grams) + logistic regression fitted on (texts, labels)."""
+    features = FeatureUnion([
+        ("word", TfidfVectorizer(ngram_range=(1, 2), sublinear_tf=True)),
+        ("char", TfidfVectorizer(analyzer="char_wb", ngram_range=(2, 5), sublinear_tf=True)),
+    ])
+    return make_pipeline(features, LogisticRegression(C=c, max_iter=3000)).fit(texts, labels)
+
+
+def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str],
+                   c: float) -> tuple[dict[str, Any], Pipeline]:
+    """`fit_baseline` on the training rows: (its scores on the test rows, the fitted pipeline)."""
+    pipe = fit_baseline(train["text"].tolist(), train["label"].tolist(), c)
+    result = score(test["label"].tolist(), pipe.predict(test["text"]).tolist(), labels)
+    return {"model": "tfidf(word 1-2, char_wb 2-5) + logistic regression", "C": c,
+            "n_train": len(train), "n_test": len(test), **result}, pipe
+
+
+def plot_confusion(matrix: list[list[int]], labels: list[str], path: Path, title: str) -> None:
+    """Confusion-matrix heat map as PNG (matplotlib Agg, no pyplot state)."""
+    cm = np.asarray(matrix)
+    size = 2.5 + 0.5 * len(labels)
+    fig = Figure(figsize=(size, size))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.imshow(cm, cmap="Blues")
+    ax.set_xticks(range(len(labels)), labels, rotation=60, ha="right")
+    ax.set_yticks(range(len(labels)), labels)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("gold")
+    ax.set_title(title)
+    for (i, j), v in np.ndenumerate(cm):
+        ax.text(j, i, str(v), ha="center", va="center", fontsize=8,
+                color="white" if v > cm.max() / 2 else "black")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+# ---------------------------------------------------------------- training
+
+def _encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int) -> Dataset:
+    ds = Dataset.from_pandas(pd.DataFrame({"text": df["text"].tolist(),
+                                           "labels": [label2id[x] for x in df["label"]]}))
+    return ds.map(lambda b: tokenizer(b["text"], truncation=True, max_length=max_length),
+                  batched=True, remove_columns=["text"])
+
+
+def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train_ds: Dataset,
+         val: pd.DataFrame, labels: list[str], cfg: DATrainConfig) -> tuple[list[dict[str, float]], int]:
+    """AdamW + linear warm-up; keeps the weights of the best validation epoch. Returns (history, best epoch)."""
+    loader = DataLoader(train_ds, batch_size=cfg.batch_size, shuffle=True,
+                        generator=torch.Generator().manual_seed(cfg.seed),
+                        collate_fn=DataCollatorWithPadding(classifier.tokenizer))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    total = cfg.epochs * len(loader)
+    schedule = get_linear_schedule_with_warmup(optimizer, int(cfg.warmup_ratio * total), total)
+    history: list[dict[str, float]] = []
+    best_key, best_state, best_epoch = None, None, 0
+    with tqdm(total=total, desc="train-da", unit="batch") as bar:
+        for epoch in range(1, cfg.epochs + 1):
+            model.train()
+            losses = []
+            for batch in loader:
+                loss = model(**batch).loss
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+                optimizer.step()
+                schedule.step()
+                optimizer.zero_grad()
+                losses.append(loss.item())
+                bar.update()
+            model.eval()
+            val_score = score(val["label"].tolist(), classifier.predict(val["text"].tolist()), labels)
+            history.append({"epoch": epoch, "train_loss": float(np.mean(losses)),
+                            "val_accuracy": val_score["accuracy"], "val_macro_f1": val_score["macro_f1"]})
+            bar.set_postfix(loss=f"{history[-1]['train_loss']:.3f}", val_f1=f"{val_score['macro_f1']:.3f}")
+            key = (val_score["macro_f1"], val_score["accuracy"])
+            if best_key is None or key > best_key:
+                best_key, best_epoch = key, epoch
+                best_state = copy.deepcopy(model.state_dict())
+            elif cfg.patience and epoch - best_epoch >= cfg.patience:
+                break
+    model.load_state_dict(best_state)
+    model.eval()
+    return history, best_epoch
+
+
+@dataclass
+class TrainResult:
+    """What `train_da` saved: its metrics and the trained classifier (in memory, cache off).
+
+    baseline: the fitted TF-IDF pipeline; it expects normalised text (`classifier.normaliser`).
+    """
+
+    metrics: dict[str, Any]
+    classifier: DAClassifier
+    baseline: Pipeline
+
+
+def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainConfig(),
+             source: object = "<table>") -> TrainResult:
+    """Train and save a DA classifier from a table prepared by `prepare_table`."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "output exists and is not a folder")
+    backbone = check_backbone(cfg.backbone)
+    start = time.perf_counter()
+    torch.set_num_threads(cfg.threads)
+    set_seed(cfg.seed)
+    normaliser = TextNormaliser() if cfg.normalise else None
+    parts = {name: data.loc[data["split"] == name].reset_index(drop=True) for name in SPLITS}
+    if normaliser is not None:
+        parts = {name: part.assign(text=part["text"].map(normaliser)) for name, part in parts.items()}
+    if not parts["train"]["text"].str.contains(r"\w\w", regex=True).any():
+        raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
+                                 "nothing to tokenise")
+    labels = sorted(data["label"].unique())
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
+        tokenizer.model_max_length = max_length
+        classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
+                                  normaliser=normaliser)
+        train_ds = _encode(parts["train"], tokenizer, model.config.label2id, max_length)
+        history, best_epoch = _fit(model, classifier, train_ds, parts["val"], labels, cfg)
+        test_score = score(parts["test"]["label"].tolist(), classifier.predict(parts["test"]["text"].tolist()), labels)
+        val_score = score(parts["val"]["label"].tolist(), classifier.predict(parts["val"]["text"].tolist()), labels)
+        baseline, baseline_pipe = train_baseline(parts["train"], parts["test"], labels, cfg.baseline_c)
+        majority = parts["train"]["label"].value_counts().idxmax()
+        metrics = {
+            "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None,
+            "labels": labels, "vocab_size": len(tokenizer),
+            "n_train": len(parts["train"]), "n_train_augmented": int(parts["train"]["augmented"].sum()),
+            "n_val": len(parts["val"]), "n_test": len(parts["test"]),
+            "epochs": len(history), "best_epoch": best_epoch,
+            "wall_time_s": round(time.perf_counter() - start, 2),
+            **test_score,
+            "val": {k: val_score[k] for k in ("accuracy", "macro_f1")},
+            "baseline": {k: baseline[k] for k in ("accuracy", "macro_f1")},
+            "majority_class": {"label": majority,
+                               "accuracy": float((parts["test"]["label"] == majority).mean())},
+            "history": history, "config": dataclasses.asdict(cfg),
+        }
+        model.save_pretrained(tmp, safe_serialization=True)
+        tokenizer.save_pretrained(tmp)
+        if normaliser is not None:
+            normaliser.save(tmp)
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+        (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
+        plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
+                       f"DA test confusion (accuracy {test_score['accuracy']:.3f})")
+        publish_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return TrainResult(metrics, classifier, baseline_pipe)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, type=Path, help="Parquet or CSV table of (text, label[, split])")
+    parser.add_argument("--out", required=True, type=Path, help="output model folder")
+    parser.add_argument("--text-col", default="text")
+    parser.add_argument("--label-col", default="label")
+    parser.add_argument("--split-col", default="split", help="train/val/test column; absent: 80/10/10 split here")
+    parser.add_argument("--config", type=Path, help="YAML file with a `train_da:` section (DATrainConfig)")
+    parser.add_argument("--backbone", help=f"{TINY!r} (default) or a local pretrained ALBERT folder")
+    parser.add_argument("--epochs", type=int)
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--threads", type=int, help="torch threads (default 1)")
+
+
+def load_config(args: argparse.Namespace) -> DATrainConfig:
+    """The YAML `train_da:` section with the command-line overrides applied."""
+    section = load_yaml(args.config).get("train_da") if args.config else None
+    cfg = DATrainConfig.from_dict(section, args.config)
+    overrides = {k: getattr(args, k) for k in ("backbone", "epochs", "seed", "threads") if getattr(args, k) is not None}
+    try:
+        return dataclasses.replace(cfg, **overrides)
+    except ValueError as exc:
+        raise InputError("command line", f"bad option: {exc}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args)
+    table = prepare_table(read_text_table(args.data), args.data, args.text_col, args.label_col,
+                          args.split_col, cfg.val, cfg.test, cfg.seed)
+    metrics = train_da(table, args.out, cfg, source=args.data).metrics
+    log.info("trained DA classifier on %d rows (%d epochs, best %d, %.1f s): test accuracy %.3f, macro-F1 %.3f; "
+             "baseline accuracy %.3f, macro-F1 %.3f -> %s", metrics["n_train"], metrics["epochs"],
+             metrics["best_epoch"], metrics["wall_time_s"], metrics["accuracy"], metrics["macro_f1"],
+             metrics["baseline"]["accuracy"], metrics["baseline"]["macro_f1"], args.out)
+    return 0

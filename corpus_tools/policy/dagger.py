@@ -1,0 +1,206 @@
+"""DAgger warm-up of the HEL network (Ross et al. 2011, as in the seed).
+
+One DAgger *episode* (the seed's term; an iteration of the algorithm) =
+
+  1. collect `rollouts` dialogues in the environment (at most `env.max_turns` = 25 turns each)
+     with the error module on (MATCH -> MISMATCH in 25 % of the applicable updates). At each
+     turn the executed action is the expert's with probability beta_i, else the agent's
+     (greedy network); the expert's action on the visited observation is *recorded* either way;
+  2. aggregate: D <- D + {(obs, expert action)} of those turns;
+  3. train the network on D for `epochs` epochs (cross-entropy of its outputs as logits,
+     Adam, minibatches), continuing from the previous episode's weights;
+  4. save the network as checkpoint `ckpt_XX` (XX = episode, from 01) and evaluate it greedily
+     on a fixed set of `eval_rollouts` dialogues.
+
+beta_i = beta0 * beta_decay ** (i - 1): by default 1 in episode 1 (the expert drives; the
+classic beta_0 = 1) and 0 afterwards (pure agent, DAgger's usual choice). The seed runs 25
+episodes and starts DQN from the policy after episode 10.
+
+Per-episode metrics (`HISTORY_COLUMNS`): loss (mean cross-entropy of the episode's last
+epoch), rollout success / turns / reward of the dialogues collected, expert agreement (share
+of the collected turns where the agent's greedy action equals the expert's), dataset size,
+training accuracy on D, and the same statistics for the checkpoint's greedy evaluation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from corpus_tools.core.config import Inventory, section_from_dict
+from corpus_tools.core.spec import N_ACTIONS, RewardConfig
+from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
+from corpus_tools.policy.history import EVAL_SEED_OFFSET, write_history
+from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_policy
+from corpus_tools.policy.qnet import QNetConfig, QNetwork
+from corpus_tools.simulator.usermodel import UserPolicy
+
+HISTORY_COLUMNS = ("episode", "beta", "loss", "train_accuracy", "dataset_size", "expert_agreement",
+                   "rollout_success", "rollout_turns", "rollout_reward", "eval_success", "eval_turns",
+                   "eval_reward", "eval_illegal")
+
+
+
+
+
+
+@dataclass(frozen=True)
+class DAggerConfig:
+    """DAgger hyperparameters (defaults: the seed's warm-up where it says, ours elsewhere).
+
+    episodes: DAgger episodes (seed: 25). rollouts: dialogues collected per episode.
+    env: the rollout environment (seed: error module 25 %, at most 25 turns; the reward is
+    the paper's, reached-M penalty at the turn limit). beta0, beta_decay: expert-execution
+    probability beta_i = beta0 * beta_decay ** (i - 1). epochs, batch_size, lr: cross-entropy
+    training per episode (Adam). hidden1, hidden2, dropout: the network (seed: two FC layers,
+    dropout 0.1). eval_rollouts: greedy evaluation dialogues per checkpoint (fixed seeds).
+    init_episode: the checkpoint DQN starts from (seed: 10). seed: everything random.
+    """
+
+    episodes: int = 25
+    rollouts: int = 64
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(error_rate=0.25, max_turns=25,
+                                                             reward=RewardConfig()))
+    beta0: float = 1.0
+    beta_decay: float = 0.0
+    epochs: int = 4
+    batch_size: int = 128
+    lr: float = 1e-3
+    hidden1: int = 128
+    hidden2: int = 64
+    dropout: float = 0.1
+    eval_rollouts: int = 200
+    init_episode: int = 10
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        positive = ("episodes", "rollouts", "epochs", "batch_size", "hidden1", "hidden2", "eval_rollouts")
+        bad = [n for n in positive if not (isinstance(getattr(self, n), int) and getattr(self, n) > 0)]
+        if bad or not (0 <= self.beta0 <= 1 and 0 <= self.beta_decay <= 1 and self.lr > 0
+                       and 0 <= self.dropout < 1 and 1 <= self.init_episode):
+            raise ValueError(f"invalid DAgger values {bad or ''} (counts positive integers; beta0, beta_decay "
+                             "in [0, 1]; lr > 0; dropout in [0, 1); init_episode >= 1)")
+
+    def beta(self, episode: int) -> float:
+        """Probability that the expert's action is executed in `episode` (1-based)."""
+        return self.beta0 * self.beta_decay ** (episode - 1)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> DAggerConfig:
+        return section_from_dict(cls, data, source, section="dagger")
+
+
+@dataclass
+class DAggerResult:
+    """The final network, the per-episode history and the aggregated dataset."""
+
+    net: QNetwork
+    history: list[dict[str, float]]
+    obs: np.ndarray
+    labels: np.ndarray
+
+
+def ckpt_name(episode: int) -> str:
+    return f"ckpt_{episode:02d}"
+
+
+def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta: float, seed: int,
+             rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """One batch of rollouts: visited observations, the expert's labels, rollout statistics."""
+    obs, info = env.reset(seed=seed)
+    n = env.n
+    seen, labels = [], []
+    agree = steps = 0
+    ret, turns = np.zeros(n), np.zeros(n)
+    success = np.zeros(n, bool)
+    while env.active.any():
+        active = env.active.copy()
+        expert_a = expert.act(obs)
+        agent_a = net.greedy(obs)
+        executed = np.where(rng.random(n) < beta, expert_a, agent_a)
+        seen.append(obs[active])
+        labels.append(expert_a[active])
+        agree += int((agent_a == expert_a)[active].sum())
+        steps += int(active.sum())
+        obs, r, term, _, info = env.step(executed)
+        ret += r
+        turns += active
+        success |= term
+    stats = {"expert_agreement": agree / steps, "rollout_success": float(success.mean()),
+             "rollout_turns": float(turns.mean()), "rollout_reward": float(ret.mean())}
+    return np.concatenate(seen), np.concatenate(labels), stats
+
+
+def _fit(net: QNetwork, opt: torch.optim.Optimizer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
+         gen: torch.Generator) -> tuple[float, float]:
+    """`cfg.epochs` epochs of cross-entropy on (obs, labels); (last epoch's mean loss, accuracy on D)."""
+    x = torch.as_tensor(obs)
+    y = torch.as_tensor(labels, dtype=torch.int64)
+    loss_fn = nn.CrossEntropyLoss()
+    net.train()
+    last = 0.0
+    for _ in range(cfg.epochs):
+        order = torch.randperm(len(x), generator=gen)
+        total = 0.0
+        for start in range(0, len(x), cfg.batch_size):
+            idx = order[start:start + cfg.batch_size]
+            loss = loss_fn(net(x[idx]), y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        last = total / len(x)
+    accuracy = float((net.greedy(obs) == labels).mean())
+    return last, accuracy
+
+
+def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = None, user: UserPolicy | None = None,
+                 inventory: Inventory | None = None, progress: bool = False,
+                 on_episode: Callable[[dict[str, float]], None] | None = None) -> DAggerResult:
+    """Run DAgger (one torch thread); with `out`, write `ckpt_XX` folders and metrics.json /
+    metrics.csv into it. `on_episode` receives each episode's metrics row."""
+    inv = inventory or Inventory()
+    layout = ObservationLayout(inv)
+    torch.set_num_threads(1)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    net = QNetwork(QNetConfig(layout.size, N_ACTIONS, cfg.hidden1, cfg.hidden2, cfg.dropout))
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    env = BatchedFindTaskEnv(cfg.rollouts, cfg.env, inv, user, autoreset=False)
+    eval_env = BatchedFindTaskEnv(cfg.eval_rollouts, cfg.env, inv, user, autoreset=False)
+    data_obs = np.zeros((0, layout.size), np.float32)
+    data_y = np.zeros(0, np.int64)
+    history: list[dict[str, float]] = []
+    for episode in tqdm(range(1, cfg.episodes + 1), desc="dagger", unit="episode", disable=not progress):
+        beta = cfg.beta(episode)
+        seen, labels, stats = _collect(env, net, expert, beta, int(rng.integers(2**31)), rng)
+        data_obs = np.concatenate([data_obs, seen])
+        data_y = np.concatenate([data_y, labels])
+        loss, accuracy = _fit(net, opt, data_obs, data_y, cfg, gen)
+        ev = evaluate_policy(QPolicy(net), eval_env, EVAL_SEED_OFFSET + cfg.seed)
+        row = {"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
+               "dataset_size": len(data_y), **stats, **ev.as_dict("eval_")}
+        history.append(row)
+        if out is not None:
+            net.save(out / ckpt_name(episode), extra={"policy": {"masked": False},
+                                                       "dagger": {"episode": episode, "seed": cfg.seed}})
+        if on_episode is not None:
+            on_episode(row)
+    net.eval()
+    if out is not None:
+        write_history(history, out, {"algo": "dagger", "config": dataclasses.asdict(cfg)})
+    return DAggerResult(net, history, data_obs, data_y)
+
+
+
+

@@ -1,0 +1,416 @@
+"""HEL policies over environment observations: random, hand-written rules, corpus expert, Q-network.
+
+Every policy has `name` and `act(obs [B, obs_dim], mask [B, n_actions], rng) -> [B] int`.
+`obs` is `env.ObservationLayout`'s encoding (IM state O_T, L, O + the perceived user act);
+`mask` is the environment's `action_mask` (1 where the action's preconditions hold).
+
+- `RandomPolicy`: the seed's random baseline, uniform over *all* HEL actions (illegal ones
+  included: the environment charges them -Z). `masked=True` draws among legal ones instead.
+- `RulePolicy`: a hand-written stand-in for the HBATN baseline; it reads the state and the
+  user act from the observation (rules in its docstring).
+- `CorpusExpert`: HEL's most frequent corpus action for the same (state, user act) key, with
+  back-off full key -> (state, DA) -> (state) -> RulePolicy; what DAgger imitates.
+- `QPolicy`: greedy over a `qnet.QNetwork`'s outputs, masked or not (`masked`).
+
+`load_policy("random" | "rule" | "expert:PATH" | "qnet:PATH")` builds one from a short spec.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import ACTION_ID, N_ACTIONS, Var
+from corpus_tools.core.tables import atomic_write_text
+from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv
+from corpus_tools.policy.qnet import QNetwork
+
+A = ACTION_ID
+POINT_CLASSES = ("none", "location", "object")
+#: Back-off levels of CorpusExpert, in the order they are tried.
+EXPERT_LEVELS = ("full", "state_da", "state", "rule")
+EXPERT_FORMAT = "corpus_tools.CorpusExpert/1"
+#: legal(action | state) as [27 states, 9 actions]; state index = 9*O_T + 3*L + O.
+LEGAL_BY_STATE = LEGAL.reshape(N_ACTIONS, 27).T.copy()
+
+
+class Policy(Protocol):
+    """What the trainers and the evaluation call."""
+
+    name: str
+
+    def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
+
+
+# --------------------------------------------------------------------------- decoding observations
+
+@dataclass(frozen=True)
+class ObsFields:
+    """An observation batch decoded into codes (what the rule and expert policies key on).
+
+    state [B, 3] Var codes; da 0..n_da (n_da = none / silence); slots [B, 3] bool (type,
+    attribute, location spoken); point 0 none / 1 at a location / 2 at an object; ho 0 none,
+    else 1 + index into inventory.ho_actions.
+    """
+
+    state: np.ndarray
+    da: np.ndarray
+    slots: np.ndarray
+    point: np.ndarray
+    ho: np.ndarray
+
+    @property
+    def state_index(self) -> np.ndarray:
+        return self.state[:, 0] * 9 + self.state[:, 1] * 3 + self.state[:, 2]
+
+
+class ObsCodec:
+    """Observation <-> integer key codes for one `ObservationLayout`.
+
+    The observation space is finite: 27 states x (n_da + 1) DAs x 8 slot patterns x 3
+    pointing classes x (n_ho + 1) H-O actions (58,968 keys for the default inventory), so
+    a policy on it can be a lookup table.
+    """
+
+    def __init__(self, layout: ObservationLayout) -> None:
+        self.layout = layout
+        self.da_tags = tuple(layout.inventory.da_tags)
+        self.ho_actions = tuple(layout.inventory.ho_actions)
+        self.n_da = len(self.da_tags) + 1
+        self.n_ho = len(self.ho_actions) + 1
+        self.dims = (27, self.n_da, 8, 3, self.n_ho)
+        self.size = int(np.prod(self.dims))
+
+    def fields(self, obs: np.ndarray) -> ObsFields:
+        s = self.layout.slices
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.layout.size)
+        p = obs[:, s["point"]] > 0.5
+        return ObsFields(state=obs[:, s["state"]].reshape(-1, 3, 3).argmax(2),
+                         da=obs[:, s["da"]].argmax(1), slots=obs[:, s["slots"]] > 0.5,
+                         point=np.where(p[:, 0], np.where(p[:, 1], 1, 2), 0), ho=obs[:, s["ho"]].argmax(1))
+
+    def key(self, f: ObsFields) -> np.ndarray:
+        """Full key code of each row."""
+        slot_bits = f.slots[:, 0] + 2 * f.slots[:, 1] + 4 * f.slots[:, 2]
+        return np.ravel_multi_index((f.state_index, f.da, slot_bits.astype(np.int64), f.point, f.ho), self.dims)
+
+    def all_fields(self) -> ObsFields:
+        """The fields of every key code 0..size-1 (in code order)."""
+        st, da, bits, point, ho = np.unravel_index(np.arange(self.size), self.dims)
+        state = np.stack([st // 9, (st // 3) % 3, st % 3], axis=1)
+        slots = np.stack([(bits >> i) & 1 for i in range(3)], axis=1).astype(bool)
+        return ObsFields(state, da, slots, point, ho)
+
+    def describe(self, state_index: int, da: int | None = None, bits: int | None = None,
+                 point: int | None = None, ho: int | None = None) -> dict[str, Any]:
+        """A key (or its first parts) as a readable record (what expert.json stores)."""
+        rec: dict[str, Any] = {"state": [Var(v).name for v in (state_index // 9, state_index // 3 % 3,
+                                                                state_index % 3)]}
+        if da is not None:
+            rec["da"] = self.da_tags[da] if da < len(self.da_tags) else "none"
+        if bits is not None:
+            rec["slots"] = [name for i, name in enumerate(("type", "attribute", "location")) if bits >> i & 1]
+        if point is not None:
+            rec["point"] = POINT_CLASSES[point]
+        if ho is not None:
+            rec["ho"] = self.ho_actions[ho - 1] if ho > 0 else "none"
+        return rec
+
+    def parse(self, rec: dict[str, Any], source: object) -> tuple[int, int, int, int, int]:
+        """(state index, da, slot bits, point, ho) of a `describe` record."""
+        try:
+            st = [Var[v].value for v in rec["state"]]
+            da = self.da_tags.index(rec["da"]) if rec["da"] != "none" else len(self.da_tags)
+            bits = sum(1 << ("type", "attribute", "location").index(s) for s in rec["slots"])
+            ho = self.ho_actions.index(rec["ho"]) + 1 if rec["ho"] != "none" else 0
+            return st[0] * 9 + st[1] * 3 + st[2], da, bits, POINT_CLASSES.index(rec["point"]), ho
+        except (KeyError, ValueError, TypeError, IndexError) as exc:
+            raise InputError(source, f"bad expert key {rec!r} ({exc.__class__.__name__})") from None
+
+
+# --------------------------------------------------------------------------- baselines
+
+class RandomPolicy:
+    """Uniform over all HEL actions (the seed's random baseline: illegal actions included, so
+    it pays the -Z penalty). With `masked=True`, uniform over the legal actions instead."""
+
+    def __init__(self, masked: bool = False) -> None:
+        self.masked = masked
+        self.name = "random-masked" if masked else "random"
+
+    def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        b = len(obs)
+        if not self.masked:
+            return rng.integers(0, N_ACTIONS, size=b)
+        m = np.asarray(mask, dtype=bool)
+        k = (rng.random(b) * m.sum(1)).astype(np.int64)
+        return np.argmax(np.cumsum(m, axis=1) > k[:, None], axis=1)
+
+
+class RulePolicy:
+    """Hand-written HEL (a stand-in for the seed's HBATN baseline), from the observation only.
+
+    In order: the object in hand is right (O MATCH) -> hand it over; wrong (O MISMATCH) ->
+    put it back; the type is missing or wrong (O_T UNKNOWN / MISMATCH) -> ask for the object;
+    the location is missing or wrong (L UNKNOWN / MISMATCH) -> ask for the location; ELD
+    just named or pointed at a location -> open it (search); ELD said no (reply-n) to what
+    HEL did -> ask for the location again; otherwise -> take out and show the best candidate
+    (verify_object). ELD's corrections arrive through the state (a reply-n after a
+    verification clears that hypothesis, which then reads UNKNOWN), so the rules above
+    repair them. Every choice is legal in the state it is made in.
+    """
+
+    name = "rule"
+
+    def __init__(self, layout: ObservationLayout | None = None) -> None:
+        self.codec = ObsCodec(layout or ObservationLayout())
+        inv = self.codec.layout.inventory
+        self._reply_n = inv.da_tags.index("reply-n") if "reply-n" in inv.da_tags else -1
+
+    def decide(self, f: ObsFields) -> np.ndarray:
+        """Actions for decoded observations (the rules of the class docstring)."""
+        o_t, loc, obj = f.state[:, 0], f.state[:, 1], f.state[:, 2]
+        named_loc = f.slots[:, 2] | (f.point == 1)
+        return np.select(
+            [obj == Var.MATCH, obj == Var.MISMATCH, o_t != Var.MATCH, loc != Var.MATCH, named_loc,
+             f.da == self._reply_n],
+            [A["hand_over"], A["put_back"], A["ask_object"], A["ask_location"], A["search_location"],
+             A["ask_location"]],
+            A["verify_object"])
+
+    def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return self.decide(self.codec.fields(obs))
+
+
+# --------------------------------------------------------------------------- corpus expert
+
+class CorpusExpert:
+    """HEL's most frequent corpus action for the same (IM state, perceived user act).
+
+    Back-off, tried in order for each observation (`EXPERT_LEVELS`):
+      1. full key: state + DA + spoken slots (type / attribute / location) + pointing class
+         + H-O action, exactly the observation's content;
+      2. (state, DA);
+      3. (state);
+      4. `RulePolicy`.
+    At each level the counts of actions whose preconditions fail in that state are dropped
+    (corpus HEL sometimes verifies what the replayed state does not have yet); a level whose
+    remaining counts are all zero passes on to the next. Ties go to the lowest action id.
+    The decision for every possible observation is tabulated at fit / load time, so `act`
+    is one array lookup. The given `mask` is not consulted: the table already obeys the
+    preconditions of the state in the observation, which is what the mask encodes.
+    """
+
+    name = "expert"
+
+    def __init__(self, layout: ObservationLayout, full: dict[int, np.ndarray], state_da: np.ndarray,
+                 state: np.ndarray, n_rows: int) -> None:
+        self.codec = ObsCodec(layout)
+        self.full_counts = full
+        self.state_da_counts = state_da  # [27 * n_da, 9]
+        self.state_counts = state  # [27, 9]
+        self.n_rows = n_rows
+        self.table, self.level_table = self._tabulate()
+
+    # ------------------------------------------------------------------ fitting
+    @classmethod
+    def fit(cls, replay_df: pd.DataFrame, layout: ObservationLayout | None = None) -> CorpusExpert:
+        """Count HEL's actions per key over replay rows (`replay.replay_corpus`); rows without
+        a HEL response (hel_action -1) are skipped."""
+        layout = layout or ObservationLayout()
+        rows = replay_df[replay_df["hel_action"] >= 0]
+        if rows.empty:
+            raise ValueError("no replayed turn with a HEL action to fit the expert on")
+        codec = ObsCodec(layout)
+        f = codec.fields(np.stack(rows["obs"].to_numpy()))
+        actions = rows["hel_action"].to_numpy(np.int64)
+        keys = codec.key(f)
+        full: dict[int, np.ndarray] = {}
+        for k, a in zip(keys.tolist(), actions.tolist(), strict=True):
+            full.setdefault(k, np.zeros(N_ACTIONS, np.int64))[a] += 1
+        state_da = np.zeros((27 * codec.n_da, N_ACTIONS), np.int64)
+        np.add.at(state_da, (f.state_index * codec.n_da + f.da, actions), 1)
+        state = np.zeros((27, N_ACTIONS), np.int64)
+        np.add.at(state, (f.state_index, actions), 1)
+        return cls(layout, full, state_da, state, len(rows))
+
+    def _tabulate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Decision and back-off level for every key code."""
+        c = self.codec
+        f = c.all_fields()
+        st = f.state_index
+        legal = LEGAL_BY_STATE[st]
+        table = RulePolicy(c.layout).decide(f).astype(np.int64)
+        level = np.full(c.size, EXPERT_LEVELS.index("rule"), np.int8)
+        full = np.zeros((c.size, N_ACTIONS), np.int64)
+        if self.full_counts:
+            codes = np.fromiter(self.full_counts, np.int64, len(self.full_counts))
+            full[codes] = np.stack(list(self.full_counts.values()))
+        # coarsest level first, finer levels overwrite where they have legal counts
+        for name, counts in (("state", self.state_counts[st]),
+                             ("state_da", self.state_da_counts[st * c.n_da + f.da]), ("full", full)):
+            counts = np.where(legal, counts, 0)
+            has = counts.sum(1) > 0
+            table = np.where(has, counts.argmax(1), table)
+            level = np.where(has, EXPERT_LEVELS.index(name), level).astype(np.int8)
+        return table, level
+
+    # ------------------------------------------------------------------ acting
+    def act(self, obs: np.ndarray, mask: np.ndarray | None = None,
+            rng: np.random.Generator | None = None) -> np.ndarray:
+        return self.table[self.codec.key(self.codec.fields(obs))]
+
+    def levels(self, obs: np.ndarray) -> list[str]:
+        """Which back-off level decided each observation (for inspection and tests)."""
+        return [EXPERT_LEVELS[i] for i in self.level_table[self.codec.key(self.codec.fields(obs))]]
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict[str, Any]:
+        c = self.codec
+        inv = c.layout.inventory
+
+        def rec(parts: tuple[int, ...], counts: np.ndarray) -> dict[str, Any]:
+            return {**c.describe(*(int(x) for x in parts)), "counts": [int(x) for x in counts]}
+
+        return {
+            "format": EXPERT_FORMAT, "n_rows": self.n_rows, "actions": list(ACTION_ID),
+            "levels": list(EXPERT_LEVELS), "da_tags": list(inv.da_tags), "ho_actions": list(inv.ho_actions),
+            "full": [rec(np.unravel_index(k, c.dims), self.full_counts[k]) for k in sorted(self.full_counts)],
+            "state_da": [rec(divmod(i, c.n_da), v) for i, v in enumerate(self.state_da_counts) if v.any()],
+            "state": [rec((i,), v) for i, v in enumerate(self.state_counts) if v.any()],
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the counts as readable JSON (atomically); the table is rebuilt on load."""
+        atomic_write_text(json.dumps(self.to_dict(), indent=1) + "\n", path)
+
+    @classmethod
+    def load(cls, path: str | Path, layout: ObservationLayout | None = None) -> CorpusExpert:
+        path = Path(path)
+        layout = layout or ObservationLayout()
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(path, f"cannot read the expert ({exc.__class__.__name__})") from None
+        if not isinstance(data, dict) or data.get("format") != EXPERT_FORMAT:
+            raise InputError(path, f"not a corpus expert file (format {EXPERT_FORMAT!r} expected)")
+        inv = layout.inventory
+        if data.get("da_tags") != list(inv.da_tags) or data.get("ho_actions") != list(inv.ho_actions):
+            raise InputError(path, "expert was fitted for another DA / H-O inventory")
+        c = ObsCodec(layout)
+        blank = {"da": "none", "slots": [], "point": "none", "ho": "none"}
+
+        def counts(rec: dict[str, Any]) -> np.ndarray:
+            v = np.asarray(rec.get("counts"), dtype=np.int64)
+            if v.shape != (N_ACTIONS,) or (v < 0).any():
+                raise InputError(path, f"bad counts in {rec!r}")
+            return v
+
+        try:
+            full = {int(np.ravel_multi_index(c.parse(r, path), c.dims)): counts(r) for r in data["full"]}
+            state_da = np.zeros((27 * c.n_da, N_ACTIONS), np.int64)
+            for r in data["state_da"]:
+                st, da, *_ = c.parse({**blank, **r}, path)
+                state_da[st * c.n_da + da] = counts(r)
+            state = np.zeros((27, N_ACTIONS), np.int64)
+            for r in data["state"]:
+                state[c.parse({**blank, **r}, path)[0]] = counts(r)
+            n_rows = int(data["n_rows"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(path, f"incomplete expert file ({exc.__class__.__name__}: {exc})") from None
+        return cls(layout, full, state_da, state, n_rows)
+
+
+# --------------------------------------------------------------------------- Q-network
+
+class QPolicy:
+    """Greedy HEL from a `QNetwork`: argmax_a q(s, a).
+
+    `masked=False` (the seed's agent, default of the paper presets): the argmax runs over
+    every action; the agent has learnt to avoid illegal ones from the -Z penalty. With
+    `masked=True` the argmax is restricted to the environment's mask.
+    """
+
+    def __init__(self, net: QNetwork, masked: bool = False, name: str = "qnet") -> None:
+        self.net = net  # greedy() runs it in eval mode (no dropout) and restores the mode
+        self.masked = masked
+        self.name = name
+
+    def act(self, obs: np.ndarray, mask: np.ndarray | None = None,
+            rng: np.random.Generator | None = None) -> np.ndarray:
+        return self.net.greedy(obs, mask if self.masked else None)
+
+    @classmethod
+    def load(cls, folder: str | Path, masked: bool | None = None) -> QPolicy:
+        """A checkpoint folder (`QNetwork.save`); `masked` None = what the checkpoint recorded
+        (config.json "policy": {"masked": ...}), else False."""
+        folder = Path(folder)
+        net = QNetwork.load(folder)
+        if masked is None:
+            meta = json.loads((folder / "config.json").read_text(encoding="utf-8"))
+            masked = bool((meta.get("policy") or {}).get("masked", False))
+        return cls(net, masked=masked, name=f"qnet:{folder.name}")
+
+
+def load_policy(spec: str, layout: ObservationLayout | None = None) -> Policy:
+    """"random", "random-masked", "rule", "expert:PATH" (expert.json), "qnet:PATH" (a
+    checkpoint folder; "qnet-masked:PATH" forces the masked argmax)."""
+    kind, sep, arg = spec.partition(":")
+    if kind == "random" and not sep:
+        return RandomPolicy()
+    if kind == "random-masked" and not sep:
+        return RandomPolicy(masked=True)
+    if kind == "rule" and not sep:
+        return RulePolicy(layout)
+    if kind == "expert" and arg:
+        return CorpusExpert.load(arg, layout)
+    if kind in ("qnet", "qnet-masked") and arg:
+        return QPolicy.load(arg, masked=True if kind == "qnet-masked" else None)
+    raise InputError(spec, "unknown policy spec (random | random-masked | rule | expert:PATH | qnet:PATH | "
+                           "qnet-masked:PATH)")
+
+
+# --------------------------------------------------------------------------- quick evaluation
+
+@dataclass(frozen=True)
+class RolloutStats:
+    """Means over finished dialogues: success rate, turns, return, share of illegal actions."""
+
+    episodes: int
+    success: float
+    turns: float
+    reward: float
+    illegal: float
+
+    def as_dict(self, prefix: str = "") -> dict[str, float]:
+        return {f"{prefix}{k}": float(v) for k, v in vars(self).items() if k != "episodes"}
+
+
+def evaluate_policy(policy: Policy, env: BatchedFindTaskEnv, seed: int,
+                    rng: np.random.Generator | None = None) -> RolloutStats:
+    """Run one dialogue per slot of `env` (built with autoreset=False), slot i seeded with
+    seed + i, until all have ended; the training curves' greedy evaluation."""
+    if env.autoreset:
+        raise ValueError("evaluate_policy needs an environment built with autoreset=False")
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    n = env.n
+    ret, turns = np.zeros(n), np.zeros(n)
+    success = np.zeros(n, bool)
+    illegal = steps = 0
+    while env.active.any():
+        active = env.active.copy()
+        obs, r, term, _, info = env.step(policy.act(obs, info["action_mask"], rng))
+        ret += r
+        turns += active
+        success |= term
+        illegal += int((info["illegal"] & active).sum())
+        steps += int(active.sum())
+    return RolloutStats(n, float(success.mean()), float(turns.mean()), float(ret.mean()), illegal / max(steps, 1))

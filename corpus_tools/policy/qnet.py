@@ -1,0 +1,78 @@
+"""The HEL Q-network of the seed: two fully connected layers, dropout 0.1, an output layer (ReLU hidden).
+
+    q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
+
+Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
+a Q-function by DQN. Saved as safetensors + JSON config (no pickle).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.tables import atomic_write_text
+
+
+@dataclass(frozen=True)
+class QNetConfig:
+    obs_dim: int
+    n_actions: int
+    hidden1: int = 128
+    hidden2: int = 64
+    dropout: float = 0.1
+
+
+class QNetwork(nn.Module):
+    def __init__(self, cfg: QNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.net = nn.Sequential(
+            nn.Linear(cfg.obs_dim, cfg.hidden1), nn.ReLU(), nn.Dropout(cfg.dropout),
+            nn.Linear(cfg.hidden1, cfg.hidden2), nn.ReLU(), nn.Dropout(cfg.dropout),
+            nn.Linear(cfg.hidden2, cfg.n_actions),
+        )
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+    @torch.no_grad()
+    def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """argmax_a q(s, a) over a batch, restricted to legal actions when a mask is given."""
+        was_training = self.training
+        self.eval()
+        q = self(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+        self.train(was_training)
+        if mask is not None:
+            q = np.where(mask.astype(bool), q, -np.inf)
+        return q.argmax(axis=-1)
+
+    def save(self, folder: str | Path, extra: dict | None = None) -> None:
+        """Write model.safetensors + config.json into `folder` (each file atomically)."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / ".model.safetensors.tmp"
+        save_file({k: v.detach().contiguous() for k, v in self.state_dict().items()}, str(tmp))
+        tmp.replace(folder / "model.safetensors")
+        atomic_write_text(json.dumps({"qnet": asdict(self.cfg), **(extra or {})}, indent=2, sort_keys=True),
+                          folder / "config.json")
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "QNetwork":
+        folder = Path(folder)
+        try:
+            meta = json.loads((folder / "config.json").read_text())
+            net = cls(QNetConfig(**meta["qnet"]))
+            net.load_state_dict(load_file(str(folder / "model.safetensors")))
+        except (OSError, KeyError, TypeError, json.JSONDecodeError, RuntimeError, SafetensorError) as exc:
+            raise InputError(folder, f"not a Q-network checkpoint ({exc.__class__.__name__}: {exc})") from None
+        net.eval()
+        return net

@@ -1,0 +1,531 @@
+"""Fit the behaviour-cloned ELD user simulator: ELD's context -> ELD's next multimodal act.
+
+The corpus replay (`replay.replay_corpus`) gives one row per turn: ELD's
+context as `usermodel.FeatureLayout` features and the head targets of ELD's
+act (DA incl. silence, the three slots ELD provides, pointing class, H-O
+action). Sessions are split (seeded): 20 % held out for the reported metrics,
+and a validation part of the training sessions for early stopping on its
+log-likelihood, so the held-out numbers are not selected on. The training
+rows get synthetic misunderstandings (`misunderstand.synthesize`).
+
+The model is a small MLP (shared ReLU trunk, one linear output layer holding
+the logits of every head), trained with Adam on one torch thread, seeded.
+`BCUser` runs it in numpy (no torch at inference), so the environment stays
+fast; it implements the `usermodel.UserPolicy` protocol.
+
+Output folder (built in a temporary folder beside it, then renamed into place):
+
+    model.safetensors  trunk and output weights (float32)
+    config.json        feature layout, heads, hidden sizes, inventory (+ hash), split, config
+    metrics.json       held-out accuracy and mean log-likelihood per head for the model, a
+                       majority baseline and a bigram baseline (conditional on HEL's previous
+                       act only; both counted on the real training + validation rows, smoothed),
+                       counts, the augmentation's counts, training history
+
+CLI: `corpus-tools fit-simulator --tables DIR --out MODEL_DIR [--config YAML] [--seed S]
+[--epochs N] [--misunderstanding-ratio R]` (YAML section `simulator:` = SimulatorConfig).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import hashlib
+import json
+import logging
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import pandas as pd
+import torch
+from safetensors.numpy import load_file, save
+from torch import nn
+from tqdm import tqdm
+
+from corpus_tools.core.config import (
+    Inventory,
+    load_corpus_config,
+    load_yaml,
+    section_from_dict,
+)
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.tables import (
+    atomic_write_bytes,
+    atomic_write_text,
+    check_output_dir,
+    publish_dir,
+    read_df,
+)
+from corpus_tools.dialogue.features import FeatureLayout, user_heads
+from corpus_tools.dialogue.replay import replay_corpus
+from corpus_tools.simulator.misunderstand import TARGET_COLUMNS, synthesize
+from corpus_tools.simulator.usermodel import UserPolicy
+
+log = logging.getLogger(__name__)
+
+WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE = "model.safetensors", "config.json", "metrics.json"
+OUTPUT_FILES = (WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE)
+HEADS = ("da", "slots", "point", "ho")
+FORMAT = 1
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """Hyperparameters of `fit-simulator` (YAML section `simulator:`).
+
+    hidden: widths of the shared ReLU trunk. dropout: after each trunk layer (training only).
+    lr, weight_decay, batch_size, epochs: Adam on mini-batches for at most `epochs` epochs.
+    patience: stop after this many epochs without a better validation log-likelihood
+        (by more than `min_delta` nats per row); the best epoch's weights are kept.
+    heldout_fraction: share of sessions held out for the reported metrics (and `fidelity`).
+    val_fraction: share of the remaining sessions used for early stopping.
+    misunderstanding_ratio: synthetic misunderstanding rows per eligible matching context
+        of the training rows (`misunderstand.synthesize`).
+    smoothing: pseudo-count of the baselines (add-`smoothing` unigram; bigram rows shrunk
+        towards the unigram with that many pseudo-observations).
+    seed, threads: seed of the split, the augmentation and torch; torch threads.
+    """
+
+    hidden: tuple[int, ...] = (64, 64)
+    dropout: float = 0.1
+    lr: float = 3e-3
+    weight_decay: float = 1e-5
+    batch_size: int = 64
+    epochs: int = 60
+    patience: int = 6
+    min_delta: float = 1e-4
+    heldout_fraction: float = 0.2
+    val_fraction: float = 0.1
+    misunderstanding_ratio: float = 0.3
+    smoothing: float = 1.0
+    seed: int = 0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        ints = {"batch_size": self.batch_size, "epochs": self.epochs, "threads": self.threads}
+        bad = [k for k, v in ints.items() if not (isinstance(v, int) and v > 0)]
+        if not self.hidden or any(not (isinstance(h, int) and h > 0) for h in self.hidden):
+            bad.append("hidden")
+        checks = {"dropout": 0 <= self.dropout < 1, "lr": self.lr > 0, "weight_decay": self.weight_decay >= 0,
+                  "patience": self.patience >= 0, "min_delta": self.min_delta >= 0,
+                  "heldout_fraction": 0 < self.heldout_fraction < 1, "val_fraction": 0 < self.val_fraction < 1,
+                  "misunderstanding_ratio": self.misunderstanding_ratio >= 0, "smoothing": self.smoothing > 0}
+        bad += [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"invalid simulator values: {sorted(bad)}")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> SimulatorConfig:
+        return section_from_dict(cls, data, source, section="simulator")
+
+
+def inventory_hash(inventory: Inventory) -> str:
+    """sha256 of the inventory's canonical JSON (a model only fits the inventory it was fit on)."""
+    text = json.dumps(dataclasses.asdict(inventory), sort_keys=True, default=list)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def inventory_from_dict(data: dict[str, Any]) -> Inventory:
+    """The Inventory stored in a config.json (lists back to tuples)."""
+    return Inventory(**{k: ({s: tuple(v) for s, v in val.items()} if k == "synonyms" else tuple(val))
+                        for k, val in data.items()})
+
+
+# --------------------------------------------------------------------------- data
+
+class Targets(NamedTuple):
+    """Head targets of n rows: da [n] int, slots [n, 3] float (0/1), point [n] int, ho [n] int."""
+
+    da: np.ndarray
+    slots: np.ndarray
+    point: np.ndarray
+    ho: np.ndarray
+
+
+def to_arrays(rows: pd.DataFrame, n_features: int) -> tuple[np.ndarray, Targets]:
+    """Features [n, F] float32 and head targets of replay rows (or synthetic rows)."""
+    x = np.stack(rows["features"].to_numpy()).astype(np.float32) if len(rows) else np.zeros((0, n_features),
+                                                                                            np.float32)
+    slots = rows[["y_type", "y_attribute", "y_location"]].to_numpy(dtype=np.float32).reshape(-1, 3)
+    return x, Targets(rows["y_da"].to_numpy(np.int64), slots, rows["y_point"].to_numpy(np.int64),
+                      rows["y_ho"].to_numpy(np.int64))
+
+
+class Split(NamedTuple):
+    """Session ids: training, validation (early stopping), held-out (reported metrics, fidelity)."""
+
+    train: list[str]
+    val: list[str]
+    heldout: list[str]
+
+
+def _pick(ids: list[str], fraction: float, rng: np.random.Generator) -> tuple[list[str], list[str]]:
+    """(rest, picked): ceil(fraction * n) ids picked at random, both sorted."""
+    n_pick = int(np.ceil(fraction * len(ids)))
+    picked = set(rng.permutation(ids)[:n_pick].tolist())
+    return sorted(i for i in ids if i not in picked), sorted(picked)
+
+
+def split_sessions(session_ids: list[str], heldout_fraction: float, val_fraction: float, seed: int,
+                   source: object = "tables") -> Split:
+    """Seeded by-session split into training, validation (early stopping) and held-out sessions."""
+    ids = sorted(set(session_ids))
+    if len(ids) < 3:
+        raise InputError(source, f"need at least 3 sessions with tasks to split, found {len(ids)}")
+    rng = np.random.default_rng(seed)
+    rest, heldout = _pick(ids, heldout_fraction, rng)
+    train, val = _pick(rest, val_fraction, rng)
+    return Split(train, val, heldout)
+
+
+def read_tables(tables_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The moves and tasks tables of a `parse` output folder."""
+    folder = Path(tables_dir)
+    if not folder.is_dir():
+        raise InputError(folder, "tables folder not found")
+    return read_df(folder / "moves.parquet", "moves"), read_df(folder / "tasks.parquet", "tasks")
+
+
+# --------------------------------------------------------------------------- numpy inference
+
+def _softmax(z: np.ndarray) -> np.ndarray:
+    e = np.exp(z - z.max(axis=1, keepdims=True))
+    e /= e.sum(axis=1, keepdims=True)
+    return e
+
+
+class BCUser:
+    """The behaviour-cloned ELD as a `UserPolicy`: the MLP evaluated with numpy.
+
+    Matrix products run in float32 (the weights' precision; 3-4x faster than float64 on a
+    batch of 1024); softmax / sigmoid and the returned probabilities are float64 like RuleUser's.
+    """
+
+    def __init__(self, weights: dict[str, np.ndarray], head_sizes: dict[str, int], layout: FeatureLayout) -> None:
+        n_layers = sum(1 for k in weights if k.startswith("trunk.") and k.endswith(".weight"))
+        self._layers = [(np.ascontiguousarray(weights[f"trunk.{i}.weight"].T, np.float32),
+                         np.asarray(weights[f"trunk.{i}.bias"], np.float32)) for i in range(n_layers)]
+        self._out_w = np.ascontiguousarray(weights["out.weight"].T, np.float32)
+        self._out_b = np.asarray(weights["out.bias"], np.float32)
+        self.layout = layout
+        self.inventory = layout.inventory
+        self.head_sizes = dict(head_sizes)
+        if self._layers[0][0].shape[0] != layout.size or self._out_w.shape[1] != sum(head_sizes.values()):
+            raise ValueError("weights do not fit the feature layout and heads")
+        bounds = np.cumsum([0] + [head_sizes[h] for h in HEADS])
+        self._slices = {h: slice(int(bounds[i]), int(bounds[i + 1])) for i, h in enumerate(HEADS)}
+
+    @classmethod
+    def load(cls, model_dir: str | Path, inventory: Inventory | None = None) -> BCUser:
+        """Load a `fit-simulator` folder; with `inventory`, check it is the one the model was fit on."""
+        folder = Path(model_dir)
+        cfg_path = folder / CONFIG_FILE
+        try:
+            cfg = json.loads(cfg_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(folder, f"no {CONFIG_FILE}: not a simulator folder written by fit-simulator") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(cfg_path, f"not valid JSON (line {exc.lineno})") from None
+        if cfg.get("format") != FORMAT or "inventory" not in cfg:
+            raise InputError(cfg_path, f"not a fit-simulator config of format {FORMAT}")
+        stored = inventory_from_dict(cfg["inventory"])
+        inv = inventory or stored
+        if inventory_hash(inv) != cfg["inventory_hash"]:
+            raise InputError(folder, "the simulator was fit on another inventory (inventory hash differs)")
+        layout = FeatureLayout(inv)
+        if list(layout.names) != cfg["features"]:
+            raise InputError(cfg_path, "feature layout differs from this version's FeatureLayout")
+        try:
+            weights = load_file(str(folder / WEIGHTS_FILE))
+        except FileNotFoundError:
+            raise InputError(folder, f"no {WEIGHTS_FILE}") from None
+        except Exception as exc:  # safetensors raises its own error types for a corrupt file
+            raise InputError(folder / WEIGHTS_FILE, f"unreadable weights ({exc.__class__.__name__})") from None
+        return cls(weights, {h: len(cfg["heads"][h]) for h in HEADS}, layout)
+
+    def logits(self, features: np.ndarray) -> np.ndarray:
+        """[B, sum of head sizes] output logits (float32)."""
+        h = np.asarray(features, dtype=np.float32)
+        for w, b in self._layers:
+            h = h @ w
+            h += b
+            np.maximum(h, 0.0, out=h)
+        z = h @ self._out_w
+        z += self._out_b
+        return z
+
+    def probs(self, features: np.ndarray) -> dict[str, np.ndarray]:
+        z = self.logits(features).astype(np.float64)
+        s = self._slices
+        out = {h: _softmax(z[:, s[h]]) for h in ("da", "point", "ho")}
+        out["slots"] = 1.0 / (1.0 + np.exp(-z[:, s["slots"]]))
+        return out
+
+
+# --------------------------------------------------------------------------- baselines
+
+class CountUser:
+    """Smoothed frequency baseline as a `UserPolicy`: per head, the empirical distribution of the
+    targets, conditional on HEL's previous act (`conditional=True`, the bigram baseline) or not
+    (the majority baseline: its argmax is the majority class)."""
+
+    def __init__(self, x: np.ndarray, y: Targets, head_sizes: dict[str, int], layout: FeatureLayout,
+                 conditional: bool, smoothing: float) -> None:
+        self.layout = layout
+        self.conditional = conditional
+        keys = self._keys(x)
+        n_keys = layout.slices["hel_last"].stop - layout.slices["hel_last"].start
+        self._tables: dict[str, np.ndarray] = {}
+        for head in ("da", "point", "ho"):
+            self._tables[head] = self._table(keys, getattr(y, head), head_sizes[head], n_keys, smoothing)
+        self._tables["slots"] = np.stack([self._table(keys, y.slots[:, i].astype(np.int64), 2, n_keys,
+                                                      smoothing)[:, 1] for i in range(3)], axis=1)
+
+    def _keys(self, x: np.ndarray) -> np.ndarray:
+        if not self.conditional:
+            return np.zeros(len(x), np.int64)
+        return x[:, self.layout.slices["hel_last"]].argmax(1)
+
+    def _table(self, keys: np.ndarray, y: np.ndarray, k: int, n_keys: int, alpha: float) -> np.ndarray:
+        uni = (np.bincount(y, minlength=k) + alpha) / (len(y) + alpha * k)
+        if not self.conditional:
+            return uni[None, :]
+        counts = np.zeros((n_keys, k))
+        np.add.at(counts, (keys, y), 1.0)
+        return (counts + alpha * uni) / (counts.sum(1, keepdims=True) + alpha)
+
+    def probs(self, features: np.ndarray) -> dict[str, np.ndarray]:
+        keys = self._keys(features)
+        return {h: t[keys] for h, t in self._tables.items()}
+
+
+# --------------------------------------------------------------------------- scoring
+
+def score(policy: UserPolicy, x: np.ndarray, y: Targets) -> dict[str, Any]:
+    """Accuracy (argmax, slots thresholded at 0.5) and mean log-likelihood (nats) per head; `move`
+    accuracy needs every head right; the slots head's log-likelihood sums its three Bernoullis."""
+    p = policy.probs(x)
+    rows = np.arange(len(x))
+    out: dict[str, Any] = {}
+    right = np.ones(len(x), bool)
+    for head in ("da", "point", "ho"):
+        hit = p[head].argmax(1) == getattr(y, head)
+        right &= hit
+        ll = np.log(np.clip(p[head][rows, getattr(y, head)], 1e-12, None))
+        out[head] = {"accuracy": float(hit.mean()), "log_likelihood": float(ll.mean())}
+    ps = np.clip(p["slots"], 1e-12, 1 - 1e-12)
+    bits = (ps > 0.5) == (y.slots > 0.5)
+    right &= bits.all(1)
+    ll = (y.slots * np.log(ps) + (1 - y.slots) * np.log(1 - ps)).sum(1)
+    out["slots"] = {"accuracy": float(bits.mean()), "pattern_accuracy": float(bits.all(1).mean()),
+                    "log_likelihood": float(ll.mean())}
+    out["move_accuracy"] = float(right.mean())
+    out["log_likelihood"] = float(sum(out[h]["log_likelihood"] for h in HEADS))
+    return out
+
+
+# --------------------------------------------------------------------------- torch model and training
+
+class SimulatorNet(nn.Module):
+    """Shared trunk (Linear + ReLU + Dropout per width) and one linear layer holding every head's logits."""
+
+    def __init__(self, n_features: int, hidden: tuple[int, ...], n_out: int, dropout: float) -> None:
+        super().__init__()
+        widths = (n_features, *hidden)
+        self.trunk = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        self.drop = nn.Dropout(dropout)
+        self.out = nn.Linear(widths[-1], n_out)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self.trunk:
+            x = self.drop(torch.relu(layer(x)))
+        return self.out(x)
+
+
+def export_weights(net: SimulatorNet) -> dict[str, np.ndarray]:
+    """The net's parameters as float32 numpy arrays named trunk.<i>.weight/bias, out.weight/bias."""
+    return {k: v.detach().cpu().numpy().astype(np.float32).copy() for k, v in net.state_dict().items()}
+
+
+def _loss(logits: torch.Tensor, y: tuple[torch.Tensor, ...], slices: dict[str, slice]) -> torch.Tensor:
+    """Sum of the heads' negative log-likelihoods (the slots head: three Bernoullis)."""
+    f = nn.functional
+    da, slots, point, ho = y
+    return (f.cross_entropy(logits[:, slices["da"]], da)
+            + f.binary_cross_entropy_with_logits(logits[:, slices["slots"]], slots, reduction="none").sum(1).mean()
+            + f.cross_entropy(logits[:, slices["point"]], point) + f.cross_entropy(logits[:, slices["ho"]], ho))
+
+
+def train_net(x: np.ndarray, y: Targets, x_val: np.ndarray, y_val: Targets, head_sizes: dict[str, int],
+              layout: FeatureLayout, cfg: SimulatorConfig,
+              progress: bool = False) -> tuple[SimulatorNet, list[dict[str, float]], int]:
+    """Adam with early stopping on the validation log-likelihood; returns (net, history, best_epoch)."""
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    net = SimulatorNet(x.shape[1], cfg.hidden, sum(head_sizes.values()), cfg.dropout)
+    bounds = np.cumsum([0] + [head_sizes[h] for h in HEADS])
+    slices = {h: slice(int(bounds[i]), int(bounds[i + 1])) for i, h in enumerate(HEADS)}
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    xt = torch.from_numpy(np.array(x, np.float32))
+    yt = tuple(torch.from_numpy(np.array(a)) for a in y)
+    rng = np.random.default_rng(cfg.seed)
+    best_ll, best_state, best_epoch, bad = -np.inf, copy.deepcopy(net.state_dict()), 0, 0
+    history: list[dict[str, float]] = []
+    for epoch in tqdm(range(1, cfg.epochs + 1), desc="fit-simulator", unit="epoch", disable=not progress):
+        net.train()
+        perm = torch.from_numpy(rng.permutation(len(x)))
+        total = 0.0
+        for start in range(0, len(x), cfg.batch_size):
+            idx = perm[start:start + cfg.batch_size]
+            loss = _loss(net(xt[idx]), tuple(t[idx] for t in yt), slices)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        net.eval()
+        val_ll = score(BCUser(export_weights(net), head_sizes, layout), x_val, y_val)["log_likelihood"]
+        history.append({"epoch": epoch, "train_loss": total / len(x), "val_log_likelihood": val_ll})
+        if val_ll > best_ll + cfg.min_delta:
+            best_ll, best_state, best_epoch, bad = val_ll, copy.deepcopy(net.state_dict()), epoch, 0
+        else:
+            bad += 1
+            if cfg.patience and bad >= cfg.patience:
+                break
+    net.load_state_dict(best_state)
+    net.eval()
+    return net, history, best_epoch
+
+
+# --------------------------------------------------------------------------- the stage
+
+@dataclass
+class FitResult:
+    """What `fit_simulator` saved: metrics, the numpy user and the torch net it came from."""
+
+    metrics: dict[str, Any]
+    user: BCUser
+    net: SimulatorNet
+
+
+def _json(data: Any) -> str:
+    """Indented JSON; numpy scalars become Python numbers."""
+    return json.dumps(data, indent=1, default=lambda o: o.item() if hasattr(o, "item") else list(o)) + "\n"
+
+
+def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg: SimulatorConfig = SimulatorConfig(),
+                  inventory: Inventory | None = None, source: object = "tables", progress: bool = False) -> FitResult:
+    """Replay, split, augment, train, score and save (see the module docstring)."""
+    start = time.perf_counter()
+    out = Path(out)
+    check_output_dir(out, OUTPUT_FILES)
+    inv = inventory or Inventory()
+    layout = FeatureLayout(inv)
+    heads = user_heads(inv)
+    head_sizes = {h: len(heads[h]) for h in HEADS}
+    rows = replay_corpus(moves, tasks, inv)
+    if rows.empty:
+        raise InputError(source, "the corpus replay gives no turns (no tasks with moves)")
+    split = split_sessions(rows["session_id"].astype(str).tolist(), cfg.heldout_fraction, cfg.val_fraction,
+                           cfg.seed, source)
+    sid = rows["session_id"].astype(str)
+    part = {name: rows[sid.isin(ids)].reset_index(drop=True) for name, ids in split._asdict().items()}
+    aug = synthesize(part["train"], layout, cfg.misunderstanding_ratio, np.random.default_rng(cfg.seed))
+    columns = ["session_id", "task_id", "turn", "features", *TARGET_COLUMNS]
+    train_rows = pd.concat([part["train"][columns], aug.rows[columns]], ignore_index=True)
+    x_tr, y_tr = to_arrays(train_rows, layout.size)
+    x_val, y_val = to_arrays(part["val"], layout.size)
+    x_ho, y_ho = to_arrays(part["heldout"], layout.size)
+    net, history, best_epoch = train_net(x_tr, y_tr, x_val, y_val, head_sizes, layout, cfg, progress)
+    weights = export_weights(net)
+    user = BCUser(weights, head_sizes, layout)
+    real = pd.concat([part["train"], part["val"]], ignore_index=True)
+    x_real, y_real = to_arrays(real, layout.size)
+    baselines = {"majority": CountUser(x_real, y_real, head_sizes, layout, False, cfg.smoothing),
+                 "bigram": CountUser(x_real, y_real, head_sizes, layout, True, cfg.smoothing)}
+    metrics = {
+        "data": str(source),
+        "heldout": {"model": score(user, x_ho, y_ho), **{k: score(b, x_ho, y_ho) for k, b in baselines.items()}},
+        "validation": {"model": score(user, x_val, y_val)},
+        "counts": {"train_turns": len(part["train"]), "val_turns": len(part["val"]),
+                   "heldout_turns": len(part["heldout"]), "train_sessions": len(split.train),
+                   "val_sessions": len(split.val), "heldout_sessions": len(split.heldout),
+                   "synthetic_misunderstanding_rows": aug.counts["added"], "training_rows": len(train_rows)},
+        "misunderstanding": aug.counts,
+        "epochs": len(history), "best_epoch": best_epoch, "history": history,
+        "wall_time_s": round(time.perf_counter() - start, 2),
+    }
+    config = {"format": FORMAT, "features": list(layout.names), "n_features": layout.size,
+              "heads": {h: list(heads[h]) for h in HEADS},
+              "head_kinds": {h: "bernoulli" if h == "slots" else "categorical" for h in HEADS},
+              "hidden": list(cfg.hidden), "activation": "relu", "inventory": dataclasses.asdict(inv),
+              "inventory_hash": inventory_hash(inv), "split": split._asdict(),
+              "config": dataclasses.asdict(cfg)}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        atomic_write_bytes(save(weights, metadata={"format": str(FORMAT)}), tmp / WEIGHTS_FILE)
+        atomic_write_text(_json(config), tmp / CONFIG_FILE)
+        atomic_write_text(_json(metrics), tmp / METRICS_FILE)
+        check_output_dir(out, OUTPUT_FILES)
+        publish_dir(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return FitResult(metrics, user, net)
+
+
+def load_heldout_sessions(model_dir: str | Path) -> list[str]:
+    """The held-out session ids a simulator folder was scored on."""
+    path = Path(model_dir) / CONFIG_FILE
+    try:
+        return list(json.loads(path.read_text(encoding="utf-8"))["split"]["heldout"])
+    except FileNotFoundError:
+        raise InputError(Path(model_dir), f"no {CONFIG_FILE}: not a simulator folder") from None
+    except (KeyError, TypeError, json.JSONDecodeError):
+        raise InputError(path, "no held-out session list in the simulator config") from None
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--tables", required=True, type=Path, help="folder with moves.parquet and tasks.parquet")
+    parser.add_argument("--out", required=True, type=Path, help="output model folder")
+    parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `simulator:` (SimulatorConfig)")
+    parser.add_argument("--seed", type=int, help="seed of split, augmentation and training (default 0)")
+    parser.add_argument("--epochs", type=int, help="maximum epochs")
+    parser.add_argument("--misunderstanding-ratio", type=float, dest="misunderstanding_ratio",
+                        help="synthetic misunderstanding rows per matching context (default 0.3)")
+
+
+def load_config(args: argparse.Namespace) -> tuple[Inventory, SimulatorConfig]:
+    """The inventory and the `simulator:` section with command-line overrides."""
+    inventory = load_corpus_config(args.config).inventory
+    section = load_yaml(args.config).get("simulator") if args.config else None
+    if section is not None and not isinstance(section, dict):
+        raise InputError(args.config, "simulator: must be a mapping")
+    cfg = SimulatorConfig.from_dict(section, args.config)
+    overrides = {k: getattr(args, k) for k in ("seed", "epochs", "misunderstanding_ratio")
+                 if getattr(args, k) is not None}
+    try:
+        return inventory, dataclasses.replace(cfg, **overrides)
+    except ValueError as exc:
+        raise InputError("command line", f"bad option: {exc}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    inventory, cfg = load_config(args)
+    moves, tasks = read_tables(args.tables)
+    result = fit_simulator(moves, tasks, args.out, cfg, inventory, source=args.tables, progress=True)
+    m = result.metrics
+    ho = m["heldout"]
+    log.info("fit-simulator: %d training rows (%d synthetic misunderstandings), %d epochs (best %d), %.1f s; "
+             "held-out next-DA accuracy model %.3f / majority %.3f / bigram %.3f, log-likelihood model %.3f / "
+             "majority %.3f / bigram %.3f -> %s", m["counts"]["training_rows"],
+             m["counts"]["synthetic_misunderstanding_rows"], m["epochs"], m["best_epoch"], m["wall_time_s"],
+             ho["model"]["da"]["accuracy"], ho["majority"]["da"]["accuracy"], ho["bigram"]["da"]["accuracy"],
+             ho["model"]["log_likelihood"], ho["majority"]["log_likelihood"], ho["bigram"]["log_likelihood"],
+             args.out)
+    return 0

@@ -1,0 +1,119 @@
+"""Synthetic misunderstandings: counterfactual training rows for the user simulator.
+
+A corpus holds few turns where HEL refers to the wrong thing, so a simulator
+cloned from it hardly knows how ELD reacts when HEL verifies, opens or shows
+something that is not ELD's. The augmentation is data-driven:
+
+1. take the corpus contexts where HEL's last action referred to something that
+   *matched* ELD's side (a verified type, a verified or opened location, a
+   shown or handed-over object: `ref = match`);
+2. flip them to a misunderstanding: the referent feature becomes `mismatch`
+   and so does the state variable it concerns (O_T, L or O; a wrong type also
+   makes a held object wrong);
+3. draw ELD's reaction from the corpus's own reactions to *real* mismatches
+   after the same HEL action: the head targets (DA, slots, pointing, H-O) of a
+   uniformly drawn real mismatch row, so their joint distribution is the
+   empirical one.
+
+Only HEL actions that have both matching contexts and real mismatch reactions
+take part. The number of rows added is `round(ratio * eligible contexts)`,
+the contexts drawn without replacement (with replacement when ratio > 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from corpus_tools.core.spec import ACTION_NAMES, Var
+from corpus_tools.dialogue.belief import (
+    HAND_OVER,
+    REF_MATCH,
+    REF_MISMATCH,
+    SEARCH_LOCATION,
+    VERIFY_LOCATION,
+    VERIFY_OBJECT,
+    VERIFY_TYPE,
+)
+from corpus_tools.dialogue.features import FeatureLayout
+
+#: Head-target columns of a replay row (what a reaction consists of).
+TARGET_COLUMNS = ("y_da", "y_type", "y_attribute", "y_location", "y_point", "y_ho")
+#: HEL actions whose referent is a hypothesis about ELD's goal -> the state variable (O_T=0, L=1, O=2).
+REFERENT_VAR: dict[int, int] = {VERIFY_TYPE: 0, VERIFY_LOCATION: 1, SEARCH_LOCATION: 1, VERIFY_OBJECT: 2,
+                                HAND_OVER: 2}
+DEFAULT_ACTS: tuple[int, ...] = tuple(REFERENT_VAR)
+
+
+@dataclass(frozen=True)
+class Augmentation:
+    """The synthetic rows (replay columns `session_id, task_id, turn, features, y_*`, plus
+    `source_row` and `reaction_row`: the positional rows of the input they came from) and counts."""
+
+    rows: pd.DataFrame
+    counts: dict[str, Any]
+
+
+def context_codes(features: np.ndarray, layout: FeatureLayout) -> tuple[np.ndarray, np.ndarray]:
+    """(HEL's last action code, referent-match code) of every context row."""
+    sl = layout.slices
+    return features[:, sl["hel_last"]].argmax(1), features[:, sl["ref"]].argmax(1)
+
+
+def flip_to_mismatch(features: np.ndarray, act: int, layout: FeatureLayout) -> np.ndarray:
+    """A copy of one context vector in which HEL's referent for `act` mismatches ELD's side."""
+    out = features.copy()
+    sl = layout.slices
+    ref = out[sl["ref"]]
+    ref[:] = 0.0
+    ref[REF_MISMATCH] = 1.0
+    state = out[sl["state"]].reshape(3, 3)  # a view into `out`
+    variables = [REFERENT_VAR[act]] + ([2] if REFERENT_VAR[act] == 0 else [])
+    for var in variables:
+        if state[var, Var.MATCH] > 0.5:
+            state[var] = 0.0
+            state[var, Var.MISMATCH] = 1.0
+    return out
+
+
+def synthesize(rows: pd.DataFrame, layout: FeatureLayout, ratio: float, rng: np.random.Generator,
+               acts: tuple[int, ...] = DEFAULT_ACTS) -> Augmentation:
+    """Counterfactual misunderstanding rows for the replay rows `rows` (see the module docstring)."""
+    if ratio < 0:
+        raise ValueError(f"misunderstanding ratio must be >= 0, got {ratio}")
+    unknown = [a for a in acts if a not in REFERENT_VAR]
+    if unknown:
+        raise ValueError(f"HEL actions {unknown} have no referent to misunderstand")
+    feats = np.stack(rows["features"].to_numpy()) if len(rows) else np.zeros((0, layout.size), np.float32)
+    hel, ref = context_codes(feats, layout)
+    per_act: dict[str, dict[str, int]] = {}
+    contexts, pools = [], {}
+    for act in acts:
+        matching = np.flatnonzero((hel == act) & (ref == REF_MATCH))
+        reactions = np.flatnonzero((hel == act) & (ref == REF_MISMATCH))
+        usable = len(matching) > 0 and len(reactions) > 0
+        per_act[ACTION_NAMES[act]] = {"matching": len(matching), "mismatch_reactions": len(reactions), "added": 0}
+        if usable:
+            contexts.append(matching)
+            pools[act] = reactions
+    eligible = np.concatenate(contexts) if contexts else np.zeros(0, np.int64)
+    n_add = int(round(ratio * len(eligible)))
+    chosen = np.sort(rng.choice(eligible, size=n_add, replace=n_add > len(eligible))) if n_add else eligible[:0]
+    out_rows = []
+    for src in chosen.tolist():
+        act = int(hel[src])
+        reaction = int(pools[act][rng.integers(len(pools[act]))])
+        per_act[ACTION_NAMES[act]]["added"] += 1
+        base = rows.iloc[src]
+        react = rows.iloc[reaction]
+        out_rows.append({"session_id": base["session_id"], "task_id": base["task_id"], "turn": base["turn"],
+                         "features": flip_to_mismatch(feats[src], act, layout),
+                         **{c: react[c] for c in TARGET_COLUMNS}, "source_row": src, "reaction_row": reaction})
+    columns = ["session_id", "task_id", "turn", "features", *TARGET_COLUMNS, "source_row", "reaction_row"]
+    synthetic = pd.DataFrame(out_rows, columns=columns)
+    counts = {"ratio": ratio, "eligible_contexts": len(eligible), "added": n_add,
+              "acts": [ACTION_NAMES[a] for a in acts], "per_act": per_act}
+    return Augmentation(synthetic, counts)

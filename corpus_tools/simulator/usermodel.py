@@ -1,0 +1,273 @@
+"""The user-model interface: ELD's context as a feature vector, ELD's act as four output heads.
+
+The environment asks a `UserPolicy` for head probabilities on a batch of
+context vectors, samples the heads and `realise`s them into a clean Intent.
+The corpus replay writes the same context vectors and head targets, so a
+behaviour-cloned simulator fit on the replay is a drop-in `UserPolicy`.
+
+Context features (`FeatureLayout`, default inventory: 44 floats, one-hot blocks):
+
+    [0:10)   hel_last   HEL's last action id 0..8 (an illegal action counts as acknowledge), 9 = none (start)
+    [10:19)  state      IM state from ELD's side: O_T, L, O, each (unknown, match, mismatch)
+    [19:22)  provided   ELD has already given: type, attribute, location (speech or pointing)
+    [22:35)  prev_da    ELD's previous dialogue act: the 12 inventory tags, 12 = none (silence / start)
+    [35:38)  ref        HEL's last referent (type / location / object) vs ELD's goal: none, match, mismatch
+    [38:44)  turn       turn index bucket: 0, 1, 2, 3-4, 5-7, 8+
+
+Heads (`USER_HEADS`): `da` (tags + none = silence), `slots` (three Bernoullis:
+provides type / attribute / location), `point` (none / at ELD's believed
+location / at the goal object / elsewhere), `ho` (none + the H-O actions).
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import accumulate
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import (
+    ACTION_NAMES,
+    N_ACTIONS,
+    Intent,
+    IntentCodec,
+    IntentCodes,
+    Var,
+    other_index,
+)
+from corpus_tools.dialogue.belief import REF_NAMES, Goal, Scene
+from corpus_tools.dialogue.features import (
+    POINT_BELIEF,
+    POINT_ELSEWHERE,
+    POINT_GOAL,
+    FeatureLayout,
+    user_heads,
+)
+
+
+class UserPolicy(Protocol):
+    """What the environment calls: head probabilities for a batch of context vectors.
+
+    Returns {"da": [B, n_da+1], "slots": [B, 3] (Bernoulli p), "point": [B, 4], "ho": [B, n_ho+1]};
+    categorical rows sum to 1.
+    """
+
+    def probs(self, features: np.ndarray) -> dict[str, np.ndarray]: ...
+
+
+# --------------------------------------------------------------------------- rule-based ELD
+
+@dataclass(frozen=True)
+class Rule:
+    """ELD's response distribution in one situation (HEL's last action x referent match).
+
+    `need` gives the slot probabilities when ELD sees that HEL lacks or has that piece
+    wrong, `known` when HEL already has it right. `point` = (none, belief, goal, elsewhere).
+    """
+
+    da: dict[str | None, float]
+    need: tuple[float, float, float]
+    known: tuple[float, float, float]
+    point: tuple[float, float, float, float]
+
+
+_ANSWER_YES = Rule({"reply-y": .85, "acknowledge": .08, "clarify": .04, None: .03},
+                   (.3, .3, .3), (.05, .05, .05), (.94, .05, 0, .01))
+#: Situations keyed by (HEL's last action or "none", referent match or "*").
+RULES: dict[tuple[str, str], Rule] = {
+    ("none", "*"): Rule({"instruct": .75, "explain": .1, "query-yn": .1, None: .05},
+                        (.85, .6, .35), (0, 0, 0), (.9, .08, 0, .02)),
+    ("ask_object", "*"): Rule({"reply-w": .8, "instruct": .1, "clarify": .05, None: .05},
+                              (.95, .75, .2), (.3, .3, .1), (.95, .03, 0, .02)),
+    ("ask_location", "*"): Rule({"reply-w": .8, "instruct": .1, "clarify": .05, None: .05},
+                                (.2, .2, .9), (.05, .05, .4), (.6, .38, 0, .02)),
+    ("verify_type", "match"): _ANSWER_YES,
+    ("verify_type", "*"): Rule({"reply-n": .8, "clarify": .15, None: .05},
+                               (.85, .5, .1), (.3, .2, .05), (.95, .03, 0, .02)),
+    ("verify_location", "match"): _ANSWER_YES,
+    ("verify_location", "*"): Rule({"reply-n": .75, "clarify": .2, None: .05},
+                                   (.1, .1, .85), (.05, .05, .3), (.65, .33, 0, .02)),
+    ("search_location", "match"): Rule({"acknowledge": .35, "ready": .15, "instruct": .25, None: .25},
+                                       (.5, .5, .2), (.05, .1, .05), (.8, .05, .13, .02)),
+    ("search_location", "*"): Rule({"reply-n": .35, "instruct": .45, "clarify": .15, None: .05},
+                                   (.2, .2, .85), (.05, .05, .3), (.65, .33, 0, .02)),
+    ("verify_object", "match"): Rule({"reply-y": .88, "acknowledge": .07, "ready": .02, None: .03},
+                                     (.05, .05, .05), (.02, .02, .02), (.97, 0, .02, .01)),
+    ("verify_object", "*"): Rule({"reply-n": .75, "clarify": .2, None: .05},
+                                 (.6, .75, .6), (.2, .5, .1), (.85, .03, .1, .02)),
+    ("hand_over", "*"): Rule({"reply-n": .8, "clarify": .15, None: .05},
+                             (.6, .7, .5), (.2, .4, .1), (.9, .05, .03, .02)),
+    ("put_back", "*"): Rule({"acknowledge": .35, "instruct": .25, "clarify": .15, "ready": .1, None: .15},
+                            (.5, .5, .6), (.05, .1, .05), (.8, .18, 0, .02)),
+    ("acknowledge", "*"): Rule({"clarify": .35, "instruct": .35, "acknowledge": .1, "query-w": .05, None: .15},
+                               (.7, .5, .7), (.05, .05, .05), (.75, .23, 0, .02)),
+}
+#: ELD rarely handles things itself.
+RULE_HO: dict[str | None, float] = {None: .99, "open": .005, "close": .005}
+
+
+class RuleUser:
+    """A hand-written, sensible ELD: answers questions, confirms or denies what HEL shows
+    truthfully (against its goal and believed location), restates what HEL lacks or has
+    wrong, rarely stays silent. Used in tests and as the fallback user model."""
+
+    def __init__(self, inventory: Inventory | None = None, layout: FeatureLayout | None = None) -> None:
+        self.inventory = inventory or Inventory()
+        self.layout = layout or FeatureLayout(self.inventory)
+        heads = user_heads(self.inventory)
+        n_sit = (N_ACTIONS + 1) * 3
+        self._da = np.zeros((n_sit, len(heads["da"])))
+        self._slots = np.zeros((n_sit, 8, 3))  # [situation, need code, slot]
+        self._point = np.zeros((n_sit, 4))
+        need_bits = np.array([[(code >> i) & 1 for i in range(3)] for code in range(8)], bool)
+        for hel, hel_name in enumerate(ACTION_NAMES + ("none",)):
+            for ref, ref_name in enumerate(REF_NAMES):
+                rule = RULES.get((hel_name, ref_name)) or RULES[(hel_name, "*")]
+                s = hel * 3 + ref
+                self._da[s] = _distribution(rule.da, heads["da"])
+                self._slots[s] = np.where(need_bits, rule.need, rule.known)
+                self._point[s] = rule.point
+        self._ho = np.tile(_distribution(RULE_HO, heads["ho"], none_first=True), (n_sit, 1))
+
+    def probs(self, features: np.ndarray) -> dict[str, np.ndarray]:
+        sl = self.layout.slices
+        hel = features[:, sl["hel_last"]].argmax(1)
+        ref = features[:, sl["ref"]].argmax(1)
+        st = features[:, sl["state"]]
+        s = hel * 3 + ref
+        # ELD sees HEL lacking (or having wrong) the type, the attribute, the location
+        type_ok = st[:, 3 * 0 + Var.MATCH] > 0.5
+        need_attr = ~type_ok | (st[:, 3 * 2 + Var.MISMATCH] > 0.5)
+        need_loc = st[:, 3 * 1 + Var.MATCH] < 0.5
+        code = (~type_ok).astype(np.int64) + 2 * need_attr + 4 * need_loc
+        return {"da": self._da[s], "slots": self._slots[s, code], "point": self._point[s], "ho": self._ho[s]}
+
+
+def _distribution(weights: dict[str | None, float], labels: tuple[str, ...], none_first: bool = False) -> np.ndarray:
+    """Weights by label name (None = the head's "none") as a normalised vector over `labels`."""
+    out = np.zeros(len(labels))
+    none_idx = 0 if none_first else len(labels) - 1
+    for name, w in weights.items():
+        if name is None:
+            out[none_idx] += w
+        elif name in labels:
+            out[labels.index(name)] += w
+    if out.sum() == 0:
+        out[none_idx] = 1.0
+    return out / out.sum()
+
+
+# --------------------------------------------------------------------------- sampling and realisation
+
+#: Columns of the uniforms `sample_heads` consumes, in order.
+HEAD_UNIFORMS = ("da", "slot_type", "slot_attribute", "slot_location", "point", "ho")
+
+
+def _categorical(p: np.ndarray, u: np.ndarray) -> np.ndarray:
+    cum = np.cumsum(p, axis=1)
+    idx = (cum <= (u * cum[:, -1])[:, None]).sum(axis=1)
+    return np.minimum(idx, p.shape[1] - 1)
+
+
+def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.ndarray]:
+    """Inverse-CDF sampling of every head from uniforms u [B, 6] (columns HEAD_UNIFORMS);
+    the same uniforms give the same samples whatever the batch size."""
+    return {"da": _categorical(probs["da"], u[:, 0]), "slots": u[:, 1:4] < probs["slots"],
+            "point": _categorical(probs["point"], u[:, 4]), "ho": _categorical(probs["ho"], u[:, 5])}
+
+
+def _categorical_row(p: list[float], u: float) -> int:
+    cum = list(accumulate(p))
+    return min(bisect_right(cum, u * cum[-1]), len(p) - 1)
+
+
+def sample_heads_row(probs: dict[str, np.ndarray], u: Sequence[float]) -> tuple[int, tuple[bool, bool, bool], int, int]:
+    """`sample_heads` for row 0 of `probs` in plain Python (the single environment's fast path;
+    sequential sums, so it draws exactly what `sample_heads` draws): (da, slots, point, ho)."""
+    slots = probs["slots"][0].tolist()
+    return (_categorical_row(probs["da"][0].tolist(), u[0]),
+            (u[1] < slots[0], u[2] < slots[1], u[3] < slots[2]),
+            _categorical_row(probs["point"][0].tolist(), u[4]), _categorical_row(probs["ho"][0].tolist(), u[5]))
+
+
+
+
+def realise_u(da: int, slots: tuple[bool, bool, bool], point: int, ho: int, goal: Goal,
+              believed_location: str, inventory: Inventory, u_elsewhere: float) -> Intent:
+    """Clean intent from head indices: slot values from ELD's goal and believed location;
+    pointing elsewhere picks another location with `u_elsewhere`. Speech slots need a DA
+    (silence carries no words)."""
+    tags = inventory.da_tags
+    tag = tags[da] if da < len(tags) else None
+    speech = tag is not None
+    type_ = goal.type if speech and slots[0] else None
+    attr = goal.attribute if speech and slots[1] else None
+    loc = believed_location if speech and slots[2] else None
+    if point == POINT_BELIEF:
+        target = believed_location
+    elif point == POINT_GOAL:
+        target = goal.object
+    elif point == POINT_ELSEWHERE:
+        locs = inventory.locations
+        target = locs[other_index(u_elsewhere, len(locs), locs.index(believed_location))]
+    else:
+        target = None
+    return Intent(da=tag, type=type_, attribute=attr, location=loc,
+                  object=goal.object if type_ is not None and attr is not None else None,
+                  point_target=target, ho_action=inventory.ho_actions[ho - 1] if ho > 0 else None)
+
+
+def realise(head_samples: dict, goal: Goal, believed_location: str, scene: Scene,
+            rng: np.random.Generator, inventory: Inventory | None = None) -> Intent:
+    """Turn one sample of the heads ({"da": int, "slots": 3 bools, "point": int, "ho": int})
+    into a clean Intent. Pointing "elsewhere" goes to another of the scene's locations
+    (which must be the inventory's)."""
+    inv = inventory or Inventory()
+    if tuple(scene.locations) != tuple(inv.locations):
+        raise ValueError("scene locations differ from the inventory's")
+    slots = tuple(bool(x) for x in np.asarray(head_samples["slots"]).reshape(-1)[:3])
+    return realise_u(int(head_samples["da"]), slots, int(head_samples["point"]),
+                     int(head_samples["ho"]), goal, believed_location, inv, float(rng.random()))
+
+
+# --------------------------------------------------------------------------- intents as integer codes
+
+
+
+
+
+def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr: np.ndarray,
+                  belief: np.ndarray, codec: IntentCodec, u_elsewhere: np.ndarray) -> IntentCodes:
+    """Vectorised `realise_u` on codes (same choices for the same uniforms)."""
+    da = np.where(heads["da"] < codec.n_da, heads["da"], -1)
+    speech = da >= 0
+    slots = heads["slots"] & speech[:, None]
+    t = np.where(slots[:, 0], goal_type, -1)
+    a = np.where(slots[:, 1], goal_attr, -1)
+    loc = np.where(slots[:, 2], belief, -1)
+    obj = np.where((t >= 0) & (a >= 0), codec.object_code(goal_type, goal_attr), -1)
+    k = (u_elsewhere * (codec.n_locs - 1)).astype(np.int64)
+    elsewhere = k + (k >= belief)
+    pc = heads["point"]
+    point = np.select([pc == POINT_BELIEF, pc == POINT_GOAL, pc == POINT_ELSEWHERE],
+                      [belief, codec.n_locs + codec.object_code(goal_type, goal_attr), elsewhere], -1)
+    return IntentCodes(da, t, a, loc, obj, point, heads["ho"] - 1)
+
+
+def load_user(simulator: Path | None, inventory: Inventory) -> tuple[UserPolicy, str]:
+    """The behaviour-cloned simulator in `simulator`, else the rule-based ELD; and its name."""
+    if simulator is None:
+        return RuleUser(inventory), "rule"
+    if not simulator.is_dir():
+        raise InputError(simulator, "simulator folder not found")
+    try:
+        from corpus_tools.simulator.bc_user import BCUser
+    except ImportError as exc:
+        raise InputError(simulator, f"the behaviour-cloned simulator is not available ({exc})") from None
+    return BCUser.load(simulator, inventory), f"bc:{simulator.name}"

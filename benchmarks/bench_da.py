@@ -37,7 +37,7 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from corpus_tools.corpus.split import split_examples  # noqa: E402
+from corpus_tools.corpus.split import session_splits, split_by_protocol  # noqa: E402
 from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
 from corpus_tools.perception.train_da import (  # noqa: E402
     DATrainConfig,
@@ -135,7 +135,9 @@ def main() -> None:
         by_session = None
         if args.by_session:
             originals = raw_table[~raw_table["augmented"].astype(bool)] if "augmented" in raw_table else raw_table
-            resplit = split_examples(originals.reset_index(drop=True), 0.1, 0.1, cfg.seed, True, args.data)
+            originals = originals.reset_index(drop=True)
+            resplit = split_by_protocol(originals, session_splits(originals["session_id"], seed=cfg.seed),
+                                        "session", source=args.data)
             by_session = train_da(prepare_table(resplit, args.data, seed=cfg.seed), Path(tmp) / "by_session",
                                   cfg, source=args.data)
     m = result.metrics

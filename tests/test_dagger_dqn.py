@@ -20,12 +20,7 @@ from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
-from corpus_tools.policy.dagger import (
-    HISTORY_COLUMNS,
-    DAggerConfig,
-    ckpt_name,
-    train_dagger,
-)
+from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, train_dagger
 from corpus_tools.policy.dqn import (
     WINDOW_COLUMNS,
     DQNConfig,
@@ -34,7 +29,7 @@ from corpus_tools.policy.dqn import (
     td_update,
     train_dqn,
 )
-from corpus_tools.policy.history import EVAL_SEED_OFFSET
+from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name
 from corpus_tools.policy.policies import (
     CorpusExpert,
     QPolicy,

@@ -221,7 +221,7 @@ def _cli_corpus() -> pd.DataFrame:
 def test_cli_writes_lexicon_metrics_and_extractions(tmp_path: Path) -> None:
     write_df(_cli_corpus(), "moves", tmp_path / "moves.parquet")
     out = tmp_path / "ext"
-    args = ["extract", "--moves", str(tmp_path / "moves.parquet"), "--out", str(out), "--seed", "3"]
+    args = ["extract", "--moves", str(tmp_path / "moves.parquet"), "--out", str(out)]
     assert main(args) == 0
     metrics = json.loads((out / "extractor_metrics.json").read_text())
     assert metrics["n_test_sessions"] == 1 and metrics["n_train_sessions"] == 4
@@ -249,18 +249,20 @@ def test_cli_missing_file_exits_2(tmp_path: Path) -> None:
     assert main(["extract", "--moves", str(tmp_path / "nope.parquet"), "--out", str(tmp_path / "o")]) == 2
 
 
-def test_cli_split_sessions_file(tmp_path: Path) -> None:
+def test_cli_reads_the_session_split(tmp_path: Path) -> None:
     write_df(_cli_corpus(), "moves", tmp_path / "moves.parquet")
-    (tmp_path / "test_sessions.txt").write_text("# held out\ns0\ns1\n")
+    split = pd.DataFrame({"session_id": ["s0", "s1", "s2", "s3", "s4"],
+                          "split": ["test", "test", "train", "val", "train"]})
+    write_df(split, "session_split", tmp_path / "session_split.parquet")
     out = tmp_path / "ext"
     assert main(["extract", "--moves", str(tmp_path / "moves.parquet"), "--out", str(out), "--no-extractions",
-                 "--split-sessions", str(tmp_path / "test_sessions.txt")]) == 0
+                 "--splits", str(tmp_path / "session_split.parquet")]) == 0
     metrics = json.loads((out / "extractor_metrics.json").read_text())
     assert (metrics["n_train_sessions"], metrics["n_test_sessions"]) == (3, 2)
     assert not (out / "extractions.parquet").exists()
-    (tmp_path / "bad.txt").write_text("s9\n")
+    write_df(split[split.session_id != "s4"], "session_split", tmp_path / "short.parquet")
     assert main(["extract", "--moves", str(tmp_path / "moves.parquet"), "--out", str(tmp_path / "e2"),
-                 "--split-sessions", str(tmp_path / "bad.txt")]) == 2
+                 "--splits", str(tmp_path / "short.parquet")]) == 2
 
 
 def test_cli_reads_csv_and_refuses_a_foreign_output_folder(tmp_path: Path) -> None:

@@ -141,7 +141,7 @@ def test_record_with_corpus_utterances(tables_dir: Path, tmp_path: Path) -> None
     out = tmp_path / "words.mcap"
     assert main(["record", "--policy", "rule", "--tables", str(tables_dir), "--out", str(out), "--episodes", "4",
                  "--noise", "none"]) == 0
-    assert read_metadata(out)["eld_words"] == "corpus:tables" and read_metadata(out)["corpus"] == "tables"
+    assert read_metadata(out)["eld_words"] == "corpus:tables:test" and read_metadata(out)["corpus"] == "tables"
     df = read_mcap(out)
     intents = df[df["topic"] == "/eld/intent"].set_index("log_time_ns")["message"]
     said = df[df["topic"] == "/eld/utterance"]

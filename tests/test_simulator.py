@@ -19,6 +19,7 @@ from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import Var
 from corpus_tools.corpus import synth
 from corpus_tools.corpus.parse import parse_corpus, write_tables
+from corpus_tools.corpus.split import session_splits
 from corpus_tools.dialogue.belief import REF_MATCH, REF_MISMATCH
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
@@ -29,7 +30,6 @@ from corpus_tools.simulator.bc_user import (
     SimulatorConfig,
     fit_simulator,
     inventory_hash,
-    split_sessions,
 )
 from corpus_tools.simulator.misunderstand import (
     REFERENT_VAR,
@@ -64,7 +64,9 @@ def small_corpus(tmp_path_factory) -> dict[str, pd.DataFrame]:
 @pytest.fixture(scope="module")
 def small_fit(small_corpus, tmp_path_factory):
     out = tmp_path_factory.mktemp("fit25") / "sim"
-    return out, fit_simulator(small_corpus["moves"], small_corpus["tasks"], out, SimulatorConfig(seed=0))
+    splits = session_splits(small_corpus["moves"]["session_id"], val=0.1, test=0.2, seed=0)
+    return out, fit_simulator(small_corpus["moves"], small_corpus["tasks"], out, SimulatorConfig(seed=0),
+                              splits=splits)
 
 
 # --------------------------------------------------------------------------- the stage
@@ -122,16 +124,6 @@ def test_bad_input_is_one_line_exit_2(tmp_path, fixture_tables, capsys):
     err = capsys.readouterr().err
     assert "hiden" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
-
-
-def test_split_is_by_session_and_seeded():
-    ids = [f"s{i:02d}" for i in range(30)]
-    a = split_sessions(ids, 0.2, 0.1, seed=4)
-    assert a == split_sessions(list(reversed(ids)), 0.2, 0.1, seed=4)
-    assert len(a.heldout) == 6 and len(a.val) == 3 and sorted(a.train + a.val + a.heldout) == ids
-    assert split_sessions(ids, 0.2, 0.1, seed=5).heldout != a.heldout
-    with pytest.raises(InputError):
-        split_sessions(["s1", "s2"], 0.2, 0.1, seed=0)
 
 
 # --------------------------------------------------------------------------- learning

@@ -18,7 +18,14 @@ from corpus_tools.cli import main
 from corpus_tools.core import tables
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
-from corpus_tools.corpus.split import session_split, split_examples, stratified_split
+from corpus_tools.corpus.split import (
+    read_session_split,
+    session_splits,
+    sessions_of,
+    split_by_protocol,
+    split_examples,
+    stratified_split,
+)
 from corpus_tools.perception.augment import (
     KINDS,
     AugmentConfig,
@@ -92,29 +99,15 @@ def test_rare_labels_do_not_break_stratification() -> None:
     assert set(splits) == {"train", "val", "test"}
 
 
-@pytest.mark.parametrize("n_sessions", [12, 4])  # StratifiedGroupKFold / GroupShuffleSplit
-def test_by_session_split_keeps_sessions_apart(n_sessions: int) -> None:
-    df = make_examples(n_sessions=n_sessions)
-    out = split_examples(df, by_session=True, seed=0)
-    sessions = {name: set(out.loc[out["split"] == name, "session_id"]) for name in ("train", "val", "test")}
-    assert all(sessions.values())
-    assert not (sessions["train"] & sessions["val"] or sessions["train"] & sessions["test"]
-                or sessions["val"] & sessions["test"])
-    if n_sessions == 12:
-        assert abs((out["split"] == "train").mean() - 0.8) < 0.1
-
-
-def test_by_session_needs_three_sessions() -> None:
-    with pytest.raises(InputError, match="at least 3 sessions"):
-        session_split(["a", "b"] * 10, ["s1", "s2"] * 10)
-
-
 def test_split_cli_round_trip(tmp_path) -> None:
     tables.write_df(make_examples(), "da_examples", tmp_path / "da_examples.parquet")
     assert main(["split", "--data", str(tmp_path / "da_examples.parquet"), "--out", str(tmp_path / "out"),
-                 "--by-session", "--seed", "4"]) == 0
+                 "--protocol", "session", "--seed", "4"]) == 0
     out = tables.read_df(tmp_path / "out" / "split.parquet", "da_examples")
     assert set(out["split"]) == {"train", "val", "test"} and len(out) == 360
+    sessions = read_session_split(tmp_path / "out" / "session_split.parquet")
+    assert out.groupby("session_id")["split"].nunique().max() == 1
+    assert dict(zip(sessions.session_id, sessions.split)) == dict(zip(out.session_id, out.split))
 
 
 def test_split_cli_rejects_augmented_and_tiny_tables(tmp_path) -> None:
@@ -272,3 +265,27 @@ def test_augment_cli_with_config(tmp_path, split_df) -> None:
     assert main(base + ["--out", str(tmp_path / "bad.parquet"), "--config", str(tmp_path / "bad.yaml")]) == 2
     assert not (tmp_path / "bad.parquet").exists()
     assert main(["augment", "--data", str(tmp_path / "aug.parquet"), "--out", str(tmp_path / "again.parquet")]) == 2
+
+
+def test_session_split_is_seeded_and_covers_every_session() -> None:
+    ids = [f"s{i:02d}" for i in range(30)]
+    a = session_splits(ids, val=0.1, test=0.2, seed=4)
+    assert a.equals(session_splits(list(reversed(ids)) + ids[:3], val=0.1, test=0.2, seed=4))
+    assert a["split"].value_counts().to_dict() == {"train": 21, "test": 6, "val": 3}
+    assert sorted(a["session_id"]) == ids
+    assert set(a.loc[a.split == "test", "session_id"]) != set(
+        session_splits(ids, val=0.1, test=0.2, seed=5).query("split == 'test'")["session_id"])
+    with pytest.raises(InputError):
+        session_splits(["s1", "s2"])
+
+
+def test_protocols_keep_held_out_sessions_out_of_training() -> None:
+    df = make_examples(12)
+    sessions = session_splits(df["session_id"], seed=1)
+    test_sessions = sessions_of(sessions, "test")
+    by_session = split_by_protocol(df, sessions, "session")
+    assert (by_session["session_id"].isin(test_sessions) == (by_session["split"] == "test")).all()
+    random_rows = split_by_protocol(df, sessions, "random", seed=1)
+    assert not random_rows["session_id"].isin(test_sessions).any()
+    assert set(random_rows["split"]) == {"train", "val", "test"}
+    assert len(random_rows) == (~df["session_id"].isin(test_sessions)).sum()

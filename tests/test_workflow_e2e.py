@@ -51,15 +51,38 @@ def test_end_to_end_outputs(workflow: Path) -> None:
     assert 0.0 <= da["accuracy"] <= 1.0 and "baseline" in json.dumps(da)
     for seed in (0, 1, 2):
         assert (models / "policy" / f"dagger_s{seed}" / "ckpt_10" / "model.safetensors").is_file()
+        assert (models / "policy" / f"dagger_s{seed}" / "final" / "model.safetensors").is_file()
         for name in ("dqn_paper", "dqn_alternative", "dqn_cold"):
             assert (models / "policy" / f"{name}_s{seed}" / "final" / "model.safetensors").is_file()
     table = pd.read_csv(results / "evaluation" / "results.csv")
-    assert {"random", "rule", "expert", "dagger_10", "dqn_warm", "dqn_cold"} <= set(table["policy"])
+    assert {"random", "rule", "expert", "dagger_init", "dqn_warm", "dqn_cold"} <= set(table["policy"])
     assert (results / "evaluation" / "results.md").read_text().startswith("# Policy evaluation")
     assert (results / "fidelity" / "fidelity.png").stat().st_size > 0
     recorded = read_mcap(proc / "mcap" / "expert_simulated.mcap")
     assert {"/eld/utterance", "/hel/action", "/im/state", "/episode"} <= set(recorded["topic"])
     assert list((proc / "mcap" / "corpus_sessions").glob("*.mcap"))
+
+
+def test_no_held_out_session_fits_anything(workflow: Path) -> None:
+    """The session split's test sessions never reach the DA classifier's training rows, the
+    extractor's lexicon or the simulator's training and validation data."""
+    proc, models = workflow / "data/processed/fixture", workflow / "models/fixture"
+    split = pd.read_parquet(proc / "split" / "session_split.parquet")
+    test = set(split.loc[split["split"] == "test", "session_id"])
+    assert test and test < set(split["session_id"])
+    da_train = pd.read_parquet(proc / "da_train.parquet")
+    assert not set(da_train.loc[da_train["split"] == "train", "session_id"]) & test
+    assert set(da_train.loc[da_train["split"] == "test", "session_id"]) == test
+    held_out_text = set(da_train.loc[da_train["split"] == "test", "text"])
+    fitted_text = set(da_train.loc[da_train["split"] == "train", "text"])
+    assert len(held_out_text - fitted_text) > 0  # held-out words exist that training never saw
+    extractions = pd.read_parquet(models / "extractor" / "extractions.parquet")
+    assert set(extractions.loc[extractions["split"] == "test", "session_id"]) == test
+    assert not set(extractions.loc[extractions["split"] == "train", "session_id"]) & test
+    sim = json.loads((models / "simulator" / "config.json").read_text())["split"]
+    assert set(sim["heldout"]) == test and not (set(sim["train"]) | set(sim["val"])) & test
+    fidelity = json.loads((workflow / "results/fixture/fidelity/fidelity.json").read_text())
+    assert set(fidelity["heldout_sessions"]) == test
 
 
 def test_rerun_does_nothing(workflow: Path) -> None:
@@ -73,7 +96,15 @@ def test_parameter_change_reruns_only_its_stage(workflow: Path) -> None:
     override.write_text("fidelity:\n  episodes: 50\n")
     run = _snakemake(workflow, "-j2", "-n", "--configfile", str(override))
     assert run.returncode == 0, run.stderr[-2000:]
-    assert _jobs(run.stdout) == {"fidelity", "all"}
+    assert _jobs(run.stdout) == {"stage_config", "fidelity", "all"}
+
+
+def test_dqn_change_leaves_dagger_alone(workflow: Path) -> None:
+    override = workflow / "override_dqn.yaml"
+    override.write_text("dqn:\n  lr: 0.0005\n")
+    run = _snakemake(workflow, "-j2", "-n", "--configfile", str(override))
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert _jobs(run.stdout) == {"stage_config", "dqn", "dqn_cold", "evaluate", "all"}
 
 
 def test_train_da_alone(workflow: Path) -> None:

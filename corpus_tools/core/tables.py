@@ -40,6 +40,7 @@ SCHEMAS: dict[str, pa.Schema] = {
         ("text", _s), ("label", _s), ("session_id", _s), ("task_id", pa.int32()), ("speaker", _s),
         ("split", _s), ("augmented", pa.bool_()), ("source_row", pa.int64()),
     ]),
+    "session_split": pa.schema([("session_id", _s), ("split", _s)]),
 }
 
 
@@ -155,3 +156,11 @@ def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
     writer.writeheader()
     writer.writerows(rows)
     atomic_write_text(buf.getvalue(), path)
+
+
+def read_tables(tables_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The moves and tasks tables of a `parse` output folder."""
+    folder = Path(tables_dir)
+    if not folder.is_dir():
+        raise InputError(folder, "tables folder not found")
+    return read_df(folder / "moves.parquet", "moves"), read_df(folder / "tasks.parquet", "tasks")

@@ -1,12 +1,23 @@
-"""Split `da_examples` into train/val/test (80/10/10 by default), stratified by label.
+"""The corpus's one held-out split: sessions to train/val/test, and `da_examples` rows accordingly.
 
-By default rows are split with scikit-learn's stratified `train_test_split`
-(labels rarer than `MIN_STRATUM` rows are pooled into one stratum so rare tags
-cannot break stratification). With `--by-session` whole recording sessions go
-to one side, so no speaker or dialogue appears in two splits: scikit-learn's
-`StratifiedGroupKFold` when there are enough sessions for the fold layout, else
-`GroupShuffleSplit`. The output is the same table with `split` filled, written
-to `OUT/split.parquet`.
+Every stage that holds data out reads the same session split
+(`session_split.parquet`: session_id, split), so a held-out figure is
+honest: the sessions marked `test` never fit the DA classifier, the action
+extractor's lexicon or the user simulator, and they alone supply the
+end-to-end utterance pool and the fidelity comparison. `session_splits` is
+the one function that makes it (a seeded permutation of the sorted session
+ids); stages run without a split file call it with the defaults, so they
+agree with the pipeline's `split` stage on the same corpus.
+
+The DA rows follow one of two protocols. `session` (the default): a row
+takes its session's split. `random` (the paper's, 80/10/10 of rows): rows of
+the held-out `test` sessions are left out, the rest are split row by row,
+stratified by label, so the paper's protocol can be reproduced without
+letting held-out sessions reach perception. Rows are split with scikit-learn's
+stratified `train_test_split` (labels rarer than `MIN_STRATUM` rows are pooled
+into one stratum so rare tags cannot break stratification). The stage writes
+`OUT/split.parquet` (the rows with `split` filled) and
+`OUT/session_split.parquet`.
 """
 
 from __future__ import annotations
@@ -14,26 +25,25 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import warnings
 from collections import Counter
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from sklearn.model_selection import (
-    GroupShuffleSplit,
-    StratifiedGroupKFold,
-    train_test_split,
-)
+from sklearn.model_selection import train_test_split
 
 from corpus_tools.core import tables
+from corpus_tools.core.config import load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
 
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val", "test")
+PROTOCOLS = ("session", "random")
 OUTPUT_NAME = "split.parquet"
+SESSION_SPLIT_NAME = "session_split.parquet"
 #: labels with fewer rows than this share one stratum
 MIN_STRATUM = 3
 _RARE = "\x00rare"
@@ -80,57 +90,16 @@ def stratified_split(labels: Sequence[str], val: float = 0.1, test: float = 0.1,
     return out
 
 
-def _fold_layout(val: float, test: float) -> tuple[int, int, int]:
-    """(number of folds, folds for test, folds for val) approximating the fractions."""
-    unit = min(val, test)
-    k = max(3, round(1 / unit))
-    n_test, n_val = max(1, round(test / unit)), max(1, round(val / unit))
-    return k, n_test, n_val
-
-
-def session_split(labels: Sequence[str], groups: Sequence[str], val: float = 0.1, test: float = 0.1,
-                  seed: int = 0, source: object = "<table>") -> np.ndarray:
-    """Split name per row such that every group (session) lies on one side only; seeded."""
-    _check_fractions(val, test, source)
-    y = np.asarray(labels, dtype=object)
-    g = np.asarray(groups, dtype=object)
-    n_groups = len(set(g.tolist()))
-    if n_groups < 3:
-        raise InputError(source, f"a by-session split needs at least 3 sessions, found {n_groups}")
-    k, n_test, n_val = _fold_layout(val, test)
-    out = np.full(len(y), "train", dtype=object)
-    if n_groups >= k and n_test + n_val < k:
-        cv = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
-        with warnings.catch_warnings():  # "least populated class has fewer members than n_splits"
-            warnings.simplefilter("ignore", UserWarning)
-            folds = [held for _, held in cv.split(np.zeros(len(y)), y, g)]
-        for i, held in enumerate(folds[:n_test + n_val]):
-            out[held] = "test" if i < n_test else "val"
-        return out
-    rest, test_idx = next(GroupShuffleSplit(n_splits=1, test_size=test, random_state=seed)
-                          .split(y, y, g))
-    sub_train, sub_val = next(GroupShuffleSplit(n_splits=1, test_size=val / (1 - test), random_state=seed)
-                              .split(rest, y[rest], g[rest]))
-    out[test_idx] = "test"
-    out[rest[sub_val]] = "val"
-    return out
-
-
 def split_examples(df: pd.DataFrame, val: float = 0.1, test: float = 0.1, seed: int = 0,
-                   by_session: bool = False, source: object = "<table>") -> pd.DataFrame:
-    """Return a copy of the unaugmented `da_examples` table with its `split` column filled."""
+                   source: object = "<table>") -> pd.DataFrame:
+    """A copy of the unaugmented `da_examples` table with `split` filled row by row, stratified by label."""
     if len(df) == 0:
         raise InputError(source, "da_examples table is empty")
     if "augmented" in df and df["augmented"].fillna(False).astype(bool).any():
         raise InputError(source, "table already holds augmented rows; split the table before augmenting it")
     if df["label"].isna().any() or df["text"].isna().any():
         raise InputError(source, "rows without text or label")
-    if by_session:
-        if df["session_id"].isna().any():
-            raise InputError(source, "rows without session_id cannot be split by session")
-        splits = session_split(df["label"], df["session_id"], val, test, seed, source)
-    else:
-        splits = stratified_split(df["label"], val, test, seed, source)
+    splits = stratified_split(df["label"], val, test, seed, source)
     counts = Counter(splits.tolist())
     if any(counts[s] == 0 for s in SPLITS):
         raise InputError(source, f"too few rows or sessions for a train/val/test split: {dict(counts)}")
@@ -139,22 +108,122 @@ def split_examples(df: pd.DataFrame, val: float = 0.1, test: float = 0.1, seed: 
     return out
 
 
+def session_splits(session_ids: Sequence[str], val: float = 0.1, test: float = 0.1, seed: int = 0,
+                   source: object = "<table>") -> pd.DataFrame:
+    """The session split: (session_id, split) for every distinct id, sorted by id; seeded.
+
+    A seeded permutation of the sorted ids; the first round(test * n) sessions
+    (at least one) are `test`, the next round(val * n) (at least one) `val`.
+    """
+    _check_fractions(val, test, source)
+    ids = sorted({str(s) for s in session_ids})
+    if len(ids) < 3:
+        raise InputError(source, f"a session split needs at least 3 sessions, found {len(ids)}")
+    order = np.random.default_rng(seed).permutation(len(ids))
+    n_test = max(1, round(test * len(ids)))
+    n_val = max(1, round(val * len(ids)))
+    if n_test + n_val >= len(ids):
+        raise InputError(source, f"{len(ids)} sessions leave none for training with val={val} test={test}")
+    split = np.full(len(ids), "train", dtype=object)
+    split[order[:n_test]] = "test"
+    split[order[n_test:n_test + n_val]] = "val"
+    return pd.DataFrame({"session_id": ids, "split": split.astype(str)})
+
+
+def read_session_split(path: str | Path) -> pd.DataFrame:
+    """A `session_split.parquet` table; InputError unless every split value is known."""
+    df = tables.read_df(path, "session_split")
+    bad = sorted(set(df["split"].dropna()) - set(SPLITS))
+    if bad or df["split"].isna().any() or df["session_id"].duplicated().any():
+        raise InputError(path, f"not a session split (unknown splits {bad}, missing or duplicate sessions)")
+    return df
+
+
+def sessions_of(split: pd.DataFrame, *names: str) -> set[str]:
+    """Session ids whose split is one of `names`."""
+    return set(split.loc[split["split"].isin(names), "session_id"].astype(str))
+
+
+def load_or_make_split(path: Path | None, session_ids: Sequence[str], source: object) -> pd.DataFrame:
+    """The split in `path`, checked to cover `session_ids`; without a path, the default `session_splits`."""
+    if path is None:
+        log.info("no --splits file: using the default session split (seed 0, val 0.1, test 0.1)")
+        return session_splits(session_ids, source=source)
+    split = read_session_split(path)
+    missing = sorted({str(s) for s in session_ids} - set(split["session_id"]))
+    if missing:
+        raise InputError(path, f"sessions missing from the split: {missing[:5]}")
+    return split
+
+
+def split_by_protocol(df: pd.DataFrame, sessions: pd.DataFrame, protocol: str, seed: int = 0,
+                      val: float = 0.1, test: float = 0.1, source: object = "<table>") -> pd.DataFrame:
+    """`da_examples` rows with `split` filled by `protocol` (see the module docstring)."""
+    if protocol not in PROTOCOLS:
+        raise InputError(source, f"unknown split protocol {protocol!r} (one of {PROTOCOLS})")
+    if df["session_id"].isna().any():
+        raise InputError(source, "rows without session_id cannot follow the session split")
+    of_row = df["session_id"].astype(str).map(dict(zip(sessions["session_id"], sessions["split"], strict=True)))
+    if of_row.isna().any():
+        raise InputError(source, f"sessions missing from the split: {sorted(set(df['session_id'][of_row.isna()]))[:5]}")
+    if protocol == "session":
+        out = df.copy()
+        out["split"] = of_row.to_numpy()
+        return out
+    kept = df[(of_row != "test").to_numpy()]
+    log.info("random protocol: %d rows of held-out sessions left out", len(df) - len(kept))
+    return split_examples(kept.reset_index(drop=True), val, test, seed, source=source)
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, type=Path, help="da_examples.parquet (from `parse`)")
-    parser.add_argument("--out", required=True, type=Path, help=f"output folder; writes {OUTPUT_NAME}")
-    parser.add_argument("--by-session", action="store_true", help="keep each session on one side")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--val", type=float, default=0.1, help="validation fraction (default 0.1)")
-    parser.add_argument("--test", type=float, default=0.1, help="test fraction (default 0.1)")
+    parser.add_argument("--out", required=True, type=Path, help=f"output folder; writes {OUTPUT_NAME} and {SESSION_SPLIT_NAME}")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default=None,
+                        help="DA rows: `session` = each row takes its session's split (default); `random` = the "
+                             "paper's 80/10/10 of rows, held-out test sessions left out")
+    parser.add_argument("--config", type=Path, help="stage config with a `split:` section (seed, protocol, val, test)")
+    parser.add_argument("--seed", type=int, default=None, help="seed of both splits (default: config, 0)")
+    parser.add_argument("--val", type=float, default=None, help="validation fraction (default: config, 0.1)")
+    parser.add_argument("--test", type=float, default=None, help="test fraction (default: config, 0.1)")
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """The `split:` section. seed: both splits. protocol: how DA rows are split (`session` | `random`).
+    val / test: fractions of sessions (and, with `random`, of the remaining rows)."""
+
+    seed: int = 0
+    protocol: str = "session"
+    val: float = 0.1
+    test: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}")
+        if not (0 < self.val < 1 and 0 < self.test < 1 and self.val + self.test < 1):
+            raise ValueError("val and test must lie in (0, 1) with val + test < 1")
 
 
 def run(args: argparse.Namespace) -> int:
+    section = load_yaml(args.config).get("split") if args.config else None
+    cfg = section_from_dict(SplitConfig, section, args.config or "<defaults>", section="split")
+    overrides = {k: v for k, v in (("seed", args.seed), ("protocol", args.protocol), ("val", args.val),
+                                   ("test", args.test)) if v is not None}
+    cfg = section_from_dict(SplitConfig, overrides, "command line", base=cfg, section="split")
     df = tables.read_df(args.data, "da_examples")
-    out = split_examples(df, args.val, args.test, args.seed, args.by_session, source=args.data)
+    if len(df) == 0:
+        raise InputError(args.data, "da_examples table is empty")
+    if df["session_id"].isna().any():
+        raise InputError(args.data, "rows without session_id")
+    sessions = session_splits(df["session_id"], cfg.val, cfg.test, cfg.seed, source=args.data)
+    out = split_by_protocol(df, sessions, cfg.protocol, cfg.seed, cfg.val, cfg.test, source=args.data)
+    tables.write_df(sessions, "session_split", args.out / SESSION_SPLIT_NAME)
     target = args.out / OUTPUT_NAME
     tables.write_df(out, "da_examples", target)
     counts = out["split"].value_counts()
-    log.info("split %d rows %s(%s): train %d, val %d, test %d -> %s", len(out),
-             "by session " if args.by_session else "", f"seed {args.seed}",
-             counts.get("train", 0), counts.get("val", 0), counts.get("test", 0), target)
+    n_sessions = sessions["split"].value_counts()
+    log.info("session split (seed %d): train %d, val %d, test %d sessions; DA rows (%s protocol): "
+             "train %d, val %d, test %d -> %s", cfg.seed, n_sessions.get("train", 0), n_sessions.get("val", 0),
+             n_sessions.get("test", 0), cfg.protocol, counts.get("train", 0), counts.get("val", 0),
+             counts.get("test", 0), target)
     return 0

@@ -31,6 +31,7 @@ import logging
 import shutil
 import tempfile
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,19 +40,21 @@ import pandas as pd
 from scipy.spatial.distance import jensenshannon
 from tqdm import tqdm
 
-from corpus_tools.core.config import Inventory
+from corpus_tools.core.config import Inventory, load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
     check_output_dir,
     publish_dir,
+    read_tables,
 )
+from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.policies import CorpusExpert, Policy
-from corpus_tools.simulator.bc_user import BCUser, load_heldout_sessions, read_tables
+from corpus_tools.simulator.bc_user import BCUser
 from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
 
 log = logging.getLogger(__name__)
@@ -178,8 +181,11 @@ def plot(corpus: dict[str, Any], sims: dict[str, dict[str, Any]], labels: tuple[
 
 def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path, out: str | Path,
              episodes: int = 1000, seed: int = 0, config: EnvConfig | None = None,
-             progress: bool = False) -> dict[str, Any]:
-    """Compare simulated with held-out corpus dialogues; writes fidelity.json / .png into `out`."""
+             progress: bool = False, splits: pd.DataFrame | None = None) -> dict[str, Any]:
+    """Compare simulated with held-out corpus dialogues; writes fidelity.json / .png into `out`.
+
+    The held-out dialogues are the test sessions of the corpus's session split (`splits`,
+    default `corpus.split.session_splits`); the corpus expert playing HEL is fit on the others."""
     out = Path(out)
     check_output_dir(out, OUTPUT_FILES)
     if episodes < 1:
@@ -187,12 +193,14 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     config = config or EnvConfig()
     bc = BCUser.load(simulator_dir)
     inv = bc.inventory
-    heldout = set(load_heldout_sessions(simulator_dir))
+    if splits is None:
+        splits = session_splits(moves["session_id"].astype(str).unique().tolist(), source=simulator_dir)
+    heldout = sessions_of(splits, "test")
     rows = replay_corpus(moves, tasks, inv)
     sid = rows["session_id"].astype(str)
     test_rows, train_rows = rows[sid.isin(heldout)], rows[~sid.isin(heldout)]
     if test_rows.empty or train_rows[train_rows["hel_action"] >= 0].empty:
-        raise InputError(simulator_dir, "the tables hold none of the simulator's held-out (or training) sessions")
+        raise InputError(simulator_dir, "the tables hold none of the split's held-out (or training) sessions")
     labels = da_labels(inv)
     m = config.turn_limit
     corpus = dialogue_stats(*corpus_dialogues(test_rows, tasks), labels, m)
@@ -203,7 +211,7 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
         stats = dialogue_stats(*simulate(user, expert, episodes, seed, inv, config), labels, m)
         sims[name] = {**stats, **compare(corpus, stats)}
     result = {"simulator": str(simulator_dir), "episodes": episodes, "seed": seed, "max_turns": m,
-              "hel_policy": "CorpusExpert fit on the simulator's training sessions",
+              "hel_policy": "CorpusExpert fit on the split's train and val sessions",
               "heldout_sessions": sorted(heldout), "labels": list(labels), "corpus": corpus, "simulated": sims}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
@@ -221,13 +229,33 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tables", required=True, type=Path, help="folder with moves.parquet and tasks.parquet")
     parser.add_argument("--simulator", required=True, type=Path, help="folder written by fit-simulator")
     parser.add_argument("--out", required=True, type=Path, help="output folder (fidelity.json, fidelity.png)")
-    parser.add_argument("--episodes", type=int, default=1000, help="simulated dialogues per user model")
-    parser.add_argument("--seed", type=int, default=0, help="episode i is seeded seed + i")
+    parser.add_argument("--splits", type=Path,
+                        help="session_split.parquet from `split` (default: the default session split)")
+    parser.add_argument("--config", type=Path, help="stage config with a `fidelity:` section (episodes, seed)")
+    parser.add_argument("--episodes", type=int, help="simulated dialogues per user model (default: config, 1000)")
+    parser.add_argument("--seed", type=int, help="episode i is seeded seed + i (default: config, 0)")
+
+
+@dataclass(frozen=True)
+class FidelityConfig:
+    """The `fidelity:` section. episodes: simulated dialogues per user model; seed: of episode 0."""
+
+    episodes: int = 1000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.episodes, int) and self.episodes >= 1):
+            raise ValueError("episodes must be an integer >= 1")
 
 
 def run(args: argparse.Namespace) -> int:
+    section = load_yaml(args.config).get("fidelity") if args.config else None
+    cfg = section_from_dict(FidelityConfig, section, args.config or "<defaults>", section="fidelity")
+    cli = {k: getattr(args, k) for k in ("episodes", "seed") if getattr(args, k) is not None}
+    cfg = section_from_dict(FidelityConfig, cli, "command line", base=cfg, section="fidelity")
     moves, tasks = read_tables(args.tables)
-    res = fidelity(moves, tasks, args.simulator, args.out, args.episodes, args.seed, progress=True)
+    splits = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)
+    res = fidelity(moves, tasks, args.simulator, args.out, cfg.episodes, cfg.seed, progress=True, splits=splits)
     c, bc, rule = res["corpus"], res["simulated"]["bc"], res["simulated"]["rule"]
     log.info("fidelity: %d held-out tasks vs %d simulated dialogues each; JS DA unigram bc %.3f / rule %.3f, "
              "bigram bc %.3f / rule %.3f, length bc %.3f / rule %.3f; mean turns corpus %.2f, bc %.2f, rule %.2f; "

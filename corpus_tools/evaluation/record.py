@@ -51,7 +51,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
-from corpus_tools.core.config import Inventory, config_hash, load_corpus_config
+from corpus_tools.core.config import (
+    Inventory,
+    config_hash,
+    load_corpus_config,
+    load_yaml,
+    section_from_dict,
+)
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.mcap_io import (
     EpisodeLogger,
@@ -60,6 +66,7 @@ from corpus_tools.core.mcap_io import (
 )
 from corpus_tools.core.spec import STATE_VARS, Intent, Var
 from corpus_tools.core.tables import read_df
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
 from corpus_tools.dialogue.belief import (
     ACKNOWLEDGE,
     Hypotheses,
@@ -127,17 +134,21 @@ def template_utterance(intent: Intent, inventory: Inventory) -> str | None:
     return frame.format(obj=obj, bare=bare[0].upper() + bare[1:], tail=f", {bare}" if has_words else "")
 
 
-def utterance_realiser(tables: Path | None, inventory: Inventory) -> tuple[Realiser, str]:
-    """ELD's words: corpus utterances (`e2e.UtterancePool` from the moves table in `tables`) when
-    given, else templates. Returns the realiser and a name for the metadata."""
+def utterance_realiser(tables: Path | None, inventory: Inventory,
+                       splits: Path | None = None) -> tuple[Realiser, str]:
+    """ELD's words: utterances of the held-out test sessions of the corpus in `tables`
+    (`UtterancePool`; the session split in `splits`, else the default one) when given, else
+    templates. Returns the realiser and a name for the metadata."""
     if tables is None:
         return (lambda intent, rng: template_utterance(intent, inventory)), "template"
     from corpus_tools.perception.end_to_end import (
         UtterancePool,  # only needed with --tables
     )
 
-    pool = UtterancePool.from_moves(read_df(Path(tables) / "moves.parquet", "moves"), inventory)
-    return (lambda intent, rng: pool.realise_text(intent, rng) or None), f"corpus:{Path(tables).name}"
+    moves = read_df(Path(tables) / "moves.parquet", "moves")
+    split = load_or_make_split(splits, moves["session_id"].astype(str).unique().tolist(), tables)
+    pool = UtterancePool.from_moves(moves, inventory, sessions=sessions_of(split, "test"))
+    return (lambda intent, rng: pool.realise_text(intent, rng) or None), f"corpus:{Path(tables).name}:test"
 
 
 # --------------------------------------------------------------------------- simulated episodes
@@ -260,17 +271,45 @@ def configure(parser: argparse.ArgumentParser) -> None:
     mode.add_argument("--corpus", type=Path, metavar="TABLES_DIR",
                       help="convert the parsed sessions in this folder (moves/tasks/sessions.parquet)")
     parser.add_argument("--out", required=True, type=Path, help="FILE.mcap (--policy) or a folder (--corpus)")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
-    parser.add_argument("--noise", choices=sorted(NOISE_PRESETS), default="user-study",
-                        help="perception noise (default: the user study's rates)")
+    parser.add_argument("--episodes", type=int, help="episodes to record (default: config, 10)")
+    parser.add_argument("--seed", type=int, help="episode i is reset with seed + i (default: config, 0)")
+    parser.add_argument("--noise", choices=sorted(NOISE_PRESETS),
+                        help="perception noise (default: config, the user study's rates)")
     parser.add_argument("--simulator", type=Path, help="behaviour-cloned ELD folder (default: the rule user)")
     parser.add_argument("--tables", type=Path, help="processed tables folder: realise ELD's words from "
                                                     "corpus utterances (default: templates)")
-    parser.add_argument("--config", type=Path, help="YAML with the `inventory:` section")
+    parser.add_argument("--splits", type=Path, help="session_split.parquet: the pool uses its test sessions "
+                                                    "(default: the default session split)")
+    parser.add_argument("--config", type=Path, help="YAML with the `inventory:` and `record:` sections")
     parser.add_argument("--corpus-name", help="corpus named in the metadata (default: the tables folder's "
                                               "name, or the simulator folder's)")
-    parser.add_argument("--max-turns", type=int, help="episode limit (default M = 20)")
+    parser.add_argument("--max-turns", type=int, help="episode limit (default: config, M = 20)")
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """The `record:` section: episodes recorded, seed of episode 0, perception noise preset, turn limit."""
+
+    episodes: int = 10
+    seed: int = 0
+    noise: str = "user-study"
+    max_turns: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.episodes, int) and self.episodes >= 1):
+            raise ValueError("episodes must be an integer >= 1")
+        if self.noise not in NOISE_PRESETS:
+            raise ValueError(f"noise must be one of {sorted(NOISE_PRESETS)}")
+        if self.max_turns is not None and self.max_turns < 1:
+            raise ValueError("max_turns must be >= 1")
+
+
+def load_config(args: argparse.Namespace) -> RecordConfig:
+    """The `record:` section of --config with the command line's overrides."""
+    section = load_yaml(args.config).get("record") if args.config else None
+    cfg = section_from_dict(RecordConfig, section, args.config or "<defaults>", section="record")
+    cli = {k: getattr(args, k) for k in ("episodes", "seed", "noise", "max_turns") if getattr(args, k) is not None}
+    return section_from_dict(RecordConfig, cli, "command line", base=cfg, section="record")
 
 
 
@@ -280,8 +319,7 @@ def run(args: argparse.Namespace) -> int:
         paths = record_corpus(args.corpus, args.out, args.corpus_name, progress=True)
         log.info("record: %d corpus sessions of %s -> %s", len(paths), args.corpus, args.out)
         return 0
-    if args.episodes < 1:
-        raise InputError("--episodes", "must be >= 1")
+    cfg = load_config(args)
     if args.out.suffix != ".mcap":
         raise InputError(args.out, "output of --policy must be a .mcap file")
     import torch
@@ -290,18 +328,18 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)  # Q-network inference one observation at a time
     inventory = load_corpus_config(args.config).inventory
-    env_config = with_noise(EnvConfig(max_turns=args.max_turns), args.noise)
+    env_config = with_noise(EnvConfig(max_turns=cfg.max_turns), cfg.noise)
     policy = load_policy(args.policy)
-    realise, words = utterance_realiser(args.tables, inventory)
+    realise, words = utterance_realiser(args.tables, inventory, args.splits)
     corpus = args.corpus_name or (args.tables.name if args.tables else
                                   args.simulator.name if args.simulator else "none (rule user)")
-    settings = {"policy": args.policy, "episodes": args.episodes, "seed": args.seed, "noise": args.noise,
+    settings = {"policy": args.policy, "episodes": cfg.episodes, "seed": cfg.seed, "noise": cfg.noise,
                 "simulator": str(args.simulator), "tables": str(args.tables), "words": words,
                 "env": dataclasses.asdict(env_config), "inventory": dataclasses.asdict(inventory)}
-    summary = record_episodes(policy, args.out, episodes=args.episodes, seed=args.seed, corpus=corpus,
+    summary = record_episodes(policy, args.out, episodes=cfg.episodes, seed=cfg.seed, corpus=corpus,
                               env_config=env_config, inventory=inventory,
                               user=load_user(args.simulator, inventory)[0], realise=realise,
-                              metadata={"config_hash": config_hash(settings), "noise": args.noise,
+                              metadata={"config_hash": config_hash(settings), "noise": cfg.noise,
                                         "policy": args.policy, "eld_words": words}, progress=True)
     log.info("record: %d episodes (%d successful, %d turns, %d messages) of %s -> %s", summary.episodes,
              summary.successes, summary.turns, summary.messages, args.policy, args.out)

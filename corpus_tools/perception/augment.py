@@ -97,7 +97,7 @@ class Noise:
 class AugmentConfig:
     """Hyperparameters of the augmentation (YAML section `augment:`).
 
-    copies: augmented copies made per training row.
+    copies: augmented copies made per training row. seed: of every augmentation draw.
     synonym, homophone, swap, delete, spelling, keyboard, filler, repeat: per-augmenter `Noise`
         (filler: rate = share of word gaps that get a filled pause; repeat: share of words
         that start a restart of one or two words; both change at least one place). Both are off
@@ -111,6 +111,7 @@ class AugmentConfig:
     """
 
     copies: int = 1
+    seed: int = 0
     synonym: Noise = Noise(p=0.3, rate=0.2)
     homophone: Noise = Noise(p=0.25, rate=0.3)
     swap: Noise = Noise(p=0.1, rate=0.15)
@@ -387,7 +388,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path,
                         help="YAML file with an `augment:` section (AugmentConfig); its `inventory:` scene "
                              "words are protected like protected_words")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, help="seed of the augmentation (default: config, 0)")
 
 
 def scene_words(inventory: Inventory) -> tuple[str, ...]:
@@ -403,7 +404,8 @@ def run(args: argparse.Namespace) -> int:
     inventory = load_corpus_config(args.config).inventory
     config = dataclasses.replace(config, protected_words=config.protected_words + scene_words(inventory))
     df = tables.read_df(args.data, "da_examples")
-    out, stats = augment_examples(df, config, args.seed, source=args.data, progress=True)
+    seed = config.seed if args.seed is None else args.seed
+    out, stats = augment_examples(df, config, seed, source=args.data, progress=True)
     tables.write_df(out, "da_examples", args.out)
     log.info("%s -> %s (%d rows)", stats.summary(), args.out, len(out))
     return 0

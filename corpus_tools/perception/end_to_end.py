@@ -124,9 +124,15 @@ class UtterancePool:
 
     @classmethod
     def from_moves(cls, moves: pd.DataFrame, inventory: Inventory | None = None,
-                   speaker: str = "ELD") -> UtterancePool:
-        """Templates from the `speaker`'s moves with text and a DA (gold slots from `ref_*`)."""
+                   speaker: str = "ELD", sessions: set[str] | None = None) -> UtterancePool:
+        """Templates from the `speaker`'s moves with text and a DA (gold slots from `ref_*`).
+
+        `sessions` restricts the pool to those sessions: the pipeline passes the session
+        split's held-out test sessions, so end-to-end perception is measured on words that
+        never fitted the classifier or the extractor."""
         inv = inventory or Inventory()
+        if sessions is not None:
+            moves = moves[moves["session_id"].astype(str).isin(sessions)]
         missing = [c for c in ("speaker", "text", "da", "point_target", "ref_type", "ref_attribute",
                                "ref_location", "ref_object") if c not in moves.columns]
         if missing:

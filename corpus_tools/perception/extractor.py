@@ -29,7 +29,6 @@ import pyarrow as pa
 from nltk.stem import SnowballStemmer, WordNetLemmatizer
 from nltk.tokenize import TreebankWordTokenizer
 from sklearn.feature_extraction.text import ENGLISH_STOP_WORDS
-from sklearn.model_selection import GroupShuffleSplit
 from tqdm import tqdm
 
 from corpus_tools.core.config import (
@@ -46,6 +45,7 @@ from corpus_tools.core.tables import (
     publish_dir,
     read_df,
 )
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +83,6 @@ class ExtractorConfig:
         interaction manager as the move's point_target anyway.
     ho_deixis: a deictic with no pointing is resolved by the target of the move's own
         H-O action ("it's in here" while opening the drawer).
-    seed / test_frac: the seeded by-session split of the `extract` stage.
     """
 
     min_count: int = 5
@@ -99,15 +98,11 @@ class ExtractorConfig:
     point_without_deictic: bool = True
     point_only_moves: bool = False
     ho_deixis: bool = True
-    seed: int = 0
-    test_frac: float = 0.2
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None, source: str = "<config>") -> ExtractorConfig:
         """Build from a YAML mapping; unknown keys are an InputError naming `source`."""
         cfg = section_from_dict(cls, data, source, section="extractor")
-        if not 0.0 < cfg.test_frac < 1.0:
-            raise InputError(source, f"extractor test_frac must lie in (0, 1), got {cfg.test_frac}")
         if cfg.min_count < 1 or not 0.0 < cfg.min_precision <= 1.0:
             raise InputError(source, "extractor min_count must be >= 1 and min_precision in (0, 1]")
         return cfg
@@ -511,30 +506,16 @@ def evaluate(df: pd.DataFrame) -> dict[str, Any]:
 # ---------------------------------------------------------------- the `extract` stage
 
 
-def split_sessions(moves: pd.DataFrame, cfg: ExtractorConfig, test_file: Path | None,
-                   source: str) -> tuple[set[str], set[str]]:
-    """(train, test) session ids: listed in `test_file` (one per line), else a seeded by-session shuffle."""
-    sessions = set(moves["session_id"].astype(str))
-    if test_file is not None:
-        try:
-            lines = test_file.read_text(encoding="utf-8").splitlines()
-        except FileNotFoundError:
-            raise InputError(test_file, "split-sessions file not found") from None
-        test = {ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")}
-        unknown = sorted(test - sessions)
-        if unknown:
-            raise InputError(test_file, f"session ids not in the moves table: {unknown[:5]}")
-    else:
-        if len(sessions) < 2:
-            raise InputError(source, "need at least 2 sessions to split into train and test")
-        ids = sorted(sessions)
-        splitter = GroupShuffleSplit(n_splits=1, test_size=cfg.test_frac, random_state=cfg.seed)
-        _, test_idx = next(splitter.split(ids, groups=ids))
-        test = {ids[i] for i in test_idx}
-    train = sessions - test
-    if not train or not test:
-        raise InputError(test_file or source, "split leaves no training or no test session")
-    return train, test
+def split_sessions(moves: pd.DataFrame, splits: Path | None, source: str) -> tuple[set[str], set[str]]:
+    """(fit, test) session ids from the corpus's session split: the lexicon is learned on the
+    train and val sessions, scored on the held-out test sessions (`corpus.split`)."""
+    sessions = moves["session_id"].astype(str)
+    split = load_or_make_split(splits, sessions.unique().tolist(), splits or source)
+    test = sessions_of(split, "test") & set(sessions)
+    fit = set(sessions) - test
+    if not fit or not test:
+        raise InputError(splits or source, "the split leaves no training or no test session")
+    return fit, test
 
 
 def read_moves(path: Path) -> pd.DataFrame:
@@ -574,25 +555,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--moves", required=True, type=Path, help="moves table (Parquet or CSV)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (lexicon, metrics, extractions)")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `extractor:` sections")
-    parser.add_argument("--split-sessions", type=Path, help="file listing the held-out session ids, one per line")
-    parser.add_argument("--seed", type=int, help="seed of the by-session split (default: config, 0)")
-    parser.add_argument("--test-frac", type=float, help="share of sessions held out (default: config, 0.2)")
+    parser.add_argument("--splits", type=Path,
+                        help="session_split.parquet from `split` (default: the default session split)")
     parser.add_argument("--no-extractions", action="store_true", help="do not write extractions.parquet")
 
 
-def _load_config(path: Path | None, seed: int | None, test_frac: float | None) -> tuple[Inventory, ExtractorConfig]:
+def _load_config(path: Path | None) -> tuple[Inventory, ExtractorConfig]:
     inventory = load_corpus_config(path).inventory
     section = (load_yaml(path).get("extractor") if path else None) or {}
-    cfg = ExtractorConfig.from_dict(section, str(path or "<defaults>"))
-    overrides = {k: v for k, v in (("seed", seed), ("test_frac", test_frac)) if v is not None}
-    return inventory, ExtractorConfig.from_dict({**asdict(cfg), **overrides}, "--seed/--test-frac")
+    return inventory, ExtractorConfig.from_dict(section, str(path or "<defaults>"))
 
 
 def run(args: argparse.Namespace) -> int:
-    inventory, cfg = _load_config(args.config, args.seed, args.test_frac)
+    inventory, cfg = _load_config(args.config)
     check_output_dir(args.out, OUTPUT_FILES)
     moves = read_moves(args.moves)
-    train_ids, test_ids = split_sessions(moves, cfg, args.split_sessions, str(args.moves))
+    train_ids, test_ids = split_sessions(moves, args.splits, str(args.moves))
     split = moves["session_id"].astype(str).map(lambda s: "test" if s in test_ids else "train")
     base_lexicon = Lexicon.from_inventory(inventory, cfg)
     lexicon = base_lexicon.extend_from_moves(moves[split == "train"], cfg)

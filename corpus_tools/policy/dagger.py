@@ -39,7 +39,7 @@ from corpus_tools.core.config import Inventory, section_from_dict
 from corpus_tools.core.spec import N_ACTIONS, RewardConfig
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
-from corpus_tools.policy.history import EVAL_SEED_OFFSET, write_history
+from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
 from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_policy
 from corpus_tools.policy.qnet import QNetConfig, QNetwork
 from corpus_tools.simulator.usermodel import UserPolicy
@@ -109,8 +109,6 @@ class DAggerResult:
     labels: np.ndarray
 
 
-def ckpt_name(episode: int) -> str:
-    return f"ckpt_{episode:02d}"
 
 
 def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta: float, seed: int,

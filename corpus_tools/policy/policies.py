@@ -30,6 +30,7 @@ from corpus_tools.core.spec import ACTION_ID, N_ACTIONS, Var
 from corpus_tools.core.tables import atomic_write_text
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv
+from corpus_tools.policy.history import resolve_init
 from corpus_tools.policy.qnet import QNetwork
 
 A = ACTION_ID
@@ -361,7 +362,8 @@ class QPolicy:
 
 def load_policy(spec: str, layout: ObservationLayout | None = None) -> Policy:
     """"random", "random-masked", "rule", "expert:PATH" (expert.json), "qnet:PATH" (a
-    checkpoint folder; "qnet-masked:PATH" forces the masked argmax)."""
+    checkpoint folder, or a DAgger run folder: its `init_episode` checkpoint, the one DQN starts
+    from; "qnet-masked:PATH" forces the masked argmax)."""
     kind, sep, arg = spec.partition(":")
     if kind == "random" and not sep:
         return RandomPolicy()
@@ -372,7 +374,7 @@ def load_policy(spec: str, layout: ObservationLayout | None = None) -> Policy:
     if kind == "expert" and arg:
         return CorpusExpert.load(arg, layout)
     if kind in ("qnet", "qnet-masked") and arg:
-        return QPolicy.load(arg, masked=True if kind == "qnet-masked" else None)
+        return QPolicy.load(resolve_init(Path(arg)), masked=True if kind == "qnet-masked" else None)
     raise InputError(spec, "unknown policy spec (random | random-masked | rule | expert:PATH | qnet:PATH | "
                            "qnet-masked:PATH)")
 

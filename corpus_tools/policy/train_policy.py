@@ -9,8 +9,8 @@ runs DAgger (`dagger.DAggerConfig`) against the user simulator (the behaviour-cl
 from --simulator, else the rule-based ELD) and writes ckpt_01 .. ckpt_25, metrics.json /
 metrics.csv and the training curves (loss.png, success_turns.png).
 
-dqn: starts from --init (a checkpoint folder, or a DAgger output folder: its ckpt of the
-configured init episode, 10 by default) or from random weights (--preset cold), trains
+dqn: starts from --init (a checkpoint folder, or a DAgger output folder: its checkpoint of
+the `init_episode` that DAgger run was configured with, 10 by default) or from random weights (--preset cold), trains
 with `dqn.DQNConfig` and writes ckpt_XXXXX every checkpoint_every episodes, final/ (the
 last network), metrics.json / metrics.csv (windows), episodes.csv and the curves
 (loss_reward.png, success_turns.png). With --tables the windows also report agreement
@@ -33,7 +33,7 @@ from typing import Any
 
 import matplotlib
 
-from corpus_tools.simulator.usermodel import load_user
+from corpus_tools.policy.history import resolve_init
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -42,24 +42,32 @@ import torch  # noqa: E402
 from corpus_tools.core.config import Inventory, load_corpus_config, load_yaml  # noqa: E402
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.tables import publish_dir, read_df  # noqa: E402
+from corpus_tools.corpus.split import load_or_make_split, sessions_of  # noqa: E402
 from corpus_tools.dialogue.features import ObservationLayout  # noqa: E402
 from corpus_tools.dialogue.replay import replay_corpus  # noqa: E402
-from corpus_tools.policy.dagger import DAggerConfig, ckpt_name, train_dagger  # noqa: E402
+from corpus_tools.policy.dagger import DAggerConfig, train_dagger  # noqa: E402
 from corpus_tools.policy.dqn import PRESETS, DQNConfig, save_run, train_dqn  # noqa: E402
 from corpus_tools.policy.policies import CorpusExpert  # noqa: E402
 from corpus_tools.policy.qnet import QNetwork  # noqa: E402
+from corpus_tools.simulator.usermodel import load_user  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------- inputs
 
-def load_expert(tables: Path, inventory: Inventory) -> CorpusExpert:
-    """The corpus expert fitted on the replay of `tables`/moves.parquet and tasks.parquet."""
+def load_expert(tables: Path, inventory: Inventory, splits: Path | None = None) -> CorpusExpert:
+    """The corpus expert fitted on the replay of `tables`/moves.parquet and tasks.parquet, on the
+    train and val sessions of the session split only (`splits`, else the default split): the
+    held-out test sessions never fit it."""
     if not tables.is_dir():
         raise InputError(tables, "tables folder not found")
     moves = read_df(_table(tables, "moves"), "moves")
     tasks = read_df(_table(tables, "tasks"), "tasks")
+    split = load_or_make_split(splits, moves["session_id"].astype(str).unique().tolist(), tables)
+    fit = sessions_of(split, "train", "val")
+    moves = moves[moves["session_id"].astype(str).isin(fit)]
+    tasks = tasks[tasks["session_id"].astype(str).isin(fit)]
     replay = replay_corpus(moves, tasks, inventory)
     try:
         return CorpusExpert.fit(replay, ObservationLayout(inventory))
@@ -76,14 +84,6 @@ def _table(folder: Path, name: str) -> Path:
 
 
 
-def resolve_init(path: Path, episode: int) -> Path:
-    """A checkpoint folder, or a DAgger output folder's ckpt of `episode`."""
-    if (path / "model.safetensors").is_file():
-        return path
-    nested = path / ckpt_name(episode)
-    if (nested / "model.safetensors").is_file():
-        return nested
-    raise InputError(path, f"neither a checkpoint nor a DAgger output folder with {nested.name}/")
 
 
 def _section(args: argparse.Namespace, name: str) -> dict[str, Any] | None:
@@ -165,12 +165,13 @@ def run_dagger(args: argparse.Namespace, inventory: Inventory) -> None:
     if args.init is not None or args.preset not in (None, "paper"):
         raise InputError("command line", "--init and --preset other than paper are DQN options")
     cfg = _replace(DAggerConfig.from_dict(_section(args, "dagger"), args.config or "<defaults>"), args)
-    expert = load_expert(args.tables, inventory)
+    expert = load_expert(args.tables, inventory, args.splits)
     user, user_name = load_user(args.simulator, inventory)
 
     def work(tmp: Path) -> list[dict[str, Any]]:
         expert.save(tmp / "expert.json")
         result = train_dagger(expert, cfg, tmp, user, inventory, progress=True)
+        result.net.save(tmp / "final")
         plot_dagger(result.history, tmp)
         return result.history
 
@@ -193,11 +194,10 @@ def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
         if args.init is None:
             raise InputError("command line", f"preset {preset} starts from a checkpoint: give --init "
                                              "(or --preset cold for random weights)")
-        init_episode = DAggerConfig.from_dict(_section(args, "dagger"), args.config or "<defaults>").init_episode
-        init = QNetwork.load(resolve_init(args.init, init_episode))
+        init = QNetwork.load(resolve_init(args.init))
     elif args.init is not None:
         raise InputError("command line", f"preset {preset} starts from random weights; drop --init")
-    expert = load_expert(args.tables, inventory) if args.tables is not None else None
+    expert = load_expert(args.tables, inventory, args.splits) if args.tables is not None else None
     user, user_name = load_user(args.simulator, inventory)
     torch.set_num_threads(1)
 
@@ -226,9 +226,12 @@ def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", required=True, choices=("dagger", "dqn"))
     parser.add_argument("--tables", type=Path, help="processed tables folder (moves, tasks): the corpus expert")
+    parser.add_argument("--splits", type=Path, help="session_split.parquet: the expert is fit on its train and "
+                                                    "val sessions (default: the default session split)")
     parser.add_argument("--simulator", type=Path, help="behaviour-cloned user simulator folder (default: rule ELD)")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--init", type=Path, help="dqn: checkpoint or DAgger output folder to start from")
+    parser.add_argument("--init", type=Path, help="dqn: checkpoint, or DAgger output folder (its checkpoint of "
+                                                  "the init_episode it was trained with)")
     parser.add_argument("--preset", choices=PRESETS, help="dqn: paper (default) | alternative | cold")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--episodes", type=int)

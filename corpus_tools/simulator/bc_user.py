@@ -60,8 +60,9 @@ from corpus_tools.core.tables import (
     atomic_write_text,
     check_output_dir,
     publish_dir,
-    read_df,
+    read_tables,
 )
+from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.simulator.misunderstand import TARGET_COLUMNS, synthesize
@@ -83,13 +84,12 @@ class SimulatorConfig:
     lr, weight_decay, batch_size, epochs: Adam on mini-batches for at most `epochs` epochs.
     patience: stop after this many epochs without a better validation log-likelihood
         (by more than `min_delta` nats per row); the best epoch's weights are kept.
-    heldout_fraction: share of sessions held out for the reported metrics (and `fidelity`).
-    val_fraction: share of the remaining sessions used for early stopping.
     misunderstanding_ratio: synthetic misunderstanding rows per eligible matching context
         of the training rows (`misunderstand.synthesize`).
     smoothing: pseudo-count of the baselines (add-`smoothing` unigram; bigram rows shrunk
         towards the unigram with that many pseudo-observations).
-    seed, threads: seed of the split, the augmentation and torch; torch threads.
+    seed, threads: seed of the augmentation and torch; torch threads. The sessions come from the
+        corpus's session split (`corpus.split`): train fits, val stops early, test is held out.
     """
 
     hidden: tuple[int, ...] = (64, 64)
@@ -100,8 +100,6 @@ class SimulatorConfig:
     epochs: int = 60
     patience: int = 6
     min_delta: float = 1e-4
-    heldout_fraction: float = 0.2
-    val_fraction: float = 0.1
     misunderstanding_ratio: float = 0.3
     smoothing: float = 1.0
     seed: int = 0
@@ -114,7 +112,6 @@ class SimulatorConfig:
             bad.append("hidden")
         checks = {"dropout": 0 <= self.dropout < 1, "lr": self.lr > 0, "weight_decay": self.weight_decay >= 0,
                   "patience": self.patience >= 0, "min_delta": self.min_delta >= 0,
-                  "heldout_fraction": 0 < self.heldout_fraction < 1, "val_fraction": 0 < self.val_fraction < 1,
                   "misunderstanding_ratio": self.misunderstanding_ratio >= 0, "smoothing": self.smoothing > 0}
         bad += [k for k, ok in checks.items() if not ok]
         if bad:
@@ -165,31 +162,16 @@ class Split(NamedTuple):
     heldout: list[str]
 
 
-def _pick(ids: list[str], fraction: float, rng: np.random.Generator) -> tuple[list[str], list[str]]:
-    """(rest, picked): ceil(fraction * n) ids picked at random, both sorted."""
-    n_pick = int(np.ceil(fraction * len(ids)))
-    picked = set(rng.permutation(ids)[:n_pick].tolist())
-    return sorted(i for i in ids if i not in picked), sorted(picked)
+def split_sessions(splits: pd.DataFrame, session_ids: list[str], source: object = "tables") -> Split:
+    """The replay's sessions by the corpus's session split: train, val (early stopping), test (held out)."""
+    present = set(session_ids)
+    split = Split(*(sorted(sessions_of(splits, name) & present) for name in ("train", "val", "test")))
+    if not all(split):
+        raise InputError(source, f"the session split leaves an empty part among the replayed sessions "
+                                 f"(train {len(split.train)}, val {len(split.val)}, test {len(split.heldout)})")
+    return split
 
 
-def split_sessions(session_ids: list[str], heldout_fraction: float, val_fraction: float, seed: int,
-                   source: object = "tables") -> Split:
-    """Seeded by-session split into training, validation (early stopping) and held-out sessions."""
-    ids = sorted(set(session_ids))
-    if len(ids) < 3:
-        raise InputError(source, f"need at least 3 sessions with tasks to split, found {len(ids)}")
-    rng = np.random.default_rng(seed)
-    rest, heldout = _pick(ids, heldout_fraction, rng)
-    train, val = _pick(rest, val_fraction, rng)
-    return Split(train, val, heldout)
-
-
-def read_tables(tables_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The moves and tasks tables of a `parse` output folder."""
-    folder = Path(tables_dir)
-    if not folder.is_dir():
-        raise InputError(folder, "tables folder not found")
-    return read_df(folder / "moves.parquet", "moves"), read_df(folder / "tasks.parquet", "tasks")
 
 
 # --------------------------------------------------------------------------- numpy inference
@@ -419,8 +401,10 @@ def _json(data: Any) -> str:
 
 
 def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg: SimulatorConfig = SimulatorConfig(),
-                  inventory: Inventory | None = None, source: object = "tables", progress: bool = False) -> FitResult:
-    """Replay, split, augment, train, score and save (see the module docstring)."""
+                  inventory: Inventory | None = None, source: object = "tables", progress: bool = False,
+                  splits: pd.DataFrame | None = None) -> FitResult:
+    """Replay, split, augment, train, score and save (see the module docstring). `splits`: the
+    session split (default: `corpus.split.session_splits` of the moves table's sessions)."""
     start = time.perf_counter()
     out = Path(out)
     check_output_dir(out, OUTPUT_FILES)
@@ -431,8 +415,9 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     rows = replay_corpus(moves, tasks, inv)
     if rows.empty:
         raise InputError(source, "the corpus replay gives no turns (no tasks with moves)")
-    split = split_sessions(rows["session_id"].astype(str).tolist(), cfg.heldout_fraction, cfg.val_fraction,
-                           cfg.seed, source)
+    if splits is None:
+        splits = session_splits(moves["session_id"].astype(str).unique().tolist(), source=source)
+    split = split_sessions(splits, rows["session_id"].astype(str).tolist(), source)
     sid = rows["session_id"].astype(str)
     part = {name: rows[sid.isin(ids)].reset_index(drop=True) for name, ids in split._asdict().items()}
     aug = synthesize(part["train"], layout, cfg.misunderstanding_ratio, np.random.default_rng(cfg.seed))
@@ -479,22 +464,13 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     return FitResult(metrics, user, net)
 
 
-def load_heldout_sessions(model_dir: str | Path) -> list[str]:
-    """The held-out session ids a simulator folder was scored on."""
-    path = Path(model_dir) / CONFIG_FILE
-    try:
-        return list(json.loads(path.read_text(encoding="utf-8"))["split"]["heldout"])
-    except FileNotFoundError:
-        raise InputError(Path(model_dir), f"no {CONFIG_FILE}: not a simulator folder") from None
-    except (KeyError, TypeError, json.JSONDecodeError):
-        raise InputError(path, "no held-out session list in the simulator config") from None
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tables", required=True, type=Path, help="folder with moves.parquet and tasks.parquet")
     parser.add_argument("--out", required=True, type=Path, help="output model folder")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `simulator:` (SimulatorConfig)")
-    parser.add_argument("--seed", type=int, help="seed of split, augmentation and training (default 0)")
+    parser.add_argument("--splits", type=Path,
+                        help="session_split.parquet from `split` (default: the default session split)")
+    parser.add_argument("--seed", type=int, help="seed of augmentation and training (default 0)")
     parser.add_argument("--epochs", type=int, help="maximum epochs")
     parser.add_argument("--misunderstanding-ratio", type=float, dest="misunderstanding_ratio",
                         help="synthetic misunderstanding rows per matching context (default 0.3)")
@@ -518,7 +494,9 @@ def load_config(args: argparse.Namespace) -> tuple[Inventory, SimulatorConfig]:
 def run(args: argparse.Namespace) -> int:
     inventory, cfg = load_config(args)
     moves, tasks = read_tables(args.tables)
-    result = fit_simulator(moves, tasks, args.out, cfg, inventory, source=args.tables, progress=True)
+    splits = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)
+    result = fit_simulator(moves, tasks, args.out, cfg, inventory, source=args.tables, progress=True,
+                           splits=splits)
     m = result.metrics
     ho = m["heldout"]
     log.info("fit-simulator: %d training rows (%d synthetic misunderstandings), %d epochs (best %d), %.1f s; "

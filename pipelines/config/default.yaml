@@ -25,9 +25,9 @@ tiers:
   task: task
   speaker_labels: {ELD: ELD, HEL: HEL}   # how each role is written in the tier names
 
-split:            # corpus_tools/corpus/split.py
+split:            # corpus_tools/corpus/split.py: SplitConfig; the one session split every stage holds out by
   seed: 0
-  by_session: false
+  protocol: session     # DA rows: session (each row takes its session's split) | random (the paper's 80/10/10 of rows)
 
 augment: {}       # corpus_tools/perception/augment.py: AugmentConfig (copies, per-augmenter p and rate)
 train_da: {}      # corpus_tools/perception/train_da.py: DATrainConfig (backbone tiny | local ALBERT folder, epochs...)
@@ -37,6 +37,6 @@ fidelity:
   episodes: 300   # simulated dialogues per user model in the fidelity report
 dagger: {}        # corpus_tools/policy/dagger.py: DAggerConfig (25 episodes of at most 25 turns, init_episode 10...)
 dqn: {}           # corpus_tools/policy/dqn.py: DQNConfig overrides on top of the chosen preset
-record:
+record:           # corpus_tools/evaluation/record.py: RecordConfig
   episodes: 20    # simulated episodes recorded to MCAP with the corpus expert playing HEL
 evaluate: {}      # corpus_tools/evaluation/evaluate.py: EvalConfig (episodes, record_episodes...)

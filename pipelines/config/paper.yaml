@@ -8,6 +8,6 @@ synth:
 seeds: [0, 1, 2]
 split:
   seed: 0
-  by_session: false
+  protocol: random      # the paper's 80/10/10 of rows; held-out test sessions stay out
 fidelity:
   episodes: 1000

@@ -27,7 +27,9 @@ properties:
     additionalProperties: false
     properties:
       seed: {type: integer, minimum: 0, default: 0}
-      by_session: {type: boolean, default: false}
+      protocol: {type: string, enum: [session, random], default: session}
+      val: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.1}
+      test: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.1}
   augment: {type: object, default: {}, description: "AugmentConfig fields (corpus_tools/perception/augment.py)"}
   train_da: {type: object, default: {}, description: "DATrainConfig fields (corpus_tools/perception/train_da.py)"}
   extractor: {type: object, default: {}, description: "ExtractorConfig fields (corpus_tools/perception/extractor.py)"}
@@ -35,13 +37,19 @@ properties:
   fidelity:
     type: object
     default: {episodes: 300}
+    additionalProperties: false
     properties:
       episodes: {type: integer, minimum: 1, default: 300}
+      seed: {type: integer, minimum: 0, default: 0}
   dagger: {type: object, default: {}, description: "DAggerConfig fields (corpus_tools/policy/dagger.py)"}
   dqn: {type: object, default: {}, description: "DQNConfig overrides (corpus_tools/policy/dqn.py)"}
   record:
     type: object
     default: {episodes: 20}
+    additionalProperties: false
     properties:
       episodes: {type: integer, minimum: 1, default: 20}
+      seed: {type: integer, minimum: 0, default: 0}
+      noise: {type: string, enum: [none, user-study], default: user-study}
+      max_turns: {type: [integer, "null"], minimum: 1, default: null}
   evaluate: {type: object, default: {}, description: "EvalConfig fields (corpus_tools/evaluation/evaluate.py)"}

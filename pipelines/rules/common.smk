@@ -7,8 +7,9 @@ ALL_TARGETS = []
 CONDA_ENV = "../envs/corpus-tools.yaml"
 #: config sections each stage reads besides the corpus sections (inventory, tiers)
 STAGE_SECTIONS = {
-    "synth": (), "parse": (), "augment": ("augment",), "train_da": ("train_da",), "extract": ("extractor",),
-    "simulator": ("simulator",), "policy": ("dagger", "dqn"), "evaluate": ("evaluate",),
+    "synth": (), "parse": (), "split": ("split",), "augment": ("augment",), "train_da": ("train_da",),
+    "extract": ("extractor",), "simulator": ("simulator",), "fidelity": ("fidelity",), "dagger": ("dagger",),
+    "dqn": ("dqn",), "record": ("record",), "evaluate": ("evaluate",),
 }
 
 

@@ -1,6 +1,7 @@
 # Perception: split da_examples, augment the training split, train the ALBERT DA classifier,
 # fit and score the action extractor.
 SPLIT = f"{PROC}/split/split.parquet"
+SESSION_SPLIT = f"{PROC}/split/session_split.parquet"
 DA_TRAIN = f"{PROC}/da_train.parquet"
 DA_MODEL = f"{MODELS}/da_classifier"
 EXTRACTOR = f"{MODELS}/extractor"
@@ -8,13 +9,13 @@ EXTRACTOR = f"{MODELS}/extractor"
 
 rule split:
     input:
-        TABLES["da_examples"],
+        data=TABLES["da_examples"],
+        config=stage_config("split"),
     output:
         SPLIT,
+        SESSION_SPLIT,
     params:
         out=lambda w, output: os.path.dirname(output[0]),
-        seed=config["split"]["seed"],
-        by_session="--by-session" if config["split"]["by_session"] else "",
     log:
         f"{LOGS}/split.log",
     threads: 1
@@ -24,8 +25,7 @@ rule split:
         mem_mb=1000,
         runtime=5,
     shell:
-        "corpus-tools split --data {input} --out {params.out} --seed {params.seed} {params.by_session}"
-        " > {log} 2>&1"
+        "corpus-tools split --data {input.data} --config {input.config} --out {params.out} > {log} 2>&1"
 
 
 rule augment:
@@ -34,8 +34,6 @@ rule augment:
         config=stage_config("augment"),
     output:
         DA_TRAIN,
-    params:
-        seed=config["split"]["seed"],
     log:
         f"{LOGS}/augment.log",
     threads: 1
@@ -45,8 +43,7 @@ rule augment:
         mem_mb=2000,
         runtime=15,
     shell:
-        "corpus-tools augment --data {input.data} --config {input.config} --seed {params.seed}"
-        " --out {output} > {log} 2>&1"
+        "corpus-tools augment --data {input.data} --config {input.config} --out {output} > {log} 2>&1"
 
 
 rule train_da:
@@ -72,6 +69,7 @@ rule train_da:
 rule extract:
     input:
         moves=TABLES["moves"],
+        splits=SESSION_SPLIT,
         config=stage_config("extract"),
     output:
         directory(EXTRACTOR),
@@ -84,7 +82,7 @@ rule extract:
         mem_mb=2000,
         runtime=10,
     shell:
-        "corpus-tools extract --moves {input.moves} --config {input.config} --out {output}"
+        "corpus-tools extract --moves {input.moves} --splits {input.splits} --config {input.config} --out {output}"
         " > {log} 2>&1"
 
 

@@ -1,4 +1,4 @@
-# Interaction manager: DAgger warm-up, DQN from DAgger episode 10 (paper and alternative presets),
+# Interaction manager: DAgger warm-up, DQN from DAgger's init_episode checkpoint (paper and alternative presets),
 # DQN without warm-up (ablation). One job per training seed (wildcard), so seeds fan out.
 POLICY_DIR = f"{MODELS}/policy"
 DQN_PRESETS = ["paper", "alternative"]
@@ -7,8 +7,9 @@ DQN_PRESETS = ["paper", "alternative"]
 rule dagger:
     input:
         tables=[TABLES["moves"], TABLES["tasks"]],
+        splits=SESSION_SPLIT,
         simulator=SIMULATOR,
-        config=stage_config("policy"),
+        config=stage_config("dagger"),
     output:
         directory(f"{POLICY_DIR}/dagger_s{{seed}}"),
     params:
@@ -23,7 +24,7 @@ rule dagger:
         runtime=15,
     shell:
         "OMP_NUM_THREADS=1 corpus-tools train-policy --algo dagger --tables {params.tables}"
-        " --simulator {input.simulator} --config {input.config} --seed {wildcards.seed}"
+        " --splits {input.splits} --simulator {input.simulator} --config {input.config} --seed {wildcards.seed}"
         " --out {output} > {log} 2>&1"
 
 
@@ -31,7 +32,7 @@ rule dqn:
     input:
         init=f"{POLICY_DIR}/dagger_s{{seed}}",
         simulator=SIMULATOR,
-        config=stage_config("policy"),
+        config=stage_config("dqn"),
     output:
         directory(f"{POLICY_DIR}/dqn_{{preset}}_s{{seed}}"),
     wildcard_constraints:
@@ -46,14 +47,14 @@ rule dqn:
         runtime=30,
     shell:
         "OMP_NUM_THREADS=1 corpus-tools train-policy --algo dqn --preset {wildcards.preset}"
-        " --init {input.init}/ckpt_10 --simulator {input.simulator} --config {input.config}"
+        " --init {input.init} --simulator {input.simulator} --config {input.config}"
         " --seed {wildcards.seed} --out {output} > {log} 2>&1"
 
 
 rule dqn_cold:
     input:
         simulator=SIMULATOR,
-        config=stage_config("policy"),
+        config=stage_config("dqn"),
     output:
         directory(f"{POLICY_DIR}/dqn_cold_s{{seed}}"),
     log:

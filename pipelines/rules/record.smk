@@ -6,14 +6,14 @@ MCAP_DIR = f"{PROC}/mcap"
 rule record_expert:
     input:
         tables=[TABLES["moves"], TABLES["tasks"]],
+        splits=SESSION_SPLIT,
         policy=f"{POLICY_DIR}/dagger_s{SEEDS[0]}",
         simulator=SIMULATOR,
-        config=stage_config("parse"),
+        config=stage_config("record"),
     output:
         f"{MCAP_DIR}/expert_simulated.mcap",
     params:
         tables=lambda w, input: os.path.dirname(input.tables[0]),
-        episodes=config["record"]["episodes"],
         corpus=CORPUS,
     log:
         f"{LOGS}/record_expert.log",
@@ -25,8 +25,8 @@ rule record_expert:
         runtime=10,
     shell:
         "corpus-tools record --policy expert:{input.policy}/expert.json --simulator {input.simulator}"
-        " --tables {params.tables} --episodes {params.episodes} --seed 0 --noise user-study"
-        " --corpus-name {params.corpus} --config {input.config} --out {output} > {log} 2>&1"
+        " --tables {params.tables} --splits {input.splits} --corpus-name {params.corpus}"
+        " --config {input.config} --out {output} > {log} 2>&1"
 
 
 rule record_corpus:

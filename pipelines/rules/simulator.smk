@@ -6,6 +6,7 @@ FIDELITY = f"{RESULTS}/fidelity"
 rule fit_simulator:
     input:
         tables=[TABLES["moves"], TABLES["tasks"]],
+        splits=SESSION_SPLIT,
         config=stage_config("simulator"),
     output:
         directory(SIMULATOR),
@@ -20,20 +21,22 @@ rule fit_simulator:
         mem_mb=2000,
         runtime=15,
     shell:
-        "OMP_NUM_THREADS=1 corpus-tools fit-simulator --tables {params.tables} --config {input.config}"
+        "OMP_NUM_THREADS=1 corpus-tools fit-simulator --tables {params.tables} --splits {input.splits}"
+        " --config {input.config}"
         " --out {output} > {log} 2>&1"
 
 
 rule fidelity:
     input:
         tables=[TABLES["moves"], TABLES["tasks"]],
+        splits=SESSION_SPLIT,
         simulator=SIMULATOR,
+        config=stage_config("fidelity"),
     output:
         report(directory(FIDELITY), patterns=["{name}.png"], caption="../report/fidelity.rst",
                category="User simulator"),
     params:
         tables=lambda w, input: os.path.dirname(input.tables[0]),
-        episodes=config["fidelity"]["episodes"],
     log:
         f"{LOGS}/fidelity.log",
     threads: 1
@@ -43,8 +46,8 @@ rule fidelity:
         mem_mb=2000,
         runtime=15,
     shell:
-        "OMP_NUM_THREADS=1 corpus-tools fidelity --tables {params.tables} --simulator {input.simulator}"
-        " --episodes {params.episodes} --out {output} > {log} 2>&1"
+        "OMP_NUM_THREADS=1 corpus-tools fidelity --tables {params.tables} --splits {input.splits}"
+        " --simulator {input.simulator} --config {input.config} --out {output} > {log} 2>&1"
 
 
 ALL_TARGETS += [SIMULATOR, FIDELITY]

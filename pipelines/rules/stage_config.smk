@@ -1,6 +1,10 @@
 # One effective config file per stage (see STAGE_SECTIONS in common.smk).
 
 
+localrules:
+    stage_config,
+
+
 rule stage_config:
     output:
         f"{PROC}/config/{{stage}}.yaml",

@@ -1,6 +1,6 @@
 """Build small ELAN EAF 3.0 documents as strings, for parser tests and benchmarks.
 
-The output follows the corpus convention (DESIGN §3) and validates against the
+The output follows the corpus convention (docs/ANNOTATION.md) and validates against the
 EAF 3.0 schema: every annotation boundary gets its own TIME_SLOT (ids in
 creation order, TIME_ORDER sorted by time), reference tiers hang under their
 speaker's utterance tier with a Symbolic_Association type. Tests that need a

@@ -1,4 +1,5 @@
-"""chat: goal parsing, the scene, gestures, and scripted console sessions (stub and trained perception)."""
+"""chat: goal parsing, the scene, gestures, and scripted console sessions (stub and trained perception).
+HEL never needs the goal: `--goal` only places and scores it."""
 
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ from corpus_tools.policy.policies import CorpusExpert, RulePolicy
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 INV = Inventory()
-SCRIPT = "goal: red-cup at drawer\nI want the red cup\nit is in the drawer\nyes\nyes that one\n"
+SCRIPT = "I want the red cup\nit is in the drawer\nyes that one\n"
+GOAL = "red-cup@drawer"
 
 
 def keyword_da(texts: Sequence[str]) -> list[str]:
@@ -88,21 +90,32 @@ def test_gestures_are_perceived_as_pointing() -> None:
 
 def test_world_shows_the_best_match_at_the_location() -> None:
     goal = parse_goal("red-cup@drawer", INV)
-    world = ChatWorld(goal, build_scene(goal, INV, 3, np.random.default_rng(0)), INV)
+    world = ChatWorld(build_scene(goal, INV, 3, np.random.default_rng(0)), INV)
     world.tracker.observe_user(perceiver()("the red cup in the drawer")[0])
     target, what = world.execute(ACTION_ID["verify_object"])
     assert target == "red-cup" and "drawer" in what and world.tracker.hyp.object == "red-cup"
-    world.execute(ACTION_ID["hand_over"])
-    assert world.tracker.success
+    world.execute(ACTION_ID["hand_over"], refused=True)
+    assert world.tracker.hyp.object == "red-cup" and world.tracker.state[2] == 2  # refused: still in hand
+
+
+def test_scene_without_a_goal_is_seeded() -> None:
+    a, b = (build_scene(None, INV, 3, np.random.default_rng(9)) for _ in range(2))
+    assert a == b and len({o for row in a.objects for o in row}) == 9
 
 
 def test_scripted_session_with_rule_policy_succeeds() -> None:
     out = io.StringIO()
-    outcome = chat(io.StringIO(SCRIPT), out, RulePolicy(), perceiver(), INV)
+    outcome = chat(io.StringIO(SCRIPT), out, RulePolicy(), perceiver(), INV, parse_goal(GOAL, INV))
     text = out.getvalue()
-    assert outcome.success and outcome.turns == 4 and outcome.ended_by == "success"
-    assert "ELD> it is in the drawer" in text and "search_location: opens the drawer" in text
+    assert outcome.success and outcome.turns == 3 and outcome.ended_by == "success"
+    assert "ELD> it is in the drawer" in text and "verify_object: takes the red-cup out of the drawer" in text
     assert "state: O_T=MATCH L=MATCH O=MATCH" in text and "Task complete" in text
+
+
+def test_without_a_goal_the_session_ends_at_the_hand_over() -> None:
+    out = io.StringIO()
+    outcome = chat(io.StringIO("the blue ball\nin the shelf\nyes\n"), out, RulePolicy(), perceiver(), INV)
+    assert (outcome.success, outcome.ended_by) == (None, "handed_over") and "HEL handed over the" in out.getvalue()
 
 
 def test_scripted_session_with_the_corpus_expert_succeeds() -> None:
@@ -122,10 +135,8 @@ def test_session_ends_on_quit_eof_and_turn_limit() -> None:
     assert chat(io.StringIO("hello\n"), io.StringIO(), RulePolicy(), perceiver(), INV, goal).ended_by == "eof"
     limited = chat(io.StringIO("\n" * 5), io.StringIO(), RulePolicy(), perceiver(), INV, goal, max_turns=3)
     assert (limited.ended_by, limited.turns, limited.success) == ("max_turns", 3, False)
-    bad_then_good = chat(io.StringIO("goal: a thing\nred-cup@drawer\nquit\n"), io.StringIO(), RulePolicy(),
-                         perceiver(), INV)
-    assert bad_then_good.ended_by == "quit"
-    assert chat(io.StringIO("no goal here\n"), io.StringIO(), RulePolicy(), perceiver(), INV).ended_by == "no_goal"
+    unscored = chat(io.StringIO("hello\n"), io.StringIO(), RulePolicy(), perceiver(), INV)
+    assert (unscored.ended_by, unscored.success) == ("eof", None)
 
 
 def test_illegal_action_is_reported_and_acknowledged() -> None:
@@ -150,16 +161,16 @@ def trained_perception(tmp_path_factory) -> tuple[Path, Path]:
 def test_cli_session_with_the_trained_classifier(trained_perception, monkeypatch, capsys) -> None:
     da, extractor = trained_perception
     monkeypatch.setattr("sys.stdin", io.StringIO(SCRIPT))
-    assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor)]) == 0
+    assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor),
+                 "--goal", GOAL]) == 0
     text = capsys.readouterr().out
-    assert "Task complete: HEL handed over the red-cup in 4 turns." in text
-    assert text.count("HEL: ") == 4 and "perceived: da=" in text
+    assert "Task complete: HEL handed over the red-cup in" in text and "perceived: da=" in text
 
 
-def test_cli_without_a_goal_is_bad_input(trained_perception, monkeypatch, capsys) -> None:
+def test_cli_runs_without_a_goal_and_refuses_a_bad_one(trained_perception, monkeypatch, capsys) -> None:
     da, extractor = trained_perception
-    monkeypatch.setattr("sys.stdin", io.StringIO(""))
-    assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor)]) == 2
-    assert "goal" in capsys.readouterr().err
+    monkeypatch.setattr("sys.stdin", io.StringIO("I want the red cup\n"))
+    assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor)]) == 0
+    assert "Scene:" in capsys.readouterr().out
     assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor),
                  "--goal", "purple-cup@drawer"]) == 2

@@ -81,11 +81,11 @@ def test_dagger_policy_beats_random_on_the_fixture_corpus(dagger_run):
 def test_dagger_history_checkpoints_and_metrics(dagger_run):
     out, result = dagger_run
     h = result.history
-    assert [r["episode"] for r in h] == [1, 2, 3, 4] and h[0]["beta"] == 1.0 and h[1]["beta"] == 0.0
+    assert [r["episode"] for r in h] == [1, 2, 3, 4] and all(r["beta"] == 0.0 for r in h)
     sizes = [r["dataset_size"] for r in h]
     assert sizes == sorted(sizes) and sizes[-1] == len(result.labels) == len(result.obs)
-    assert h[0]["rollout_success"] >= 0.9  # episode 1: the expert drives (beta_0 = 1)
-    assert h[-1]["expert_agreement"] > h[0]["expert_agreement"]
+    assert h[-1]["expert_agreement"] > h[0]["expert_agreement"]  # the agent drives from episode 1 on
+    assert h[-1]["rollout_success"] > h[0]["rollout_success"]
     assert all((out / ckpt_name(e) / "model.safetensors").is_file() for e in range(1, 5))
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["algo"] == "dagger" and len(saved["history"]) == 4
@@ -115,8 +115,8 @@ def test_dagger_is_deterministic_given_a_seed(expert):
 
 def test_dagger_config_validation():
     assert DAggerConfig().episodes == 25 and DAggerConfig().init_episode == 10
-    assert DAggerConfig().beta(1) == 1.0 and DAggerConfig().beta(2) == 0.0
-    assert DAggerConfig(beta_decay=0.5).beta(3) == 0.25
+    assert DAggerConfig().beta(1) == 0.0  # the paper: expert actions recorded, never executed
+    assert DAggerConfig(beta0=1.0, beta_decay=0.5).beta(3) == 0.25
     with pytest.raises(ValueError):
         DAggerConfig(rollouts=0)
     with pytest.raises(InputError, match="unknown key"):

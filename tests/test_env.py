@@ -27,7 +27,6 @@ from corpus_tools.env.find_task import (
     EnvConfig,
     FindTaskEnv,
     action_mask,
-    sample_scenes,
 )
 from corpus_tools.simulator.usermodel import (
     RuleUser,
@@ -195,131 +194,39 @@ def test_scripted_policy_copes_with_noise_and_errors():
 
 # --------------------------------------------------------------------------- error injection in the env
 
-def test_error_injection_turns_match_into_mismatch_and_user_reacts():
+def test_error_module_flips_the_belief_not_the_world():
     env = FindTaskEnv(EnvConfig(error_rate=1.0))
-    replies_err, replies_clean = [], []
+    replies = []
     for seed in range(60):
         obs, info = env.reset(seed=seed)
-        if info["clean_intent"].type is None:
+        if info["perceived_intent"].type is None:
             continue
         goal = info["goal"]
-        assert info["state"][0] == Var.MISMATCH and info["hypotheses"].type != goal.type
-        assert ("O_T", goal.type, info["hypotheses"].type) in info["errors"]
+        assert info["state"][0] == Var.MISMATCH and "O_T" in info["injected"]
+        assert info["hypotheses"].type == goal.type and info["true_state"][0] == Var.MATCH
         obs, r, term, trunc, info = env.step(A["verify_type"])
-        replies_err.append(info["clean_intent"].da)
+        replies.append(info["clean_intent"].da)
     clean_env = FindTaskEnv()
     for seed in range(60):
         obs, info = clean_env.reset(seed=seed)
-        if info["clean_intent"].type is None:
-            continue
-        assert info["state"][0] == Var.MATCH and info["errors"] == ()
-        replies_clean.append(clean_env.step(A["verify_type"])[4]["clean_intent"].da)
-    assert len(replies_err) >= 30
-    assert np.mean([d in ("reply-n", "clarify") for d in replies_err]) >= 0.8
-    assert np.mean([d == "reply-y" for d in replies_clean]) >= 0.7
+        if info["perceived_intent"].type is not None:
+            assert info["state"][0] == Var.MATCH and info["injected"] == ()
+    assert len(replies) >= 30
+    # ELD hears HEL verify the right type: the error is in HEL's belief only
+    assert np.mean([d == "reply-y" for d in replies]) >= 0.7
 
 
-def test_error_injection_shows_a_wrong_object():
-    env = FindTaskEnv(EnvConfig(error_rate=0.5, p_know=1.0))
-    hits = 0
-    for seed in range(60):
-        obs, info = env.reset(seed=seed)
-        goal = info["goal"]
-        for _ in range(20):
-            obs, r, term, trunc, info = env.step(scripted(info["state"]))
-            errs = [e for e in info["errors"] if e[0] == "O"]
-            if errs:
-                hits += 1
-                assert errs[0][1] == goal.object and errs[0][2] != goal.object
-                assert info["state"][2] == Var.MISMATCH and info["hel_target"] == errs[0][2]
-                assert info["hel_target"] in info["scene"].objects_at(info["hypotheses"].location)
-                break
-            if term or trunc:
-                break
-    assert hits >= 10
-
-
-def test_perceive_hook_replaces_perception():
-    deaf = FindTaskEnv(perceive=lambda intent, rng: Intent(da=intent.da))
-    obs, info = deaf.reset(seed=0)
-    for _ in range(5):
-        obs, r, term, trunc, info = deaf.step(A["ask_object"])
-        assert info["hypotheses"].type is None and info["perceived_intent"].type is None
-
-
-# --------------------------------------------------------------------------- scene and belief
-
-def test_scenes_hold_the_goal_and_distinct_distractors():
-    keys = np.arange(1, 501, dtype=np.uint64) * np.uint64(7919)
-    sc = sample_scenes(keys, INV, EnvConfig())
-    objs = sc["objects"]
-    for i in range(len(keys)):
-        flat = objs[i].ravel()
-        assert len(set(flat.tolist())) == flat.size
-        assert sc["goal_obj"][i] in objs[i, sc["goal_loc"][i]]
-        assert (flat == sc["goal_obj"][i]).sum() == 1
-    same_type = (objs // len(INV.attributes) == sc["goal_type"][:, None, None]).sum((1, 2)) - 1
-    assert same_type.mean() > 1.0  # goal-type distractors are common
-    assert 0.7 < np.mean(sc["belief"] == sc["goal_loc"]) < 0.9  # p_know 0.7 + lucky guesses
-
-
-def test_wrong_belief_moves_after_hel_opens_it():
-    env = FindTaskEnv(EnvConfig(p_know=0.0, p_recall=1.0))
-    for seed in range(80):
-        obs, info = env.reset(seed=seed)
-        goal, belief = info["goal"], info["believed_location"]
-        if belief == goal.location:
-            continue
-        obs, r, term, trunc, info = env.step(A["ask_location"])
-        if info["hypotheses"].location != belief:
-            continue
-        obs, r, term, trunc, info = env.step(A["search_location"])
-        assert info["hel_target"] == belief
-        assert info["believed_location"] == goal.location  # p_recall = 1
-        assert info["state"][1] == Var.MISMATCH or info["hypotheses"].location == goal.location
-        return
-    pytest.fail("no episode with a wrong guess was found")
-
-
-# --------------------------------------------------------------------------- batched == single
-
-def compare_batched_single(config: EnvConfig, n: int, steps: int, seed: int, policy: str) -> int:
-    rng = np.random.default_rng(seed)
-    batched = BatchedFindTaskEnv(n, config)
-    b_obs, b_info = batched.reset(seed=seed)
-    singles = [FindTaskEnv(config) for _ in range(n)]
-    s_info = []
-    for i, env in enumerate(singles):
-        obs, info = env.reset(seed=seed + i)
-        assert np.array_equal(obs, b_obs[i])
-        s_info.append(info)
-    finished = 0
-    for _ in range(steps):
-        if policy == "random":
-            actions = rng.integers(0, N_ACTIONS, n)
-        else:
-            actions = np.array([scripted(info["state"]) if rng.random() < 0.8 else int(rng.integers(N_ACTIONS))
-                                for info in s_info])
-        b_obs, b_rew, b_term, b_trunc, b_info = batched.step(actions)
-        for i, env in enumerate(singles):
-            obs, r, term, trunc, info = env.step(int(actions[i]))
-            assert np.array_equal(obs, b_info["final_obs"][i])
-            assert (r, term, trunc) == (b_rew[i], b_term[i], b_trunc[i])
-            assert info["illegal"] == b_info["illegal"][i]
-            assert info["clean_intent"] == batched.codec.decode(tuple(c[i] for c in b_info["clean"]))
-            if term or trunc:
-                finished += 1
-                obs, info = env.reset()
-            assert np.array_equal(obs, b_obs[i])
-            assert np.array_equal(info["action_mask"], b_info["action_mask"][i])
-            s_info[i] = info
-    return finished
-
-
-@pytest.mark.parametrize("config", [EnvConfig(), NOISY, EnvConfig(p_know=0.2, n_objects=4, error_rate=0.5)])
-def test_batched_equals_single(config):
-    assert compare_batched_single(config, n=24, steps=40, seed=100, policy="scripted") > 40
-    compare_batched_single(config, n=16, steps=25, seed=7, policy="random")
+def test_error_module_rate_on_shown_objects():
+    env = BatchedFindTaskEnv(2000, EnvConfig(error_rate=0.25), INV, autoreset=False)
+    env.reset(seed=0)
+    env.step(np.full(env.n, A["ask_object"]))
+    env.step(np.full(env.n, A["ask_location"]))
+    legal = env.state[:, 1] != Var.UNKNOWN
+    _, _, _, _, info = env.step(np.full(env.n, A["verify_object"]))
+    took = legal & (info["hypotheses"][:, 3] >= 0) & (info["clean_state"][:, 2] == Var.MATCH)
+    assert took.sum() > 500  # applicable: the turn ends with O newly MATCH
+    assert abs(info["injected"][took, 2].mean() - 0.25) < 0.04
+    assert (info["state"][took & info["injected"][:, 2], 2] == Var.MISMATCH).all()
 
 
 def test_batched_without_autoreset_freezes_finished_episodes():
@@ -344,30 +251,29 @@ def test_batched_without_autoreset_freezes_finished_episodes():
 
 def test_feature_layout_encodings_agree():
     layout = FeatureLayout(INV)
-    assert layout.size == len(layout.names) == 44
+    assert layout.size == len(layout.names) == 35
     rng = np.random.default_rng(0)
     b = 200
     hel = rng.integers(0, N_ACTIONS + 1, b)
-    view = rng.integers(0, 3, (b, 3))
     provided = rng.random((b, 3)) < 0.5
     prev = rng.integers(0, len(INV.da_tags) + 1, b)
     ref = rng.integers(0, 3, b)
     turn = rng.integers(0, 25, b)
-    batch = layout.encode_batch(hel, view, provided, prev, ref, turn)
+    batch = layout.encode_batch(hel, provided, prev, ref, turn)
     for i in range(b):
-        single = layout.encode(None if hel[i] == N_ACTIONS else int(hel[i]), tuple(view[i]), tuple(provided[i]),
+        single = layout.encode(None if hel[i] == N_ACTIONS else int(hel[i]), tuple(provided[i]),
                                None if prev[i] == len(INV.da_tags) else INV.da_tags[prev[i]], int(ref[i]),
                                int(turn[i]))
         assert np.array_equal(single, batch[i])
     dec = layout.decode_batch(batch)
-    assert np.array_equal(dec["hel_last"], hel) and np.array_equal(dec["view"], view)
+    assert np.array_equal(dec["hel_last"], hel) and np.array_equal(dec["provided"], provided)
 
 
 def test_rule_user_probabilities_and_sampling():
     user = RuleUser(INV)
     layout = user.layout
-    feats = np.stack([layout.encode(h, (1, 1, 0), (True, False, False), None, 0, 1) for h in range(N_ACTIONS)]
-                     + [layout.encode(None, (0, 0, 0), (False,) * 3, None, 0, 0)])
+    feats = np.stack([layout.encode(h, (True, False, False), None, 0, 1) for h in range(N_ACTIONS)]
+                     + [layout.encode(None, (False,) * 3, None, 0, 0)])
     p = user.probs(feats)
     assert p["da"].shape == (10, len(USER_HEADS["da"])) and p["ho"].shape == (10, len(USER_HEADS["ho"]))
     for head in ("da", "point", "ho"):
@@ -383,8 +289,8 @@ def test_rule_user_probabilities_and_sampling():
 
 def test_rule_user_confirms_and_denies_truthfully():
     user, layout = RuleUser(INV), FeatureLayout(INV)
-    match = layout.encode(A["verify_object"], (1, 1, 1), (True, True, True), None, 1, 3)
-    mismatch = layout.encode(A["verify_object"], (1, 1, 2), (True, True, True), None, 2, 3)
+    match = layout.encode(A["verify_object"], (True, True, True), None, 1, 3)
+    mismatch = layout.encode(A["verify_object"], (True, True, True), None, 2, 3)
     p = user.probs(np.stack([match, mismatch]))["da"]
     assert p[0].argmax() == INV.da_tags.index("reply-y") and p[1].argmax() == INV.da_tags.index("reply-n")
 

@@ -86,9 +86,9 @@ def test_runs_are_deterministic_and_episode_seeds_disjoint(expert) -> None:
     assert not set(episode_seeds(0, 0, 50)) & set(episode_seeds(1, 0, 50))
 
 
-def test_recorded_episodes_are_the_evaluation_episodes(tmp_path: Path) -> None:
+def test_recorded_episodes_are_the_evaluation_episodes(tmp_path: Path, expert) -> None:
     """Under clean perception the single-env recording replays the batched run's first episodes."""
-    run = run_policy(RulePolicy(), RulePolicy(), SEEDS[:5], CLEAN)
+    run = run_policy(RulePolicy(), expert, SEEDS[:5], CLEAN)
     record_episodes(RulePolicy(), tmp_path / "r.mcap", episodes=5, seed=SEEDS[0], corpus="x", env_config=CLEAN)
     df = read_mcap(tmp_path / "r.mcap")
     ends = [m for m in df.loc[df["topic"] == "/episode", "message"] if m["event"] == "end"]
@@ -98,9 +98,12 @@ def test_recorded_episodes_are_the_evaluation_episodes(tmp_path: Path) -> None:
 
 def test_summary_arithmetic_on_a_constructed_log() -> None:
     log = RunLog(eligible=np.array([True, False, False, True, False]),
+                 agree=np.array([True, False, False, False, False]),
                  perceived_ok=np.array([True, True, False, False, False]),
                  illegal=np.array([False, True, False, False, False]),
+                 actions=np.array([0, 2, 3, 5, 6]),
                  success=np.array([True, False]), turns=np.array([2, 3]), reward=np.array([1.0, -53.0]),
+                 errors={"speech": 8, "da": 2, "acts": 10, "slots": 1}, keys={},
                  tally=NoiseTally(speech=10, ssre=1, wrong_da=3, pointing=4, wrong_point=1))
     m = summarise(log)
     assert m["system_accuracy"] == pytest.approx(2 / 5)
@@ -109,6 +112,8 @@ def test_summary_arithmetic_on_a_constructed_log() -> None:
     assert m["illegal_rate"] == pytest.approx(1 / 5) and m["perceived_correctly"] == pytest.approx(2 / 5)
     assert (m["turns"], m["moves"], m["success"], m["reward"]) == (2.5, 5.0, 0.5, -26.0)
     assert (m["ssre_rate"], m["wrong_da_rate"], m["wrong_point_rate"]) == pytest.approx((0.1, 3 / 9, 0.25))
+    assert (m["agreement"], m["verify_rate"]) == pytest.approx((1 / 5, 2 / 5))  # actions 2, 3 verify
+    assert (m["da_error_rate"], m["slot_error_rate"]) == pytest.approx((2 / 8, 1 / 10))
 
 
 def test_t_interval() -> None:
@@ -176,7 +181,8 @@ def test_stage_writes_every_output(stage) -> None:
 def test_stage_tables(stage) -> None:
     out, _ = stage
     frame = pd.read_csv(out / "results.csv")
-    assert len(frame) == 4 * len(CONDITIONS) and set(frame["condition"]) == set(CONDITIONS)
+    ran = set(CONDITIONS) - {"end-to-end"}  # end to end needs trained perception
+    assert len(frame) == 4 * len(ran) and set(frame["condition"]) == ran
     assert (frame["runs"] == 2).all()
     for m in METRICS:
         assert {m.key, f"{m.key}_ci_low", f"{m.key}_ci_high"} <= set(frame.columns)
@@ -186,7 +192,12 @@ def test_stage_tables(stage) -> None:
     assert rand["illegal_rate"] > 0 and rand["ssre_rate"] > 0
     md = (out / "results.md").read_text()
     assert md.startswith("# Policy evaluation — corpus `fixture`") and "synthetic" in md
-    assert "| Policy | Avg. #Turns | Avg. #Moves | Success Rate | System Acc. | SSREs |" in md
+    assert "| Policy | Avg. #Turns | Avg. #Moves | Success Rate | System Acc. | Expert Agreement |" in md
+    deaf = frame[frame["condition"] == "deaf"].set_index("policy")
+    clean = frame[frame["condition"] == "clean"].set_index("policy")
+    assert deaf.loc["rule", "success"] < clean.loc["rule", "success"] - 0.3  # a policy that listens loses
+    table = (out / "policy_table.md").read_text()
+    assert table.startswith("# Policy table") and "| O_T / L / O | perceived act |" in table
     data = json.loads((out / "results.json").read_text())
     assert data["corpus"] == "fixture" and data["policies"]["qnet"].endswith("q_s{seed}")
     first = data["results"][0]

@@ -1,75 +1,20 @@
-"""Error injection and perception noise: every mode, the rates, clean values kept, batch == single."""
+"""Perception noise: every mode, the rates, clean values kept, batch == single."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import Intent, IntentCodec
-from corpus_tools.env.noise import N_NOISE_UNIFORMS, ErrorInjector, PerceptionNoise
+from corpus_tools.env.noise import N_NOISE_UNIFORMS, PerceptionNoise
 
 INV = Inventory()
 N = 20_000
 TYPES = INV.types
 FULL = Intent(da="reply-w", type="cup", attribute="red", location="drawer", object="red-cup",
               point_target="shelf", ho_action=None)
-
-
-# --------------------------------------------------------------------------- error injection
-
-def test_injector_only_corrupts_new_matches():
-    inj = ErrorInjector(rate=1.0, seed=0)
-    others = [t for t in TYPES if t != "cup"]
-    clean, bad = inj(None, "cup", "cup", others)
-    assert clean == "cup" and bad in others
-    assert inj("ball", "cup", "cup", others)[1] != "cup"  # MISMATCH -> MATCH is applicable too
-    assert inj("cup", "cup", "cup", others) == ("cup", "cup")  # unchanged: not an update
-    assert inj(None, "ball", "cup", others) == ("ball", "ball")  # would not match
-    assert inj(None, None, "cup", others) == (None, None)
-
-
-def test_injector_rate_and_choice_statistics():
-    inj = ErrorInjector(rate=0.25, seed=1)
-    others = [t for t in TYPES if t != "cup"]
-    out = [inj(None, "cup", "cup", others) for _ in range(N)]
-    assert all(clean == "cup" for clean, _ in out)
-    wrong = [bad for _, bad in out if bad != "cup"]
-    assert abs(len(wrong) / N - 0.25) < 0.01
-    counts = np.array([wrong.count(t) for t in others]) / len(wrong)
-    assert np.all(np.abs(counts - 1 / len(others)) < 0.03)
-
-
-def test_injector_off_and_seeded():
-    assert all(ErrorInjector(0.0, seed=2)(None, "cup", "cup", ["ball"])[1] == "cup" for _ in range(1000))
-    a, b = ErrorInjector(0.5, seed=3), ErrorInjector(0.5, seed=3)
-    assert [a(None, "cup", "cup", TYPES[1:]) for _ in range(200)] == [b(None, "cup", "cup", TYPES[1:])
-                                                                       for _ in range(200)]
-    with pytest.raises(ValueError):
-        ErrorInjector(1.5)
-
-
-def test_injector_batch_matches_single():
-    rng = np.random.default_rng(4)
-    inj = ErrorInjector(0.4)
-    b = 5000
-    old = rng.integers(-1, 5, b)
-    new = rng.integers(-1, 5, b)
-    target = rng.integers(0, 5, b)
-    cand = np.arange(5)[None, :] != target[:, None]
-    u1, u2 = rng.random(b), rng.random(b)
-    clean, bad, applied = inj.inject_batch(old, new, target, cand, u1, u2)
-    assert np.array_equal(clean, new)
-    for i in range(b):
-        o = None if old[i] < 0 else int(old[i])
-        n_ = None if new[i] < 0 else int(new[i])
-        wrong = [v for v in range(5) if v != target[i]]
-        _, single = inj.inject_u(o, n_, int(target[i]), wrong, u1[i], u2[i])
-        assert (-1 if single is None else single) == bad[i]
-        assert applied[i] == (single != n_)
-    assert applied.any() and (bad[applied] != target[applied]).all()
 
 
 # --------------------------------------------------------------------------- perception noise

@@ -86,11 +86,10 @@ def test_random_policy_draws_from_all_actions_and_masked_only_legal():
     ((U, U, U), {"da": "instruct"}, "ask_object"),
     ((X, M, U), {"da": "reply-w"}, "ask_object"),
     ((M, U, U), {"da": "reply-w", "type": "cup"}, "ask_location"),
-    ((M, X, U), {"da": "reply-n"}, "ask_location"),
-    ((M, M, U), {"da": "reply-w", "location": "shelf"}, "search_location"),
-    ((M, M, U), {"da": None, "point_target": "drawer"}, "search_location"),
+    ((M, X, U), {"da": "reply-n"}, "search_location"),  # the location was rejected: look elsewhere
+    ((M, M, U), {"da": "reply-w", "location": "shelf"}, "verify_object"),
+    ((M, M, U), {"da": None, "point_target": "drawer"}, "verify_object"),
     ((M, M, U), {"da": "acknowledge"}, "verify_object"),
-    ((M, M, U), {"da": "reply-n"}, "ask_location"),
     ((M, M, X), {"da": "reply-n"}, "put_back"),
     ((M, M, M), {"da": "reply-y"}, "hand_over"),
 ])

@@ -1,6 +1,6 @@
 """Property-based bad-input tests of `parse` and `train-da` (Hypothesis, derandomised).
 
-The contract under test (DESIGN §9): a stage either succeeds (exit 0, every output present and
+The contract under test (docs/ARCHITECTURE.md, "CLI contract"): a stage either succeeds (exit 0, every output present and
 readable) or refuses its input cleanly (exit 2, one stderr line naming the file, no output, no
 temporary left behind). Never an uncaught exception, never a partial file.
 

@@ -11,9 +11,8 @@ import pytest
 from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, Inventory, config_hash
 from corpus_tools.core.mcap_io import read_mcap, read_metadata
-from corpus_tools.core.spec import Intent, IntentCodec, Var
+from corpus_tools.core.spec import Intent, IntentCodec
 from corpus_tools.corpus.parse import parse_corpus, write_tables
-from corpus_tools.dialogue.belief import Goal, Hypotheses, clean_state
 from corpus_tools.env.find_task import EnvConfig
 from corpus_tools.env.noise import (
     NOISE_PRESETS,
@@ -85,17 +84,6 @@ def test_recording_is_deterministic(tmp_path: Path) -> None:
     assert a == b and a != c
     assert read_metadata(paths[0])["config_hash"] == read_metadata(paths[1])["config_hash"]
     assert read_metadata(paths[0])["config_hash"] != read_metadata(paths[2])["config_hash"]
-
-
-def test_clean_state_integrates_the_clean_act() -> None:
-    goal = Goal.from_object("red-cup", "drawer", INV)
-    pre = Hypotheses(type="cup", attribute="red")
-    clean = Intent(da="reply-w", point_target="drawer")
-    # perception pointed HEL at the shelf; the clean act would have given L = MATCH
-    assert clean_state(pre, clean, None, goal, "drawer", INV) == (Var.MATCH, Var.MATCH, Var.UNKNOWN)
-    # a clean reply-n after verify_location clears the location hypothesis
-    assert clean_state(pre._replace(location="shelf"), Intent(da="reply-n"), 3, goal, "drawer", INV) == (
-        Var.MATCH, Var.UNKNOWN, Var.UNKNOWN)
 
 
 def test_noisy_perception_reports_the_kinds_it_injects() -> None:

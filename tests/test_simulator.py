@@ -16,7 +16,6 @@ from gymnasium.utils.env_checker import check_env
 from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, Inventory
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.spec import Var
 from corpus_tools.corpus import synth
 from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.corpus.split import session_splits
@@ -226,11 +225,9 @@ def test_augmentation_adds_the_ratio_of_mismatch_rows(small_rows):
     react = aug.rows["reaction_row"].to_numpy()
     assert (src_ref[src] == REF_MATCH).all() and (hel == src_hel[src]).all()
     assert (src_ref[react] == REF_MISMATCH).all() and (src_hel[react] == hel).all()  # same HEL act
-    state = x[:, LAYOUT.slices["state"]].reshape(-1, 3, 3).argmax(2)
-    var = np.array([REFERENT_VAR[a] for a in hel])
-    assert (state[np.arange(len(x)), var] == Var.MISMATCH).all()
-    keep = np.ones(LAYOUT.size, bool)  # everything but the referent and state blocks is the source's
-    keep[LAYOUT.slices["ref"]] = keep[LAYOUT.slices["state"]] = False
+    assert set(hel.tolist()) <= set(REFERENT_VAR)
+    keep = np.ones(LAYOUT.size, bool)  # everything but the referent block is the source's
+    keep[LAYOUT.slices["ref"]] = False
     assert np.array_equal(x[:, keep], src_x[src][:, keep])
     for col in TARGET_COLUMNS:  # the reaction is a real mismatch reaction, copied whole
         assert (aug.rows[col].to_numpy() == small_rows[col].to_numpy()[react]).all()

@@ -1,4 +1,5 @@
-"""State tracking rules and the corpus replay (HEL action mapping, turns, features)."""
+"""The corpus replay (HEL action mapping, turns, features, belief states); the belief rules
+themselves are tested in test_belief.py."""
 
 from __future__ import annotations
 
@@ -9,18 +10,7 @@ import pytest
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, Intent, Var
-from corpus_tools.dialogue.belief import (
-    REF_MATCH,
-    REF_MISMATCH,
-    REF_NONE,
-    Goal,
-    Hypotheses,
-    StateTracker,
-    referent_match,
-    state_of,
-    update_from_hel,
-    update_from_user,
-)
+from corpus_tools.dialogue.belief import Goal
 from corpus_tools.dialogue.features import (
     POINT_BELIEF,
     POINT_ELSEWHERE,
@@ -39,60 +29,6 @@ INV = Inventory()
 GOAL = Goal("red-cup", "cup", "red", "drawer")
 A = ACTION_ID
 U, M, X = Var.UNKNOWN, Var.MATCH, Var.MISMATCH
-
-
-# --------------------------------------------------------------------------- state
-
-def test_state_of_compares_each_hypothesis_with_elds_side():
-    assert state_of(Hypotheses(), GOAL, "drawer") == (U, U, U)
-    assert state_of(Hypotheses("cup", "blue", "drawer", "red-cup"), GOAL, "drawer") == (M, M, M)
-    assert state_of(Hypotheses("ball", None, "drawer", "blue-cup"), GOAL, "shelf") == (X, X, X)
-
-
-@pytest.mark.parametrize("intent, expected", [
-    (Intent(da="instruct", type="cup", attribute="red"), Hypotheses("cup", "red", None, None)),
-    (Intent(da="reply-w", location="shelf"), Hypotheses(None, None, "shelf", None)),
-    (Intent(da=None, point_target="cabinet"), Hypotheses(None, None, "cabinet", None)),
-    (Intent(da="clarify", point_target="blue-ball"), Hypotheses("ball", "blue", None, None)),
-    (Intent(da="clarify", object="green-plate"), Hypotheses("plate", "green", None, None)),
-    (Intent(da="instruct", location="drawer", point_target="shelf"), Hypotheses(None, None, "drawer", None)),
-])
-def test_user_slots_and_pointing_set_hypotheses(intent, expected):
-    assert update_from_user(Hypotheses(), intent, None, INV) == expected
-
-
-def test_reply_n_without_slot_clears_only_the_verified_hypothesis():
-    hyp = Hypotheses("ball", "red", "shelf", None)
-    no = Intent(da="reply-n")
-    assert update_from_user(hyp, no, A["verify_type"], INV) == hyp._replace(type=None)
-    assert update_from_user(hyp, no, A["verify_location"], INV) == hyp._replace(location=None)
-    assert update_from_user(hyp, no, A["verify_object"], INV) == hyp
-    # a correction carries a slot: it sets, it does not clear
-    assert update_from_user(hyp, Intent(da="reply-n", type="cup"), A["verify_type"], INV).type == "cup"
-
-
-def test_hel_actions_update_hypotheses_and_success():
-    hyp = Hypotheses("cup", "red", None, None)
-    assert update_from_hel(hyp, A["search_location"], "shelf").location == "shelf"
-    assert update_from_hel(hyp, A["verify_object"], "blue-cup").object == "blue-cup"
-    assert update_from_hel(hyp._replace(object="blue-cup"), A["put_back"], None).object is None
-    tr = StateTracker(GOAL, inventory=INV)
-    tr.observe_hel(A["verify_object"], "blue-cup")
-    tr.observe_hel(A["hand_over"])
-    assert not tr.success and tr.referent_match() == REF_MISMATCH
-    tr.observe_hel(A["put_back"])
-    assert tr.hyp.object is None and tr.last_target == "blue-cup"
-    tr.observe_hel(A["verify_object"], "red-cup")
-    tr.observe_hel(A["hand_over"])
-    assert tr.success and tr.referent_match() == REF_MATCH
-
-
-def test_referent_match_uses_the_believed_location():
-    assert referent_match(A["search_location"], "shelf", GOAL, "shelf") == REF_MATCH
-    assert referent_match(A["verify_location"], "drawer", GOAL, "shelf") == REF_MISMATCH
-    assert referent_match(A["verify_type"], "cup", GOAL, "shelf") == REF_MATCH
-    assert referent_match(A["ask_object"], None, GOAL, "shelf") == REF_NONE
-    assert referent_match(None, None, GOAL, "shelf") == REF_NONE
 
 
 # --------------------------------------------------------------------------- HEL move mapping
@@ -184,15 +120,16 @@ def test_merged_eld_act_keeps_the_contentful_da():
     assert steps[0].intent.type == "cup"
 
 
-def test_replay_states_follow_elds_believed_location():
+def test_replay_belief_states_and_the_truth():
     steps = replay_task(frame(DIALOGUE), TASK, INV)
     states = [s.state for s in steps]
     assert states[0] == (M, U, U)  # type given, no location yet
-    assert states[1] == (M, M, U)  # ELD believes shelf, HEL's hypothesis shelf
+    assert states[1] == (M, M, U)  # ELD said shelf (a wrong guess, which HEL cannot know)
     assert states[2] == (M, M, U)
-    assert states[3] == (M, M, X)  # blue cup in hand; ELD now says drawer (HEL's hypothesis too)
+    assert states[3] == (M, M, X)  # the blue cup in hand rejected; ELD now says drawer
     assert states[4] == (M, M, U)  # put back
     assert states[7] == (M, M, M)  # red cup in hand, ELD confirms
+    assert steps[3].true_state == (M, M, X) and steps[1].true_state == (M, M, U)
     assert [s.y_point for s in steps[:4]] == [POINT_NONE, POINT_NONE, POINT_NONE, POINT_BELIEF]
 
 
@@ -204,14 +141,12 @@ def test_replay_features_and_heads():
     def active(step):
         return {names[i] for i in np.flatnonzero(step.features)}
 
-    assert active(steps[0]) == {"hel_last=none", "state.O_T=unknown", "state.L=unknown", "state.O=unknown",
-                                "prev_da=none", "ref=none", "turn=0"}
-    assert active(steps[1]) == {"hel_last=ask_location", "state.O_T=match", "state.L=unknown",
-                                "state.O=unknown", "provided.type", "provided.attribute", "prev_da=instruct",
+    assert active(steps[0]) == {"hel_last=none", "prev_da=none", "ref=none", "turn=0"}
+    assert active(steps[1]) == {"hel_last=ask_location", "provided.type", "provided.attribute", "prev_da=instruct",
                                 "ref=none", "turn=1"}
     f3 = active(steps[3])
-    assert {"hel_last=verify_object", "ref=mismatch", "state.O=mismatch", "provided.location",
-            "prev_da=none", "turn=3-4"} <= f3
+    assert {"hel_last=verify_object", "ref=mismatch", "provided.location", "prev_da=none", "turn=3-4"} <= f3
+    assert not any(name.startswith("state.") for name in names)  # the user never reads HEL's belief
     assert "ref=match" in active(steps[5])  # HEL pointed at the drawer, ELD believes the drawer
     s1 = steps[1]
     assert s1.y_da == INV.da_tags.index("reply-w") and s1.y_slots == (False, False, True) and s1.y_ho == 0
@@ -219,14 +154,15 @@ def test_replay_features_and_heads():
     assert steps[0].obs.shape == (35,) and steps[0].obs[[0 + 1, 3 + 0, 6 + 0]].tolist() == [1, 1, 1]
 
 
-def test_reply_n_after_verify_type_clears_type_in_replay():
+def test_reply_n_after_verify_type_marks_the_type_rejected():
     moves = [move("ELD", "instruct", "I want a ball", type_="ball"),
              move("HEL", "check", "a ball, right?", type_="ball"),
              move("ELD", "reply-n", "no"),
              move("HEL", "query-w", "what do you need?")]
     steps = replay_task(frame(moves), TASK, INV)
     assert [s.hel_action for s in steps] == [A["verify_type"], A["ask_object"]]
-    assert steps[0].state[0] == X and steps[1].state[0] == U
+    assert steps[0].state[0] == M and steps[1].state[0] == X  # provided, then rejected
+    assert steps[0].true_state[0] == X
     assert "ref=mismatch" in {FeatureLayout(INV).names[i] for i in np.flatnonzero(steps[1].features)}
 
 
@@ -239,7 +175,8 @@ def test_pointing_classes_and_hel_first():
     assert steps[0].intent == Intent() and steps[0].hel_action == A["ask_object"]
     assert steps[1].y_point == POINT_GOAL and steps[1].state[0] == M
     assert steps[2].y_point == POINT_ELSEWHERE and steps[2].y_ho == INV.ho_actions.index("close") + 1
-    assert steps[2].hel_action == -1 and steps[2].state[0] == Var.MISMATCH  # pointed at a green ball
+    assert steps[2].hel_action == -1 and steps[2].state[0] == M  # ELD pointed at a green ball: HEL believes it
+    assert steps[2].true_state[0] == X
 
 
 def test_replay_corpus_rows_columns_and_order():

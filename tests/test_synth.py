@@ -330,7 +330,7 @@ def test_paper_preset_calibration(paper_truth: list[synth.Session]) -> None:
 
 
 def test_tfidf_text_classifier_is_good_but_not_perfect(paper_truth: list[synth.Session]) -> None:
-    """DESIGN §3: a TF-IDF + logistic-regression classifier lands between 80 % and 93 %."""
+    """docs/ARCHITECTURE.md calibration: a TF-IDF + logistic-regression classifier lands between 80 % and 93 %."""
     from sklearn.feature_extraction.text import TfidfVectorizer
     from sklearn.linear_model import LogisticRegression
     from sklearn.model_selection import train_test_split

@@ -116,8 +116,11 @@ IM_STATE_SCHEMA = _object("corpus_tools.ImState", {
     **_STATE_PROPS,
     "clean": _object("clean", dict(_STATE_PROPS)),
     "injected": {"type": "array", "items": {"type": "string", "enum": list(STATE_VARS)},
-                 "description": "variables whose value differs from the clean one (error injection)"},
-}, description="IM state as the IM sees it (after error injection) and its clean value")
+                 "description": "variables whose value differs from the clean one (perception or error module)"},
+    "true": _object("true", dict(_STATE_PROPS), description="the oracle comparison with the hidden goal "
+                    "(for analysis only; the IM never sees it)"),
+}, required=(*STATE_VARS, "clean", "injected"),
+   description="IM state as the IM sees it (HEL's belief), the belief under clean perception, and the truth")
 REWARD_SCHEMA = _object("corpus_tools.Reward", {"value": {"type": "number"}, "illegal": {"type": "boolean"}})
 EPISODE_SCHEMA = _object("corpus_tools.Episode", {
     "event": {"type": "string", "enum": ["start", "end"]},
@@ -264,11 +267,15 @@ def _var_name(value: object) -> str:
 
 
 def state_message(state: Mapping[str, Any]) -> dict[str, Any]:
-    """`/im/state` from {O_T, L, O[, clean: {O_T, L, O}]} with Var, int or name values."""
+    """`/im/state` from {O_T, L, O[, clean: {O_T, L, O}][, true: {O_T, L, O}]} with Var, int or
+    name values."""
     seen = {v: _var_name(state[v]) for v in STATE_VARS}
     clean_in = state.get("clean")
     clean = {v: _var_name(clean_in[v]) for v in STATE_VARS} if clean_in is not None else dict(seen)
-    return {**seen, "clean": clean, "injected": [v for v in STATE_VARS if seen[v] != clean[v]]}
+    out = {**seen, "clean": clean, "injected": [v for v in STATE_VARS if seen[v] != clean[v]]}
+    if state.get("true") is not None:
+        out["true"] = {v: _var_name(state["true"][v]) for v in STATE_VARS}
+    return out
 
 
 def intent_message(intent: Mapping[str, Any]) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 """The interaction manager's vocabulary: state values, HEL actions, intents and reward.
 
-DESIGN §1 and §7 fix these: the IM state is three variables O_T, L, O, each
+docs/ARCHITECTURE.md ("The interaction manager") fixes these: the IM state is three variables O_T, L, O, each
 UNKNOWN / MATCH / MISMATCH (HEL's hypothesis is missing / agrees with ELD's
 state / differs from it); HEL acts with (dialogue act, physical action) pairs;
 the reward is the paper's, with preconditions enforced by a penalty.
@@ -80,14 +80,12 @@ class RewardConfig:
     max_turns: int = 20  # M
 
 
-def reward(cfg: RewardConfig, *, success: bool, reached_m: bool, illegal: bool) -> float:
-    if illegal:
-        return -cfg.z
-    if success:
-        return 2 * cfg.r
-    if reached_m:
-        return -2 * cfg.r
-    return -cfg.r
+def reward(cfg: RewardConfig, *, success: bool | np.ndarray, reached_m: bool | np.ndarray,
+           illegal: bool | np.ndarray) -> float | np.ndarray:
+    """The paper's reward; scalars give a float, boolean arrays an array (one implementation
+    for the single and the batched environment)."""
+    value = np.where(illegal, -cfg.z, np.where(success, 2 * cfg.r, np.where(reached_m, -2 * cfg.r, -cfg.r)))
+    return float(value) if value.ndim == 0 else value
 
 
 @dataclass(frozen=True)

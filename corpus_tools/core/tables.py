@@ -1,4 +1,4 @@
-"""Arrow schemas of the processed tables (DESIGN §4) and atomic Parquet I/O."""
+"""Arrow schemas of the processed tables (columns: docs/DATA_DICTIONARY.md) and atomic Parquet I/O."""
 
 from __future__ import annotations
 

@@ -93,7 +93,7 @@ class SynthConfig:
 
     Probabilities are per opportunity (e.g. `p_mishear` per ELD utterance that
     carries a slot). Ranges are inclusive (lo, hi) pairs. The defaults are the
-    `paper` preset, calibrated against DESIGN §3 (about 7,600 DA-labelled
+    `paper` preset, calibrated against docs/ARCHITECTURE.md ("Calibration of the synthetic corpus") (about 7,600 DA-labelled
     utterances, 10-16 moves per task, 15-30 % misunderstood tasks, a few
     percent unsuccessful, a TF-IDF text classifier at 80-93 %).
     """
@@ -1442,7 +1442,7 @@ def phenomena(sessions: Sequence[Session], inventory: Inventory | None = None) -
 
 def corpus_report(sessions: Sequence[Session], tiers: TierNames | None = None,
                   inventory: Inventory | None = None) -> dict[str, Any]:
-    """The statistics DESIGN §3 calibrates the synthetic corpus against (all measured on the output)."""
+    """The statistics docs/ARCHITECTURE.md calibrates the synthetic corpus against (all measured on the output)."""
     tiers = tiers or TierNames()
     tasks = [t for s in sessions for t in s.tasks]
     moves = [m for t in tasks for m in t.moves]

@@ -1,30 +1,61 @@
-"""HEL's hypotheses about ELD's goal and the IM state (O_T, L, O) derived from them.
+"""HEL's belief state (O_T, L, O): the one implementation of the IM update rules.
 
-One implementation of the shared update rules, used by the environment, the
-corpus replay and the interactive console:
+A deployed robot never knows the user's goal, so the IM state is HEL's
+*belief*, computed only from what HEL perceived (the perceived user act: DA,
+slots, pointing, H-O) and what HEL itself did. Each variable is
 
-- from ELD's (perceived) act: a type / attribute / location slot sets that
-  hypothesis; an object slot or pointing at an object id sets type and
-  attribute from the id; pointing at a location sets the location. Speech
-  slots are applied after pointing, so when both name a location the words win.
-  A `reply-n` with no slot right after HEL's verify_type (verify_location)
-  clears the type (location) hypothesis.
-- from HEL's own action: search_location X sets loc_hyp = X, verify_object X
-  sets obj_hyp = X, put_back clears obj_hyp, hand_over of the goal object is
-  success.
+    UNKNOWN   HEL has no evidence about it (no hypothesis yet, or a fresh one of
+              HEL's own making: opening a location does not tell HEL it is right);
+    MATCH     the user provided or confirmed the value HEL holds
+              (for O: HEL holds an object the user has not rejected);
+    MISMATCH  the user rejected or corrected it.
 
-The state compares each hypothesis with ELD's side: O_T with the goal type, L
-with ELD's *currently believed* location (which can be a wrong guess), O with
-the goal object.
+Beside the three variables HEL keeps its hypotheses (type, attribute,
+location, the object in hand) as integer codes (-1 = none): they say *which*
+value HEL believes, the variables how sure it is.
+
+The rule table (perceived user act x HEL's last action -> new values), applied
+in this order; `provided` means a speech slot, an object slot, or pointing
+(pointing at an object gives type and attribute, at a location the location;
+speech wins over pointing, pointing over an object slot):
+
+| perceived act | HEL's last action | effect |
+|---|---|---|
+| provides a type / attribute / location | any | that hypothesis := the value; O_T / L := MATCH |
+| provides a type or attribute that differs from the object in hand | any | O := MISMATCH |
+| reply-y, no type provided | verify_type | O_T := MATCH |
+| reply-n, no type provided | verify_type | O_T := MISMATCH |
+| reply-y, no location provided | verify_location, search_location | L := MATCH |
+| reply-n, no location provided | verify_location, search_location | L := MISMATCH |
+| reply-y | verify_object | O := MATCH |
+| reply-n | verify_object, hand_over | O := MISMATCH |
+
+HEL's own actions (`hel_update`): search_location X sets the location
+hypothesis to X (L stays MATCH only if X is the location the user gave; else
+UNKNOWN: HEL's own search does not provide L); verify_object takes out the
+chosen object (O := MATCH: in hand, not rejected) or shows the one in hand
+again; put_back empties the hand (O := UNKNOWN); a hand-over that ELD refuses
+(the episode goes on) leaves the object in hand with O := MISMATCH.
+
+The error module (`inject`) turns a variable that this turn made MATCH into
+MISMATCH with a configured probability (the paper's 25 % in training).
+
+`true_state` is the oracle comparison of the hypotheses with ELD's goal and
+ELD's believed location (same encoding); it is for the simulator, success and
+metrics, and for the `state: oracle` ablation, never for a deployed policy.
+
+Every function works on batches of numpy arrays; `BeliefTracker` is the
+batch-of-one view the corpus replay and `chat` use.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
+import numpy as np
+
 from corpus_tools.core.config import Inventory
-from corpus_tools.core.spec import ACTION_ID, Intent, Var
+from corpus_tools.core.spec import ACTION_ID, Intent, IntentCodec, IntentCodes, Var
 
 ASK_OBJECT = ACTION_ID["ask_object"]
 ASK_LOCATION = ACTION_ID["ask_location"]
@@ -36,13 +67,12 @@ HAND_OVER = ACTION_ID["hand_over"]
 PUT_BACK = ACTION_ID["put_back"]
 ACKNOWLEDGE = ACTION_ID["acknowledge"]
 
-#: How HEL's last referent relates to ELD's side (a user-context feature).
+#: How HEL's last *expressed* referent relates to ELD's side (what ELD can see and hear).
 REF_NONE, REF_MATCH, REF_MISMATCH = 0, 1, 2
 REF_NAMES = ("none", "match", "mismatch")
-
-#: What each HEL action refers to: a type, a location, an object, or nothing.
-_REFERENT_KIND = {VERIFY_TYPE: "type", VERIFY_LOCATION: "location", SEARCH_LOCATION: "location",
-                  VERIFY_OBJECT: "object", HAND_OVER: "object", PUT_BACK: "object"}
+#: Hypothesis columns.
+H_TYPE, H_ATTR, H_LOC, H_OBJ = 0, 1, 2, 3
+UNKNOWN, MATCH, MISMATCH = int(Var.UNKNOWN), int(Var.MATCH), int(Var.MISMATCH)
 
 
 class Goal(NamedTuple):
@@ -73,7 +103,7 @@ class Scene(NamedTuple):
 
 
 class Hypotheses(NamedTuple):
-    """HEL's current beliefs; None = not hypothesised yet."""
+    """HEL's hypotheses as names; None = none (`object` is the object in hand)."""
 
     type: str | None = None
     attribute: str | None = None
@@ -81,133 +111,162 @@ class Hypotheses(NamedTuple):
     object: str | None = None
 
 
-_UNKNOWN, _MATCH, _MISMATCH = Var.UNKNOWN, Var.MATCH, Var.MISMATCH
+class Dims(NamedTuple):
+    """Code ranges of an inventory and the DA codes the rules look for (-2 = not in the inventory)."""
+
+    n_attr: int
+    n_loc: int
+    reply_y: int
+    reply_n: int
+
+    @classmethod
+    def of(cls, inventory: Inventory) -> Dims:
+        tags = inventory.da_tags
+        return cls(len(inventory.attributes), len(inventory.locations),
+                   tags.index("reply-y") if "reply-y" in tags else -2,
+                   tags.index("reply-n") if "reply-n" in tags else -2)
 
 
-def _var(value: str | None, target: str | None) -> Var:
-    if value is None:
-        return _UNKNOWN
-    return _MATCH if value == target else _MISMATCH
+def initial(b: int) -> tuple[np.ndarray, np.ndarray]:
+    """(state [b, 3] all UNKNOWN, hypotheses [b, 4] all none)."""
+    return np.zeros((b, 3), np.int64), np.full((b, 4), -1, np.int64)
 
 
-def state_of(hyp: Hypotheses, goal: Goal, believed_location: str | None) -> tuple[Var, Var, Var]:
-    """The IM state (O_T, L, O) of `hyp` against ELD's goal and believed location."""
-    return (_var(hyp.type, goal.type), _var(hyp.location, believed_location),
-            _var(hyp.object, goal.object))
+def provided_values(p: IntentCodes, d: Dims) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(type, attribute, location) codes an act provides, -1 where it provides none."""
+    pt_loc = (p.point >= 0) & (p.point < d.n_loc)
+    obj = np.where(p.point >= d.n_loc, p.point - d.n_loc, p.object)
+    t = np.where(p.type >= 0, p.type, np.where(obj >= 0, obj // d.n_attr, -1))
+    a = np.where(p.attribute >= 0, p.attribute, np.where(obj >= 0, obj % d.n_attr, -1))
+    loc = np.where(p.location >= 0, p.location, np.where(pt_loc, p.point, -1))
+    return t, a, loc
 
 
-def has_slot(intent: Intent) -> bool:
-    """Whether the act carries any referent (a speech slot or a pointing target)."""
-    return any(v is not None for v in (intent.type, intent.attribute, intent.location,
-                                       intent.object, intent.point_target))
+def user_update(state: np.ndarray, hyp: np.ndarray, last_hel: np.ndarray, p: IntentCodes,
+                d: Dims) -> tuple[np.ndarray, np.ndarray]:
+    """Belief and hypotheses after the perceived user act `p` (the rule table of the module
+    docstring); `last_hel` is HEL's previous action id (anything else, e.g. 9, for none)."""
+    state, hyp = state.copy(), hyp.copy()
+    new_t, new_a, new_l = provided_values(p, d)
+    gave_t, gave_a, gave_l = new_t >= 0, new_a >= 0, new_l >= 0
+    held = hyp[:, H_OBJ]
+    contra = (held >= 0) & ((gave_t & (new_t != held // d.n_attr)) | (gave_a & (new_a != held % d.n_attr)))
+    hyp[:, H_TYPE] = np.where(gave_t, new_t, hyp[:, H_TYPE])
+    hyp[:, H_ATTR] = np.where(gave_a, new_a, hyp[:, H_ATTR])
+    hyp[:, H_LOC] = np.where(gave_l, new_l, hyp[:, H_LOC])
+    yes, no = p.da == d.reply_y, p.da == d.reply_n
+    after_vt = last_hel == VERIFY_TYPE
+    after_l = (last_hel == VERIFY_LOCATION) | (last_hel == SEARCH_LOCATION)
+    after_vo = last_hel == VERIFY_OBJECT
+    s_t = np.where(gave_t | (after_vt & yes), MATCH, np.where(after_vt & no, MISMATCH, state[:, 0]))
+    s_l = np.where(gave_l | (after_l & yes), MATCH, np.where(after_l & no, MISMATCH, state[:, 1]))
+    s_o = np.where(after_vo & yes & ~contra, MATCH, state[:, 2])
+    s_o = np.where(contra | (no & (after_vo | (last_hel == HAND_OVER))), MISMATCH, s_o)
+    state[:, 0], state[:, 1], state[:, 2] = s_t, s_l, np.where(held >= 0, s_o, UNKNOWN)
+    return state, hyp
 
 
-def update_from_user(hyp: Hypotheses, intent: Intent, last_hel: int | None,
-                     inventory: Inventory) -> Hypotheses:
-    """Hypotheses after ELD's act `intent`, given HEL's previous action id (None at the start)."""
-    type_, attr, loc, obj = hyp
-    if intent.da == "reply-n" and not has_slot(intent):
-        if last_hel == VERIFY_TYPE:
-            type_ = None
-        elif last_hel == VERIFY_LOCATION:
-            loc = None
-    if intent.object is not None:
-        parts = inventory.split_object(intent.object)
-        if parts is not None:
-            attr, type_ = parts
-    point = intent.point_target
-    if point is not None:
-        if point in inventory.locations:
-            loc = point
-        else:
-            parts = inventory.split_object(point)
-            if parts is not None:
-                attr, type_ = parts
-    if intent.type is not None:
-        type_ = intent.type
-    if intent.attribute is not None:
-        attr = intent.attribute
-    if intent.location is not None:
-        loc = intent.location
-    return Hypotheses(type_, attr, loc, obj)
+def hel_update(state: np.ndarray, hyp: np.ndarray, action: np.ndarray, search_loc: np.ndarray,
+               take_obj: np.ndarray, refused: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Belief and hypotheses after HEL's own (legal) action: `search_loc` is the location a
+    search opens, `take_obj` the object verify_object takes out (-1 when it shows the one in
+    hand), `refused` marks hand-overs ELD did not take."""
+    state, hyp = state.copy(), hyp.copy()
+    search = action == SEARCH_LOCATION
+    keep_l = (state[:, 1] == MATCH) & (search_loc == hyp[:, H_LOC])
+    state[:, 1] = np.where(search, np.where(keep_l, MATCH, UNKNOWN), state[:, 1])
+    hyp[:, H_LOC] = np.where(search, search_loc, hyp[:, H_LOC])
+    take = (action == VERIFY_OBJECT) & (take_obj >= 0)
+    hyp[:, H_OBJ] = np.where(take, take_obj, hyp[:, H_OBJ])
+    state[:, 2] = np.where(take, MATCH, state[:, 2])
+    put = action == PUT_BACK
+    hyp[:, H_OBJ] = np.where(put, -1, hyp[:, H_OBJ])
+    state[:, 2] = np.where(put, UNKNOWN, np.where(refused, MISMATCH, state[:, 2]))
+    return state, hyp
 
 
-def update_from_hel(hyp: Hypotheses, action: int, target: str | None) -> Hypotheses:
-    """Hypotheses after HEL's own action `action` on `target` (a location or object id)."""
-    if action == SEARCH_LOCATION and target is not None:
-        return hyp._replace(location=target)
-    if action == VERIFY_OBJECT and target is not None:
-        return hyp._replace(object=target)
-    if action == PUT_BACK:
-        return hyp._replace(object=None)
-    return hyp
+def inject(before: np.ndarray, after: np.ndarray, rate: float, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The error module: each variable that is MATCH in `after` but was not in `before` becomes
+    MISMATCH where u [B, 3] < rate. Returns (state, injected [B, 3] bool)."""
+    injected = (after == MATCH) & (before != MATCH) & (u < rate)
+    return np.where(injected, MISMATCH, after), injected
 
 
-def default_target(hyp: Hypotheses, action: int) -> str | None:
-    """What HEL's action refers to when no explicit target is given: its own hypothesis."""
-    kind = _REFERENT_KIND.get(action)
-    return None if kind is None else getattr(hyp, kind)
+def true_state(hyp: np.ndarray, goal_type: np.ndarray, believed_loc: np.ndarray,
+               goal_obj: np.ndarray) -> np.ndarray:
+    """The oracle state [B, 3]: each hypothesis against ELD's goal type, believed location and
+    goal object (UNKNOWN where HEL has none)."""
+    out = np.empty((len(hyp), 3), np.int64)
+    for i, (col, target) in enumerate(((H_TYPE, goal_type), (H_LOC, believed_loc), (H_OBJ, goal_obj))):
+        v = hyp[:, col]
+        out[:, i] = (v >= 0) * (1 + (v != target))
+    return out
 
 
-def referent_match(action: int | None, target: str | None, goal: Goal,
-                   believed_location: str | None) -> int:
-    """REF_MATCH / REF_MISMATCH when HEL's action `action` referred to `target` (a type for
-    verify_type, a location for verify/search_location, an object for verify_object /
-    hand_over / put_back), compared with ELD's goal or believed location; else REF_NONE."""
-    kind = _REFERENT_KIND.get(action) if action is not None else None
-    if kind is None or target is None:
-        return REF_NONE
-    wanted = {"type": goal.type, "location": believed_location, "object": goal.object}[kind]
-    return REF_MATCH if target == wanted else REF_MISMATCH
+def referent_match(action: np.ndarray, target: np.ndarray, goal_type: np.ndarray, believed_loc: np.ndarray,
+                   goal_obj: np.ndarray) -> np.ndarray:
+    """REF_* codes of the referent HEL's action expressed (`target`: a type code for
+    verify_type, a location code for verify / search_location, an object code for
+    verify_object / hand_over / put_back; -1 none) against ELD's goal or believed location."""
+    wanted = np.select([action == VERIFY_TYPE, (action == VERIFY_LOCATION) | (action == SEARCH_LOCATION)],
+                       [goal_type, believed_loc], goal_obj)
+    return np.where(target < 0, REF_NONE, np.where(target == wanted, REF_MATCH, REF_MISMATCH))
 
 
-Adjust = Callable[[Hypotheses, Hypotheses], Hypotheses]
+class BeliefTracker:
+    """One dialogue's belief with names instead of codes (the corpus replay and `chat`).
 
-
-class StateTracker:
-    """Keeps HEL's hypotheses for one task and applies the shared update rules.
-
-    `adjust(old, new) -> new'` lets a caller corrupt an update before it is kept
-    (the environment's error injection); the corpus replay passes none.
+    The same rules as the environments (this class only converts): `observe_user` takes a
+    perceived Intent, `observe_hel` HEL's action and its target (the location opened or the
+    object shown; defaults to HEL's own hypothesis).
     """
 
-    def __init__(self, goal: Goal, believed_location: str | None = None,
-                 inventory: Inventory | None = None) -> None:
-        self.goal = goal
-        self.inventory = inventory or Inventory()
-        self.believed_location = goal.location if believed_location is None else believed_location
-        self.hyp = Hypotheses()
+    def __init__(self, inventory: Inventory | None = None) -> None:
+        self.inventory = inv = inventory or Inventory()
+        self.codec = IntentCodec(inv)
+        self.dims = Dims.of(inv)
+        self._state, self._hyp = initial(1)
         self.last_hel: int | None = None
         self.last_target: str | None = None
-        self.success = False
 
     @property
     def state(self) -> tuple[Var, Var, Var]:
-        return state_of(self.hyp, self.goal, self.believed_location)
+        return tuple(Var(int(v)) for v in self._state[0])  # type: ignore[return-value]
 
-    def observe_user(self, intent: Intent, adjust: Adjust | None = None) -> Hypotheses:
-        new = update_from_user(self.hyp, intent, self.last_hel, self.inventory)
-        self.hyp = adjust(self.hyp, new) if adjust is not None else new
-        return self.hyp
+    @property
+    def hyp(self) -> Hypotheses:
+        inv = self.inventory
+        t, a, loc, obj = (int(v) for v in self._hyp[0])
+        return Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
+                          inv.locations[loc] if loc >= 0 else None, inv.objects[obj] if obj >= 0 else None)
 
-    def observe_hel(self, action: int, target: str | None = None) -> Hypotheses:
-        """Apply HEL's action; a missing target defaults to the matching hypothesis
-        (the type / location / object HEL holds)."""
+    def observe_user(self, intent: Intent) -> None:
+        codes = self.codec.encode_many([intent])
+        last = np.array([-1 if self.last_hel is None else self.last_hel])
+        self._state, self._hyp = user_update(self._state, self._hyp, last, codes, self.dims)
+
+    def observe_hel(self, action: int, target: str | None = None, refused: bool = False) -> None:
+        """HEL's action; `target` is what it opened or showed (default: HEL's own hypothesis).
+        Showing another object than the one in hand puts that one back first."""
+        inv = self.inventory
+        hyp = self.hyp
+        if action == VERIFY_OBJECT and hyp.object is not None and target not in (None, hyp.object):
+            self._apply(PUT_BACK, -1, -1, False)
+            hyp = self.hyp
         if target is None:
-            target = default_target(self.hyp, action)
-        if action == HAND_OVER:
-            self.success = self.success or target == self.goal.object
-        self.hyp = update_from_hel(self.hyp, action, target)
+            target = {SEARCH_LOCATION: hyp.location or inv.locations[0], VERIFY_OBJECT: hyp.object,
+                      HAND_OVER: hyp.object, PUT_BACK: hyp.object, VERIFY_TYPE: hyp.type,
+                      VERIFY_LOCATION: hyp.location}.get(action)
+        loc = inv.locations.index(target) if action == SEARCH_LOCATION and target in inv.locations else -1
+        take = -1
+        if action == VERIFY_OBJECT and hyp.object is None:
+            if target not in inv.objects:
+                action = ACKNOWLEDGE  # nothing to take out: a show without an object is only words
+            else:
+                take = inv.objects.index(target)
+        self._apply(action, loc, take, refused)
         self.last_hel, self.last_target = action, target
-        return self.hyp
 
-    def referent_match(self) -> int:
-        """How HEL's last referent relates to ELD's goal / belief (REF_* constant)."""
-        return referent_match(self.last_hel, self.last_target, self.goal, self.believed_location)
-
-
-def clean_state(pre: Hypotheses, clean: Intent, last_hel: int | None, goal: Goal, believed: str,
-                inventory: Inventory) -> tuple[Var, Var, Var]:
-    """The state HEL would hold had ELD's act been perceived correctly: the clean act integrated
-    into the hypotheses HEL held before it (`pre`), by the shared update rules."""
-    return state_of(update_from_user(pre, clean, last_hel, inventory), goal, believed)
+    def _apply(self, action: int, loc: int, take: int, refused: bool) -> None:
+        self._state, self._hyp = hel_update(self._state, self._hyp, np.array([action]), np.array([loc]),
+                                            np.array([take]), np.array([refused]))

@@ -3,14 +3,17 @@
 `FeatureLayout` is ELD's context (what the user model conditions on),
 `ObservationLayout` is HEL's observation (what the policy sees). Both are
 built from named one-hot blocks (`block_slices`). Context features
-(`FeatureLayout`, default inventory: 44 floats, one-hot blocks):
+(`FeatureLayout`, default inventory: 35 floats, one-hot blocks): only what ELD
+can know: what HEL said and did, and what ELD itself said. HEL's hidden
+hypotheses and belief state are not in it, so the simulated user never reads
+HEL's mind (it sees a wrong hypothesis only once HEL expresses it: `ref`).
 
     [0:10)   hel_last   HEL's last action id 0..8 (an illegal action counts as acknowledge), 9 = none (start)
-    [10:19)  state      IM state from ELD's side: O_T, L, O, each (unknown, match, mismatch)
-    [19:22)  provided   ELD has already given: type, attribute, location (speech or pointing)
-    [22:35)  prev_da    ELD's previous dialogue act: the 12 inventory tags, 12 = none (silence / start)
-    [35:38)  ref        HEL's last referent (type / location / object) vs ELD's goal: none, match, mismatch
-    [38:44)  turn       turn index bucket: 0, 1, 2, 3-4, 5-7, 8+
+    [10:13)  provided   ELD has already given: type, attribute, location (speech or pointing)
+    [13:26)  prev_da    ELD's previous dialogue act: the 12 inventory tags, 12 = none (silence / start)
+    [26:29)  ref        the referent HEL last expressed (a verified type or location, an opened
+                        location, a shown or handed-over object) vs ELD's goal: none, match, mismatch
+    [29:35)  turn       turn index bucket: 0, 1, 2, 3-4, 5-7, 8+
 
 Observation (`ObservationLayout`, default inventory: 35 floats):
 
@@ -29,7 +32,6 @@ from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import (
     ACTION_NAMES,
     N_ACTIONS,
-    STATE_VARS,
     Intent,
     IntentCodes,
     Var,
@@ -87,45 +89,40 @@ class FeatureLayout:
         self.inventory = inventory or Inventory()
         self.n_da = len(self.inventory.da_tags)
         self.da_index = {t: i for i, t in enumerate(self.inventory.da_tags)}
-        sizes = {"hel_last": N_ACTIONS + 1, "state": 9, "provided": 3, "prev_da": self.n_da + 1,
+        sizes = {"hel_last": N_ACTIONS + 1, "provided": 3, "prev_da": self.n_da + 1,
                  "ref": 3, "turn": len(TURN_BUCKETS)}
         self.slices, self.size = block_slices(sizes)
         self.names = (tuple(f"hel_last={a}" for a in ACTION_NAMES + ("none",))
-                      + tuple(f"state.{v}={x.name.lower()}" for v in STATE_VARS for x in Var)
                       + tuple(f"provided.{s}" for s in SLOT_NAMES)
                       + tuple(f"prev_da={t}" for t in self.inventory.da_tags + ("none",))
                       + tuple(f"ref={r}" for r in REF_NAMES)
                       + tuple(f"turn={b}" for b in TURN_BUCKETS))
 
-    def active(self, hel_last: int | None, view: tuple[int, int, int], provided: tuple[bool, bool, bool],
+    def active(self, hel_last: int | None, provided: tuple[bool, bool, bool] | list[bool],
                prev_da: str | None, ref: int, turn: int) -> list[int]:
         """Indices of the features that are 1 (everything else is 0)."""
         s = self.slices
         idx = [s["hel_last"].start + (HEL_NONE if hel_last is None else hel_last),
-               s["state"].start + int(view[0]), s["state"].start + 3 + int(view[1]),
-               s["state"].start + 6 + int(view[2]),
                s["prev_da"].start + (self.n_da if prev_da is None else self.da_index[prev_da]),
                s["ref"].start + ref, s["turn"].start + turn_bucket(turn)]
         idx.extend(s["provided"].start + i for i in range(3) if provided[i])
         return idx
 
-    def encode(self, hel_last: int | None, view: tuple[int, int, int], provided: tuple[bool, bool, bool],
+    def encode(self, hel_last: int | None, provided: tuple[bool, bool, bool] | list[bool],
                prev_da: str | None, ref: int, turn: int) -> np.ndarray:
         out = np.zeros(self.size, np.float32)
-        out[self.active(hel_last, view, provided, prev_da, ref, turn)] = 1.0
+        out[self.active(hel_last, provided, prev_da, ref, turn)] = 1.0
         return out
 
-    def encode_batch(self, hel_last: np.ndarray, view: np.ndarray, provided: np.ndarray,
+    def encode_batch(self, hel_last: np.ndarray, provided: np.ndarray,
                      prev_da: np.ndarray, ref: np.ndarray, turn: np.ndarray) -> np.ndarray:
-        """Batched encode. hel_last in 0..9 (9 = none), view [B,3] Var codes, provided [B,3] bool,
+        """Batched encode. hel_last in 0..9 (9 = none), provided [B,3] bool,
         prev_da in 0..n_da (n_da = none), ref REF_* codes, turn indices."""
         b = len(hel_last)
         out = np.zeros((b, self.size), np.float32)
         rows = np.arange(b)
         s = self.slices
         out[rows, s["hel_last"].start + hel_last] = 1.0
-        for i in range(3):
-            out[rows, s["state"].start + 3 * i + view[:, i]] = 1.0
         out[:, s["provided"]] = provided
         out[rows, s["prev_da"].start + prev_da] = 1.0
         out[rows, s["ref"].start + ref] = 1.0
@@ -135,8 +132,7 @@ class FeatureLayout:
     def decode_batch(self, features: np.ndarray) -> dict[str, np.ndarray]:
         """Block-wise argmax back to codes (what `encode_batch` took)."""
         s = self.slices
-        st = features[:, s["state"]].reshape(-1, 3, 3)
-        return {"hel_last": features[:, s["hel_last"]].argmax(1), "view": st.argmax(2),
+        return {"hel_last": features[:, s["hel_last"]].argmax(1),
                 "provided": features[:, s["provided"]] > 0.5,
                 "prev_da": features[:, s["prev_da"]].argmax(1), "ref": features[:, s["ref"]].argmax(1),
                 "turn_bucket": features[:, s["turn"]].argmax(1)}

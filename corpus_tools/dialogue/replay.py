@@ -20,10 +20,16 @@ are the shared ones (team semantics):
   turn whose hand-over succeeds (the environment ends the episode there too).
 - ELD's believed location is its latest stated (said or pointed-at) location,
   else the task's target location.
+- HEL's belief follows the environment's rules (`belief.BeliefTracker`):
+  ELD's annotated act is what a perfect perception would deliver, so the
+  corpus expert is keyed on the same belief states the policies see. A
+  hand-over that does not end the task counts as refused.
 
 Row columns: `REPLAY_COLUMNS`. `features` is the usermodel context *before*
-ELD's act; `y_*` are the head targets of that act; O_T / L / O and `obs` are
-the IM state and environment observation *after* it (what HEL decided on).
+ELD's act (what ELD knows: HEL's last action and expressed referent, what
+ELD said); `y_*` are the head targets of that act; O_T / L / O and `obs` are
+HEL's belief and the environment observation *after* it (what HEL decided
+on); `true_O_T` / `true_L` / `true_O` the oracle comparison with the goal.
 """
 
 from __future__ import annotations
@@ -37,8 +43,21 @@ import pandas as pd
 
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.spec import ACTION_ID, Intent
-from corpus_tools.dialogue.belief import Goal, StateTracker
+from corpus_tools.core.spec import ACTION_ID, Intent, IntentCodec
+from corpus_tools.dialogue.belief import (
+    HAND_OVER,
+    PUT_BACK,
+    REF_NONE,
+    SEARCH_LOCATION,
+    VERIFY_LOCATION,
+    VERIFY_OBJECT,
+    VERIFY_TYPE,
+    BeliefTracker,
+    Goal,
+    Hypotheses,
+    referent_match,
+    true_state,
+)
 from corpus_tools.dialogue.features import FeatureLayout, ObservationLayout, point_class
 
 _WHERE = re.compile(r"\bwhere\b", re.IGNORECASE)
@@ -51,7 +70,7 @@ _FILLER_DA = ("acknowledge", "ready")
 _MOVE_FIELDS = ("speaker", "text", "da", "point_target", "ho_action", "ho_target",
                 "ref_type", "ref_attribute", "ref_location", "ref_object")
 REPLAY_COLUMNS = ("session_id", "task_id", "turn", "features", "y_da", "y_type", "y_attribute", "y_location",
-                  "y_point", "y_ho", "O_T", "L", "O", "da", "type", "attribute", "location", "object",
+                  "y_point", "y_ho", "O_T", "L", "O", "true_O_T", "true_L", "true_O", "da", "type", "attribute", "location", "object",
                   "point_target", "ho_action", "hel_action", "hel_target", "obs", "task_success")
 
 
@@ -68,6 +87,7 @@ class Step:
     y_point: int
     y_ho: int
     state: tuple[int, int, int]
+    true_state: tuple[int, int, int]
     intent: Intent
     obs: np.ndarray
     hel_action: int
@@ -79,6 +99,7 @@ class Step:
                 "features": self.features, "y_da": self.y_da, "y_type": self.y_slots[0],
                 "y_attribute": self.y_slots[1], "y_location": self.y_slots[2], "y_point": self.y_point,
                 "y_ho": self.y_ho, "O_T": self.state[0], "L": self.state[1], "O": self.state[2],
+                "true_O_T": self.true_state[0], "true_L": self.true_state[1], "true_O": self.true_state[2],
                 **self.intent.to_dict(), "hel_action": self.hel_action, "hel_target": self.hel_target,
                 "obs": self.obs, "task_success": self.task_success}
 
@@ -210,37 +231,69 @@ def replay_task(moves_of_task: pd.DataFrame, task_row: Any, inventory: Inventory
 def _replay_turns(turns: list[tuple[Intent, int, str | None]], goal: Goal, inv: Inventory,
                   layout: FeatureLayout, obs_layout: ObservationLayout, session_id: str, task_id: int,
                   task_success: bool) -> list[Step]:
-    tracker = StateTracker(goal, goal.location, inv)
+    tracker = BeliefTracker(inv)
+    codec = tracker.codec
+    believed = goal.location
     heads_da = {t: i for i, t in enumerate(inv.da_tags)}
     provided = [False, False, False]
     prev_da: str | None = None
+    ref = REF_NONE
     steps = []
     for t, (intent, action, target) in enumerate(turns):
-        feats = layout.encode(tracker.last_hel, tracker.state, provided, prev_da, tracker.referent_match(), t)
+        feats = layout.encode(tracker.last_hel, provided, prev_da, ref, t)
         point = intent.point_target
         stated = intent.location or (point if point in inv.locations else None)
         if stated is not None:
-            tracker.believed_location = stated
+            believed = stated
         tracker.observe_user(intent)
         state = tuple(int(v) for v in tracker.state)
+        truth = tuple(int(v) for v in true_state_of(tracker.hyp, goal, believed, codec))
         has_obj = intent.object is not None
         slots = (intent.type is not None or has_obj, intent.attribute is not None or has_obj,
                  intent.location is not None)
         steps.append(Step(session_id, task_id, t, feats,
                           y_da=heads_da[intent.da] if intent.da is not None else len(inv.da_tags),
-                          y_slots=slots, y_point=point_class(point, goal, tracker.believed_location),
+                          y_slots=slots, y_point=point_class(point, goal, believed),
                           y_ho=inv.ho_actions.index(intent.ho_action) + 1 if intent.ho_action else 0,
-                          state=state, intent=intent, obs=obs_layout.encode(state, intent),
+                          state=state, true_state=truth, intent=intent, obs=obs_layout.encode(state, intent),
                           hel_action=action, hel_target=target, task_success=task_success))
         point_obj = point is not None and point not in inv.locations
         provided = [provided[0] or slots[0] or point_obj, provided[1] or slots[1] or point_obj,
                     provided[2] or slots[2] or (point is not None and not point_obj)]
         prev_da = intent.da
         if action >= 0:
-            tracker.observe_hel(action, target)
-            if tracker.success:
+            held = tracker.hyp.object
+            success = action == HAND_OVER and (target or held) == goal.object
+            if success:
                 break
+            tracker.observe_hel(action, target, refused=action == HAND_OVER)
+            ref = expressed_referent(action, tracker.last_target, goal, believed, codec)
     return steps
+
+
+def true_state_of(hyp: Hypotheses, goal: Goal, believed: str | None, codec: IntentCodec) -> np.ndarray:
+    """`belief.true_state` for one dialogue given by names."""
+    inv = codec.inventory
+    h = np.array([[inv.types.index(hyp.type) if hyp.type else -1, -1,
+                   inv.locations.index(hyp.location) if hyp.location else -1,
+                   inv.objects.index(hyp.object) if hyp.object else -1]])
+    return true_state(h, np.array([inv.types.index(goal.type)]),
+                      np.array([inv.locations.index(believed) if believed else -1]),
+                      np.array([inv.objects.index(goal.object)]))[0]
+
+
+def expressed_referent(action: int, target: str | None, goal: Goal, believed: str | None,
+                       codec: IntentCodec) -> int:
+    """`belief.referent_match` for one HEL action given by names."""
+    inv = codec.inventory
+    names = {VERIFY_TYPE: inv.types, VERIFY_LOCATION: inv.locations, SEARCH_LOCATION: inv.locations}
+    values = names.get(action, inv.objects)
+    code = values.index(target) if target in values else -1
+    if action not in (VERIFY_TYPE, VERIFY_LOCATION, SEARCH_LOCATION, VERIFY_OBJECT, HAND_OVER, PUT_BACK):
+        code = -1
+    return int(referent_match(np.array([action]), np.array([code]), np.array([inv.types.index(goal.type)]),
+                              np.array([inv.locations.index(believed) if believed else -1]),
+                              np.array([inv.objects.index(goal.object)]))[0])
 
 
 def replay_corpus(moves_df: pd.DataFrame, tasks_df: pd.DataFrame, inventory: Inventory | None = None
@@ -257,6 +310,7 @@ def replay_corpus(moves_df: pd.DataFrame, tasks_df: pd.DataFrame, inventory: Inv
             continue
         rows.extend(s.row() for s in replay_task(group, task, inv, layout, obs_layout))
     df = pd.DataFrame(rows, columns=list(REPLAY_COLUMNS))
-    int_cols = ["task_id", "turn", "y_da", "y_point", "y_ho", "O_T", "L", "O", "hel_action"]
+    int_cols = ["task_id", "turn", "y_da", "y_point", "y_ho", "O_T", "L", "O", "true_O_T", "true_L", "true_O",
+                "hel_action"]
     return df.astype({c: "int64" for c in int_cols} | {c: bool for c in ("y_type", "y_attribute", "y_location",
                                                                            "task_success")})

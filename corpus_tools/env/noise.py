@@ -1,12 +1,7 @@
-"""Synthetic errors: error injection in HEL's state and perception noise on ELD's acts.
+"""Perception noise on ELD's acts, and the perception conditions the evaluation reports.
 
-Two separate, seeded components; each returns the clean and the corrupted value
-so records keep both.
+(The error module, MATCH -> MISMATCH in HEL's belief, is `dialogue.belief.inject`.)
 
-- `ErrorInjector` (the seed's error module): in `rate` of the *applicable*
-  cases, a hypothesis update that would newly produce MATCH (the value changes
-  and equals ELD's) is replaced by a wrong value, so the state reads MISMATCH
-  and the user later reacts to the wrong hypothesis.
 - `PerceptionNoise` (the user study's error rates): serious speech-recognition
   errors (SSRE: the DA becomes another tag and each speech slot is dropped or
   garbled), wrong DAs (another tag, uniformly or from a confusion matrix), and
@@ -14,9 +9,9 @@ so records keep both.
   leaves it alone; a wrong DA is drawn only where no SSRE happened, so its rate
   is the rate among otherwise correctly heard utterances.
 
-Every component has a single-value form (uniforms drawn from a Generator, or
-passed in) and a batched numpy form that makes the same choice for the same
-uniforms, which keeps the single and batched environments identical.
+`PerceptionNoise` returns the corrupted act (records keep the clean one beside
+it); it has a single-value form (uniforms passed in) and a batched numpy form
+that makes the same choice for the same uniforms.
 """
 
 from __future__ import annotations
@@ -47,45 +42,6 @@ def _other_batch(u: np.ndarray, n_values: int, excluded: np.ndarray) -> np.ndarr
 def kth_true(mask: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Column of the k-th (0-based) True in each row of `mask` (rows need > k Trues)."""
     return np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
-
-
-class ErrorInjector:
-    """MATCH -> MISMATCH in `rate` of the applicable hypothesis updates."""
-
-    def __init__(self, rate: float = 0.25, seed: int | None = None) -> None:
-        if not 0.0 <= rate <= 1.0:
-            raise ValueError(f"error rate must lie in [0, 1], got {rate}")
-        self.rate = rate
-        self.rng = np.random.default_rng(seed)
-
-    @staticmethod
-    def applicable(old: T | None, new: T | None, target: T) -> bool:
-        """An update that changes the hypothesis to ELD's value (it would newly read MATCH)."""
-        return new is not None and new != old and new == target
-
-    def inject_u(self, old: T | None, new: T | None, target: T, candidates: Sequence[T],
-                 u_apply: float, u_choice: float) -> tuple[T | None, T | None]:
-        """(clean, corrupted): the wrong value is candidates[floor(u_choice * len)], where
-        `candidates` are the wrong values in a fixed order."""
-        if self.rate > 0 and candidates and self.applicable(old, new, target) and u_apply < self.rate:
-            return new, candidates[int(u_choice * len(candidates))]
-        return new, new
-
-    def __call__(self, old: T | None, new: T | None, target: T, candidates: Sequence[T],
-                 rng: np.random.Generator | None = None) -> tuple[T | None, T | None]:
-        u = (rng or self.rng).random(2)
-        return self.inject_u(old, new, target, candidates, float(u[0]), float(u[1]))
-
-    def inject_batch(self, old: np.ndarray, new: np.ndarray, target: np.ndarray, candidates: np.ndarray,
-                     u_apply: np.ndarray, u_choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Codes (-1 = none). `candidates` [B, V] marks the wrong values (column = code, or a
-        caller's slot index). Returns (clean, corrupted, applied); where applied, corrupted is
-        the floor(u_choice * count)-th candidate."""
-        count = candidates.sum(axis=1)
-        applied = (new >= 0) & (new != old) & (new == target) & (count > 0) & (u_apply < self.rate)
-        k = (u_choice * count).astype(np.int64)
-        corrupted = np.where(applied, kth_true(candidates, k), new)
-        return new, corrupted, applied
 
 
 #: Columns of the uniforms one perception-noise draw consumes, in order.

@@ -3,13 +3,12 @@
     corpus-tools chat --policy SPEC --da-model DIR --extractor DIR [--goal red-cup@drawer]
                       [--seed S] [--max-turns M] [--objects N] [--config YAML]
 
-The goal must be known to compute the IM state as the seed defines it (O_T, L and O
-compare HEL's hypotheses with the goal and ELD's believed location), so it comes first:
-`--goal red-cup@drawer`, or else the first input line, e.g. `goal: red-cup at drawer`
-(also `red cup in the drawer`). The goal's location is where the object lies and what
-ELD believes. The scene holds `--objects` objects per location: the goal at its
-location and distractors drawn with the seed (same-type objects weighted up, as in the
-environment).
+HEL never knows ELD's goal: its state is its belief, updated only from what it perceives
+and does (`dialogue.belief`), exactly as in the environment. The scene holds `--objects`
+objects per location, drawn with the seed and printed first, so the person at the keyboard
+can pick what ELD wants. `--goal red-cup@drawer` (also `red cup in the drawer`) is optional:
+it places that object there and only scores the outcome (a wrong hand-over is then
+refused and the dialogue goes on); without it the session ends at the first hand-over.
 
 Then every input line is one ELD act, answered by one HEL action:
 
@@ -21,9 +20,9 @@ Then every input line is one ELD act, answered by one HEL action:
 - an empty line is silence (HEL acts again); `quit` or `exit` ends; so do end of input,
   success (HEL hands over the goal object) and the turn limit.
 
-HEL's tracker applies the shared update rules (`state.StateTracker`); HEL's physical
-actions follow the environment: search_location opens the hypothesised location (the
-first unopened one when L is UNKNOWN), verify_object takes out and shows the best match
+HEL's belief applies the shared update rules (`belief.BeliefTracker`); HEL's physical
+actions follow the environment: search_location opens the location ELD gave (the first
+unopened one when L is not MATCH), verify_object takes out and shows the best match
 there (type match, then not yet shown, then attribute match, then scene order), put_back
 puts the object in hand back, hand_over hands it over. An action whose preconditions fail
 is reported and HEL only acknowledges (as in the environment). After each turn the
@@ -54,9 +53,9 @@ from corpus_tools.dialogue.belief import (
     SEARCH_LOCATION,
     VERIFY_LOCATION,
     VERIFY_OBJECT,
+    BeliefTracker,
     Goal,
     Scene,
-    StateTracker,
 )
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
@@ -90,19 +89,22 @@ def parse_goal(text: str, inventory: Inventory) -> Goal:
     return Goal.from_object(inventory.object_id(attr, type_), loc, inventory)
 
 
-def build_scene(goal: Goal, inventory: Inventory, n_objects: int, rng: np.random.Generator,
+def build_scene(goal: Goal | None, inventory: Inventory, n_objects: int, rng: np.random.Generator,
                 same_type_weight: float = EnvConfig.same_type_weight) -> Scene:
-    """`n_objects` objects per location: the goal at its location, distractors drawn without
-    replacement (goal-type objects weighted by `same_type_weight`), positions shuffled."""
-    others = [o for o in inventory.objects if o != goal.object]
+    """`n_objects` objects per location drawn without replacement, positions shuffled; with a
+    goal, the goal at its location and goal-type distractors weighted by `same_type_weight`."""
+    others = [o for o in inventory.objects if goal is None or o != goal.object]
     n_loc = len(inventory.locations)
-    if not 1 <= n_objects or n_loc * n_objects - 1 > len(others):
+    n_goal = 0 if goal is None else 1
+    if not 1 <= n_objects or n_loc * n_objects - n_goal > len(others):
         raise ValueError(f"cannot place {n_objects} objects at each of {n_loc} locations")
-    weights = np.array([same_type_weight if inventory.split_object(o)[1] == goal.type else 1.0 for o in others])
-    picks = list(rng.choice(others, size=n_loc * n_objects - 1, replace=False, p=weights / weights.sum()))
-    gi = inventory.locations.index(goal.location)
+    weights = np.array([same_type_weight if goal is not None and inventory.split_object(o)[1] == goal.type
+                        else 1.0 for o in others])
+    picks = list(rng.choice(others, size=n_loc * n_objects - n_goal, replace=False, p=weights / weights.sum()))
+    gi = -1 if goal is None else inventory.locations.index(goal.location)
     slots: list[list[str]] = [[str(picks.pop()) for _ in range(n_objects - (i == gi))] for i in range(n_loc)]
-    slots[gi].insert(int(rng.integers(n_objects)), goal.object)
+    if goal is not None:
+        slots[gi].insert(int(rng.integers(n_objects)), goal.object)
     return Scene(tuple(inventory.locations), tuple(tuple(row) for row in slots))
 
 
@@ -134,17 +136,16 @@ class Perceiver:
 
 @dataclass
 class ChatWorld:
-    """The scene, HEL's tracker and what HEL has opened and shown; executes HEL's actions."""
+    """The scene, HEL's belief and what HEL has opened and shown; executes HEL's actions."""
 
-    goal: Goal
     scene: Scene
     inventory: Inventory
-    tracker: StateTracker = field(init=False)
+    tracker: BeliefTracker = field(init=False)
     opened: set[str] = field(default_factory=set)
     shown: set[tuple[str, int]] = field(default_factory=set)
 
     def __post_init__(self) -> None:
-        self.tracker = StateTracker(self.goal, self.goal.location, self.inventory)
+        self.tracker = BeliefTracker(self.inventory)
 
     def _best_slot(self, location: str) -> int:
         hyp = self.tracker.hyp
@@ -154,14 +155,15 @@ class ChatWorld:
             scores.append(4 * (type_ == hyp.type) + 2 * ((location, j) not in self.shown) + (attr == hyp.attribute))
         return int(np.argmax(scores))
 
-    def execute(self, action: int) -> tuple[str | None, str]:
+    def execute(self, action: int, refused: bool = False) -> tuple[str | None, str]:
         """Carry out HEL's (legal) action: (its target, a description of the physical part)."""
         hyp = self.tracker.hyp
         target: str | None = None
         what = "speaks only"
         if action == SEARCH_LOCATION:
-            target = hyp.location or next((x for x in self.scene.locations if x not in self.opened),
-                                          self.scene.locations[0])
+            given = self.tracker.state[1] == Var.MATCH and hyp.location is not None
+            target = hyp.location if given else next((x for x in self.scene.locations if x not in self.opened),
+                                                     hyp.location or self.scene.locations[0])
             self.opened.add(target)
             what = f"opens the {target}; inside: {', '.join(self.scene.objects_at(target))}"
         elif action == VERIFY_OBJECT:
@@ -176,18 +178,19 @@ class ChatWorld:
         elif action == VERIFY_LOCATION:
             what = f"points at the {hyp.location}"
         elif action == HAND_OVER:
-            what = f"hands over the {hyp.object}"
+            target, what = hyp.object, f"hands over the {hyp.object}"
         elif action == PUT_BACK:
             what = f"puts the {hyp.object} back"
-        self.tracker.observe_hel(action, target)
+        self.tracker.observe_hel(action, target, refused=refused)
         return self.tracker.last_target, what
 
 
 @dataclass(frozen=True)
 class ChatOutcome:
-    """How a session ended: success, turns played, and why it stopped (success / quit / eof / max_turns)."""
+    """How a session ended: success (None when no goal was given to score it), turns played, and
+    why it stopped (success / handed_over / quit / eof / max_turns)."""
 
-    success: bool
+    success: bool | None
     turns: int
     ended_by: str
 
@@ -224,40 +227,24 @@ class _Console:
         return line
 
 
-def read_goal(console: _Console, inventory: Inventory) -> Goal | None:
-    """Ask until a valid goal line arrives; None at end of input."""
-    console.print("What is ELD looking for? Write e.g. 'goal: red-cup at drawer'.")
-    while True:
-        line = console.read("goal> ")
-        if line is None:
-            return None
-        try:
-            return parse_goal(line, inventory)
-        except ValueError as exc:
-            console.print(f"  {exc}")
-
-
 def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, inventory: Inventory,
          goal: Goal | None = None, *, seed: int = 0, max_turns: int = 20, n_objects: int = 3) -> ChatOutcome:
-    """One console session (module docstring). Returns how it ended; ended_by `no_goal` when the
-    input ends before a goal is given."""
+    """One console session (module docstring); `goal` only places and scores the wanted object."""
     console = _Console(stdin, out)
-    goal = goal or read_goal(console, inventory)
-    if goal is None:
-        return ChatOutcome(False, 0, "no_goal")
     rng = np.random.default_rng(seed)
-    world = ChatWorld(goal, build_scene(goal, inventory, n_objects, rng), inventory)
+    world = ChatWorld(build_scene(goal, inventory, n_objects, rng), inventory)
     layout = ObservationLayout(inventory)
     text_rng = np.random.default_rng([seed, 1])
-    console.print(f"Goal: the {goal.attribute} {goal.type} in the {goal.location}. Scene: "
-                  + "; ".join(f"{loc}: {', '.join(objs)}" for loc, objs in zip(world.scene.locations,
-                                                                               world.scene.objects, strict=True)))
+    console.print("Scene: " + "; ".join(f"{loc}: {', '.join(objs)}" for loc, objs in
+                                        zip(world.scene.locations, world.scene.objects, strict=True)))
+    if goal is not None:
+        console.print(f"(scored against the goal: the {goal.attribute} {goal.type} in the {goal.location})")
     console.print("Type what ELD says; point with @target (e.g. @drawer, @red-cup); empty line = silence; quit ends.")
     for turn in range(max_turns):
         line = console.read("ELD> ")
         if line is None or line.strip().lower() in QUIT_WORDS:
             console.print("End of input." if line is None else "Bye.")
-            return ChatOutcome(False, turn, "eof" if line is None else "quit")
+            return ChatOutcome(False if goal else None, turn, "eof" if line is None else "quit")
         intent, notes = perceive(line)
         for note in notes:
             console.print(f"  ({note})")
@@ -271,15 +258,22 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
             console.print(f"  ({ACTION_NAMES[action]} is illegal in this state: its preconditions fail; "
                           "HEL only acknowledges)")
             action = ACKNOWLEDGE
-        target, what = world.execute(action)
+        handed = hyp_before.object if action == HAND_OVER else None
+        refused = handed is not None and goal is not None and handed != goal.object
+        target, what = world.execute(action, refused=refused)
         utterance = hel_utterance(action, text_rng, **hel_slots(action, hyp_before, target, inventory))
         console.print(f"HEL: {utterance}  [{ACTION_NAMES[action]}: {what}]")
         console.print(f"  {_state_line(tracker.state)}")
-        if tracker.success:
-            console.print(f"Task complete: HEL handed over the {goal.object} in {turn + 1} turns.")
+        if handed is not None and goal is None:
+            console.print(f"HEL handed over the {handed} in {turn + 1} turns.")
+            return ChatOutcome(None, turn + 1, "handed_over")
+        if handed is not None and not refused:
+            console.print(f"Task complete: HEL handed over the {handed} in {turn + 1} turns.")
             return ChatOutcome(True, turn + 1, "success")
+        if refused:
+            console.print(f"  (the {handed} is not ELD's goal: ELD does not take it)")
     console.print(f"Turn limit ({max_turns}) reached without success.")
-    return ChatOutcome(False, max_turns, "max_turns")
+    return ChatOutcome(False if goal else None, max_turns, "max_turns")
 
 
 # --------------------------------------------------------------------------- CLI
@@ -289,7 +283,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--da-model", required=True, type=Path, help="DA classifier folder (train-da)")
     parser.add_argument("--extractor", required=True, type=Path,
                         help="action extractor folder (extract, holding lexicon.json) or a lexicon.json")
-    parser.add_argument("--goal", help="ELD's goal, e.g. red-cup@drawer (default: asked for first)")
+    parser.add_argument("--goal", help="optional: place ELD's goal, e.g. red-cup@drawer, and score the outcome")
     parser.add_argument("--seed", type=int, default=0, help="scene and phrasing seed")
     parser.add_argument("--max-turns", type=int, default=EnvConfig().turn_limit, help="turn limit (default M = 20)")
     parser.add_argument("--objects", type=int, default=EnvConfig.n_objects, help="objects per location (default 3)")
@@ -324,8 +318,6 @@ def run(args: argparse.Namespace) -> int:
     perceive = Perceiver(classifier.predict, load_extractor(args.extractor), inventory)
     outcome = chat(sys.stdin, sys.stdout, policy, perceive, inventory, goal, seed=args.seed,
                    max_turns=args.max_turns, n_objects=args.objects)
-    if outcome.ended_by == "no_goal":
-        raise InputError("stdin", "input ended before a goal was given (e.g. 'goal: red-cup at drawer')")
-    log.info("chat: %s after %d turns (%s) with %s", "success" if outcome.success else "no success",
-             outcome.turns, outcome.ended_by, args.policy)
+    verdict = {True: "success", False: "no success", None: "not scored (no --goal)"}[outcome.success]
+    log.info("chat: %s after %d turns (%s) with %s", verdict, outcome.turns, outcome.ended_by, args.policy)
     return 0

@@ -10,8 +10,12 @@ trained policy is named once with `{seed}` in its path
 
 Protocol. Every policy plays the same episodes: run k (k = 0 .. len(seeds) - 1)
 resets the batched environment's slots with the seeds `episode_seeds(eval_seed, k,
-episodes)`, once with clean perception and once with the user-study perception
-noise (`record.NOISE_PRESETS`). A `{seed}` policy plays run k with its k-th
+episodes)`, once per perception condition: clean, the user-study perception noise
+(`noise.NOISE_PRESETS`), deaf (perception returns silence to the policy and to HEL's
+belief: a policy that listens must lose success there) and, with --da-model /
+--extractor / --tables, end to end (ELD's intent realised as an utterance of the
+held-out test sessions and perceived by the pipeline's own trained DA classifier and
+action extractor). A `{seed}` policy plays run k with its k-th
 training seed's checkpoint; any other policy plays every run with the same model.
 Each metric is the mean over the runs with a 95 % t-interval (scipy.stats.t), so
 for trained policies the interval covers training and evaluation variance, for
@@ -23,19 +27,28 @@ Metrics (per run; turn = one ELD act + HEL's response):
   turns, as the seed counts (6.3 turns = 12.6 moves: one ELD and one HEL move per turn);
 - success: share of episodes ending with the goal object handed over within M turns;
 - reward: mean episode return; illegal_rate: share of HEL actions whose preconditions fail;
-- system_accuracy: share of HEL responses that are *eligible*, i.e. equal to the expert's
-  action on the clean input: the state HEL would hold had ELD's act been perceived
-  correctly (same history, `record.clean_state`) with the clean act;
+- system_accuracy: share of HEL responses that are *eligible* on the clean input (the belief
+  HEL would hold had ELD's act been perceived correctly, the environment's
+  `info["clean_state"]`, with the clean act): an action corpus helpers took in that belief
+  state and perceived act with at least `eligible_share` of the key's counts
+  (`CorpusExpert.eligible`, with the expert's back-off; the expert's own action always is);
+- agreement: the strict reading, share of responses equal to the expert's action;
+- verify_rate: share of HEL actions that verify (verify_type or verify_location);
 - im_accuracy: eligible share among the turns whose input (ELD's act) was perceived
   correctly; im_share_non_eligible: non-eligible responses to correctly perceived inputs
   / all non-eligible responses (the seed's "IM contribution to non-eligible responses");
 - ssre_rate, wrong_da_rate, wrong_point_rate: the noise actually injected
-  (`record.NoiseTally`: per speech act, per speech act without SSRE, per pointing act);
+  (`noise.NoiseTally`: per speech act, per speech act without SSRE, per pointing act);
+  da_error_rate, slot_error_rate: measured on the codes in every condition (speech acts
+  whose perceived DA differs; acts whose perceived speech slots differ), which is what
+  the end-to-end condition reports for the trained perception;
   perceived_correctly: share of ELD acts perceived without any change.
 
 Outputs in DIR (built beside it and renamed into place): results.csv, results.json,
 results.md (Markdown tables per perception condition), results.png (success, turns and
-system accuracy per policy with the intervals), mcap/<policy>.mcap (K recorded episodes
+system accuracy per policy with the intervals), policy_table.md (for the belief states and
+perceived acts seen under the user-study noise, most frequent first: each policy's greedy
+action beside the expert's and the eligible set), mcap/<policy>.mcap (K recorded episodes
 per policy under the user-study noise, the first episodes of run 0, through
 `record.record_episodes`; a `{seed}` policy's first training seed), and for each
 `--curves NAME=DIR` (a DAgger / DQN output folder with metrics.csv; `{seed}` allowed)
@@ -73,11 +86,13 @@ from corpus_tools.core.config import (
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.spec import IntentCodec, IntentCodes
+from corpus_tools.core.spec import IntentCodes
 from corpus_tools.core.tables import atomic_write_bytes, atomic_write_text, publish_dir
-from corpus_tools.dialogue.belief import Goal, Hypotheses, clean_state
-from corpus_tools.dialogue.features import HEL_NONE, ObservationLayout
-from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv, EnvConfig
+from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES
+from corpus_tools.core.tables import read_df
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
+from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
 from corpus_tools.env.noise import (
     NOISE_PRESETS,
     NoiseTally,
@@ -87,16 +102,23 @@ from corpus_tools.env.noise import (
 from corpus_tools.evaluation.record import record_episodes
 from corpus_tools.simulator.usermodel import UserPolicy, load_user
 
+from corpus_tools.policy.policies import CorpusExpert, ObsCodec, ObsFields
+
 if TYPE_CHECKING:
+    from corpus_tools.perception.end_to_end import EndToEndPerception
     from corpus_tools.policy.policies import Policy
 
 log = logging.getLogger(__name__)
 
-#: Perception conditions: name -> (NOISE_PRESETS key, label).
+#: Perception conditions: name -> (NOISE_PRESETS key, label). "deaf" silences perception;
+#: "end-to-end" (only with trained perception given) realises and perceives utterances.
 CONDITIONS: dict[str, tuple[str, str]] = {
     "clean": ("none", "clean perception"),
     "user-study": ("user-study", "perception noise at the user-study rates"),
+    "deaf": ("none", "deaf: perception returns silence"),
+    "end-to-end": ("none", "end to end: held-out utterances through the trained DA classifier and extractor"),
 }
+VERIFY_ACTIONS = (ACTION_ID["verify_type"], ACTION_ID["verify_location"])
 #: Seeds of evaluation episodes start here (disjoint from training rollouts < 2**31 and
 #: from DAgger's checkpoint evaluation at 2**40).
 EVAL_SEED_BASE = 2**41
@@ -119,6 +141,8 @@ class Metric:
 METRICS: tuple[Metric, ...] = (
     Metric("turns", "Avg. #Turns", False), Metric("moves", "Avg. #Moves", False),
     Metric("success", "Success Rate", True), Metric("system_accuracy", "System Acc.", True),
+    Metric("agreement", "Expert Agreement", True), Metric("verify_rate", "Verifications", True),
+    Metric("da_error_rate", "DA Errors (measured)", True), Metric("slot_error_rate", "Slot Errors (measured)", True),
     Metric("ssre_rate", "SSREs", True), Metric("wrong_da_rate", "Wrong DAs", True),
     Metric("wrong_point_rate", "Wrong Pointing", True), Metric("im_accuracy", "IM Acc.", True),
     Metric("im_share_non_eligible", "IM Contribution to Non-elig. Responses", True),
@@ -133,7 +157,9 @@ class EvalConfig:
 
     episodes: episodes per run and condition. seeds: training seeds ({seed} policies) = the
     number of runs. eval_seed: picks the episodes (`episode_seeds`). record_episodes: MCAP
-    episodes per policy (0: none). confidence: of the t-intervals. env: the environment
+    episodes per policy (0: none). confidence: of the t-intervals. eligible_share: the least
+    share of a key's corpus counts that makes an action eligible. table_rows: rows of the
+    policy table. env: the environment
     (EnvConfig; YAML mapping as in the trainers' `env:`); the noise rates are set per condition
     and the error module is switched off.
     """
@@ -143,11 +169,15 @@ class EvalConfig:
     eval_seed: int = 0
     record_episodes: int = 5
     confidence: float = 0.95
+    eligible_share: float = 0.2
+    table_rows: int = 40
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or not self.seeds or self.record_episodes < 0 or not 0 < self.confidence < 1:
             raise ValueError("episodes must be >= 1, seeds non-empty, record_episodes >= 0, confidence in (0, 1)")
+        if not 0 < self.eligible_share <= 1 or self.table_rows < 1:
+            raise ValueError("eligible_share must lie in (0, 1] and table_rows be >= 1")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> EvalConfig:
@@ -168,11 +198,15 @@ class RunLog:
     per episode (success, turns, return) and the noise tally."""
 
     eligible: np.ndarray
+    agree: np.ndarray
     perceived_ok: np.ndarray
     illegal: np.ndarray
+    actions: np.ndarray
     success: np.ndarray
     turns: np.ndarray
     reward: np.ndarray
+    errors: dict[str, int]
+    keys: dict[int, int]
     tally: NoiseTally = field(default_factory=NoiseTally)
 
 
@@ -187,6 +221,10 @@ def summarise(run: RunLog) -> dict[str, float]:
     turns = float(np.mean(run.turns))
     return {"turns": turns, "moves": 2.0 * turns, "success": float(np.mean(run.success)),
             "system_accuracy": _ratio(eligible.sum(), len(eligible)),
+            "agreement": _ratio(run.agree.sum(), len(run.agree)),
+            "verify_rate": _ratio(np.isin(run.actions, VERIFY_ACTIONS).sum(), len(run.actions)),
+            "da_error_rate": _ratio(run.errors["da"], run.errors["speech"]),
+            "slot_error_rate": _ratio(run.errors["slots"], run.errors["acts"]),
             **run.tally.rates(),
             "im_accuracy": _ratio((eligible & ok).sum(), ok.sum()),
             "im_share_non_eligible": _ratio((non_eligible & ok).sum(), non_eligible.sum()),
@@ -195,104 +233,75 @@ def summarise(run: RunLog) -> dict[str, float]:
             "perceived_correctly": _ratio(ok.sum(), len(ok))}
 
 
-class _Probe:
-    """The batched environment's perceive hook during a run: applies the perception noise and
-    keeps, per call, HEL's hypotheses and last action just before the act is integrated
-    together with the clean and perceived codes (what the clean input needs)."""
-
-    def __init__(self, perception: NoisyPerception) -> None:
-        self.perception = perception
-        self.env: BatchedFindTaskEnv | None = None
-        self.calls: list[tuple[np.ndarray, np.ndarray, IntentCodes, IntentCodes]] = []
-
-    def __call__(self, clean: IntentCodes, rng: np.random.Generator) -> IntentCodes:
-        perceived = self.perception.batch(clean, rng)
-        self.calls.append((self.env.hyp.copy(), self.env.last_hel.copy(), clean, perceived))
-        return perceived
-
-    def take(self, n_rows: int) -> tuple[np.ndarray, np.ndarray, IntentCodes, IntentCodes]:
-        """The single call of the last reset/step, which perceived `n_rows` acts."""
-        if len(self.calls) != 1 or len(self.calls[0][2].da) != n_rows:
-            raise RuntimeError("the environment's perceive hook was not called once for the responding episodes")
-        return self.calls.pop()
+def perception_errors(clean: IntentCodes, perceived: IntentCodes) -> dict[str, int]:
+    """Counts behind da_error_rate and slot_error_rate: speech acts, those whose DA changed,
+    acts, those whose speech slots (type, attribute, location, object) changed."""
+    slots = np.zeros(len(clean.da), bool)
+    for c, p in zip(clean[1:5], perceived[1:5], strict=True):
+        slots |= c != p
+    speech = clean.da >= 0
+    return {"speech": int(speech.sum()), "da": int((speech & (clean.da != perceived.da)).sum()),
+            "acts": len(clean.da), "slots": int(slots.sum())}
 
 
-class _CleanInput:
-    """Clean observations and masks: the state HEL would hold had the act been perceived
-    correctly, with the clean act (decoded rows go through the shared update rules)."""
-
-    def __init__(self, env: BatchedFindTaskEnv) -> None:
-        self.env = env
-        self.inv = env.inventory
-        self.codec = IntentCodec(self.inv)
-        self.layout = env.obs_layout
-
-    def _hyp(self, row: np.ndarray) -> Hypotheses:
-        inv = self.inv
-        t, a, loc, obj = (int(x) for x in row)
-        return Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
-                          inv.locations[loc] if loc >= 0 else None, inv.objects[obj] if obj >= 0 else None)
-
-    def __call__(self, rows: np.ndarray, info: dict, call: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(clean obs, clean masks, perceived-correctly flags) for the episodes `rows`."""
-        pre, last_hel, clean, perceived = call
-        ok = np.all([c == p for c, p in zip(clean, perceived, strict=True)], axis=0)
-        state = info["state"][rows].copy()
-        inv = self.inv
-        for j in np.flatnonzero(~ok):
-            r = rows[j]
-            goal = Goal.from_object(inv.objects[int(info["goal_obj"][r])], inv.locations[int(self.env.goal_loc[r])],
-                                    inv)
-            last = int(last_hel[r])
-            state[j] = clean_state(self._hyp(pre[r]), self.codec.decode(tuple(c[j] for c in clean)),
-                                   None if last == HEL_NONE else last, goal,
-                                   inv.locations[int(info["belief"][r])], inv)
-        masks = LEGAL[:, state[:, 0], state[:, 1], state[:, 2]].T.astype(np.int8)
-        return self.layout.encode_batch(state, clean), masks, ok
+def condition_hook(condition: str, perception: NoisyPerception, end_to_end: EndToEndPerception | None):
+    """The environment's perceive hook of a condition (the noise tally counts the acts in all)."""
+    if condition == "deaf":
+        return lambda clean, rng: deaf(perception.batch(clean, rng), rng)
+    if condition == "end-to-end":
+        if end_to_end is None:
+            raise ValueError("the end-to-end condition needs trained perception")
+        return lambda clean, rng: end_to_end.perceive_batch(perception.batch(clean, rng), rng)
+    return perception.batch
 
 
-def run_policy(policy: Policy, expert: Policy, seeds: Sequence[int], env_config: EnvConfig,
+def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_config: EnvConfig,
                inventory: Inventory | None = None, user: UserPolicy | None = None,
-               rng: np.random.Generator | None = None) -> RunLog:
+               rng: np.random.Generator | None = None, condition: str = "clean",
+               end_to_end: EndToEndPerception | None = None, eligible_share: float = 0.2) -> RunLog:
     """Play one episode per seed with `policy` (batched, no autoreset) and score every HEL
-    response against `expert` on the clean input. Perception noise follows `env_config`'s
-    rates, applied through the environment's perceive hook; the error module is switched off."""
+    response against `expert` on the clean input (`info["clean_state"]` with the clean act).
+    Perception follows the condition (noise at `env_config`'s rates, silence, or end to end),
+    applied through the environment's perceive hook; the error module is switched off."""
     inv = inventory or Inventory()
     cfg = dataclasses.replace(env_config, error_rate=0.0)
-    perception = NoisyPerception.from_config(cfg, inv)
-    probe = _Probe(perception)  # also with zero rates, so the tally counts the acts
+    perception = NoisyPerception.from_config(cfg, inv)  # also with zero rates, so the tally counts the acts
     env = BatchedFindTaskEnv(len(seeds), dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0),
-                             inv, user, perceive=probe, autoreset=False)
-    probe.env = env
+                             inv, user, perceive=condition_hook(condition, perception, end_to_end),
+                             autoreset=False)
     rng = rng if rng is not None else np.random.default_rng(0)
-    clean_input = _CleanInput(env)
-    n = env.n
+    layout, codec = env.obs_layout, ObsCodec(env.obs_layout)
     obs, info = env.reset(seed=list(seeds))
-    all_rows = np.arange(n)
-    clean_obs, clean_mask, ok = (np.zeros((n, env.obs_layout.size), np.float32),
-                                 np.zeros((n, LEGAL.shape[0]), np.int8), np.zeros(n, bool))
-    clean_obs[:], clean_mask[:], ok[:] = clean_input(all_rows, info, probe.take(n))
-    logs: dict[str, list[np.ndarray]] = {"eligible": [], "ok": [], "illegal": []}
-    success, reward = np.zeros(n, bool), np.zeros(n)
+    logs: dict[str, list[np.ndarray]] = {"eligible": [], "agree": [], "ok": [], "illegal": [], "actions": []}
+    errors = perception_errors(info["clean"], info["perceived"])
+    keys: dict[int, int] = {}
+    success, reward = np.zeros(env.n, bool), np.zeros(env.n)
     while env.active.any():
         rows = np.flatnonzero(env.active)
-        actions = np.zeros(n, np.int64)
+        clean_codes = IntentCodes(*(x[rows] for x in info["clean"]))
+        perceived = IntentCodes(*(x[rows] for x in info["perceived"]))
+        clean_obs = layout.encode_batch(info["clean_state"][rows], clean_codes)
+        ok = np.all([c == p for c, p in zip(clean_codes, perceived, strict=True)], axis=0)
+        for k in codec.key(codec.fields(obs[rows])).tolist():
+            keys[k] = keys.get(k, 0) + 1
+        actions = np.zeros(env.n, np.int64)
         actions[rows] = policy.act(obs[rows], info["action_mask"][rows], rng)
-        reference = np.asarray(expert.act(clean_obs[rows], clean_mask[rows], rng))
+        a = actions[rows]
+        logs["eligible"].append(expert.eligible(clean_obs, eligible_share)[np.arange(len(rows)), a])
+        logs["agree"].append(a == np.asarray(expert.act(clean_obs)))
+        logs["ok"].append(ok)
+        logs["actions"].append(a)
         obs, r, term, _, info = env.step(actions)
-        logs["eligible"].append(actions[rows] == reference)
-        logs["ok"].append(ok[rows])
         logs["illegal"].append(info["illegal"][rows])
         reward += r
         success |= term
         responding = rows[~term[rows]]
-        if len(responding):
-            clean_obs[responding], clean_mask[responding], ok[responding] = clean_input(
-                responding, info, probe.take(len(responding)))
-        elif probe.calls:
-            raise RuntimeError("the perceive hook was called although no episode responded")
+        for key, value in perception_errors(IntentCodes(*(x[responding] for x in info["clean"])),
+                                            IntentCodes(*(x[responding] for x in info["perceived"]))).items():
+            errors[key] += value
     cat = {k: np.concatenate(v) if v else np.zeros(0, bool) for k, v in logs.items()}
-    return RunLog(cat["eligible"], cat["ok"], cat["illegal"], success, info["turn"].copy(), reward, perception.tally)
+    return RunLog(cat["eligible"], cat["agree"], cat["ok"], cat["illegal"], cat["actions"], success,
+                  info["turn"].copy(), reward, errors, keys, perception.tally)
 
 
 # --------------------------------------------------------------------------- intervals and the whole evaluation
@@ -355,24 +364,83 @@ class Result:
         return mean_ci([r[key] for r in self.runs], confidence)
 
 
-def evaluate_policies(policies: dict[str, list[Policy]], expert: Policy, cfg: EvalConfig,
+def evaluate_policies(policies: dict[str, list[Policy]], expert: CorpusExpert, cfg: EvalConfig,
                       inventory: Inventory | None = None, user: UserPolicy | None = None,
-                      progress: bool = False) -> list[Result]:
+                      progress: bool = False, end_to_end: EndToEndPerception | None = None,
+                      ) -> tuple[list[Result], dict[int, int]]:
     """Every policy (one model per run, or the same model for every run) on the same episodes,
-    under every condition of CONDITIONS."""
+    under every condition of CONDITIONS (end to end only with `end_to_end`). Also returns the
+    observation keys seen under the user-study noise with their counts (the policy table's rows)."""
     inv = inventory or Inventory()
     n_runs = len(cfg.seeds)
-    jobs = [(name, cond, k) for name in policies for cond in CONDITIONS for k in range(n_runs)]
-    results = {(name, cond): Result(name, cond, []) for name in policies for cond in CONDITIONS}
+    conditions = [c for c in CONDITIONS if c != "end-to-end" or end_to_end is not None]
+    jobs = [(name, cond, k) for name in policies for cond in conditions for k in range(n_runs)]
+    results = {(name, cond): Result(name, cond, []) for name in policies for cond in conditions}
+    seen: dict[int, int] = {}
     for name, cond, k in tqdm(jobs, desc="evaluate", unit="run", disable=not progress):
         models = policies[name]
         model = models[k] if len(models) == n_runs else models[0]
         ci = list(CONDITIONS).index(cond)
         run = run_policy(model, expert, episode_seeds(cfg.eval_seed, k, cfg.episodes),
                          with_noise(cfg.env, CONDITIONS[cond][0]), inv, user,
-                         np.random.default_rng([cfg.eval_seed, k, ci]))
+                         np.random.default_rng([cfg.eval_seed, k, ci]), cond, end_to_end, cfg.eligible_share)
         results[(name, cond)].runs.append(summarise(run))
-    return list(results.values())
+        if cond == "user-study":
+            for key, count in run.keys.items():
+                seen[key] = seen.get(key, 0) + count
+    return list(results.values()), seen
+
+
+def policy_table(seen: dict[int, int], policies: dict[str, list[Policy]], expert: CorpusExpert,
+                 cfg: EvalConfig) -> str:
+    """Markdown: for the most frequent belief states and perceived acts seen under the user-study
+    noise (and every one where a policy verifies), each policy's greedy action (its first model)
+    beside the expert's and the eligible set: the paper's interpretability claim made concrete."""
+    codec = expert.codec
+    keys = np.array(sorted(seen, key=lambda k: (-seen[k], k)), dtype=np.int64)
+    f = codec.all_fields()
+    fields = ObsFields(f.state[keys], f.da[keys], f.slots[keys], f.point[keys], f.ho[keys])
+    obs = codec.layout.encode_batch(fields.state, _codes_of(fields, codec))
+    masks = action_masks(fields.state)
+    rng = np.random.default_rng(0)
+    shown = {name: np.asarray(models[0].act(obs, masks, rng)) for name, models in policies.items()
+             if name != "random"}
+    verifies = np.zeros(len(keys), bool)
+    for acts in shown.values():
+        verifies |= np.isin(acts, VERIFY_ACTIONS)
+    rows = sorted(set(range(min(cfg.table_rows, len(keys)))) | set(np.flatnonzero(verifies).tolist()))
+    eligible = expert.eligible(obs, cfg.eligible_share)
+    names = list(shown)
+    lines = ["# Policy table (belief state x perceived act -> action)", "", f"> {SYNTHETIC_NOTE}", "",
+             f"The {min(cfg.table_rows, len(keys))} most frequent of the {len(keys)} (belief state, perceived "
+             "act) keys the policies met under the user-study noise, and every key where a policy verifies "
+             "(verify_type / verify_location). `eligible` = the actions corpus helpers took there with at least "
+             f"{cfg.eligible_share:.0%} of the key's counts (the expert's back-off applies).", "",
+             "| O_T / L / O | perceived act | seen | expert | eligible | " + " | ".join(names) + " |",
+             "|---|---|---:|---|---|" + "---|" * len(names)]
+    for i in rows:
+        rec = codec.describe(int(fields.state_index[i]), int(fields.da[i]),
+                             int(fields.slots[i] @ np.array([1, 2, 4])), int(fields.point[i]), int(fields.ho[i]))
+        act = " ".join(x for x in (rec["da"], "+".join(rec["slots"]) if rec["slots"] else "",
+                                   f"point:{rec['point']}" if rec["point"] != "none" else "",
+                                   f"ho:{rec['ho']}" if rec["ho"] != "none" else "") if x)
+        cells = [ACTION_NAMES[int(shown[n][i])] + (" ✓" if eligible[i, int(shown[n][i])] else "") for n in names]
+        lines.append(f"| {' / '.join(v[0] + v[1:].lower() for v in rec['state'])} | {act} | {seen[int(keys[i])]} | "
+                     f"{ACTION_NAMES[int(expert.table[keys[i]])]} | "
+                     f"{', '.join(ACTION_NAMES[a] for a in np.flatnonzero(eligible[i]))} | " + " | ".join(cells) + " |")
+    lines += ["", "✓ = eligible. States read Unknown / Match / Mismatch of HEL's belief.", ""]
+    return "\n".join(lines)
+
+
+def _codes_of(f: ObsFields, codec: ObsCodec) -> IntentCodes:
+    """Representative intent codes of decoded observation fields (a value per present slot)."""
+    n = len(f.da)
+    n_loc = len(codec.layout.inventory.locations)
+    none = np.full(n, -1, np.int64)
+    da = np.where(f.da < len(codec.da_tags), f.da, -1)
+    point = np.select([f.point == 1, f.point == 2], [0, n_loc], -1)
+    return IntentCodes(da, np.where(f.slots[:, 0], 0, -1), np.where(f.slots[:, 1], 0, -1),
+                       np.where(f.slots[:, 2], 0, -1), none, point, f.ho - 1)
 
 
 # --------------------------------------------------------------------------- tables
@@ -410,6 +478,8 @@ def results_markdown(frame: pd.DataFrame, corpus: str, cfg: EvalConfig, policies
              f"(`{expert}`) on the clean input.", ""]
     header = ["Policy"] + [m.label for m in METRICS]
     for cond, (_, label) in CONDITIONS.items():
+        if not (frame["condition"] == cond).any():
+            continue
         lines += [f"## {label.capitalize()}", "", "| " + " | ".join(header) + " |",
                   "|" + "|".join(["---"] + ["---:"] * len(METRICS)) + "|"]
         for row in frame[frame["condition"] == cond].itertuples(index=False):
@@ -467,22 +537,23 @@ def plot_results(frame: pd.DataFrame, corpus: str) -> bytes:
     plt = _pyplot()
     policies = list(dict.fromkeys(frame["policy"]))
     fig, axes = plt.subplots(1, 3, figsize=(4.2 * 3, 3.8))
-    width = 0.8 / len(CONDITIONS)
+    conditions = {c: v for c, v in CONDITIONS.items() if (frame["condition"] == c).any()}
+    width = 0.8 / len(conditions)
     x = np.arange(len(policies))
     for ax, key, label in zip(axes, ("success", "turns", "system_accuracy"),
                               ("success rate", "avg. turns", "system accuracy"), strict=True):
-        for i, (cond, (_, cond_label)) in enumerate(CONDITIONS.items()):
+        for i, (cond, (_, cond_label)) in enumerate(conditions.items()):
             sub = frame[frame["condition"] == cond].set_index("policy").reindex(policies)
             mean = sub[key].to_numpy(float)
             err = np.nan_to_num((sub[f"{key}_ci_high"] - sub[f"{key}_ci_low"]).to_numpy(float) / 2)
-            ax.bar(x + (i - (len(CONDITIONS) - 1) / 2) * width, mean, width, yerr=err, capsize=3,
+            ax.bar(x + (i - (len(conditions) - 1) / 2) * width, mean, width, yerr=err, capsize=3,
                    label=cond_label)
         ax.set_xticks(x, policies, rotation=30, ha="right")
         ax.set_title(label)
         if key != "turns":
             ax.set_ylim(0, 1.05)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(CONDITIONS), fontsize=8, bbox_to_anchor=(0.5, -0.08))
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, bbox_to_anchor=(0.5, -0.14))
     fig.suptitle(f"Policy evaluation on corpus {corpus} (synthetic data; 95 % intervals over runs)", fontsize=10)
     return _png(fig)
 
@@ -603,6 +674,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--curves", action="append", default=[], metavar="NAME=DIR",
                         help="a DAgger / DQN output folder with metrics.csv ({seed} allowed); repeatable")
     parser.add_argument("--corpus", default="unspecified", help="corpus name for the report's heading")
+    parser.add_argument("--da-model", type=Path, help="trained DA classifier folder (end-to-end condition)")
+    parser.add_argument("--extractor", type=Path, help="action extractor folder (end-to-end condition)")
+    parser.add_argument("--tables", type=Path, help="processed tables: the end-to-end utterance pool comes from "
+                                                    "their held-out test sessions")
+    parser.add_argument("--splits", type=Path, help="session_split.parquet (default: the default session split)")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `evaluate:` sections")
 
 
@@ -626,9 +702,11 @@ def _check_out(out: Path) -> None:
 
 
 def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta: dict[str, Any],
-                  curves: Sequence[Curve]) -> pd.DataFrame:
-    """results.csv / .json / .md / .png and the curve plots into `folder`."""
+                  curves: Sequence[Curve], table: str | None = None) -> pd.DataFrame:
+    """results.csv / .json / .md / .png, the policy table and the curve plots into `folder`."""
     frame = results_frame(results, cfg.confidence)
+    if table is not None:
+        atomic_write_text(table, folder / "policy_table.md")
     atomic_write_text(frame.to_csv(index=False), folder / "results.csv")
     atomic_write_text(results_json(results, frame, meta), folder / "results.json")
     atomic_write_text(results_markdown(frame, meta["corpus"], cfg, meta["policies"], meta["expert"]),
@@ -640,6 +718,21 @@ def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta
     if len(rl_curves) >= 2:
         atomic_write_bytes(plot_warm_vs_cold(rl_curves), folder / "warm_vs_cold.png")
     return frame
+
+
+def load_end_to_end(args: argparse.Namespace, inventory: Inventory) -> EndToEndPerception | None:
+    """The end-to-end perception hook when --da-model, --extractor and --tables are all given."""
+    given = [args.da_model, args.extractor, args.tables]
+    if not any(given):
+        return None
+    if not all(given):
+        raise InputError("command line", "the end-to-end condition needs --da-model, --extractor and --tables")
+    from corpus_tools.perception.end_to_end import EndToEndPerception, UtterancePool
+
+    moves = read_df(Path(args.tables) / "moves.parquet", "moves")
+    split = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)
+    pool = UtterancePool.from_moves(moves, inventory, sessions=sessions_of(split, "test"))
+    return EndToEndPerception(pool, args.da_model, args.extractor)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -667,13 +760,15 @@ def run(args: argparse.Namespace) -> int:
             "simulator": str(args.simulator) if args.simulator else None,
             "policies": {e.name: e.spec for e in entries},
             "conditions": {k: {"noise": v[0], "label": v[1], "rates": NOISE_PRESETS[v[0]]}
-                           for k, v in CONDITIONS.items()},
+                           for k, v in CONDITIONS.items() if k != "end-to-end" or args.da_model},
             "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str))}
-    results = evaluate_policies(models, expert, cfg, inventory, user, progress=True)
+    end_to_end = load_end_to_end(args, inventory)
+    results, seen = evaluate_policies(models, expert, cfg, inventory, user, progress=True, end_to_end=end_to_end)
+    table = policy_table(seen, models, expert, cfg)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
-        frame = write_outputs(tmp, results, cfg, meta, curves)
+        frame = write_outputs(tmp, results, cfg, meta, curves, table)
         if cfg.record_episodes:
             record_seed = episode_seeds(cfg.eval_seed, 0, 1)[0]
             for name, policy_models in models.items():
@@ -686,6 +781,6 @@ def run(args: argparse.Namespace) -> int:
         shutil.rmtree(tmp, ignore_errors=True)
     noisy = frame[frame["condition"] == "user-study"].set_index("policy")
     log.info("evaluate: %d policies x %d runs x %d episodes x %d conditions on corpus %s; user-study success %s -> %s",
-             len(entries), len(cfg.seeds), cfg.episodes, len(CONDITIONS), args.corpus,
+             len(entries), len(cfg.seeds), cfg.episodes, len(set(frame["condition"])), args.corpus,
              {p: round(float(v), 3) for p, v in noisy["success"].items()}, out)
     return 0

@@ -1,4 +1,4 @@
-"""Record interaction episodes, or parsed corpus sessions, as MCAP trajectories (DESIGN §8).
+"""Record interaction episodes, or parsed corpus sessions, as MCAP trajectories (topics: docs/DATA_DICTIONARY.md).
 
 Two modes of `corpus-tools record`:
 
@@ -20,11 +20,12 @@ simulator, and logs every turn with `mcap_io.EpisodeLogger`:
 - `/hel/action` (id, name, DA, physical action, target), `/hel/utterance`
   (`hel_text.hel_utterance`), `/im/state`, `/reward`, `/episode`.
 
-`/im/state` is the state HEL decided on (after integrating ELD's perceived
-act); its `clean` value is the state HEL would hold had that act been
-perceived correctly (same history, the clean act integrated by the shared
-rules of `state.update_from_user`), so `injected` names the variables that
-perception noise corrupted in this turn. Perception noise is applied here
+`/im/state` is HEL's belief it decided on (after integrating ELD's perceived
+act); its `clean` value is the belief HEL would hold had that act been
+perceived correctly (the environment's `info["clean_state"]`), so `injected`
+names the variables that perception noise changed in this turn; `true` is
+the oracle comparison with the hidden goal (`info["true_state"]`), for
+analysis only. Perception noise is applied here
 (`NoisyPerception`, the env's perceive hook) so that the kinds injected are
 known exactly; its rates are `EnvConfig`'s ssre / wrong_da / wrong_point.
 
@@ -67,12 +68,6 @@ from corpus_tools.core.mcap_io import (
 from corpus_tools.core.spec import STATE_VARS, Intent, Var
 from corpus_tools.core.tables import read_df
 from corpus_tools.corpus.split import load_or_make_split, sessions_of
-from corpus_tools.dialogue.belief import (
-    ACKNOWLEDGE,
-    Hypotheses,
-    clean_state,
-    update_from_hel,
-)
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
 from corpus_tools.env.find_task import EnvConfig, FindTaskEnv
 from corpus_tools.env.noise import NOISE_PRESETS, NoisyPerception, with_noise
@@ -113,14 +108,15 @@ def _noun_phrase(intent: Intent) -> str | None:
 _FRAMES: dict[str, str] = {
     "instruct": "Get me {obj}.", "explain": "I'm looking for {obj}.", "query-yn": "Is that {obj}?",
     "query-w": "Where is {obj}?", "check": "{bare}?", "reply-w": "{bare}.", "clarify": "I mean {obj}.",
-    "reply-y": "Yes{tail}.", "reply-n": "No{tail}.", "acknowledge": "Okay.", "ready": "Okay, ready.",
-    "align": "Okay?",
+    "reply-y": "Yes{tail}.", "reply-n": "No{tail}.", "acknowledge": "Okay{tail}.", "ready": "Okay, ready{tail}.",
+    "align": "Okay{tail}?",
 }
 
 
 def template_utterance(intent: Intent, inventory: Inventory) -> str | None:
-    """A short sentence for a clean intent: its DA's frame filled with the slots it carries
-    (pointing at an object -> "that one", at a location -> "there"); None for silence. Used when
+    """A short sentence for a clean intent: its DA's frame filled with every slot it carries
+    (pointing at an object -> "that one", at a location -> "there"), so the words say what the
+    intent says; None for silence. Used when
     no corpus utterance pool is available."""
     if intent.da is None:
         return None
@@ -166,9 +162,11 @@ class RecordSummary:
 
 
 
-def _state_message(state: tuple[int, int, int], clean: tuple[int, int, int]) -> dict[str, Any]:
-    return {**{v: Var(s) for v, s in zip(STATE_VARS, state, strict=True)},
-            "clean": {v: Var(s) for v, s in zip(STATE_VARS, clean, strict=True)}}
+def _state_message(info: dict[str, Any]) -> dict[str, Any]:
+    def named(state: tuple[int, ...]) -> dict[str, Var]:
+        return {v: Var(x) for v, x in zip(STATE_VARS, state, strict=True)}
+
+    return {**named(info["state"]), "clean": named(info["clean_state"]), "true": named(info["true_state"])}
 
 
 def record_episodes(policy: Policy, out: str | Path, *, episodes: int, seed: int, corpus: str,
@@ -230,7 +228,6 @@ def _record_one(env: FindTaskEnv, policy: Policy, logger: EpisodeLogger, percept
     goal = info["goal"]
     logger.begin_episode(index, seed, goal._asdict())
     kinds = perception.last_kinds
-    clean = clean_state(Hypotheses(), info["clean_intent"], None, goal, info["believed_location"], inv)
     while True:
         action = int(policy.act(obs[None], info["action_mask"][None], rng)[0])
         perception.last_kinds = ()
@@ -240,13 +237,10 @@ def _record_one(env: FindTaskEnv, policy: Policy, logger: EpisodeLogger, percept
         logger.step(None, realise(info["clean_intent"], text_rng), info["clean_intent"].to_dict(),
                     {**info["perceived_intent"].to_dict(), "noise": list(kinds)},
                     {"id": action, "target": target}, hel_utterance(action, text_rng, **slots),
-                    _state_message(info["state"], clean), reward, nxt["illegal"])
+                    _state_message(info), reward, nxt["illegal"])
         if terminated or truncated:
             logger.end_episode(None, success=bool(terminated))
             return bool(terminated), int(nxt["turn"])
-        done_by_hel = ACKNOWLEDGE if nxt["illegal"] else action
-        pre = update_from_hel(info["hypotheses"], done_by_hel, target)
-        clean = clean_state(pre, nxt["clean_intent"], done_by_hel, goal, nxt["believed_location"], inv)
         kinds, info = perception.last_kinds, nxt
 
 

@@ -4,7 +4,7 @@ NLTK tokenisation and lemmatisation, a lexicon built from the scene inventory
 (synonyms and plural forms included) and extended from the training corpus's
 gold referents, and fusion with the pointing gesture of the same move: a
 deictic word ("that one", "over there") is resolved by what the speaker points
-at (DESIGN §5). The `extract` stage builds the lexicon on training sessions,
+at (docs/ARCHITECTURE.md, "perception"). The `extract` stage builds the lexicon on training sessions,
 runs the extractor over the moves table and scores per-slot precision, recall
 and F1 against the gold `ref_*` columns on held-out sessions.
 """

@@ -3,7 +3,7 @@
 One DAgger *episode* (the seed's term; an iteration of the algorithm) =
 
   1. collect `rollouts` dialogues in the environment (at most `env.max_turns` = 25 turns each)
-     with the error module on (MATCH -> MISMATCH in 25 % of the applicable updates). At each
+     with the error module on (HEL's belief: MATCH -> MISMATCH in 25 % of the applicable updates). At each
      turn the executed action is the expert's with probability beta_i, else the agent's
      (greedy network); the expert's action on the visited observation is *recorded* either way;
   2. aggregate: D <- D + {(obs, expert action)} of those turns;
@@ -12,9 +12,10 @@ One DAgger *episode* (the seed's term; an iteration of the algorithm) =
   4. save the network as checkpoint `ckpt_XX` (XX = episode, from 01) and evaluate it greedily
      on a fixed set of `eval_rollouts` dialogues.
 
-beta_i = beta0 * beta_decay ** (i - 1): by default 1 in episode 1 (the expert drives; the
-classic beta_0 = 1) and 0 afterwards (pure agent, DAgger's usual choice). The seed runs 25
-episodes and starts DQN from the policy after episode 10.
+beta_i = beta0 * beta_decay ** (i - 1): by default 0 from episode 1 on, the seed's wording
+("expert actions recorded, not executed"): the agent always drives, starting from its random
+initial weights; beta0 = 1 gives the classic DAgger start (the expert drives episode 1). The
+seed runs 25 episodes and starts DQN from the policy after episode 10.
 
 Per-episode metrics (`HISTORY_COLUMNS`): loss (mean cross-entropy of the episode's last
 epoch), rollout success / turns / reward of the dialogues collected, expert agreement (share
@@ -60,7 +61,8 @@ class DAggerConfig:
     episodes: DAgger episodes (seed: 25). rollouts: dialogues collected per episode.
     env: the rollout environment (seed: error module 25 %, at most 25 turns; the reward is
     the paper's, reached-M penalty at the turn limit). beta0, beta_decay: expert-execution
-    probability beta_i = beta0 * beta_decay ** (i - 1). epochs, batch_size, lr: cross-entropy
+    probability beta_i = beta0 * beta_decay ** (i - 1); the default beta0 = 0 is the paper's
+    wording (expert actions recorded, not executed, from the first episode on). epochs, batch_size, lr: cross-entropy
     training per episode (Adam). hidden1, hidden2, dropout: the network (seed: two FC layers,
     dropout 0.1). eval_rollouts: greedy evaluation dialogues per checkpoint (fixed seeds).
     init_episode: the checkpoint DQN starts from (seed: 10). seed: everything random.
@@ -70,7 +72,7 @@ class DAggerConfig:
     rollouts: int = 64
     env: EnvConfig = field(default_factory=lambda: EnvConfig(error_rate=0.25, max_turns=25,
                                                              reward=RewardConfig()))
-    beta0: float = 1.0
+    beta0: float = 0.0
     beta_decay: float = 0.0
     epochs: int = 4
     batch_size: int = 128

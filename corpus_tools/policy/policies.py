@@ -156,34 +156,27 @@ class RandomPolicy:
 
 
 class RulePolicy:
-    """Hand-written HEL (a stand-in for the seed's HBATN baseline), from the observation only.
+    """Hand-written HEL (a stand-in for the seed's HBATN baseline), from the belief state only.
 
-    In order: the object in hand is right (O MATCH) -> hand it over; wrong (O MISMATCH) ->
-    put it back; the type is missing or wrong (O_T UNKNOWN / MISMATCH) -> ask for the object;
-    the location is missing or wrong (L UNKNOWN / MISMATCH) -> ask for the location; ELD
-    just named or pointed at a location -> open it (search); ELD said no (reply-n) to what
-    HEL did -> ask for the location again; otherwise -> take out and show the best candidate
-    (verify_object). ELD's corrections arrive through the state (a reply-n after a
-    verification clears that hypothesis, which then reads UNKNOWN), so the rules above
-    repair them. Every choice is legal in the state it is made in.
+    In order: the object in hand is not rejected (O MATCH) -> hand it over; rejected (O
+    MISMATCH) -> put it back; the type is missing or rejected (O_T UNKNOWN / MISMATCH) -> ask
+    for the object; no location from ELD yet (L UNKNOWN) -> ask for the location; the
+    location was rejected (L MISMATCH) -> open the next unexplored one (search); otherwise
+    (type and location given) -> take out and show the best candidate (verify_object).
+    It never verifies. Every choice is legal in the state it is made in.
     """
 
     name = "rule"
 
     def __init__(self, layout: ObservationLayout | None = None) -> None:
         self.codec = ObsCodec(layout or ObservationLayout())
-        inv = self.codec.layout.inventory
-        self._reply_n = inv.da_tags.index("reply-n") if "reply-n" in inv.da_tags else -1
 
     def decide(self, f: ObsFields) -> np.ndarray:
         """Actions for decoded observations (the rules of the class docstring)."""
         o_t, loc, obj = f.state[:, 0], f.state[:, 1], f.state[:, 2]
-        named_loc = f.slots[:, 2] | (f.point == 1)
         return np.select(
-            [obj == Var.MATCH, obj == Var.MISMATCH, o_t != Var.MATCH, loc != Var.MATCH, named_loc,
-             f.da == self._reply_n],
-            [A["hand_over"], A["put_back"], A["ask_object"], A["ask_location"], A["search_location"],
-             A["ask_location"]],
+            [obj == Var.MATCH, obj == Var.MISMATCH, o_t != Var.MATCH, loc == Var.UNKNOWN, loc == Var.MISMATCH],
+            [A["hand_over"], A["put_back"], A["ask_object"], A["ask_location"], A["search_location"]],
             A["verify_object"])
 
     def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -218,7 +211,7 @@ class CorpusExpert:
         self.state_da_counts = state_da  # [27 * n_da, 9]
         self.state_counts = state  # [27, 9]
         self.n_rows = n_rows
-        self.table, self.level_table = self._tabulate()
+        self.table, self.level_table, self.count_table = self._tabulate()
 
     # ------------------------------------------------------------------ fitting
     @classmethod
@@ -242,8 +235,9 @@ class CorpusExpert:
         np.add.at(state, (f.state_index, actions), 1)
         return cls(layout, full, state_da, state, len(rows))
 
-    def _tabulate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Decision and back-off level for every key code."""
+    def _tabulate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Decision, back-off level and the legal action counts of the deciding level for every
+        key code (all zero where the rule policy decides)."""
         c = self.codec
         f = c.all_fields()
         st = f.state_index
@@ -251,6 +245,7 @@ class CorpusExpert:
         table = RulePolicy(c.layout).decide(f).astype(np.int64)
         level = np.full(c.size, EXPERT_LEVELS.index("rule"), np.int8)
         full = np.zeros((c.size, N_ACTIONS), np.int64)
+        chosen = np.zeros((c.size, N_ACTIONS), np.int64)
         if self.full_counts:
             codes = np.fromiter(self.full_counts, np.int64, len(self.full_counts))
             full[codes] = np.stack(list(self.full_counts.values()))
@@ -261,12 +256,24 @@ class CorpusExpert:
             has = counts.sum(1) > 0
             table = np.where(has, counts.argmax(1), table)
             level = np.where(has, EXPERT_LEVELS.index(name), level).astype(np.int8)
-        return table, level
+            chosen = np.where(has[:, None], counts, chosen)
+        return table, level, chosen
 
     # ------------------------------------------------------------------ acting
     def act(self, obs: np.ndarray, mask: np.ndarray | None = None,
             rng: np.random.Generator | None = None) -> np.ndarray:
         return self.table[self.codec.key(self.codec.fields(obs))]
+
+    def eligible(self, obs: np.ndarray, min_share: float) -> np.ndarray:
+        """[B, 9] bool: the actions corpus helpers took in the observation's key (belief state and
+        perceived act) with at least `min_share` of that key's legal counts, at the level the
+        back-off decides on; always including the expert's own action."""
+        keys = self.codec.key(self.codec.fields(obs))
+        counts = self.count_table[keys].astype(np.float64)
+        total = counts.sum(1, keepdims=True)
+        out = (counts > 0) & (counts >= min_share * total)
+        out[np.arange(len(keys)), self.table[keys]] = True
+        return out
 
     def levels(self, obs: np.ndarray) -> list[str]:
         """Which back-off level decided each observation (for inspection and tests)."""

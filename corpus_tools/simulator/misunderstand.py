@@ -8,8 +8,7 @@ something that is not ELD's. The augmentation is data-driven:
    *matched* ELD's side (a verified type, a verified or opened location, a
    shown or handed-over object: `ref = match`);
 2. flip them to a misunderstanding: the referent feature becomes `mismatch`
-   and so does the state variable it concerns (O_T, L or O; a wrong type also
-   makes a held object wrong);
+   (the user's context holds only what HEL expressed, so nothing else changes);
 3. draw ELD's reaction from the corpus's own reactions to *real* mismatches
    after the same HEL action: the head targets (DA, slots, pointing, H-O) of a
    uniformly drawn real mismatch row, so their joint distribution is the
@@ -28,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from corpus_tools.core.spec import ACTION_NAMES, Var
+from corpus_tools.core.spec import ACTION_NAMES
 from corpus_tools.dialogue.belief import (
     HAND_OVER,
     REF_MATCH,
@@ -65,17 +64,12 @@ def context_codes(features: np.ndarray, layout: FeatureLayout) -> tuple[np.ndarr
 
 def flip_to_mismatch(features: np.ndarray, act: int, layout: FeatureLayout) -> np.ndarray:
     """A copy of one context vector in which HEL's referent for `act` mismatches ELD's side."""
+    if act not in REFERENT_VAR:
+        raise ValueError(f"HEL action {act} has no referent to misunderstand")
     out = features.copy()
-    sl = layout.slices
-    ref = out[sl["ref"]]
+    ref = out[layout.slices["ref"]]
     ref[:] = 0.0
     ref[REF_MISMATCH] = 1.0
-    state = out[sl["state"]].reshape(3, 3)  # a view into `out`
-    variables = [REFERENT_VAR[act]] + ([2] if REFERENT_VAR[act] == 0 else [])
-    for var in variables:
-        if state[var, Var.MATCH] > 0.5:
-            state[var] = 0.0
-            state[var, Var.MISMATCH] = 1.0
     return out
 
 

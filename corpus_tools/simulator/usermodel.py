@@ -38,10 +38,19 @@ from corpus_tools.core.spec import (
     Intent,
     IntentCodec,
     IntentCodes,
-    Var,
     other_index,
 )
-from corpus_tools.dialogue.belief import REF_NAMES, Goal, Scene
+from corpus_tools.dialogue.belief import (
+    HAND_OVER,
+    REF_MISMATCH,
+    REF_NAMES,
+    SEARCH_LOCATION,
+    VERIFY_LOCATION,
+    VERIFY_OBJECT,
+    VERIFY_TYPE,
+    Goal,
+    Scene,
+)
 from corpus_tools.dialogue.features import (
     POINT_BELIEF,
     POINT_ELSEWHERE,
@@ -114,8 +123,10 @@ RULE_HO: dict[str | None, float] = {None: .99, "open": .005, "close": .005}
 
 class RuleUser:
     """A hand-written, sensible ELD: answers questions, confirms or denies what HEL shows
-    truthfully (against its goal and believed location), restates what HEL lacks or has
-    wrong, rarely stays silent. Used in tests and as the fallback user model."""
+    truthfully (against its goal and believed location), restates what it has not said yet
+    and what HEL just expressed wrongly, rarely stays silent. It knows only what HEL said
+    and did (the context features), never HEL's hypotheses. Used in tests and as the
+    fallback user model."""
 
     def __init__(self, inventory: Inventory | None = None, layout: FeatureLayout | None = None) -> None:
         self.inventory = inventory or Inventory()
@@ -139,13 +150,14 @@ class RuleUser:
         sl = self.layout.slices
         hel = features[:, sl["hel_last"]].argmax(1)
         ref = features[:, sl["ref"]].argmax(1)
-        st = features[:, sl["state"]]
+        given = features[:, sl["provided"]] > 0.5
         s = hel * 3 + ref
-        # ELD sees HEL lacking (or having wrong) the type, the attribute, the location
-        type_ok = st[:, 3 * 0 + Var.MATCH] > 0.5
-        need_attr = ~type_ok | (st[:, 3 * 2 + Var.MISMATCH] > 0.5)
-        need_loc = st[:, 3 * 1 + Var.MATCH] < 0.5
-        code = (~type_ok).astype(np.int64) + 2 * need_attr + 4 * need_loc
+        # ELD restates what it has not given yet, and what HEL just got wrong in what it said or did
+        wrong = ref == REF_MISMATCH
+        wrong_object = wrong & np.isin(hel, (VERIFY_TYPE, VERIFY_OBJECT, HAND_OVER))
+        wrong_place = wrong & np.isin(hel, (VERIFY_LOCATION, SEARCH_LOCATION))
+        code = ((~given[:, 0] | wrong_object).astype(np.int64) + 2 * (~given[:, 1] | wrong_object)
+                + 4 * (~given[:, 2] | wrong_place))
         return {"da": self._da[s], "slots": self._slots[s, code], "point": self._point[s], "ho": self._ho[s]}
 
 

@@ -9,6 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from corpus_tools import ENV_ID
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import (
     ACTION_ID,
@@ -22,7 +23,6 @@ from corpus_tools.core.spec import (
 from corpus_tools.dialogue.belief import Goal, Scene
 from corpus_tools.dialogue.features import OBSERVATION_LAYOUT, USER_HEADS, FeatureLayout
 from corpus_tools.env.find_task import (
-    ENV_ID,
     BatchedFindTaskEnv,
     EnvConfig,
     FindTaskEnv,

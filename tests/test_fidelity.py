@@ -14,6 +14,7 @@ from corpus_tools.core.config import CorpusConfig, Inventory
 from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.env.find_task import EnvConfig
 from corpus_tools.evaluation.fidelity import (
+    coherence,
     da_labels,
     dialogue_stats,
     js_distance,
@@ -41,11 +42,13 @@ def test_fidelity_on_the_fixture_writes_json_and_png(fitted, tmp_path):
     out = tmp_path / "fid"
     assert main(["fidelity", "--tables", str(tables), "--simulator", str(sim), "--out", str(out),
                  "--episodes", "60", "--seed", "3"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["fidelity.json", "fidelity.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["dialogues.txt", "fidelity.json", "fidelity.png"]
+    assert (out / "dialogues.txt").read_text().count("== simulated user") == 6 and "HEL: " in (
+        out / "dialogues.txt").read_text()
     assert (out / "fidelity.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res = json.loads((out / "fidelity.json").read_text())
     held = json.loads((sim / "config.json").read_text())["split"]["heldout"]
-    assert res["heldout_sessions"] == sorted(held) and res["episodes"] == 60
+    assert res["heldout_sessions"] == sorted(held) and res["episodes"] == 60  # one split for both stages
     assert res["corpus"]["n_dialogues"] > 0
     for name in ("bc", "rule"):
         s = res["simulated"][name]
@@ -55,6 +58,8 @@ def test_fidelity_on_the_fixture_writes_json_and_png(fitted, tmp_path):
         assert sum(s["length_histogram"]) == 60 and len(s["length_histogram"]) == res["max_turns"] + 2
         assert sum(s["da_unigram"].values()) == s["n_acts"]
         assert sum(s["da_bigram"].values()) == s["n_acts"]  # one bigram per act ("<s>" starts a dialogue)
+        assert s["coherence"]["physical_needs_object"] == 0 and s["coherence"]["physical_nothing_open"] == 0
+    assert set(res["corpus"]["coherence"]) == set(res["coherence_kinds"])
     # same seed, same numbers
     again = tmp_path / "fid2"
     assert main(["fidelity", "--tables", str(tables), "--simulator", str(sim), "--out", str(again),
@@ -86,8 +91,23 @@ def test_dialogue_stats_and_js_distance():
 
 
 def test_simulate_records_every_user_act():
-    acts, turns, success = simulate(RuleUser(INV), RulePolicy(), 40, 0, INV, EnvConfig())
+    sim = simulate(RuleUser(INV), RulePolicy(), 40, 0, INV, EnvConfig())
+    acts, turns, success = sim.dialogues, sim.lengths, sim.successes
     assert len(acts) == len(turns) == 40 and np.mean(success) > 0.8
+    assert len(sim.transcripts) == 3 and sim.transcripts[0][0].startswith("ELD: ")
     for a, t, ok in zip(acts, turns, success):
         # the opening act plus one act per turn, except after the successful hand-over
         assert len(a) == t + 1 - int(ok)
+
+
+def test_coherence_counts_each_kind_per_thousand_acts():
+    tags, hos = INV.da_tags, INV.ho_actions
+    reply_y, instruct = tags.index("reply-y"), tags.index("instruct")
+    none_hel, ack = 9, 8
+    hel = np.array([none_hel, ack, 0, 0, 5])
+    da = np.array([reply_y, reply_y, reply_y, instruct, -1])
+    ho = np.array([-1, -1, hos.index("put-back"), hos.index("take-out"), -1])
+    c = coherence(hel, da, ho, np.array([False, False, False, False, True]), INV)
+    assert c == {"answer_without_question": 400.0, "opening_answer": 200.0, "physical_needs_object": 200.0,
+                 "physical_nothing_open": 200.0}
+    assert math.isnan(coherence(hel, da, ho, None, INV)["physical_nothing_open"])

@@ -13,6 +13,7 @@ from corpus_tools.core.config import CorpusConfig, Inventory, config_hash
 from corpus_tools.core.mcap_io import read_mcap, read_metadata
 from corpus_tools.core.spec import Intent, IntentCodec
 from corpus_tools.corpus.parse import parse_corpus, write_tables
+from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.env.find_task import EnvConfig
 from corpus_tools.env.noise import (
     NOISE_PRESETS,
@@ -20,7 +21,7 @@ from corpus_tools.env.noise import (
     PerceptionNoise,
     with_noise,
 )
-from corpus_tools.evaluation.record import record_episodes, template_utterance
+from corpus_tools.evaluation.record import record_episodes
 from corpus_tools.policy.policies import RulePolicy
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"

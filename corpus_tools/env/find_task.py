@@ -64,7 +64,15 @@ from gymnasium.utils import seeding
 
 from corpus_tools import ENV_ID  # noqa: F401  (registered on package import; re-exported)
 from corpus_tools.core.config import Inventory
-from corpus_tools.core.spec import N_ACTIONS, Intent, IntentCodec, IntentCodes, RewardConfig, legal, reward
+from corpus_tools.core.spec import (
+    N_ACTIONS,
+    Intent,
+    IntentCodec,
+    IntentCodes,
+    RewardConfig,
+    legal,
+    reward,
+)
 from corpus_tools.dialogue import belief as rules
 from corpus_tools.dialogue.belief import (
     ACKNOWLEDGE,
@@ -82,7 +90,13 @@ from corpus_tools.dialogue.belief import (
 )
 from corpus_tools.dialogue.features import HEL_NONE, FeatureLayout, ObservationLayout
 from corpus_tools.env.noise import PerceptionNoise, kth_true
-from corpus_tools.simulator.usermodel import RuleUser, UserPolicy, load_user, realise_batch, sample_heads
+from corpus_tools.simulator.usermodel import (
+    RuleUser,
+    UserPolicy,
+    load_user,
+    realise_batch,
+    sample_heads,
+)
 
 STATE_MODES = ("belief", "oracle")
 

@@ -15,7 +15,10 @@ episodes)`, once per perception condition: clean, the user-study perception nois
 belief: a policy that listens must lose success there) and, with --da-model /
 --extractor / --tables, end to end (ELD's intent realised as an utterance of the
 held-out test sessions and perceived by the pipeline's own trained DA classifier and
-action extractor). A `{seed}` policy plays run k with its k-th
+action extractor); and the oracle ablation (the user-study noise, but the observation's state
+block is the comparison with the hidden goal that the paper's literal reading gives: what a
+deployed robot cannot compute; the policies were trained on the belief, the rule policy reads
+either). Eligibility is always judged on the belief under clean perception. A `{seed}` policy plays run k with its k-th
 training seed's checkpoint; any other policy plays every run with the same model.
 Each metric is the mean over the runs with a 95 % t-interval (scipy.stats.t), so
 for trained policies the interval covers training and evaluation variance, for
@@ -86,10 +89,13 @@ from corpus_tools.core.config import (
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.spec import IntentCodes
-from corpus_tools.core.tables import atomic_write_bytes, atomic_write_text, publish_dir
-from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES
-from corpus_tools.core.tables import read_df
+from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, IntentCodes
+from corpus_tools.core.tables import (
+    atomic_write_bytes,
+    atomic_write_text,
+    publish_dir,
+    read_df,
+)
 from corpus_tools.corpus.split import load_or_make_split, sessions_of
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
@@ -100,9 +106,8 @@ from corpus_tools.env.noise import (
     with_noise,
 )
 from corpus_tools.evaluation.record import record_episodes
-from corpus_tools.simulator.usermodel import UserPolicy, load_user
-
 from corpus_tools.policy.policies import CorpusExpert, ObsCodec, ObsFields
+from corpus_tools.simulator.usermodel import UserPolicy, load_user
 
 if TYPE_CHECKING:
     from corpus_tools.perception.end_to_end import EndToEndPerception
@@ -116,6 +121,8 @@ CONDITIONS: dict[str, tuple[str, str]] = {
     "clean": ("none", "clean perception"),
     "user-study": ("user-study", "perception noise at the user-study rates"),
     "deaf": ("none", "deaf: perception returns silence"),
+    "oracle": ("user-study", "oracle ablation: user-study noise, the state block compares HEL's hypotheses with "
+                             "the hidden goal"),
     "end-to-end": ("none", "end to end: held-out utterances through the trained DA classifier and extractor"),
 }
 VERIFY_ACTIONS = (ACTION_ID["verify_type"], ACTION_ID["verify_location"])
@@ -264,7 +271,7 @@ def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_c
     Perception follows the condition (noise at `env_config`'s rates, silence, or end to end),
     applied through the environment's perceive hook; the error module is switched off."""
     inv = inventory or Inventory()
-    cfg = dataclasses.replace(env_config, error_rate=0.0)
+    cfg = dataclasses.replace(env_config, error_rate=0.0, state="oracle" if condition == "oracle" else "belief")
     perception = NoisyPerception.from_config(cfg, inv)  # also with zero rates, so the tally counts the acts
     env = BatchedFindTaskEnv(len(seeds), dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0),
                              inv, user, perceive=condition_hook(condition, perception, end_to_end),

@@ -42,6 +42,7 @@ from tqdm import tqdm
 
 from corpus_tools.core.config import Inventory, load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, N_ACTIONS, IntentCodes
 from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
@@ -50,7 +51,8 @@ from corpus_tools.core.tables import (
     read_tables,
 )
 from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
-from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.dialogue.eld_text import template_utterance
+from corpus_tools.dialogue.features import FeatureLayout, ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.policies import CorpusExpert, Policy
@@ -59,7 +61,13 @@ from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
 
 log = logging.getLogger(__name__)
 
-OUTPUT_FILES = ("fidelity.json", "fidelity.png")
+OUTPUT_FILES = ("fidelity.json", "fidelity.png", "dialogues.txt")
+#: ELD's answers, and the HEL acts that ask for nothing (after them an answer answers nothing).
+ANSWERS = ("reply-y", "reply-n", "reply-w")
+NOT_ASKING = ("acknowledge", "put_back")
+#: ELD H-O acts that need an object in ELD's hand (ELD never holds one in the task).
+NEEDS_OBJECT = ("show", "hand-over", "put-back")
+COHERENCE_KINDS = ("answer_without_question", "opening_answer", "physical_needs_object", "physical_nothing_open")
 START = "<s>"
 
 
@@ -115,30 +123,89 @@ def corpus_dialogues(rows: pd.DataFrame, tasks: pd.DataFrame) -> tuple[list[list
     return dialogues, lengths, ok
 
 
+def coherence(hel_last: np.ndarray, da: np.ndarray, ho: np.ndarray, opened: np.ndarray | None,
+              inventory: Inventory) -> dict[str, float]:
+    """Violations per 1,000 ELD acts by kind (`COHERENCE_KINDS`): an answer (reply-y / -n / -w)
+    after a HEL act that asked nothing, an answer as the opening act, an H-O act that needs an
+    object in ELD's hand, a take-out while no location is open (`opened` None: not known, NaN).
+    Codes: hel_last = action id (N_ACTIONS = none), da = DA tag index (-1 or n_da = silence),
+    ho = H-O index (-1 = none)."""
+    tags, hos = inventory.da_tags, inventory.ho_actions
+    answer = np.isin(da, [tags.index(t) for t in ANSWERS if t in tags])
+    opening = hel_last == N_ACTIONS
+    quiet = np.isin(hel_last, [ACTION_ID[a] for a in NOT_ASKING]) | opening
+    needs = np.isin(ho, [hos.index(h) for h in NEEDS_OBJECT if h in hos])
+    n = max(len(da), 1)
+    out = {"answer_without_question": 1000 * float((answer & quiet).sum()) / n,
+           "opening_answer": 1000 * float((answer & opening).sum()) / n,
+           "physical_needs_object": 1000 * float(needs.sum()) / n, "physical_nothing_open": float("nan")}
+    if opened is not None and "take-out" in hos:
+        out["physical_nothing_open"] = 1000 * float(((ho == hos.index("take-out")) & ~opened).sum()) / n
+    return out
+
+
+def corpus_coherence(rows: pd.DataFrame, layout: FeatureLayout, inventory: Inventory) -> dict[str, float]:
+    """`coherence` of the replayed corpus turns (whether a location is open is not replayed)."""
+    feats = np.stack(rows["features"].to_numpy()) if len(rows) else np.zeros((0, layout.size))
+    da = rows["y_da"].to_numpy(np.int64)
+    return coherence(feats[:, layout.slices["hel_last"]].argmax(1), np.where(da < len(inventory.da_tags), da, -1),
+                     rows["y_ho"].to_numpy(np.int64) - 1, None, inventory)
+
+
+@dataclass
+class Simulated:
+    """What `simulate` returns: ELD act codes per dialogue, turns, success, coherence and transcripts."""
+
+    dialogues: list[list[int]]
+    lengths: list[int]
+    successes: list[bool]
+    coherence: dict[str, float]
+    transcripts: list[list[str]]
+
+
 def simulate(user: UserPolicy, policy: Policy, episodes: int, seed: int, inventory: Inventory,
-             config: EnvConfig) -> tuple[list[list[int]], list[int], list[bool]]:
+             config: EnvConfig, n_transcripts: int = 3) -> Simulated:
     """`episodes` dialogues of `user` with `policy` (slot i seeded seed + i): ELD act codes
-    (n_da = silence), turns and success per dialogue."""
+    (n_da = silence), turns and success per dialogue, the coherence of ELD's acts and the
+    first `n_transcripts` dialogues as text (ELD's words from `record.template_utterance`)."""
     env = BatchedFindTaskEnv(episodes, config, inventory, user=user, autoreset=False)
     n_da = len(inventory.da_tags)
+    codec = env.codec
     obs, info = env.reset(seed=seed)
     acts = [[] for _ in range(episodes)]
+    transcripts: list[list[str]] = [[] for _ in range(min(n_transcripts, episodes))]
     turns = np.zeros(episodes, np.int64)
     success = np.zeros(episodes, bool)
+    seen: dict[str, list[np.ndarray]] = {"hel": [], "da": [], "ho": [], "opened": []}
 
-    def note(rows: np.ndarray, da: np.ndarray) -> None:
-        for i, d in zip(rows.tolist(), da[rows].tolist()):
+    def note(rows: np.ndarray, clean: IntentCodes) -> None:
+        for i, d in zip(rows.tolist(), clean.da[rows].tolist()):
             acts[i].append(d if d >= 0 else n_da)
+        for key, value in (("hel", env.last_hel[rows]), ("da", clean.da[rows]), ("ho", clean.ho[rows]),
+                           ("opened", env.opened[rows].any(1))):
+            seen[key].append(value.copy())
+        for i in rows[rows < len(transcripts)].tolist():
+            intent = codec.decode(tuple(int(c[i]) for c in clean))
+            transcripts[i].append(f"ELD: {template_utterance(intent, inventory) or '(silence)'}"
+                                  + (f"  [points at {intent.point_target}]" if intent.point_target else "")
+                                  + (f"  [{intent.ho_action}]" if intent.ho_action else ""))
 
-    note(np.arange(episodes), info["clean"].da)
+    note(np.arange(episodes), info["clean"])
     rng = np.random.default_rng(seed)
     while env.active.any():
         active = env.active.copy()
-        obs, _, term, _, info = env.step(policy.act(obs, info["action_mask"], rng))
+        actions = policy.act(obs, info["action_mask"], rng)
+        for i in np.flatnonzero(active[:len(transcripts)]).tolist():
+            transcripts[i].append(f"HEL: {ACTION_NAMES[int(actions[i])]}")
+        obs, _, term, _, info = env.step(actions)
         turns += active
         success |= term
-        note(np.flatnonzero(active & ~term), info["clean"].da)
-    return acts, turns.tolist(), success.tolist()
+        note(np.flatnonzero(active & ~term), info["clean"])
+    for i, ok in enumerate(success[:len(transcripts)].tolist()):
+        transcripts[i].append("(success)" if ok else "(no success)")
+    cat = {k: np.concatenate(v) for k, v in seen.items()}
+    return Simulated(acts, turns.tolist(), success.tolist(),
+                     coherence(cat["hel"], cat["da"], cat["ho"], cat["opened"], inventory), transcripts)
 
 
 # --------------------------------------------------------------------------- plot
@@ -204,20 +271,27 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     labels = da_labels(inv)
     m = config.turn_limit
     corpus = dialogue_stats(*corpus_dialogues(test_rows, tasks), labels, m)
+    corpus["coherence"] = corpus_coherence(test_rows, FeatureLayout(inv), inv)
     expert = CorpusExpert.fit(train_rows, ObservationLayout(inv))
     sims: dict[str, dict[str, Any]] = {}
+    texts: list[str] = []
     users = {"bc": bc, "rule": RuleUser(inv)}
     for name, user in tqdm(users.items(), desc="fidelity", unit="user model", disable=not progress):
-        stats = dialogue_stats(*simulate(user, expert, episodes, seed, inv, config), labels, m)
-        sims[name] = {**stats, **compare(corpus, stats)}
+        sim = simulate(user, expert, episodes, seed, inv, config)
+        stats = dialogue_stats(sim.dialogues, sim.lengths, sim.successes, labels, m)
+        sims[name] = {**stats, **compare(corpus, stats), "coherence": sim.coherence}
+        texts += [f"== simulated user {name!r}, dialogue {i} (HEL: the corpus expert) ==\n" + "\n".join(t)
+                  for i, t in enumerate(sim.transcripts)]
     result = {"simulator": str(simulator_dir), "episodes": episodes, "seed": seed, "max_turns": m,
               "hel_policy": "CorpusExpert fit on the split's train and val sessions",
-              "heldout_sessions": sorted(heldout), "labels": list(labels), "corpus": corpus, "simulated": sims}
+              "heldout_sessions": sorted(heldout), "labels": list(labels), "corpus": corpus, "simulated": sims,
+              "coherence_kinds": list(COHERENCE_KINDS)}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
         atomic_write_text(json.dumps(result, indent=1) + "\n", tmp / "fidelity.json")
         plot(corpus, sims, labels, tmp / "fidelity.png", m)
+        atomic_write_text("\n\n".join(texts) + "\n", tmp / "dialogues.txt")
         check_output_dir(out, OUTPUT_FILES)
         publish_dir(tmp, out)
     finally:

@@ -1,5 +1,6 @@
-# Evaluation of every policy on the same seeds, clean and under the user-study perception noise
-# (the seed's Tables I and II), with training curves, plots and MCAP recordings.
+# Evaluation of every policy on the same seeds (the seed's Tables I and II): clean, user-study
+# perception noise, deaf, end to end (held-out utterances through the pipeline's own DA classifier
+# and extractor) and the oracle ablation; training curves, the policy table, plots and MCAP.
 EVALUATION = f"{RESULTS}/evaluation"
 
 
@@ -7,6 +8,10 @@ rule evaluate:
     input:
         POLICIES,
         simulator=SIMULATOR,
+        da_model=DA_MODEL,
+        extractor=EXTRACTOR,
+        tables=[TABLES["moves"], TABLES["tasks"]],
+        splits=SESSION_SPLIT,
         config=stage_config("evaluate"),
     output:
         report(directory(EVALUATION), patterns=["{name}.png", "{name}.md"],
@@ -15,6 +20,7 @@ rule evaluate:
         expert=f"{POLICY_DIR}/dagger_s{SEEDS[0]}/expert.json",
         seeds=" ".join(str(s) for s in SEEDS),
         corpus=CORPUS,
+        tables=lambda w, input: os.path.dirname(input.tables[0]),
         policies=lambda wildcards: " ".join(
             f"--policy {name}={spec}"
             for name, spec in [
@@ -44,7 +50,8 @@ rule evaluate:
     shell:
         "OMP_NUM_THREADS=1 corpus-tools evaluate {params.policies} {params.curves}"
         " --expert {params.expert} --simulator {input.simulator} --seeds {params.seeds}"
-        " --corpus {params.corpus} --config {input.config} --out {output} > {log} 2>&1"
+        " --da-model {input.da_model} --extractor {input.extractor} --tables {params.tables}"
+        " --splits {input.splits} --corpus {params.corpus} --config {input.config} --out {output} > {log} 2>&1"
 
 
 ALL_TARGETS += [EVALUATION]

@@ -1,12 +1,16 @@
-"""Parse ELAN .eaf Find-task annotations into the sessions/tasks/moves/da_examples tables.
+"""Parse ELAN .eaf (and Anvil .anvil) Find-task annotations into the sessions/tasks/moves/da_examples tables.
 
-Every `*.eaf` in RAW_DIR (sorted by name) is read with defusedxml (entity
+Every `*.eaf` and `*.anvil` in RAW_DIR (sorted by name; a folder may mix both) is read with defusedxml (entity
 declarations and external references are refused) and checked against the
 annotation convention: tiers `{speaker}-utt`, `-da`, `-ref`, `-point`, `-ho`
 for ELD and HEL plus `task` (names mappable with the `tiers:` section of
 --config). Anything that cannot be trusted stops the run with one line naming
 the file, the tier and the annotation id or time, and nothing is written. The
 four tables are written to a temporary folder beside DIR, then moved into DIR.
+
+Anvil files are read by `corpus_tools.corpus.anvil` with the track and attribute names
+of the `anvil:` section of --config; their layers then go through the same checks and
+grouping as ELAN tiers (docs/ANNOTATION.md, "Anvil files").
 
 Move grouping:
 - A move is an utterance plus the pointing and H-O annotations of the same
@@ -42,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import codecs
+import dataclasses
 import hashlib
 import json
 import logging
@@ -71,13 +76,17 @@ from corpus_tools.core.config import (
     CorpusConfig,
     Inventory,
     load_corpus_config,
+    load_yaml,
+    section_from_dict,
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.tables import SCHEMAS, atomic_write_text, write_df
+from corpus_tools.corpus.anvil import AnvilLayers, AnvilMapping, read_anvil
 
 log = logging.getLogger(__name__)
 
 TABLES = ("sessions", "tasks", "moves", "da_examples")
+SUFFIXES = (".eaf", ".anvil")
 REF_KEYS = ("type", "color", "location", "object")
 HAND_OVER = "hand-over"
 _ALIGNED_KINDS = ("utt", "point", "ho")
@@ -110,7 +119,7 @@ def _encoding(data: bytes) -> str:
     return match.group(1).decode("ascii").lower() if match else "utf-8"
 
 
-def _decode(path: Path, data: bytes) -> str:
+def _decode(path: Path, data: bytes, writes: str = "ELAN writes UTF-8") -> str:
     """Decode strictly with the declared encoding, so mislabelled bytes fail with a clear reason."""
     if not data.strip():
         raise InputError(path, "empty file")
@@ -121,12 +130,12 @@ def _decode(path: Path, data: bytes) -> str:
         raise InputError(path, f"unknown encoding {enc!r} in the XML declaration") from None
     except UnicodeDecodeError as exc:
         raise InputError(path, f"bytes are not valid {enc} text (byte {exc.start}: {exc.reason}); "
-                               "ELAN writes UTF-8") from None
+                               f"{writes}") from None
     except UnicodeError as exc:  # codecs such as punycode raise the base class
-        raise InputError(path, f"bytes are not valid {enc} text ({exc}); ELAN writes UTF-8") from None
+        raise InputError(path, f"bytes are not valid {enc} text ({exc}); {writes}") from None
 
 
-def _parse_xml(path: Path, text: str) -> Element:
+def _safe_xml(path: Path, text: str) -> Element:
     """Parse with defusedxml; entity expansion and external entities are refused."""
     try:
         root = defused_et.fromstring(text, forbid_dtd=False, forbid_entities=True, forbid_external=True)
@@ -142,6 +151,11 @@ def _parse_xml(path: Path, text: str) -> Element:
         raise InputError(path, f"refused XML construct ({exc})") from None
     except ParseError as exc:
         raise InputError(path, f"malformed XML ({exc})") from None
+    return root
+
+
+def _parse_xml(path: Path, text: str) -> Element:
+    root = _safe_xml(path, text)
     if root.tag != "ANNOTATION_DOCUMENT":
         raise InputError(path, f"root element is <{root.tag}>, not an ELAN ANNOTATION_DOCUMENT")
     return root
@@ -607,20 +621,50 @@ def _assemble(path: Path, speakers: dict[str, _Speaker], tasks: list, data: byte
     return ParsedSession(sid, {"sessions": se, "tasks": tk, "moves": mv, "da_examples": da}, stats)
 
 
-def _parse_path(path: Path, cfg: CorpusConfig, values: _Values) -> ParsedSession:
+def _read_bytes(path: Path) -> bytes:
     try:
-        data = path.read_bytes()
+        return path.read_bytes()
     except OSError as exc:
         raise InputError(path, f"cannot read file ({exc.strerror or exc.__class__.__name__})") from None
+
+
+_ANVIL_WRITES = "Anvil writes UTF-8 or ISO-8859-1"
+
+
+def _load_anvil_xml(path: Path) -> Element:
+    """An Anvil specification file, decoded and parsed like the annotation itself."""
+    return _safe_xml(path, _decode(path, _read_bytes(path), _ANVIL_WRITES))
+
+
+def _anvil_document(layers: AnvilLayers) -> _Document:
+    """The tiers `read_anvil` returns as a _Document: one time slot per element boundary."""
+    slots: dict[str, int | None] = {f"t{i}": ms for i, ms in enumerate(layers.times_ms)}
+    tiers: dict[str, _Tier] = {}
+    tier_of: dict[str, str] = {}
+    for layer in layers.tiers:
+        tier = tiers[layer.name] = _Tier(layer.name, layer.parent, refs=list(layer.refs))
+        for aid, start, end, value in layer.aligned:
+            slots[f"{aid}<"], slots[f"{aid}>"] = start, end
+            tier.aligned.append((aid, f"{aid}<", f"{aid}>", value))
+            tier_of[aid] = layer.name
+    return _Document(slots, tiers, tier_of)
+
+
+def _parse_path(path: Path, cfg: CorpusConfig, values: _Values, anvil: AnvilMapping) -> ParsedSession:
+    data = _read_bytes(path)
+    if path.suffix == ".anvil":
+        layers = read_anvil(path, _safe_xml(path, _decode(path, data, _ANVIL_WRITES)), anvil, _load_anvil_xml)
+        cfg = dataclasses.replace(cfg, tiers=layers.tier_names)
+        return _FileParser(path, cfg, values, _anvil_document(layers)).session(data)
     doc = _read_document(path, _parse_xml(path, _decode(path, data)))
     return _FileParser(path, cfg, values, doc).session(data)
 
 
-def parse_file(path: str | Path, cfg: CorpusConfig) -> ParsedSession:
-    """Parse and validate one .eaf file (raises InputError naming file, tier and annotation)."""
+def parse_file(path: str | Path, cfg: CorpusConfig, anvil: AnvilMapping | None = None) -> ParsedSession:
+    """Parse and validate one .eaf or .anvil file (raises InputError naming file, tier and annotation)."""
     path = Path(path)
     _check_tier_names(cfg)
-    return _parse_path(path, cfg, _Values(cfg.inventory))
+    return _parse_path(path, cfg, _Values(cfg.inventory), anvil or AnvilMapping())
 
 
 # --- the corpus -----------------------------------------------------------------------------------
@@ -651,14 +695,19 @@ class CorpusSummary:
         return json.dumps(self.__dict__, indent=2, sort_keys=True) + "\n"
 
 
-def _eaf_files(raw_dir: Path) -> list[Path]:
+def _annotation_files(raw_dir: Path) -> list[Path]:
+    """The .eaf and .anvil files of raw_dir; one session id (file stem) may come from one file only."""
     if not raw_dir.exists():
         raise InputError(raw_dir, "raw folder not found")
     if not raw_dir.is_dir():
         raise InputError(raw_dir, "not a folder")
-    files = sorted(raw_dir.glob("*.eaf"))
+    files = sorted(p for p in raw_dir.iterdir() if p.suffix in SUFFIXES)
     if not files:
-        raise InputError(raw_dir, "no .eaf files in folder")
+        raise InputError(raw_dir, "no .eaf or .anvil files in folder")
+    stems = Counter(p.stem for p in files)
+    twice = sorted(s for s, n in stems.items() if n > 1)
+    if twice:
+        raise InputError(raw_dir, f"session {twice[0]!r} comes from both {twice[0]}.eaf and {twice[0]}.anvil")
     return files
 
 
@@ -690,23 +739,32 @@ def _summary(n_files: int, sessions: list[ParsedSession]) -> CorpusSummary:
         da_counts=dict(sorted(das.items())))
 
 
-def parse_corpus_summary(raw_dir: str | Path, cfg: CorpusConfig,
-                         progress: bool = False) -> tuple[dict[str, pd.DataFrame], CorpusSummary]:
-    """Parse every .eaf of raw_dir; all files are validated before any table exists.
+def parse_corpus_summary(raw_dir: str | Path, cfg: CorpusConfig, progress: bool = False,
+                         anvil: AnvilMapping | None = None) -> tuple[dict[str, pd.DataFrame], CorpusSummary]:
+    """Parse every .eaf and .anvil file of raw_dir; all files are validated before any table exists.
 
     `progress` shows a tqdm bar on a terminal (never on a pipe, so an error stays one line).
+    `anvil` maps Anvil tracks onto the layers (default: `AnvilMapping()`).
     """
-    files = _eaf_files(Path(raw_dir))
+    files = _annotation_files(Path(raw_dir))
     _check_tier_names(cfg)
     values = _Values(cfg.inventory)
-    sessions = [_parse_path(p, cfg, values)
+    anvil = anvil or AnvilMapping()
+    sessions = [_parse_path(p, cfg, values, anvil)
                 for p in tqdm(files, desc="parse", unit="file", disable=None if progress else True)]
     return _frames(sessions), _summary(len(files), sessions)
 
 
-def parse_corpus(raw_dir: str | Path, cfg: CorpusConfig) -> dict[str, pd.DataFrame]:
-    """The sessions/tasks/moves/da_examples tables of every .eaf file in raw_dir."""
-    return parse_corpus_summary(raw_dir, cfg)[0]
+def parse_corpus(raw_dir: str | Path, cfg: CorpusConfig,
+                 anvil: AnvilMapping | None = None) -> dict[str, pd.DataFrame]:
+    """The sessions/tasks/moves/da_examples tables of every .eaf and .anvil file in raw_dir."""
+    return parse_corpus_summary(raw_dir, cfg, anvil=anvil)[0]
+
+
+def load_anvil_mapping(path: str | Path | None) -> AnvilMapping:
+    """The `anvil:` section of a YAML config (defaults without one)."""
+    section = load_yaml(path).get("anvil") if path is not None else None
+    return section_from_dict(AnvilMapping, section, path or "<defaults>", section="anvil")
 
 
 def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path) -> None:
@@ -736,16 +794,16 @@ def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path) -> None:
 # --- CLI ------------------------------------------------------------------------------------------
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("raw_dir", type=Path, metavar="RAW_DIR", help="folder of .eaf files")
+    parser.add_argument("raw_dir", type=Path, metavar="RAW_DIR", help="folder of .eaf and/or .anvil files")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder of the tables")
     parser.add_argument("--config", type=Path, default=None, metavar="YAML",
-                        help="config with inventory/tiers sections (default: built-in convention)")
+                        help="config with inventory/tiers (and anvil) sections (default: built-in convention)")
     parser.add_argument("--report", type=Path, default=None, metavar="FILE", help="write the summary as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_corpus_config(args.config)
-    tables, summary = parse_corpus_summary(args.raw_dir, cfg, progress=True)
+    tables, summary = parse_corpus_summary(args.raw_dir, cfg, progress=True, anvil=load_anvil_mapping(args.config))
     write_tables(tables, args.out)
     if args.report is not None:
         atomic_write_text(summary.to_json(), args.report)

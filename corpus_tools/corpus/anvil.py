@@ -1,0 +1,425 @@
+"""Read Anvil annotation files (`.anvil`) into the layers `parse` validates.
+
+An Anvil file (root `<annotation>`) holds `<track name= type= [ref=]>` elements in its
+`<body>`, each with `<el index=...>` elements carrying `<attribute name=...>value</attribute>`
+children. The track types (docs/ANNOTATION.md, "Anvil files"):
+
+- `primary`: `start`/`end` in seconds;
+- `primarypoint`: one `time` in seconds (no duration: usable as an anchor of `span` and
+  `singleton` tracks, not as a layer of its own);
+- `singleton`: `ref` = index of one element of the referenced track, whose time it takes;
+- `span`: `start`/`end` = indices of the first and last referenced element; it runs from the
+  first one's start to the last one's end;
+- `subdivision`: a child of one element of the referenced track: `ref` = the parent's index,
+  `start`/`end` in seconds inside the parent's span.
+
+`AnvilMapping` (config section `anvil:`) names, per layer and speaker, the track and the
+attribute holding the value, the way `tiers:` names ELAN tiers. The time-aligned layers
+(utterance, pointing, H-O, task) each have a track of their own; the DA and referent of an
+utterance are attributes of the utterance element itself or of a `singleton` track on the
+utterance track. `read_anvil` resolves every element's time and returns the layers as tiers
+of time-aligned and reference annotations, the shape `parse` builds from EAF, so both formats
+go through the same checks and give the same tables.
+
+The specification file named in `<head><specification src=...>` (a path relative to the
+annotation file) is read when it exists: it declares each track's type and its attributes'
+value types (String, Number, Boolean, or a ValueSet) and every value is checked against it.
+Errors are `InputError`s naming the file, the track and the element index.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.etree.ElementTree import Element
+
+from corpus_tools.core.config import SPEAKERS, TierNames
+from corpus_tools.core.errors import InputError
+
+TRACK_TYPES = ("primary", "primarypoint", "singleton", "span", "subdivision")
+ALIGNED_LAYERS = ("utt", "point", "ho", "task")
+REFERENCE_LAYERS = ("da", "ref")
+REQUIRED_LAYERS = ("utt", "da", "task")
+BASIC_VALUE_TYPES = ("String", "Number", "Boolean")
+BOOLEANS = ("true", "false")
+
+
+@dataclass(frozen=True)
+class LayerTrack:
+    """Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute."""
+
+    track: str | None
+    attribute: str
+
+
+@dataclass(frozen=True)
+class AnvilMapping:
+    """Anvil track and attribute names per layer (config section `anvil:`)."""
+
+    utt: LayerTrack = LayerTrack("{speaker}.speech", "text")
+    da: LayerTrack = LayerTrack("{speaker}.speech", "da")
+    ref: LayerTrack = LayerTrack("{speaker}.speech", "referent")
+    point: LayerTrack = LayerTrack("{speaker}.pointing", "target")
+    ho: LayerTrack = LayerTrack("{speaker}.handling", "action")
+    task: LayerTrack = LayerTrack("task", "task")
+    #: how each role is written in track names, e.g. {"ELD": "Elder", "HEL": "Helper"}
+    speaker_labels: dict[str, str] = field(default_factory=lambda: {"ELD": "ELD", "HEL": "HEL"})
+
+    def __post_init__(self) -> None:
+        for kind in REQUIRED_LAYERS:
+            if getattr(self, kind).track is None:
+                raise ValueError(f"the {kind} layer needs a track")
+        if set(self.speaker_labels) != set(SPEAKERS):
+            raise ValueError(f"speaker_labels must name exactly {', '.join(SPEAKERS)}")
+        seen: dict[str, str] = {}
+        for kind, sp in self.roles(ALIGNED_LAYERS):
+            name = self.track(kind, sp)
+            if name is not None and name in seen:
+                raise ValueError(f"track {name!r} is used for both {seen[name]} and {kind}/{sp}; "
+                                 "each time-aligned layer needs a track of its own")
+            if name is not None:
+                seen[name] = f"{kind}/{sp}" if sp else kind
+
+    @staticmethod
+    def roles(kinds: tuple[str, ...]) -> list[tuple[str, str | None]]:
+        """(layer, speaker) pairs; the task layer has no speaker."""
+        out: list[tuple[str, str | None]] = []
+        for kind in kinds:
+            out += [(kind, None)] if kind == "task" else [(kind, sp) for sp in SPEAKERS]
+        return out
+
+    def track(self, kind: str, speaker: str | None) -> str | None:
+        pattern = getattr(self, kind).track
+        if pattern is None:
+            return None
+        return pattern.format(speaker=self.speaker_labels[speaker]) if speaker else pattern
+
+    def tier_names(self) -> TierNames:
+        """Names `parse` gives the layers of an Anvil file: `track:attribute` (used in messages)."""
+        names = {}
+        for kind in ALIGNED_LAYERS + REFERENCE_LAYERS:
+            layer = getattr(self, kind)
+            names[kind] = (f"{layer.track}:{layer.attribute}" if layer.track is not None
+                           else f"{{speaker}}:no-{kind}-track")
+        return TierNames(**names, speaker_labels=dict(self.speaker_labels))
+
+
+@dataclass
+class LayerTier:
+    """One layer as parse's tiers: time-aligned (id, start ms, end ms, value) or reference
+    (id, parent id, value) annotations; `parent` names the utterance tier of a reference tier."""
+
+    name: str
+    parent: str | None = None
+    aligned: list[tuple[str, int, int, str]] = field(default_factory=list)
+    refs: list[tuple[str, str, str]] = field(default_factory=list)
+
+
+@dataclass
+class AnvilLayers:
+    """What `read_anvil` returns: the mapped layers as tiers and every element time (ms)."""
+
+    tier_names: TierNames
+    tiers: list[LayerTier]
+    times_ms: list[int]
+
+
+# --- the specification ------------------------------------------------------------------------------
+
+@dataclass
+class TrackSpec:
+    """A `track-spec`: its type, referenced track and attribute value types (a type name or a value set)."""
+
+    type: str
+    ref: str | None
+    attributes: dict[str, str | frozenset[str]]
+
+
+def _value_sets(path: Path, head: Element | None) -> dict[str, frozenset[str]]:
+    out: dict[str, frozenset[str]] = {}
+    for vs in head.iter("valueset") if head is not None else ():
+        name = vs.get("name")
+        if not name:
+            raise InputError(path, "a valueset has no name")
+        out[name] = frozenset((v.text or "").strip() for v in vs.iter("value-el"))
+    return out
+
+
+def read_spec(path: Path, root: Element) -> dict[str, TrackSpec]:
+    """Track specs by full name (`group.track`) from an `<annotation-spec>` element tree."""
+    if root.tag != "annotation-spec":
+        raise InputError(path, f"root element is <{root.tag}>, not an Anvil <annotation-spec>")
+    sets = _value_sets(path, root.find("head"))
+    specs: dict[str, TrackSpec] = {}
+
+    def walk(elem: Element, prefix: str) -> None:
+        for child in elem:
+            name = child.get("name")
+            if child.tag == "group":
+                walk(child, f"{prefix}{name}.")
+            elif child.tag == "track-spec":
+                full = f"{prefix}{name}"
+                kind = child.get("type")
+                if kind not in TRACK_TYPES:
+                    raise InputError(path, f"track-spec {full}: unknown type {kind!r}")
+                attrs: dict[str, str | frozenset[str]] = {}
+                for a in child.iter("attribute"):
+                    vtype = a.get("valuetype") or "String"
+                    inline = frozenset((v.text or "").strip() for v in a.iter("value-el"))
+                    if vtype == "ValueSet" or inline:
+                        attrs[a.get("name", "")] = inline
+                    elif vtype in BASIC_VALUE_TYPES:
+                        attrs[a.get("name", "")] = vtype
+                    elif vtype in sets:
+                        attrs[a.get("name", "")] = sets[vtype]
+                    else:
+                        raise InputError(path, f"track-spec {full}, attribute {a.get('name')}: "
+                                               f"unknown valuetype {vtype!r}")
+                specs[full] = TrackSpec(kind, child.get("ref"), attrs)
+
+    body = root.find("body")
+    walk(body if body is not None else root, "")
+    return specs
+
+
+def _check_value(vtype: str | frozenset[str], value: str) -> str | None:
+    """Why `value` is not of `vtype`, or None."""
+    if isinstance(vtype, frozenset):
+        return None if value in vtype else f"value {value!r} is not in the ValueSet {sorted(vtype)}"
+    if vtype == "Boolean" and value not in BOOLEANS:
+        return f"value {value!r} is not a Boolean (true/false)"
+    if vtype == "Number" and _number(value) is None:
+        return f"value {value!r} is not a Number"
+    return None
+
+
+# --- the annotation -----------------------------------------------------------------------------------
+
+def _number(text: str | None) -> float | None:
+    try:
+        value = float(text) if text is not None else None
+    except ValueError:
+        return None
+    return value if value is not None and math.isfinite(value) else None
+
+
+@dataclass
+class _El:
+    index: int
+    attrs: dict[str, str]
+    raw: Element
+    start: int | None = None  # ms
+    end: int | None = None
+    parent: int | None = None  # singleton / subdivision: index in the referenced track
+
+
+@dataclass
+class _Track:
+    name: str
+    type: str
+    ref: str | None
+    els: dict[int, _El]
+    resolved: bool = False
+
+
+class _Reader:
+    def __init__(self, path: Path, tracks: dict[str, _Track]) -> None:
+        self.path = path
+        self.tracks = tracks
+
+    def fail(self, track: str, index: int | None, reason: str) -> InputError:
+        where = f"track {track}, element {index}" if index is not None else f"track {track}"
+        return InputError(self.path, f"{where}: {reason}")
+
+    def seconds(self, track: _Track, el: _El, key: str) -> int:
+        text = el.raw.get(key)
+        value = _number(text)
+        if value is None or value < 0:
+            raise self.fail(track.name, el.index, f"{key} {text!r} is not a non-negative number of seconds")
+        return round(value * 1000)
+
+    def target(self, track: _Track, el: _El, key: str) -> _El:
+        """The referenced element whose index is in attribute `key`."""
+        text = el.raw.get(key)
+        if text is None or not text.isascii() or not text.isdecimal():
+            raise self.fail(track.name, el.index, f"{key} {text!r} is not an element index of track {track.ref}")
+        hit = self.tracks[track.ref].els.get(int(text))
+        if hit is None:
+            raise self.fail(track.name, el.index, f"{key}={text} points to no element of track {track.ref} "
+                                                  "(dangling reference)")
+        return hit
+
+    def resolve(self, track: _Track, chain: tuple[str, ...] = ()) -> None:
+        """Times of every element of `track` (referenced tracks first)."""
+        if track.resolved:
+            return
+        if track.type != "primary" and track.type != "primarypoint":
+            if track.ref is None:
+                raise self.fail(track.name, None, f"a {track.type} track needs a ref attribute")
+            if track.ref not in self.tracks:
+                raise self.fail(track.name, None, f"ref {track.ref!r} names no track of the file")
+            if track.ref in chain:
+                raise self.fail(track.name, None, f"tracks reference each other in a cycle ({' -> '.join(chain)})")
+            self.resolve(self.tracks[track.ref], (*chain, track.name))
+        for el in track.els.values():
+            if track.type == "primary":
+                el.start, el.end = self.seconds(track, el, "start"), self.seconds(track, el, "end")
+                if el.end < el.start:
+                    raise self.fail(track.name, el.index, "end is before start")
+            elif track.type == "primarypoint":
+                el.start = el.end = self.seconds(track, el, "time")
+            elif track.type == "singleton":
+                parent = self.target(track, el, "ref")
+                el.start, el.end, el.parent = parent.start, parent.end, parent.index
+            elif track.type == "span":
+                first, last = self.target(track, el, "start"), self.target(track, el, "end")
+                if last.index < first.index or last.end < first.start:
+                    raise self.fail(track.name, el.index, f"span end (element {last.index} of {track.ref}) is "
+                                                          f"before its start (element {first.index})")
+                el.start, el.end = first.start, last.end
+            else:  # subdivision
+                parent = self.target(track, el, "ref")
+                el.start, el.end, el.parent = self.seconds(track, el, "start"), self.seconds(track, el, "end"), \
+                    parent.index
+                if el.end < el.start:
+                    raise self.fail(track.name, el.index, "end is before start")
+                if el.start < parent.start or el.end > parent.end:
+                    raise self.fail(track.name, el.index, f"lies outside its parent element {parent.index} "
+                                                          f"of {track.ref}")
+        track.resolved = True
+
+
+def _read_track(path: Path, elem: Element) -> _Track:
+    name = elem.get("name")
+    if not name:
+        raise InputError(path, "a track has no name")
+    kind = elem.get("type")
+    if kind not in TRACK_TYPES:
+        raise InputError(path, f"track {name}: unknown track type {kind!r} (expected one of {', '.join(TRACK_TYPES)})")
+    els: dict[int, _El] = {}
+    for position, el in enumerate(elem):
+        if el.tag != "el":
+            raise InputError(path, f"track {name}: expected <el> elements, found <{el.tag}>")
+        text = el.get("index", str(position))
+        if not (text.isascii() and text.isdecimal()):
+            raise InputError(path, f"track {name}, element {position}: index {text!r} is not a non-negative integer")
+        index = int(text)
+        if index in els:
+            raise InputError(path, f"track {name}, element {index}: index used twice")
+        attrs: dict[str, str] = {}
+        for a in el:
+            if a.tag != "attribute" or not a.get("name"):
+                raise InputError(path, f"track {name}, element {index}: expected <attribute name=...>, "
+                                       f"found <{a.tag}>")
+            if a.get("name") in attrs:
+                raise InputError(path, f"track {name}, element {index}: attribute {a.get('name')!r} given twice")
+            attrs[a.get("name")] = (a.text or "").strip()
+        els[index] = _El(index, attrs, el)
+    return _Track(name, kind, elem.get("ref"), els)
+
+
+def _check_against_spec(path: Path, tracks: dict[str, _Track], specs: dict[str, TrackSpec], spec_path: Path) -> None:
+    for track in tracks.values():
+        spec = specs.get(track.name)
+        if spec is None:
+            raise InputError(path, f"track {track.name}: not declared in the specification {spec_path.name}")
+        if spec.type != track.type:
+            raise InputError(path, f"track {track.name}: type {track.type!r}, but the specification declares "
+                                   f"{spec.type!r}")
+        for el in track.els.values():
+            for name, value in el.attrs.items():
+                if name not in spec.attributes:
+                    raise InputError(path, f"track {track.name}, element {el.index}: attribute {name!r} is not "
+                                           f"declared in the specification")
+                reason = _check_value(spec.attributes[name], value)
+                if reason:
+                    raise InputError(path, f"track {track.name}, element {el.index}: attribute {name!r}: {reason}")
+
+
+def _spec_path(path: Path, root: Element) -> Path | None:
+    """The specification file the head names, if it names one that exists."""
+    spec = root.find("head/specification")
+    src = spec.get("src") if spec is not None else None
+    if not src:
+        return None
+    candidate = Path(src.removeprefix("file:"))
+    candidate = candidate if candidate.is_absolute() else path.parent / candidate
+    return candidate if candidate.is_file() else None
+
+
+def read_anvil(path: Path, root: Element, mapping: AnvilMapping,
+               load_xml: Callable[[Path], Element]) -> AnvilLayers:
+    """The mapped layers of one Anvil document (`root`, parsed safely by the caller).
+
+    `load_xml` reads and safely parses the specification file, when the head names one that exists.
+    """
+    if root.tag != "annotation":
+        raise InputError(path, f"root element is <{root.tag}>, not an Anvil <annotation>")
+    body = root.find("body")
+    if body is None:
+        raise InputError(path, "no <body> element")
+    tracks: dict[str, _Track] = {}
+    for elem in body:
+        if elem.tag != "track":
+            raise InputError(path, f"<body> holds <{elem.tag}>; expected <track> elements")
+        track = _read_track(path, elem)
+        if track.name in tracks:
+            raise InputError(path, f"track {track.name}: appears twice")
+        tracks[track.name] = track
+    spec_path = _spec_path(path, root)
+    if spec_path is not None:
+        _check_against_spec(path, tracks, read_spec(spec_path, load_xml(spec_path)), spec_path)
+    reader = _Reader(path, tracks)
+    for track in tracks.values():
+        reader.resolve(track)
+    names = mapping.tier_names()
+    layers: list[LayerTier] = []
+    for kind, sp in mapping.roles(ALIGNED_LAYERS + REFERENCE_LAYERS):
+        name = mapping.track(kind, sp)
+        if name is None:
+            continue
+        track = tracks.get(name)
+        if track is None:
+            raise InputError(path, f"missing mapped track {name!r} (layer {kind}{f' of {sp}' if sp else ''})")
+        layers.append(_layer(reader, mapping, names, kind, sp, track))
+    times = sorted({t for track in tracks.values() for el in track.els.values() for t in (el.start, el.end)})
+    return AnvilLayers(names, layers, times)
+
+
+def _element_id(track: str, index: int) -> str:
+    return f"{track}[{index}]"
+
+
+def _layer(reader: _Reader, mapping: AnvilMapping, names: TierNames, kind: str, sp: str | None,
+           track: _Track) -> LayerTier:
+    """One layer's annotations from its track (module docstring)."""
+    attribute = getattr(mapping, kind).attribute
+    tier = LayerTier(names.name(kind, sp))
+    if kind in ALIGNED_LAYERS:
+        if track.type == "primarypoint" or (track.type == "singleton"
+                                            and reader.tracks[track.ref].type == "primarypoint"):
+            raise reader.fail(track.name, None, f"a {track.type} track has no duration; the {kind} layer "
+                                                "needs start and end (use a span track over it)")
+        with_da = kind == "utt" and mapping.track("da", sp) == track.name
+        for el in sorted(track.els.values(), key=lambda e: e.index):
+            value = el.attrs.get(attribute)
+            if value is None and with_da and mapping.da.attribute in el.attrs:
+                value = ""  # a DA on an utterance without text: parse names it
+            if value is not None:
+                tier.aligned.append((_element_id(track.name, el.index), el.start, el.end, value))
+        return tier
+    utt_track = mapping.track("utt", sp)
+    tier.parent = names.name("utt", sp)
+    if track.name == utt_track:
+        tier.refs = [(_element_id(track.name, el.index), _element_id(track.name, el.index), el.attrs[attribute])
+                     for el in sorted(track.els.values(), key=lambda e: e.index) if attribute in el.attrs]
+    elif track.type == "singleton" and track.ref == utt_track:
+        tier.refs = [(_element_id(track.name, el.index), _element_id(utt_track, el.parent), el.attrs[attribute])
+                     for el in sorted(track.els.values(), key=lambda e: e.index) if attribute in el.attrs]
+    else:
+        raise reader.fail(track.name, None, f"the {kind} layer must be an attribute of the utterance track "
+                                            f"{utt_track!r} or of a singleton track referencing it")
+    return tier
+

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree.ElementTree import Element
 
-from corpus_tools.core.config import SPEAKERS, TierNames
+from corpus_tools.core.config import SPEAKERS, TierNames, load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
 
 TRACK_TYPES = ("primary", "primarypoint", "singleton", "span", "subdivision")
@@ -124,6 +124,12 @@ class AnvilLayers:
     tier_names: TierNames
     tiers: list[LayerTier]
     times_ms: list[int]
+
+
+def load_anvil_mapping(path: str | Path | None) -> AnvilMapping:
+    """The `anvil:` section of a YAML config (the defaults without a file or section)."""
+    section = load_yaml(path).get("anvil") if path is not None else None
+    return section_from_dict(AnvilMapping, section, path or "<defaults>", section="anvil")
 
 
 # --- the specification ------------------------------------------------------------------------------

@@ -76,12 +76,15 @@ from corpus_tools.core.config import (
     CorpusConfig,
     Inventory,
     load_corpus_config,
-    load_yaml,
-    section_from_dict,
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.tables import SCHEMAS, atomic_write_text, write_df
-from corpus_tools.corpus.anvil import AnvilLayers, AnvilMapping, read_anvil
+from corpus_tools.corpus.anvil import (
+    AnvilLayers,
+    AnvilMapping,
+    load_anvil_mapping,
+    read_anvil,
+)
 
 log = logging.getLogger(__name__)
 
@@ -760,11 +763,6 @@ def parse_corpus(raw_dir: str | Path, cfg: CorpusConfig,
     """The sessions/tasks/moves/da_examples tables of every .eaf and .anvil file in raw_dir."""
     return parse_corpus_summary(raw_dir, cfg, anvil=anvil)[0]
 
-
-def load_anvil_mapping(path: str | Path | None) -> AnvilMapping:
-    """The `anvil:` section of a YAML config (defaults without one)."""
-    section = load_yaml(path).get("anvil") if path is not None else None
-    return section_from_dict(AnvilMapping, section, path or "<defaults>", section="anvil")
 
 
 def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path) -> None:

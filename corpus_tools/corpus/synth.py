@@ -68,6 +68,8 @@ from corpus_tools.core.config import (
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES
 from corpus_tools.core.tables import atomic_write_bytes
+from corpus_tools.corpus.anvil import AnvilMapping, load_anvil_mapping
+from corpus_tools.corpus.anvil_writer import render_anvil
 from corpus_tools.corpus.eaf_writer import (
     AlignedAnnotation,
     EafDocument,
@@ -1487,7 +1489,7 @@ def _install(payload: Mapping[str, bytes], out_dir: Path) -> None:
     """Put the rendered files in place without ever leaving a half-written corpus.
 
     A new folder is built next to `out_dir` and renamed into place; into an
-    existing folder every file is written atomically and stale `session_*.eaf`
+    existing folder every file is written atomically and stale `session_*.eaf` / `.anvil`
     files of an earlier, larger run are removed (other files are left alone).
     """
     if out_dir.exists() and not out_dir.is_dir():
@@ -1505,17 +1507,30 @@ def _install(payload: Mapping[str, bytes], out_dir: Path) -> None:
         return
     for name, data in payload.items():
         atomic_write_bytes(data, out_dir / name)
-    for stale in sorted(out_dir.glob("session_*.eaf")):
+    for stale in sorted(p for suffix in FORMATS for p in out_dir.glob(f"session_*.{suffix}")):
         if stale.name not in payload:
             stale.unlink()
 
 
+FORMATS = ("eaf", "anvil")
+
+
 def write_corpus(sessions: Sequence[Session], out_dir: str | Path, corpus: CorpusConfig | None = None,
-                 extra_report: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Render every session to .eaf, add synth_report.json, install into `out_dir`; returns the report."""
+                 extra_report: Mapping[str, Any] | None = None, fmt: str = "eaf",
+                 anvil: AnvilMapping | None = None) -> dict[str, Any]:
+    """Render every session to .eaf (or .anvil with `anvil`'s tracks), add synth_report.json,
+    install into `out_dir`; returns the report."""
     corpus = corpus or CorpusConfig()
     report = {**dict(extra_report or {}), **corpus_report(sessions, corpus.tiers, corpus.inventory)}
-    payload = {f"{s.session_id}.eaf": render_eaf(session_document(s, corpus.tiers)) for s in sessions}
+    if fmt == "anvil":
+        mapping = anvil or AnvilMapping()
+        try:
+            payload = {f"{s.session_id}.anvil": render_anvil(session_document(s, corpus.tiers), corpus.tiers,
+                                                             mapping) for s in sessions}
+        except ValueError as exc:
+            raise InputError("anvil config", str(exc)) from None
+    else:
+        payload = {f"{s.session_id}.eaf": render_eaf(session_document(s, corpus.tiers)) for s in sessions}
     payload["synth_report.json"] = (json.dumps(report, indent=2, sort_keys=True) + "\n").encode("utf-8")
     _install(payload, Path(out_dir))
     return report
@@ -1543,7 +1558,10 @@ def resolve_config(preset: str | None, config_path: str | Path | None,
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, type=Path, help="output folder for session_NNN.eaf files")
+    parser.add_argument("--out", required=True, type=Path, help="output folder for session_NNN.eaf (.anvil) files")
+    parser.add_argument("--format", choices=FORMATS, default="eaf",
+                        help="annotation format: ELAN .eaf (default) or Anvil .anvil with the tracks of the "
+                             "config's anvil: section")
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
                         help="parameter set (default: paper); --sessions/--seed/--config override it")
     parser.add_argument("--sessions", type=int, default=None, help="number of sessions")
@@ -1560,7 +1578,7 @@ def run(args: argparse.Namespace) -> int:
     config_dump = {k: list(v) if isinstance(v, tuple) else v for k, v in vars(cfg).items()}
     report = write_corpus(sessions, args.out, corpus, {
         "generator": f"corpus-tools {__version__} synth", "preset": args.preset or "paper", "seed": seed,
-        "synth_config": config_dump})
+        "synth_config": config_dump}, fmt=args.format, anvil=load_anvil_mapping(args.config))
     log.info("synth: wrote %d sessions, %d tasks, %d DA-labelled utterances (synthetic) to %s in %.1f s",
              report["n_sessions"], report["n_tasks"], report["n_utterances"], args.out, time.perf_counter() - t0)
     return 0

@@ -18,8 +18,8 @@ from corpus_tools.core.errors import InputError
 
 #: command -> (module, one-line help)
 STAGES: dict[str, tuple[str, str]] = {
-    "synth": ("corpus_tools.corpus.synth", "generate a synthetic Find-task corpus as ELAN .eaf files"),
-    "parse": ("corpus_tools.corpus.parse", "parse .eaf annotations into the sessions/tasks/moves/da_examples tables"),
+    "synth": ("corpus_tools.corpus.synth", "generate a synthetic Find-task corpus as ELAN .eaf (or Anvil) files"),
+    "parse": ("corpus_tools.corpus.parse", "parse .eaf/.anvil annotations into the sessions/tasks/moves/da_examples tables"),
     "split": ("corpus_tools.corpus.split", "80/10/10 stratified (or by-session) split of da_examples"),
     "augment": ("corpus_tools.perception.augment", "augment the training split of da_examples with nlpaug"),
     "train-da": ("corpus_tools.perception.train_da", "train the ALBERT dialogue-act classifier on any (text, label) table"),
@@ -30,6 +30,7 @@ STAGES: dict[str, tuple[str, str]] = {
     "fidelity": ("corpus_tools.evaluation.fidelity", "compare simulated dialogues with held-out corpus dialogues"),
     "train-policy": ("corpus_tools.policy.train_policy", "train the interaction manager (dagger | dqn)"),
     "evaluate": ("corpus_tools.evaluation.evaluate", "evaluate policies like the seed's Tables I and II"),
+    "study": ("corpus_tools.evaluation.study", "analyse a user study: learning effect, baseline, errors, questionnaire"),
     "chat": ("corpus_tools.evaluation.chat", "play ELD by typing; a trained policy answers as HEL"),
     "info": ("corpus_tools.evaluation.info", "summarise a Parquet table or MCAP file"),
 }

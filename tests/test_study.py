@@ -194,3 +194,25 @@ def test_bad_aggregate_is_refused(tmp_path: Path, capsys) -> None:
     make_trials(8, False).to_csv(trials, index=False)
     assert main(["study", str(trials), "--out", str(tmp_path / "o"), "--baseline-aggregate", "turns=9.5"]) == 2
     assert "METRIC=MEAN:N" in capsys.readouterr().err
+
+
+def test_evaluate_as_study_feeds_the_study_stage(tmp_path: Path) -> None:
+    """evaluate --as-study writes simulated subjects' trials; study analyses them end to end."""
+    from corpus_tools.core.config import CorpusConfig
+    from corpus_tools.corpus.parse import parse_corpus
+    from corpus_tools.dialogue.replay import replay_corpus
+    from corpus_tools.policy.policies import CorpusExpert
+
+    tables = parse_corpus(Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture", CorpusConfig())
+    CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"])).save(tmp_path / "expert.json")
+    out = tmp_path / "evaluation"
+    assert main(["evaluate", "--expert", str(tmp_path / "expert.json"), "--out", str(out), "--episodes", "5",
+                 "--seeds", "0", "--record-episodes", "0", "--policy", "random=random", "--policy", "rule=rule",
+                 "--as-study", "5", "--study-trials", "5"]) == 0
+    trials = pd.read_csv(out / "trials.csv")
+    assert len(trials) == 25 and trials["subject"].nunique() == 5
+    assert (trials["inputs"] == trials["turns"]).all() and trials["speech_acts"].sum() > 0
+    assert trials.groupby("subject")["turns"].apply(tuple).nunique() > 1  # subjects differ
+    assert main(["study", str(out / "trials.csv"), "--out", str(tmp_path / "study")]) == 0
+    result = json.loads((tmp_path / "study" / "study.json").read_text())
+    assert result["n_trials"] == 25 and result["components"]["ssre_rate"] > 0

@@ -42,6 +42,12 @@ per policy under the user-study noise, the first episodes of run 0, through
 curves_<NAME>.png (loss [+ reward] and success + turns per episode; mean and range over the
 training seeds) and, for two or more non-DAgger curves, warm_vs_cold.png (success per episode). Every number comes from
 simulated dialogues (synthetic data), never from the seed's user study.
+
+With `--as-study N_SUBJECTS`, trials.csv also holds a simulated user study for `corpus-tools
+study`: N_SUBJECTS subjects play `--study-trials` trials each with `--study-policy` (default:
+the last --policy) under the user-study noise, every trial an episode with its own reset seed
+(so its own user-model and perception-noise draws), after every evaluation episode's seed
+(`study.simulate_subjects`; columns in docs/DATA_DICTIONARY.md, "User-study tables").
 """
 
 from __future__ import annotations
@@ -85,6 +91,7 @@ from corpus_tools.env.noise import (
     with_noise,
 )
 from corpus_tools.evaluation.record import record_episodes
+from corpus_tools.evaluation.study import simulate_subjects
 from corpus_tools.simulator.usermodel import UserPolicy, load_user
 
 if TYPE_CHECKING:
@@ -604,6 +611,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="a DAgger / DQN output folder with metrics.csv ({seed} allowed); repeatable")
     parser.add_argument("--corpus", default="unspecified", help="corpus name for the report's heading")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `evaluate:` sections")
+    parser.add_argument("--as-study", type=int, metavar="N_SUBJECTS",
+                        help="also write trials.csv: a simulated user study of N_SUBJECTS subjects")
+    parser.add_argument("--study-trials", type=int, default=10, metavar="T", help="trials per subject (default 10)")
+    parser.add_argument("--study-policy", metavar="NAME", help="policy the subjects use (default: the last --policy)")
 
 
 def load_config(args: argparse.Namespace) -> EvalConfig:
@@ -658,6 +669,9 @@ def run(args: argparse.Namespace) -> int:
               else [load_policy(e.spec, layout)] for e in entries}
     curves = [load_curve(n, d, cfg.seeds) for n, d in parse_named(args.curves, "curves")]
     user, _ = load_user(args.simulator, inventory)
+    study_policy = args.study_policy or entries[-1].name
+    if args.as_study is not None and (args.as_study < 1 or args.study_trials < 1 or study_policy not in models):
+        raise InputError("--as-study", "N_SUBJECTS and --study-trials must be >= 1 and --study-policy a --policy name")
     out: Path = args.out
     _check_out(out)
     settings = {"config": dataclasses.asdict(cfg), "policies": {e.name: e.spec for e in entries},
@@ -674,6 +688,12 @@ def run(args: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
         frame = write_outputs(tmp, results, cfg, meta, curves)
+        if args.as_study is not None:
+            noisy, model = with_noise(cfg.env, "user-study"), models[study_policy][0]
+            trials = simulate_subjects(lambda seed, rng: run_policy(model, expert, [seed], noisy, inventory, user, rng),
+                                       args.as_study, args.study_trials,
+                                       episode_seeds(cfg.eval_seed, len(cfg.seeds), cfg.episodes)[0])
+            atomic_write_text(trials.to_csv(index=False), tmp / "trials.csv")
         if cfg.record_episodes:
             record_seed = episode_seeds(cfg.eval_seed, 0, 1)[0]
             for name, policy_models in models.items():

@@ -45,7 +45,7 @@ import logging
 import math
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -339,6 +339,15 @@ def trials_from_episodes(subjects: Sequence[Sequence[RunLog]]) -> pd.DataFrame:
                          "wrong_point": tally.wrong_point, "perceived_ok": int(ok.sum()),
                          "im_non_eligible": int((~eligible & ok).sum())})
     return pd.DataFrame(rows)
+
+
+def simulate_subjects(play: Callable[[int, np.random.Generator], RunLog], n_subjects: int, n_trials: int,
+                      first_seed: int) -> pd.DataFrame:
+    """A simulated user study: subject s's trial t is `play(seed, rng)`, one episode with the reset
+    seed first_seed + s * n_trials + t (its own user-model and perception-noise draws) and a policy
+    generator of its own; the logs become the trials table (`trials_from_episodes`)."""
+    return trials_from_episodes([[play(first_seed + s * n_trials + t, np.random.default_rng([first_seed, s, t]))
+                                  for t in range(n_trials)] for s in range(n_subjects)])
 
 
 # --------------------------------------------------------------------------- report

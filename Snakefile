@@ -25,6 +25,7 @@ include: "pipelines/rules/simulator.smk"
 include: "pipelines/rules/policy.smk"
 include: "pipelines/rules/record.smk"
 include: "pipelines/rules/evaluate.smk"
+include: "pipelines/rules/study.smk"
 
 
 rule all:

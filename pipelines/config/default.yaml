@@ -40,3 +40,20 @@ dqn: {}           # corpus_tools/policy/dqn.py: DQNConfig overrides on top of th
 record:
   episodes: 20    # simulated episodes recorded to MCAP with the corpus expert playing HEL
 evaluate: {}      # corpus_tools/evaluation/evaluate.py: EvalConfig (episodes, record_episodes...)
+
+anvil:            # corpus_tools/corpus/anvil.py: Anvil track and attribute per layer (for .anvil files)
+  utt: {track: "{speaker}.speech", attribute: text}
+  da: {track: "{speaker}.speech", attribute: da}          # or a singleton track on the utterance track
+  ref: {track: "{speaker}.speech", attribute: referent}
+  point: {track: "{speaker}.pointing", attribute: target}
+  ho: {track: "{speaker}.handling", attribute: action}
+  task: {track: task, attribute: task}
+  speaker_labels: {ELD: ELD, HEL: HEL}
+
+study:            # corpus_tools/evaluation/study.py: StudyConfig
+  first_trials: 3   # K: the learning phase (the seed's first three trials)
+  alpha: 0.05       # Shapiro-Wilk level that picks the paired t-test or the Wilcoxon test
+  confidence: 0.95  # of Cronbach's alpha's Feldt interval
+simulated_study:  # evaluate --as-study: simulated subjects for the study rule
+  subjects: 12
+  trials: 10

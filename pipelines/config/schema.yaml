@@ -45,3 +45,11 @@ properties:
     properties:
       episodes: {type: integer, minimum: 1, default: 20}
   evaluate: {type: object, default: {}, description: "EvalConfig fields (corpus_tools/evaluation/evaluate.py)"}
+  anvil: {type: object, description: "AnvilMapping: Anvil track/attribute per layer (corpus_tools/corpus/anvil.py)"}
+  study: {type: object, default: {}, description: "StudyConfig fields (corpus_tools/evaluation/study.py)"}
+  simulated_study:
+    type: object
+    default: {subjects: 12, trials: 10}
+    properties:
+      subjects: {type: integer, minimum: 2, default: 12}
+      trials: {type: integer, minimum: 2, default: 10}

@@ -7,8 +7,8 @@ ALL_TARGETS = []
 CONDA_ENV = "../envs/corpus-tools.yaml"
 #: config sections each stage reads besides the corpus sections (inventory, tiers)
 STAGE_SECTIONS = {
-    "synth": (), "parse": (), "augment": ("augment",), "train_da": ("train_da",), "extract": ("extractor",),
-    "simulator": ("simulator",), "policy": ("dagger", "dqn"), "evaluate": ("evaluate",),
+    "synth": (), "parse": ("anvil",), "augment": ("augment",), "train_da": ("train_da",), "extract": ("extractor",),
+    "simulator": ("simulator",), "policy": ("dagger", "dqn"), "evaluate": ("evaluate",), "study": ("study",),
 }
 
 
@@ -17,7 +17,7 @@ def stage_config(stage):
 
 
 def raw_annotations():
-    """Committed corpora: the .eaf files themselves; synthetic ones: the synth rule's report."""
+    """Committed corpora: the .eaf / .anvil files themselves; synthetic ones: the synth rule's report."""
     if config.get("synth"):
         return [f"{RAW}/synth_report.json"]
-    return sorted(str(p) for p in Path(RAW).glob("*.eaf"))
+    return sorted(str(p) for p in Path(RAW).iterdir() if p.suffix in (".eaf", ".anvil"))

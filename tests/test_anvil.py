@@ -170,3 +170,18 @@ def test_unsafe_or_mislabelled_anvil_is_refused(text: bytes, expected: str, tmp_
     rc, err, out = _run_bad(tmp_path, text, True, capsys)
     assert rc == 2 and expected in err and "session_b.anvil" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("section, expected", [
+    ("anvil:\n  utt: {track: null, attribute: text}\n", "the utt layer needs a track"),
+    ("anvil:\n  ref: {track: '{speaker}.speech', attribute: da}\n", "both read attribute 'da'"),
+    ("anvil:\n  point: {track: '{speaker}.speech', attribute: target}\n", "a track of its own"),
+    ("anvil:\n  gesture: {track: g, attribute: x}\n", "unknown key(s) in the anvil section"),
+])
+def test_bad_anvil_mapping_is_one_error_line(section: str, expected: str, tmp_path: Path, capsys) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(section)
+    assert main(["parse", str(DATA / "primary"), "--out", str(tmp_path / "out"), "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

@@ -81,6 +81,13 @@ class AnvilMapping:
                                  "each time-aligned layer needs a track of its own")
             if name is not None:
                 seen[name] = f"{kind}/{sp}" if sp else kind
+        where: dict[tuple[str, str], str] = {}
+        for kind, sp in self.roles(ALIGNED_LAYERS + REFERENCE_LAYERS):
+            name = self.track(kind, sp)
+            key = (name, getattr(self, kind).attribute)
+            if name is not None and key in where:
+                raise ValueError(f"{kind}/{sp} and {where[key]} both read attribute {key[1]!r} of track {name!r}")
+            where[key] = f"{kind}/{sp}"
 
     @staticmethod
     def roles(kinds: tuple[str, ...]) -> list[tuple[str, str | None]]:

@@ -216,3 +216,18 @@ def test_evaluate_as_study_feeds_the_study_stage(tmp_path: Path) -> None:
     assert main(["study", str(out / "trials.csv"), "--out", str(tmp_path / "study")]) == 0
     result = json.loads((tmp_path / "study" / "study.json").read_text())
     assert result["n_trials"] == 25 and result["components"]["ssre_rate"] > 0
+
+
+def test_bad_questionnaire_and_short_subjects(tmp_path: Path, capsys) -> None:
+    trials = make_trials(9, False)
+    short = trials[trials["subject"] == "s00"].sort_values("trial").iloc[:K]  # only the learning phase
+    trials = pd.concat([trials[trials["subject"] != "s00"], short])
+    learning = analyse(trials, StudyConfig())[0]["learning"]
+    assert learning["excluded_subjects"] == ["s00"] and learning["metrics"]["turns"]["n"] == 11
+    path, q = tmp_path / "trials.csv", tmp_path / "q.csv"
+    trials.to_csv(path, index=False)
+    pd.DataFrame({"subject": ["a", "a", "b"], "item": ["q1", "q2", "q1"], "construct": ["ease", "ease", "trust"],
+                  "score": [1, 2, 3]}).to_csv(q, index=False)
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--questionnaire", str(q)]) == 2
+    err = capsys.readouterr().err
+    assert "q.csv" in err and "more than one construct" in err and not (tmp_path / "o").exists()

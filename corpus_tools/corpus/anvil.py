@@ -294,8 +294,8 @@ class _Reader:
                 el.start, el.end = first.start, last.end
             else:  # subdivision
                 parent = self.target(track, el, "ref")
-                el.start, el.end, el.parent = self.seconds(track, el, "start"), self.seconds(track, el, "end"), \
-                    parent.index
+                el.parent = parent.index
+                el.start, el.end = self.seconds(track, el, "start"), self.seconds(track, el, "end")
                 if el.end < el.start:
                     raise self.fail(track.name, el.index, "end is before start")
                 if el.start < parent.start or el.end > parent.end:

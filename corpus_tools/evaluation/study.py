@@ -11,7 +11,8 @@ perceived_ok, im_non_eligible. The per-subject metrics are turns (mean per trial
 (share of trials) and system_accuracy (eligible share of the subject's HEL responses).
 
 - Learning effect: each subject's first K trials (default 3, the seed's) against the rest,
-  per metric. The paired differences are tested for normality with Shapiro–Wilk; if normality
+  per metric. The paired differences (rest - first: negative turns = fewer turns later) are
+  tested for normality with Shapiro–Wilk; if normality
   is not rejected at `alpha`, a paired t-test (effect size Cohen's d_z), else the Wilcoxon
   signed-rank test (effect size: matched-pairs rank-biserial correlation). Subjects with K or
   fewer trials are left out (listed in the report).
@@ -425,7 +426,9 @@ def box_plots(groups: dict[str, dict[str, np.ndarray]], title: str) -> bytes:
 
 def analyse(trials: pd.DataFrame, cfg: StudyConfig, *, questionnaire_frame: pd.DataFrame | None = None,
             baseline_table: pd.DataFrame | None = None, aggregates: Sequence[str] = (),
-            source: object = "trials", baseline_name: str = "baseline") -> tuple[dict[str, Any], dict[str, bytes]]:
+            source: object = "trials", baseline_name: str = "baseline",
+            baseline_source: object = "baseline",
+            questionnaire_source: object = "questionnaire") -> tuple[dict[str, Any], dict[str, bytes]]:
     """Every analysis of the module docstring: (result for study.json, PNG files by name)."""
     trials = check_trials(trials, source)
     per_subject = subject_metrics(trials)
@@ -439,12 +442,12 @@ def analyse(trials: pd.DataFrame, cfg: StudyConfig, *, questionnaire_frame: pd.D
         {m: {p: g[m].dropna().to_numpy() for p, g in phases.groupby("phase", sort=False)} for m in METRICS},
         f"Per-subject values: first {cfg.first_trials} trials vs the rest")}
     if baseline_table is not None or aggregates:
-        values, assumed = baseline_values(per_subject, baseline_table, aggregates, "baseline")
+        values, assumed = baseline_values(per_subject, baseline_table, aggregates, baseline_source)
         result["baseline"] = compare_baseline(per_subject, values, assumed)
         plots["baseline.png"] = box_plots({m: {"this study": per_subject[m].dropna().to_numpy(), baseline_name: v}
                                            for m, v in values.items()}, f"This study vs {baseline_name}")
     if questionnaire_frame is not None:
-        result["questionnaire"] = questionnaire(questionnaire_frame, cfg.confidence, "questionnaire")
+        result["questionnaire"] = questionnaire(questionnaire_frame, cfg.confidence, questionnaire_source)
         q = questionnaire_frame
         plots["questionnaire.png"] = box_plots(
             {"scores": {str(c): pd.to_numeric(g["score"]).to_numpy() for c, g in q.groupby("construct")}},
@@ -480,7 +483,8 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     check_output_dir(out, OUTPUTS)
     result, plots = analyse(trials, cfg, questionnaire_frame=q, baseline_table=base,
-                            aggregates=args.baseline_aggregate, source=args.trials, baseline_name=args.baseline_name)
+                            aggregates=args.baseline_aggregate, source=args.trials, baseline_name=args.baseline_name,
+                            baseline_source=args.baseline, questionnaire_source=args.questionnaire)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:

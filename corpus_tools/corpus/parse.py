@@ -1,7 +1,7 @@
 """Parse ELAN .eaf (and Anvil .anvil) Find-task annotations into the sessions/tasks/moves/da_examples tables.
 
-Every `*.eaf` and `*.anvil` in RAW_DIR (sorted by name; a folder may mix both) is read with defusedxml (entity
-declarations and external references are refused) and checked against the
+Every `*.eaf` and `*.anvil` in RAW_DIR (sorted by name; a folder may mix both) is
+read with defusedxml (entity declarations and external references are refused) and checked against the
 annotation convention: tiers `{speaker}-utt`, `-da`, `-ref`, `-point`, `-ho`
 for ELD and HEL plus `task` (names mappable with the `tiers:` section of
 --config). Anything that cannot be trusted stops the run with one line naming

@@ -413,7 +413,7 @@ def box_plots(groups: dict[str, dict[str, np.ndarray]], title: str) -> bytes:
     """One panel per metric, one box per group, as PNG (a bare matplotlib Figure: no pyplot state)."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(3.2 * len(groups), 3.2))
+    fig = Figure(figsize=(3.2 * len(groups), 3.4), layout="constrained")
     axes = fig.subplots(1, len(groups), squeeze=False)[0]
     for ax, (metric, data) in zip(axes, groups.items(), strict=True):
         ax.boxplot(list(data.values()), tick_labels=list(data))

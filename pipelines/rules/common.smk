@@ -7,9 +7,9 @@ ALL_TARGETS = []
 CONDA_ENV = "../envs/corpus-tools.yaml"
 #: config sections each stage reads besides the corpus sections (inventory, tiers)
 STAGE_SECTIONS = {
-    "synth": (), "parse": (), "split": ("split",), "augment": ("augment",), "train_da": ("train_da",),
+    "synth": (), "parse": ("anvil",), "split": ("split",), "augment": ("augment",), "train_da": ("train_da",),
     "extract": ("extractor",), "simulator": ("simulator",), "fidelity": ("fidelity",), "dagger": ("dagger",),
-    "dqn": ("dqn",), "record": ("record",), "evaluate": ("evaluate",),
+    "dqn": ("dqn",), "record": ("record",), "evaluate": ("evaluate",), "study": ("study",),
 }
 
 
@@ -18,7 +18,7 @@ def stage_config(stage):
 
 
 def raw_annotations():
-    """Committed corpora: the .eaf files themselves; synthetic ones: the synth rule's report."""
+    """Committed corpora: the .eaf / .anvil files themselves; synthetic ones: the synth rule's report."""
     if config.get("synth"):
         return [f"{RAW}/synth_report.json"]
-    return sorted(str(p) for p in Path(RAW).glob("*.eaf"))
+    return sorted(str(p) for p in Path(RAW).iterdir() if p.suffix in (".eaf", ".anvil"))

@@ -4,6 +4,8 @@ bad input is one error line with exit 2 and nothing written."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 from pathlib import Path
 
@@ -141,8 +143,12 @@ def test_cronbach_alpha_textbook_formula_and_feldt_interval() -> None:
 
 def test_trials_from_episodes() -> None:
     def log(eligible: list[bool], ok: list[bool], success: bool, turns: int) -> RunLog:
-        return RunLog(np.array(eligible), np.array(ok), np.zeros(len(ok), bool), np.array([success]),
-                      np.array([turns]), np.array([1.0]), NoiseTally(speech=len(ok), ssre=1, pointing=1))
+        n = len(ok)
+        return RunLog(eligible=np.array(eligible), agree=np.array(eligible), perceived_ok=np.array(ok),
+                      illegal=np.zeros(n, bool), actions=np.zeros(n, np.int64), success=np.array([success]),
+                      turns=np.array([turns]), reward=np.array([1.0]),
+                      errors={"speech": n, "da": 0, "acts": n, "slots": 0}, keys={},
+                      tally=NoiseTally(speech=n, ssre=1, pointing=1))
 
     table = trials_from_episodes([[log([True, False, False], [True, True, False], True, 3)],
                                   [log([True], [True], False, 1), log([False, True], [False, True], True, 2)]])
@@ -151,8 +157,8 @@ def test_trials_from_episodes() -> None:
     assert table[["inputs", "non_eligible", "perceived_ok", "im_non_eligible"]].iloc[0].tolist() == [3, 2, 2, 1]
     with pytest.raises(ValueError, match="one episode"):
         bad = log([True], [True], True, 1)
-        trials_from_episodes([[RunLog(bad.eligible, bad.perceived_ok, bad.illegal, np.array([True, True]),
-                                      np.array([1, 1]), np.array([0.0, 0.0]))]])
+        trials_from_episodes([[dataclasses.replace(bad, success=np.array([True, True]), turns=np.array([1, 1]),
+                                                   reward=np.array([0.0, 0.0]))]])
 
 
 def test_cli_writes_the_report(tmp_path: Path) -> None:

@@ -70,7 +70,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import json
 import logging
 import math
@@ -95,6 +94,7 @@ from corpus_tools.core.config import (
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError
+from corpus_tools.core.plotting import new_figure, png_bytes
 from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, IntentCodes
 from corpus_tools.core.tables import (
     atomic_write_bytes,
@@ -529,28 +529,12 @@ def results_json(results: Sequence[Result], frame: pd.DataFrame, meta: dict[str,
 
 # --------------------------------------------------------------------------- plots
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(fig: Any) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    _pyplot().close(fig)
-    return buf.getvalue()
-
-
 def plot_results(frame: pd.DataFrame, corpus: str) -> bytes:
     """Bar charts of success, turns and system accuracy per policy (both conditions) with the
     interval as error bars."""
-    plt = _pyplot()
     policies = list(dict.fromkeys(frame["policy"]))
-    fig, axes = plt.subplots(1, 3, figsize=(4.2 * 3, 3.8))
+    fig = new_figure(4.2 * 3, 3.8)
+    axes = fig.subplots(1, 3)
     conditions = {c: v for c, v in CONDITIONS.items() if (frame["condition"] == c).any()}
     width = 0.8 / len(conditions)
     x = np.arange(len(policies))
@@ -569,7 +553,7 @@ def plot_results(frame: pd.DataFrame, corpus: str) -> bytes:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, bbox_to_anchor=(0.5, -0.14))
     fig.suptitle(f"Policy evaluation on corpus {corpus} (synthetic data; 95 % intervals over runs)", fontsize=10)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 #: metrics.csv columns of the trainers, first present wins: DQN's training windows (success, turns,
@@ -634,8 +618,8 @@ def _band(ax: Any, series: tuple[np.ndarray, ...], label: str, color: str) -> An
 
 def plot_curve(curve: Curve) -> bytes:
     """The seed's training figures: (a) loss [+ average reward], (b) success rate + average turns."""
-    plt = _pyplot()
-    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
+    fig = new_figure(10, 3.6)
+    ax_a, ax_b = fig.subplots(1, 2)
     for ax, (left, right) in ((ax_a, ("loss", "reward")), (ax_b, ("success", "turns"))):
         handles = []
         first = curve.series(left)
@@ -653,13 +637,13 @@ def plot_curve(curve: Curve) -> bytes:
     runs = len(curve.frames)
     fig.suptitle(f"{curve.name} ({curve.algo or 'training'}; {runs} seed{'s' if runs > 1 else ''}"
                  f"{', mean and range over seeds' if runs > 1 else ''}; synthetic data)", fontsize=10)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def plot_warm_vs_cold(curves: Sequence[Curve]) -> bytes:
     """Success rate per episode of several DQN runs (with vs without the DAgger warm-up)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig = new_figure(6.5, 3.8)
+    ax = fig.subplots()
     for i, curve in enumerate(curves):
         series = curve.series("success")
         if series is not None:
@@ -669,7 +653,7 @@ def plot_warm_vs_cold(curves: Sequence[Curve]) -> bytes:
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=8)
     ax.set_title("Warm-up vs no warm-up (synthetic data; mean and range over seeds)", fontsize=10)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 # --------------------------------------------------------------------------- CLI

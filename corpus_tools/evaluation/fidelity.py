@@ -25,7 +25,6 @@ CLI: `corpus-tools fidelity --tables DIR --simulator MODEL_DIR --out DIR [--epis
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import logging
 import shutil
@@ -42,9 +41,9 @@ from tqdm import tqdm
 
 from corpus_tools.core.config import Inventory, load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
+from corpus_tools.core.plotting import new_figure, save_png
 from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, N_ACTIONS, IntentCodes
 from corpus_tools.core.tables import (
-    atomic_write_bytes,
     atomic_write_text,
     check_output_dir,
     publish_dir,
@@ -212,11 +211,7 @@ def simulate(user: UserPolicy, policy: Policy, episodes: int, seed: int, invento
 
 def plot(corpus: dict[str, Any], sims: dict[str, dict[str, Any]], labels: tuple[str, ...], path: Path,
          max_turns: int) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(12, 4.5), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(12, 4.5)
     ax_da, ax_len = fig.subplots(1, 2, width_ratios=(3, 2))
     series = {"corpus (held-out)": corpus, **{f"simulated: {k}": v for k, v in sims.items()}}
     x = np.arange(len(labels))
@@ -238,9 +233,7 @@ def plot(corpus: dict[str, Any], sims: dict[str, dict[str, Any]], labels: tuple[
     ax_len.set_ylabel("share of tasks")
     ax_len.set_title("dialogue length")
     ax_len.legend(fontsize=8)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(buf.getvalue(), path)
+    save_png(fig, path)
 
 
 # --------------------------------------------------------------------------- the stage

@@ -40,7 +40,6 @@ when those inputs are given. All statistics come from scipy.stats.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import logging
 import math
@@ -57,6 +56,7 @@ from scipy import stats
 
 from corpus_tools.core.config import load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
+from corpus_tools.core.plotting import new_figure, png_bytes
 from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
@@ -410,18 +410,14 @@ def _json_clean(x: Any) -> Any:
 
 
 def box_plots(groups: dict[str, dict[str, np.ndarray]], title: str) -> bytes:
-    """One panel per metric, one box per group, as PNG (a bare matplotlib Figure: no pyplot state)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(3.2 * len(groups), 3.4), layout="constrained")
+    """One panel per metric, one box per group, as PNG (`core.plotting` style)."""
+    fig = new_figure(3.2 * len(groups), 3.4)
     axes = fig.subplots(1, len(groups), squeeze=False)[0]
     for ax, (metric, data) in zip(axes, groups.items(), strict=True):
         ax.boxplot(list(data.values()), tick_labels=list(data))
         ax.set_title(metric)
     fig.suptitle(title)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def analyse(trials: pd.DataFrame, cfg: StudyConfig, *, questionnaire_frame: pd.DataFrame | None = None,

@@ -50,8 +50,6 @@ import pandas as pd  # noqa: E402
 import sentencepiece as spm  # noqa: E402
 import torch  # noqa: E402
 from datasets import Dataset  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
 from sklearn.feature_extraction.text import TfidfVectorizer  # noqa: E402
 from sklearn.linear_model import LogisticRegression  # noqa: E402
 from sklearn.metrics import (  # noqa: E402
@@ -77,6 +75,7 @@ from corpus_tools.core.config import (
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError  # noqa: E402
+from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
 from corpus_tools.core.tables import publish_dir  # noqa: E402
 from corpus_tools.corpus.split import SPLITS, stratified_split  # noqa: E402
 from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
@@ -295,11 +294,10 @@ def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str],
 
 
 def plot_confusion(matrix: list[list[int]], labels: list[str], path: Path, title: str) -> None:
-    """Confusion-matrix heat map as PNG (matplotlib Agg, no pyplot state)."""
+    """Confusion-matrix heat map as PNG (`core.plotting` style)."""
     cm = np.asarray(matrix)
     size = 2.5 + 0.5 * len(labels)
-    fig = Figure(figsize=(size, size))
-    FigureCanvasAgg(fig)
+    fig = new_figure(size, size)
     ax = fig.add_subplot()
     ax.imshow(cm, cmap="Blues")
     ax.set_xticks(range(len(labels)), labels, rotation=60, ha="right")
@@ -310,8 +308,7 @@ def plot_confusion(matrix: list[list[int]], labels: list[str], path: Path, title
     for (i, j), v in np.ndenumerate(cm):
         ax.text(j, i, str(v), ha="center", va="center", fontsize=8,
                 color="white" if v > cm.max() / 2 else "black")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_png(fig, path)
 
 
 # ---------------------------------------------------------------- training

@@ -31,25 +31,21 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import torch
 
+from corpus_tools.core.config import Inventory, load_corpus_config, load_yaml
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.plotting import new_figure, save_png, twin_plot
+from corpus_tools.core.tables import publish_dir, read_df
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
+from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.dialogue.replay import replay_corpus
+from corpus_tools.policy.dagger import DAggerConfig, train_dagger
+from corpus_tools.policy.dqn import PRESETS, DQNConfig, save_run, train_dqn
 from corpus_tools.policy.history import resolve_init
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-
-from corpus_tools.core.config import Inventory, load_corpus_config, load_yaml  # noqa: E402
-from corpus_tools.core.errors import InputError  # noqa: E402
-from corpus_tools.core.tables import publish_dir, read_df  # noqa: E402
-from corpus_tools.corpus.split import load_or_make_split, sessions_of  # noqa: E402
-from corpus_tools.dialogue.features import ObservationLayout  # noqa: E402
-from corpus_tools.dialogue.replay import replay_corpus  # noqa: E402
-from corpus_tools.policy.dagger import DAggerConfig, train_dagger  # noqa: E402
-from corpus_tools.policy.dqn import PRESETS, DQNConfig, save_run, train_dqn  # noqa: E402
-from corpus_tools.policy.policies import CorpusExpert  # noqa: E402
-from corpus_tools.policy.qnet import QNetwork  # noqa: E402
-from corpus_tools.simulator.usermodel import load_user  # noqa: E402
+from corpus_tools.policy.policies import CorpusExpert
+from corpus_tools.policy.qnet import QNetwork
+from corpus_tools.simulator.usermodel import load_user
 
 log = logging.getLogger(__name__)
 
@@ -103,43 +99,32 @@ def _replace(cfg: Any, args: argparse.Namespace) -> Any:
 
 # --------------------------------------------------------------------------- plots
 
-def _twin_plot(path: Path, x: list, left: tuple[str, list], right: tuple[str, list], title: str,
-               xlabel: str) -> None:
-    """One PNG with two series on twin y axes."""
-    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
-    pts = [(a, b) for a, b in zip(x, left[1], strict=True) if b is not None]
-    ax.plot([p[0] for p in pts], [p[1] for p in pts], color="tab:blue", marker=".", label=left[0])
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(left[0], color="tab:blue")
-    ax2 = ax.twinx()
-    pts = [(a, b) for a, b in zip(x, right[1], strict=True) if b is not None]
-    ax2.plot([p[0] for p in pts], [p[1] for p in pts], color="tab:orange", marker=".", label=right[0])
-    ax2.set_ylabel(right[0], color="tab:orange")
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
 def plot_dagger(history: list[dict[str, Any]], out: Path) -> None:
     ep = [r["episode"] for r in history]
-    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
+    fig = new_figure(6, 3.6)
+    ax = fig.subplots()
     ax.plot(ep, [r["loss"] for r in history], marker=".")
     ax.set(xlabel="DAgger episode", ylabel="cross-entropy loss", title="DAgger training loss")
-    fig.tight_layout()
-    fig.savefig(out / "loss.png")
-    plt.close(fig)
-    _twin_plot(out / "success_turns.png", ep, ("success rate", [r["eval_success"] for r in history]),
-               ("average turns", [r["eval_turns"] for r in history]),
-               "DAgger checkpoints: greedy evaluation", "DAgger episode")
+    save_png(fig, out / "loss.png")
+    fig = new_figure(6, 3.6)
+    ax = fig.subplots()
+    twin_plot(ax, ep, ("success rate", [r["eval_success"] for r in history]),
+              ("average turns", [r["eval_turns"] for r in history]), "DAgger episode")
+    ax.set_title("DAgger checkpoints: greedy evaluation")
+    save_png(fig, out / "success_turns.png")
 
 
 def plot_dqn(windows: list[dict[str, Any]], out: Path, title: str) -> None:
     ep = [w["episode"] for w in windows]
-    _twin_plot(out / "loss_reward.png", ep, ("TD loss", [w["loss"] for w in windows]),
-               ("average reward", [w["reward"] for w in windows]), f"{title}: loss and reward", "episode")
-    _twin_plot(out / "success_turns.png", ep, ("success rate", [w["success"] for w in windows]),
-               ("average turns", [w["turns"] for w in windows]), f"{title}: success and turns", "episode")
+    for name, left, right, what in (("loss_reward.png", "loss", "reward", "loss and reward"),
+                                    ("success_turns.png", "success", "turns", "success and turns")):
+        fig = new_figure(6, 3.6)
+        ax = fig.subplots()
+        labels = {"loss": "TD loss", "reward": "average reward", "success": "success rate", "turns": "average turns"}
+        twin_plot(ax, ep, (labels[left], [w[left] for w in windows]), (labels[right], [w[right] for w in windows]),
+                  "episode")
+        ax.set_title(f"{title}: {what}")
+        save_png(fig, out / name)
 
 
 # --------------------------------------------------------------------------- stages

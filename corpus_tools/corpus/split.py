@@ -175,6 +175,12 @@ def split_by_protocol(df: pd.DataFrame, sessions: pd.DataFrame, protocol: str, s
     return split_examples(kept.reset_index(drop=True), val, test, seed, source=source)
 
 
+def add_splits_argument(parser: argparse.ArgumentParser, use: str = "its test sessions are held out") -> None:
+    """The `--splits` option every stage that holds data out shares."""
+    parser.add_argument("--splits", type=Path, help=f"session_split.parquet from `split`: {use} (default: the "
+                                                    "default session split of the tables' sessions)")
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, type=Path, help="da_examples.parquet (from `parse`)")
     parser.add_argument("--out", required=True, type=Path, help=f"output folder; writes {OUTPUT_NAME} and {SESSION_SPLIT_NAME}")

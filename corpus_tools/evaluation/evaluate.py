@@ -102,7 +102,11 @@ from corpus_tools.core.tables import (
     publish_dir,
     read_df,
 )
-from corpus_tools.corpus.split import load_or_make_split, sessions_of
+from corpus_tools.corpus.split import (
+    add_splits_argument,
+    load_or_make_split,
+    sessions_of,
+)
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
 from corpus_tools.env.noise import (
@@ -676,7 +680,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--extractor", type=Path, help="action extractor folder (end-to-end condition)")
     parser.add_argument("--tables", type=Path, help="processed tables: the end-to-end utterance pool comes from "
                                                     "their held-out test sessions")
-    parser.add_argument("--splits", type=Path, help="session_split.parquet (default: the default session split)")
+    add_splits_argument(parser, "the end-to-end utterance pool uses its test sessions")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `evaluate:` sections")
     parser.add_argument("--as-study", type=int, metavar="N_SUBJECTS",
                         help="also write trials.csv: a simulated user study of N_SUBJECTS subjects")

@@ -49,7 +49,12 @@ from corpus_tools.core.tables import (
     publish_dir,
     read_tables,
 )
-from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
+from corpus_tools.corpus.split import (
+    add_splits_argument,
+    load_or_make_split,
+    session_splits,
+    sessions_of,
+)
 from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.features import FeatureLayout, ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
@@ -296,8 +301,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tables", required=True, type=Path, help="folder with moves.parquet and tasks.parquet")
     parser.add_argument("--simulator", required=True, type=Path, help="folder written by fit-simulator")
     parser.add_argument("--out", required=True, type=Path, help="output folder (fidelity.json, fidelity.png)")
-    parser.add_argument("--splits", type=Path,
-                        help="session_split.parquet from `split` (default: the default session split)")
+    add_splits_argument(parser, "its test sessions are the corpus side")
     parser.add_argument("--config", type=Path, help="stage config with a `fidelity:` section (episodes, seed)")
     parser.add_argument("--episodes", type=int, help="simulated dialogues per user model (default: config, 1000)")
     parser.add_argument("--seed", type=int, help="episode i is seeded seed + i (default: config, 0)")

@@ -67,7 +67,11 @@ from corpus_tools.core.mcap_io import (
 )
 from corpus_tools.core.spec import STATE_VARS, Intent, Var
 from corpus_tools.core.tables import read_df
-from corpus_tools.corpus.split import load_or_make_split, sessions_of
+from corpus_tools.corpus.split import (
+    add_splits_argument,
+    load_or_make_split,
+    sessions_of,
+)
 from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
 from corpus_tools.env.find_task import EnvConfig, FindTaskEnv
@@ -247,8 +251,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--simulator", type=Path, help="behaviour-cloned ELD folder (default: the rule user)")
     parser.add_argument("--tables", type=Path, help="processed tables folder: realise ELD's words from "
                                                     "corpus utterances (default: templates)")
-    parser.add_argument("--splits", type=Path, help="session_split.parquet: the pool uses its test sessions "
-                                                    "(default: the default session split)")
+    add_splits_argument(parser, "the utterance pool uses its test sessions")
     parser.add_argument("--config", type=Path, help="YAML with the `inventory:` and `record:` sections")
     parser.add_argument("--corpus-name", help="corpus named in the metadata (default: the tables folder's "
                                               "name, or the simulator folder's)")

@@ -45,7 +45,11 @@ from corpus_tools.core.tables import (
     publish_dir,
     read_df,
 )
-from corpus_tools.corpus.split import load_or_make_split, sessions_of
+from corpus_tools.corpus.split import (
+    add_splits_argument,
+    load_or_make_split,
+    sessions_of,
+)
 
 log = logging.getLogger(__name__)
 
@@ -555,8 +559,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--moves", required=True, type=Path, help="moves table (Parquet or CSV)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (lexicon, metrics, extractions)")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `extractor:` sections")
-    parser.add_argument("--splits", type=Path,
-                        help="session_split.parquet from `split` (default: the default session split)")
+    add_splits_argument(parser, "the lexicon is learned on train and val, scored on test")
     parser.add_argument("--no-extractions", action="store_true", help="do not write extractions.parquet")
 
 

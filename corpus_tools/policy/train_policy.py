@@ -37,7 +37,11 @@ from corpus_tools.core.config import Inventory, load_corpus_config, load_yaml
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png, twin_plot
 from corpus_tools.core.tables import publish_dir, read_df
-from corpus_tools.corpus.split import load_or_make_split, sessions_of
+from corpus_tools.corpus.split import (
+    add_splits_argument,
+    load_or_make_split,
+    sessions_of,
+)
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.policy.dagger import DAggerConfig, train_dagger
@@ -211,8 +215,7 @@ def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", required=True, choices=("dagger", "dqn"))
     parser.add_argument("--tables", type=Path, help="processed tables folder (moves, tasks): the corpus expert")
-    parser.add_argument("--splits", type=Path, help="session_split.parquet: the expert is fit on its train and "
-                                                    "val sessions (default: the default session split)")
+    add_splits_argument(parser, "the expert is fit on its train and val sessions")
     parser.add_argument("--simulator", type=Path, help="behaviour-cloned user simulator folder (default: rule ELD)")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
     parser.add_argument("--init", type=Path, help="dqn: checkpoint, or DAgger output folder (its checkpoint of "

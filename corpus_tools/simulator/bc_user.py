@@ -62,7 +62,12 @@ from corpus_tools.core.tables import (
     publish_dir,
     read_tables,
 )
-from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
+from corpus_tools.corpus.split import (
+    add_splits_argument,
+    load_or_make_split,
+    session_splits,
+    sessions_of,
+)
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.simulator.misunderstand import TARGET_COLUMNS, synthesize
@@ -468,8 +473,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tables", required=True, type=Path, help="folder with moves.parquet and tasks.parquet")
     parser.add_argument("--out", required=True, type=Path, help="output model folder")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `simulator:` (SimulatorConfig)")
-    parser.add_argument("--splits", type=Path,
-                        help="session_split.parquet from `split` (default: the default session split)")
+    add_splits_argument(parser, "train fits, val stops early, test is held out")
     parser.add_argument("--seed", type=int, help="seed of augmentation and training (default 0)")
     parser.add_argument("--epochs", type=int, help="maximum epochs")
     parser.add_argument("--misunderstanding-ratio", type=float, dest="misunderstanding_ratio",

@@ -32,6 +32,7 @@ from corpus_tools.core.mcap_io import (
     read_metadata,
 )
 from corpus_tools.core.spec import ACTION_NAMES, N_ACTIONS, Var
+from corpus_tools.core.tables import MARKER
 
 META = {"corpus": "fixture", "config_hash": "c0ffee", "seed": 7, "run": "test"}
 GOALS = [{"object": "red-cup", "type": "cup", "attribute": "red", "location": "drawer"},
@@ -306,7 +307,7 @@ def test_corpus_sessions_to_mcap(tmp_path: Path) -> None:
     assert len(read_mcap(out / "s2.mcap")) == 0 and read_metadata(out / "s2.mcap")["complete"] == "true"
     # rerun replaces the folder as a whole; nothing else is left next to it
     corpus_sessions_to_mcap(moves[moves.task_id == 0], tasks[tasks.task_id == 0], sessions[:1], out, "fixture")
-    assert sorted(p.name for p in out.iterdir()) == ["s1.mcap"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "s1.mcap"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mcap"]
 
 

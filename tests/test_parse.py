@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, TierNames
-from corpus_tools.core.tables import SCHEMA_KEY, SCHEMA_VERSION, SCHEMAS, read_df
+from corpus_tools.core.tables import MARKER, SCHEMA_KEY, SCHEMA_VERSION, SCHEMAS, read_df
 from corpus_tools.corpus.parse import (
     TABLES,
     parse_corpus,
@@ -179,7 +179,7 @@ def test_cli_writes_tables_with_schema_metadata(tmp_path: Path) -> None:
     raw = write_raw(tmp_path, sample_session(), sample_session(offset_ms=5_000))
     out = tmp_path / "processed" / "fixture"
     assert main(["parse", str(raw), "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(f"{t}.parquet" for t in TABLES)
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER] + [f"{t}.parquet" for t in TABLES])
     for name in TABLES:
         schema = pq.read_schema(out / f"{name}.parquet")
         assert schema.metadata[SCHEMA_KEY] == SCHEMA_VERSION.encode()
@@ -213,7 +213,7 @@ def test_error_in_second_file_leaves_previous_outputs_untouched(tmp_path: Path) 
 def test_rerun_replaces_all_four_tables(tmp_path: Path) -> None:
     out = tmp_path / "out"
     write_tables(parse_corpus(write_raw(tmp_path / "one", sample_session()), CFG), out)
-    two = write_raw(tmp_path / "two", sample_session(), sample_session())
+    two = write_raw(tmp_path / "two", sample_session(), sample_session(offset_ms=1))
     assert main(["parse", str(two), "--out", str(out)]) == 0
     assert len(read_df(out / "sessions.parquet", "sessions")) == 2
     assert len(read_df(out / "tasks.parquet", "tasks")) == 2

@@ -15,25 +15,31 @@ long recording stopped by hand still holds every finished episode, and the
 file is a valid, indexed MCAP rather than a half-written one; readers can
 check `read_metadata(path)["complete"]`. If finishing the file fails itself
 (for example a full disk), the temporary file is removed and nothing is left.
+A writer holds a lock on its temporary file; one killed outright (SIGKILL)
+leaves it behind, and the next writer of the same target removes every such
+temporary whose lock is free.
 
 File-level metadata is two records: `corpus_tools` at the start (corpus,
 config_hash, seed, package_version and any given keys) and
 `corpus_tools.status` at the end (complete, end_reason, messages).
-Chunks carry CRCs, and so does the data section.
+Chunks carry CRCs, and so do the data section and the summary section.
 
-Reading: `read_mcap` returns a DataFrame (CRC validation on, every message
-decoded against its schema), `iter_messages_recover` salvages the complete
+Reading: `read_mcap` returns a DataFrame (with CRC validation on, the default,
+the data-section and summary CRCs are checked before any record is read, and
+the chunk CRCs as chunks are read; every message decoded against its schema), `iter_messages_recover` salvages the complete
 chunks of a truncated file, and `read_metadata` merges the metadata records.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
-import shutil
+import re
 import struct
 import tempfile
+import zlib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import fields
 from pathlib import Path
@@ -52,8 +58,10 @@ from tqdm import tqdm
 from corpus_tools import __version__
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import HEL_ACTIONS, STATE_VARS, Intent, Var
-from corpus_tools.core.tables import publish_dir, umask_mode
+from corpus_tools.core.tables import check_output_dir, staged_dir, umask_mode
 
+#: The stage name `corpus_sessions_to_mcap` marks its output folder with (`record --corpus`).
+CORPUS_STAGE = "record"
 NS_PER_S = 1_000_000_000
 LOG_LEVEL_INFO = 2
 METADATA_NAME = "corpus_tools"
@@ -190,8 +198,10 @@ class TrajectoryWriter:
         """Start the file under a temporary name next to `path` and write the metadata record."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
+        fcntl.flock(fd, fcntl.LOCK_EX)  # held until the file is renamed: tells later writers we are alive
         self._tmp = Path(tmp)
         self._fh = os.fdopen(fd, "wb")
+        _remove_stale_temporaries(self.path, self._tmp)
         self._writer = Writer(self._fh, chunk_size=self.chunk_size, compression=CompressionType.ZSTD,
                               enable_data_crcs=True)
         self._writer.start(library=f"corpus-tools/{__version__} {LIBRARY_IDENTIFIER}")
@@ -221,9 +231,9 @@ class TrajectoryWriter:
             self._writer.finish()
             self._fh.flush()
             os.fsync(self._fh.fileno())
-            self._fh.close()
             os.chmod(self._tmp, umask_mode())
-            os.replace(self._tmp, self.path)
+            os.replace(self._tmp, self.path)  # before close: the lock covers the temporary until it is gone
+            self._fh.close()
         except BaseException:
             self._discard()
             raise
@@ -251,6 +261,25 @@ class TrajectoryWriter:
         if self._tmp is not None:
             self._tmp.unlink(missing_ok=True)
         self._writer = self._fh = self._tmp = self._add = None
+
+
+def _remove_stale_temporaries(path: Path, ours: Path) -> None:
+    """Delete temporaries of `path` left by writers that were killed (their lock is free)."""
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.[A-Za-z0-9_]{{8}}\.tmp$")
+    for entry in path.parent.iterdir():
+        if entry == ours or not pattern.match(entry.name):
+            continue
+        try:
+            fd = os.open(entry, os.O_RDONLY | os.O_NONBLOCK)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            entry.unlink(missing_ok=True)
+        except OSError:  # locked: a live writer
+            pass
+        finally:
+            os.close(fd)
 
 
 def log_message(t_ns: int, speaker: str, text: str, file: str, line: int) -> dict[str, Any]:
@@ -466,6 +495,59 @@ def _ends_with_magic(path: Path) -> bool:
         return fh.read() == MCAP0_MAGIC
 
 
+_FOOTER = struct.Struct("<BQQQI")   # opcode, length, summary_start, summary_offset_start, summary_crc
+_DATA_END = struct.Struct("<BQI")   # opcode, length, data_section_crc
+_OP_FOOTER, _OP_DATA_END = 0x02, 0x0F
+
+
+def _crc(fh: Any, start: int, end: int, crc: int = 0) -> int:
+    fh.seek(start)
+    while start < end:
+        block = fh.read(min(1 << 20, end - start))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        start += len(block)
+    return crc
+
+
+def verify_section_crcs(path: str | Path) -> None:
+    """Check the data-section CRC (DataEnd record) and the summary CRC (footer) of a finished file;
+    the mcap reader checks chunk CRCs only, so a flipped byte in metadata, schemas, channels or the
+    summary would otherwise go unnoticed. A CRC of 0 means "not computed" (MCAP spec)."""
+    path = Path(path)
+    with _open(path) as fh:
+        size = os.fstat(fh.fileno()).st_size
+        footer_pos = size - len(MCAP0_MAGIC) - _FOOTER.size
+        if footer_pos < len(MCAP0_MAGIC) + _DATA_END.size:
+            raise InputError(path, "damaged or not an MCAP file (too short for a footer)")
+        fh.seek(footer_pos)
+        footer = fh.read(_FOOTER.size)
+        opcode, length, summary_start, _, summary_crc = _FOOTER.unpack(footer)
+        if opcode != _OP_FOOTER or length != _FOOTER.size - 9 or not 0 <= summary_start <= footer_pos:
+            raise InputError(path, "damaged or not an MCAP file (no valid footer record)")
+        data_end_pos = (summary_start or footer_pos) - _DATA_END.size
+        fh.seek(data_end_pos)
+        opcode, length, data_crc = _DATA_END.unpack(fh.read(_DATA_END.size))
+        if opcode != _OP_DATA_END or length != 4:
+            raise InputError(path, "damaged MCAP file (no data-end record before the summary)")
+        if data_crc and _crc(fh, 0, data_end_pos) != data_crc:
+            raise InputError(path, "damaged MCAP file: the data-section CRC does not match")
+        if summary_crc:
+            crc = zlib.crc32(footer[:-4], _crc(fh, summary_start or footer_pos, footer_pos))
+            if crc != summary_crc:
+                raise InputError(path, "damaged MCAP file: the summary CRC does not match")
+
+
+def _verify_finished(path: Path) -> None:
+    """`verify_section_crcs` for a file that ends with the closing magic (an unfinished file keeps
+    the reader's own, more helpful "truncated" message)."""
+    with _open(path):
+        pass
+    if _ends_with_magic(path):
+        verify_section_crcs(path)
+
+
 def _damaged(path: Path, exc: BaseException) -> InputError:
     if _ends_with_magic(path):
         return InputError(path, f"damaged or not an MCAP file ({_describe(exc)})")
@@ -477,6 +559,8 @@ def iter_trajectory(path: str | Path, *, validate_crcs: bool = True, validate_sc
                     topics: list[str] | None = None) -> Iterator[TrajectoryMessage]:
     """Decoded messages of a finished MCAP file in file order (`read_mcap` sorts them by log time)."""
     path = Path(path)
+    if validate_crcs:
+        _verify_finished(path)
     with _open(path) as fh:
         n = 0
         try:
@@ -551,6 +635,7 @@ def read_metadata(path: str | Path) -> dict[str, str]:
     any given keys, and complete / end_reason / messages from the status record)."""
     path = Path(path)
     merged: dict[str, str] = {}
+    _verify_finished(path)
     with _open(path) as fh:
         try:
             for record in make_reader(fh, validate_crcs=True).iter_metadata():
@@ -652,19 +737,15 @@ def corpus_sessions_to_mcap(moves_df: pd.DataFrame, tasks_df: pd.DataFrame, sess
     """
     for df, name in ((moves_df, "moves"), (tasks_df, "tasks"), (sessions_df, "sessions")):
         _check_columns(df, name)
-    out_dir = Path(out_dir)
-    if out_dir.exists() and (not out_dir.is_dir() or any(p.suffix != ".mcap" for p in out_dir.iterdir())):
-        raise InputError(out_dir, "exists and holds other files than .mcap; refusing to replace it")
+    out_dir = check_output_dir(out_dir, CORPUS_STAGE)
     known = set(sessions_df["session_id"])
     stray = sorted((set(tasks_df["session_id"]) | set(moves_df["session_id"])) - known)
     if stray:
         raise InputError("sessions table", f"lacks sessions {stray} named by the tasks/moves tables")
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.", suffix=".tmp"))
     tasks_by = dict(list(tasks_df.groupby("session_id")))
     moves_by = dict(list(moves_df.groupby("session_id")))
     names: list[str] = []
-    try:
+    with staged_dir(out_dir, CORPUS_STAGE) as tmp:
         for session in tqdm(sessions_df.itertuples(index=False), total=len(sessions_df), disable=not progress,
                             desc="sessions -> mcap", unit="session"):
             sid = str(session.session_id)
@@ -676,8 +757,4 @@ def corpus_sessions_to_mcap(moves_df: pd.DataFrame, tasks_df: pd.DataFrame, sess
             with TrajectoryWriter(tmp / f"{sid}.mcap", meta) as writer:
                 _write_session(writer, sid, tasks_by.get(sid, tasks_df.iloc[:0]), moves_by.get(sid, moves_df.iloc[:0]))
             names.append(f"{sid}.mcap")
-        publish_dir(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return [out_dir / n for n in names]

@@ -1,15 +1,25 @@
-"""Arrow schemas of the processed tables (DESIGN §4) and atomic Parquet I/O."""
+"""Arrow schemas of the processed tables (docs/DATA_DICTIONARY.md), verified Parquet I/O and the
+one way a stage publishes its outputs: single files by temporary-file-then-rename, folders by
+`staged_dir` (built beside the target, published by one rename, under a lock, marked as ours)."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
+import fcntl
+import hashlib
 import io
+import json
 import os
+import re
 import shutil
 import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -18,6 +28,12 @@ from corpus_tools.core.errors import InputError
 
 SCHEMA_VERSION = "1"
 SCHEMA_KEY = b"corpus_tools.schema_version"
+#: sha256 of the table's values (`content_sha256`), stored in the Parquet schema metadata and
+#: checked on read: page checksums do not cover page headers or the footer.
+CONTENT_KEY = b"corpus_tools.content_sha256"
+#: The file `staged_dir` writes into every folder it publishes: the stage's name and the sha256
+#: of every file, so a stage replaces only its own folders and loaders can verify what they read.
+MARKER = ".corpus-tools.json"
 
 _s = pa.string()
 SCHEMAS: dict[str, pa.Schema] = {
@@ -63,36 +79,91 @@ def umask_mode() -> int:
     return 0o666 & ~_umask()
 
 
+def _os_error(path: Path, exc: OSError) -> InputError:
+    return InputError(path, f"cannot write ({exc.strerror or exc.__class__.__name__})")
+
+
+def content_sha256(table: pa.Table) -> str:
+    """sha256 of a table's column names, types, null masks and values (nulls filled), independent
+    of chunking and of what a writer leaves under null slots, so a read-back table hashes alike."""
+    h = hashlib.sha256()
+    for name in table.column_names:
+        col = table.column(name).combine_chunks()
+        h.update(f"{name}\0{col.type}\0{len(col)}\0".encode())
+        h.update(np.packbits(col.is_null().to_numpy(zero_copy_only=False)).tobytes())
+        if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
+            filled = col.fill_null("")
+            _, offset_buf, data = filled.buffers()
+            width = np.int64 if pa.types.is_large_string(col.type) else np.int32
+            offsets = np.frombuffer(offset_buf, dtype=width)[filled.offset:filled.offset + len(filled) + 1]
+            h.update((offsets - offsets[0]).astype(np.int64).tobytes())
+            h.update(b"" if data is None else memoryview(data)[offsets[0]:offsets[-1]])
+        elif pa.types.is_boolean(col.type) or pa.types.is_integer(col.type) or pa.types.is_floating(col.type):
+            filled = col.fill_null(False if pa.types.is_boolean(col.type) else 0)
+            h.update(filled.to_numpy(zero_copy_only=False).tobytes())
+        else:  # nested or temporal columns: their Python values
+            h.update(json.dumps(col.to_pylist(), default=str).encode())
+    return h.hexdigest()
+
+
+def _fsync_file(path: str | Path) -> None:
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
+
+
 def atomic_write_table(table: pa.Table, path: str | Path) -> None:
-    """Write Parquet to a temporary file in the same folder, fsync, then os.replace."""
+    """Write Parquet (zstd, page checksums, the content hash in the schema metadata) to a temporary
+    file in the same folder, fsync, then os.replace; an OS error is an InputError, nothing left."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           CONTENT_KEY: content_sha256(table).encode()})
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise _os_error(path, exc) from None
     os.close(fd)
     try:
-        pq.write_table(table, tmp, compression="zstd")
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
+        pq.write_table(table, tmp, compression="zstd", write_page_checksum=True)
+        _fsync_file(tmp)
         os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise _os_error(path, exc) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
 def write_df(df: pd.DataFrame, name: str, path: str | Path) -> None:
+    """`to_table` then `atomic_write_table`."""
     atomic_write_table(to_table(df, name), path)
 
 
-def read_df(path: str | Path, name: str | None = None) -> pd.DataFrame:
-    """Read a processed table; with `name`, check its columns and schema version."""
+def read_table(path: str | Path, require_hash: bool = False) -> pa.Table:
+    """A Parquet file with its page checksums and (when present, or `require_hash`) its content
+    hash verified: a damaged file is an InputError, never silently changed values."""
     path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "table not found" if not path.exists() else "not a regular file")
     try:
-        table = pq.read_table(path)
-    except FileNotFoundError:
-        raise InputError(path, "table not found") from None
-    except (pa.ArrowInvalid, OSError) as exc:
+        table = pq.read_table(path, page_checksum_verification=True)
+    except (pa.ArrowException, OSError) as exc:
         raise InputError(path, f"not a readable Parquet file ({exc.__class__.__name__})") from None
+    stored = (table.schema.metadata or {}).get(CONTENT_KEY)
+    if stored is None and require_hash:
+        raise InputError(path, "table has no content checksum: not written by corpus-tools (rerun the stage)")
+    if stored is not None and stored.decode(errors="replace") != content_sha256(table):
+        raise InputError(path, "table content does not match its checksum: the file is damaged")
+    return table
+
+
+def read_df(path: str | Path, name: str | None = None) -> pd.DataFrame:
+    """Read a table (verified by `read_table`); with `name`, also check its columns, schema version
+    and that it carries the content hash every corpus-tools table is written with."""
+    path = Path(path)
+    table = read_table(path, require_hash=name is not None)
     if name is not None:
         meta = table.schema.metadata or {}
         if meta.get(SCHEMA_KEY) != SCHEMA_VERSION.encode():
@@ -106,8 +177,11 @@ def read_df(path: str | Path, name: str | None = None) -> pd.DataFrame:
 def atomic_write_bytes(data: bytes, path: str | Path) -> None:
     """Same temporary-file-then-rename discipline for JSON, PNG and other small outputs."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise _os_error(path, exc) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -115,37 +189,188 @@ def atomic_write_bytes(data: bytes, path: str | Path) -> None:
             os.fsync(fh.fileno())
         os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise _os_error(path, exc) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
 def atomic_write_text(text: str, path: str | Path) -> None:
+    """`atomic_write_bytes` of UTF-8 text."""
     atomic_write_bytes(text.encode("utf-8"), path)
 
 
-def check_output_dir(out: Path, allowed: frozenset[str] | set[str] | tuple[str, ...]) -> None:
-    """An existing output folder may be replaced only if it holds nothing but this stage's files."""
-    if out.exists():
-        if not out.is_dir():
-            raise InputError(out, "output path exists and is not a folder")
-        other = sorted(p.name for p in out.iterdir() if p.name not in allowed)
-        if other:
-            raise InputError(out, f"output folder holds other files {other[:5]}; choose another --out")
+def check_output_file(path: str | Path) -> Path:
+    """An output file path that can be written: not a folder, its parent not a file. Checked before
+    a stage does its work, so a bad `--report` or `--out` costs nothing."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(path, "output file path is a folder")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(path, f"{parent} is not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise InputError(path, f"folder {parent} is not writable")
+            break
+    return path
 
 
-def publish_dir(tmp: Path, out: Path) -> None:
-    """Move a finished temporary folder (built next to `out`) into place, replacing an earlier
-    output: the old folder is renamed aside first, so `out` is never a mix of old and new files;
-    a kill between the two renames leaves `out` absent and the old one under `.NAME.old-*`."""
-    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp's folders are 0700
-    if out.exists():
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / out.name)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _files(folder: Path) -> Iterator[Path]:
+    for path in sorted(folder.rglob("*")):
+        if path.is_file() and path.name != MARKER:
+            yield path
+
+
+def read_marker(folder: str | Path) -> dict[str, Any] | None:
+    """The marker `staged_dir` wrote into `folder` (None if there is none or it is unreadable)."""
+    try:
+        data = json.loads((Path(folder) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) and isinstance(data.get("sha256"), dict) else None
+
+
+def verify_dir(folder: str | Path, stage: str, required: Iterable[str] = ()) -> dict[str, Any]:
+    """Check a folder published by `stage`: its marker, the `required` files, and every file's
+    sha256 as recorded at publication. Returns the marker; InputError naming what is wrong."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(folder, "folder not found" if not folder.exists() else "not a folder")
+    missing = [name for name in required if not (folder / name).is_file()]
+    if missing:
+        raise InputError(folder, f"missing {missing}: not a complete {stage} output folder")
+    marker = read_marker(folder)
+    if marker is None or marker.get("stage") != stage:
+        raise InputError(folder, f"not a folder written by corpus-tools {stage} (no or another {MARKER})")
+    for name, digest in marker["sha256"].items():
+        path = folder / name
+        if not path.is_file():
+            raise InputError(path, f"listed in {MARKER} but missing")
+        if sha256_file(path) != digest:
+            raise InputError(path, "checksum differs from the one recorded when it was written: damaged file")
+    unlisted = [p.relative_to(folder).as_posix() for p in _files(folder)
+                if p.relative_to(folder).as_posix() not in marker["sha256"]]
+    if unlisted:
+        raise InputError(folder, f"files not written by {stage}: {unlisted[:5]}")
+    return marker
+
+
+def check_output_dir(out: str | Path, stage: str) -> Path:
+    """`out` may be created, or replaced if it is empty or a folder this stage published itself."""
+    out = Path(out)
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise InputError(out, "output path exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        marker = read_marker(out)
+        if marker is None or marker.get("stage") != stage:
+            owner = "another stage" if marker else "corpus-tools"
+            raise InputError(out, f"output folder exists and was not written by {stage} ({owner} did not "
+                                  "mark it as its own); refusing to replace it: choose another --out or remove it")
+    return out
+
+
+def _stale(parent: Path, name: str) -> list[Path]:
+    pattern = re.compile(rf"^\.{re.escape(name)}\.(?:stage|old)-[A-Za-z0-9_]{{8}}(?:\.tmp)?$")
+    return [p for p in parent.iterdir() if pattern.match(p.name)]
+
+
+@contextlib.contextmanager
+def _lock(out: Path) -> Iterator[None]:
+    """Exclusive, non-blocking lock `.NAME.lock` beside `out`, removed on release."""
+    path = out.parent / f".{out.name}.lock"
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, umask_mode())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise InputError(out, "another corpus-tools run is writing this output now; wait for it "
+                                      "to finish or choose another --out") from None
+            raise
+        try:
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)  # the holder removed the file between our open and our lock: retry
+    try:
+        yield
+    finally:
+        Path(path).unlink(missing_ok=True)
+        os.close(fd)
+
+
+def _finish(tmp: Path, stage: str) -> None:
+    """Write the marker, fix modes (mkdtemp's 0700) to the umask's, fsync every file and folder."""
+    digests = {p.relative_to(tmp).as_posix(): sha256_file(p) for p in _files(tmp)}
+    (tmp / MARKER).write_text(json.dumps({"stage": stage, "sha256": digests}, indent=1, sort_keys=True) + "\n",
+                              encoding="utf-8")
+    dir_mode, file_mode = 0o777 & ~_umask(), umask_mode()
+    for path in [tmp, *tmp.rglob("*")]:
+        if path.is_dir():
+            os.chmod(path, dir_mode)
+        else:
+            os.chmod(path, file_mode)
+            _fsync_file(path)
+    for path in [*(p for p in tmp.rglob("*") if p.is_dir()), tmp]:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def staged_dir(out: str | Path, stage: str) -> Iterator[Path]:
+    """Build an output folder: `with staged_dir(out, "train-da") as tmp:` write into `tmp`.
+
+    `out` must be absent, empty, or a folder `stage` published before (see `check_output_dir`).
+    Under a lock beside `out` (a second writer gets an InputError), stale temporaries of earlier
+    killed runs for the same target are removed, a temporary folder is made beside `out`, and on
+    success it gets the marker, umask modes and fsync, and replaces `out` in one rename (an old
+    folder is renamed aside first and then deleted). On any failure the temporary folder is
+    removed; an OS error (read-only folder, full disk) becomes one InputError line."""
+    out = check_output_dir(out, stage)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        lock = _lock(out)
+        lock.__enter__()
+    except OSError as exc:
+        raise _os_error(out, exc) from None
+    tmp: Path | None = None
+    try:
+        for stale in _stale(out.parent, out.name):
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.stage-", suffix=".tmp"))
+        yield tmp
+        _finish(tmp, stage)
+        check_output_dir(out, stage)
+        if out.exists():
+            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+            os.replace(out, old / out.name)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except OSError as exc:
+        raise _os_error(out, exc) from None
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        lock.__exit__(None, None, None)
 
 
 def write_csv(rows: list[dict[str, Any]], path: Path) -> None:

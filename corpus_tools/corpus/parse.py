@@ -6,7 +6,16 @@ annotation convention: tiers `{speaker}-utt`, `-da`, `-ref`, `-point`, `-ho`
 for ELD and HEL plus `task` (names mappable with the `tiers:` section of
 --config). Anything that cannot be trusted stops the run with one line naming
 the file, the tier and the annotation id or time, and nothing is written. The
-four tables are written to a temporary folder beside DIR, then moved into DIR.
+four tables (and `--report`, when it names a file inside DIR) are written to a
+temporary folder beside DIR, which then replaces DIR in one rename
+(`corpus_tools.core.tables.staged_dir`): DIR must be new, empty, or an earlier
+`parse` output.
+
+Input files: the regular files of RAW_DIR whose name ends in `.eaf` (any case),
+at most MAX_EAF_BYTES each; hidden entries, subfolders and other files are
+skipped and logged; a FIFO, device or other non-regular `.eaf` entry, and two
+files with the same bytes (the same session under two names would leak across
+the train/test split), are refused.
 
 Move grouping:
 - A move is an utterance plus the pointing and H-O annotations of the same
@@ -47,8 +56,7 @@ import json
 import logging
 import os
 import re
-import secrets
-import shutil
+import stat
 from bisect import bisect_left, bisect_right
 from collections import Counter
 from dataclasses import dataclass, field
@@ -73,11 +81,20 @@ from corpus_tools.core.config import (
     load_corpus_config,
 )
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.tables import SCHEMAS, atomic_write_text, write_df
+from corpus_tools.core.tables import (
+    SCHEMAS,
+    atomic_write_text,
+    check_output_dir,
+    check_output_file,
+    staged_dir,
+    write_df,
+)
 
 log = logging.getLogger(__name__)
 
 TABLES = ("sessions", "tasks", "moves", "da_examples")
+#: Largest .eaf file read (ELAN files of hour-long sessions are a few MB).
+MAX_EAF_BYTES = 256 * 1024 * 1024
 REF_KEYS = ("type", "color", "location", "object")
 HAND_OVER = "hand-over"
 _ALIGNED_KINDS = ("utt", "point", "ho")
@@ -607,11 +624,32 @@ def _assemble(path: Path, speakers: dict[str, _Speaker], tasks: list, data: byte
     return ParsedSession(sid, {"sessions": se, "tasks": tk, "moves": mv, "da_examples": da}, stats)
 
 
-def _parse_path(path: Path, cfg: CorpusConfig, values: _Values) -> ParsedSession:
+def _read_regular(path: Path) -> bytes:
+    """The bytes of a regular file of at most MAX_EAF_BYTES; a FIFO or device is refused without
+    blocking (opened non-blocking and checked with fstat)."""
     try:
-        data = path.read_bytes()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as exc:
         raise InputError(path, f"cannot read file ({exc.strerror or exc.__class__.__name__})") from None
+    with os.fdopen(fd, "rb") as fh:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise InputError(path, "not a regular file (a FIFO, device or folder); refusing to read it")
+        if info.st_size > MAX_EAF_BYTES:
+            raise InputError(path, f"file of {info.st_size} bytes exceeds the limit of {MAX_EAF_BYTES}")
+        try:
+            data = fh.read(MAX_EAF_BYTES + 1)
+        except OSError as exc:
+            raise InputError(path, f"cannot read file ({exc.strerror or exc.__class__.__name__})") from None
+    if len(data) > MAX_EAF_BYTES:
+        raise InputError(path, f"file exceeds the limit of {MAX_EAF_BYTES} bytes")
+    return data
+
+
+def _parse_path(path: Path, cfg: CorpusConfig, values: _Values) -> ParsedSession:
+    if not path.stem or path.stem.startswith("."):
+        raise InputError(path, "file name gives an empty or hidden session id")
+    data = _read_regular(path)
     doc = _read_document(path, _parse_xml(path, _decode(path, data)))
     return _FileParser(path, cfg, values, doc).session(data)
 
@@ -656,10 +694,32 @@ def _eaf_files(raw_dir: Path) -> list[Path]:
         raise InputError(raw_dir, "raw folder not found")
     if not raw_dir.is_dir():
         raise InputError(raw_dir, "not a folder")
-    files = sorted(raw_dir.glob("*.eaf"))
+    files, skipped = [], []
+    for entry in sorted(raw_dir.iterdir()):
+        if entry.name.startswith(".") or entry.suffix.lower() != ".eaf" or entry.is_dir():
+            skipped.append(entry.name + ("/" if entry.is_dir() else ""))
+        else:
+            files.append(entry)
+    if skipped:
+        log.info("%s: skipped %d entries that are not .eaf files (hidden, folders or other names): %s%s",
+                 raw_dir, len(skipped), ", ".join(skipped[:10]), " ..." if len(skipped) > 10 else "")
     if not files:
         raise InputError(raw_dir, "no .eaf files in folder")
     return files
+
+
+def _check_distinct(sessions: list[ParsedSession]) -> None:
+    """Refuse two files with the same bytes or the same session id."""
+    by_hash: dict[str, str] = {}
+    by_id: dict[str, str] = {}
+    for s in sessions:
+        name, digest = s.columns["sessions"]["source_file"][0], s.columns["sessions"]["source_sha256"][0]
+        if digest in by_hash:
+            raise InputError(name, f"same content as {by_hash[digest]}: one session under two names "
+                                   "(it would leak across the train/test split)")
+        if s.session_id.lower() in by_id:
+            raise InputError(name, f"session id {s.session_id!r} already given by {by_id[s.session_id.lower()]}")
+        by_hash[digest] = by_id[s.session_id.lower()] = name
 
 
 def _frames(sessions: list[ParsedSession]) -> dict[str, pd.DataFrame]:
@@ -701,6 +761,7 @@ def parse_corpus_summary(raw_dir: str | Path, cfg: CorpusConfig,
     values = _Values(cfg.inventory)
     sessions = [_parse_path(p, cfg, values)
                 for p in tqdm(files, desc="parse", unit="file", disable=None if progress else True)]
+    _check_distinct(sessions)
     return _frames(sessions), _summary(len(files), sessions)
 
 
@@ -709,28 +770,16 @@ def parse_corpus(raw_dir: str | Path, cfg: CorpusConfig) -> dict[str, pd.DataFra
     return parse_corpus_summary(raw_dir, cfg)[0]
 
 
-def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path) -> None:
-    """Write the four tables to a temporary folder beside out_dir, then move them in.
-
-    A new out_dir appears at once (one rename of the folder); into an existing one the four
-    files are renamed one after the other, so readers see old or new tables, never partial files.
-    """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "output path exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-    tmp.mkdir()
-    try:
+def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path,
+                 extra: dict[str, str] | None = None) -> None:
+    """Publish the four tables (and `extra` name -> text files) as the folder out_dir, in one
+    rename of a temporary folder built beside it (`staged_dir`: out_dir must be new, empty or an
+    earlier parse output; a concurrent parse into it is refused)."""
+    with staged_dir(out_dir, "parse") as tmp:
         for name in TABLES:
             write_df(tables[name], name, tmp / f"{name}.parquet")
-        if not out.exists():
-            os.replace(tmp, out)
-        else:
-            for name in TABLES:
-                os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        for name, text in (extra or {}).items():
+            atomic_write_text(text, tmp / name)
 
 
 # --- CLI ------------------------------------------------------------------------------------------
@@ -740,14 +789,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder of the tables")
     parser.add_argument("--config", type=Path, default=None, metavar="YAML",
                         help="config with inventory/tiers sections (default: built-in convention)")
-    parser.add_argument("--report", type=Path, default=None, metavar="FILE", help="write the summary as JSON")
+    parser.add_argument("--report", type=Path, default=None, metavar="FILE", help="write the summary as JSON (inside DIR: published with the tables)")
 
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_corpus_config(args.config)
+    check_output_dir(args.out, "parse")
+    inside = args.report is not None and args.report.parent.resolve() == args.out.resolve()
+    if args.report is not None and not inside:
+        check_output_file(args.report)
     tables, summary = parse_corpus_summary(args.raw_dir, cfg, progress=True)
-    write_tables(tables, args.out)
-    if args.report is not None:
+    write_tables(tables, args.out, {args.report.name: summary.to_json()} if inside else None)
+    if args.report is not None and not inside:
         atomic_write_text(summary.to_json(), args.report)
     log.info("%s -> %s", summary.line(), args.out)
     return 0

@@ -53,8 +53,6 @@ import json
 import logging
 import math
 import re
-import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,7 +72,12 @@ from corpus_tools.core.config import (
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import IntentCodec, IntentCodes
-from corpus_tools.core.tables import atomic_write_bytes, atomic_write_text, publish_dir
+from corpus_tools.core.tables import (
+    atomic_write_bytes,
+    atomic_write_text,
+    check_output_dir,
+    staged_dir,
+)
 from corpus_tools.dialogue.belief import Goal, Hypotheses, clean_state
 from corpus_tools.dialogue.features import HEL_NONE, ObservationLayout
 from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv, EnvConfig
@@ -91,6 +94,8 @@ if TYPE_CHECKING:
     from corpus_tools.policy.policies import Policy
 
 log = logging.getLogger(__name__)
+
+STAGE = "evaluate"
 
 #: Perception conditions: name -> (NOISE_PRESETS key, label).
 CONDITIONS: dict[str, tuple[str, str]] = {
@@ -619,12 +624,6 @@ def load_config(args: argparse.Namespace) -> EvalConfig:
         raise InputError("command line", str(exc)) from None
 
 
-def _check_out(out: Path) -> None:
-    """An existing output folder is replaced only if it is empty or an earlier evaluation."""
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "results.json").is_file())):
-        raise InputError(out, "exists and is not an earlier evaluate output; choose another --out")
-
-
 def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta: dict[str, Any],
                   curves: Sequence[Curve]) -> pd.DataFrame:
     """results.csv / .json / .md / .png and the curve plots into `folder`."""
@@ -659,7 +658,7 @@ def run(args: argparse.Namespace) -> int:
     curves = [load_curve(n, d, cfg.seeds) for n, d in parse_named(args.curves, "curves")]
     user, _ = load_user(args.simulator, inventory)
     out: Path = args.out
-    _check_out(out)
+    check_output_dir(out, STAGE)
     settings = {"config": dataclasses.asdict(cfg), "policies": {e.name: e.spec for e in entries},
                 "expert": str(args.expert), "simulator": str(args.simulator), "corpus": args.corpus,
                 "inventory": dataclasses.asdict(inventory)}
@@ -670,9 +669,7 @@ def run(args: argparse.Namespace) -> int:
                            for k, v in CONDITIONS.items()},
             "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str))}
     results = evaluate_policies(models, expert, cfg, inventory, user, progress=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         frame = write_outputs(tmp, results, cfg, meta, curves)
         if cfg.record_episodes:
             record_seed = episode_seeds(cfg.eval_seed, 0, 1)[0]
@@ -681,9 +678,6 @@ def run(args: argparse.Namespace) -> int:
                                 seed=record_seed, corpus=args.corpus, env_config=with_noise(cfg.env, "user-study"),
                                 inventory=inventory, user=user,
                                 metadata={"config_hash": meta["config_hash"], "policy": name, "noise": "user-study"})
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     noisy = frame[frame["condition"] == "user-study"].set_index("policy")
     log.info("evaluate: %d policies x %d runs x %d episodes x %d conditions on corpus %s; user-study success %s -> %s",
              len(entries), len(cfg.seeds), cfg.episodes, len(CONDITIONS), args.corpus,

@@ -28,8 +28,6 @@ import argparse
 import io
 import json
 import logging
-import shutil
-import tempfile
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -45,7 +43,7 @@ from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
     check_output_dir,
-    publish_dir,
+    staged_dir,
 )
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
@@ -56,7 +54,7 @@ from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
 
 log = logging.getLogger(__name__)
 
-OUTPUT_FILES = ("fidelity.json", "fidelity.png")
+STAGE = "fidelity"
 START = "<s>"
 
 
@@ -180,8 +178,7 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
              episodes: int = 1000, seed: int = 0, config: EnvConfig | None = None,
              progress: bool = False) -> dict[str, Any]:
     """Compare simulated with held-out corpus dialogues; writes fidelity.json / .png into `out`."""
-    out = Path(out)
-    check_output_dir(out, OUTPUT_FILES)
+    out = check_output_dir(out, STAGE)
     if episodes < 1:
         raise InputError("--episodes", f"must be >= 1, got {episodes}")
     config = config or EnvConfig()
@@ -205,15 +202,9 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     result = {"simulator": str(simulator_dir), "episodes": episodes, "seed": seed, "max_turns": m,
               "hel_policy": "CorpusExpert fit on the simulator's training sessions",
               "heldout_sessions": sorted(heldout), "labels": list(labels), "corpus": corpus, "simulated": sims}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         atomic_write_text(json.dumps(result, indent=1) + "\n", tmp / "fidelity.json")
         plot(corpus, sims, labels, tmp / "fidelity.png", m)
-        check_output_dir(out, OUTPUT_FILES)
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return result
 
 

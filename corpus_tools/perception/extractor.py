@@ -16,8 +16,6 @@ import functools
 import json
 import logging
 import re
-import shutil
-import tempfile
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, fields
@@ -43,8 +41,8 @@ from corpus_tools.core.tables import (
     atomic_write_table,
     atomic_write_text,
     check_output_dir,
-    publish_dir,
     read_df,
+    staged_dir,
 )
 
 log = logging.getLogger(__name__)
@@ -54,7 +52,7 @@ WORD_SLOTS = ("type", "attribute", "location")
 SLOTS = (*WORD_SLOTS, "object")
 REQUIRED_COLUMNS = ("session_id", "speaker", "text", "point_target",
                     "ref_type", "ref_attribute", "ref_location", "ref_object")
-OUTPUT_FILES = ("lexicon.json", "extractor_metrics.json", "extractions.parquet")
+STAGE = "extract"
 LEXICON_FORMAT = 1
 
 
@@ -590,7 +588,7 @@ def _load_config(path: Path | None, seed: int | None, test_frac: float | None) -
 
 def run(args: argparse.Namespace) -> int:
     inventory, cfg = _load_config(args.config, args.seed, args.test_frac)
-    check_output_dir(args.out, OUTPUT_FILES)
+    check_output_dir(args.out, STAGE)
     moves = read_moves(args.moves)
     train_ids, test_ids = split_sessions(moves, cfg, args.split_sessions, str(args.moves))
     split = moves["session_id"].astype(str).map(lambda s: "test" if s in test_ids else "train")
@@ -605,17 +603,11 @@ def run(args: argparse.Namespace) -> int:
         **_metrics(scored, baseline, cfg),
     }
     out: Path = args.out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         lexicon.save(tmp / "lexicon.json")
         atomic_write_text(json.dumps(metrics, indent=1) + "\n", tmp / "extractor_metrics.json")
         if not args.no_extractions:
             atomic_write_table(pa.Table.from_pandas(scored, preserve_index=False), tmp / "extractions.parquet")
-        check_output_dir(out, OUTPUT_FILES)
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     f1 = {s: round(metrics["test"]["slots"][s]["f1"], 4) for s in SLOTS}
     log.info("extract: %d moves (%d test sessions), lexicon %d entries (%d learned); test slot F1 %s -> %s",
              len(moves), len(test_ids), len(lexicon), len(lexicon.learned), f1, out)

@@ -36,8 +36,6 @@ import io
 import json
 import logging
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,13 +75,14 @@ from corpus_tools.core.config import (
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError  # noqa: E402
-from corpus_tools.core.tables import publish_dir  # noqa: E402
+from corpus_tools.core.tables import check_output_dir, staged_dir  # noqa: E402
 from corpus_tools.corpus.split import SPLITS, stratified_split  # noqa: E402
 from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
 
+STAGE = "train-da"
 TINY = "tiny"
 SPIECE = "spiece.model"
 
@@ -378,9 +377,7 @@ class TrainResult:
 def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainConfig(),
              source: object = "<table>") -> TrainResult:
     """Train and save a DA classifier from a table prepared by `prepare_table`."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "output exists and is not a folder")
+    out = check_output_dir(out, STAGE)
     backbone = check_backbone(cfg.backbone)
     start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
@@ -393,9 +390,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
                                  "nothing to tokenise")
     labels = sorted(data["label"].unique())
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
         tokenizer.model_max_length = max_length
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
@@ -428,10 +423,6 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
                        f"DA test confusion (accuracy {test_score['accuracy']:.3f})")
-        publish_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return TrainResult(metrics, classifier, baseline_pipe)
 
 

@@ -26,8 +26,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +39,7 @@ import torch  # noqa: E402
 
 from corpus_tools.core.config import Inventory, load_corpus_config, load_yaml  # noqa: E402
 from corpus_tools.core.errors import InputError  # noqa: E402
-from corpus_tools.core.tables import publish_dir, read_df  # noqa: E402
+from corpus_tools.core.tables import check_output_dir, read_df, staged_dir  # noqa: E402
 from corpus_tools.dialogue.features import ObservationLayout  # noqa: E402
 from corpus_tools.dialogue.replay import replay_corpus  # noqa: E402
 from corpus_tools.policy.dagger import DAggerConfig, ckpt_name, train_dagger  # noqa: E402
@@ -50,6 +48,8 @@ from corpus_tools.policy.policies import CorpusExpert  # noqa: E402
 from corpus_tools.policy.qnet import QNetwork  # noqa: E402
 
 log = logging.getLogger(__name__)
+
+STAGE = "train-policy"
 
 
 # --------------------------------------------------------------------------- inputs
@@ -146,17 +146,9 @@ def plot_dqn(windows: list[dict[str, Any]], out: Path, title: str) -> None:
 
 
 def _build(out: Path, work) -> Any:
-    """Run `work(tmp)` in a temporary folder next to `out`, then publish it."""
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "output exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
-        result = work(tmp)
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return result
+    """Run `work(tmp)` in a `staged_dir` for `out`, published when it returns."""
+    with staged_dir(out, STAGE) as tmp:
+        return work(tmp)
 
 
 def run_dagger(args: argparse.Namespace, inventory: Inventory) -> None:
@@ -237,5 +229,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     inventory = load_corpus_config(args.config).inventory
+    check_output_dir(args.out, STAGE)
     (run_dagger if args.algo == "dagger" else run_dqn)(args, inventory)
     return 0

@@ -34,8 +34,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,8 +57,8 @@ from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
     check_output_dir,
-    publish_dir,
     read_df,
+    staged_dir,
 )
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
@@ -70,7 +68,7 @@ from corpus_tools.simulator.usermodel import UserPolicy
 log = logging.getLogger(__name__)
 
 WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE = "model.safetensors", "config.json", "metrics.json"
-OUTPUT_FILES = (WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE)
+STAGE = "fit-simulator"
 HEADS = ("da", "slots", "point", "ho")
 FORMAT = 1
 
@@ -422,8 +420,7 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
                   inventory: Inventory | None = None, source: object = "tables", progress: bool = False) -> FitResult:
     """Replay, split, augment, train, score and save (see the module docstring)."""
     start = time.perf_counter()
-    out = Path(out)
-    check_output_dir(out, OUTPUT_FILES)
+    out = check_output_dir(out, STAGE)
     inv = inventory or Inventory()
     layout = FeatureLayout(inv)
     heads = user_heads(inv)
@@ -466,16 +463,10 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
               "hidden": list(cfg.hidden), "activation": "relu", "inventory": dataclasses.asdict(inv),
               "inventory_hash": inventory_hash(inv), "split": split._asdict(),
               "config": dataclasses.asdict(cfg)}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         atomic_write_bytes(save(weights, metadata={"format": str(FORMAT)}), tmp / WEIGHTS_FILE)
         atomic_write_text(_json(config), tmp / CONFIG_FILE)
         atomic_write_text(_json(metrics), tmp / METRICS_FILE)
-        check_output_dir(out, OUTPUT_FILES)
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return FitResult(metrics, user, net)
 
 

@@ -366,14 +366,22 @@ def test_cli_writes_report_matching_ground_truth(tmp_path: Path) -> None:
     assert sorted(p.name for p in out.glob("*.eaf")) == ["session_000.eaf", "session_001.eaf", "session_002.eaf"]
 
 
-def test_existing_folder_keeps_other_files_and_drops_stale_sessions(tmp_path: Path) -> None:
+def test_existing_foreign_folder_is_refused_and_own_output_replaced(tmp_path: Path) -> None:
+    """A folder synth did not write is never touched (exit 2); its own earlier output is replaced
+    as a whole, so the sessions of an earlier, larger run disappear."""
     out = tmp_path / "corpus"
     out.mkdir()
     (out / "README.md").write_text("keep me")
-    (out / "session_007.eaf").write_text("stale")
-    assert main(["synth", "--sessions", "2", "--out", str(out)]) == 0
-    assert (out / "README.md").read_text() == "keep me"
-    assert sorted(p.name for p in out.glob("*.eaf")) == ["session_000.eaf", "session_001.eaf"]
+    (out / "session_007.eaf").write_text("not ours")
+    assert main(["synth", "--sessions", "2", "--out", str(out)]) == 2
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "session_007.eaf"]
+    own = tmp_path / "own"
+    assert main(["synth", "--sessions", "3", "--out", str(own)]) == 0
+    assert main(["synth", "--sessions", "2", "--out", str(own)]) == 0
+    assert sorted(p.name for p in own.glob("*.eaf")) == ["session_000.eaf", "session_001.eaf"]
+    probe = tmp_path / "probe"
+    probe.mkdir()
+    assert oct(own.stat().st_mode) == oct(probe.stat().st_mode)  # the umask's mode, not mkdtemp's 0700
 
 
 @pytest.mark.parametrize("yaml_text", ["synth:\n  bogus: 1\n", "synth:\n  p_mishear: 1.5\n",

@@ -41,10 +41,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import re
-import shutil
-import tempfile
 import time
 import uuid
 from collections import Counter
@@ -67,7 +64,7 @@ from corpus_tools.core.config import (
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES
-from corpus_tools.core.tables import atomic_write_bytes
+from corpus_tools.core.tables import staged_dir
 from corpus_tools.corpus.eaf_writer import (
     AlignedAnnotation,
     EafDocument,
@@ -1484,30 +1481,11 @@ def corpus_report(sessions: Sequence[Session], tiers: TierNames | None = None,
 
 
 def _install(payload: Mapping[str, bytes], out_dir: Path) -> None:
-    """Put the rendered files in place without ever leaving a half-written corpus.
-
-    A new folder is built next to `out_dir` and renamed into place; into an
-    existing folder every file is written atomically and stale `session_*.eaf`
-    files of an earlier, larger run are removed (other files are left alone).
-    """
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(out_dir, "output path exists and is not a folder")
-    if not out_dir.exists():
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.", suffix=".tmp"))
-        try:
-            for name, data in payload.items():
-                (tmp / name).write_bytes(data)
-            os.replace(tmp, out_dir)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return
-    for name, data in payload.items():
-        atomic_write_bytes(data, out_dir / name)
-    for stale in sorted(out_dir.glob("session_*.eaf")):
-        if stale.name not in payload:
-            stale.unlink()
+    """Publish the rendered files as the folder `out_dir` with `tables.staged_dir` (one rename, never
+    a half-written corpus); an existing `out_dir` must be empty or an earlier synth output."""
+    with staged_dir(out_dir, "synth") as tmp:
+        for name, data in payload.items():
+            (tmp / name).write_bytes(data)
 
 
 def write_corpus(sessions: Sequence[Session], out_dir: str | Path, corpus: CorpusConfig | None = None,

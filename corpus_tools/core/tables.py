@@ -15,7 +15,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -265,6 +265,21 @@ def verify_dir(folder: str | Path, stage: str, required: Iterable[str] = ()) -> 
     if unlisted:
         raise InputError(folder, f"files not written by {stage}: {unlisted[:5]}")
     return marker
+
+
+def check_state_dict(path: str | Path, state: Mapping[str, Any], expected: Mapping[str, Any]) -> None:
+    """Saved tensors (`state`) must be exactly a model's (`expected`, its state_dict): same keys,
+    same shapes, finite values; else an InputError (a library would fill gaps with random init)."""
+    missing, unexpected = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise InputError(path, f"weights do not fit the model: {len(missing)} missing {missing[:3]}, "
+                               f"{len(unexpected)} unexpected {unexpected[:3]}")
+    wrong = [k for k, v in state.items() if tuple(v.shape) != tuple(expected[k].shape)]
+    if wrong:
+        raise InputError(path, f"weights of the wrong shape for the model config: {wrong[:3]}")
+    bad = [k for k, v in state.items() if v.is_floating_point() and not bool(v.isfinite().all())]
+    if bad:
+        raise InputError(path, f"weights hold NaN or infinite values: {bad[:3]}")
 
 
 def check_output_dir(out: str | Path, stage: str) -> Path:

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, TextIO
 import numpy as np
 
 from corpus_tools.core.config import Inventory, load_corpus_config
-from corpus_tools.core.errors import InputError
+from corpus_tools.core.errors import InputError, terminal_safe
 from corpus_tools.core.spec import ACTION_NAMES, STATE_VARS, Intent, Var
 from corpus_tools.dialogue.belief import (
     ACKNOWLEDGE,
@@ -209,7 +209,8 @@ class _Console:
         self.interactive = stdin.isatty()
 
     def print(self, text: str = "") -> None:
-        print(text, file=self.out, flush=True)
+        """One line, terminal-safe: user text echoed in it cannot drive the terminal."""
+        print(terminal_safe(text), file=self.out, flush=True)
 
     def read(self, prompt: str) -> str | None:
         if self.interactive:

@@ -1,8 +1,12 @@
 """Classify utterances with a DA classifier folder written by `train-da`.
 
-`DAClassifier.load(folder)` reads the model and tokenizer with
-`from_pretrained` (safetensors only, no pickle, never the network) and
-classifies texts in batches. A folder trained on normalised text holds the
+`DAClassifier.load(folder)` loads only a complete `train-da` folder: every
+file's sha256 as recorded when it was published (`tables.verify_dir`), the
+weights from safetensors (no pickle, never the network) with exactly the keys
+and shapes the config's model has and finite values, a label map that is a
+bijection onto the classifier's outputs, and the normaliser if the model was
+trained on normalised text; anything else is one InputError. It then classifies
+texts in batches. A folder trained on normalised text holds the
 normaliser's settings (`textnorm.json`, see `corpus_tools.perception.textnorm`): every text
 is normalised the same way before it is classified, so raw transcripts can be
 passed as they come. Results are cached per distinct string (LRU), since
@@ -11,13 +15,18 @@ times.
 
 CLI: `corpus-tools predict-da MODEL_DIR [TEXT ...] [--input FILE --text-col text --out FILE]`
 prints `label<TAB>text` lines, or writes the input table with `pred_label` and
-`pred_prob` columns to `--out` (Parquet or CSV by suffix).
+`pred_prob` columns to `--out` (Parquet or CSV by suffix). Printed text is made
+terminal-safe (`terminal_safe`: control characters, escape sequences, NUL and
+bidirectional overrides are shown escaped). An empty command-line text is
+refused; an empty or missing text in `--input` gets no label (null `pred_label`,
+NaN `pred_prob`, counted in a warning) rather than a guess.
 """
 
 from __future__ import annotations
 
 import argparse
 import io
+import json
 import logging
 import os
 from collections import OrderedDict
@@ -30,19 +39,34 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import torch  # noqa: E402
 from safetensors import SafetensorError  # noqa: E402
+from safetensors.torch import load_file  # noqa: E402
 from transformers import (  # noqa: E402
+    AlbertConfig,
     AlbertForSequenceClassification,
     AlbertTokenizer,
     PreTrainedTokenizerBase,
 )
 
 from corpus_tools.core import tables  # noqa: E402
-from corpus_tools.core.errors import InputError  # noqa: E402
+from corpus_tools.core.errors import InputError, terminal_safe  # noqa: E402
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "model.safetensors"
+#: The stage whose folders `DAClassifier.load` accepts, and the files such a folder must hold.
+TRAIN_STAGE = "train-da"
+MODEL_FILES = (WEIGHTS_FILE, "config.json", "spiece.model", "tokenizer_config.json", "metrics.json")
+
+
+def _check_labels(path: Path, config: AlbertConfig) -> tuple[str, ...]:
+    """id2label must cover 0..n-1 with distinct labels, agree with label2id and num_labels."""
+    id2label = {int(k): v for k, v in config.id2label.items()}
+    labels = tuple(id2label.get(i) for i in range(len(id2label)))
+    if (None in labels or len(set(labels)) != len(labels) or len(labels) != config.num_labels
+            or {lab: i for i, lab in enumerate(labels)} != {k: int(v) for k, v in config.label2id.items()}):
+        raise InputError(path / "config.json", "inconsistent label maps (id2label, label2id, num_labels)")
+    return labels
 
 
 def read_text_table(path: str | Path) -> pd.DataFrame:
@@ -99,16 +123,31 @@ class DAClassifier:
         path = Path(path)
         if not (path / WEIGHTS_FILE).is_file():
             raise InputError(path, f"no {WEIGHTS_FILE}: not a DA classifier folder written by train-da")
+        tables.verify_dir(path, TRAIN_STAGE, MODEL_FILES)
         if threads is not None:
             torch.set_num_threads(threads)
         try:
+            config = AlbertConfig.from_pretrained(path, local_files_only=True)
+            _check_labels(path, config)
+            state = load_file(str(path / WEIGHTS_FILE))
+            model = AlbertForSequenceClassification(config)
+            tables.check_state_dict(path / WEIGHTS_FILE, state, model.state_dict())
+            model.load_state_dict(state, strict=True)
             tokenizer = AlbertTokenizer.from_pretrained(path, local_files_only=True)
-            model = AlbertForSequenceClassification.from_pretrained(path, use_safetensors=True, local_files_only=True)
-        except (OSError, ValueError, SafetensorError) as exc:
+            trained_normalised = json.loads((path / "metrics.json").read_text(encoding="utf-8")).get("normalised")
+        except (OSError, ValueError, TypeError, KeyError, RuntimeError, SafetensorError) as exc:
             raise InputError(path, f"cannot load the classifier ({exc.__class__.__name__}: {exc})") from None
+        if len(tokenizer) > config.vocab_size:
+            raise InputError(path, f"tokenizer of {len(tokenizer)} entries exceeds the model's vocabulary "
+                                   f"({config.vocab_size}): tokenizer and weights do not belong together")
+        normaliser = TextNormaliser.load(path)
+        if bool(trained_normalised) != (normaliser is not None):
+            raise InputError(path, "metrics.json says the model was trained on "
+                                   f"{'normalised' if trained_normalised else 'raw'} text but the folder "
+                                   f"{'lacks' if trained_normalised else 'has'} the normaliser settings")
         max_length = min(tokenizer.model_max_length, model.config.max_position_embeddings)
-        return cls(model, tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size,
-                   normaliser=TextNormaliser.load(path))
+        return cls(model.eval(), tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size,
+                   normaliser=normaliser)
 
     @torch.inference_mode()
     def _compute(self, texts: Sequence[str]) -> np.ndarray:
@@ -154,10 +193,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input", type=Path, help="Parquet or CSV table of utterances")
     parser.add_argument("--text-col", default="text", help="text column of --input (default text)")
     parser.add_argument("--out", type=Path, help="write the --input table with pred_label/pred_prob here")
-    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--batch-size", type=int, default=64, help="texts per forward pass (>= 1, default 64)")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.batch_size < 1:
+        raise InputError("--batch-size", f"must be a positive integer, got {args.batch_size}")
+    blank = [i for i, t in enumerate(args.texts) if not t.strip()]
+    if blank:
+        raise InputError("command line", f"text {blank[0] + 1} is empty: nothing to classify")
     df = None
     if args.input is not None:
         df = read_text_table(args.input)
@@ -167,16 +211,24 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.out, "--out needs --input")
     clf = DAClassifier.load(args.model_dir, batch_size=args.batch_size)
     for label, text in zip(clf.predict(args.texts), args.texts):
-        print(f"{label}\t{text}")
+        print(f"{label}\t{terminal_safe(text)}")
     if df is not None:
-        texts = df[args.text_col].fillna("").astype(str).tolist()
-        proba = clf.predict_proba(texts)
-        labels = [clf.labels[i] for i in proba.argmax(axis=1)]
+        column = df[args.text_col]
+        usable = column.map(lambda t: isinstance(t, str) and bool(t.strip())).to_numpy(bool)
+        if not usable.all():
+            log.warning("%s: %d rows without a text (empty, missing or not text) get no label",
+                        args.input, int((~usable).sum()))
+        texts = column.where(usable, "").astype(str).tolist()
+        proba = clf.predict_proba([t for t, ok in zip(texts, usable) if ok])
+        labels = np.full(len(texts), None, dtype=object)
+        probs = np.full(len(texts), np.nan)
+        labels[usable] = [clf.labels[i] for i in proba.argmax(axis=1)]
+        probs[usable] = proba.max(axis=1) if len(proba) else []
         if args.out is not None:
-            write_text_table(df.assign(pred_label=labels, pred_prob=proba.max(axis=1)), args.out)
+            write_text_table(df.assign(pred_label=labels, pred_prob=probs), args.out)
         else:
             for label, text in zip(labels, texts):
-                print(f"{label}\t{text}")
+                print(f"{label or '-'}\t{terminal_safe(text)}")
     n = len(args.texts) + (0 if df is None else len(df))
     log.info("classified %d utterances%s", n, f" -> {args.out}" if args.out else "")
     return 0

@@ -3,7 +3,9 @@
     q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
 
 Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
-a Q-function by DQN. Saved as safetensors + JSON config (no pickle).
+a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
+sha256 of the weights, and `load` refuses a folder whose weights differ from it, do not fit the
+configured network exactly, or hold NaN/inf values.
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.tables import atomic_write_text
+from corpus_tools.core.tables import atomic_write_text, check_state_dict, sha256_file
+
+WEIGHTS_FILE = "model.safetensors"
 
 
 @dataclass(frozen=True)
@@ -61,18 +65,25 @@ class QNetwork(nn.Module):
         folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / ".model.safetensors.tmp"
         save_file({k: v.detach().contiguous() for k, v in self.state_dict().items()}, str(tmp))
-        tmp.replace(folder / "model.safetensors")
-        atomic_write_text(json.dumps({"qnet": asdict(self.cfg), **(extra or {})}, indent=2, sort_keys=True),
-                          folder / "config.json")
+        tmp.replace(folder / WEIGHTS_FILE)
+        meta = {"qnet": asdict(self.cfg), "weights_sha256": sha256_file(folder / WEIGHTS_FILE), **(extra or {})}
+        atomic_write_text(json.dumps(meta, indent=2, sort_keys=True), folder / "config.json")
 
     @classmethod
     def load(cls, folder: str | Path) -> "QNetwork":
         folder = Path(folder)
+        weights = folder / WEIGHTS_FILE
         try:
             meta = json.loads((folder / "config.json").read_text())
             net = cls(QNetConfig(**meta["qnet"]))
-            net.load_state_dict(load_file(str(folder / "model.safetensors")))
-        except (OSError, KeyError, TypeError, json.JSONDecodeError, RuntimeError, SafetensorError) as exc:
+            if not weights.is_file():
+                raise InputError(folder, f"no {WEIGHTS_FILE}: not a Q-network checkpoint (safetensors only)")
+            if meta.get("weights_sha256") != sha256_file(weights):
+                raise InputError(weights, "checksum differs from the one in config.json (damaged or foreign weights)")
+            state = load_file(str(weights))
+            check_state_dict(weights, state, net.state_dict())
+            net.load_state_dict(state, strict=True)
+        except (OSError, KeyError, TypeError, ValueError, RuntimeError, SafetensorError) as exc:
             raise InputError(folder, f"not a Q-network checkpoint ({exc.__class__.__name__}: {exc})") from None
         net.eval()
         return net

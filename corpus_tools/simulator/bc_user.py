@@ -59,6 +59,7 @@ from corpus_tools.core.tables import (
     check_output_dir,
     read_df,
     staged_dir,
+    verify_dir,
 )
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
@@ -239,12 +240,15 @@ class BCUser:
         layout = FeatureLayout(inv)
         if list(layout.names) != cfg["features"]:
             raise InputError(cfg_path, "feature layout differs from this version's FeatureLayout")
+        verify_dir(folder, STAGE, (WEIGHTS_FILE, CONFIG_FILE))
         try:
             weights = load_file(str(folder / WEIGHTS_FILE))
         except FileNotFoundError:
             raise InputError(folder, f"no {WEIGHTS_FILE}") from None
         except Exception as exc:  # safetensors raises its own error types for a corrupt file
             raise InputError(folder / WEIGHTS_FILE, f"unreadable weights ({exc.__class__.__name__})") from None
+        if not all(np.isfinite(w).all() for w in weights.values()):
+            raise InputError(folder / WEIGHTS_FILE, "weights hold NaN or infinite values")
         return cls(weights, {h: len(cfg["heads"][h]) for h in HEADS}, layout)
 
     def logits(self, features: np.ndarray) -> np.ndarray:

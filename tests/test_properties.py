@@ -36,7 +36,7 @@ from hypothesis import strategies as st
 from corpus_tools.cli import main
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.tables import read_df
+from corpus_tools.core.tables import MARKER, read_df
 from corpus_tools.corpus.split import SPLITS
 from corpus_tools.perception.classifier import DAClassifier, read_text_table
 from corpus_tools.perception.train_da import prepare_table
@@ -260,7 +260,7 @@ def check_parse(data: bytes) -> None:
         rc, err = run_stage(["parse", str(raw), "--out", str(out), "--report", str(report)])
         assert rc in (0, 2)
         if rc == 0:
-            assert sorted(p.name for p in out.iterdir()) == sorted(f"{t}.parquet" for t in TABLE_NAMES)
+            assert sorted(p.name for p in out.iterdir()) == sorted([MARKER] + [f"{t}.parquet" for t in TABLE_NAMES])
             check_parsed_tables(out, json.loads(report.read_text(encoding="utf-8")))
         else:
             assert len(err) == 1 and err[0].startswith("corpus-tools parse: error: "), err
@@ -356,7 +356,7 @@ def check_train_da(df: pd.DataFrame, fmt: str, garbage: bytes) -> None:
             names = {p.name for p in out.iterdir()}
             assert {"model.safetensors", "config.json", "metrics.json", "baseline.json",
                     "confusion_matrix.png"} <= names
-            assert not any(n.startswith(".") for n in names)
+            assert not any(n.startswith(".") for n in names - {MARKER})
             metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
             assert min(metrics["n_train"], metrics["n_val"], metrics["n_test"]) > 0
             assert len(metrics["labels"]) >= 2

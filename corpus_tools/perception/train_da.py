@@ -84,6 +84,12 @@ log = logging.getLogger(__name__)
 
 STAGE = "train-da"
 TINY = "tiny"
+#: Share of rows without a text or label above which the table is refused (below: dropped, warned).
+MAX_MISSING_SHARE = 0.05
+#: Most distinct labels accepted (the TF-IDF baseline's memory grows with labels x features).
+MAX_LABELS = 500
+#: Labels with fewer training rows than this are named in a warning (their scores are noise).
+FEW_TRAIN_ROWS = 5
 SPIECE = "spiece.model"
 
 
@@ -155,7 +161,19 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     out = pd.DataFrame({"text": df[text_col], "label": df[label_col]})
     out["split"] = df[split_col] if split_col in df.columns else None
     out["augmented"] = _as_bool(df["augmented"]) if "augmented" in df.columns else False
+    for col in ("text", "label"):
+        odd = out[col].map(lambda v: not (isinstance(v, (str, bytes)) or pd.api.types.is_scalar(v) and pd.isna(v)))
+        if odd.any():
+            value = out[col][odd].iloc[0]
+            raise InputError(source, f"{col} column holds non-text values (e.g. {type(value).__name__} "
+                                     f"{str(value)[:40]!r} in row {int(odd.to_numpy().argmax())}); cast it to text")
     blank = out["text"].isna() | out["label"].isna()
+    if blank.any():
+        share = float(blank.mean())
+        if share > MAX_MISSING_SHARE:
+            raise InputError(source, f"{int(blank.sum())} of {len(out)} rows ({share:.0%}) lack a text or label "
+                                     f"(more than {MAX_MISSING_SHARE:.0%}): fix the table")
+        log.warning("%s: %d rows without a text or label ignored", source, int(blank.sum()))
     try:
         out = out.loc[~blank].astype({"text": str, "label": str}).reset_index(drop=True)
     except UnicodeDecodeError as exc:
@@ -176,7 +194,35 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
         _check_split(out, source, split_col)
     if out.loc[out["split"] == "train", "label"].nunique() < 2:
         raise InputError(source, "the training split holds fewer than two labels")
+    _check_label_names(out, source)
     return out
+
+
+def _check_label_names(df: pd.DataFrame, source: object) -> None:
+    """Labels must be distinct names (no case or space variants), all seen in training, not too
+    many, and at least two of them with two training rows; classes with few rows are warned."""
+    labels = sorted(df["label"].unique())
+    spaced = [lab for lab in labels if lab != lab.strip()]
+    if spaced:
+        raise InputError(source, f"labels with leading or trailing spaces {spaced[:3]}: strip them")
+    folded: dict[str, str] = {}
+    for lab in labels:
+        if lab.casefold() in folded:
+            raise InputError(source, f"labels {folded[lab.casefold()]!r} and {lab!r} differ only in case")
+        folded[lab.casefold()] = lab
+    if len(labels) > MAX_LABELS:
+        raise InputError(source, f"{len(labels)} distinct labels (at most {MAX_LABELS}): is the label column right?")
+    train = df.loc[df["split"] == "train", "label"].value_counts()
+    unseen = [lab for lab in labels if lab not in train.index]
+    if unseen:
+        raise InputError(source, f"labels {unseen[:5]} occur only outside the training split: "
+                                 "the classifier cannot learn them")
+    if (train >= 2).sum() < 2:
+        raise InputError(source, "fewer than two labels have two training rows: nothing to learn from")
+    few = sorted(train[train < FEW_TRAIN_ROWS].index)
+    if few:
+        log.warning("%s: labels with fewer than %d training rows (their scores are noise): %s",
+                    source, FEW_TRAIN_ROWS, few[:10])
 
 
 def _as_bool(values: pd.Series) -> pd.Series:
@@ -452,6 +498,7 @@ def load_config(args: argparse.Namespace) -> DATrainConfig:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args)
+    check_output_dir(args.out, STAGE)
     table = prepare_table(read_text_table(args.data), args.data, args.text_col, args.label_col,
                           args.split_col, cfg.val, cfg.test, cfg.seed)
     metrics = train_da(table, args.out, cfg, source=args.data).metrics

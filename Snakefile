@@ -1,12 +1,14 @@
 # corpus-tools workflow: annotations -> tables -> perception -> simulator -> policies -> evaluation.
 # Thin by design: config, validation, includes, `rule all`. Every rule calls one `corpus-tools` stage.
-from snakemake.utils import min_version, validate
+from snakemake.utils import min_version
 
 min_version("9.0")
 
 configfile: "pipelines/config/default.yaml"
 report: "pipelines/report/workflow.rst"
-validate(config, "pipelines/config/schema.yaml")
+
+
+include: "pipelines/rules/validate.smk"
 
 CORPUS = config["corpus"]
 RAW = config["raw_dir"]

@@ -45,7 +45,7 @@ def workflow(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_end_to_end_outputs(workflow: Path) -> None:
     proc, models, results = (workflow / d / "fixture" for d in ("data/processed", "models", "results"))
-    moves = pd.read_parquet(proc / "moves.parquet")
+    moves = pd.read_parquet(proc / "tables" / "moves.parquet")
     assert len(moves) > 200 and set(moves["speaker"]) == {"ELD", "HEL"}
     da = json.loads((models / "da_classifier" / "metrics.json").read_text())
     assert 0.0 <= da["accuracy"] <= 1.0 and "baseline" in json.dumps(da)

@@ -90,12 +90,16 @@ class CorpusConfig:
 
 
 def _build(cls: type, data: dict[str, Any], source: str) -> Any:
-    known = {f.name for f in fields(cls)}
-    unknown = set(data) - known
+    known = {f.name: f for f in fields(cls)}
+    unknown = set(data) - set(known)
     if unknown:
         raise InputError(source, f"unknown key(s) in {cls.__name__}: {sorted(unknown)}")
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
+        default = known[key].default_factory() if callable(known[key].default_factory) else known[key].default
+        if isinstance(default, (tuple, dict)) and not isinstance(value, list if isinstance(default, tuple) else dict):
+            want = "a list" if isinstance(default, tuple) else "a mapping"
+            raise InputError(source, f"{cls.__name__}.{key} must be {want}, got {type(value).__name__} {value!r:.60}")
         if key == "synonyms":
             kwargs[key] = {k: tuple(v or ()) for k, v in value.items()}
         elif key == "speaker_labels":
@@ -148,12 +152,35 @@ def corpus_config_from_dict(data: dict[str, Any] | None, source: str = "<config>
     return CorpusConfig(inventory=inv, tiers=tiers)
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """safe_load that refuses a key given twice in one mapping (PyYAML keeps the last silently)."""
+
+
+def _unique_mapping(loader: _StrictLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
+    """A YAML mapping (duplicate keys refused); InputError naming the file otherwise."""
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        data = yaml.load(p.read_text(encoding="utf-8"), Loader=_StrictLoader)  # noqa: S506 (a SafeLoader)
     except FileNotFoundError:
         raise InputError(p, "config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(p, f"cannot read config ({exc.__class__.__name__})") from None
+    except yaml.MarkedYAMLError as exc:
+        where = f" at line {exc.problem_mark.line + 1}" if exc.problem_mark else ""
+        raise InputError(p, f"not valid YAML: {exc.problem}{where}") from None
     except yaml.YAMLError as exc:
         raise InputError(p, f"not valid YAML ({exc.__class__.__name__})") from None
     if data is None:

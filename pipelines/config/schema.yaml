@@ -2,9 +2,14 @@ $schema: "https://json-schema.org/draft/2020-12/schema"
 description: corpus-tools pipeline config
 type: object
 required: [corpus, raw_dir, seeds]
+additionalProperties: false
 properties:
-  corpus: {type: string, pattern: "^[A-Za-z0-9_.-]+$", description: output folder name}
-  raw_dir: {type: string}
+  corpus:
+    type: string
+    pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+    maxLength: 100
+    description: output folder name (one path component; not "." or "..", no leading dot)
+  raw_dir: {type: string, minLength: 1}
   synth:
     description: null for a real/committed corpus; otherwise the synthetic corpus to generate into raw_dir
     oneOf:
@@ -18,6 +23,8 @@ properties:
   seeds:
     type: array
     minItems: 1
+    uniqueItems: true
+    description: distinct training seeds (a repeated seed would count one run twice in the intervals)
     items: {type: integer, minimum: 0}
   inventory: {type: object}
   tiers: {type: object}
@@ -35,6 +42,7 @@ properties:
   fidelity:
     type: object
     default: {episodes: 300}
+    additionalProperties: false
     properties:
       episodes: {type: integer, minimum: 1, default: 300}
   dagger: {type: object, default: {}, description: "DAggerConfig fields (corpus_tools/policy/dagger.py)"}
@@ -42,6 +50,7 @@ properties:
   record:
     type: object
     default: {episodes: 20}
+    additionalProperties: false
     properties:
       episodes: {type: integer, minimum: 1, default: 20}
   evaluate: {type: object, default: {}, description: "EvalConfig fields (corpus_tools/evaluation/evaluate.py)"}

@@ -1,5 +1,6 @@
-# EAF annotations -> sessions / tasks / moves / da_examples Parquet tables.
-TABLES = {t: f"{PROC}/{t}.parquet" for t in ("sessions", "tasks", "moves", "da_examples")}
+# EAF annotations -> sessions / tasks / moves / da_examples Parquet tables, in parse's own folder
+# (parse publishes it whole, with the report, and refuses folders holding other stages' files).
+TABLES = {t: f"{PROC}/tables/{t}.parquet" for t in ("sessions", "tasks", "moves", "da_examples")}
 
 
 rule parse:
@@ -8,7 +9,7 @@ rule parse:
         config=stage_config("parse"),
     output:
         **TABLES,
-        report=f"{PROC}/parse_report.json",
+        report=f"{PROC}/tables/parse_report.json",
     params:
         raw=lambda w, input: os.path.dirname(input.raw[0]),
         out=lambda w, output: os.path.dirname(output.report),

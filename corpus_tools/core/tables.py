@@ -84,9 +84,13 @@ def _os_error(path: Path, exc: OSError) -> InputError:
 
 
 def content_sha256(table: pa.Table) -> str:
-    """sha256 of a table's column names, types, null masks and values (nulls filled), independent
-    of chunking and of what a writer leaves under null slots, so a read-back table hashes alike."""
+    """sha256 of a table's schema metadata (but this hash), column names, types, null masks and
+    values (nulls filled), independent of chunking and of what a writer leaves under null slots,
+    so a table read back from Parquet hashes like the one written."""
     h = hashlib.sha256()
+    meta = {k: v for k, v in (table.schema.metadata or {}).items() if k != CONTENT_KEY}
+    for key in sorted(meta):
+        h.update(len(key).to_bytes(8, "little") + key + len(meta[key]).to_bytes(8, "little") + meta[key])
     for name in table.column_names:
         col = table.column(name).combine_chunks()
         h.update(f"{name}\0{col.type}\0{len(col)}\0".encode())
@@ -149,7 +153,7 @@ def read_table(path: str | Path, require_hash: bool = False) -> pa.Table:
         raise InputError(path, "table not found" if not path.exists() else "not a regular file")
     try:
         table = pq.read_table(path, page_checksum_verification=True)
-    except (pa.ArrowException, OSError) as exc:
+    except (pa.ArrowException, OSError, ValueError) as exc:  # ValueError: e.g. undecodable metadata
         raise InputError(path, f"not a readable Parquet file ({exc.__class__.__name__})") from None
     stored = (table.schema.metadata or {}).get(CONTENT_KEY)
     if stored is None and require_hash:
@@ -171,7 +175,10 @@ def read_df(path: str | Path, name: str | None = None) -> pd.DataFrame:
         missing = [f.name for f in SCHEMAS[name] if f.name not in table.column_names]
         if missing:
             raise InputError(path, f"{name} table lacks columns {missing}")
-    return table.to_pandas()
+    try:
+        return table.to_pandas()
+    except (ValueError, KeyError, TypeError, pa.ArrowException) as exc:  # e.g. damaged pandas metadata
+        raise InputError(path, f"table cannot be converted ({exc.__class__.__name__})") from None
 
 
 def atomic_write_bytes(data: bytes, path: str | Path) -> None:

@@ -217,6 +217,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_dir(args.out, STAGE)
     moves, tasks = read_tables(args.tables)
     res = fidelity(moves, tasks, args.simulator, args.out, args.episodes, args.seed, progress=True)
     c, bc, rule = res["corpus"], res["simulated"]["bc"], res["simulated"]["rule"]

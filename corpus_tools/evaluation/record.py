@@ -282,6 +282,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.episodes < 1:
         raise InputError("--episodes", "must be >= 1")
+    if args.max_turns is not None and args.max_turns < 1:
+        raise InputError("--max-turns", f"must be >= 1, got {args.max_turns}")
     if args.out.suffix != ".mcap":
         raise InputError(args.out, "output of --policy must be a .mcap file")
     import torch

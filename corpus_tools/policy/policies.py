@@ -297,7 +297,7 @@ class CorpusExpert:
         layout = layout or ObservationLayout()
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:  # ValueError: JSON errors and bytes that are not UTF-8
             raise InputError(path, f"cannot read the expert ({exc.__class__.__name__})") from None
         if not isinstance(data, dict) or data.get("format") != EXPERT_FORMAT:
             raise InputError(path, f"not a corpus expert file (format {EXPERT_FORMAT!r} expected)")

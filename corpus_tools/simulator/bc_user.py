@@ -512,6 +512,7 @@ def load_config(args: argparse.Namespace) -> tuple[Inventory, SimulatorConfig]:
 
 def run(args: argparse.Namespace) -> int:
     inventory, cfg = load_config(args)
+    check_output_dir(args.out, STAGE)
     moves, tasks = read_tables(args.tables)
     result = fit_simulator(moves, tasks, args.out, cfg, inventory, source=args.tables, progress=True)
     m = result.metrics

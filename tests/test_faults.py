@@ -39,7 +39,7 @@ from conftest import (
 from corpus_tools.cli import main
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.mcap_io import read_mcap, read_metadata
-from corpus_tools.core.tables import read_df
+from corpus_tools.core.tables import MARKER, read_df
 from corpus_tools.perception.classifier import DAClassifier
 from corpus_tools.perception.extractor import Lexicon
 from corpus_tools.policy.policies import CorpusExpert, QPolicy, load_policy
@@ -111,7 +111,7 @@ def assert_only_old_or_new(out: Path, report: Path, versions: list[dict[str, byt
     if out.exists():
         assert [p.name for p in visible_files(out)] == sorted(f"{t}.parquet" for t in TABLE_NAMES
                                                               if (out / f"{t}.parquet").exists())
-        assert hidden_entries(out) == []
+        assert [p.name for p in hidden_entries(out)] == [MARKER]
     for name, path in parse_outputs(out, report).items():
         if not path.exists():
             continue
@@ -122,7 +122,13 @@ def assert_only_old_or_new(out: Path, report: Path, versions: list[dict[str, byt
         else:
             assert len(read_df(path, name)) > 0
     for entry in hidden_entries(out.parent):
-        assert entry.name.endswith(".tmp"), entry
+        assert is_leftover(entry), entry
+
+
+def is_leftover(entry: Path) -> bool:
+    """What a killed stage may leave beside its output: hidden temporaries (swept by the next run),
+    the lock file, or the previous output renamed aside."""
+    return entry.name.endswith((".tmp", ".lock")) or ".old-" in entry.name
 
 
 # --------------------------------------------------------------------------- parse, injected kills
@@ -152,8 +158,9 @@ def test_parse_killed_at_every_rename_and_mid_write_then_rerun_matches(tmp_path:
 
 
 def test_parse_killed_while_replacing_older_tables(tmp_path: Path) -> None:
-    """Existing output folder: the new tables are renamed in one by one; a kill between two
-    renames leaves each table whole (old or new), and a rerun completes the new set."""
+    """Existing output folder: the new tables are published as one folder (old folder renamed
+    aside, new one in); a kill at any rename leaves the old or the new set whole (or, between the
+    two folder renames, no folder and the old one aside), never a mixture; a rerun gives the new."""
     old_raw = tmp_path / "old_raw"
     old_raw.mkdir()
     for eaf in sorted(FIXTURE_RAW.glob("*.eaf"))[:2]:
@@ -172,15 +179,20 @@ def test_parse_killed_while_replacing_older_tables(tmp_path: Path) -> None:
     events = read_events(cwd / "events")
     into_out = [n for n, kind, target in events
                 if kind == "replace" and not any(part.startswith(".") for part in Path(target).parts)]
-    assert len(into_out) == len(TABLE_NAMES) + 1  # the tables one by one, then the report
-    for k in into_out:
+    assert len(into_out) == 2  # the folder in one rename, then the report
+    for k in [n for n, kind, _ in events if kind == "replace"]:
         cwd = tmp_path / f"kill_{k:02d}"
         cwd.mkdir()
         assert main(["parse", str(old_raw), "--out", str(cwd / "proc"), "--report", str(cwd / "report.json")]) == 0
         assert run_with_kill(argv, k, cwd / "events", cwd) == KILLED, f"event {k} did not fire"
         out, report = cwd / "proc", cwd / "report.json"
         assert_only_old_or_new(out, report, [old, new])
-        assert all(p.exists() for p in parse_outputs(out, report).values())
+        if out.exists():
+            assert all((out / f"{t}.parquet").exists() for t in TABLE_NAMES)
+        else:
+            aside = [p / "proc" for p in hidden_entries(cwd) if p.name.startswith(".proc.old-")]
+            assert [snapshot({t: p / f"{t}.parquet" for t in TABLE_NAMES}) for p in aside] == [
+                {t: old[t] for t in TABLE_NAMES}]
         assert main(argv[:2] + ["--out", str(out), "--report", str(report)]) == 0
         assert snapshot(parse_outputs(out, report)) == new
 
@@ -278,7 +290,7 @@ def test_parse_paper_corpus_sigkilled_mid_write(paper_corpus: Path, tmp_path: Pa
     else:
         pytest.fail("the stage finished before every kill; the race was lost three times")
     assert not out.exists()
-    assert all(p.name.endswith(".tmp") for p in hidden_entries(tmp_path))
+    assert all(is_leftover(p) for p in hidden_entries(tmp_path))
     assert main(["parse", str(paper_corpus), "--out", str(out)]) == 0
     assert {t: (out / f"{t}.parquet").read_bytes() for t in TABLE_NAMES} == reference
 
@@ -304,7 +316,7 @@ def test_train_da_sigkilled_mid_training_then_rerun_matches(pipeline_runs: tuple
     done = run_cli(*args, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     ours = models / "da_classifier"
-    assert hidden_entries(ours) == []
+    assert [p.name for p in hidden_entries(ours)] == [MARKER]
     assert folder_content(ours) == folder_content(run_a.out / "models" / "da_classifier")
 
 

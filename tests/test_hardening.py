@@ -18,12 +18,23 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 from conftest import FIXTURE_RAW, REPO, hidden_entries, run_cli
 
 from corpus_tools.cli import main
-from corpus_tools.core.config import CorpusConfig, Inventory, corpus_config_from_dict, load_yaml
+from corpus_tools.core.config import (
+    CorpusConfig,
+    Inventory,
+    corpus_config_from_dict,
+    load_yaml,
+)
 from corpus_tools.core.errors import InputError, terminal_safe
-from corpus_tools.core.mcap_io import TrajectoryWriter, log_message, read_mcap, read_metadata
+from corpus_tools.core.mcap_io import (
+    TrajectoryWriter,
+    log_message,
+    read_mcap,
+    read_metadata,
+)
 from corpus_tools.core.tables import MARKER, read_df, staged_dir
 from corpus_tools.corpus.parse import TABLES, parse_corpus, write_tables
 from corpus_tools.evaluation.chat import Perceiver, chat, parse_goal
@@ -97,9 +108,8 @@ def test_a_stage_never_replaces_another_stages_folder(tmp_path: Path) -> None:
     out = tmp_path / "x"
     with staged_dir(out, "synth") as tmp:
         (tmp / "a.txt").write_text("synth's")
-    with pytest.raises(InputError, match="not written by parse"):
-        with staged_dir(out, "parse"):
-            pass
+    with pytest.raises(InputError, match="not written by parse"), staged_dir(out, "parse"):
+        pass
     with staged_dir(out, "synth") as tmp:  # its own folder: replaced as a whole
         (tmp / "b.txt").write_text("new")
     assert sorted(p.name for p in out.iterdir()) == [MARKER, "b.txt"]
@@ -167,7 +177,7 @@ def test_qnet_loader_refuses_nan_damaged_or_foreign_weights(da_model: Path, tmp_
     else:
         net = QNetwork(QNetConfig(obs_dim=35, n_actions=9, hidden1=16, hidden2=8))
         if damage == "nan weight":
-            with torch_no_grad():
+            with torch.no_grad():
                 net.net[0].weight[0, 0] = float("nan")
         net.save(folder)
         if damage == "flipped weights":
@@ -175,12 +185,6 @@ def test_qnet_loader_refuses_nan_damaged_or_foreign_weights(da_model: Path, tmp_
     with pytest.raises(InputError, match=str(folder)):
         QNetwork.load(folder)
     assert QNetwork.load(_qnet_folder(tmp_path / "fine")) is not None
-
-
-def torch_no_grad():  # noqa: ANN201 (a torch context manager)
-    import torch
-
-    return torch.no_grad()
 
 
 # --------------------------------------------------------------------------- 3. publication
@@ -384,7 +388,7 @@ def test_pipeline_config_is_validated_before_any_job(tmp_path: Path, override: s
     shutil.copytree(FIXTURE_RAW, tmp_path / "data" / "raw" / "fixture")
     (tmp_path / "bad.yaml").write_text(override)
     done = subprocess.run([str(SNAKEMAKE), "-n", "--configfile", "bad.yaml"], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300)
+                          text=True, timeout=300, check=False)
     assert done.returncode != 0 and reason in done.stdout + done.stderr, (done.stdout + done.stderr)[-3000:]
     assert not (tmp_path / "data" / "processed").exists()
 

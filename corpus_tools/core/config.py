@@ -173,7 +173,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     """A YAML mapping (duplicate keys refused); InputError naming the file otherwise."""
     p = Path(path)
     try:
-        data = yaml.load(p.read_text(encoding="utf-8"), Loader=_StrictLoader)  # noqa: S506 (a SafeLoader)
+        data = yaml.load(p.read_text(encoding="utf-8"), Loader=_StrictLoader)  # a SafeLoader subclass
     except FileNotFoundError:
         raise InputError(p, "config file not found") from None
     except (OSError, UnicodeDecodeError) as exc:

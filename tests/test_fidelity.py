@@ -11,6 +11,7 @@ import pytest
 
 from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, Inventory
+from corpus_tools.core.tables import MARKER
 from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.env.find_task import EnvConfig
 from corpus_tools.evaluation.fidelity import (
@@ -41,7 +42,7 @@ def test_fidelity_on_the_fixture_writes_json_and_png(fitted, tmp_path):
     out = tmp_path / "fid"
     assert main(["fidelity", "--tables", str(tables), "--simulator", str(sim), "--out", str(out),
                  "--episodes", "60", "--seed", "3"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["fidelity.json", "fidelity.png"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "fidelity.json", "fidelity.png"]
     assert (out / "fidelity.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res = json.loads((out / "fidelity.json").read_text())
     held = json.loads((sim / "config.json").read_text())["split"]["heldout"]

@@ -113,6 +113,10 @@ def test_a_stage_never_replaces_another_stages_folder(tmp_path: Path) -> None:
     with staged_dir(out, "synth") as tmp:  # its own folder: replaced as a whole
         (tmp / "b.txt").write_text("new")
     assert sorted(p.name for p in out.iterdir()) == [MARKER, "b.txt"]
+    (out / "notes.txt").write_text("added by hand")  # now the folder holds a file synth did not write
+    with pytest.raises(InputError, match="did not write"), staged_dir(out, "synth"):
+        pass
+    assert (out / "notes.txt").read_text() == "added by hand"
 
 
 # --------------------------------------------------------------------------- 2. model loads

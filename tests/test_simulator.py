@@ -17,6 +17,7 @@ from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, Inventory
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import Var
+from corpus_tools.core.tables import MARKER
 from corpus_tools.corpus import synth
 from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.dialogue.belief import REF_MATCH, REF_MISMATCH
@@ -75,7 +76,7 @@ def test_fit_simulator_cli_on_fixture(fixture_tables, tmp_path):
     cfg.write_text(yaml.safe_dump({"simulator": {"hidden": [16, 16], "patience": 2}}), encoding="utf-8")
     assert main(["fit-simulator", "--tables", str(fixture_tables), "--out", str(out), "--config", str(cfg),
                  "--seed", "1", "--epochs", "6", "--misunderstanding-ratio", "0.5"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted([*OUTPUT_FILES, MARKER])
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temp folder left
     config = json.loads((out / "config.json").read_text())
     assert config["hidden"] == [16, 16] and config["config"]["seed"] == 1 and config["config"]["epochs"] == 6

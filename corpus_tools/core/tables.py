@@ -290,7 +290,8 @@ def check_state_dict(path: str | Path, state: Mapping[str, Any], expected: Mappi
 
 
 def check_output_dir(out: str | Path, stage: str) -> Path:
-    """`out` may be created, or replaced if it is empty or a folder this stage published itself."""
+    """`out` may be created, or replaced if it is empty or a folder this stage published itself
+    that holds nothing else (a file added since, such as another stage's output, is never deleted)."""
     out = Path(out)
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise InputError(out, "output path exists and is not a folder")
@@ -300,6 +301,11 @@ def check_output_dir(out: str | Path, stage: str) -> Path:
             owner = "another stage" if marker else "corpus-tools"
             raise InputError(out, f"output folder exists and was not written by {stage} ({owner} did not "
                                   "mark it as its own); refusing to replace it: choose another --out or remove it")
+        added = [p.relative_to(out).as_posix() for p in _files(out)
+                 if p.relative_to(out).as_posix() not in marker["sha256"]]
+        if added:
+            raise InputError(out, f"output folder holds files {stage} did not write {added[:5]}; refusing to "
+                                  "replace it: move them or choose another --out")
     return out
 
 

@@ -69,6 +69,7 @@ from corpus_tools.simulator.usermodel import UserPolicy
 log = logging.getLogger(__name__)
 
 WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE = "model.safetensors", "config.json", "metrics.json"
+OUTPUT_FILES = (WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE)
 STAGE = "fit-simulator"
 HEADS = ("da", "slots", "point", "ho")
 FORMAT = 1
@@ -240,7 +241,7 @@ class BCUser:
         layout = FeatureLayout(inv)
         if list(layout.names) != cfg["features"]:
             raise InputError(cfg_path, "feature layout differs from this version's FeatureLayout")
-        verify_dir(folder, STAGE, (WEIGHTS_FILE, CONFIG_FILE))
+        verify_dir(folder, STAGE, OUTPUT_FILES)
         try:
             weights = load_file(str(folder / WEIGHTS_FILE))
         except FileNotFoundError:

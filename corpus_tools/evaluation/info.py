@@ -19,7 +19,6 @@ from typing import Any, NoReturn
 
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 from mcap.reader import make_reader
 
 from corpus_tools.core.errors import InputError
@@ -30,7 +29,7 @@ from corpus_tools.core.mcap_io import (
     iter_trajectory,
     read_metadata,
 )
-from corpus_tools.core.tables import SCHEMA_KEY, SCHEMAS
+from corpus_tools.core.tables import SCHEMA_KEY, SCHEMAS, read_table
 
 log = logging.getLogger(__name__)
 
@@ -91,10 +90,7 @@ def _value_counts(column: pa.ChunkedArray) -> dict[str, int] | None:
 
 
 def parquet_summary(path: Path) -> dict[str, Any]:
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise InputError(path, f"not a readable Parquet file ({exc.__class__.__name__}: {exc})") from None
+    table = read_table(path)  # page checksums and the content hash verified
     meta = table.schema.metadata or {}
     version = meta.get(SCHEMA_KEY)
     names = set(table.column_names)

@@ -75,9 +75,14 @@ def read_text_table(path: str | Path) -> pd.DataFrame:
     suffix = path.suffix.lower()
     if not path.is_file():
         raise InputError(path, "table not found")
+    if suffix in (".parquet", ".pq"):
+        try:
+            return tables.read_table(path).to_pandas()  # page checksums and content hash verified
+        except InputError as exc:
+            raise InputError(path, f"unreadable parquet table: {exc.reason}") from None
+        except (ValueError, TypeError, KeyError) as exc:  # damaged pandas metadata
+            raise InputError(path, f"unreadable parquet table ({exc.__class__.__name__})") from None
     try:
-        if suffix in (".parquet", ".pq"):
-            return pd.read_parquet(path)
         if suffix == ".csv":
             return pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""])
     except Exception as exc:  # pandas/pyarrow raise many types for a corrupt file

@@ -4,6 +4,8 @@ Each stage module defines `configure(parser)` (adds its arguments) and
 `run(args) -> int`. Modules are imported only for the stage being run, so
 `corpus-tools --help` stays fast (no torch import). Bad input raises
 `InputError`, reported here as one line on stderr with exit status 2.
+SIGTERM (what Snakemake and schedulers send to cancel a job) is handled like
+Ctrl-C, so a cancelled stage removes its temporaries and exits 130.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import signal
 import sys
 
 from corpus_tools import __version__
@@ -63,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv[1:])
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         return int(mod.run(args) or 0)
     except InputError as exc:
@@ -71,6 +75,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"corpus-tools {name}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM as KeyboardInterrupt: the stage's cleanup (temporaries, a finished MCAP) runs."""
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

@@ -11,15 +11,17 @@ import json
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import FIXTURE_RAW, REPO, hidden_entries, run_cli
+from conftest import FIXTURE_RAW, REPO, cli_command, cli_env, hidden_entries, run_cli
 
 from corpus_tools.cli import main
 from corpus_tools.core.config import (
@@ -494,3 +496,18 @@ def test_predict_output_table_keeps_the_text_as_given(da_model: Path, tmp_path: 
     assert main(["predict-da", str(da_model), "--input", str(tmp_path / "in.parquet"),
                  "--out", str(tmp_path / "out.parquet")]) == 0
     assert pd.read_parquet(tmp_path / "out.parquet")["text"].tolist() == [NASTY]
+
+
+def test_sigterm_finishes_a_recording_and_leaves_no_temporary(tmp_path: Path) -> None:
+    """SIGTERM (a cancelled Snakemake job) is handled like Ctrl-C: a finished MCAP, no temporary."""
+    out = tmp_path / "run.mcap"
+    proc = subprocess.Popen(cli_command("record", "--policy", "rule", "--episodes", "10000000", "--out", out),
+                            env=cli_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not any(p.stat().st_size > 100_000 for p in tmp_path.glob(".run.mcap.*.tmp")):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in stderr
+    assert read_metadata(out)["complete"] == "false" and hidden_entries(tmp_path) == []

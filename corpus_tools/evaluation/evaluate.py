@@ -151,8 +151,10 @@ class EvalConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def __post_init__(self) -> None:
-        if self.episodes < 1 or not self.seeds or self.record_episodes < 0 or not 0 < self.confidence < 1:
-            raise ValueError("episodes must be >= 1, seeds non-empty, record_episodes >= 0, confidence in (0, 1)")
+        if (self.episodes < 1 or not self.seeds or len(set(self.seeds)) != len(self.seeds) or self.record_episodes < 0
+                or not 0 < self.confidence < 1):
+            raise ValueError("episodes must be >= 1, seeds non-empty and distinct (a repeated run would narrow the "
+                             "intervals), record_episodes >= 0, confidence in (0, 1)")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> EvalConfig:

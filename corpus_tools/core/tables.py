@@ -372,33 +372,26 @@ def staged_dir(out: str | Path, stage: str) -> Iterator[Path]:
     folder is renamed aside first and then deleted). On any failure the temporary folder is
     removed; an OS error (read-only folder, full disk) becomes one InputError line."""
     out = check_output_dir(out, stage)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        lock = _lock(out)
-        lock.__enter__()
-    except OSError as exc:
-        raise _os_error(out, exc) from None
-    tmp: Path | None = None
-    try:
-        for stale in _stale(out.parent, out.name):
-            shutil.rmtree(stale, ignore_errors=True)
-        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.stage-", suffix=".tmp"))
-        yield tmp
-        _finish(tmp, stage)
-        check_output_dir(out, stage)
-        if out.exists():
-            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except OSError as exc:
-        raise _os_error(out, exc) from None
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        lock.__exit__(None, None, None)
+    with contextlib.ExitStack() as cleanup:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            cleanup.enter_context(_lock(out))
+            for stale in _stale(out.parent, out.name):
+                shutil.rmtree(stale, ignore_errors=True)
+            tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.stage-", suffix=".tmp"))
+            cleanup.callback(shutil.rmtree, tmp, ignore_errors=True)
+            yield tmp
+            _finish(tmp, stage)
+            check_output_dir(out, stage)
+            if out.exists():
+                old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+                os.replace(out, old / out.name)
+                os.replace(tmp, out)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, out)
+        except OSError as exc:
+            raise _os_error(out, exc) from None
 
 
 def write_csv(rows: list[dict[str, Any]], path: Path) -> None:

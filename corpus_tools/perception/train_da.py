@@ -2,7 +2,11 @@
 
 Input: a Parquet or CSV table with a text and a label column. With a split
 column (train/val/test) that split is used; without one (or with it empty) an
-80/10/10 split stratified by label is made here. The default `tiny` backbone is
+80/10/10 split stratified by label is made here. Refused (`prepare_table`):
+non-text values, more than MAX_MISSING_SHARE rows without a text or label (fewer
+are dropped with a warning), labels differing only in case or surrounding
+spaces, labels absent from the training split, more than MAX_LABELS labels, or
+fewer than two labels with two training rows. The default `tiny` backbone is
 a randomly initialised `AlbertForSequenceClassification` sized for a CPU, with
 a SentencePiece unigram tokenizer trained on the training texts only; a local
 folder holding a pretrained ALBERT (and its tokenizer) may be named instead.
@@ -19,7 +23,8 @@ on the texts as they are.
 
 Training: AdamW with a linear warm-up schedule, the epoch with the best
 validation macro-F1 (then accuracy) is kept; one torch thread by default;
-seeded. Output folder (built in a temporary folder, then renamed into place):
+seeded. Output folder (`tables.staged_dir`: built beside the target, renamed into
+place; `--out` must be new, empty or an earlier train-da folder):
 the model and tokenizer (`save_pretrained`, safetensors, label2id/id2label in
 config.json), `textnorm.json` (when normalising), `metrics.json` (test accuracy, macro-F1, per-class P/R/F1,
 confusion matrix, sizes, epochs, wall time, baseline), `baseline.json`

@@ -15,6 +15,7 @@ import pytest
 from scipy import stats
 
 from corpus_tools.cli import main
+from corpus_tools.core.tables import MARKER
 from corpus_tools.env.noise import NoiseTally
 from corpus_tools.evaluation.evaluate import RunLog
 from corpus_tools.evaluation.study import (
@@ -171,7 +172,7 @@ def test_cli_writes_the_report(tmp_path: Path) -> None:
     out = tmp_path / "study"
     assert main(["study", str(trials), "--out", str(out), "--questionnaire", str(q),
                  "--baseline-aggregate", "turns=9.5:15", "--baseline-name", "HBATN"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["baseline.png", "learning.png", "questionnaire.png",
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "baseline.png", "learning.png", "questionnaire.png",
                                                      "study.json", "study.md"]
     result = json.loads((out / "study.json").read_text())
     assert result["n_subjects"] == 12 and set(result["questionnaire"]) == {"ease", "trust"}

@@ -74,8 +74,6 @@ import json
 import logging
 import math
 import re
-import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -99,8 +97,9 @@ from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, IntentCodes
 from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
-    publish_dir,
+    check_output_dir,
     read_df,
+    staged_dir,
 )
 from corpus_tools.corpus.split import (
     add_splits_argument,
@@ -125,6 +124,8 @@ if TYPE_CHECKING:
     from corpus_tools.policy.policies import Policy
 
 log = logging.getLogger(__name__)
+
+STAGE = "evaluate"
 
 #: Perception conditions: name -> (NOISE_PRESETS key, label). "deaf" silences perception;
 #: "end-to-end" (only with trained perception given) realises and perceives utterances.
@@ -192,8 +193,10 @@ class EvalConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def __post_init__(self) -> None:
-        if self.episodes < 1 or not self.seeds or self.record_episodes < 0 or not 0 < self.confidence < 1:
-            raise ValueError("episodes must be >= 1, seeds non-empty, record_episodes >= 0, confidence in (0, 1)")
+        if (self.episodes < 1 or not self.seeds or len(set(self.seeds)) != len(self.seeds) or self.record_episodes < 0
+                or not 0 < self.confidence < 1):
+            raise ValueError("episodes must be >= 1, seeds non-empty and distinct (a repeated run would narrow the "
+                             "intervals), record_episodes >= 0, confidence in (0, 1)")
         if not 0 < self.eligible_share <= 1 or self.table_rows < 1:
             raise ValueError("eligible_share must lie in (0, 1] and table_rows be >= 1")
 
@@ -701,12 +704,6 @@ def load_config(args: argparse.Namespace) -> EvalConfig:
         raise InputError("command line", str(exc)) from None
 
 
-def _check_out(out: Path) -> None:
-    """An existing output folder is replaced only if it is empty or an earlier evaluation."""
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "results.json").is_file())):
-        raise InputError(out, "exists and is not an earlier evaluate output; choose another --out")
-
-
 def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta: dict[str, Any],
                   curves: Sequence[Curve], table: str | None = None) -> pd.DataFrame:
     """results.csv / .json / .md / .png, the policy table and the curve plots into `folder`."""
@@ -761,7 +758,7 @@ def run(args: argparse.Namespace) -> int:
     if args.as_study is not None and (args.as_study < 1 or args.study_trials < 1 or study_policy not in models):
         raise InputError("--as-study", "N_SUBJECTS and --study-trials must be >= 1 and --study-policy a --policy name")
     out: Path = args.out
-    _check_out(out)
+    check_output_dir(out, STAGE)
     settings = {"config": dataclasses.asdict(cfg), "policies": {e.name: e.spec for e in entries},
                 "expert": str(args.expert), "simulator": str(args.simulator), "corpus": args.corpus,
                 "inventory": dataclasses.asdict(inventory)}
@@ -774,9 +771,7 @@ def run(args: argparse.Namespace) -> int:
     end_to_end = load_end_to_end(args, inventory)
     results, seen = evaluate_policies(models, expert, cfg, inventory, user, progress=True, end_to_end=end_to_end)
     table = policy_table(seen, models, expert, cfg)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         frame = write_outputs(tmp, results, cfg, meta, curves, table)
         if args.as_study is not None:
             noisy, model = with_noise(cfg.env, "user-study"), models[study_policy][0]
@@ -791,9 +786,6 @@ def run(args: argparse.Namespace) -> int:
                                 seed=record_seed, corpus=args.corpus, env_config=with_noise(cfg.env, "user-study"),
                                 inventory=inventory, user=user,
                                 metadata={"config_hash": meta["config_hash"], "policy": name, "noise": "user-study"})
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     noisy = frame[frame["condition"] == "user-study"].set_index("policy")
     log.info("evaluate: %d policies x %d runs x %d episodes x %d conditions on corpus %s; user-study success %s -> %s",
              len(entries), len(cfg.seeds), cfg.episodes, len(set(frame["condition"])), args.corpus,

@@ -27,8 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import shutil
-import tempfile
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,8 +44,8 @@ from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, N_ACTIONS, IntentCod
 from corpus_tools.core.tables import (
     atomic_write_text,
     check_output_dir,
-    publish_dir,
     read_tables,
+    staged_dir,
 )
 from corpus_tools.corpus.split import (
     add_splits_argument,
@@ -65,7 +63,7 @@ from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
 
 log = logging.getLogger(__name__)
 
-OUTPUT_FILES = ("fidelity.json", "fidelity.png", "dialogues.txt")
+STAGE = "fidelity"
 #: ELD's answers, and the HEL acts that ask for nothing (after them an answer answers nothing).
 ANSWERS = ("reply-y", "reply-n", "reply-w")
 NOT_ASKING = ("acknowledge", "put_back")
@@ -247,12 +245,12 @@ def plot(corpus: dict[str, Any], sims: dict[str, dict[str, Any]], labels: tuple[
 def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path, out: str | Path,
              episodes: int = 1000, seed: int = 0, config: EnvConfig | None = None,
              progress: bool = False, splits: pd.DataFrame | None = None) -> dict[str, Any]:
-    """Compare simulated with held-out corpus dialogues; writes fidelity.json / .png into `out`.
+    """Compare simulated with held-out corpus dialogues; writes fidelity.json / .png and
+    dialogues.txt into `out`.
 
     The held-out dialogues are the test sessions of the corpus's session split (`splits`,
     default `corpus.split.session_splits`); the corpus expert playing HEL is fit on the others."""
-    out = Path(out)
-    check_output_dir(out, OUTPUT_FILES)
+    out = check_output_dir(out, STAGE)
     if episodes < 1:
         raise InputError("--episodes", f"must be >= 1, got {episodes}")
     config = config or EnvConfig()
@@ -284,16 +282,10 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
               "hel_policy": "CorpusExpert fit on the split's train and val sessions",
               "heldout_sessions": sorted(heldout), "labels": list(labels), "corpus": corpus, "simulated": sims,
               "coherence_kinds": list(COHERENCE_KINDS)}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         atomic_write_text(json.dumps(result, indent=1) + "\n", tmp / "fidelity.json")
         plot(corpus, sims, labels, tmp / "fidelity.png", m)
         atomic_write_text("\n\n".join(texts) + "\n", tmp / "dialogues.txt")
-        check_output_dir(out, OUTPUT_FILES)
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return result
 
 
@@ -320,6 +312,7 @@ class FidelityConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_dir(args.out, STAGE)
     section = load_yaml(args.config).get("fidelity") if args.config else None
     cfg = section_from_dict(FidelityConfig, section, args.config or "<defaults>", section="fidelity")
     cli = {k: getattr(args, k) for k in ("episodes", "seed") if getattr(args, k) is not None}

@@ -183,17 +183,18 @@ def record_episodes(policy: Policy, out: str | Path, *, episodes: int, seed: int
 
 @contextlib.contextmanager
 def _interrupt_between_episodes() -> Iterator[threading.Event]:
-    """Ctrl-C (SIGINT, main thread only) sets the yielded event instead of raising wherever the
+    """Ctrl-C and SIGTERM (main thread only) set the yielded event instead of raising wherever the
     code is, so the recording stops after a whole episode and never inside the MCAP writer."""
     interrupted = threading.Event()
     if threading.current_thread() is not threading.main_thread():
         yield interrupted
         return
-    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield interrupted
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _record_one(env: FindTaskEnv, policy: Policy, logger: EpisodeLogger, perception: NoisyPerception,

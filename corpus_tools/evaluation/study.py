@@ -43,8 +43,6 @@ import argparse
 import json
 import logging
 import math
-import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,12 +55,7 @@ from scipy import stats
 from corpus_tools.core.config import load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, png_bytes
-from corpus_tools.core.tables import (
-    atomic_write_bytes,
-    atomic_write_text,
-    check_output_dir,
-    publish_dir,
-)
+from corpus_tools.core.tables import atomic_write_bytes, atomic_write_text, check_output_dir, staged_dir
 
 if TYPE_CHECKING:
     from corpus_tools.evaluation.evaluate import RunLog
@@ -74,7 +67,6 @@ COMPONENT_COLUMNS = ("speech_acts", "ssre", "wrong_da", "pointing_acts", "wrong_
                      "im_non_eligible")
 QUESTIONNAIRE_COLUMNS = ("subject", "item", "construct", "score")
 METRICS = ("turns", "success", "system_accuracy")
-OUTPUTS = frozenset({"study.md", "study.json", "learning.png", "baseline.png", "questionnaire.png"})
 
 
 @dataclass(frozen=True)
@@ -477,20 +469,15 @@ def run(args: argparse.Namespace) -> int:
     q = read_table(args.questionnaire, QUESTIONNAIRE_COLUMNS, "questionnaire") if args.questionnaire else None
     base = read_table(args.baseline, ("subject",), "baseline") if args.baseline else None
     out: Path = args.out
-    check_output_dir(out, OUTPUTS)
+    check_output_dir(out, "study")
     result, plots = analyse(trials, cfg, questionnaire_frame=q, baseline_table=base,
                             aggregates=args.baseline_aggregate, source=args.trials, baseline_name=args.baseline_name,
                             baseline_source=args.baseline, questionnaire_source=args.questionnaire)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, "study") as tmp:
         atomic_write_text(json.dumps(result, indent=2, sort_keys=True) + "\n", tmp / "study.json")
         atomic_write_text(report_markdown(result), tmp / "study.md")
         for name, data in plots.items():
             atomic_write_bytes(data, tmp / name)
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     tests = {m: r.get("test") for m, r in result["learning"]["metrics"].items()}
     log.info("study: %d subjects, %d trials; learning-effect tests %s -> %s", result["n_subjects"],
              result["n_trials"], tests, out)

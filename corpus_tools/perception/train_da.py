@@ -2,7 +2,11 @@
 
 Input: a Parquet or CSV table with a text and a label column. With a split
 column (train/val/test) that split is used; without one (or with it empty) an
-80/10/10 split stratified by label is made here. The default `tiny` backbone is
+80/10/10 split stratified by label is made here. Refused (`prepare_table`):
+non-text values, more than MAX_MISSING_SHARE rows without a text or label (fewer
+are dropped with a warning), labels differing only in case or surrounding
+spaces, labels absent from the training split, more than MAX_LABELS labels, or
+fewer than two labels with two training rows. The default `tiny` backbone is
 a randomly initialised `AlbertForSequenceClassification` sized for a CPU, with
 a SentencePiece unigram tokenizer trained on the training texts only; a local
 folder holding a pretrained ALBERT (and its tokenizer) may be named instead.
@@ -19,7 +23,8 @@ on the texts as they are.
 
 Training: AdamW with a linear warm-up schedule, the epoch with the best
 validation macro-F1 (then accuracy) is kept; one torch thread by default;
-seeded. Output folder (built in a temporary folder, then renamed into place):
+seeded. Output folder (`tables.staged_dir`: built beside the target, renamed into
+place; `--out` must be new, empty or an earlier train-da folder):
 the model and tokenizer (`save_pretrained`, safetensors, label2id/id2label in
 config.json), `textnorm.json` (when normalising), `metrics.json` (test accuracy, macro-F1, per-class P/R/F1,
 confusion matrix, sizes, epochs, wall time, baseline), `baseline.json`
@@ -36,8 +41,6 @@ import io
 import json
 import logging
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,14 +79,21 @@ from corpus_tools.core.config import (
 )
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
-from corpus_tools.core.tables import publish_dir  # noqa: E402
+from corpus_tools.core.tables import check_output_dir, staged_dir  # noqa: E402
 from corpus_tools.corpus.split import SPLITS, stratified_split  # noqa: E402
 from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
 
+STAGE = "train-da"
 TINY = "tiny"
+#: Share of rows without a text or label above which the table is refused (below: dropped, warned).
+MAX_MISSING_SHARE = 0.05
+#: Most distinct labels accepted (the TF-IDF baseline's memory grows with labels x features).
+MAX_LABELS = 500
+#: Labels with fewer training rows than this are named in a warning (their scores are noise).
+FEW_TRAIN_ROWS = 5
 SPIECE = "spiece.model"
 
 
@@ -155,7 +165,19 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     out = pd.DataFrame({"text": df[text_col], "label": df[label_col]})
     out["split"] = df[split_col] if split_col in df.columns else None
     out["augmented"] = _as_bool(df["augmented"]) if "augmented" in df.columns else False
+    for col in ("text", "label"):
+        odd = out[col].map(lambda v: not (isinstance(v, (str, bytes)) or pd.api.types.is_scalar(v) and pd.isna(v)))
+        if odd.any():
+            value = out[col][odd].iloc[0]
+            raise InputError(source, f"{col} column holds non-text values (e.g. {type(value).__name__} "
+                                     f"{str(value)[:40]!r} in row {int(odd.to_numpy().argmax())}); cast it to text")
     blank = out["text"].isna() | out["label"].isna()
+    if blank.any():
+        share = float(blank.mean())
+        if share > MAX_MISSING_SHARE:
+            raise InputError(source, f"{int(blank.sum())} of {len(out)} rows ({share:.0%}) lack a text or label "
+                                     f"(more than {MAX_MISSING_SHARE:.0%}): fix the table")
+        log.warning("%s: %d rows without a text or label ignored", source, int(blank.sum()))
     try:
         out = out.loc[~blank].astype({"text": str, "label": str}).reset_index(drop=True)
     except UnicodeDecodeError as exc:
@@ -176,7 +198,35 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
         _check_split(out, source, split_col)
     if out.loc[out["split"] == "train", "label"].nunique() < 2:
         raise InputError(source, "the training split holds fewer than two labels")
+    _check_label_names(out, source)
     return out
+
+
+def _check_label_names(df: pd.DataFrame, source: object) -> None:
+    """Labels must be distinct names (no case or space variants), all seen in training, not too
+    many, and at least two of them with two training rows; classes with few rows are warned."""
+    labels = sorted(df["label"].unique())
+    spaced = [lab for lab in labels if lab != lab.strip()]
+    if spaced:
+        raise InputError(source, f"labels with leading or trailing spaces {spaced[:3]}: strip them")
+    folded: dict[str, str] = {}
+    for lab in labels:
+        if lab.casefold() in folded:
+            raise InputError(source, f"labels {folded[lab.casefold()]!r} and {lab!r} differ only in case")
+        folded[lab.casefold()] = lab
+    if len(labels) > MAX_LABELS:
+        raise InputError(source, f"{len(labels)} distinct labels (at most {MAX_LABELS}): is the label column right?")
+    train = df.loc[df["split"] == "train", "label"].value_counts()
+    unseen = [lab for lab in labels if lab not in train.index]
+    if unseen:
+        raise InputError(source, f"labels {unseen[:5]} occur only outside the training split: "
+                                 "the classifier cannot learn them")
+    if (train >= 2).sum() < 2:
+        raise InputError(source, "fewer than two labels have two training rows: nothing to learn from")
+    few = sorted(train[train < FEW_TRAIN_ROWS].index)
+    if few:
+        log.warning("%s: labels with fewer than %d training rows (their scores are noise): %s",
+                    source, FEW_TRAIN_ROWS, few[:10])
 
 
 def _as_bool(values: pd.Series) -> pd.Series:
@@ -375,9 +425,7 @@ class TrainResult:
 def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainConfig(),
              source: object = "<table>") -> TrainResult:
     """Train and save a DA classifier from a table prepared by `prepare_table`."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "output exists and is not a folder")
+    out = check_output_dir(out, STAGE)
     backbone = check_backbone(cfg.backbone)
     start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
@@ -390,9 +438,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
                                  "nothing to tokenise")
     labels = sorted(data["label"].unique())
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
         tokenizer.model_max_length = max_length
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
@@ -425,10 +471,6 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
                        f"DA test confusion (accuracy {test_score['accuracy']:.3f})")
-        publish_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return TrainResult(metrics, classifier, baseline_pipe)
 
 
@@ -458,6 +500,7 @@ def load_config(args: argparse.Namespace) -> DATrainConfig:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args)
+    check_output_dir(args.out, STAGE)
     table = prepare_table(read_text_table(args.data), args.data, args.text_col, args.label_col,
                           args.split_col, cfg.val, cfg.test, cfg.seed)
     metrics = train_da(table, args.out, cfg, source=args.data).metrics

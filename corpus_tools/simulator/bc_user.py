@@ -34,8 +34,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,8 +57,9 @@ from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
     check_output_dir,
-    publish_dir,
     read_tables,
+    staged_dir,
+    verify_dir,
 )
 from corpus_tools.corpus.split import (
     add_splits_argument,
@@ -77,6 +76,7 @@ log = logging.getLogger(__name__)
 
 WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE = "model.safetensors", "config.json", "metrics.json"
 OUTPUT_FILES = (WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE)
+STAGE = "fit-simulator"
 HEADS = ("da", "slots", "point", "ho")
 FORMAT = 1
 
@@ -228,12 +228,15 @@ class BCUser:
         layout = FeatureLayout(inv)
         if list(layout.names) != cfg["features"]:
             raise InputError(cfg_path, "feature layout differs from this version's FeatureLayout")
+        verify_dir(folder, STAGE, OUTPUT_FILES)
         try:
             weights = load_file(str(folder / WEIGHTS_FILE))
         except FileNotFoundError:
             raise InputError(folder, f"no {WEIGHTS_FILE}") from None
         except Exception as exc:  # safetensors raises its own error types for a corrupt file
             raise InputError(folder / WEIGHTS_FILE, f"unreadable weights ({exc.__class__.__name__})") from None
+        if not all(np.isfinite(w).all() for w in weights.values()):
+            raise InputError(folder / WEIGHTS_FILE, "weights hold NaN or infinite values")
         return cls(weights, {h: len(cfg["heads"][h]) for h in HEADS}, layout)
 
     def logits(self, features: np.ndarray) -> np.ndarray:
@@ -411,8 +414,7 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     """Replay, split, augment, train, score and save (see the module docstring). `splits`: the
     session split (default: `corpus.split.session_splits` of the moves table's sessions)."""
     start = time.perf_counter()
-    out = Path(out)
-    check_output_dir(out, OUTPUT_FILES)
+    out = check_output_dir(out, STAGE)
     inv = inventory or Inventory()
     layout = FeatureLayout(inv)
     heads = user_heads(inv)
@@ -456,16 +458,10 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
               "hidden": list(cfg.hidden), "activation": "relu", "inventory": dataclasses.asdict(inv),
               "inventory_hash": inventory_hash(inv), "split": split._asdict(),
               "config": dataclasses.asdict(cfg)}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with staged_dir(out, STAGE) as tmp:
         atomic_write_bytes(save(weights, metadata={"format": str(FORMAT)}), tmp / WEIGHTS_FILE)
         atomic_write_text(_json(config), tmp / CONFIG_FILE)
         atomic_write_text(_json(metrics), tmp / METRICS_FILE)
-        check_output_dir(out, OUTPUT_FILES)
-        publish_dir(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return FitResult(metrics, user, net)
 
 
@@ -497,6 +493,7 @@ def load_config(args: argparse.Namespace) -> tuple[Inventory, SimulatorConfig]:
 
 def run(args: argparse.Namespace) -> int:
     inventory, cfg = load_config(args)
+    check_output_dir(args.out, STAGE)
     moves, tasks = read_tables(args.tables)
     splits = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)
     result = fit_simulator(moves, tasks, args.out, cfg, inventory, source=args.tables, progress=True,

@@ -2,9 +2,14 @@ $schema: "https://json-schema.org/draft/2020-12/schema"
 description: corpus-tools pipeline config
 type: object
 required: [corpus, raw_dir, seeds]
+additionalProperties: false
 properties:
-  corpus: {type: string, pattern: "^[A-Za-z0-9_.-]+$", description: output folder name}
-  raw_dir: {type: string}
+  corpus:
+    type: string
+    pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+    maxLength: 100
+    description: output folder name (one path component; not "." or "..", no leading dot)
+  raw_dir: {type: string, minLength: 1}
   synth:
     description: null for a real/committed corpus; otherwise the synthetic corpus to generate into raw_dir
     oneOf:
@@ -18,6 +23,8 @@ properties:
   seeds:
     type: array
     minItems: 1
+    uniqueItems: true
+    description: distinct training seeds (a repeated seed would count one run twice in the intervals)
     items: {type: integer, minimum: 0}
   inventory: {type: object}
   tiers: {type: object}

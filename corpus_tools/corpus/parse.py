@@ -66,7 +66,7 @@ from bisect import bisect_left, bisect_right
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 from xml.etree.ElementTree import Element, ParseError
 
 import defusedxml.ElementTree as defused_et
@@ -114,9 +114,56 @@ _REFERENCE_KINDS = ("da", "ref")
 _RANK = {"utt": 0, "point": 1, "ho": 2}  # order of one speaker's moves with equal start and end
 _DECLARATION = re.compile(rb"""^<\?xml[^>]*?encoding\s*=\s*["']([A-Za-z0-9._:-]+)["']""")
 
-# parsed annotation shapes (times in integer milliseconds)
-Aligned = tuple[int, int, str, str]            # start, end, annotation id, value
-Referent = tuple[str | None, str | None, str | None, str | None]  # type, attribute, location, object
+# --- parsed annotation shapes (times in integer milliseconds) ---------------------------------------
+
+class Aligned(NamedTuple):
+    """A time-aligned annotation; `value` is the text, or the parsed value of a pointing / H-O / task."""
+
+    start: int
+    end: int
+    id: str
+    value: Any
+
+
+class Referent(NamedTuple):
+    """Gold referents of an utterance (`{speaker}-ref`)."""
+
+    type: str | None
+    attribute: str | None
+    location: str | None
+    object: str | None
+
+
+class HoAct(NamedTuple):
+    """An H-O value `<action> <target>`."""
+
+    action: str
+    target: str
+
+
+class TaskTarget(NamedTuple):
+    """A task value `find <object> at <location>`, with the object's parts."""
+
+    object: str
+    type: str
+    attribute: str
+    location: str
+
+
+class Move(NamedTuple):
+    """One move; sorted by (start, speaker, end, rank, id), the order of the moves table."""
+
+    start: int
+    speaker: str
+    end: int
+    rank: int
+    id: str
+    text: str | None
+    da: str | None
+    point: str | None
+    ho_action: str | None
+    ho_target: str | None
+    ref: Referent
 
 
 class _Bad(Exception):
@@ -276,8 +323,8 @@ class _Values:
         self.locations = frozenset(inv.locations)
         self.objects = {inv.object_id(a, t): (a, t) for t in inv.types for a in inv.attributes}
         self._ref: dict[str, Referent] = {}
-        self._ho: dict[str, tuple[str, str]] = {}
-        self._task: dict[str, tuple[str, str, str, str]] = {}
+        self._ho: dict[str, HoAct] = {}
+        self._task: dict[str, TaskTarget] = {}
 
     def da(self, value: str) -> str:
         if value not in self.da_tags:
@@ -290,7 +337,7 @@ class _Values:
             raise _Bad(f"target {value!r} is neither an inventory location nor an object id")
         return value
 
-    def ho(self, value: str) -> tuple[str, str]:
+    def ho(self, value: str) -> HoAct:
         hit = self._ho.get(value)
         if hit is None:
             parts = value.split()
@@ -298,11 +345,11 @@ class _Values:
                 raise _Bad(f"malformed H-O value {value!r} (expected '<action> <target>')")
             if parts[0] not in self.ho_actions:
                 raise _Bad(f"unknown H-O action {parts[0]!r}")
-            hit = self._ho[value] = (parts[0], self.target(parts[1]))
+            hit = self._ho[value] = HoAct(parts[0], self.target(parts[1]))
         return hit
 
-    def task(self, value: str) -> tuple[str, str, str, str]:
-        """`find <object-id> at <location-id>` -> (object, type, attribute, location)."""
+    def task(self, value: str) -> TaskTarget:
+        """`find <object-id> at <location-id>` -> TaskTarget."""
         hit = self._task.get(value)
         if hit is None:
             parts = value.split()
@@ -314,7 +361,7 @@ class _Values:
             if loc not in self.locations:
                 raise _Bad(f"unknown task location {loc!r}")
             attr, typ = self.objects[obj]
-            hit = self._task[value] = (obj, typ, attr, loc)
+            hit = self._task[value] = TaskTarget(obj, typ, attr, loc)
         return hit
 
     def ref(self, value: str) -> Referent:
@@ -350,7 +397,7 @@ class _Values:
                 raise _Bad(f"object {obj!r} contradicts the type/color given in {value!r}")
         elif typ is not None and attr is not None:
             obj = self.inv.object_id(attr, typ)
-        return typ, attr, loc, obj
+        return Referent(typ, attr, loc, obj)
 
 
 # --- one file -----------------------------------------------------------------------------------
@@ -372,7 +419,7 @@ class _Speaker:
     da: dict[str, str]
     ref: dict[str, Referent]
     points: list[Aligned]
-    hos: list[tuple[int, int, str, tuple[str, str]]]
+    hos: list[Aligned]  # value: HoAct
 
 
 @dataclass
@@ -421,7 +468,7 @@ class _FileParser:
         tasks = []
         for start, end, aid, value in self._aligned(task_tier):
             try:
-                tasks.append((start, end, aid, self.values.task(value)))
+                tasks.append(Aligned(start, end, aid, self.values.task(value)))
             except _Bad as exc:
                 raise self.fail(task_tier, aid, str(exc)) from None
         timed = [v for v in doc.slots.values() if v is not None]
@@ -449,12 +496,12 @@ class _FileParser:
                         raise self.fail(tier, aid, f"time slot {ref!r} has no TIME_VALUE")
             if end <= start:
                 raise self.fail(tier, aid, f"end {end / 1000:.3f} s is not after start {start / 1000:.3f} s")
-            out.append((start, end, aid, value))
+            out.append(Aligned(start, end, aid, value))
         out.sort()
         for prev, cur in zip(out, out[1:]):
-            if cur[0] < prev[1]:
-                raise self.fail(tier, None, f"annotations {prev[2]} ({prev[0] / 1000:.3f}-{prev[1] / 1000:.3f} s) "
-                                            f"and {cur[2]} ({cur[0] / 1000:.3f}-{cur[1] / 1000:.3f} s) overlap")
+            if cur.start < prev.end:
+                raise self.fail(tier, None, f"annotations {prev.id} ({prev.start / 1000:.3f}-{prev.end / 1000:.3f} s) "
+                                            f"and {cur.id} ({cur.start / 1000:.3f}-{cur.end / 1000:.3f} s) overlap")
         return out
 
     def _references(self, tier: str, utt_tier: str, check: Callable[[str], Any]) -> dict[str, Any]:
@@ -499,32 +546,33 @@ class _FileParser:
         points = []
         for start, end, aid, value in self._aligned(point_tier):
             try:
-                points.append((start, end, aid, values.target(value)))
+                points.append(Aligned(start, end, aid, values.target(value)))
             except _Bad as exc:
                 raise self.fail(point_tier, aid, str(exc)) from None
         hos = []
         for start, end, aid, value in self._aligned(ho_tier):
             try:
-                hos.append((start, end, aid, values.ho(value)))
+                hos.append(Aligned(start, end, aid, values.ho(value)))
             except _Bad as exc:
                 raise self.fail(ho_tier, aid, str(exc)) from None
         return _Speaker(utts, da, ref, points, hos)
 
 
-def _attach(gestures: list, utts: list[Aligned], starts: list[int]) -> tuple[dict[int, tuple], list]:
+def _attach(gestures: list[Aligned], utts: list[Aligned], starts: list[int]
+            ) -> tuple[dict[int, Aligned], list[Aligned]]:
     """Give each gesture to the utterance it overlaps most; one gesture per utterance (largest overlap).
 
     Returns (utterance index -> gesture, gestures left as moves of their own). Utterances of one
     tier never overlap, so their ends are sorted too and the backward scan stops early.
     """
-    kept: dict[int, tuple[int, tuple]] = {}
-    alone: list = []
+    kept: dict[int, tuple[int, Aligned]] = {}
+    alone: list[Aligned] = []
     for g in gestures:
-        gs, ge = g[0], g[1]
+        gs, ge = g.start, g.end
         best, best_overlap = -1, 0
         j = bisect_left(starts, ge) - 1
-        while j >= 0 and utts[j][1] > gs:
-            overlap = min(ge, utts[j][1]) - max(gs, utts[j][0])
+        while j >= 0 and utts[j].end > gs:
+            overlap = min(ge, utts[j].end) - max(gs, utts[j].start)
             if overlap >= best_overlap:  # scanning backwards: >= prefers the earlier utterance on ties
                 best, best_overlap = j, overlap
             j -= 1
@@ -542,13 +590,12 @@ def _attach(gestures: list, utts: list[Aligned], starts: list[int]) -> tuple[dic
     return {i: g for i, (_, g) in kept.items()}, alone
 
 
-_NO_REF: Referent = (None, None, None, None)
+_NO_REF = Referent(None, None, None, None)
 
 
-def _speaker_moves(sp: str, s: _Speaker) -> list[tuple]:
-    """Moves of one speaker as sortable tuples:
-    (start, speaker, end, rank, id, text, da, point, ho_action, ho_target, ref)."""
-    starts = [u[0] for u in s.utts]
+def _speaker_moves(sp: str, s: _Speaker) -> list[Move]:
+    """Moves of one speaker: each utterance with the gestures attached to it, then lone gestures."""
+    starts = [u.start for u in s.utts]
     point_of, lone_points = _attach(s.points, s.utts, starts)
     ho_of, lone_hos = _attach(s.hos, s.utts, starts)
     moves = []
@@ -556,46 +603,47 @@ def _speaker_moves(sp: str, s: _Speaker) -> list[tuple]:
         point, ho = point_of.get(i), ho_of.get(i)
         for part in (point, ho):
             if part is not None:
-                start, end = min(start, part[0]), max(end, part[1])
-        action, target = ho[3] if ho else (None, None)
-        moves.append((start, sp, end, _RANK["utt"], aid, text or None, s.da.get(aid), point[3] if point else None,
-                      action, target, s.ref.get(aid, _NO_REF)))
+                start, end = min(start, part.start), max(end, part.end)
+        action, target = ho.value if ho else (None, None)
+        moves.append(Move(start, sp, end, _RANK["utt"], aid, text or None, s.da.get(aid),
+                          point.value if point else None, action, target, s.ref.get(aid, _NO_REF)))
     for start, end, aid, target in lone_points:
-        moves.append((start, sp, end, _RANK["point"], aid, None, None, target, None, None, _NO_REF))
+        moves.append(Move(start, sp, end, _RANK["point"], aid, None, None, target, None, None, _NO_REF))
     for start, end, aid, (action, target) in lone_hos:
-        moves.append((start, sp, end, _RANK["ho"], aid, None, None, None, action, target, _NO_REF))
+        moves.append(Move(start, sp, end, _RANK["ho"], aid, None, None, None, action, target, _NO_REF))
     return moves
 
 
 class _TaskIndex:
     """Which task's span [start, end) holds a time (tasks sorted and non-overlapping)."""
 
-    def __init__(self, tasks: list) -> None:
-        self.starts = [t[0] for t in tasks]
-        self.ends = [t[1] for t in tasks]
+    def __init__(self, tasks: list[Aligned]) -> None:
+        self.starts = [t.start for t in tasks]
+        self.ends = [t.end for t in tasks]
 
     def of(self, ms: int) -> int | None:
         i = bisect_right(self.starts, ms) - 1
         return i if i >= 0 and ms < self.ends[i] else None
 
 
-def _success(tasks: list, hel_hos: list, index: _TaskIndex) -> list[bool]:
+def _success(tasks: list[Aligned], hel_hos: list[Aligned], index: _TaskIndex) -> list[bool]:
     """A task succeeds iff a HEL hand-over of its target object starts inside its span."""
     success = [False] * len(tasks)
     for start, _, _, (action, target) in hel_hos:
         i = index.of(start)
-        if action == HAND_OVER and i is not None and target == tasks[i][3][0]:
+        if action == HAND_OVER and i is not None and target == tasks[i].value.object:
             success[i] = True
     return success
 
 
-def _move_rows(sid: str, moves: list[tuple], index: _TaskIndex, n_tasks: int,
+def _move_rows(sid: str, moves: list[Move], index: _TaskIndex, n_tasks: int,
                stats: SessionStats) -> tuple[dict[str, list], dict[str, list], list[int]]:
     """Columns of `moves` (moves inside a task) and `da_examples` (every DA), and moves per task."""
     mv: dict[str, list] = {name: [] for name in SCHEMAS["moves"].names}
     da: dict[str, list] = {name: [] for name in SCHEMAS["da_examples"].names}
     n_moves = [0] * n_tasks
-    for start, sp, end, _, _, text, tag, point, action, target, ref in moves:
+    for m in moves:
+        start, sp, text, tag, ref = m.start, m.speaker, m.text, m.da, m.ref
         t = index.of(start)
         if tag is not None:
             da["text"].append(text)
@@ -609,10 +657,10 @@ def _move_rows(sid: str, moves: list[tuple], index: _TaskIndex, n_tasks: int,
             continue
         stats.moves[sp] += 1
         for key, value in (("task_id", t), ("move_idx", n_moves[t]), ("speaker", sp),
-                           ("start_s", start / 1000.0), ("end_s", end / 1000.0), ("text", text), ("da", tag),
-                           ("point_target", point), ("ho_action", action), ("ho_target", target),
-                           ("ref_type", ref[0]), ("ref_attribute", ref[1]), ("ref_location", ref[2]),
-                           ("ref_object", ref[3])):
+                           ("start_s", start / 1000.0), ("end_s", m.end / 1000.0), ("text", text), ("da", tag),
+                           ("point_target", m.point), ("ho_action", m.ho_action), ("ho_target", m.ho_target),
+                           ("ref_type", ref.type), ("ref_attribute", ref.attribute), ("ref_location", ref.location),
+                           ("ref_object", ref.object)):
             mv[key].append(value)
         n_moves[t] += 1
     mv["session_id"] = [sid] * len(mv["task_id"])
@@ -621,7 +669,7 @@ def _move_rows(sid: str, moves: list[tuple], index: _TaskIndex, n_tasks: int,
     return mv, da, n_moves
 
 
-def _assemble(path: Path, speakers: dict[str, _Speaker], tasks: list, data: bytes,
+def _assemble(path: Path, speakers: dict[str, _Speaker], tasks: list[Aligned], data: bytes,
               duration: float) -> ParsedSession:
     """Rows of the four tables for one session."""
     sid = path.stem
@@ -632,9 +680,9 @@ def _assemble(path: Path, speakers: dict[str, _Speaker], tasks: list, data: byte
     moves = sorted(m for sp in SPEAKERS for m in _speaker_moves(sp, speakers[sp]))
     mv, da, n_moves = _move_rows(sid, moves, index, len(tasks), stats)
     tk = {"session_id": [sid] * len(tasks), "task_id": list(range(len(tasks))),
-          "start_s": [t[0] / 1000.0 for t in tasks], "end_s": [t[1] / 1000.0 for t in tasks],
-          "target_object": [t[3][0] for t in tasks], "target_type": [t[3][1] for t in tasks],
-          "target_attribute": [t[3][2] for t in tasks], "target_location": [t[3][3] for t in tasks],
+          "start_s": [t.start / 1000.0 for t in tasks], "end_s": [t.end / 1000.0 for t in tasks],
+          "target_object": [t.value.object for t in tasks], "target_type": [t.value.type for t in tasks],
+          "target_attribute": [t.value.attribute for t in tasks], "target_location": [t.value.location for t in tasks],
           "success": success, "n_moves": n_moves}
     se = {"session_id": [sid], "source_file": [path.name], "source_sha256": [hashlib.sha256(data).hexdigest()],
           "n_tasks": [len(tasks)], "duration_s": [duration]}

@@ -146,7 +146,9 @@ def test_property_goal_invisible_to_belief(actions: list[int], seed_a: int, seed
         _, _, term, trunc, nxt = env.step(a)
         if term or trunc:
             break
-        done = A["acknowledge"] if nxt["illegal"] else a
+        done = nxt["hel_action"]
+        assert done == (A["acknowledge"] if nxt["illegal"] else a) or (a, done) == (A["verify_object"],
+                                                                               A["search_location"])
         target = nxt["hel_target"]
         refused = done == A["hand_over"]
         t.observe_hel(done, target, refused)
@@ -235,3 +237,20 @@ def test_single_env_is_a_batch_of_one() -> None:
 def test_state_mode_is_checked(bad: str) -> None:
     with pytest.raises(ValueError):
         EnvConfig(state=bad)
+
+
+def test_nothing_comes_out_of_a_closed_location() -> None:
+    env = BatchedFindTaskEnv(300, EnvConfig(p_know=1.0), INV, autoreset=False)
+    env.reset(seed=4)
+    for _ in range(2):
+        env.step(np.where(env.state[:, 0] != M, A["ask_object"], A["ask_location"]))
+    ready = (env.state[:, 0] == M) & (env.state[:, 1] == M) & env.active
+    closed = ready & ~env.opened[np.arange(env.n), np.maximum(env.hyp[:, 2], 0)]
+    assert closed.sum() > 50
+    _, _, _, _, info = env.step(np.full(env.n, A["verify_object"]))
+    assert (info["hel_action"][closed] == A["search_location"]).all() and (info["hypotheses"][closed, 3] < 0).all()
+    now_open = env.opened[np.arange(env.n), np.maximum(env.hyp[:, 2], 0)] & env.active & closed
+    assert now_open.sum() > 50
+    _, _, _, _, info = env.step(np.full(env.n, A["verify_object"]))
+    assert (info["hel_action"][now_open] == A["verify_object"]).all()
+    assert (info["hypotheses"][now_open, 3] >= 0).all()

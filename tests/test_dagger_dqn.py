@@ -177,7 +177,8 @@ def test_dqn_presets_and_epsilon_schedule():
     assert not p.masked and p.env.reward.max_turns == 20 and p.env.reward.z == 50
     assert (alt.train_every_steps, alt.target_sync_steps, alt.loss, alt.masked) == (4, 1000, "huber", True)
     assert (cold.init, cold.episodes) == ("random", 10_000)
-    assert dataclasses.replace(cold, init="checkpoint", episodes=6000) == p
+    assert dataclasses.replace(cold, init="checkpoint", episodes=6000, margin_weight=1.0) == p
+    assert p.margin_weight == 1.0 and cold.margin_weight == alt.margin_weight == 0.0
     assert p.epsilon(0) == p.eps_start and p.epsilon(p.eps_decay_episodes) == p.eps_end == p.epsilon(10**6)
     assert p.epsilon(p.eps_decay_episodes // 2) == pytest.approx((p.eps_start + p.eps_end) / 2)
     with pytest.raises(ValueError, match="exactly one"):
@@ -199,17 +200,34 @@ def test_dqn_improves_reward_over_its_random_init():
     assert len(result.episodes["reward"]) == 300 and [w["episode"] for w in result.windows][-1] == 300
 
 
-def test_dqn_is_deterministic_and_checkpoints(dagger_run):
+def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert):
     out, _ = dagger_run
     init = QNetwork.load(out / ckpt_name(3))
     cfg = dataclasses.replace(DQNConfig.paper(), **{**TINY_DQN, "episodes": 200})
     saved: dict[int, dict] = {}
-    a = train_dqn(cfg, init, checkpoint=lambda ep, net: saved.setdefault(ep, copy.deepcopy(net.state_dict())))
-    b = train_dqn(cfg, init)
+    a = train_dqn(cfg, init, expert=expert,
+                  checkpoint=lambda ep, net: saved.setdefault(ep, copy.deepcopy(net.state_dict())))
+    b = train_dqn(cfg, init, expert=expert)
     assert a.windows == b.windows and np.array_equal(a.episodes["reward"], b.episodes["reward"])
     assert sorted(saved) == [100, 200] and a.updates == 2 * cfg.gradient_steps
     assert all(torch.equal(saved[200][k], v) for k, v in a.net.state_dict().items())
     assert a.value_offset == pytest.approx(a.initial_eval["eval_reward"])
+
+
+def test_margin_term_keeps_the_warm_start(dagger_run, expert):
+    """The literal warm start collapses after its first optimisation phase; the DQfD margin keeps it."""
+    _, dagger = dagger_run
+    cfg = dataclasses.replace(DQNConfig.paper(), **{**TINY_DQN, "episodes": 400, "eval_episodes": 200})
+    kept = train_dqn(cfg, dagger.net, expert=expert)
+    lost = train_dqn(dataclasses.replace(cfg, margin_weight=0.0), dagger.net)
+
+    def after_training(result):
+        return [w["eval_success"] for w in result.windows if w["eval_success"] is not None and w["updates"]]
+
+    assert np.mean(after_training(kept)) > np.mean(after_training(lost)) + 0.4
+    assert after_training(kept)[-1] >= kept.initial_eval["eval_success"] - 0.1
+    with pytest.raises(ValueError, match="expert"):
+        train_dqn(cfg, dagger.net)
 
 
 # --------------------------------------------------------------------------- CLI

@@ -221,6 +221,7 @@ def test_error_module_rate_on_shown_objects():
     env.reset(seed=0)
     env.step(np.full(env.n, A["ask_object"]))
     env.step(np.full(env.n, A["ask_location"]))
+    env.step(np.full(env.n, A["search_location"]))  # nothing comes out of a closed location
     legal = env.state[:, 1] != Var.UNKNOWN
     _, _, _, _, info = env.step(np.full(env.n, A["verify_object"]))
     took = legal & (info["hypotheses"][:, 3] >= 0) & (info["clean_state"][:, 2] == Var.MATCH)

@@ -38,7 +38,9 @@ location; when HEL opens the goal's location ELD sees the object and believes
 it is there. HEL's targets: search_location opens the location the user gave
 (L MATCH), else the first unopened one; verify_object shows the object in
 hand again, or takes out the best match at the hypothesised location (type
-match, then not yet shown, then attribute match, then scene order). ELD's own
+match, then not yet shown, then attribute match, then scene order). Nothing
+comes out of a closed location: verify_object at a location HEL has not opened
+only opens it (ELD sees a search), as corpus helpers open before they take out. ELD's own
 H-O acts are limited to what it can do: open and close always, take-out once
 a location is open, nothing that needs an object in its hand.
 
@@ -265,8 +267,9 @@ class BatchedFindTaskEnv:
     true_state (oracle comparison), clean_state (the belief had this turn's act been
     perceived without noise and without the error module), injected [n, 3] (the error
     module's flips), clean / perceived (IntentCodes), hypotheses [n, 4] codes (type,
-    attribute, location, object in hand; -1 none), hel_target (what HEL's action referred
-    to: a location code for search / verify_location, an object code for verify_object /
+    attribute, location, object in hand; -1 none), hel_action (what HEL's action did: the
+    action, acknowledge for an illegal one, search_location for a show at a closed location;
+    9 = none yet), hel_target (what HEL's action referred to: a location code for search / verify_location, an object code for verify_object /
     hand_over / put_back, a type code for verify_type, -1 else), belief (ELD's believed
     location), goal_obj, success, illegal, turn, final_obs; plus action_mask [n, 9] int8 and
     active for the returned observations. `perceive(clean_codes, rng)` replaces the built-in
@@ -432,6 +435,9 @@ class BatchedFindTaskEnv:
         act = np.where(ok, a, ACKNOWLEDGE)  # an illegal action changes nothing: ELD hears "okay"
         hyp = self.hyp[sel]
         h_t, h_a, h_l, held = hyp[:, 0], hyp[:, 1], hyp[:, 2], hyp[:, 3]
+        # nothing comes out of a closed location: showing from one that is not open yet opens it
+        closed = (act == VERIFY_OBJECT) & (held < 0) & ~self.opened[rows, np.maximum(h_l, 0)]
+        act = np.where(closed, SEARCH_LOCATION, act)
         belief = self.belief[sel].copy()
         goal_l, goal_o = self.goal_loc[sel], self.goal_obj[sel]
         opened = self.opened[sel]
@@ -440,7 +446,7 @@ class BatchedFindTaskEnv:
         srch = act == SEARCH_LOCATION
         unopened = ~opened
         first = np.where(unopened.any(1), np.argmax(unopened, 1), np.maximum(h_l, 0))
-        x_loc = np.where((seen[:, 1] == rules.MATCH) & (h_l >= 0), h_l, first)
+        x_loc = np.where(((seen[:, 1] == rules.MATCH) | closed) & (h_l >= 0), h_l, first)
 
         # verify_object: the object in hand again, or the best match at the hypothesised location
         take = (act == VERIFY_OBJECT) & (held < 0)
@@ -547,7 +553,8 @@ class BatchedFindTaskEnv:
                 "true_state": self.true_state(slice(None)), "clean_state": self.clean_state.copy(),
                 "injected": self.injected.copy(), "clean": IntentCodes(*(x.copy() for x in self._clean)),
                 "perceived": IntentCodes(*(x.copy() for x in self._perceived)),
-                "hypotheses": self.hyp.copy(), "hel_target": self.hel_target.copy(),
+                "hypotheses": self.hyp.copy(), "hel_action": self.last_hel.copy(),
+                "hel_target": self.hel_target.copy(),
                 "belief": self.belief.copy(), "goal_obj": self.goal_obj.copy(),
                 "success": success.copy(), "illegal": illegal.copy(), "turn": self.turn.copy()}
 
@@ -561,8 +568,8 @@ class FindTaskEnv(gymnasium.Env):
     perceived_intent (ELD's act this turn; Intent() after success), state (the observed
     O_T, L, O ints), true_state (the oracle comparison), clean_state (the belief had the act
     been perceived cleanly), hypotheses (names; `object` = in hand), goal, believed_location
-    (ELD's current belief), scene, turn, success, illegal, hel_target (the referent of HEL's
-    action), injected (names of the variables the error module flipped this turn).
+    (ELD's current belief), scene, turn, success, illegal, hel_action (what the action did),
+    hel_target (the referent of HEL's action), injected (names of the variables the error module flipped this turn).
     `user` is any UserPolicy (default RuleUser; `simulator=FOLDER` loads a behaviour-cloned
     one); `perceive(clean_intent, rng)` replaces the built-in perception noise.
     """
@@ -632,5 +639,5 @@ class FindTaskEnv(gymnasium.Env):
                 "clean_state": tuple(int(v) for v in info["clean_state"][0]), "hypotheses": hyp,
                 "goal": self.goal, "believed_location": inv.locations[int(info["belief"][0])],
                 "scene": self.scene, "turn": int(info["turn"][0]), "success": bool(info["success"][0]),
-                "illegal": bool(info["illegal"][0]), "hel_target": target,
+                "illegal": bool(info["illegal"][0]), "hel_action": last, "hel_target": target,
                 "injected": tuple(v for v, f in zip(("O_T", "L", "O"), info["injected"][0], strict=True) if f)}

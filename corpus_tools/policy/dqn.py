@@ -2,6 +2,9 @@
 
     y      = r + gamma * (1 - done) * max_a' q_target(s', a')      (a' over legal actions if `masked`)
     loss   = mean( L(q(s, a) - y) )      L = squared error (paper preset) or Huber (alternative)
+           + margin_weight * mean( max_a [q(s, a) + margin * (a != a_E)] - q(s, a_E) )
+             (optional: the large-margin term of DQfD, Hester et al. 2018, with a_E the corpus
+              expert's action on the replayed state s; 0 in the paper's wording)
     acting = epsilon-greedy on q(s, .); epsilon falls linearly from eps_start to eps_end over
              the first eps_decay_episodes finished dialogues, then stays at eps_end
 
@@ -26,7 +29,7 @@ preconditions are the environment's (the paper's: -r per turn, +2r success, -2r 
 
 Schedules (`DQNConfig`):
 - paper: every C = 500 finished episodes run K = 500 minibatch updates (batch 128, Adam
-  1e-3, squared TD error, gamma 0.9, no clipping); copy the policy network into the target
+  1e-3, squared TD error plus the margin term with weight 1, gamma 0.9, no clipping); copy the policy network into the target
   network every mC = 2000 episodes; 6,000 episodes; epsilon 0.3 -> 0.02 over the first
   3,000; unmasked argmax. Replay capacity 50,000 transitions: at 8 to 12 turns per training
   dialogue it fills between episodes 4,000 and 6,000 and then replaces the oldest
@@ -35,6 +38,14 @@ Schedules (`DQNConfig`):
 - alternative (ours): one update every 4 transitions, Huber loss, target copy every 1,000
   transitions, masked argmax (acting and target), Adam 5e-4 with gradient clipping at 10.
 - cold: the paper preset from random weights, 10,000 episodes.
+
+Why a margin (`margin_weight`, `margin`): a warm start knows the value of the expert's action
+only. The first optimisation phase pulls the visited (s, a_E) values down to the real returns
+while the values of actions the expert never takes stay where the rescaling put them, so the
+argmax flips to untried actions and the warm start is lost (measured: greedy success 0.0-0.07
+after the first phase on the paper corpus, all seeds). DQfD's large-margin term keeps q(s, a_E)
+at least `margin` above the other actions unless the TD error argues otherwise. It needs the
+expert (`train_dqn(expert=...)`), which DAgger queried on the same states.
 """
 
 from __future__ import annotations
@@ -89,7 +100,8 @@ class DQNConfig:
     schedule off. eps_start, eps_end, eps_decay_episodes: the epsilon-greedy schedule. masked:
     restrict argmax (acting and target) and random exploration to legal actions. logit_scale,
     value_offset: the output rescaling of a checkpoint init (module docstring; value_offset
-    None = the initial evaluation's mean return). hidden1, hidden2, dropout: the network for a
+    None = the initial evaluation's mean return). margin, margin_weight: the DQfD large-margin
+    term towards the corpus expert's action (0 weight = off). hidden1, hidden2, dropout: the network for a
     random init (a checkpoint brings its own). log_every: episodes per metrics window;
     eval_every: greedy evaluation on eval_episodes fixed dialogues (a multiple of log_every;
     the last window is always evaluated); checkpoint_every: episodes between checkpoints
@@ -118,6 +130,8 @@ class DQNConfig:
     masked: bool = False
     logit_scale: float = 0.1
     value_offset: float | None = None
+    margin: float = 0.8
+    margin_weight: float = 0.0
     hidden1: int = 128
     hidden2: int = 64
     dropout: float = 0.1
@@ -139,7 +153,8 @@ class DQNConfig:
         if self.init not in ("checkpoint", "random") or self.loss not in ("mse", "huber"):
             raise ValueError("init must be checkpoint|random and loss mse|huber")
         if not (0 <= self.eps_end <= self.eps_start <= 1 and 0 <= self.gamma <= 1 and self.lr > 0
-                and 0 <= self.dropout < 1 and self.max_grad_norm >= 0 and self.logit_scale > 0):
+                and 0 <= self.dropout < 1 and self.max_grad_norm >= 0 and self.logit_scale > 0
+                and self.margin >= 0 and self.margin_weight >= 0):
             raise ValueError("need 0 <= eps_end <= eps_start <= 1, gamma in [0, 1], lr > 0, dropout in [0, 1), "
                              "max_grad_norm >= 0, logit_scale > 0")
         if bool(self.train_every_episodes) == bool(self.train_every_steps):
@@ -161,8 +176,10 @@ class DQNConfig:
     # ------------------------------------------------------------------ presets
     @classmethod
     def paper(cls) -> DQNConfig:
-        """The seed's schedule: optimise every C = 500 episodes, target every mC = 2000, 6,000 episodes."""
-        return cls()
+        """The seed's schedule: optimise every C = 500 episodes, target every mC = 2000, 6,000 episodes,
+        from the DAgger warm start, with the large-margin term towards the corpus expert (weight 1;
+        without it the warm start collapses in the first phase: module docstring)."""
+        return cls(margin_weight=1.0)
 
     @classmethod
     def alternative(cls) -> DQNConfig:
@@ -173,7 +190,8 @@ class DQNConfig:
 
     @classmethod
     def cold(cls) -> DQNConfig:
-        """The ablation: the paper preset from random weights, 10,000 episodes."""
+        """The ablation: the paper's schedule from random weights, 10,000 episodes, no expert in
+        any form (no margin term)."""
         return cls(init="random", episodes=10_000)
 
     @classmethod
@@ -223,16 +241,22 @@ class ReplayBuffer:
 # --------------------------------------------------------------------------- one update
 
 def td_update(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batch: tuple[torch.Tensor, ...],
-              cfg: DQNConfig) -> float:
-    """One gradient step on the TD error of a minibatch; returns the loss."""
+              cfg: DQNConfig, expert_actions: torch.Tensor | None = None) -> float:
+    """One gradient step on the TD error of a minibatch (plus the margin term when the expert's
+    actions on its states are given); returns the loss."""
     obs, actions, rewards, next_obs, dones, next_mask = batch
     with torch.no_grad():
         q_next = target(next_obs)
         if cfg.masked:
             q_next = q_next.masked_fill(~next_mask, float("-inf"))
         y = rewards + cfg.gamma * (1.0 - dones) * q_next.max(dim=1).values
-    q = net(obs).gather(1, actions[:, None]).squeeze(1)
+    q_all = net(obs)
+    q = q_all.gather(1, actions[:, None]).squeeze(1)
     loss = F.mse_loss(q, y) if cfg.loss == "mse" else F.smooth_l1_loss(q, y)
+    if expert_actions is not None:
+        margins = torch.full_like(q_all, cfg.margin).scatter_(1, expert_actions[:, None], 0.0)
+        q_expert = q_all.gather(1, expert_actions[:, None]).squeeze(1)
+        loss = loss + cfg.margin_weight * ((q_all + margins).max(dim=1).values - q_expert).mean()
     opt.zero_grad()
     loss.backward()
     if cfg.max_grad_norm:
@@ -313,8 +337,12 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
               inventory: Inventory | None = None, expert: CorpusExpert | None = None,
               checkpoint: Callable[[int, QNetwork], None] | None = None, progress: bool = False) -> DQNResult:
     """Train; `checkpoint(episode, net)` is called every `checkpoint_every` episodes and at the end.
-    With `expert`, each window reports how often the greedy action equals the corpus expert's."""
+    With `expert`, each window reports how often the greedy action equals the corpus expert's, and
+    a `margin_weight` > 0 adds the large-margin term towards its actions (module docstring)."""
     start = time.perf_counter()
+    margin = cfg.margin_weight > 0
+    if margin and expert is None:
+        raise ValueError("margin_weight > 0 needs the corpus expert")
     inv = inventory or Inventory()
     layout = ObservationLayout(inv)
     codec = ObsCodec(layout)
@@ -356,7 +384,11 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         if buf.size >= max(cfg.learning_starts, cfg.batch_size):
             batches = buf.sample(cfg.batch_size, rng, k)
             for j in range(k):
-                win.losses.append(td_update(net, target, opt, tuple(x[j] for x in batches), cfg))
+                batch = tuple(x[j] for x in batches)
+                guide = None
+                if margin:
+                    guide = torch.as_tensor(expert.act(batch[0].numpy()), dtype=torch.int64)
+                win.losses.append(td_update(net, target, opt, batch, cfg, guide))
             updates += k
 
     bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)

@@ -179,6 +179,11 @@ def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
     elif args.init is not None:
         raise InputError("command line", f"preset {preset} starts from random weights; drop --init")
     expert = load_expert(args.tables, inventory, args.splits) if args.tables is not None else None
+    if expert is None and args.init is not None and (args.init / "expert.json").is_file():
+        expert = CorpusExpert.load(args.init / "expert.json", ObservationLayout(inventory))  # DAgger's teacher
+    if cfg.margin_weight > 0 and expert is None:
+        raise InputError("command line", f"preset {preset} uses the margin term towards the corpus expert: give "
+                                         "--tables, or --init a DAgger run folder (it holds expert.json)")
     user, user_name = load_user(args.simulator, inventory)
     torch.set_num_threads(1)
 

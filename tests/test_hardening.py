@@ -511,3 +511,18 @@ def test_sigterm_finishes_a_recording_and_leaves_no_temporary(tmp_path: Path) ->
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in stderr
     assert read_metadata(out)["complete"] == "false" and hidden_entries(tmp_path) == []
+
+
+def test_snakemake_timestamp_in_a_published_folder_is_not_foreign(tmp_path: Path) -> None:
+    """Snakemake adds `.snakemake_timestamp` to directory() outputs after the job: the folder still
+    verifies, and the stage may still replace it."""
+    from corpus_tools.core.tables import staged_dir, verify_dir
+
+    out = tmp_path / "model"
+    with staged_dir(out, "fit-simulator") as tmp:
+        (tmp / "weights.bin").write_bytes(b"w")
+    (out / ".snakemake_timestamp").write_bytes(b"")
+    verify_dir(out, "fit-simulator", ["weights.bin"])
+    with staged_dir(out, "fit-simulator") as tmp:
+        (tmp / "weights.bin").write_bytes(b"v")
+    assert (out / "weights.bin").read_bytes() == b"v"

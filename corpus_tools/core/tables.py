@@ -235,9 +235,14 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+#: Files a workflow manager puts into a stage's output folder: Snakemake marks `directory()`
+#: outputs with this empty file after the job. They are not the stage's content.
+WORKFLOW_FILES = frozenset({".snakemake_timestamp"})
+
+
 def _files(folder: Path) -> Iterator[Path]:
     for path in sorted(folder.rglob("*")):
-        if path.is_file() and path.name != MARKER:
+        if path.is_file() and path.name != MARKER and path.name not in WORKFLOW_FILES:
             yield path
 
 

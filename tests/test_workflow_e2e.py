@@ -104,7 +104,7 @@ def test_dqn_change_leaves_dagger_alone(workflow: Path) -> None:
     override.write_text("dqn:\n  lr: 0.0005\n")
     run = _snakemake(workflow, "-j2", "-n", "--configfile", str(override))
     assert run.returncode == 0, run.stderr[-2000:]
-    assert _jobs(run.stdout) == {"stage_config", "dqn", "dqn_cold", "evaluate", "all"}
+    assert _jobs(run.stdout) == {"stage_config", "dqn", "dqn_cold", "evaluate", "study_trials", "study", "all"}
 
 
 def test_train_da_alone(workflow: Path) -> None:

@@ -15,7 +15,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -116,12 +116,9 @@ def _fsync_file(path: str | Path) -> None:
         os.fsync(fh.fileno())
 
 
-def atomic_write_table(table: pa.Table, path: str | Path) -> None:
-    """Write Parquet (zstd, page checksums, the content hash in the schema metadata) to a temporary
-    file in the same folder, fsync, then os.replace; an OS error is an InputError, nothing left."""
-    path = Path(path)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           CONTENT_KEY: content_sha256(table).encode()})
+def _atomic_file(path: Path, write: Callable[[str], None]) -> None:
+    """`write(tmp)` fills a temporary file beside `path`; it is fsynced, given the umask's mode and
+    renamed onto `path`. An OS error is an InputError and nothing is left behind."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -129,7 +126,7 @@ def atomic_write_table(table: pa.Table, path: str | Path) -> None:
         raise _os_error(path, exc) from None
     os.close(fd)
     try:
-        pq.write_table(table, tmp, compression="zstd", write_page_checksum=True)
+        write(tmp)
         _fsync_file(tmp)
         os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
@@ -139,6 +136,13 @@ def atomic_write_table(table: pa.Table, path: str | Path) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_table(table: pa.Table, path: str | Path) -> None:
+    """Write Parquet (zstd, page checksums, the content hash in the schema metadata) atomically."""
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           CONTENT_KEY: content_sha256(table).encode()})
+    _atomic_file(Path(path), lambda tmp: pq.write_table(table, tmp, compression="zstd", write_page_checksum=True))
 
 
 def write_df(df: pd.DataFrame, name: str, path: str | Path) -> None:
@@ -184,25 +188,7 @@ def read_df(path: str | Path, name: str | None = None) -> pd.DataFrame:
 
 def atomic_write_bytes(data: bytes, path: str | Path) -> None:
     """Same temporary-file-then-rename discipline for JSON, PNG and other small outputs."""
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise _os_error(path, exc) from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, umask_mode())
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise _os_error(path, exc) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    _atomic_file(Path(path), lambda tmp: Path(tmp).write_bytes(data))
 
 
 def atomic_write_text(text: str, path: str | Path) -> None:

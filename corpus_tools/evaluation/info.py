@@ -1,12 +1,15 @@
 """Summarise a Parquet table or an MCAP trajectory file.
 
     corpus-tools info PATH [--json]
+    corpus-tools info --realism TABLES_DIR [--json] [--config YAML]
 
 Parquet: rows, columns with Arrow types and null counts, the schema-version
 metadata, which processed table it matches, and value counts of string
 columns with at most 30 distinct values. MCAP: metadata, topics with schema
 and message counts, time span, episodes and the success rate of the
 /episode end events. The format is recognised by the file's magic bytes.
+`--realism` reports how much a parsed corpus reads like people
+(`corpus_tools.evaluation.realism`).
 """
 
 from __future__ import annotations
@@ -40,15 +43,35 @@ MAX_CATEGORIES = 30
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("path", type=Path, help="a Parquet table or an MCAP file")
+    parser.add_argument("path", type=Path, help="a Parquet table or an MCAP file (with --realism: a tables folder)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--realism", action="store_true",
+                        help="PATH is a `corpus-tools parse` output folder: report how much the corpus reads "
+                             "like people (lexical variety, train/test overlap, context dependence of the "
+                             "acts, referents a bag-of-words rule reproduces; corpus_tools/evaluation/realism.py)")
+    parser.add_argument("--config", type=Path, default=None, help="with --realism: YAML with the inventory:")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.realism:
+        return _run_realism(args)
     summary = summarize(args.path)
     print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
     size = f"{summary['rows']} rows" if summary["format"] == "parquet" else f"{summary['messages']} messages"
     log.info("info: summarised %s (%s, %s)", args.path, summary["format"], size)
+    return 0
+
+
+def _run_realism(args: argparse.Namespace) -> int:
+    """`--realism`: the realism report of a tables folder (imported here: it needs scikit-learn and torch)."""
+    from corpus_tools.core.config import load_corpus_config
+    from corpus_tools.evaluation.realism import format_realism, realism_report
+
+    if not args.path.is_dir():
+        raise InputError(args.path, "--realism needs a folder of parsed tables")
+    report = realism_report(args.path, load_corpus_config(args.config).inventory)
+    print(json.dumps(report, indent=2) if args.json else format_realism(report))
+    log.info("info: realism report of %s (%d utterances)", args.path, report["n_utterances"])
     return 0
 
 

@@ -276,13 +276,17 @@ def score(y_true: list[str], y_pred: list[str], labels: list[str]) -> dict[str, 
     }
 
 
-def fit_baseline(texts: list[str], labels: list[str], c: float) -> Pipeline:
-    """TF-IDF (word 1-2-grams + char_wb 2-5-grams) + logistic regression fitted on (texts, labels)."""
-    features = FeatureUnion([
+def baseline_features() -> FeatureUnion:
+    """The baseline's text features: TF-IDF word 1-2-grams + char_wb 2-5-grams (unfitted)."""
+    return FeatureUnion([
         ("word", TfidfVectorizer(ngram_range=(1, 2), sublinear_tf=True)),
         ("char", TfidfVectorizer(analyzer="char_wb", ngram_range=(2, 5), sublinear_tf=True)),
     ])
-    return make_pipeline(features, LogisticRegression(C=c, max_iter=3000)).fit(texts, labels)
+
+
+def fit_baseline(texts: list[str], labels: list[str], c: float) -> Pipeline:
+    """TF-IDF (word 1-2-grams + char_wb 2-5-grams) + logistic regression fitted on (texts, labels)."""
+    return make_pipeline(baseline_features(), LogisticRegression(C=c, max_iter=3000)).fit(texts, labels)
 
 
 def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str],

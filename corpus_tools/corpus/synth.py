@@ -48,6 +48,7 @@ import tempfile
 import time
 import uuid
 from collections import Counter
+from difflib import SequenceMatcher
 from dataclasses import dataclass, field, fields, replace
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
@@ -99,7 +100,7 @@ class SynthConfig:
     """
 
     n_sessions: int = 78                 # recording sessions (one .eaf each)
-    tasks_per_session: tuple[int, int] = (6, 11)
+    tasks_per_session: tuple[int, int] = (6, 10)
     objects_per_location: tuple[int, int] = (3, 5)
     #: shares of ELD's opening request: (type only, location only, type and location, neither)
     opening_mix: tuple[float, float, float, float] = (0.44, 0.08, 0.28, 0.20)
@@ -131,6 +132,21 @@ class SynthConfig:
     task_gap_s: tuple[float, float] = (2.0, 6.0)
     max_moves_per_task: int = 60         # ELD gives up when a task runs this long
     surface_locations: tuple[str, ...] = ("shelf", "rack", "table", "counter")  # "on the", not "in the"
+    style: str = "home"                  # "home" (paper) or "ood": the held-out style (other idiolects)
+    frame_concentration: float = 1.0     # Dirichlet concentration of a speaker's preference over phrasings
+    p_descriptor: float = 0.15           # an object NP gets a descriptor outside the inventory ("big", "tea")
+    p_sublocation: float = 0.15          # a location gets a sub-location ("top drawer")
+    p_point_slip: float = 0.3            # ELD names the colour while her pointing lands on a neighbour
+    p_landmark: float = 0.2              # ELD places the object by a landmark ("next to the plates")
+    p_narrative: float = 0.7             # ELD adds a narrative or a reason (scaled by her verbosity)
+    p_off_task: float = 0.15             # ELD makes an off-task remark while HEL searches
+    p_self_talk: float = 0.25            # a guessing ELD talks to herself before answering
+    p_hear_repair: float = 0.06          # HEL asks ELD to repeat ("sorry, where?")
+    p_eld_repair: float = 0.04           # ELD asks HEL to repeat a question ("pardon?")
+    p_abandon: float = 0.05              # ELD abandons her first request and restarts
+    p_backchannel: float = 0.5           # HEL backchannels ("mhm") during a long ELD turn, overlapping it
+    p_asr_error: float = 0.064           # an utterance's recogniser output has a serious error (the text tier)
+    p_asr_minor: float = 0.5             # the recogniser drops a filler or fragment (per filler/fragment)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -145,6 +161,9 @@ class SynthConfig:
             raise ValueError("opening_mix needs 4 non-negative weights")
         if self.n_sessions < 1 or self.tasks_per_session[0] < 1 or self.objects_per_location[0] < 1:
             raise ValueError("n_sessions, tasks_per_session and objects_per_location must be >= 1")
+        if self.style not in ("home", "ood") or self.frame_concentration <= 0:
+            raise ValueError(f"style must be home or ood and frame_concentration > 0, got {self.style!r}, "
+                             f"{self.frame_concentration}")
         if self.words_per_second <= 0 or self.max_moves_per_task < 12:
             raise ValueError("words_per_second must be > 0 and max_moves_per_task >= 12")
 
@@ -190,6 +209,7 @@ class Move:
     ho_span: tuple[int, int] | None = None
     hel_action: int | None = None
     features: tuple[str, ...] = ()
+    text_clean: str | None = None
 
     @property
     def ref_value(self) -> str | None:
@@ -242,150 +262,315 @@ class Session:
 
 # ----------------------------------------------------------------------------- phrasing
 
-#: A phrase: (template, dialogue act or tuple of acts annotators split between).
+#: A phrase: (template, dialogue act, or acts by context: (initiative act, answering act)).
+#: Templates are a small grammar: `[a|b|c]` picks one alternative (`[a|]` is optional, groups
+#: nest), `{slot}` is filled by the dialogue model. See `expand`.
 Phrase = tuple[str, "str | tuple[str, ...]"]
 
-ELD_READY = ("okay", "alright", "okay so", "so", "now", "right", "okay now", "alright then", "next",
-             "okay um", "well okay", "and now")
-ELD_OPEN_OBJECT: tuple[Phrase, ...] = (
-    ("can you get me {np}", "instruct"), ("could you bring me {np}", "instruct"),
-    ("get me {np} please", "instruct"), ("would you find {np} for me", "instruct"),
-    ("can you find {np}", "instruct"), ("I'd like {np}", ("instruct", "explain")),
-    ("I need {np}", ("instruct", "explain")), ("I want {np}", "instruct"),
-    ("I'm looking for {np}", ("explain", "instruct")), ("bring me {np}", "instruct"),
-    ("could I have {np}", "instruct"), ("I'd like to have {np} please", "instruct"),
-    ("can you give me {np}", "instruct"), ("I need you to find {np}", "instruct"),
+#: Short forms every speaker uses for readiness, receipt and yes-answers alike: the act is decided
+#: by the context (docs/ANNOTATION.md, "Acts decided by context"), not by the words.
+SHORT_YES = ("okay", "alright", "right", "yeah", "yes", "mhm", "uh-huh", "sure", "good", "fine", "okay then",
+             "right then", "alright then", "yep", "okay good", "yes okay", "oh okay", "okay yeah")
+ELD_READY = SHORT_YES + ("okay so", "so", "now", "okay now", "next", "okay um", "well okay", "and now",
+                         "right so", "okay next one", "now then", "oh now", "okay let's see")
+ELD_POLITE = ("please", "for me", "please dear", "if you would", "for me please", "would you", "love")
+#: Things in the home outside the inventory (landmarks, off-task talk, narrative).
+THINGS = ("the kettle", "the toaster", "the biscuit tin", "the sugar", "the tea bags", "the jam jar",
+          "the bread bin", "the radio", "the fruit bowl", "the salt", "the napkins", "the tins", "the pans",
+          "the glasses", "the tea towels", "the flowers", "the post", "the medicine box")
+PEOPLE = ("my daughter", "my son", "my granddaughter", "my grandson", "my neighbour", "the cleaner", "the nurse",
+          "my sister", "my husband", "the carer", "Maria", "Peter", "my friend Anne", "the lady from next door")
+WHEN = ("yesterday", "last night", "this morning", "the other day", "last week", "on sunday", "after lunch",
+        "before dinner", "this afternoon", "last weekend", "on tuesday", "after breakfast", "a while ago")
+ACTIVITY = ("came back from the [shops|market|doctor|pharmacy|post office|hairdresser|bakery|church]",
+            "[made|had] [breakfast|lunch|dinner|tea|coffee|soup|porridge|toast|sandwiches]",
+            "did the [dishes|washing up|laundry|ironing|shopping]", "[watered|cleaned] the [plants|windows|kitchen]",
+            "was [tidying up|cooking|baking a cake|cleaning|sorting the cupboards|putting the shopping away]",
+            "had [visitors|guests|the family round|my tea]", "[emptied|filled] the dishwasher")
+NARRATIVE = (
+    "[I think|I'm pretty sure|if I remember right|I believe|as far as I know|] {who} [put|left|stuck|tidied] it "
+    "[away|back|] {loc} when [I|we|she|he] {activity} {when}",
+    "{who} [was here|came round|came over|visited] {when} and [she|he] [always|usually|] [puts|tidies] things "
+    "{loc}",
+    "I [had|used] it {when} when I {activity}[, and then I put it {loc}|]",
+    "[we|I] [always|usually|normally] keep [those|them|that kind of thing] {loc}[, next to {thing}|]",
 )
-ELD_LOC_SUFFIX = ("from {locn}", "{loc}", ", it's {loc}", ", the one {loc}", "out of {locn}")
-ELD_LOC_SUFFIX_GUESS = (", I think it's {loc}", ", maybe {loc}", ", it should be {loc}",
-                        "from {locn} I think", ", probably {loc}")
+NARRATIVE_NO_LOC = (
+    "I [had|used] it {when} when I {activity}", "{who} [gave|brought|bought] it [for|to] me {when}",
+    "I [always|usually|normally] use it when I {activity}", "I haven't [seen|had|used] it since {when}",
+    "{who} [used|borrowed|washed] it {when}",
+)
+REASONS = (
+    "I [want|need|would like] to [make|have] [some|a cup of|a bit of] [tea|coffee|cocoa|soup|juice|water|milk]",
+    "{who} is [coming over|coming round|visiting] [later|this afternoon|tonight|for tea|for dinner|tomorrow]",
+    "I [need|want] it for [my pills|my medicine|the soup|my breakfast|the cake|the garden|my tea|dinner|the dog]",
+    "[mine|the other one] is [dirty|broken|in the dishwasher|chipped|still in the sink]",
+    "I [want|like] to [use|have] the [nice|good|old|usual|same] one [today|for once|again|]",
+    "I'm [making|getting] [lunch|dinner|breakfast|a snack|things ready] [for {who}|now|]",
+)
+OFF_TASK = (
+    "[oh|well|you know|] it's [so|really|very|quite|] [cold|warm|hot|dark|chilly|sunny|windy|rainy] "
+    "[today|in here|outside|this week|again]",
+    "[oh|] my [knees|back|hands|eyes|feet|shoulders] [are|have been] [bad|aching|sore|playing up] [today|again|"
+    "this week|lately]",
+    "[did you|have you] [see|seen|hear|heard] the [news|weather forecast|football|quiz show] [last night|today|"
+    "this morning|]",
+    "{who} [phoned|called|rang|wrote] {when}[, she's doing fine|, he's very busy|, they're on holiday|]",
+    "[I must|I need to|I should] [water the plants|call {who}|go to the [shops|doctor|bank]|write to {who}] "
+    "[later|tomorrow|this week|soon]",
+    "[oh|] the [garden|kitchen|window|floor|hallway] [needs|could do with] [cleaning|a tidy|some work|watering]",
+    "[oh|] I [nearly|almost] forgot[, it's|] {who}'s birthday [next week|on friday|soon|tomorrow]",
+    "[this|that] [reminds me|makes me think] of {who}",
+)
+ELD_SELF_TALK = ("now where did I put it", "let me think", "[hmm|oh|] where [was|is] it [now|again|]",
+                 "[oh|hmm|] what was it [called|again|now]", "[now|] let me see", "[hmm|um|] I'm trying to remember",
+                 "[oh dear|oh|] my memory", "[wait|hang on|hold on] [a second|a minute|a moment|]")
+ELD_ABANDON = ("[can|could] you [get|find|bring] me the", "I [need|want] the", "where's my", "look in the",
+               "I think it's in the", "is it")
+ELD_ABANDON_LINK = ("no wait", "actually", "hang on", "sorry", "oh no", "I mean", "no", "wait")
+ELD_OPEN_OBJECT: tuple[Phrase, ...] = (
+    ("[can|could|would] you [please|maybe|] [get|bring|fetch|find|grab|pass] me {np}[ please| for me|]", "instruct"),
+    ("[get|bring|fetch|find] me {np}[ please| would you| for me|]", "instruct"),
+    ("I'd [like|love] {np}[ please| now|]", "instruct"),
+    ("I [need|want] {np}[ please| now| again|]", "instruct"),
+    ("I'm [looking for|trying to find|after|missing] {np}", "explain"),
+    ("could I [have|get] {np}[ please|]", "instruct"),
+    ("[can|would] you give me {np}[ please|]", "instruct"),
+    ("I need you to [find|get|look for] {np}", "instruct"),
+    ("[do you think you|would you mind if you|] could [get|find] {np} for me", "instruct"),
+    ("[I was wondering|I wonder] if you could [get|find|bring] me {np}", "instruct"),
+    ("[there's|I have] {np} [somewhere|around here|here somewhere] [I need|I want|that I need]", "explain"),
+    ("[help me find|see if you can find] {np}", "instruct"),
+)
+ELD_LOC_SUFFIX = ("from {locn}", "{loc}", ", it's {loc}", ", the one {loc}", "out of {locn}", ", {loc}",
+                  "[which is|that's|it's] [kept|sitting|] {loc}")
+ELD_LOC_SUFFIX_GUESS = (", I think it's {loc}", ", maybe {loc}", ", it should be {loc}", "from {locn} I think",
+                        ", probably {loc}", ", it [could|might] be {loc}", ", [I'd say|I guess] {loc}",
+                        ", I [last|] saw it {loc}[ I think|]")
 ELD_OPEN_LOC_ONLY: tuple[Phrase, ...] = (
-    ("can you get me something from {locn}", "instruct"), ("could you look {loc} for me", "instruct"),
-    ("there's something {loc} I need", "explain"), ("I need something from {locn}", ("instruct", "explain")),
-    ("can you open {locn}", "instruct"), ("check {locn} for me", "instruct"),
-    ("would you get something out of {locn}", "instruct"),
+    ("[can|could] you get me something [from|out of] {locn}", "instruct"),
+    ("[could|would] you [look|have a look] {loc} for me", "instruct"),
+    ("there's something {loc} [I need|I want|for me]", "explain"),
+    ("I need something from {locn}", "instruct"), ("[can|could] you open {locn}[ please|]", "instruct"),
+    ("[check|look in] {locn} for me", "instruct"), ("would you get something out of {locn}", "instruct"),
 )
 ELD_OPEN_NEITHER: tuple[Phrase, ...] = (
-    ("can you help me find something", "instruct"), ("I need something", ("explain", "instruct")),
-    ("could you get something for me", "instruct"), ("I'm looking for something", "explain"),
-    ("can you help me", "instruct"), ("I lost something", "explain"),
+    ("[can|could] you help me find something", "instruct"), ("I need something", "explain"),
+    ("[could|would] you get something for me", "instruct"), ("I'm looking for something", "explain"),
+    ("can you help me[ please| a moment| for a second|]", "instruct"), ("I [lost|can't find] something", "explain"),
     ("would you help me look for something", "instruct"), ("I want you to get me something", "instruct"),
+    ("[I need|I'd like] [your help|a hand] with something", "explain"),
 )
 ELD_GIVE_OBJECT = ("{np}", "{np}", "{np} please", "I want {np}", "it's {np}", "I'd like {np}", "um {np}",
-                   "{np}, I need {np}", "just {np}", "oh {np}")
+                   "{np}, I need {np}", "just {np}", "oh {np}", "[I'm after|I need] {np}", "[well|] {np} [I think|]")
 ELD_GIVE_ATTR = ("{one}", "{one}", "{attr}", "{one} please", "it's {attr}", "the {attr}", "{attr} one",
-                 "{one} I think")
-ELD_CLARIFY_ATTR = ("{one}", "{one}", "{one} I mean", "I mean {one}", "the {attr}", "{one} please")
+                 "{one} I think", "[the|that] {attr} one [please|]", "it's the {attr} one")
+ELD_CLARIFY_ATTR = ("{one}", "{one}", "{one} I mean", "I mean {one}", "the {attr}", "{one} please",
+                    "[oh|and|] it's {one}", "{one}, not [any|just any] one")
 ELD_GIVE_LOC = ("{loc}", "{loc}", "it's {loc}", "{locn}", "it's {loc} I think", "should be {loc}",
-                "I put it {loc}", "look {loc}", "{loc} there")
+                "I put it {loc}", "look {loc}", "{loc} there", "[I keep it|it lives|it's always] {loc}")
 ELD_GIVE_LOC_GUESS = ("I think it's {loc}", "maybe {loc}", "probably {loc}", "try {locn}", "{loc} maybe",
-                      "I guess {loc}", "it might be {loc}")
+                      "I guess {loc}", "it might be {loc}", "[hmm|um|well] [maybe|perhaps] {loc}",
+                      "[could be|might be] {loc}[, I'm not sure| I think|]")
 ELD_DONT_KNOW: tuple[Phrase, ...] = (
-    ("I don't know", ("reply-w", "explain")), ("I'm not sure", ("reply-w", "explain")),
-    ("I don't remember", ("reply-w", "explain")), ("no idea", "reply-w"),
-    ("I forgot where I put it", "explain"), ("hmm I don't know", "reply-w"),
+    ("I don't know", ("explain", "reply-w")), ("I'm not [sure|certain]", ("explain", "reply-w")),
+    ("I don't remember", ("explain", "reply-w")), ("[no idea|no clue]", ("explain", "reply-w")),
+    ("I forgot where I put it", ("explain", "reply-w")), ("[hmm|oh] I [don't|really don't] know", ("explain", "reply-w")),
+    ("I [can't|cannot] remember [where|now|]", ("explain", "reply-w")),
 )
-ELD_DEICTIC_LOC = ("over there", "in there", "there", "that one over there", "right there")
-ELD_DEICTIC_OBJ = ("that one", "that one there", "this one", "the one there", "that")
-ELD_YES = ("yes", "yeah", "yes that's it", "that's the one", "uh-huh", "yep", "yes please", "that's it",
-           "yeah that one", "right", "okay", "mhm", "yes yes")
-ELD_YES_LOC = ("yes", "yeah", "yes in there", "that's right", "uh-huh", "yep", "right", "mhm")
-ELD_NO = ("no", "nope", "no not that one", "no that's not it", "not that", "no no", "hmm no")
-ELD_NO_LOC = ("no", "no not there", "nope", "not there", "no no")
-ELD_NO_CORRECT = ("no, {x}", "no {x}", "no no {x}", "no, I said {x}", "not that one, {x}", "no I mean {x}")
+ELD_DEICTIC_LOC = ("over there", "in there", "there", "that one over there", "right there", "[in|up|down] there",
+                   "[that|this] one")
+ELD_DEICTIC_OBJ = ("that one", "that", "[that|this|the] one [there|here|over there|I'm pointing at|on the left|"
+                   "on the right|at the back|in front|]", "[that|this] [one|] [there|here], [yes|please|]")
+ELD_YES = SHORT_YES + ("yes that's it", "that's the one", "yes please", "that's it", "yeah that one", "yes yes",
+                       "[yes|yeah] [that's|that is] [it|the one|right]", "[lovely|perfect|great] that's it")
+ELD_YES_LOC = SHORT_YES + ("yes in there", "that's right", "[yes|yeah] [in|that] [there|one]")
+ELD_NO = ("no", "nope", "no not that one", "no that's not it", "not that", "no no", "hmm no",
+          "[no|oh no] [not that|that's not] [one|it|the one]")
+ELD_NO_LOC = ("no", "no not there", "nope", "not there", "no no", "[no|oh no] not [there|that one]")
+ELD_NOT_THERE = ("{loc}, not {wrong}", "it's {loc}, not {wrong}", "I said {loc}, not {wrong}",
+                 "not {wrong}, {loc}", "[no|] {loc}[ I said|], not {wrong}")
+ELD_NAMED_DEIXIS = ("{one} there", "that one, {one}", "{one}, that one", "[this|that] one, {one}", "{one} [here|there]")
+ELD_CLARIFY_X = ("{x}", "{x}", "{x} please", "I [said|meant|wanted] {x}", "[it's|I need|I want] {x}",
+                 "[no|] {x}[, that one| I said|]", "[I'm after|I was asking for] {x}")
+ELD_NO_CORRECT = ("no, {x}", "no {x}", "no no {x}", "no, I said {x}", "not that one, {x}", "no I mean {x}",
+                  "[no|oh no] [sorry|], {x}")
 ELD_THANKS = ("thank you", "thanks", "great thank you", "thank you very much", "oh good thanks", "perfect",
-              "thank you dear", "lovely thanks")
-ELD_ACK = ("okay", "alright", "yeah", "mhm", "good", "okay good", "uh-huh", "right")
+              "thank you dear", "lovely thanks", "[oh|] [lovely|wonderful|brilliant|great] [thanks|thank you|]",
+              "[that's|that is] [lovely|kind|great|perfect][, thank you|, thanks|]",
+              "[thank you|thanks] [so much|a lot|very much], [that's the one|that's it|that's lovely]",
+              "[oh|ah] [finally|there it is|good], [thank you|thanks]")
+ELD_ACK = SHORT_YES
 ELD_REGUESS: tuple[Phrase, ...] = (
     ("maybe it's {loc} then", "explain"), ("try {locn}", "instruct"), ("then it must be {loc}", "explain"),
     ("oh maybe I put it {loc}", "explain"), ("look {loc}", "instruct"), ("hmm try {locn} then", "instruct"),
-    ("could be {loc}", "explain"), ("then {loc}", ("instruct", "explain")),
+    ("could be {loc}", "explain"), ("then {loc}", "instruct"), ("[have a look|look] {loc} [then|instead|]", "instruct"),
+    ("[oh|hmm|well] [perhaps|maybe] {loc} [then|after all|]", "explain"),
 )
 ELD_TELL_LOC: tuple[Phrase, ...] = (
     ("it's {loc}", "explain"), ("oh it's {loc}", "explain"), ("no it's {loc}", "explain"),
     ("it's not there, it's {loc}", "explain"), ("check {locn}", "instruct"), ("look {loc}", "instruct"),
+    ("[it's|I keep it] {loc} [actually|you know|]", "explain"), ("[try|look in] {locn} [instead|]", "instruct"),
 )
 ELD_GIVE_UP: tuple[Phrase, ...] = (
     ("never mind, forget it", "instruct"), ("oh forget it", "instruct"), ("never mind", "instruct"),
     ("it doesn't matter, leave it", "explain"), ("let's forget it", "instruct"),
-    ("forget about it, it's not important", "explain"),
+    ("forget about it, it's not important", "explain"), ("[oh|well] [leave it|don't worry]", "instruct"),
 )
 ELD_QUERY_YN = ("do you see it?", "did you find it?", "is it there?", "can you see it?", "anything?",
-                "is it in there?", "have you got it?")
+                "is it in there?", "have you got it?", "[any luck|found it]?", "[can|do] you find it?",
+                "[is it|is there one] [in there|there][ then|]?", "[have you|did you] [found|find] [it|anything] [yet|]?")
 ELD_QUERY_W = ("what's in there?", "what do you see?", "what else is there?", "what have you got there?",
-               "what's there?")
-ELD_ALIGN = ("you see it?", "okay?", "got it?", "you know which one?", "see?", "alright?")
-ELD_CHECK = ("is that {one}?", "that's {np}, right?", "is that {np}?", "that's {one}?", "the {attr}?")
-ELD_CLARIFY_OTHER = ("the other one", "the other one there", "that other one", "the one next to it")
-ELD_OPEN_SELF = ("it's in here", "here, look", "in here", "it's right here", "look in here")
+               "what's there?", "what [can|do] you see [in there|]?", "what [else |][have you found|is in there]?")
+ELD_ALIGN = ("you see it?", "okay?", "got it?", "you know which one?", "see?", "alright?", "[you see|see] what I mean?")
+ELD_CHECK = ("is that {one}?", "that's {np}, right?", "is that {np}?", "that's {one}?", "the {attr}?",
+             "[is that|that's] the {attr} one?")
+ELD_CLARIFY_OTHER = ("the other one", "the other one there", "that other one", "the one next to it",
+                     "[no|] the other one", "[not that|] the one [beside|behind|next to] it")
+ELD_OPEN_SELF = ("it's in here", "here, look", "in here", "it's right here", "look in here", "[look|see] it's here")
+#: Open repair initiators ("pardon?"): a query-w for the content again (docs/ANNOTATION.md).
+REPAIR_OPEN = ("pardon?", "sorry?", "what?", "sorry, what?", "what did you say?", "say that again?",
+               "sorry, I didn't [catch|hear] that", "come again?", "[sorry|] what was that?")
+HEL_REPAIR_LOC = ("sorry, where?", "where did you say?", "where was it?", "sorry, where was that?",
+                  "pardon, where?", "where [again|did you say it was]?")
+HEL_REPAIR_OBJ = REPAIR_OPEN + ("the what?", "which one did you say?", "sorry, the what?", "what was it you wanted?")
+ELD_REPEAT = ("{x}", "{x}", "I said {x}", "{x}, I said", "[oh|] {x}")
 
-HEL_READY = ("okay", "alright", "so", "okay then", "alright then", "right")
+HEL_READY = SHORT_YES + ("so", "okay so", "right so", "let's see")
 HEL_ASK_OBJECT: tuple[Phrase, ...] = (
-    ("what are you looking for?", "query-w"), ("what do you need?", "query-w"),
-    ("what can I get you?", "query-w"), ("what is it?", "query-w"), ("what would you like?", "query-w"),
-    ("what should I get?", "query-w"), ("what do you want me to get?", "query-w"),
-    ("okay what is it you need?", "query-w"), ("sure, what is it?", "query-w"),
-    ("what are we looking for?", "query-w"),
+    ("what are [you|we] looking for[ then| today|]?", "query-w"), ("what do you need[ then| today|]?", "query-w"),
+    ("what can I [get|find|bring] you?", "query-w"), ("what is it[ you need| you want|]?", "query-w"),
+    ("what would you like[ me to get| me to find|]?", "query-w"), ("what should I [get|find|look for]?", "query-w"),
+    ("what do you want me to [get|find|fetch]?", "query-w"), ("[sure|of course|okay], what is it?", "query-w"),
+    ("[and|so] what [is it|do you need]?", "query-w"), ("what [can I do for you|are you after]?", "query-w"),
 )
 HEL_ASK_ATTR = ("which one?", "which colour?", "what colour is it?", "which {type}?", "what colour?",
-                "which one do you want?", "what colour {type}?", "the what?")
-HEL_ASK_LOC = ("where is it?", "where should I look?", "where do you keep it?", "and where is that?",
-               "where would it be?", "where did you put it?", "okay where?", "where can I find it?",
-               "where is the {type}?", "and where?", "where do I look?")
-HEL_ASK_LOC_AGAIN = ("where else?", "where else could it be?", "where else should I look?",
-                     "so where is it then?", "where else do you keep it?")
+                "which one do you want?", "what colour {type}?", "the what?", "[which|what] colour is the {type}?",
+                "there are [a few|several|two|some], which one?", "which {type} [do you mean|do you want]?")
+HEL_ASK_LOC = ("where is it?", "where should I look[ then| first|]?", "where do you [keep|usually keep] it?",
+               "and where is that?", "where would it be[ then|]?", "where did you [put|leave] it?", "okay where?",
+               "where can I find it?", "where is the {type}[ then|]?", "and where?", "where do I look?",
+               "[okay|] where [is it|would I find it][ then|]?", "[any idea|do you know] where it [is|could be]?")
+HEL_ASK_LOC_AGAIN = ("where else[ then|]?", "where else could it be?", "where else should I look?",
+                     "so where is it then?", "where else do you keep it?", "[okay|hmm] where else?",
+                     "[any other|another] idea where it [is|could be]?", "where [else |]might it be?")
 HEL_VERIFY_TYPE: tuple[Phrase, ...] = (
     ("{np}?", "check"), ("{np}, right?", "check"), ("you want {np}?", "query-yn"), ("so {np}?", "check"),
     ("did you say {np}?", "query-yn"), ("{np} you said?", "check"), ("you mean {np}?", "check"),
 )
 HEL_VERIFY_LOC: tuple[Phrase, ...] = (
-    ("in here?", "check"), ("this one?", "check"), ("in there?", "check"), ("{locn}?", "check"),
-    ("is it in here?", "query-yn"), ("here?", ("check", "align")), ("this {locw}?", "check"),
-    ("you mean here?", "align"), ("{loc}?", "check"), ("is it {loc}?", "query-yn"), ("here, right?", "align"),
-    ("this one, you mean?", "align"), ("over here?", ("check", "align")), ("you mean this {locw}?", "align"),
+    ("[in here|in this one|in there][, you mean|, right| then|]?", "check"), ("this one?", "check"),
+    ("{locn}[, right| you said|]?", "check"), ("is it in [here|this one|there][ then|]?", "query-yn"),
+    ("here?", ("check", "align")), ("[this|that] {locw}[, right|]?", "check"), ("you mean [here|in here]?", "align"),
+    ("{loc}[ you said| then|]?", "check"), ("[is it|would it be] {loc}[ then|]?", "query-yn"),
+    ("here, right?", "align"), ("this one, you mean?", "align"), ("over here?", ("check", "align")),
+    ("you mean this {locw}?", "align"), ("[should I look|do I look] [in here|in this one|{loc}]?", "query-yn"),
 )
 HEL_OPEN_TALK: tuple[Phrase, ...] = (
-    ("let me look", "explain"), ("let's see", "explain"), ("I'll check {locn}", "explain"),
-    ("let me check in here", "explain"), ("okay let's see", ("explain", "acknowledge")),
-    ("I'll look {loc}", "explain"), ("okay", "acknowledge"), ("alright", "acknowledge"),
-    ("let me see {loc}", "explain"), ("let's have a look", "explain"),
+    ("[let me|I'll|I will|let's] [look|have a look|check|see][ {loc}| in here| now| for you|]", "explain"),
+    ("[okay|right|alright] [let's see|let me see|let me have a look][ then| here|]", ("explain", "acknowledge")),
+    ("[I'll|let me] [open|try|check] {locn}[ then| first| for you|]", "explain"),
+    ("[let's see|hmm|right] what [do we have|have we got|is] [in here|here]", "explain"),
+    ("okay", "acknowledge"), ("alright", "acknowledge"), ("sure", "acknowledge"),
+    ("[one moment|just a second|hang on][, let me look|, I'm looking|]", "explain"),
+    ("[okay|sure|right] [I'll have a look|I'm looking|let me look]", ("explain", "acknowledge")),
 )
 HEL_NOT_HERE: tuple[Phrase, ...] = (
-    ("it's not here", "explain"), ("I don't see it", "explain"), ("there's no {type} in here", "explain"),
-    ("nothing here", "explain"), ("hmm no it's not in here", "explain"), ("I can't find it", "explain"),
-    ("no {type} here", "explain"), ("it's not {loc}", "explain"), ("no, not here", ("explain", "reply-n")),
+    ("[it's|it is] not [here|in here|in this one][, I'm afraid|, sorry|]", "explain"),
+    ("I [don't|can't] see [it|one|any][ in here| here|, sorry|]", "explain"),
+    ("there's no {type} [in here|here|in this one]", "explain"), ("[nothing|there's nothing] [here|in here]", "explain"),
+    ("[hmm|no|oh] [it's not|nothing] in here", "explain"), ("I can't find [it|one|anything like that][ here|]", "explain"),
+    ("no {type} [here|in here|anywhere here]", "explain"), ("it's not {loc}[, sorry|, I'm afraid|]", "explain"),
+    ("no, not here", ("explain", "reply-n")), ("[there's|I see] [only|just] {thing} [in here|here]", "explain"),
+    ("[no luck|no joy] [here|in here|]", "explain"),
+    ("I [looked|checked] [everywhere|all over|properly] [in here|here], [nothing|it's not here]", "explain"),
 )
 HEL_SHOW_PLAIN: tuple[Phrase, ...] = (
-    ("this one?", ("query-yn", "check")), ("is it this one?", "query-yn"), ("this?", ("query-yn", "check")),
-    ("how about this one?", "query-yn"), ("is this it?", "query-yn"), ("this one here?", ("query-yn", "check")),
-    ("you mean this one?", "check"), ("like this?", "query-yn"),
+    ("[this one|this|this one here]?", ("query-yn", "check")),
+    ("[is it|is this|would it be] [this one|this|this one here|the one here][ then| maybe|]?", "query-yn"),
+    ("[how about|what about] [this one|this|this one here][ then|]?", "query-yn"),
+    ("you mean [this one|this|this one here]?", "check"), ("[this one|this], [right|yes|correct]?", "check"),
+    ("[like this|something like this|this kind of thing]?", "query-yn"),
+    ("[is this|is that] [the one|it|what you want|what you mean|what you're looking for]?", "query-yn"),
+    ("[I found|I've got|here's] [this one|one|something], is [this|that] [it|the one|right]?", "query-yn"),
 )
 HEL_SHOW_NAMED: tuple[Phrase, ...] = (
-    ("{np}?", "check"), ("is this {np}?", "query-yn"), ("this {type}?", "check"),
-    ("is it this {attr} one?", "query-yn"), ("{one}?", "check"),
+    ("{np}[, right|, yes| then|]?", "check"), ("[is this|is it|would this be] {np}[ then| you mean|]?", "query-yn"),
+    ("[this|that] {type}[, right|]?", "check"), ("is it [this|the] {attr} one[ then|]?", "query-yn"),
+    ("{one}[, you mean|, right|]?", "check"),
+    ("[I've got|here's|I found] {np}, [is that it|is that the one|is that right]?", "query-yn"),
 )
 HEL_TAKEOUT_TALK: tuple[Phrase, ...] = (
-    ("let's see", "explain"), ("here's {a_np}", "explain"), ("I've got {a_np}", "explain"),
-    ("there's one", "explain"), ("okay there", "explain"), ("let me get it", "explain"),
+    ("let's see", "explain"), ("[here's|there's] {a_np}[ here| in here|]", "explain"),
+    ("I've [got|found] {a_np}", "explain"), ("there's one", "explain"), ("okay there", "explain"),
+    ("let me [get|take] it [out|]", "explain"), ("[oh|ah] [I see one|there's something]", "explain"),
 )
 HEL_HANDOVER: tuple[Phrase, ...] = (
-    ("here you go", ("acknowledge", "explain")), ("here you are", "acknowledge"),
-    ("there you go", "acknowledge"), ("here it is", "explain"), ("here", "acknowledge"),
-    ("here's your {type}", "explain"),
+    ("here you go", ("explain", "acknowledge")), ("here you are[ then| now|]", "acknowledge"),
+    ("there you [go|are][ then|]", "acknowledge"), ("here it is[ then| now|]", "explain"), ("here", "acknowledge"),
+    ("here's your {type}[ then|]", "explain"), ("[this is|there's] your {type}", "explain"),
+    ("[found it|got it], here you [go|are]", "explain"),
 )
 HEL_PUTBACK: tuple[Phrase, ...] = (
-    ("sorry", "acknowledge"), ("oh okay", "acknowledge"), ("oh sorry", "acknowledge"),
-    ("I'll put it back", "explain"), ("okay not this one", "acknowledge"), ("alright", "acknowledge"),
+    ("[sorry|oh sorry|my mistake|oops]", "acknowledge"), ("oh okay", "acknowledge"),
+    ("I'll put it back[ then|]", "explain"), ("[okay|alright] not this one[ then|]", "acknowledge"),
+    ("alright", "acknowledge"), ("[back it goes|I'll put this away]", "explain"),
 )
-HEL_ACK = ("okay", "alright", "sure", "got it", "mhm", "okay {np}", "all right", "okay sure", "uh-huh")
-HEL_WELCOME = ("you're welcome", "no problem", "sure", "my pleasure", "you're welcome dear", "anytime")
-HEL_YES = ("yes", "yeah", "yes I see it", "yep", "got it", "uh-huh")
-HEL_NOT_YET = ("not yet", "no", "no not yet", "hmm no", "nope", "not yet, wait")
+HEL_ACK = SHORT_YES + ("got it", "okay {np}", "all right", "okay sure", "[okay|right|alright], {np}",
+                       "[okay|sure] I'll [look|find it|have a look]", "[right|okay] [I see|understood]")
+HEL_BACKCHANNEL = ("mhm", "uh-huh", "yeah", "right", "okay", "oh", "I see", "ah")
+HEL_OFF_TASK_REPLY = ("oh really", "oh dear", "I see", "oh that's nice", "mhm", "yes", "oh no", "right",
+                      "[oh|] [is that so|how nice|that's good]")
+HEL_WELCOME = ("you're welcome", "no problem", "sure", "my pleasure", "you're welcome dear", "anytime",
+               "[no problem|not at all|don't mention it][ at all|]", "[glad|happy] to help")
+HEL_YES = ("yes", "yeah", "yes I see it", "yep", "got it", "uh-huh", "[yes|yeah] [I've got it|I found it|it's here]")
+HEL_NOT_YET = ("not yet", "no", "no not yet", "hmm no", "nope", "not yet, wait", "[no|not] [yet|so far][, still looking|]")
 HEL_DESCRIBE = ("there's {a_np}", "I see {a_np}", "there are some things here, {a_np}", "{a_np} and some other "
-                "things", "just {a_np}")
+                "things", "just {a_np}", "{a_np} and {thing}")
 HEL_SORRY = ("okay, sorry", "alright, sorry about that", "okay", "sorry I couldn't find it", "oh okay")
 
-FILLERS = ("uh", "um", "well", "hmm", "so", "oh", "er")
+FILLERS = ("uh", "um", "well", "hmm", "so", "oh", "er", "you know", "I mean", "like", "let's see")
+#: Safe word-for-word variants (`_Talk._paraphrase`); scene words are never varied.
+LEXICON: dict[str, tuple[str, ...]] = {
+    "get": ("fetch", "grab", "bring"), "think": ("reckon", "guess", "believe", "suppose"),
+    "maybe": ("perhaps", "possibly"), "probably": ("most likely", "surely"), "need": ("need", "want"),
+    "always": ("usually", "normally", "always"), "very": ("really", "ever so", "so"),
+    "remember": ("recall", "remember"), "sure": ("certain", "sure"), "help": ("help", "assist"),
+}
+#: Adverbs a speaker slips in after a pronoun or copula ("could you just", "it's probably").
+_SUBJECT_ADVERBS = ("just", "actually", "really", "also", "probably", "definitely", "still", "usually")
+ADVERB_AFTER: dict[str, tuple[str, ...]] = {
+    "you": ("just", "maybe", "please", "perhaps", "quickly", "also", "kindly"),
+    "i": _SUBJECT_ADVERBS + ("honestly", "only"), "it's": _SUBJECT_ADVERBS + ("maybe", "normally", "always"),
+    "it": ("just", "probably", "really", "still", "maybe"), "that's": ("just", "actually", "really", "definitely"),
+    "there's": ("just", "only", "actually", "also", "probably"), "is": ("probably", "maybe", "really", "actually"),
+    "was": ("probably", "definitely", "actually", "still"), "we": ("just", "usually", "always", "normally"),
+}
+#: Discourse markers a speaker opens turns with (three per speaker and session).
+MARKERS = ("okay", "so", "right", "well", "now", "and", "oh", "alright", "ah", "then", "look", "erm", "see")
+#: How HEL addresses ELD, and ELD HEL, in one session (drawn per session).
+ELD_NAMES = ("Margaret", "Mrs Jones", "Anna", "Mr Brown", "Elsie", "Mrs Weber", "Frank", "Dorothy", "Mr Meyer",
+             "Edith", "Hans", "Mrs Clarke", "Ruth", "George", "Mrs Patel", "Walter", "Irene", "Mr Novak", "Agnes",
+             "Mrs Lopez", "Harold", "Gisela", "Mr Evans", "Hilda", "Mrs Schmidt", "Arthur", "Betty", "Mr Kowalski",
+             "Greta", "Mrs Rossi", "Albert", "Martha", "Mr Dubois", "Vera", "Mrs Hughes", "Ernest")
+HEL_NAMES = ("dear", "love", "Tom", "Sarah", "Lisa", "Jan", "Mark", "Julia", "Ben", "Kate", "Paul", "Eva", "Nina",
+             "Max", "Sophie", "David", "Laura", "Chris", "Emma", "Lukas", "Hannah", "Sam", "Mia", "Daniel")
+#: Out-of-inventory descriptors of objects (not annotated: they name no inventory value).
+SIZES = ("big", "little", "small", "large", "tall", "old", "new", "nice", "good")
+USES: dict[str, tuple[str, ...]] = {
+    "cup": ("tea", "coffee", "china", "plastic"), "ball": ("tennis", "rubber", "bouncy", "soft"),
+    "bottle": ("water", "juice", "milk", "glass", "plastic"), "plate": ("dinner", "side", "cake", "china"),
+    "spoon": ("tea", "soup", "dessert", "wooden", "metal"),
+}
+#: Sub-locations: out-of-inventory words around the location word ("the top drawer").
+SUBLOC_BEFORE = ("top", "bottom", "middle", "second", "left", "right", "kitchen", "big", "little", "upper", "lower")
+SUBLOC_AFTER = ("under the sink", "by the window", "next to the fridge", "above the sink", "on the left",
+                "on the right", "by the door", "near the cooker", "in the corner")
+LOC_PREP_CONTAINER = ("in", "in", "in", "inside", "at the back of", "at the bottom of", "somewhere in", "in the front of",
+                      "right in")
+LOC_PREP_SURFACE = ("on", "on", "on", "on top of", "at the back of", "at the end of", "somewhere on", "up on",
+                    "right on")
+LANDMARK_PREP = ("next to", "behind", "beside", "in front of", "near", "under", "by")
 
 #: Plausible neighbours for annotation noise (an annotator's likely confusions).
 DA_NEIGHBOURS: dict[str, tuple[str, ...]] = {
@@ -408,15 +593,86 @@ class _Act:
     ho: tuple[str, str] | None = None
     hel_action: int | None = None
     features: tuple[str, ...] = ()
+    overlap: bool = False
+
+
+#: Disfluency scale (`_Talk.finish`) of routine moves, of memory retrieval and of corrections.
+ROUTINE, RETRIEVAL, CORRECTION = 0.6, 2.5, 2.0
+#: Acts that ask the other speaker something.
+QUESTIONS = ("query-w", "query-yn", "check", "align")
+
+
+@dataclass(frozen=True)
+class Idiolect:
+    """How one speaker of one session talks: drawn per session, so sessions differ in style.
+
+    `verbosity` scales narrative, reasons and hedges; `fillers` are the
+    speaker's own few fillers; `disfluency` scales fillers and false starts;
+    `polite` the chance of "please"-like additions; `descriptive` the chance
+    of out-of-inventory descriptors and sub-locations. Frame preferences
+    (which phrasings of a bank the speaker favours) are drawn lazily by `_Talk`.
+    """
+
+    verbosity: float
+    fillers: tuple[str, ...]
+    disfluency: float
+    polite: float
+    descriptive: float
+    markers: tuple[str, ...]
+    marker_rate: float
+    name: str
+    address_rate: float
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator, style: str, speaker: str) -> Idiolect:
+        """One speaker's style; `ood` speakers are wordier and more descriptive."""
+        shift = 1.5 if style == "ood" else 1.0
+        fillers = tuple(str(f) for f in rng.choice(FILLERS, size=3, replace=False))
+        markers = tuple(str(f) for f in rng.choice(MARKERS, size=3, replace=False))
+        names = ELD_NAMES if speaker == ELD else HEL_NAMES
+        return cls(verbosity=float(rng.beta(1.5 * shift, 3.0)), fillers=fillers,
+                   disfluency=float(rng.gamma(2.0, 0.5)), polite=float(rng.beta(1.0, 3.0)),
+                   descriptive=float(rng.beta(1.5 * shift, 3.0)), markers=markers,
+                   marker_rate=float(rng.beta(1.5, 4.0)), name=str(names[int(rng.integers(len(names)))]),
+                   address_rate=float(rng.beta(1.0, 6.0)))
+
+
+_GROUP = re.compile(r"\[([^\[\]]*)\]")
+
+
+def expand(template: str, rng: np.random.Generator) -> str:
+    """Realise a grammar template: each innermost `[a|b|c]` becomes one alternative until none is left."""
+    while True:
+        m = _GROUP.search(template)
+        if m is None:
+            break
+        options = m.group(1).split("|")
+        template = template[:m.start()] + options[int(rng.integers(len(options)))] + template[m.end():]
+    return re.sub(r"\s+", " ", template).replace(" ,", ",").replace(" ?", "?").strip()
 
 
 class _Talk:
-    """Turns a phrase template and referents into a transcribed utterance with human variation."""
+    """Turns a phrase template and referents into a transcribed utterance with human variation.
+
+    Per session, each speaker has an `Idiolect` and a preference over the
+    phrasings of every bank (a Dirichlet draw on first use), so one session's
+    ELD favours "could you fetch me ..." where another's says "I need ...".
+    """
 
     def __init__(self, rng: np.random.Generator, cfg: SynthConfig, inv: Inventory) -> None:
         self.rng, self.cfg, self.inv = rng, cfg, inv
+        self.style = {sp: Idiolect.draw(rng, cfg.style, sp) for sp in (ELD, HEL)}
+        self._prefs: dict[tuple[Any, ...], np.ndarray] = {}
 
     def pick(self, seq: Sequence[Any]) -> Any:
+        """One item, by this session's preference over `seq`; strings are realised with `expand`."""
+        key = tuple(seq)
+        if key not in self._prefs:
+            self._prefs[key] = self.rng.dirichlet(np.full(len(key), self.cfg.frame_concentration))
+        item = key[int(self.rng.choice(len(key), p=self._prefs[key]))]
+        return expand(item, self.rng) if isinstance(item, str) else item
+
+    def uniform(self, seq: Sequence[Any]) -> Any:
         return seq[int(self.rng.integers(len(seq)))]
 
     def chance(self, p: float) -> bool:
@@ -426,59 +682,123 @@ class _Talk:
         syn = self.inv.synonyms.get(canonical, ())
         if syn and self.chance(self.cfg.p_synonym):
             feats.append("synonym")
-            return self.pick(syn)
+            return self.uniform(syn)
         return canonical
 
-    def locn(self, loc: str, feats: list[str]) -> str:
-        return "the " + self.word(loc, feats)
-
-    def loc(self, loc: str, feats: list[str]) -> str:
+    def _place_word(self, loc: str, feats: list[str], speaker: str) -> str:
+        """The location word, sometimes with a sub-location ("top drawer", "cabinet under the sink")."""
         w = self.word(loc, feats)
-        prep = "on" if loc in self.cfg.surface_locations or w in self.cfg.surface_locations else "in"
-        return f"{prep} the {w}"
+        if self.chance(self.cfg.p_sublocation * 2 * self.style[speaker].descriptive):
+            feats.append("sublocation")
+            if self.chance(0.6):
+                return f"{self.uniform(SUBLOC_BEFORE)} {w}"
+            return f"{w} {self.uniform(SUBLOC_AFTER)}"
+        return w
+
+    def locn(self, loc: str, feats: list[str], speaker: str = ELD) -> str:
+        return "the " + self._place_word(loc, feats, speaker)
+
+    def loc(self, loc: str, feats: list[str], speaker: str = ELD) -> str:
+        """'in the drawer', 'inside my cupboard', 'at the back of the shelf' (the preposition fits the place)."""
+        w = self._place_word(loc, feats, speaker)
+        surface = loc in self.cfg.surface_locations or w.split()[0] in self.cfg.surface_locations
+        det = self.pick(("the", "the", "the", "my", "that", "our") if speaker == ELD else ("the", "the", "that"))
+        prep = self.pick(LOC_PREP_SURFACE if surface else LOC_PREP_CONTAINER)
+        return f"{prep} {det} {w}"
 
     def np(self, type_: str | None, attr: str | None, feats: list[str], speaker: str, det: str | None = None) -> str:
-        """Noun phrase for an object: 'the red cup', 'my mug', 'the blue one' (+ colour repair for ELD)."""
+        """Noun phrase for an object: 'the red cup', 'my big tea mug', 'the blue one' (+ colour repair for ELD)."""
         det = det or self.pick(("the", "the", "the", "my", "that") if speaker == ELD else ("the", "the", "a"))
         head = self.word(type_, feats) if type_ else "one"
+        style = self.style[speaker]
+        pre = ""
+        if type_ and self.chance(self.cfg.p_descriptor * 2 * style.descriptive):
+            feats.append("descriptor")
+            pre = self.uniform(SIZES) + " " if self.chance(0.5) else ""
+            head = f"{self.uniform(USES.get(type_, SIZES))} {head}" if not pre or self.chance(0.3) else head
         if attr is None:
-            return f"{det} {head}"
+            return f"{det} {pre}{head}"
         if speaker == ELD and self.chance(self.cfg.p_repair):
-            wrong = self.pick([a for a in self.inv.attributes if a != attr])
+            wrong = self.uniform([a for a in self.inv.attributes if a != attr])
             feats.append("repair")
-            return f"{det} {wrong}- {det} {attr} {head}"
-        return f"{det} {attr} {head}"
+            return f"{det} {wrong}- {det} {pre}{attr} {head}"
+        return f"{det} {pre}{attr} {head}"
 
-    def finish(self, text: str, feats: list[str], speaker: str) -> str:
-        """Add a filler (uh, um, well) or a disfluency (repetition, false start) now and then."""
+    def landmark(self, type_: str, feats: list[str]) -> str:
+        """' next to the plates': another inventory type or a thing outside the inventory."""
+        feats.append("landmark")
+        others = [t for t in self.inv.types if t != type_]
+        if others and self.chance(0.7):   # an inventory object as landmark: "next to the (green) bottle"
+            colour = self.uniform(self.inv.attributes) + " " if self.chance(0.6) else ""
+            thing = f"the {colour}{self.uniform(others)}"
+        else:
+            thing = self.uniform(THINGS)
+        return f" {self.uniform(LANDMARK_PREP)} {thing}"
+
+    def fill(self, template: str) -> str:
+        """Fill the free slots of narrative grammars ({who}, {when}, {activity}, {thing})."""
+        values = {"who": lambda: self.uniform(PEOPLE), "when": lambda: self.uniform(WHEN),
+                  "activity": lambda: expand(self.uniform(ACTIVITY), self.rng), "thing": lambda: self.uniform(THINGS)}
+        for key, value in values.items():
+            while "{" + key + "}" in template:
+                template = template.replace("{" + key + "}", value(), 1)
+        return template
+
+    def _paraphrase(self, words: list[str], style: Idiolect) -> list[str]:
+        """Word-level variation: a speaker's verbs and hedges ("get" -> "fetch", "think" -> "reckon") and an
+        adverb after a pronoun or copula ("could you just get", "it's probably in") by her verbosity."""
+        out = [self.uniform(LEXICON[w]) if w in LEXICON and self.chance(0.4) else w for w in words]
+        slots = [i for i, w in enumerate(out[:-1]) if w.lower() in ADVERB_AFTER]
+        if len(out) >= 4 and slots and self.chance(0.2 + 0.6 * style.verbosity):
+            i = self.uniform(slots)
+            out.insert(i + 1, self.uniform(ADVERB_AFTER[out[i].lower()]))
+        return out
+
+    def finish(self, text: str, feats: list[str], speaker: str, effort: float = 1.0) -> str:
+        """Add a filler or a disfluency (repetition, false start), more often where `effort` is high.
+
+        `effort` is above 1 at memory retrieval (guessing a place, narrative)
+        and corrections, below 1 for routine moves, so disfluency clusters where
+        people search for words.
+        """
+        style = self.style[speaker]
+        rate = effort * style.disfluency
         words = text.replace(" ,", ",").split()
-        if len(words) > 1 and self.chance(self.cfg.p_filler):
+        words = self._paraphrase(words, style)
+        if len(words) > 1 and words[0].lower() not in MARKERS and self.chance(style.marker_rate):
+            words.insert(0, self.uniform(style.markers) + ("," if self.chance(0.3) else ""))
+        if len(words) > 1 and self.chance(style.address_rate):   # addressing the other by name
+            name = self.style[HEL if speaker == ELD else ELD].name
+            words[-1] = words[-1].rstrip("?.,") + f", {name}" + ("?" if words[-1].endswith("?") else "")
+        if len(words) > 1 and self.chance(min(0.9, self.cfg.p_filler * rate)):
             feats.append("filler")
             dets = [i for i, w in enumerate(words) if i > 0 and w in ("the", "a", "my", "that")]
+            filler = self.uniform(style.fillers)
             if dets and self.chance(0.4):   # hesitation before the noun phrase: "the uh red cup" / "uh the"
-                words.insert(self.pick(dets), self.pick(("uh", "um")))
+                words.insert(self.uniform(dets), self.uniform(("uh", "um", "er")))
             else:
-                words.insert(0, self.pick(FILLERS) + ("," if self.chance(0.3) else ""))
-        elif len(words) > 2 and self.chance(self.cfg.p_disfluency):
+                words.insert(0, filler + ("," if self.chance(0.3) else ""))
+        elif len(words) > 2 and self.chance(min(0.9, self.cfg.p_disfluency * rate)):
             i = int(self.rng.integers(0, len(words) - 1))
             if self.chance(0.5) and words[i].isalpha():
                 feats.append("repetition")
                 words.insert(i, words[i])
             elif words[0] in ("can", "could", "would"):   # "could you- can you get me..."
                 feats.append("false_start")
-                words.insert(0, self.pick([m for m in ("can", "could", "would") if m != words[0]]) + " you-")
+                words.insert(0, self.uniform([m for m in ("can", "could", "would") if m != words[0]]) + " you-")
             elif words[0].isalpha():                       # "get- get me the cup", "where- where is it"
                 feats.append("false_start")
                 words.insert(0, words[0][:max(1, len(words[0]) - int(self.rng.integers(0, 3)))] + "-")
         return " ".join(words)
 
 
-def _phrase(talk: _Talk, bank: Sequence[Phrase]) -> tuple[str, str]:
-    """Pick a phrase; where annotators split on it, the first act is the usual label (80 %)."""
+def _phrase(talk: _Talk, bank: Sequence[Phrase], answering: bool = False) -> tuple[str, str]:
+    """Pick a phrase; a form with two acts is the first as an initiative, the second as an answer."""
     template, da = talk.pick(bank)
+    template = expand(template, talk.rng)
     if isinstance(da, str):
         return template, da
-    return template, da[0] if talk.chance(0.8) else talk.pick(da[1:])
+    return template, da[1] if answering else da[0]
 
 
 def _slots(type_: str | None = None, attr: str | None = None, loc: str | None = None) -> dict[str, str]:
@@ -582,19 +902,36 @@ class _TaskSim:
 
     def _say(self, speaker: str, template: str, da: str | None = None, refs: Mapping[str, str] | None = None,
              feats: list[str] | None = None, point: str | None = None, ho: tuple[str, str] | None = None,
-             action: str | None = None, **fill: Any) -> _Act:
+             action: str | None = None, effort: float = ROUTINE, overlap: bool = False, **fill: Any) -> _Act:
         """Append one move; `refs` are the meant referents, the act keeps the annotated ones.
 
         Fill values may be callables, evaluated only when the template uses them.
+        `effort` scales disfluency (`_Talk.finish`); `overlap` starts the move
+        during the previous utterance (a backchannel).
         """
         feats = [] if feats is None else feats
+        template = self.t.fill(template)
         values = {k: (v() if callable(v) else v) for k, v in fill.items() if "{" + k + "}" in template}
-        text = self.t.finish(template.format(**values), feats, speaker) if template else None
+        text = self.t.finish(template.format(**values), feats, speaker, effort) if template else None
         gold = annotate_referents(text, refs or {}, point, ho[1] if ho else None, self.inv) if text else {}
         act = _Act(speaker, text, da if text else None, gold, point, ho,
-                   ACTION_ID[action] if action else None, tuple(sorted(set(feats))))
+                   ACTION_ID[action] if action else None, tuple(sorted(set(feats))), overlap)
         self.acts.append(act)
         return act
+
+    def _last(self, speaker: str | None = None) -> _Act | None:
+        """The latest utterance (of `speaker`, if given) in this task."""
+        return next((a for a in reversed(self.acts) if a.text and speaker in (None, a.speaker)), None)
+
+    def _answering(self, kinds: tuple[str, ...] = QUESTIONS) -> bool:
+        """Whether the latest utterance is the other speaker's question (of one of `kinds`)."""
+        last = self._last()
+        return last is not None and last.da in kinds
+
+    def _backchannel(self, act: _Act) -> None:
+        """HEL's "mhm" during a long ELD turn, overlapping it (an acknowledge)."""
+        if act.text and len(act.text.split()) > 10 and self.t.chance(self.cfg.p_backchannel):
+            self._say(HEL, self.t.pick(HEL_BACKCHANNEL), "acknowledge", action="acknowledge", overlap=True)
 
     def _silent(self, speaker: str, action: str | None = None, point: str | None = None,
                 ho: tuple[str, str] | None = None) -> None:
@@ -615,7 +952,7 @@ class _TaskSim:
         wrong = [loc for loc in options if loc != self.location]
         if not wrong or self.t.chance(self.cfg.p_guess_right):
             return self.location
-        return self.t.pick(wrong)
+        return self.t.uniform(wrong)
 
     def _mishear(self, refs: Mapping[str, str]) -> dict[str, str]:
         """What HEL takes in: with p_mishear one slot becomes another inventory value."""
@@ -623,20 +960,19 @@ class _TaskSim:
         keys = [k for k in ("type", "color", "location") if k in heard]
         if not keys or not self.t.chance(self.cfg.p_mishear):
             return heard
-        key = self.t.pick(keys)
+        key = self.t.uniform(keys)
         pool = {"type": self.inv.types, "color": self.inv.attributes, "location": self.inv.locations}[key]
-        heard[key] = self.t.pick([v for v in pool if v != heard[key]])
+        others = [v for v in pool if v != heard[key]]
+        w = np.array([confusability(heard[key], v) for v in others])
+        heard[key] = others[int(self.t.rng.choice(len(others), p=w / w.sum()))]
         return heard
 
-    def _hear(self, refs: Mapping[str, str], point: str | None = None) -> None:
-        """Update HEL's hypotheses from an ELD move (speech possibly misheard, pointing seen correctly)."""
-        heard = self._mishear(refs)
-        if point is not None:
-            split = self.inv.split_object(point)
-            if split:
-                heard["color"], heard["type"] = split
-            else:
-                heard["location"] = point
+    def _hear(self, refs: Mapping[str, str], point: str | None = None, exact: bool = False) -> None:
+        """Update HEL's hypotheses from an ELD move (speech possibly misheard unless `exact`, pointing seen)."""
+        heard = dict(refs) if exact else self._mishear(refs)
+        shown = _target_slots(point, self.inv)
+        if all(refs.get(k, v) == v for k, v in shown.items()):   # words that contradict the gesture win
+            heard.update(shown)
         h = self.h
         if "type" in heard:
             h.verified_type = h.verified_type and heard["type"] == h.type_hyp
@@ -693,6 +1029,8 @@ class _TaskSim:
         point = None
         if pattern in ("type_only", "both"):
             np_text, refs = self._goal_np(feats)
+            if t.chance(cfg.p_landmark):
+                np_text += t.landmark(self.type, feats)
             template, da = _phrase(t, ELD_OPEN_OBJECT)
             text = template.format(np=np_text)
         else:
@@ -708,13 +1046,45 @@ class _TaskSim:
             elif pattern == "both":
                 text = text + " " + t.pick(ELD_LOC_SUFFIX if self.knows else ELD_LOC_SUFFIX_GUESS)
             text = text.format(loc=t.loc(loc, feats), locn=t.locn(loc, feats))
-        act = self._say(ELD, "{x}", da, refs, feats, point=point, x=text)
+        if t.chance(t.style[ELD].polite * 0.5):
+            text += " " + t.pick(ELD_POLITE)
+        text, effort = self._elaborate(text, feats, refs.get("location"))
+        if t.chance(cfg.p_abandon):
+            feats.append("abandoned")
+            text = f"{t.pick(ELD_ABANDON)}- {t.pick(ELD_ABANDON_LINK)}, {text}"
+        act = self._say(ELD, "{x}", da, refs, feats, point=point, effort=effort, x=text)
         self._hear(act.refs, point)
+        self._backchannel(act)
+
+    def _elaborate(self, text: str, feats: list[str], loc: str | None) -> tuple[str, float]:
+        """ELD's multi-clause turn: a reason and/or a narrative clause (by her verbosity), and its effort.
+
+        A narrative names `loc` (the place ELD already states) or no place at all.
+        """
+        t = self.t
+        verbose = 2 * self.cfg.p_narrative * t.style[ELD].verbosity
+        effort = RETRIEVAL if not self.knows else ROUTINE
+        if t.chance(verbose):
+            feats.append("reason")
+            text += t.uniform((", ", " because ", ", you see, ", " since ", ". ")) + t.fill(t.pick(REASONS))
+        if t.chance(verbose):
+            feats.append("narrative")
+            if loc is None:
+                clause = t.fill(t.pick(NARRATIVE_NO_LOC))
+            else:
+                clause = t.fill(t.pick(NARRATIVE)).format(loc=t.loc(loc, feats))
+            text += t.uniform((", ", " and ", ", I think ", ". ", ", well, ")) + clause
+            effort = RETRIEVAL
+        return text, effort
 
     # -- HEL -------------------------------------------------------------------------------------
 
     def _hel_step(self) -> None:
         h, t = self.h, self.t
+        last = self._last()
+        if (self.pending in ("request", "answer") and last is not None and last.speaker == ELD and last.refs
+                and t.chance(self.cfg.p_hear_repair * (2.0 if len(last.text.split()) > 8 else 1.0))):
+            return self._hear_repair(last)
         if h.obj is not None:
             return self._hand_over() if self.verdict == "yes" else self._put_back()
         if h.open_loc is not None:
@@ -725,14 +1095,31 @@ class _TaskSim:
             if not self.dont_know and t.chance(self.cfg.p_hel_ask_location):
                 return self._ask_location()
             unsearched = [loc for loc in self.inv.locations if loc not in h.searched] or list(self.inv.locations)
-            return self._open(t.pick(unsearched))
-        if not h.verified_loc and t.chance(self.cfg.p_verify_location):
-            return self._verify_location()
+            return self._open(t.uniform(unsearched))
+        if not h.verified_loc and (h.loc_hyp in h.searched or t.chance(self.cfg.p_verify_location)):
+            return self._verify_location()   # a place searched before is never reopened without asking
         if h.type_hyp and not h.verified_type and t.chance(self.cfg.p_verify_type):
             return self._verify_type()
         if self.pending in ("request", "answer") and t.chance(self.cfg.p_hel_ack * 0.5):
             self._acknowledge()
         self._open(h.loc_hyp)
+
+    def _hear_repair(self, last: _Act) -> None:
+        """Other-initiated repair: HEL asks again ("sorry, where?"), ELD repeats the key words, HEL hears them."""
+        t = self.t
+        refs = {k: v for k, v in last.refs.items() if k != "object"}
+        loc_only = "location" in refs and not {"type", "color"} & set(refs)
+        bank, action = (HEL_REPAIR_LOC, "ask_location") if loc_only else (HEL_REPAIR_OBJ, "ask_object")
+        self._say(HEL, t.pick(bank), "query-w", {}, ["hearing_repair"], action=action)
+        feats: list[str] = ["repeat"]
+        parts = []
+        if not loc_only:
+            parts.append(t.np(refs.get("type"), refs.get("color"), feats, ELD, det="the"))
+        if "location" in refs:
+            parts.append(t.loc(refs["location"], feats))
+        act = self._say(ELD, t.pick(ELD_REPEAT), "reply-w", refs, feats, x=" ".join(parts))
+        self._hear(act.refs, exact=True)
+        self.pending = "answer"
 
     def _acknowledge(self) -> None:
         feats: list[str] = []
@@ -779,7 +1166,8 @@ class _TaskSim:
         """verify_location: point at the place while checking ('in here?')."""
         feats: list[str] = []
         loc = self.h.loc_hyp
-        template, da = _phrase(self.t, HEL_VERIFY_LOC)
+        eld = self._last(ELD)
+        template, da = _phrase(self.t, HEL_VERIFY_LOC, answering=eld is not None and eld.point is not None)
         if not any(k in template for k in ("{loc}", "{locn}", "{locw}")):
             feats.append("deixis")
         self._say(HEL, template, da, _slots(loc=loc), feats, point=loc, action="verify_location",
@@ -793,7 +1181,8 @@ class _TaskSim:
         t = self.t
         if t.chance(0.45):
             feats: list[str] = []
-            template, da = _phrase(t, HEL_OPEN_TALK)
+            last = self._last()
+            template, da = _phrase(t, HEL_OPEN_TALK, answering=last is not None and last.speaker == ELD)
             refs = _slots(loc=loc) if "{loc" in template else {}
             self._say(HEL, template, da, refs, feats, ho=("open", loc), action="search_location",
                       loc=lambda: t.loc(loc, feats), locn=lambda: t.locn(loc, feats))
@@ -820,7 +1209,7 @@ class _TaskSim:
             return self._not_here()
         if h.attr_hyp is None and len(cands) > 1 and not t.chance(self.cfg.p_hel_guess_colour):
             return self._ask_attr()
-        self._show(t.pick(cands))
+        self._show(t.uniform(cands))
 
     def _show(self, obj: str) -> None:
         """verify_object: take the object out and show it ('this one?'), at most one H-O per utterance."""
@@ -829,10 +1218,11 @@ class _TaskSim:
         feats: list[str] = []
         named = t.chance(0.3)
         template, da_options = t.pick(HEL_SHOW_NAMED if named else HEL_SHOW_PLAIN)
+        template = expand(template, t.rng)
         if isinstance(da_options, str):
             da = da_options
         else:  # the same "this one?" is a check when HEL is confident about the object, a query-yn when not
-            da = "check" if (h.attr_hyp is not None) == t.chance(0.8) else "query-yn"
+            da = "check" if h.attr_hyp is not None else "query-yn"
         q_refs: dict[str, str] = {}
         if named:
             has_type = "{np}" in template or "{type}" in template
@@ -864,7 +1254,7 @@ class _TaskSim:
         t, h = self.t, self.h
         loc = h.open_loc
         feats: list[str] = []
-        template, da = _phrase(t, HEL_NOT_HERE)
+        template, da = _phrase(t, HEL_NOT_HERE, answering=self._answering(("query-yn",)))
         refs = _slots(h.type_hyp if "{type}" in template else None, loc=loc if "{loc}" in template else None)
         fill = dict(type=self._word(h.type_hyp, feats), loc=lambda: t.loc(loc, feats))
         after_put_back = bool(self.acts) and self.acts[-1].ho is not None and self.acts[-1].ho[0] == "put-back"
@@ -898,7 +1288,8 @@ class _TaskSim:
     def _hand_over(self) -> None:
         t, h = self.t, self.h
         feats: list[str] = []
-        template, da = _phrase(t, HEL_HANDOVER)
+        last = self._last(ELD)
+        template, da = _phrase(t, HEL_HANDOVER, answering=last is not None and last.da == "reply-y")
         type_ = self.inv.split_object(h.obj)[1]  # type: ignore[index]
         refs = _slots(type_) if "{type}" in template else {}
         self._say(HEL, template, da, refs, feats, ho=("hand-over", h.obj), action="hand_over",
@@ -935,16 +1326,37 @@ class _TaskSim:
             "verify_location": self._answer_verify_location, "opened": self._react_opened,
             "not_here": self._react_not_here, "showing": self._react_shown,
         }.get(self.pending, self._react_quiet)
+        last = self._last(HEL)
+        if (self.pending in ("ask_object", "ask_attr", "ask_location", "verify_type", "verify_location")
+                and last is not None and last is self._last() and self.t.chance(self.cfg.p_eld_repair)):
+            self._eld_repair(last)
         handler()
 
-    def _answer(self, text: str, da: str, refs: dict[str, str], feats: list[str], point: str | None = None) -> None:
-        act = self._say(ELD, "{x}", da, refs, feats, point=point, x=text)
+    def _eld_repair(self, question: _Act) -> None:
+        """ELD did not catch HEL's question ("pardon?", a query-w); HEL says it again, with its gesture."""
+        t = self.t
+        self._say(ELD, t.pick(REPAIR_OPEN), "query-w", {}, ["hearing_repair"])
+        text = t.uniform(("{x}", "I said {x}", "{x}", "sorry, {x}")).format(x=question.text)
+        self._say(HEL, "{x}", question.da, question.refs, ["repeat"], point=question.point,
+                  action=ACTION_NAMES[question.hel_action] if question.hel_action is not None else None, x=text)
+
+    def _answer(self, text: str, da: str, refs: dict[str, str], feats: list[str], point: str | None = None,
+                effort: float = ROUTINE) -> None:
+        act = self._say(ELD, "{x}", da, refs, feats, point=point, effort=effort, x=text)
         self._hear(act.refs, point)
         self.pending = "answer"
+        self._backchannel(act)
 
     def _point_at_goal(self, da: str) -> None:
-        """Deixis: 'that one' while pointing at the goal object."""
+        """Deixis: 'that one' while pointing at the goal object; or the colour in words while the
+        pointing lands on a neighbour of another colour (imprecise pointing: the words win)."""
         self.told_type = self.told_attr = True
+        neighbours = [o for o in self.scene[self.location]
+                      if o != self.target and self.inv.split_object(o)[0] != self.attr]  # type: ignore[index]
+        if neighbours and self.t.chance(self.cfg.p_point_slip):
+            feats = ["deixis", "imprecise_point"]
+            text = self.t.pick(ELD_NAMED_DEIXIS).format(one=self._one(feats))
+            return self._answer(text, da, _slots(None, self.attr), feats, point=self.t.uniform(neighbours))
         self._answer(self.t.pick(ELD_DEICTIC_OBJ), da, _slots(self.type, self.attr), ["deixis"],
                      point=self.target)
 
@@ -974,8 +1386,8 @@ class _TaskSim:
     def _answer_location(self) -> None:
         t = self.t
         if not self.knows and self.stated_loc is None and not self.dont_know and t.chance(self.cfg.p_dont_know):
-            template, da = _phrase(t, ELD_DONT_KNOW)
-            self._say(ELD, template, da)
+            template, da = _phrase(t, ELD_DONT_KNOW, answering=True)
+            self._say(ELD, self._self_talk(template), da, effort=RETRIEVAL)
             self.dont_know = True
             self.pending = "answer"
             return
@@ -995,16 +1407,32 @@ class _TaskSim:
             return
         text = t.pick(ELD_GIVE_LOC if self.knows else ELD_GIVE_LOC_GUESS).format(
             loc=t.loc(loc, feats), locn=t.locn(loc, feats))
-        self._answer(text, "reply-w", _slots(loc=loc), feats, point=loc if t.chance(0.15) else None)
+        effort = ROUTINE
+        if t.chance(self.cfg.p_landmark * 0.5):   # "in the drawer, under the blue plate"
+            text += "," + t.landmark(self.type, feats)
+        if not self.knows:
+            text, effort = self._self_talk(text), RETRIEVAL
+        if t.chance(self.cfg.p_narrative * t.style[ELD].verbosity):
+            feats.append("narrative")
+            text += t.uniform((", ", " and ", ", I think ", ". ")) + t.fill(t.pick(NARRATIVE)).format(
+                loc=t.loc(loc, feats))
+            effort = RETRIEVAL
+        self._answer(text, "reply-w", _slots(loc=loc), feats, point=loc if t.chance(0.15) else None, effort=effort)
+
+    def _self_talk(self, text: str) -> str:
+        """A guessing ELD thinks aloud first ("now where did I put it, maybe in the drawer")."""
+        if self.t.chance(self.cfg.p_self_talk * 2 * self.t.style[ELD].verbosity):
+            return f"{self.t.pick(ELD_SELF_TALK)}, {text}"
+        return text
 
     def _correct(self, x_text: str, refs: dict[str, str], feats: list[str]) -> None:
         """ELD rejects and corrects: 'no, the red one' in one go, or 'no' then a clarification."""
         t = self.t
         if t.chance(0.4):
             self._say(ELD, t.pick(ELD_NO), "reply-n")
-            act = self._say(ELD, "{x}", "clarify", refs, feats, x=x_text)
-        else:
-            act = self._say(ELD, t.pick(ELD_NO_CORRECT), "reply-n", refs, feats, x=x_text)
+            act = self._say(ELD, t.pick(ELD_CLARIFY_X), "clarify", refs, feats, effort=CORRECTION, x=x_text)
+        else:   # a multifunctional "no, the blue one" answers first: reply-n (docs/ANNOTATION.md)
+            act = self._say(ELD, t.pick(ELD_NO_CORRECT), "reply-n", refs, feats, effort=CORRECTION, x=x_text)
         self._hear(act.refs)
 
     def _answer_verify_type(self) -> None:
@@ -1051,24 +1479,42 @@ class _TaskSim:
                 self.told_type = self.told_attr = True
                 self.pending = "answer"
             else:
-                self._point_at_goal(t.pick(("instruct", "clarify")))
+                self._point_at_goal("clarify" if self.told_type else "instruct")   # given vs new information
         elif t.chance(self.cfg.p_eld_query):
             self._eld_query()
         elif self.told_type and not self.told_attr and t.chance(0.3):
             feats: list[str] = []
             self._answer(t.pick(ELD_CLARIFY_ATTR).format(one=self._one(feats), attr=self.attr), "clarify",
                          _slots(None, self.attr), feats)
+        elif t.chance(self.cfg.p_off_task * 2 * t.style[ELD].verbosity):
+            self._off_task()
         else:
             if t.chance(0.25):
                 self._say(ELD, t.pick(ELD_ACK), "acknowledge")
             self.pending = "quiet"
+
+    def _off_task(self) -> None:
+        """A short off-task remark while HEL searches (an explain), and HEL's receipt (an acknowledge)."""
+        t = self.t
+        self._say(ELD, t.fill(t.pick(OFF_TASK)), "explain", {}, ["off_task"])
+        if t.chance(0.8):
+            self._say(HEL, t.pick(HEL_OFF_TASK_REPLY), "acknowledge", action="acknowledge")
+        self.pending = "quiet"
 
     def _reject_opened(self, opened: str) -> None:
         """HEL opened another place than ELD said: 'no, not there' + the place; HEL closes it again."""
         t, h = self.t, self.h
         self.misunderstanding = True
         self._say(ELD, t.pick(ELD_NO_LOC), "reply-n")
-        self._tell(ELD_TELL_LOC, self.stated_loc, clarify=True)
+        if t.chance(0.4):   # a negated constraint: "it's in the drawer, not in the cabinet"
+            loc, feats = self.stated_loc, ["negated"]
+            self._tell_location(loc)
+            act = self._say(ELD, t.pick(ELD_NOT_THERE), "clarify", _slots(loc=loc), feats, effort=CORRECTION,
+                            loc=lambda: t.loc(loc, feats), wrong=lambda: t.loc(opened, feats))
+            self._hear(act.refs)
+            self.pending = "answer"
+        else:
+            self._tell(ELD_TELL_LOC, self.stated_loc, clarify=True)
         self._close(opened)
         h.open_loc = None
         if h.loc_hyp == opened:
@@ -1078,7 +1524,7 @@ class _TaskSim:
         t = self.t
         feats: list[str] = ["deixis"] if point else []
         template, da = _phrase(t, bank)
-        if clarify and da == "explain" and t.chance(0.5):
+        if clarify and da == "explain":   # restating the place after a rejection clarifies it
             da = "clarify"
         self._tell_location(loc)
         act = self._say(ELD, template, da, _slots(loc=loc), feats, point=point, loc=lambda: t.loc(loc, feats),
@@ -1100,7 +1546,7 @@ class _TaskSim:
             if not inside:
                 self._say(HEL, t.pick(("nothing", "it's empty", "nothing at all")), "reply-w", action="acknowledge")
             else:
-                attr, type_ = self.inv.split_object(t.pick(inside))  # type: ignore[misc]
+                attr, type_ = self.inv.split_object(t.uniform(inside))  # type: ignore[misc]
                 feats: list[str] = []
                 self._say(HEL, t.pick(HEL_DESCRIBE), "reply-w", _slots(type_, attr), feats,
                           action="acknowledge", a_np=lambda: t.np(type_, attr, feats, HEL, det="a"))
@@ -1112,14 +1558,16 @@ class _TaskSim:
         if loc == self.location:     # it is there: HEL got the object wrong
             self.misunderstanding = True
             feats: list[str] = []
+            given = self.told_type and self.told_attr
             np_text, refs = self._goal_np(feats, with_attr=True)
             point = loc if t.chance(self.cfg.p_eld_point) else None
             if point:
                 feats.append("deixis")
             template = t.pick(("but it's there, {np}", "it is in there, {np}", "it should be there, {np}",
                                "look again, {np}", "it's there, {np}"))
-            act = self._say(ELD, template, t.pick(("explain", "clarify")), {**refs, "location": loc}, feats,
-                            point=point, np=np_text)
+            da = "clarify" if given else "explain"   # restating the goal clarifies; naming it anew explains
+            act = self._say(ELD, template, da, {**refs, "location": loc}, feats, point=point, effort=CORRECTION,
+                            np=np_text)
             self._hear(act.refs, point)
             if self.h.loc_hyp != loc:   # "there" is the place HEL just searched: understood, not annotated
                 self.h.loc_hyp, self.h.verified_loc = loc, False
@@ -1134,7 +1582,8 @@ class _TaskSim:
         if self.knows:
             return self._tell(ELD_TELL_LOC, self.location)
         if t.chance(0.2):   # not an answer to a question here, so an explain
-            self._say(ELD, t.pick(ELD_DONT_KNOW)[0], "explain")
+            template, da = _phrase(t, ELD_DONT_KNOW)
+            self._say(ELD, self._self_talk(template), da, effort=RETRIEVAL)
             self.stated_loc = self.belief = None
             self.dont_know = True
             self.pending = "answer"
@@ -1156,7 +1605,7 @@ class _TaskSim:
             self._say(ELD, template, "check", refs, feats, np=lambda: t.np(self.type, self.attr, feats, ELD, "the"),
                       one=lambda: t.np(None, self.attr, feats, ELD, "the"), attr=self.attr)
             self._say(HEL, t.pick(HEL_YES), "reply-y", action="acknowledge")
-            self._say(ELD, t.pick(ELD_YES[:10]), t.pick(("reply-y", "acknowledge")))
+            self._say(ELD, t.pick(SHORT_YES), "acknowledge")   # receipt of HEL's answer
             return
         self.misunderstanding = True
         self.verdict = "no"
@@ -1180,7 +1629,11 @@ class _TaskSim:
             self._say(ELD, t.pick(ELD_NO), "reply-n")
             h.attr_hyp = None
         else:
-            self._correct(self._one(feats), _slots(None, self.attr), feats)
+            one = self._one(feats)
+            if t.chance(0.5):   # a negated constraint: "the blue one, not the red one"
+                feats.append("negated")
+                one += f", not the {self.inv.split_object(h.obj)[0]} one"  # type: ignore[index]
+            self._correct(one, _slots(None, self.attr), feats)
 
     def _react_quiet(self) -> None:
         """After an acknowledgement, a put-back or an answer: mostly silence, sometimes more detail."""
@@ -1274,6 +1727,8 @@ class _Clock:
         begin = self.cursor + _ms(lo + (hi - lo) * float(self.rng.beta(1.3, 3.0)))
         if act.speaker != self.prev_speaker and self.prev_tail and self.rng.random() < 0.3:
             begin = self.cursor - _ms(self._u(0.1, 0.6))   # ELD speaks while HEL is still handling
+        if act.overlap:   # a backchannel inside the other speaker's ongoing utterance
+            begin = self.last_start + _ms(self._u(0.3, 0.7) * (self.cursor - self.last_start) / 1000)
         begin = max(begin, self.last_end[act.speaker] + 150, self.last_start + 150)
         spans = {k: (begin + s + shift, begin + e + shift) for k, (s, e) in comps.items()}
         end = begin + span
@@ -1289,13 +1744,65 @@ class _Clock:
 
 
 def _annotation_noise(rng: np.random.Generator, move: Move, rate: float, tags: Sequence[str]) -> Move:
-    """With `rate`, the annotated label becomes a plausible neighbour of the intended one."""
-    if move.da is None or rng.random() >= rate:
+    """With `rate` x difficulty, the annotated label becomes a plausible neighbour of the intended one.
+
+    Short forms (at most 2 words: "okay", "the red one") and long multi-clause
+    turns are hard to label (x1.4), the rest easier (x0.75); the mean stays near `rate`.
+    """
+    if move.da is None:
+        return move
+    n_words = len(move.text.split()) if move.text else 0
+    if rng.random() >= rate * (1.4 if n_words <= 2 or n_words > 10 else 0.75):
         return move
     options = [d for d in DA_NEIGHBOURS.get(move.da, ()) if d in tags]
     if not options:
         return move
     return replace(move, da=options[int(rng.integers(len(options)))])
+
+
+#: What a recogniser may write for a word: homophones and near-homophones of the scene words and
+#: of short words whose loss changes the meaning.
+ASR_CONFUSIONS: dict[str, tuple[str, ...]] = {
+    "red": ("read", "bread", "bed"), "drawer": ("draw", "door", "drawing"), "blue": ("blew", "glue"),
+    "cup": ("cop", "cap", "up"), "mug": ("mud", "hug", "much"), "ball": ("bowl", "bull", "all"),
+    "bottle": ("battle", "model"), "plate": ("play", "plait", "late"), "dish": ("this", "fish"),
+    "spoon": ("soon", "spoons"), "shelf": ("self", "shell"), "rack": ("rock", "back"),
+    "cabinet": ("cabin", "cabinets"), "cupboard": ("cover", "covered"), "green": ("clean", "cream", "queen"),
+    "yellow": ("hello", "mellow"), "white": ("right", "quite", "wide"), "flask": ("flat", "ask"),
+    "there": ("their", "the"), "one": ("won", "on"), "where": ("were", "wear"), "no": ("know", "now"),
+    "here": ("hear", "year"), "not": ("knot", "now"),
+}
+_FILLER_TOKENS = frozenset({"uh", "um", "er", "uh,", "um,", "er,"})
+
+
+def _recognise(rng: np.random.Generator, move: Move, cfg: SynthConfig) -> Move:
+    """The recogniser's output for an utterance (the `text` tier); the transcript goes to `text_clean`.
+
+    Fillers and cut-off fragments are dropped with `p_asr_minor` each; with
+    `p_asr_error` the utterance gets one serious error: a confusable word
+    ("red" -> "read", "drawer" -> "draw") is substituted, or, when none
+    occurs, a word is deleted.
+    """
+    if move.text is None:
+        return move
+    words = [w for w in move.text.split()
+             if not ((w.lower() in _FILLER_TOKENS or w.endswith("-")) and rng.random() < cfg.p_asr_minor)]
+    if rng.random() < cfg.p_asr_error and len(words) > 0:
+        bare = [re.sub(r"[^a-z']", "", w.lower()) for w in words]
+        confusable = [i for i, w in enumerate(bare) if w in ASR_CONFUSIONS]
+        if confusable:
+            i = confusable[int(rng.integers(len(confusable)))]
+            options = ASR_CONFUSIONS[bare[i]]
+            words[i] = words[i].lower().replace(bare[i], options[int(rng.integers(len(options)))])
+        elif len(words) > 1:
+            del words[int(rng.integers(len(words)))]
+    text = " ".join(words) or move.text
+    return replace(move, text=text, text_clean=move.text)
+
+
+def confusability(heard: str, other: str) -> float:
+    """How easily `heard` is taken for `other`: string similarity of the words, plus a floor."""
+    return 0.05 + SequenceMatcher(None, heard, other).ratio()
 
 
 def _session_date(seed: int, index: int, rng: np.random.Generator) -> str:
@@ -1318,7 +1825,7 @@ def check_inventory(inv: Inventory) -> None:
 
 def _generate_session(index: int, seq: np.random.SeedSequence, cfg: SynthConfig, inv: Inventory,
                       seed: int) -> Session:
-    rng_dialogue, rng_time, rng_noise = (np.random.default_rng(s) for s in seq.spawn(3))
+    rng_dialogue, rng_time, rng_noise, rng_asr = (np.random.default_rng(s) for s in seq.spawn(4))
     talk = _Talk(rng_dialogue, cfg, inv)
     scene = _scene(rng_dialogue, cfg, inv)
     n_tasks = int(rng_dialogue.integers(cfg.tasks_per_session[0], cfg.tasks_per_session[1] + 1))
@@ -1331,7 +1838,8 @@ def _generate_session(index: int, seq: np.random.SeedSequence, cfg: SynthConfig,
         location = next(loc for loc in inv.locations if target in scene[loc])
         sim = _TaskSim(talk, inv, scene, target, location)
         acts = sim.run()
-        moves = [_annotation_noise(rng_noise, clock.place(a), cfg.da_noise, inv.da_tags) for a in acts]
+        moves = [_recognise(rng_asr, _annotation_noise(rng_noise, clock.place(a), cfg.da_noise, inv.da_tags), cfg)
+                 for a in acts]
         start = moves[0].start_ms - _ms(float(rng_time.uniform(0.1, 0.5)))
         end = clock.cursor + _ms(float(rng_time.uniform(0.1, 0.5)))
         tasks.append(Task(task_id=task_id, target_object=target, target_type=sim.type, target_attribute=sim.attr,
@@ -1364,11 +1872,17 @@ LINGUISTIC_TYPES: dict[str, LinguisticType] = {
     "utt": LinguisticType("utterance"),
     "da": LinguisticType("dialogue-act", time_alignable=False, constraint="Symbolic_Association"),
     "ref": LinguisticType("referents", time_alignable=False, constraint="Symbolic_Association"),
+    "clean": LinguisticType("clean-transcript", time_alignable=False, constraint="Symbolic_Association"),
     "point": LinguisticType("pointing"),
     "ho": LinguisticType("haptic-ostensive"),
     "task": LinguisticType("task"),
 }
 AUTHOR = "corpus-tools synth (synthetic corpus)"
+
+
+def clean_tier_name(tiers: TierNames, speaker: str) -> str:
+    """The tier of the clean transcript: a child of the utterance tier named `<utt tier>-clean`."""
+    return f"{tiers.name('utt', speaker)}-clean"
 
 
 def session_document(session: Session, tiers: TierNames | None = None) -> EafDocument:
@@ -1387,6 +1901,9 @@ def session_document(session: Session, tiers: TierNames | None = None) -> EafDoc
                  tuple(RefAnnotation(i, m.da) for i, m in enumerate(utts)), parent=utt_tier, participant=speaker),
             Tier(tiers.name("ref", speaker), lt["ref"].type_id,
                  tuple(RefAnnotation(i, m.ref_value) for i, m in enumerate(utts) if m.ref_value),
+                 parent=utt_tier, participant=speaker),
+            Tier(clean_tier_name(tiers, speaker), lt["clean"].type_id,
+                 tuple(RefAnnotation(i, m.text_clean or m.text) for i, m in enumerate(utts)),
                  parent=utt_tier, participant=speaker),
             Tier(tiers.name("point", speaker), lt["point"].type_id,
                  tuple(AlignedAnnotation(*m.point_span, m.point) for m in moves if m.point), participant=speaker),
@@ -1435,7 +1952,8 @@ def phenomena(sessions: Sequence[Session], inventory: Inventory | None = None) -
                     c[f"hel_{ACTION_NAMES[m.hel_action]}"] += 1
                 if m.da:
                     c["annotation_noise"] += m.da != m.da_clean
-                    labels.setdefault(m.text.lower(), set()).add(m.da_clean)
+                    c["asr_changed"] += m.text != m.text_clean
+                    labels.setdefault((m.text_clean or m.text).lower(), set()).add(m.da_clean)
     c["context_dependent_texts"] = sum(len(v) > 1 for v in labels.values())
     return dict(sorted(c.items()))
 

@@ -137,9 +137,9 @@ class SynthConfig:
     p_descriptor: float = 0.15           # an object NP gets a descriptor outside the inventory ("big", "tea")
     p_sublocation: float = 0.15          # a location gets a sub-location ("top drawer")
     p_point_slip: float = 0.3            # ELD names the colour while her pointing lands on a neighbour
-    p_landmark: float = 0.2              # ELD places the object by a landmark ("next to the plates")
+    p_landmark: float = 0.3              # ELD places the object by a landmark ("next to the plates")
     p_narrative: float = 0.7             # ELD adds a narrative or a reason (scaled by her verbosity)
-    p_off_task: float = 0.15             # ELD makes an off-task remark while HEL searches
+    p_off_task: float = 0.25             # ELD makes an off-task remark while HEL searches
     p_self_talk: float = 0.25            # a guessing ELD talks to herself before answering
     p_hear_repair: float = 0.06          # HEL asks ELD to repeat ("sorry, where?")
     p_eld_repair: float = 0.04           # ELD asks HEL to repeat a question ("pardon?")
@@ -277,23 +277,51 @@ ELD_POLITE = ("please", "for me", "please dear", "if you would", "for me please"
 #: Things in the home outside the inventory (landmarks, off-task talk, narrative).
 THINGS = ("the kettle", "the toaster", "the biscuit tin", "the sugar", "the tea bags", "the jam jar",
           "the bread bin", "the radio", "the fruit bowl", "the salt", "the napkins", "the tins", "the pans",
-          "the glasses", "the tea towels", "the flowers", "the post", "the medicine box")
+          "the glasses", "the tea towels", "the flowers", "the post", "the medicine box", "the coffee pot",
+          "the honey", "the flour", "the candles", "the batteries", "the keys", "the newspapers", "the photos",
+          "the sewing box", "the pepper", "the cereal", "the rice", "the pasta", "the teapot", "the vase",
+          "the cookbook", "the scissors", "the torch", "the plant", "the clock", "the matches", "the oven gloves")
 PEOPLE = ("my daughter", "my son", "my granddaughter", "my grandson", "my neighbour", "the cleaner", "the nurse",
-          "my sister", "my husband", "the carer", "Maria", "Peter", "my friend Anne", "the lady from next door")
+          "my sister", "my husband", "the carer", "Maria", "Peter", "my friend Anne", "the lady from next door",
+          "my brother", "my niece", "my nephew", "the doctor", "the postman", "Susan", "Robert", "Helen", "Michael",
+          "my cousin", "the boy from upstairs", "my daughter-in-law", "the girl from the church", "Klaus", "Ingrid",
+          "my old friend Rose", "the man from the council", "the home help", "my sister-in-law", "our vicar")
 WHEN = ("yesterday", "last night", "this morning", "the other day", "last week", "on sunday", "after lunch",
-        "before dinner", "this afternoon", "last weekend", "on tuesday", "after breakfast", "a while ago")
-ACTIVITY = ("came back from the [shops|market|doctor|pharmacy|post office|hairdresser|bakery|church]",
-            "[made|had] [breakfast|lunch|dinner|tea|coffee|soup|porridge|toast|sandwiches]",
-            "did the [dishes|washing up|laundry|ironing|shopping]", "[watered|cleaned] the [plants|windows|kitchen]",
-            "was [tidying up|cooking|baking a cake|cleaning|sorting the cupboards|putting the shopping away]",
-            "had [visitors|guests|the family round|my tea]", "[emptied|filled] the dishwasher")
+        "before dinner", "this afternoon", "last weekend", "on tuesday", "after breakfast", "a while ago",
+        "on monday", "on wednesday", "on thursday", "on friday", "on saturday", "two days ago", "at christmas",
+        "at easter", "last month", "in the summer", "before the holidays", "when it was raining", "this week",
+        "the day before yesterday", "a few days ago", "at the weekend", "first thing today")
+FOODS = ("tea", "coffee", "cocoa", "soup", "porridge", "toast", "sandwiches", "pancakes", "an omelette", "stew",
+         "rice", "fish", "chicken", "biscuits", "scones", "jam", "marmalade", "cheese", "yoghurt", "muesli",
+         "cornflakes", "apples", "bananas", "oranges", "grapes", "plums", "cherries", "carrots", "potatoes", "peas",
+         "cabbage", "beetroot", "lentils", "noodles", "dumplings", "sausages", "ham", "eggs", "bacon", "muffins",
+         "crumpets", "trifle", "custard", "pudding", "strudel", "gingerbread", "lemonade", "cider", "sherry",
+         "goulash", "risotto", "pie", "quiche", "salmon", "mushrooms", "spinach", "cucumber", "honey cake")
+PLACES = ("shops", "market", "doctor", "pharmacy", "post office", "hairdresser", "bakery", "church", "library",
+          "butcher", "dentist", "garden centre", "bank", "town hall", "swimming pool", "cinema", "park", "cemetery",
+          "hospital", "supermarket", "florist", "community centre", "day centre", "train station", "chemist",
+          "optician", "museum", "allotment", "village hall", "choir practice", "bingo", "physiotherapist")
+ACTIVITY = ("came back from the {place}", "went to the {place}", "[made|had|cooked|ate] {food}",
+            "[bought|got|brought home] [some |]{food} [from the {place}|]",
+            "did the [dishes|washing up|laundry|ironing|shopping|crossword|hoovering|dusting]",
+            "[watered|cleaned|trimmed] the [plants|windows|kitchen|hedge|roses|balcony]",
+            "was [tidying up|cooking|baking a cake|cleaning|sorting the cupboards|putting the shopping away|"
+            "knitting|reading|writing letters|watching television|listening to the radio]",
+            "had [visitors|guests|the family round|my tea|a nap|a bath|a phone call]",
+            "[emptied|filled|unpacked] the [dishwasher|shopping bags|boxes|basket]",
+            "[fed|walked] the [cat|dog|birds]", "went [for a walk|to bed early|to the garden|out for lunch]")
 NARRATIVE = (
-    "[I think|I'm pretty sure|if I remember right|I believe|as far as I know|] {who} [put|left|stuck|tidied] it "
+    "[I think|I'm pretty sure|if I remember right|I believe|as far as I know|] {who} [put|left|stuck|tidied|popped] it "
     "[away|back|] {loc} when [I|we|she|he] {activity} {when}",
-    "{who} [was here|came round|came over|visited] {when} and [she|he] [always|usually|] [puts|tidies] things "
-    "{loc}",
+    "{who} [was here|came round|came over|visited|dropped by] {when} and [she|he] [always|usually|] [puts|tidies|"
+    "keeps] things {loc}",
     "I [had|used] it {when} when I {activity}[, and then I put it {loc}|]",
-    "[we|I] [always|usually|normally] keep [those|them|that kind of thing] {loc}[, next to {thing}|]",
+    "[we|I] [always|usually|normally] keep [those|them|that kind of thing|all of those] {loc}[, next to {thing}|]",
+    "[last time|the last time] I [saw|had|used] it [it was|I think it was] {loc}",
+    "[after|before] I {activity} I [must have|probably|might have] [put|left] it {loc}",
+    "{who} [said|told me] [she|he] [put|left] it {loc}[ {when}|]",
+    "it [lives|belongs|goes] {loc}[, with {thing}| with the others|]",
+    "I [remember|know] [putting|leaving] it {loc} {when}",
 )
 NARRATIVE_NO_LOC = (
     "I [had|used] it {when} when I {activity}", "{who} [gave|brought|bought] it [for|to] me {when}",
@@ -301,26 +329,42 @@ NARRATIVE_NO_LOC = (
     "{who} [used|borrowed|washed] it {when}",
 )
 REASONS = (
-    "I [want|need|would like] to [make|have] [some|a cup of|a bit of] [tea|coffee|cocoa|soup|juice|water|milk]",
+    "I [want|need|would like] to [make|have] [some|a cup of|a bit of|a little] [tea|coffee|cocoa|soup|juice|water|"
+    "milk|lemonade|porridge]", "I [want|need] it for [the|my] {food}", "I'm [having|making] {food} [later|now|tonight]",
     "{who} is [coming over|coming round|visiting] [later|this afternoon|tonight|for tea|for dinner|tomorrow]",
-    "I [need|want] it for [my pills|my medicine|the soup|my breakfast|the cake|the garden|my tea|dinner|the dog]",
-    "[mine|the other one] is [dirty|broken|in the dishwasher|chipped|still in the sink]",
-    "I [want|like] to [use|have] the [nice|good|old|usual|same] one [today|for once|again|]",
-    "I'm [making|getting] [lunch|dinner|breakfast|a snack|things ready] [for {who}|now|]",
+    "I [need|want] it for [my pills|my medicine|the soup|my breakfast|the cake|the garden|my tea|dinner|the dog|"
+    "the grandchildren|my vitamins|the salad|the picnic]",
+    "[mine|the other one] is [dirty|broken|in the dishwasher|chipped|still in the sink|cracked|lost]",
+    "I [want|like] to [use|have] the [nice|good|old|usual|same|favourite] one [today|for once|again|]",
+    "I'm [making|getting] [lunch|dinner|breakfast|a snack|things ready|a pudding] [for {who}|now|]",
+    "[the doctor|the nurse] [said|told me] I [should|must] [drink more water|take my tablets|eat something]",
+    "[we're|I'm] [having|planning] a [little party|picnic|birthday tea|card game] [later|tomorrow|on sunday]",
 )
 OFF_TASK = (
-    "[oh|well|you know|] it's [so|really|very|quite|] [cold|warm|hot|dark|chilly|sunny|windy|rainy] "
+    "[oh|well|you know|] it's [so|really|very|quite|] [cold|warm|hot|dark|chilly|sunny|windy|rainy|foggy|grey|humid] "
     "[today|in here|outside|this week|again]",
-    "[oh|] my [knees|back|hands|eyes|feet|shoulders] [are|have been] [bad|aching|sore|playing up] [today|again|"
-    "this week|lately]",
-    "[did you|have you] [see|seen|hear|heard] the [news|weather forecast|football|quiz show] [last night|today|"
-    "this morning|]",
+    "[oh|] my [knees|back|hands|eyes|feet|shoulders|hips|wrists] [are|have been] [bad|aching|sore|playing up|stiff] "
+    "[today|again|this week|lately]",
+    "[did you|have you] [see|seen|hear|heard] the [news|weather forecast|football|quiz show|concert|election results] "
+    "[last night|today|this morning|]",
     "{who} [phoned|called|rang|wrote] {when}[, she's doing fine|, he's very busy|, they're on holiday|]",
-    "[I must|I need to|I should] [water the plants|call {who}|go to the [shops|doctor|bank]|write to {who}] "
-    "[later|tomorrow|this week|soon]",
-    "[oh|] the [garden|kitchen|window|floor|hallway] [needs|could do with] [cleaning|a tidy|some work|watering]",
+    "[I must|I need to|I should] [water the plants|call {who}|go to the [shops|doctor|bank|optician]|write to {who}|"
+    "pay the bills|book a taxi] [later|tomorrow|this week|soon]",
+    "[oh|] the [garden|kitchen|window|floor|hallway|bathroom|attic|garage] [needs|could do with] [cleaning|a tidy|"
+    "some work|watering|painting]",
     "[oh|] I [nearly|almost] forgot[, it's|] {who}'s birthday [next week|on friday|soon|tomorrow]",
-    "[this|that] [reminds me|makes me think] of {who}",
+    "[this|that] [reminds me|makes me think] of {who}", "{who} [brought|made|sent] [me|us] {food} {when}",
+    "[I was|we were] at the {place} {when}[, it was [very busy|so crowded|closed|lovely]|]",
+    "[the|my] [cat|dog|budgie|goldfish|tortoise] [is|has been] [sleeping|hiding|miaowing|barking|eating] "
+    "[all day|all morning|a lot|again]",
+    "[my|the] [television|telephone|radio|heating|washing machine|fridge|doorbell] [is|has been] [broken|making "
+    "noises|playing up|very loud] [again|lately|since monday|]",
+    "[we|I] [used to|always] [go|went] to [the seaside|the mountains|the lake|Italy|Spain|Scotland] [every summer|"
+    "for our holidays|when the children were small]",
+    "[my|the] [grandchildren|neighbours|nieces] [are|were] [coming|visiting|staying] [at the weekend|for "
+    "christmas|next month]",
+    "[oh|] [these|those] [tomatoes|roses|apples|strawberries|beans] [are|were] [lovely|growing well|very "
+    "expensive|from the market]",
 )
 ELD_SELF_TALK = ("now where did I put it", "let me think", "[hmm|oh|] where [was|is] it [now|again|]",
                  "[oh|hmm|] what was it [called|again|now]", "[now|] let me see", "[hmm|um|] I'm trying to remember",
@@ -366,7 +410,8 @@ ELD_GIVE_OBJECT = ("{np}", "{np}", "{np} please", "I want {np}", "it's {np}", "I
 ELD_GIVE_ATTR = ("{one}", "{one}", "{attr}", "{one} please", "it's {attr}", "the {attr}", "{attr} one",
                  "{one} I think", "[the|that] {attr} one [please|]", "it's the {attr} one")
 ELD_CLARIFY_ATTR = ("{one}", "{one}", "{one} I mean", "I mean {one}", "the {attr}", "{one} please",
-                    "[oh|and|] it's {one}", "{one}, not [any|just any] one")
+                    "[oh|and|] it's {one}", "{one}, not [any|just any] one", "[I want|I need|I'd like] {one}",
+                    "[the one that's|the one that is|it's the] {attr} [one|]", "[just|only] {one}[ please|]")
 ELD_GIVE_LOC = ("{loc}", "{loc}", "it's {loc}", "{locn}", "it's {loc} I think", "should be {loc}",
                 "I put it {loc}", "look {loc}", "{loc} there", "[I keep it|it lives|it's always] {loc}")
 ELD_GIVE_LOC_GUESS = ("I think it's {loc}", "maybe {loc}", "probably {loc}", "try {locn}", "{loc} maybe",
@@ -380,8 +425,10 @@ ELD_DONT_KNOW: tuple[Phrase, ...] = (
 )
 ELD_DEICTIC_LOC = ("over there", "in there", "there", "that one over there", "right there", "[in|up|down] there",
                    "[that|this] one")
-ELD_DEICTIC_OBJ = ("that one", "that", "[that|this|the] one [there|here|over there|I'm pointing at|on the left|"
-                   "on the right|at the back|in front|]", "[that|this] [one|] [there|here], [yes|please|]")
+ELD_DEICTIC_OBJ = ("that one", "[that|this|the] one [there|here|over there|I'm pointing at|on the left|"
+                   "on the right|at the back|in front|in the middle|at the end|at the side|]",
+                   "[that|this] [one|] [there|here], [yes|please|]", "[no|] [this|that|the] one [right |]there",
+                   "[that|this] [thing|one] [there|here] [please|]", "[give me|I want|I mean] [that|this] one")
 ELD_YES = SHORT_YES + ("yes that's it", "that's the one", "yes please", "that's it", "yeah that one", "yes yes",
                        "[yes|yeah] [that's|that is] [it|the one|right]", "[lovely|perfect|great] that's it")
 ELD_YES_LOC = SHORT_YES + ("yes in there", "that's right", "[yes|yeah] [in|that] [there|one]")
@@ -486,13 +533,15 @@ HEL_NOT_HERE: tuple[Phrase, ...] = (
     ("I [looked|checked] [everywhere|all over|properly] [in here|here], [nothing|it's not here]", "explain"),
 )
 HEL_SHOW_PLAIN: tuple[Phrase, ...] = (
-    ("[this one|this|this one here]?", ("query-yn", "check")),
+    ("[this one|this|this one here|this here|that one]?", ("query-yn", "check")),
     ("[is it|is this|would it be] [this one|this|this one here|the one here][ then| maybe|]?", "query-yn"),
     ("[how about|what about] [this one|this|this one here][ then|]?", "query-yn"),
-    ("you mean [this one|this|this one here]?", "check"), ("[this one|this], [right|yes|correct]?", "check"),
-    ("[like this|something like this|this kind of thing]?", "query-yn"),
-    ("[is this|is that] [the one|it|what you want|what you mean|what you're looking for]?", "query-yn"),
+    ("you mean [this one|this|this one here|this here|the one I'm holding]?", "check"),
+    ("[this one|this|this here], [right|yes|correct|is it|isn't it]?", "check"),
+    ("[like this|something like this|this kind of thing|one like this]?", "query-yn"),
+    ("[is this|is that] [the one|it|what you want|what you mean|what you're looking for|yours]?", "query-yn"),
     ("[I found|I've got|here's] [this one|one|something], is [this|that] [it|the one|right]?", "query-yn"),
+    ("[so|and|okay] [this one|this]?", "check"), ("[do you mean|was it] [this one|this]?", "query-yn"),
 )
 HEL_SHOW_NAMED: tuple[Phrase, ...] = (
     ("{np}[, right|, yes| then|]?", "check"), ("[is this|is it|would this be] {np}[ then| you mean|]?", "query-yn"),
@@ -520,13 +569,14 @@ HEL_ACK = SHORT_YES + ("got it", "okay {np}", "all right", "okay sure", "[okay|r
                        "[okay|sure] I'll [look|find it|have a look]", "[right|okay] [I see|understood]")
 HEL_BACKCHANNEL = ("mhm", "uh-huh", "yeah", "right", "okay", "oh", "I see", "ah")
 HEL_OFF_TASK_REPLY = ("oh really", "oh dear", "I see", "oh that's nice", "mhm", "yes", "oh no", "right",
-                      "[oh|] [is that so|how nice|that's good]")
+                      "[oh|] [is that so|how nice|that's good|that's a shame|how lovely]",
+                      "[oh|] [I hope|let's hope] [it gets better|it's fine|so]", "[yes|mm] [indeed|it is|I know]")
 HEL_WELCOME = ("you're welcome", "no problem", "sure", "my pleasure", "you're welcome dear", "anytime",
                "[no problem|not at all|don't mention it][ at all|]", "[glad|happy] to help")
 HEL_YES = ("yes", "yeah", "yes I see it", "yep", "got it", "uh-huh", "[yes|yeah] [I've got it|I found it|it's here]")
 HEL_NOT_YET = ("not yet", "no", "no not yet", "hmm no", "nope", "not yet, wait", "[no|not] [yet|so far][, still looking|]")
-HEL_DESCRIBE = ("there's {a_np}", "I see {a_np}", "there are some things here, {a_np}", "{a_np} and some other "
-                "things", "just {a_np}", "{a_np} and {thing}")
+HEL_DESCRIBE = ("there's {a_np}", "I see {a_np}", "there are some things here, {a_np}",
+                "{a_np} and some other things", "just {a_np}", "{a_np} and {thing}", "[I can see|I've got] {a_np}[ here|]")
 HEL_SORRY = ("okay, sorry", "alright, sorry about that", "okay", "sorry I couldn't find it", "oh okay")
 
 FILLERS = ("uh", "um", "well", "hmm", "so", "oh", "er", "you know", "I mean", "like", "let's see")
@@ -738,7 +788,8 @@ class _Talk:
     def fill(self, template: str) -> str:
         """Fill the free slots of narrative grammars ({who}, {when}, {activity}, {thing})."""
         values = {"who": lambda: self.uniform(PEOPLE), "when": lambda: self.uniform(WHEN),
-                  "activity": lambda: expand(self.uniform(ACTIVITY), self.rng), "thing": lambda: self.uniform(THINGS)}
+                  "activity": lambda: expand(self.uniform(ACTIVITY), self.rng), "thing": lambda: self.uniform(THINGS),
+                  "food": lambda: self.uniform(FOODS), "place": lambda: self.uniform(PLACES)}
         for key, value in values.items():
             while "{" + key + "}" in template:
                 template = template.replace("{" + key + "}", value(), 1)
@@ -1548,8 +1599,9 @@ class _TaskSim:
             else:
                 attr, type_ = self.inv.split_object(t.uniform(inside))  # type: ignore[misc]
                 feats: list[str] = []
+                where = t.landmark(type_, feats) if t.chance(self.cfg.p_landmark) else ""
                 self._say(HEL, t.pick(HEL_DESCRIBE), "reply-w", _slots(type_, attr), feats,
-                          action="acknowledge", a_np=lambda: t.np(type_, attr, feats, HEL, det="a"))
+                          action="acknowledge", a_np=lambda: t.np(type_, attr, feats, HEL, det="a") + where)
         self.pending = "quiet"
 
     def _react_not_here(self) -> None:

@@ -136,7 +136,7 @@ class SynthConfig:
     frame_concentration: float = 1.0     # Dirichlet concentration of a speaker's preference over phrasings
     p_descriptor: float = 0.15           # an object NP gets a descriptor outside the inventory ("big", "tea")
     p_sublocation: float = 0.15          # a location gets a sub-location ("top drawer")
-    p_point_slip: float = 0.3            # ELD names the colour while her pointing lands on a neighbour
+    p_point_slip: float = 0.5            # ELD names the colour while her pointing lands on a neighbour
     p_landmark: float = 0.3              # ELD places the object by a landmark ("next to the plates")
     p_narrative: float = 0.7             # ELD adds a narrative or a reason (scaled by her verbosity)
     p_off_task: float = 0.25             # ELD makes an off-task remark while HEL searches
@@ -740,8 +740,11 @@ class _Talk:
         w = self.word(loc, feats)
         if self.chance(self.cfg.p_sublocation * 2 * self.style[speaker].descriptive):
             feats.append("sublocation")
-            if self.chance(0.6):
+            if self.chance(0.5):
                 return f"{self.uniform(SUBLOC_BEFORE)} {w}"
+            others = [o for o in self.inv.locations if o != loc]
+            if others and self.chance(0.5):   # another place as landmark: "the drawer under the shelf"
+                return f"{w} {self.uniform(LANDMARK_PREP)} the {self.uniform(others)}"
             return f"{w} {self.uniform(SUBLOC_AFTER)}"
         return w
 
@@ -1417,6 +1420,8 @@ class _TaskSim:
             return self._point_at_goal("reply-w")
         feats: list[str] = []
         np_text, refs = self._goal_np(feats)
+        if t.chance(self.cfg.p_landmark):
+            np_text += t.landmark(self.type, feats)
         text = t.pick(ELD_GIVE_OBJECT).format(np=np_text)
         if self.h.loc_hyp is None and self.h.open_loc is None and t.chance(0.2):
             loc = self.location if self.knows else self._guess()
@@ -1432,6 +1437,11 @@ class _TaskSim:
             return self._point_at_goal("reply-w")
         feats: list[str] = []
         text = t.pick(ELD_GIVE_ATTR).format(one=self._one(feats), attr=self.attr)
+        others = [a for a, ty in (self.inv.split_object(o) for o in self.scene[self.location])  # type: ignore[misc]
+                  if ty == self.type and a != self.attr]
+        if others and t.chance(0.3):   # ruling out the distractor: "the red one, not the blue one"
+            feats.append("negated")
+            text += f", not the {t.uniform(others)} one"
         self._answer(text, "reply-w", _slots(None, self.attr), feats)
 
     def _answer_location(self) -> None:
@@ -1459,7 +1469,7 @@ class _TaskSim:
         text = t.pick(ELD_GIVE_LOC if self.knows else ELD_GIVE_LOC_GUESS).format(
             loc=t.loc(loc, feats), locn=t.locn(loc, feats))
         effort = ROUTINE
-        if t.chance(self.cfg.p_landmark * 0.5):   # "in the drawer, under the blue plate"
+        if t.chance(self.cfg.p_landmark):   # "in the drawer, under the blue plate"
             text += "," + t.landmark(self.type, feats)
         if not self.knows:
             text, effort = self._self_talk(text), RETRIEVAL
@@ -1682,7 +1692,7 @@ class _TaskSim:
             h.attr_hyp = None
         else:
             one = self._one(feats)
-            if t.chance(0.5):   # a negated constraint: "the blue one, not the red one"
+            if t.chance(0.6):   # a negated constraint: "the blue one, not the red one"
                 feats.append("negated")
                 one += f", not the {self.inv.split_object(h.obj)[0]} one"  # type: ignore[index]
             self._correct(one, _slots(None, self.attr), feats)

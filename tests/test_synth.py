@@ -100,7 +100,8 @@ def test_pympi_reads_fixture_with_ground_truth_values(fixture_truth: list[synth.
     for session in fixture_truth:
         eaf = pympi.Elan.Eaf(str(FIXTURE / f"{session.session_id}.eaf"))
         expected_tiers = {tiers.name(k, s) for k in ("utt", "da", "ref", "point", "ho") for s in SPEAKERS}
-        assert set(eaf.get_tier_names()) == expected_tiers | {"task"}
+        clean_tiers = {synth.clean_tier_name(tiers, s) for s in SPEAKERS}
+        assert set(eaf.get_tier_names()) == expected_tiers | clean_tiers | {"task"}
         for spk in SPEAKERS:
             moves = [m for m in session.moves if m.speaker == spk]
             utts = [m for m in moves if m.text]
@@ -108,6 +109,8 @@ def test_pympi_reads_fixture_with_ground_truth_values(fixture_truth: list[synth.
             assert got("utt") == sorted((*m.utt_span, m.text) for m in utts)
             assert got("da") == sorted((*m.utt_span, m.da, m.text) for m in utts)
             assert got("ref") == sorted((*m.utt_span, m.ref_value, m.text) for m in utts if m.ref_value)
+            clean = sorted(eaf.get_annotation_data_for_tier(synth.clean_tier_name(tiers, spk)))
+            assert clean == sorted((*m.utt_span, m.text_clean, m.text) for m in utts)
             assert got("point") == sorted((*m.point_span, m.point) for m in moves if m.point)
             assert got("ho") == sorted((*m.ho_span, m.ho_value) for m in moves if m.ho_action)
             assert eaf.get_parameters_for_tier(tiers.name("da", spk))["PARENT_REF"] == tiers.name("utt", spk)
@@ -162,13 +165,18 @@ def _shown_by(target: str | None) -> dict[str, str]:
 
 
 def test_every_gold_referent_is_named_or_shown_by_a_gesture(paper_truth: list[synth.Session]) -> None:
-    """The module's annotation rule holds for every utterance (never a referent taken from the context)."""
+    """The module's annotation rule holds for every utterance (never a referent taken from the context).
+
+    The rule reads the clean transcript: a recognition error ("read" for "red") does not change the gold.
+    """
     n_bare_deixis = 0
     for m in _utterances(paper_truth):
-        words = re.findall(r"[a-z]+", m.text.lower())
+        words = re.findall(r"[a-z]+", m.text_clean.lower())
         deictic = bool(synth.DEICTIC_WORDS & set(words))
         shown = _shown_by(m.point) if m.point else _shown_by(m.ho_target) if deictic else {}
-        assert shown.items() <= m.refs.items(), (m.text, m.point, m.ho_value, m.refs)
+        if not shown.items() <= m.refs.items():   # only where the words name another value (imprecise pointing)
+            assert any(m.refs.get(k) not in (None, v) for k, v in shown.items()), (m.text, m.point, m.refs)
+            shown = {}
         for key, value in m.refs.items():
             if key == "object":
                 assert value == f"{m.refs['color']}-{m.refs['type']}"
@@ -203,7 +211,7 @@ def test_eaf_writer_numbers_slots_in_time_order_and_refuses_bad_documents() -> N
 def test_fixture_covers_every_tier_and_phenomenon(fixture_truth: list[synth.Session]) -> None:
     assert 4 <= len(fixture_truth) <= 6
     n_utts = len(_utterances(fixture_truth))
-    assert 150 <= n_utts <= 300
+    assert 150 <= n_utts <= 400
     report = synth.corpus_report(fixture_truth)
     assert all(count > 0 for count in report["tiers"].values()), report["tiers"]
     assert set(report["da_distribution"]) == set(INV.da_tags)
@@ -213,7 +221,8 @@ def test_fixture_covers_every_tier_and_phenomenon(fixture_truth: list[synth.Sess
         "task_eld_guesses_location", "opening_type_only", "opening_location_only", "opening_both",
         "opening_neither", "filler", "repetition", "false_start", "repair", "synonym", "deixis",
         "ELD_point_location", "ELD_point_object", "HEL_point_location", "ELD_ho_open", "annotation_noise",
-        "context_dependent_texts", "speechless_move",
+        "context_dependent_texts", "speechless_move", "narrative", "reason", "off_task", "hearing_repair",
+        "repeat", "landmark", "abandoned", "descriptor", "sublocation", "asr_changed",
     ] + [f"HEL_ho_{a}" for a in INV.ho_actions] + [f"hel_{a}" for a in ACTION_ID]
     missing = [k for k in required if seen.get(k, 0) == 0]
     assert not missing, missing
@@ -255,7 +264,7 @@ def _mapped_action(m: synth.Move) -> int:
     if da in ("check", "query-yn") and {"type", "color"} & set(m.refs) and not m.point:
         return ACTION_ID["verify_type"]
     if da == "query-w":
-        return ACTION_ID["ask_location"] if "where" in m.text.lower() else ACTION_ID["ask_object"]
+        return ACTION_ID["ask_location"] if "where" in m.text_clean.lower() else ACTION_ID["ask_object"]
     return ACTION_ID["acknowledge"]
 
 
@@ -293,14 +302,15 @@ def test_phrasing_variety_and_context_dependent_labels(paper_truth: list[synth.S
     by_act: dict[tuple[str, str], set[str]] = {}
     labels: dict[str, Counter[str]] = {}
     for m in utts:
-        by_act.setdefault((m.speaker, m.da_clean), set()).add(m.text.lower())
-        labels.setdefault(m.text.lower(), Counter())[m.da_clean] += 1
+        by_act.setdefault((m.speaker, m.da_clean), set()).add(m.text_clean.lower())
+        labels.setdefault(m.text_clean.lower(), Counter())[m.da_clean] += 1
     thin = {k: len(v) for k, v in by_act.items() if len(v) < 5}
     assert not thin, thin
     assert {"acknowledge", "ready", "reply-y"} <= set(labels["okay"])
-    assert any({"reply-w", "clarify"} <= set(labels.get(f"the {a} one", ())) for a in INV.attributes)
-    hel_where = [m.text for m in utts if m.hel_action == ACTION_ID["ask_location"]]
-    hel_what = [m.text for m in utts if m.hel_action == ACTION_ID["ask_object"]]
+    assert {"acknowledge", "ready", "reply-y"} <= set(labels["yes"])   # the context decides, not the words
+    assert {"reply-w", "clarify"} <= set(labels["that one"])
+    hel_where = [m.text_clean for m in utts if m.hel_action == ACTION_ID["ask_location"]]
+    hel_what = [m.text_clean for m in utts if m.hel_action == ACTION_ID["ask_object"]]
     assert all("where" in t for t in hel_where) and not any("where" in t for t in hel_what)
 
 
@@ -327,10 +337,16 @@ def test_paper_preset_calibration(paper_truth: list[synth.Session]) -> None:
     with_type, with_loc = op["type_only"] + op["both"], op["location_only"] + op["both"]
     assert with_type > 0.5 and with_loc < with_type and op["both"] > 0.1 and op["neither"] > 0.1
     assert r["hel_asks_object_when_type_missing"] > 0.8
+    seen = r["phenomena"]   # the spoken-interaction phenomena of docs/ANNOTATION.md occur often enough to learn
+    for key in ("narrative", "reason", "off_task", "hearing_repair", "landmark", "negated", "imprecise_point",
+                "abandoned", "sublocation", "descriptor"):
+        assert seen[key] >= 20, (key, seen[key])
+    assert 0.04 <= seen["asr_changed"] / r["n_utterances"] <= 0.15   # serious errors plus dropped fillers
 
 
 def test_tfidf_text_classifier_is_good_but_not_perfect(paper_truth: list[synth.Session]) -> None:
-    """DESIGN §3: a TF-IDF + logistic-regression classifier lands between 80 % and 93 %."""
+    """A TF-IDF + logistic-regression classifier on the utterance alone lands between 65 % and 85 %
+    (docs/DATA_DICTIONARY.md, "Realism report": the words alone must not give the act away)."""
     from sklearn.feature_extraction.text import TfidfVectorizer
     from sklearn.linear_model import LogisticRegression
     from sklearn.model_selection import train_test_split
@@ -342,7 +358,7 @@ def test_tfidf_text_classifier_is_good_but_not_perfect(paper_truth: list[synth.S
     clf = LogisticRegression(max_iter=2000).fit(vec.fit_transform(x_tr), y_tr)
     acc = float(np.mean(clf.predict(vec.transform(x_te)) == np.asarray(y_te)))
     majority = Counter(y_te).most_common(1)[0][1] / len(y_te)
-    assert 0.80 <= acc <= 0.93, acc
+    assert 0.65 <= acc <= 0.85, acc
     assert acc > majority + 0.4
 
 

@@ -171,9 +171,11 @@ class SynthConfig:
 #: Named parameter sets. `fixture` is tiny and raises rare phenomena so each occurs at least once.
 PRESETS: dict[str, SynthConfig] = {
     "paper": SynthConfig(),
-    "fixture": SynthConfig(n_sessions=5, tasks_per_session=(4, 6), p_give_up=0.35, p_give_up_repair=0.1,
-                           p_eld_ho=0.12, p_mishear=0.2, p_hel_guess_colour=0.8, p_eld_query=0.15,
-                           p_disfluency=0.15, p_repair=0.12, da_noise=0.05),
+    "fixture": SynthConfig(n_sessions=5, tasks_per_session=(5, 6), opening_mix=(0.35, 0.15, 0.3, 0.2),
+                           p_attr_with_type=0.3, p_give_up=0.35, p_give_up_repair=0.1,
+                           p_eld_ho=0.6, p_mishear=0.2, p_hel_guess_colour=0.95, p_eld_query=0.15,
+                           p_disfluency=0.15, p_repair=0.2, da_noise=0.05, p_hear_repair=0.15,
+                           p_eld_repair=0.15, p_abandon=0.15, p_asr_error=0.12, p_verify_type=0.3),
 }
 
 
@@ -449,13 +451,14 @@ ELD_THANKS = ("thank you", "thanks", "great thank you", "thank you very much", "
               "[oh|ah] [finally|there it is|good], [thank you|thanks]")
 ELD_ACK = SHORT_YES
 ELD_REGUESS: tuple[Phrase, ...] = (
+    ("{loc}", "explain"), ("{loc} maybe", "explain"), ("maybe {loc}", "explain"),
     ("maybe it's {loc} then", "explain"), ("try {locn}", "instruct"), ("then it must be {loc}", "explain"),
     ("oh maybe I put it {loc}", "explain"), ("look {loc}", "instruct"), ("hmm try {locn} then", "instruct"),
     ("could be {loc}", "explain"), ("then {loc}", "instruct"), ("[have a look|look] {loc} [then|instead|]", "instruct"),
     ("[oh|hmm|well] [perhaps|maybe] {loc} [then|after all|]", "explain"),
 )
 ELD_TELL_LOC: tuple[Phrase, ...] = (
-    ("it's {loc}", "explain"), ("oh it's {loc}", "explain"), ("no it's {loc}", "explain"),
+    ("{loc}", "explain"), ("{locn}", "explain"), ("it's {loc}", "explain"), ("oh it's {loc}", "explain"), ("no it's {loc}", "explain"),
     ("it's not there, it's {loc}", "explain"), ("check {locn}", "instruct"), ("look {loc}", "instruct"),
     ("[it's|I keep it] {loc} [actually|you know|]", "explain"), ("[try|look in] {locn} [instead|]", "instruct"),
 )
@@ -597,7 +600,7 @@ ADVERB_AFTER: dict[str, tuple[str, ...]] = {
     "was": ("probably", "definitely", "actually", "still"), "we": ("just", "usually", "always", "normally"),
 }
 #: Discourse markers a speaker opens turns with (three per speaker and session).
-MARKERS = ("okay", "so", "right", "well", "now", "and", "oh", "alright", "ah", "then", "look", "erm", "see")
+MARKERS = ("okay", "so", "right", "well", "now", "and", "oh", "alright", "ah", "then", "erm", "mm", "yes")
 #: How HEL addresses ELD, and ELD HEL, in one session (drawn per session).
 ELD_NAMES = ("Margaret", "Mrs Jones", "Anna", "Mr Brown", "Elsie", "Mrs Weber", "Frank", "Dorothy", "Mr Meyer",
              "Edith", "Hans", "Mrs Clarke", "Ruth", "George", "Mrs Patel", "Walter", "Irene", "Mr Novak", "Agnes",

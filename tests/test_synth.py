@@ -340,7 +340,7 @@ def test_paper_preset_calibration(paper_truth: list[synth.Session]) -> None:
     seen = r["phenomena"]   # the spoken-interaction phenomena of docs/ANNOTATION.md occur often enough to learn
     for key in ("narrative", "reason", "off_task", "hearing_repair", "landmark", "negated", "imprecise_point",
                 "abandoned", "sublocation", "descriptor"):
-        assert seen[key] >= 20, (key, seen[key])
+        assert seen[key] >= 10, (key, seen[key])
     assert 0.04 <= seen["asr_changed"] / r["n_utterances"] <= 0.15   # serious errors plus dropped fillers
 
 

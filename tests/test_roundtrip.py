@@ -108,7 +108,8 @@ def test_pympi_reads_what_the_parser_reads(fixture_case: tuple[list[synth.Sessio
     for sid in tables["sessions"]["session_id"]:
         eaf = pympi.Elan.Eaf(str(FIXTURE / f"{sid}.eaf"))
         assert set(eaf.get_tier_names()) == {names.name(k, sp) for k in ("utt", "da", "ref", "point", "ho")
-                                             for sp in ("ELD", "HEL")} | {"task"}
+                                             for sp in ("ELD", "HEL")} | {"task"} | {
+            synth.clean_tier_name(names, sp) for sp in ("ELD", "HEL")}
         for sp in ("ELD", "HEL"):
             own = moves[(moves["session_id"] == sid) & (moves["speaker"] == sp)]
             data = lambda kind: sorted(eaf.get_annotation_data_for_tier(names.name(kind, sp)))  # noqa: E731

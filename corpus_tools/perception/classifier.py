@@ -9,6 +9,12 @@ passed as they come. Results are cached per distinct string (LRU), since
 callers such as the user simulator classify a finite pool of utterances many
 times.
 
+A folder trained with context (`train-da --dialogue-col --order-col`, see
+`context_strings`) holds `context.json` and classifies an utterance together
+with its previous turn, passed as a second input segment: `predict(texts,
+contexts)`, and `predict-da --input` derives the contexts from the same
+columns of the input table.
+
 CLI: `corpus-tools predict-da MODEL_DIR [TEXT ...] [--input FILE --text-col text --out FILE]`
 prints `label<TAB>text` lines, or writes the input table with `pred_label` and
 `pred_prob` columns to `--out` (Parquet or CSV by suffix).
@@ -18,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import json
 import logging
 import os
 from collections import OrderedDict
@@ -43,6 +50,34 @@ from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 log = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "model.safetensors"
+CONTEXT_FILE = "context.json"
+#: The context of a dialogue's first turn, and the markers of who spoke the previous turn.
+NO_CONTEXT, SAME_SPEAKER, OTHER_SPEAKER = "start", "same", "other"
+
+
+def context_strings(df: pd.DataFrame, dialogue_col: str, order_col: str, text_col: str = "text",
+                    speaker_col: str | None = None, source: object = "<table>") -> pd.Series:
+    """The previous turn of each row, as the classifier's second segment: "[same|other] <previous text>".
+
+    Turns are ordered by `order_col` within each `dialogue_col` group (rows
+    without text are skipped); the first turn of a dialogue gets "start". With
+    `speaker_col`, the previous turn is marked as the same or the other speaker's.
+    """
+    missing = [c for c in (dialogue_col, order_col, text_col, speaker_col) if c is not None and c not in df.columns]
+    if missing:
+        raise InputError(source, f"missing context column(s) {missing} (columns: {list(df.columns)})")
+    if df[order_col].isna().any():
+        raise InputError(source, f"order column {order_col!r} has empty values")
+    said = df[df[text_col].notna()]
+    ordered = said.sort_values([dialogue_col, order_col], kind="stable")
+    group = ordered.groupby(dialogue_col, sort=False)
+    prev_text = group[text_col].shift(1)
+    context = prev_text.astype(object).where(prev_text.notna(), None)
+    if speaker_col is not None:
+        same = ordered[speaker_col].eq(group[speaker_col].shift(1))
+        marker = np.where(same, SAME_SPEAKER, OTHER_SPEAKER)
+        context = pd.Series([None if c is None else f"{m} {c}" for m, c in zip(marker, context)], index=ordered.index)
+    return context.fillna(NO_CONTEXT).reindex(df.index).fillna(NO_CONTEXT).astype(str)
 
 
 def read_text_table(path: str | Path) -> pd.DataFrame:
@@ -81,14 +116,16 @@ class DAClassifier:
 
     def __init__(self, model: AlbertForSequenceClassification, tokenizer: PreTrainedTokenizerBase,
                  max_length: int = 64, batch_size: int = 64, cache_size: int = 4096,
-                 normaliser: TextNormaliser | None = None) -> None:
+                 normaliser: TextNormaliser | None = None, context: dict[str, str | None] | None = None) -> None:
         self.model = model.eval()
+        #: the `context_strings` columns the model was trained with; None for an utterance-only model
+        self.context = context
         self.tokenizer = tokenizer
         self.normaliser = normaliser
         self.max_length = max_length
         self.batch_size = batch_size
         self.cache_size = cache_size
-        self._cache: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._cache: OrderedDict[str | tuple[str, str], np.ndarray] = OrderedDict()
         id2label = model.config.id2label
         self.labels: tuple[str, ...] = tuple(id2label[i] for i in range(len(id2label)))
 
@@ -107,44 +144,63 @@ class DAClassifier:
         except (OSError, ValueError, SafetensorError) as exc:
             raise InputError(path, f"cannot load the classifier ({exc.__class__.__name__}: {exc})") from None
         max_length = min(tokenizer.model_max_length, model.config.max_position_embeddings)
+        context_file = path / CONTEXT_FILE
+        context = json.loads(context_file.read_text(encoding="utf-8")) if context_file.is_file() else None
         return cls(model, tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size,
-                   normaliser=TextNormaliser.load(path))
+                   normaliser=TextNormaliser.load(path), context=context)
+
+    def _norm(self, text: str) -> str:
+        return self.normaliser(text) if self.normaliser is not None else text
 
     @torch.inference_mode()
-    def _compute(self, texts: Sequence[str]) -> np.ndarray:
-        """Class probabilities, batched over texts sorted by length (less padding)."""
-        if self.normaliser is not None:
-            texts = [self.normaliser(t) for t in texts]
+    def _compute(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> np.ndarray:
+        """Class probabilities, batched over texts sorted by length (less padding); contexts as segment 2."""
+        texts = [self._norm(t) for t in texts]
+        pairs = None if contexts is None else [self._norm(c) for c in contexts]
         order = np.argsort([len(t) for t in texts], kind="stable")
         out = np.empty((len(texts), len(self.labels)), dtype=np.float32)
         for start in range(0, len(texts), self.batch_size):
             idx = order[start:start + self.batch_size]
-            enc = self.tokenizer([texts[i] for i in idx], padding=True, truncation=True,
+            second = None if pairs is None else [pairs[i] for i in idx]
+            enc = self.tokenizer([texts[i] for i in idx], second, padding=True, truncation=True,
                                  max_length=self.max_length, return_tensors="pt")
             logits = self.model(**enc).logits
             out[idx] = torch.softmax(logits, dim=-1).numpy()
         return out
 
-    def predict_proba(self, texts: Sequence[str]) -> np.ndarray:
-        """(n_texts, n_labels) probabilities, columns in `self.labels` order."""
+    def predict_proba(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> np.ndarray:
+        """(n_texts, n_labels) probabilities, columns in `self.labels` order.
+
+        A context-aware model takes one context per text (`context_strings`; "start" when none is
+        known); an utterance-only model refuses contexts.
+        """
         texts = list(texts)
-        if self.cache_size <= 0:
-            return self._compute(texts) if texts else np.empty((0, len(self.labels)), np.float32)
-        missing = list(dict.fromkeys(t for t in texts if t not in self._cache))
+        if contexts is not None:
+            contexts = list(contexts)
+            if self.context is None or len(contexts) != len(texts):
+                raise ValueError("contexts need a context-aware model and one context per text")
+        elif self.context is not None:
+            contexts = [NO_CONTEXT] * len(texts)
+        keys = list(zip(texts, contexts)) if contexts is not None else texts
+        if self.cache_size <= 0 or not texts:
+            return self._compute(texts, contexts) if texts else np.empty((0, len(self.labels)), np.float32)
+        missing = list(dict.fromkeys(k for k in keys if k not in self._cache))
         if missing:
-            for text, row in zip(missing, self._compute(missing)):
-                self._cache[text] = row
+            new_texts = [k[0] for k in missing] if contexts is not None else missing
+            new_contexts = [k[1] for k in missing] if contexts is not None else None
+            for key, row in zip(missing, self._compute(new_texts, new_contexts)):
+                self._cache[key] = row
         rows = []
-        for text in texts:
-            self._cache.move_to_end(text)
-            rows.append(self._cache[text])
+        for key in keys:
+            self._cache.move_to_end(key)
+            rows.append(self._cache[key])
         while len(self._cache) > self.cache_size:
             self._cache.popitem(last=False)
-        return np.stack(rows) if rows else np.empty((0, len(self.labels)), np.float32)
+        return np.stack(rows)
 
-    def predict(self, texts: Sequence[str]) -> list[str]:
-        """The most probable label per text."""
-        proba = self.predict_proba(texts)
+    def predict(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> list[str]:
+        """The most probable label per text (with its previous turn for a context-aware model)."""
+        proba = self.predict_proba(texts, contexts)
         return [self.labels[i] for i in proba.argmax(axis=1)]
 
 
@@ -169,8 +225,14 @@ def run(args: argparse.Namespace) -> int:
     for label, text in zip(clf.predict(args.texts), args.texts):
         print(f"{label}\t{text}")
     if df is not None:
+        contexts = None
+        if clf.context is not None:   # the previous turns, from the columns the model was trained with
+            ctx = clf.context
+            contexts = context_strings(df.assign(**{args.text_col: df[args.text_col].fillna("")}),
+                                       ctx["dialogue_col"], ctx["order_col"], args.text_col, ctx.get("speaker_col"),
+                                       args.input).tolist()
         texts = df[args.text_col].fillna("").astype(str).tolist()
-        proba = clf.predict_proba(texts)
+        proba = clf.predict_proba(texts, contexts)
         labels = [clf.labels[i] for i in proba.argmax(axis=1)]
         if args.out is not None:
             write_text_table(df.assign(pred_label=labels, pred_prob=proba.max(axis=1)), args.out)

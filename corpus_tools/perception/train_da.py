@@ -2,7 +2,14 @@
 
 Input: a Parquet or CSV table with a text and a label column. With a split
 column (train/val/test) that split is used; without one (or with it empty) an
-80/10/10 split stratified by label is made here. The default `tiny` backbone is
+80/10/10 split stratified by label is made here. With `--dialogue-col` and
+`--order-col` (and optionally `--speaker-col`) the classifier is context-aware:
+each utterance is read together with the previous turn of its dialogue as a
+second input segment ("other <previous text>", see
+`corpus_tools.perception.classifier.context_strings`), a split made here keeps
+every dialogue on one side, and the folder records the columns in
+`context.json`; without them the model reads the utterance alone (the paper's
+protocol). The default `tiny` backbone is
 a randomly initialised `AlbertForSequenceClassification` sized for a CPU, with
 a SentencePiece unigram tokenizer trained on the training texts only; a local
 folder holding a pretrained ALBERT (and its tokenizer) may be named instead.
@@ -78,8 +85,14 @@ from corpus_tools.core.config import (
 )
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.tables import publish_dir  # noqa: E402
-from corpus_tools.corpus.split import SPLITS, stratified_split  # noqa: E402
-from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
+from corpus_tools.corpus.split import SPLITS, session_split, stratified_split  # noqa: E402
+from corpus_tools.perception.classifier import (  # noqa: E402
+    CONTEXT_FILE,
+    NO_CONTEXT,
+    DAClassifier,
+    context_strings,
+    read_text_table,
+)
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -148,12 +161,23 @@ class DATrainConfig:
 
 def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", label_col: str = "label",
                   split_col: str = "split", val: float = 0.1, test: float = 0.1,
-                  seed: int = 0) -> pd.DataFrame:
-    """Columns text/label/split/augmented, the split taken from the table or made here; InputError if unusable."""
+                  seed: int = 0, context: dict[str, str | None] | None = None) -> pd.DataFrame:
+    """Columns text/label/split/augmented, the split taken from the table or made here; InputError if unusable.
+
+    `context` ({"dialogue_col", "order_col", "speaker_col"}) adds a `context` column, the previous
+    turn (`classifier.context_strings`); a split made here then keeps each dialogue on one side.
+    """
     for col in (text_col, label_col):
         if col not in df.columns:
             raise InputError(source, f"missing column {col!r} (columns: {list(df.columns)})")
     out = pd.DataFrame({"text": df[text_col], "label": df[label_col]})
+    if context is not None:   # augmented copies take the previous turn of the row they copy
+        dialogue, order = context["dialogue_col"], context["order_col"]
+        original = df[~_as_bool(df["augmented"])] if "augmented" in df.columns else df
+        previous = context_strings(original, dialogue, order, text_col, context.get("speaker_col"), source)
+        lookup = dict(zip(zip(original[dialogue], original[order]), previous))
+        out["context"] = [lookup.get(key, NO_CONTEXT) for key in zip(df[dialogue], df[order])]
+        out["dialogue"] = df[dialogue].astype(str)
     out["split"] = df[split_col] if split_col in df.columns else None
     out["augmented"] = _as_bool(df["augmented"]) if "augmented" in df.columns else False
     blank = out["text"].isna() | out["label"].isna()
@@ -172,7 +196,8 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     if out["split"].isna().all():
         if out["augmented"].any():
             raise InputError(source, "augmented rows but no split column: split before augmenting")
-        out["split"] = stratified_split(out["label"], val, test, seed, source)
+        out["split"] = (session_split(out["label"], out["dialogue"], val, test, seed, source) if context is not None
+                        else stratified_split(out["label"], val, test, seed, source))
     else:
         _check_split(out, source, split_col)
     if out.loc[out["split"] == "train", "label"].nunique() < 2:
@@ -320,11 +345,20 @@ def plot_confusion(matrix: list[list[int]], labels: list[str], path: Path, title
 
 # ---------------------------------------------------------------- training
 
+def _contexts(df: pd.DataFrame) -> list[str] | None:
+    """The previous-turn segment of each row, or None for an utterance-only table."""
+    return df["context"].tolist() if "context" in df.columns else None
+
+
 def _encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int) -> Dataset:
+    """Token ids of the utterance, with the previous turn as the second segment when the table has one."""
     ds = Dataset.from_pandas(pd.DataFrame({"text": df["text"].tolist(),
+                                           "context": _contexts(df) or [None] * len(df),
                                            "labels": [label2id[x] for x in df["label"]]}))
-    return ds.map(lambda b: tokenizer(b["text"], truncation=True, max_length=max_length),
-                  batched=True, remove_columns=["text"])
+    pair = "context" in df.columns
+    return ds.map(lambda b: tokenizer(b["text"], b["context"] if pair else None, truncation=True,
+                                      max_length=max_length),
+                  batched=True, remove_columns=["text", "context"])
 
 
 def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train_ds: Dataset,
@@ -352,7 +386,7 @@ def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train
                 losses.append(loss.item())
                 bar.update()
             model.eval()
-            val_score = score(val["label"].tolist(), classifier.predict(val["text"].tolist()), labels)
+            val_score = score(val["label"].tolist(), classifier.predict(val["text"].tolist(), _contexts(val)), labels)
             history.append({"epoch": epoch, "train_loss": float(np.mean(losses)),
                             "val_accuracy": val_score["accuracy"], "val_macro_f1": val_score["macro_f1"]})
             bar.set_postfix(loss=f"{history[-1]['train_loss']:.3f}", val_f1=f"{val_score['macro_f1']:.3f}")
@@ -380,8 +414,14 @@ class TrainResult:
 
 
 def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainConfig(),
-             source: object = "<table>") -> TrainResult:
-    """Train and save a DA classifier from a table prepared by `prepare_table`."""
+             source: object = "<table>", context: dict[str, str | None] | None = None) -> TrainResult:
+    """Train and save a DA classifier from a table prepared by `prepare_table`.
+
+    With `context` (the columns `prepare_table` derived the `context` column from) the model reads
+    the previous turn as a second segment and the folder records the columns in `context.json`.
+    """
+    if (context is None) != ("context" not in data.columns):
+        raise ValueError("context columns and the table's context column go together")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(out, "output exists and is not a folder")
@@ -392,7 +432,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     normaliser = TextNormaliser() if cfg.normalise else None
     parts = {name: data.loc[data["split"] == name].reset_index(drop=True) for name in SPLITS}
     if normaliser is not None:
-        parts = {name: part.assign(text=part["text"].map(normaliser)) for name, part in parts.items()}
+        parts = {name: part.assign(**{c: part[c].map(normaliser) for c in ("text", "context") if c in part})
+                 for name, part in parts.items()}
     if not parts["train"]["text"].str.contains(r"\w\w", regex=True).any():
         raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
                                  "nothing to tokenise")
@@ -403,15 +444,17 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
         tokenizer.model_max_length = max_length
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
-                                  normaliser=normaliser)
+                                  normaliser=normaliser, context=context)
         train_ds = _encode(parts["train"], tokenizer, model.config.label2id, max_length)
         history, best_epoch = _fit(model, classifier, train_ds, parts["val"], labels, cfg)
-        test_score = score(parts["test"]["label"].tolist(), classifier.predict(parts["test"]["text"].tolist()), labels)
-        val_score = score(parts["val"]["label"].tolist(), classifier.predict(parts["val"]["text"].tolist()), labels)
+        test_score = score(parts["test"]["label"].tolist(),
+                           classifier.predict(parts["test"]["text"].tolist(), _contexts(parts["test"])), labels)
+        val_score = score(parts["val"]["label"].tolist(),
+                          classifier.predict(parts["val"]["text"].tolist(), _contexts(parts["val"])), labels)
         baseline, baseline_pipe = train_baseline(parts["train"], parts["test"], labels, cfg.baseline_c)
         majority = parts["train"]["label"].value_counts().idxmax()
         metrics = {
-            "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None,
+            "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None, "context": context,
             "labels": labels, "vocab_size": len(tokenizer),
             "n_train": len(parts["train"]), "n_train_augmented": int(parts["train"]["augmented"].sum()),
             "n_val": len(parts["val"]), "n_test": len(parts["test"]),
@@ -428,6 +471,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         tokenizer.save_pretrained(tmp)
         if normaliser is not None:
             normaliser.save(tmp)
+        if context is not None:
+            (tmp / CONTEXT_FILE).write_text(json.dumps(context, indent=2) + "\n", encoding="utf-8")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
@@ -450,6 +495,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int)
     parser.add_argument("--seed", type=int)
     parser.add_argument("--threads", type=int, help="torch threads (default 1)")
+    parser.add_argument("--dialogue-col", help="context: column naming the dialogue of each turn; with --order-col the "
+                                               "previous turn becomes a second input segment (default: utterance only)")
+    parser.add_argument("--order-col", help="context: column ordering the turns within a dialogue (e.g. start_s)")
+    parser.add_argument("--speaker-col", help="context: column naming the speaker (marks a speaker change)")
 
 
 def load_config(args: argparse.Namespace) -> DATrainConfig:
@@ -465,9 +514,13 @@ def load_config(args: argparse.Namespace) -> DATrainConfig:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args)
+    if (args.dialogue_col is None) != (args.order_col is None):
+        raise InputError("command line", "--dialogue-col and --order-col go together")
+    context = None if args.dialogue_col is None else {
+        "dialogue_col": args.dialogue_col, "order_col": args.order_col, "speaker_col": args.speaker_col}
     table = prepare_table(read_text_table(args.data), args.data, args.text_col, args.label_col,
-                          args.split_col, cfg.val, cfg.test, cfg.seed)
-    metrics = train_da(table, args.out, cfg, source=args.data).metrics
+                          args.split_col, cfg.val, cfg.test, cfg.seed, context)
+    metrics = train_da(table, args.out, cfg, source=args.data, context=context).metrics
     log.info("trained DA classifier on %d rows (%d epochs, best %d, %.1f s): test accuracy %.3f, macro-F1 %.3f; "
              "baseline accuracy %.3f, macro-F1 %.3f -> %s", metrics["n_train"], metrics["epochs"],
              metrics["best_epoch"], metrics["wall_time_s"], metrics["accuracy"], metrics["macro_f1"],

@@ -8,7 +8,18 @@ people, not of templates: ELD may know where the object is or only guess
 initiative, HEL mishears or guesses a colour and gets corrected, words vary
 (synonyms, fillers, false starts, repairs, ellipsis, deixis with pointing),
 and the same words carry different dialogue acts in different contexts, with
-a configurable rate of annotation noise. Each session draws from numpy
+a configurable rate of annotation noise. The wording is realised from a small
+grammar (`expand`: alternatives and optional parts) with a long tail: each
+session's speakers have an `Idiolect` (verbosity, fillers, discourse markers,
+preferred phrasings, how they address each other), ELD adds reasons,
+narratives and off-task remarks, both sides repair what they did not hear,
+descriptors and sub-locations outside the inventory appear ("the big tea mug",
+"the top drawer"), and disfluency clusters where ELD searches her memory or
+corrects. The acts of ambiguous forms follow the context (docs/ANNOTATION.md,
+"Spoken-interaction conventions"), and annotation noise is higher for short and
+long turns. The `{speaker}-utt` tier holds recogniser-like output (`_recognise`:
+confusable words substituted at `p_asr_error`), the clean transcript is kept in
+`{speaker}-utt-clean`. Each session draws from numpy
 Generators seeded from (seed, session index), so the same seed and
 configuration give byte-identical files. Besides the files the stage writes `synth_report.json` with the
 corpus statistics the design calibrates against; `generate_corpus` returns

@@ -1,0 +1,78 @@
+"""The DA classifier with and without context, on the same by-session split of a parsed corpus.
+
+    python benchmarks/bench_da_context.py --tables data/processed/paper [--epochs N] [--out FILE]
+
+Reads `moves.parquet` (utterances with `da`, `session_id`, `start_s`,
+`speaker`), makes one 80/10/10 split by session (`train_da.prepare_table`
+with context), then trains `train-da`'s tiny ALBERT twice on it: on the
+utterance alone (the paper's protocol) and with the previous turn as a second
+segment (`--dialogue-col session_id --order-col start_s --speaker-col
+speaker`). Reports test accuracy of both, of the utterance-only TF-IDF + LR
+baseline, and both models on the hand-written ASR-like utterances of
+tests/data/asr_like_utterances.csv (their `previous` column is the context;
+the previous speaker is taken to be the other one). One torch thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from corpus_tools.perception.classifier import NO_CONTEXT, OTHER_SPEAKER  # noqa: E402
+from corpus_tools.perception.train_da import DATrainConfig, prepare_table, train_da  # noqa: E402
+
+CONTEXT = {"dialogue_col": "session_id", "order_col": "start_s", "speaker_col": "speaker"}
+ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tables", required=True, type=Path, help="folder written by corpus-tools parse")
+    parser.add_argument("--epochs", type=int, default=None, help="train-da epochs (default: DATrainConfig)")
+    parser.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    moves = pd.read_parquet(args.tables / "moves.parquet")
+    moves = moves[moves["text"].notna() & moves["da"].notna()].reset_index(drop=True)
+    cfg = DATrainConfig() if args.epochs is None else dataclasses.replace(DATrainConfig(), epochs=args.epochs)
+    with_ctx = prepare_table(moves, args.tables, label_col="da", seed=cfg.seed, context=CONTEXT)
+    alone = with_ctx.drop(columns=["context"])
+    asr = pd.read_csv(ASR_CSV, keep_default_na=False)
+    asr_ctx = [f"{OTHER_SPEAKER} {p}" if p else NO_CONTEXT for p in asr["previous"]]
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, table, context in (("utterance_only", alone, None), ("context", with_ctx, CONTEXT)):
+            run = train_da(table, Path(tmp) / name, cfg, source=args.tables, context=context)
+            known = asr["label"].isin(run.classifier.labels).to_numpy()
+            pred = run.classifier.predict(asr["text"].tolist(), asr_ctx if context else None)
+            results[name] = {"test_accuracy": run.metrics["accuracy"], "test_macro_f1": run.metrics["macro_f1"],
+                             "tfidf_lr_test_accuracy": run.metrics["baseline"]["accuracy"],
+                             "asr_like_accuracy": float((np.asarray(pred) == asr["label"].to_numpy())[known].mean()),
+                             "wall_time_s": run.metrics["wall_time_s"], "epochs": run.metrics["epochs"]}
+            if context is None:
+                norm = run.classifier.normaliser
+                tfidf = run.baseline.predict([norm(t) if norm else t for t in asr["text"]])
+                results["tfidf_lr_asr_like_accuracy"] = float((tfidf == asr["label"].to_numpy())[known].mean())
+    results.update(n_train=int((with_ctx["split"] == "train").sum()), n_test=int((with_ctx["split"] == "test").sum()),
+                   n_asr_like=int(len(asr)),
+                   context_gain=results["context"]["test_accuracy"] - results["utterance_only"]["test_accuracy"])
+    text = json.dumps(results, indent=2)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

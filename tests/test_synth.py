@@ -342,6 +342,9 @@ def test_paper_preset_calibration(paper_truth: list[synth.Session]) -> None:
                 "abandoned", "sublocation", "descriptor"):
         assert seen[key] >= 10, (key, seen[key])
     assert 0.04 <= seen["asr_changed"] / r["n_utterances"] <= 0.15   # serious errors plus dropped fillers
+    lex = r["lexical"]   # docs/DATA_DICTIONARY.md, "Realism report": a long tail, not a phrasebook
+    assert lex["word_types"] >= 600 and lex["distinct_strings_per_utterance"] >= 0.45
+    assert lex["share_over_10_words"] >= 0.05 and lex["content_da_top10_share"] <= 0.15
 
 
 def test_tfidf_text_classifier_is_good_but_not_perfect(paper_truth: list[synth.Session]) -> None:

@@ -88,6 +88,7 @@ from corpus_tools.corpus.eaf_writer import (
     Tier,
     render_eaf,
 )
+from corpus_tools.corpus.realism import lexical_measures, utterance_frame
 
 log = logging.getLogger(__name__)
 
@@ -2071,6 +2072,9 @@ def corpus_report(sessions: Sequence[Session], tiers: TierNames | None = None,
         "annotation_noise_share": r(np.mean([m.da != m.da_clean for m in utts])),
         "tiers": dict(sorted(tier_counts.items())),
         "phenomena": phenomena(sessions, inventory),
+        "lexical": {k: ({a: r(x) for a, x in v.items()} if isinstance(v, dict) else r(v) if isinstance(v, float) else v)
+                    for k, v in lexical_measures(utterance_frame([m.text for m in utts],
+                                                                 [m.da for m in utts])).items()},
     }
 
 

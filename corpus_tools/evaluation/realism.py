@@ -32,8 +32,6 @@ task-oriented corpus):
 
 from __future__ import annotations
 
-import re
-from collections import Counter
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -46,20 +44,13 @@ from sklearn.preprocessing import OneHotEncoder
 
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
+from corpus_tools.corpus.realism import lexical_measures, tokens, utterance_frame
 from corpus_tools.perception.train_da import baseline_features, fit_baseline
 
-#: Acts whose wording carries content (the top-10 share is averaged over these).
-CONTENT_DAS = ("instruct", "explain", "check", "query-yn", "query-w", "clarify", "reply-w")
 DEICTIC = frozenset({"this", "that", "these", "those", "here", "there"})
 TEST_SHARE = 0.2
 SPLIT_SEED = 0
 BASELINE_C = 10.0
-_WORD = re.compile(r"[a-z]+(?:'[a-z]+)?")
-
-
-def tokens(text: str) -> list[str]:
-    """Lower-case word tokens ("there's" stays one token, "red-" becomes "red")."""
-    return _WORD.findall(text.lower())
 
 
 def load_utterances(tables_dir: str | Path) -> pd.DataFrame:
@@ -72,7 +63,7 @@ def load_utterances(tables_dir: str | Path) -> pd.DataFrame:
         ["session_id", "start_s", "task_id", "move_idx"], kind="stable").reset_index(drop=True)
     if utts.empty:
         raise InputError(path, "has no DA-labelled utterances")
-    utts["norm"] = [" ".join(tokens(t)) for t in utts["text"]]
+    utts["norm"] = utterance_frame(utts["text"].tolist(), utts["da"].tolist())["norm"].to_numpy()
     utts["prev_da"] = utts.groupby("session_id")["da"].shift(1).fillna("<start>")
     return utts
 
@@ -87,24 +78,6 @@ def split_sessions(session_ids: pd.Series, test_share: float = TEST_SHARE, seed:
 
 def _ngrams(words: list[str], n: int = 4) -> list[tuple[str, ...]]:
     return [tuple(words[i:i + n]) for i in range(len(words) - n + 1)]
-
-
-def lexical_measures(utts: pd.DataFrame) -> dict[str, Any]:
-    """Word types, distinct strings per utterance, long utterances and the content-DA top-10 share."""
-    words = [tokens(t) for t in utts["text"]]
-    top10 = {}
-    for da in CONTENT_DAS:
-        strings = utts.loc[utts["da"] == da, "norm"]
-        if len(strings):
-            top10[da] = sum(n for _, n in Counter(strings).most_common(10)) / len(strings)
-    return {
-        "n_utterances": len(utts),
-        "word_types": len({w for ws in words for w in ws}),
-        "distinct_strings_per_utterance": utts["norm"].nunique() / len(utts),
-        "share_over_10_words": float(np.mean([len(ws) > 10 for ws in words])),
-        "content_da_top10_share": float(np.mean(list(top10.values()))) if top10 else None,
-        "content_da_top10_by_da": top10,
-    }
 
 
 def overlap_measures(train: pd.DataFrame, test: pd.DataFrame) -> dict[str, float]:

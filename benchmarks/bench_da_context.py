@@ -1,6 +1,6 @@
 """The DA classifier with and without context, on the same by-session split of a parsed corpus.
 
-    python benchmarks/bench_da_context.py --tables data/processed/paper [--epochs N] [--out FILE]
+    python benchmarks/bench_da_context.py --tables data/processed/paper [--ood TABLES] [--epochs N] [--out FILE]
 
 Reads `moves.parquet` (utterances with `da`, `session_id`, `start_s`,
 `speaker`), makes one 80/10/10 split by session (`train_da.prepare_table`
@@ -10,7 +10,10 @@ segment (`--dialogue-col session_id --order-col start_s --speaker-col
 speaker`). Reports test accuracy of both, of the utterance-only TF-IDF + LR
 baseline, and both models on the hand-written ASR-like utterances of
 tests/data/asr_like_utterances.csv (their `previous` column is the context;
-the previous speaker is taken to be the other one). One torch thread.
+the previous speaker is taken to be the other one). `--ood` also scores both
+models and the baseline on every utterance of another parsed corpus, e.g. the
+held-out style (`corpus-tools synth --preset ood --seed 777`), with its own
+previous turns as contexts. One torch thread.
 """
 
 from __future__ import annotations
@@ -36,20 +39,27 @@ CONTEXT = {"dialogue_col": "session_id", "order_col": "start_s", "speaker_col": 
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
 
 
+def _utterances(tables: Path) -> pd.DataFrame:
+    moves = pd.read_parquet(tables / "moves.parquet")
+    return moves[moves["text"].notna() & moves["da"].notna()].reset_index(drop=True)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tables", required=True, type=Path, help="folder written by corpus-tools parse")
     parser.add_argument("--epochs", type=int, default=None, help="train-da epochs (default: DATrainConfig)")
+    parser.add_argument("--ood", type=Path, default=None, help="a parsed out-of-distribution corpus to score on")
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    moves = pd.read_parquet(args.tables / "moves.parquet")
-    moves = moves[moves["text"].notna() & moves["da"].notna()].reset_index(drop=True)
+    moves = _utterances(args.tables)
     cfg = DATrainConfig() if args.epochs is None else dataclasses.replace(DATrainConfig(), epochs=args.epochs)
     with_ctx = prepare_table(moves, args.tables, label_col="da", seed=cfg.seed, context=CONTEXT)
     alone = with_ctx.drop(columns=["context"])
     asr = pd.read_csv(ASR_CSV, keep_default_na=False)
     asr_ctx = [f"{OTHER_SPEAKER} {p}" if p else NO_CONTEXT for p in asr["previous"]]
+    ood = None if args.ood is None else prepare_table(_utterances(args.ood), args.ood, label_col="da",
+                                                      context=CONTEXT)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, table, context in (("utterance_only", alone, None), ("context", with_ctx, CONTEXT)):
@@ -60,12 +70,18 @@ def main() -> int:
                              "tfidf_lr_test_accuracy": run.metrics["baseline"]["accuracy"],
                              "asr_like_accuracy": float((np.asarray(pred) == asr["label"].to_numpy())[known].mean()),
                              "wall_time_s": run.metrics["wall_time_s"], "epochs": run.metrics["epochs"]}
+            norm = run.classifier.normaliser
+            if ood is not None:
+                pred = run.classifier.predict(ood["text"].tolist(), ood["context"].tolist() if context else None)
+                results[name]["ood_accuracy"] = float(np.mean(np.asarray(pred) == ood["label"].to_numpy()))
             if context is None:
-                norm = run.classifier.normaliser
+                if ood is not None:
+                    tfidf = run.baseline.predict([norm(t) if norm else t for t in ood["text"]])
+                    results["tfidf_lr_ood_accuracy"] = float(np.mean(tfidf == ood["label"].to_numpy()))
                 tfidf = run.baseline.predict([norm(t) if norm else t for t in asr["text"]])
                 results["tfidf_lr_asr_like_accuracy"] = float((tfidf == asr["label"].to_numpy())[known].mean())
     results.update(n_train=int((with_ctx["split"] == "train").sum()), n_test=int((with_ctx["split"] == "test").sum()),
-                   n_asr_like=int(len(asr)),
+                   n_asr_like=int(len(asr)), n_ood=None if ood is None else len(ood),
                    context_gain=results["context"]["test_accuracy"] - results["utterance_only"]["test_accuracy"])
     text = json.dumps(results, indent=2)
     print(text)

@@ -420,3 +420,19 @@ def test_failure_while_rendering_leaves_nothing(tmp_path: Path, monkeypatch: pyt
     with pytest.raises(RuntimeError):
         main(["synth", "--sessions", "3", "--out", str(tmp_path / "out")])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_ood_style_speaks_other_phrase_families(paper_truth: list[synth.Session]) -> None:
+    """The held-out style: same acts, other wording (docs/DATA_DICTIONARY.md, "Realism report")."""
+    ood = synth.generate_corpus(synth.PRESETS["ood"], INV, 777)
+    assert synth.corpus_report(ood)["n_utterances"] > 1000
+
+    def asks(sessions: list[synth.Session], action: str) -> set[str]:
+        return {m.text_clean.lower() for s in sessions for m in s.moves if m.hel_action == ACTION_ID[action]
+                and m.text and "hearing_repair" not in m.features and "repeat" not in m.features}
+
+    for action in ("ask_location", "ask_object"):
+        home, other = asks(paper_truth, action), asks(ood, action)
+        assert other and len(home & other) / len(other) < 0.05, (action, sorted(home & other)[:5])
+    with pytest.raises(ValueError, match="style"):
+        replace(synth.PRESETS["ood"], style="formal")

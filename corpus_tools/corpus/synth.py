@@ -183,6 +183,8 @@ class SynthConfig:
 #: Named parameter sets. `fixture` is tiny and raises rare phenomena so each occurs at least once.
 PRESETS: dict[str, SynthConfig] = {
     "paper": SynthConfig(),
+    "ood": SynthConfig(n_sessions=16, style="ood", frame_concentration=0.5, p_narrative=0.8, p_off_task=0.35,
+                       p_landmark=0.4, p_asr_error=0.1),
     "fixture": SynthConfig(n_sessions=5, tasks_per_session=(5, 6), opening_mix=(0.35, 0.15, 0.3, 0.2),
                            p_attr_with_type=0.3, p_give_up=0.35, p_give_up_repair=0.1,
                            p_eld_ho=0.6, p_mishear=0.2, p_hel_guess_colour=0.95, p_eld_query=0.15,
@@ -637,6 +639,95 @@ LOC_PREP_SURFACE = ("on", "on", "on", "on top of", "at the back of", "at the end
                     "right on")
 LANDMARK_PREP = ("next to", "behind", "beside", "in front of", "near", "under", "by")
 
+# ----------------------------------------------------------------------------- the held-out style
+
+#: The `ood` style's phrase families: the same acts and slots in wording the `home` style never uses
+#: (a held-out test of perception, docs/DATA_DICTIONARY.md "Realism report"). `_Talk.pick` swaps a
+#: home bank for its family here when `SynthConfig.style` is `ood`.
+OOD_OPEN_OBJECT: tuple[Phrase, ...] = (
+    ("[I'm after|I'm wanting|I'd be glad of] {np}[ if that's alright| if you don't mind|]", "instruct"),
+    ("[would you be so kind as to|might you] [hand|pass|reach] me {np}", "instruct"),
+    ("[be a dear and|do me a favour and] [hand|reach|pass] me {np}", "instruct"),
+    ("[fancy|how about] [finding|digging out|tracking down] {np} for me", "instruct"),
+    ("[where's|where has] {np} [got to|gone|disappeared to]", "explain"),
+    ("[I've mislaid|I've misplaced|I can't lay my hands on] {np}", "explain"),
+)
+OOD_OPEN_LOC_ONLY: tuple[Phrase, ...] = (
+    ("[pop|nip] over to {locn} [would you|for me|]", "instruct"),
+    ("[there's|I've got] something [tucked away|sitting|hidden] {loc}", "explain"),
+    ("[have a rummage|rummage about|dig around] {loc} [would you|for me|]", "instruct"),
+)
+OOD_OPEN_NEITHER: tuple[Phrase, ...] = (
+    ("[could I trouble you|might I ask you] for [a hand|something|a favour]", "instruct"),
+    ("[I've mislaid|I'm missing|I've lost track of] [a thing|one of my things|something of mine]", "explain"),
+    ("[you couldn't|you wouldn't mind] [help|helping] me [out|a moment|], could you", "instruct"),
+)
+OOD_GIVE_OBJECT = ("[oh|ah] {np} [of course|naturally|]", "{np} [if you'd be so kind|if you can manage it]",
+                   "[it's|I'm after] {np} [you see|mind|]", "[that'd be|that would be] {np}")
+OOD_GIVE_LOC = ("[you'll find it|it'll be|it ought to be] {loc}", "{loc} [of course|naturally|as always]",
+                "[it sits|it lives|we keep it] {loc} [as a rule|normally|]", "[over|round|up] {loc}")
+OOD_GIVE_LOC_GUESS = ("[I'd hazard|my guess would be] {loc}", "[could well be|might just be] {loc}",
+                      "[perhaps|possibly] {loc} [if I'm honest|at a guess|]", "[I've a feeling|I fancy] it's {loc}")
+OOD_TELL_LOC: tuple[Phrase, ...] = (
+    ("[no no|oh no] [you'll find it|it ought to be] {loc}", "explain"),
+    ("[have a go|try your luck] {loc}", "instruct"), ("[it's really|it's actually] kept {loc}", "explain"),
+)
+OOD_REGUESS: tuple[Phrase, ...] = (
+    ("[well in that case|in which case] [have a go|try] {loc}", "instruct"),
+    ("[it'll have to be|it must surely be] {loc}", "explain"), ("[failing that|otherwise] {loc}", "explain"),
+)
+OOD_THANKS = ("[much obliged|ta very much|ta|cheers]", "[you're a star|you're an angel|bless you]",
+              "[marvellous|splendid|smashing] [ta|thanks|]")
+OOD_HEL_ASK_OBJECT: tuple[Phrase, ...] = (
+    ("[right|now then] what [are you after|shall I dig out]?", "query-w"),
+    ("[and|so] what [is it I'm finding|are we hunting for]?", "query-w"),
+    ("what [might you want|would you have me fetch]?", "query-w"),
+)
+OOD_HEL_ASK_LOC = ("[whereabouts|where abouts] [is it|would it be]?", "where [might|ought] I [try|rummage]?",
+                   "where [does it live|is it kept] [usually|as a rule|]?", "[any thoughts on|so] where [to look|it is]?")
+OOD_HEL_ASK_ATTR = ("[what shade|which colour] [is yours|would that be]?", "[a particular|any particular] {type}?",
+                    "[there's more than one|there are a couple], [which|what colour]?")
+OOD_HEL_NOT_HERE: tuple[Phrase, ...] = (
+    ("[no sign of it|not a sign of it|no trace] [in here|here|]", "explain"),
+    ("[it's not turned up|nothing's turning up] [in here|here]", "explain"),
+    ("[I've drawn a blank|no joy at all] [here|in here|]", "explain"),
+)
+OOD_HEL_OPEN_TALK: tuple[Phrase, ...] = (
+    ("[right|okey dokey|righto] [let's have a rummage|I'll dig about]", "explain"),
+    ("[I'll|let me] [root around|rummage] {loc}", "explain"), ("righto", "acknowledge"),
+)
+OOD_HEL_SHOW_PLAIN: tuple[Phrase, ...] = (
+    ("[would that be|might it be] [this chap|this fellow|this here]?", "query-yn"),
+    ("[this chap|this fellow]?", ("query-yn", "check")), ("[this chap|this fellow] you're after?", "check"),
+)
+OOD_HEL_HANDOVER: tuple[Phrase, ...] = (
+    ("[there we are|there we go|and there it is]", "explain"), ("[all yours|over to you]", "acknowledge"),
+    ("[one {type}|your {type}] [coming up|as requested]", "explain"),
+)
+OOD_HEL_VERIFY_LOC: tuple[Phrase, ...] = (
+    ("[in this chap|in this one here][, do you reckon|]?", "check"), ("{locn}[, do you reckon|]?", "check"),
+    ("[might it be|would it be] {loc}?", "query-yn"), ("[along here|round here]?", ("check", "align")),
+)
+OOD_QUERY_YN = ("[any joy|any sign of it]?", "[has it turned up|is it turning up]?", "[found the thing|got it yet]?")
+OOD_NARRATIVE = (
+    "[it's been|it has been] {loc} [ever since|since] {who} [sorted|rearranged|reorganised] the [kitchen|place] {when}",
+    "[knowing me|knowing {who}] it [ended up|wound up] {loc} [after|when] I {activity}",
+)
+OOD_REASONS = (
+    "[I'm expecting|we're expecting] {who} [round|over] [later on|this evening|shortly]",
+    "[I've a mind to|I fancy] [have|having|make|making] {food} [in a bit|shortly|later on]",
+)
+
+OOD_FAMILIES: dict[tuple[Any, ...], tuple[Any, ...]] = {
+    ELD_OPEN_OBJECT: OOD_OPEN_OBJECT, ELD_OPEN_LOC_ONLY: OOD_OPEN_LOC_ONLY, ELD_OPEN_NEITHER: OOD_OPEN_NEITHER,
+    ELD_GIVE_OBJECT: OOD_GIVE_OBJECT, ELD_GIVE_LOC: OOD_GIVE_LOC, ELD_GIVE_LOC_GUESS: OOD_GIVE_LOC_GUESS,
+    ELD_TELL_LOC: OOD_TELL_LOC, ELD_REGUESS: OOD_REGUESS, ELD_THANKS: OOD_THANKS,
+    HEL_ASK_OBJECT: OOD_HEL_ASK_OBJECT, HEL_ASK_LOC: OOD_HEL_ASK_LOC, HEL_ASK_ATTR: OOD_HEL_ASK_ATTR,
+    HEL_NOT_HERE: OOD_HEL_NOT_HERE, HEL_OPEN_TALK: OOD_HEL_OPEN_TALK, HEL_SHOW_PLAIN: OOD_HEL_SHOW_PLAIN,
+    HEL_HANDOVER: OOD_HEL_HANDOVER, HEL_VERIFY_LOC: OOD_HEL_VERIFY_LOC, ELD_QUERY_YN: OOD_QUERY_YN,
+    NARRATIVE: OOD_NARRATIVE, REASONS: OOD_REASONS,
+}
+
 #: Plausible neighbours for annotation noise (an annotator's likely confusions).
 DA_NEIGHBOURS: dict[str, tuple[str, ...]] = {
     "instruct": ("explain",), "explain": ("instruct", "clarify"), "check": ("query-yn", "align"),
@@ -732,6 +823,8 @@ class _Talk:
     def pick(self, seq: Sequence[Any]) -> Any:
         """One item, by this session's preference over `seq`; strings are realised with `expand`."""
         key = tuple(seq)
+        if self.cfg.style == "ood":
+            key = OOD_FAMILIES.get(key, key)
         if key not in self._prefs:
             self._prefs[key] = self.rng.dirichlet(np.full(len(key), self.cfg.frame_concentration))
         item = key[int(self.rng.choice(len(key), p=self._prefs[key]))]

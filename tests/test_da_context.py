@@ -38,6 +38,8 @@ def test_context_strings_follow_the_order_within_each_dialogue() -> None:
     # "third" follows "first" (the row without text is skipped); a dialogue's first turn has no context
     assert context_strings(df, "d", "t").tolist() == ["first", "start", "start", "start"]
     assert context_strings(df, "d", "t", speaker_col="s").tolist()[0] == "same first"
+    df["act"] = ["explain", "query-yn", "ready", None]
+    assert context_strings(df, "d", "t", label_col="act").tolist()[0] == "queryyn first"
     with pytest.raises(InputError, match="missing context column"):
         context_strings(df, "dialogue", "t")
 
@@ -50,7 +52,8 @@ def test_context_model_beats_the_utterance_only_model(tmp_path: Path, capsys: py
     assert main(common + ["--out", str(tmp_path / "ctx"), "--dialogue-col", "dialogue", "--order-col", "turn",
                           "--speaker-col", "speaker"]) == 0
     ctx = json.loads((tmp_path / "ctx" / "metrics.json").read_text())
-    assert ctx["context"] == {"dialogue_col": "dialogue", "order_col": "turn", "speaker_col": "speaker"}
+    assert ctx["context"] == {"dialogue_col": "dialogue", "order_col": "turn", "speaker_col": "speaker",
+                              "label_col": None}
     # the utterance-only model on the same rows and the same (by-dialogue) test split
     split = pd.read_csv(table).assign(split=_split_of(tmp_path / "ctx", table))
     split.to_csv(tmp_path / "split.csv", index=False)

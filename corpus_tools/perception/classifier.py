@@ -27,6 +27,7 @@ import io
 import json
 import logging
 import os
+import re
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -55,15 +56,24 @@ CONTEXT_FILE = "context.json"
 NO_CONTEXT, SAME_SPEAKER, OTHER_SPEAKER = "start", "same", "other"
 
 
+def act_token(label: str) -> str:
+    """A dialogue act as one word the normaliser keeps ("query-yn" -> "queryyn")."""
+    return re.sub(r"[^a-z0-9]", "", label.lower())
+
+
 def context_strings(df: pd.DataFrame, dialogue_col: str, order_col: str, text_col: str = "text",
-                    speaker_col: str | None = None, source: object = "<table>") -> pd.Series:
-    """The previous turn of each row, as the classifier's second segment: "[same|other] <previous text>".
+                    speaker_col: str | None = None, source: object = "<table>",
+                    label_col: str | None = None) -> pd.Series:
+    """The previous turn of each row, as the classifier's second segment: "[same|other] [act] <previous text>".
 
     Turns are ordered by `order_col` within each `dialogue_col` group (rows
     without text are skipped); the first turn of a dialogue gets "start". With
-    `speaker_col`, the previous turn is marked as the same or the other speaker's.
+    `speaker_col`, the previous turn is marked as the same or the other speaker's;
+    with `label_col`, its act (`act_token`) precedes its text: the annotated act
+    in training, a known or predicted one in use.
     """
-    missing = [c for c in (dialogue_col, order_col, text_col, speaker_col) if c is not None and c not in df.columns]
+    missing = [c for c in (dialogue_col, order_col, text_col, speaker_col, label_col)
+               if c is not None and c not in df.columns]
     if missing:
         raise InputError(source, f"missing context column(s) {missing} (columns: {list(df.columns)})")
     if df[order_col].isna().any():
@@ -72,6 +82,10 @@ def context_strings(df: pd.DataFrame, dialogue_col: str, order_col: str, text_co
     ordered = said.sort_values([dialogue_col, order_col], kind="stable")
     group = ordered.groupby(dialogue_col, sort=False)
     prev_text = group[text_col].shift(1)
+    if label_col is not None:
+        prev_act = group[label_col].shift(1)
+        prev_text = pd.Series([None if t is None or pd.isna(t) else f"{act_token(str(a))} {t}"
+                               for a, t in zip(prev_act, prev_text)], index=ordered.index)
     context = prev_text.astype(object).where(prev_text.notna(), None)
     if speaker_col is not None:
         same = ordered[speaker_col].eq(group[speaker_col].shift(1))
@@ -230,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
             ctx = clf.context
             contexts = context_strings(df.assign(**{args.text_col: df[args.text_col].fillna("")}),
                                        ctx["dialogue_col"], ctx["order_col"], args.text_col, ctx.get("speaker_col"),
-                                       args.input).tolist()
+                                       args.input, ctx.get("label_col")).tolist()
         texts = df[args.text_col].fillna("").astype(str).tolist()
         proba = clf.predict_proba(texts, contexts)
         labels = [clf.labels[i] for i in proba.argmax(axis=1)]

@@ -174,7 +174,8 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     if context is not None:   # augmented copies take the previous turn of the row they copy
         dialogue, order = context["dialogue_col"], context["order_col"]
         original = df[~_as_bool(df["augmented"])] if "augmented" in df.columns else df
-        previous = context_strings(original, dialogue, order, text_col, context.get("speaker_col"), source)
+        previous = context_strings(original, dialogue, order, text_col, context.get("speaker_col"), source,
+                                   context.get("label_col"))
         lookup = dict(zip(zip(original[dialogue], original[order]), previous))
         out["context"] = [lookup.get(key, NO_CONTEXT) for key in zip(df[dialogue], df[order])]
         out["dialogue"] = df[dialogue].astype(str)
@@ -499,6 +500,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                                                "previous turn becomes a second input segment (default: utterance only)")
     parser.add_argument("--order-col", help="context: column ordering the turns within a dialogue (e.g. start_s)")
     parser.add_argument("--speaker-col", help="context: column naming the speaker (marks a speaker change)")
+    parser.add_argument("--context-label", action="store_true",
+                        help="context: the previous turn's act (from --label-col) precedes its text; predict-da "
+                             "then needs that column, holding known or predicted acts")
 
 
 def load_config(args: argparse.Namespace) -> DATrainConfig:
@@ -516,8 +520,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args)
     if (args.dialogue_col is None) != (args.order_col is None):
         raise InputError("command line", "--dialogue-col and --order-col go together")
+    if args.context_label and args.dialogue_col is None:
+        raise InputError("command line", "--context-label needs --dialogue-col and --order-col")
     context = None if args.dialogue_col is None else {
-        "dialogue_col": args.dialogue_col, "order_col": args.order_col, "speaker_col": args.speaker_col}
+        "dialogue_col": args.dialogue_col, "order_col": args.order_col, "speaker_col": args.speaker_col,
+        "label_col": args.label_col if args.context_label else None}
     table = prepare_table(read_text_table(args.data), args.data, args.text_col, args.label_col,
                           args.split_col, cfg.val, cfg.test, cfg.seed, context)
     metrics = train_da(table, args.out, cfg, source=args.data, context=context).metrics

@@ -113,6 +113,24 @@ def test_pointing_without_deictic_fills_only_uncontradicted_slots(extractor: Act
     assert extractor.extract("the red one", point_target="red-cup").object == "red-cup"
     assert extractor.extract("the ball", point_target="red-cup") == Extraction(type="ball")
 
+@pytest.mark.parametrize(("text", "expected"), [
+    ("the cup next to the green bottle", Extraction(type="cup")),
+    ("my red mug behind the plates please", Extraction(type="cup", attribute="red", object="red-cup")),
+    ("in the drawer under the shelf", Extraction(location="drawer")),
+    ("in the cabinet, next to the kettle", Extraction(location="cabinet")),
+    ("the blue ball in front of the yellow plate on the shelf",
+     Extraction(type="ball", attribute="blue", location="shelf", object="blue-ball")),
+])
+def test_landmarks_are_not_the_referent(extractor: ActionExtractor, text: str, expected: Extraction) -> None:
+    assert extractor.extract(text) == expected
+
+
+def test_words_that_contradict_the_pointing_win(extractor: ActionExtractor) -> None:
+    """Imprecise pointing: "the red one there" while the finger lands on the blue cup (docs/ANNOTATION.md)."""
+    assert extractor.extract("the red one there", point_target="blue-cup") == Extraction(attribute="red")
+    assert extractor.extract("that one, the red one", point_target="red-cup").object == "red-cup"
+
+
 def test_move_without_words_yields_nothing_unless_configured(extractor: ActionExtractor) -> None:
     assert extractor.extract(None, point_target="cabinet") == Extraction()
     ex = ActionExtractor(Lexicon.from_inventory(Inventory(), ExtractorConfig(point_only_moves=True)))

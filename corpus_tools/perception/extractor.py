@@ -83,6 +83,9 @@ class ExtractorConfig:
         interaction manager as the move's point_target anyway.
     ho_deixis: a deictic with no pointing is resolved by the target of the move's own
         H-O action ("it's in here" while opening the drawer).
+    landmarks: prepositions that introduce a landmark, not the referent: the mentions
+        after one, up to and including the landmark's head (a type or a location), are
+        left out ("the cup next to the green bottle" is the cup; docs/ANNOTATION.md).
     seed / test_frac: the seeded by-session split of the `extract` stage.
     """
 
@@ -99,6 +102,8 @@ class ExtractorConfig:
     point_without_deictic: bool = True
     point_only_moves: bool = False
     ho_deixis: bool = True
+    landmarks: tuple[str, ...] = ("next to", "behind", "beside", "in front of", "near", "under", "by", "above",
+                                  "below", "on top of")
     seed: int = 0
     test_frac: float = 0.2
 
@@ -199,6 +204,7 @@ class Rules:
     point_without_deictic: bool
     point_only_moves: bool
     ho_deixis: bool
+    landmarks: tuple[str, ...] = ()   # absent from lexicon files written before landmarks were known
 
     @classmethod
     def from_config(cls, cfg: ExtractorConfig) -> Rules:
@@ -380,6 +386,12 @@ class Mention:
     values: dict[str, str]
     negated: bool
     deictic: bool
+    landmark: bool = False
+
+    @property
+    def counts(self) -> bool:
+        """Whether the mention names the referent (not negated, not a landmark)."""
+        return not self.negated and not self.landmark
 
 
 @dataclass
@@ -403,6 +415,8 @@ class ActionExtractor:
         lemmas = [lemma(t) for t in tokens]
         found: list[Mention] = []
         scope = _Scope()
+        landmark = False
+        landmarks = [tuple(p.split()) for p in self._rules.landmarks]
         i = 0
         while i < len(tokens):
             tok = tokens[i]
@@ -410,13 +424,19 @@ class ActionExtractor:
                 scope = _Scope(open=True)
             elif tok in self._rules.scope_breakers or (scope.has_mention and tok in self._rules.determiners):
                 scope = _Scope()
+            if tok in self._rules.scope_breakers:
+                landmark = False
+            elif any(tuple(tokens[i:i + len(p)]) == p for p in landmarks):
+                landmark = True
             hit = self.lexicon.match(tokens, lemmas, i)
             if hit is None:
                 i += 1
                 continue
             length, entry = hit
             if entry is not None:
-                found.append(Mention({entry.slot: entry.value}, scope.open, deictic=False))
+                found.append(Mention({entry.slot: entry.value}, scope.open, deictic=False, landmark=landmark))
+                if landmark and entry.slot in ("type", "location"):   # the landmark's head ends it
+                    landmark = False
             else:
                 found.append(Mention(self.lexicon.target_values(deixis_target), scope.open, deictic=True))
             if scope.open:
@@ -430,7 +450,7 @@ class ActionExtractor:
 
     def extract(self, text: str | None, point_target: str | None = None,
                 ho_target: str | None = None) -> Extraction:
-        """The last non-negated mention of each slot wins; deictics take the pointed target
+        """The last mention of each slot that is neither negated nor a landmark wins; deictics take the pointed target
         (else, with `ho_deixis`, the target of the move's H-O action); pointing without a
         deictic fills the slots no spoken value contradicts."""
         rules = self._rules
@@ -440,9 +460,12 @@ class ActionExtractor:
             return Extraction()
         deixis_target = point_target or (ho_target if rules.ho_deixis else None)
         mentions = self.mentions(text, deixis_target)
+        spoken = {k: v for m in mentions if m.counts and not m.deictic for k, v in m.values.items()}
+        if any(spoken.get(k, v) != v for m in mentions if m.deictic for k, v in m.values.items()):
+            mentions = [m for m in mentions if not m.deictic]   # words that contradict the gesture win
         chosen: dict[str, str] = {}
         for m in mentions:
-            if not m.negated:
+            if m.counts:
                 chosen.update(m.values)
         if (rules.point_without_deictic or not words) and not any(m.deictic for m in mentions):
             pointed = self.lexicon.target_values(point_target)

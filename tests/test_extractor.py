@@ -125,6 +125,10 @@ def test_landmarks_are_not_the_referent(extractor: ActionExtractor, text: str, e
     assert extractor.extract(text) == expected
 
 
+def test_full_stop_inside_a_turn_is_split_off(extractor: ActionExtractor) -> None:
+    assert extractor.extract("get me that blue ball. my son brought it").object == "blue-ball"
+
+
 def test_words_that_contradict_the_pointing_win(extractor: ActionExtractor) -> None:
     """Imprecise pointing: "the red one there" while the finger lands on the blue cup (docs/ANNOTATION.md)."""
     assert extractor.extract("the red one there", point_target="blue-cup") == Extraction(attribute="red")

@@ -124,9 +124,12 @@ _TOKENIZER = TreebankWordTokenizer()
 
 
 def tokenize(text: str) -> list[str]:
-    """Lower-case Treebank tokens; hyphens split words and mark cut-offs ("red-" -> "red")."""
+    """Lower-case Treebank tokens; hyphens split words and mark cut-offs ("red-" -> "red").
+
+    A full stop inside a turn ("the blue ball. my son ...") is split off like the final one.
+    """
     tokens: list[str] = []
-    for tok in _TOKENIZER.tokenize(text.lower()):
+    for tok in _TOKENIZER.tokenize(re.sub(r"(\w)\.(?=\s)", r"\1 .", text.lower())):
         parts = [p for p in tok.split("-") if p] if re.search(r"\w", tok) else [tok]
         tokens.extend(parts)
     return tokens

@@ -189,7 +189,7 @@ PRESETS: dict[str, SynthConfig] = {
                            p_attr_with_type=0.3, p_give_up=0.35, p_give_up_repair=0.1,
                            p_eld_ho=0.6, p_mishear=0.2, p_hel_guess_colour=0.95, p_eld_query=0.15,
                            p_disfluency=0.15, p_repair=0.2, da_noise=0.05, p_hear_repair=0.15,
-                           p_eld_repair=0.15, p_abandon=0.15, p_asr_error=0.12, p_verify_type=0.3),
+                           p_eld_repair=0.15, p_abandon=0.15, p_asr_error=0.12),
 }
 
 

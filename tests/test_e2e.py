@@ -90,7 +90,7 @@ def test_realise_text_substitutes_slot_values(pool):
     assert len(set(a)) == 1  # seeded
 
 
-def test_realise_text_backs_off_to_a_slot_subset(pool):
+def test_realise_text_backs_off_to_a_slot_subset(pool, tables):
     rng = np.random.default_rng(1)
     intent = Intent(da="reply-y", location="drawer")
     found = pool.candidates(intent)
@@ -99,10 +99,12 @@ def test_realise_text_backs_off_to_a_slot_subset(pool):
     text = pool.realise_text(intent, rng)
     assert text and "{" not in text and not any(loc in text for loc in INV.locations if loc != "drawer")
     # a DA the speaker never used in the corpus: the slot values alone
-    assert not any(t.da == "check" for t in pool.templates)
-    before = pool.n_fallbacks
-    assert pool.realise_text(Intent(da="check", type="cup", location="shelf"), rng) == "cup shelf"
-    assert pool.n_fallbacks == before + 1
+    moves = tables["moves"]
+    no_checks = UtterancePool.from_moves(moves[moves["da"] != "check"], INV)
+    assert not any(t.da == "check" for t in no_checks.templates)
+    before = no_checks.n_fallbacks
+    assert no_checks.realise_text(Intent(da="check", type="cup", location="shelf"), rng) == "cup shelf"
+    assert no_checks.n_fallbacks == before + 1
 
 
 def test_perceive_hook_returns_an_intent(perception):

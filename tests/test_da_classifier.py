@@ -292,7 +292,7 @@ def fixture_model(tmp_path_factory) -> TrainResult:
     augmented, _ = augment_examples(split_examples(examples, seed=0), AugmentConfig(), seed=0)
     # the fixture's long-tailed wording needs more epochs than FAST's keyword table
     return train_da(prepare_table(augmented, "fixture"), tmp_path_factory.mktemp("fixture") / "da",
-                    dataclasses.replace(FAST, epochs=30), source="fixture")
+                    dataclasses.replace(FAST, epochs=40), source="fixture")
 
 
 def test_asr_like_transcripts_beat_the_majority_class(fixture_model) -> None:

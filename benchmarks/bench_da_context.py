@@ -97,7 +97,7 @@ def main() -> int:
                 results["tfidf_lr_asr_like_accuracy"] = float((tfidf == asr["label"].to_numpy())[known].mean())
     first = next(iter(tables.values()))
     results.update(n_train=int((first["split"] == "train").sum()), n_test=int((first["split"] == "test").sum()),
-                   n_asr_like=int(len(asr)), n_ood=len(next(iter(ood.values()))) if ood else None)
+                   n_asr_like=len(asr), n_ood=len(next(iter(ood.values()))) if ood else None)
     text = json.dumps(results, indent=2)
     print(text)
     if args.out:

@@ -44,7 +44,7 @@ location, even though the listener resolves it from the context. A move
 without words (a silent gesture) has no ref annotation; `object=` is written
 whenever both type and colour are annotated.
 
-    corpus-tools synth --out DIR [--sessions N --seed S | --preset fixture|paper] [--config YAML]
+    corpus-tools synth --out DIR [--sessions N --seed S | --preset fixture|paper|ood] [--config YAML]
 """
 
 from __future__ import annotations
@@ -59,9 +59,9 @@ import tempfile
 import time
 import uuid
 from collections import Counter
-from difflib import SequenceMatcher
 from dataclasses import dataclass, field, fields, replace
 from datetime import datetime, timedelta, timezone
+from difflib import SequenceMatcher
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 

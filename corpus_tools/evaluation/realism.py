@@ -72,7 +72,7 @@ def split_sessions(session_ids: pd.Series, test_share: float = TEST_SHARE, seed:
     """The test sessions: a seeded permutation of the sorted ids, the last `test_share` of it."""
     ids = sorted(set(session_ids))
     order = np.random.default_rng(seed).permutation(len(ids))
-    n_test = max(1, int(round(test_share * len(ids)))) if len(ids) > 1 else 0
+    n_test = max(1, round(test_share * len(ids))) if len(ids) > 1 else 0
     return {ids[i] for i in order[:n_test]}
 
 

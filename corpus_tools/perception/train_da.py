@@ -2,7 +2,14 @@
 
 Input: a Parquet or CSV table with a text and a label column. With a split
 column (train/val/test) that split is used; without one (or with it empty) an
-80/10/10 split stratified by label is made here. Refused (`prepare_table`):
+80/10/10 split stratified by label is made here. With `--dialogue-col` and
+`--order-col` (and optionally `--speaker-col`) the classifier is context-aware:
+each utterance is read together with the previous turn of its dialogue as a
+second input segment ("other <previous text>", see
+`corpus_tools.perception.classifier.context_strings`), a split made here keeps
+every dialogue on one side, and the folder records the columns in
+`context.json`; without them the model reads the utterance alone (the paper's
+protocol). Refused (`prepare_table`):
 non-text values, more than MAX_MISSING_SHARE rows without a text or label (fewer
 are dropped with a warning), labels differing only in case or surrounding
 spaces, labels absent from the training split, more than MAX_LABELS labels, or
@@ -80,8 +87,14 @@ from corpus_tools.core.config import (
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
 from corpus_tools.core.tables import check_output_dir, staged_dir  # noqa: E402
-from corpus_tools.corpus.split import SPLITS, stratified_split  # noqa: E402
-from corpus_tools.perception.classifier import DAClassifier, read_text_table  # noqa: E402
+from corpus_tools.corpus.split import SPLITS, session_splits, stratified_split  # noqa: E402
+from corpus_tools.perception.classifier import (  # noqa: E402
+    CONTEXT_FILE,
+    NO_CONTEXT,
+    DAClassifier,
+    context_strings,
+    read_text_table,
+)
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -157,12 +170,24 @@ class DATrainConfig:
 
 def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", label_col: str = "label",
                   split_col: str = "split", val: float = 0.1, test: float = 0.1,
-                  seed: int = 0) -> pd.DataFrame:
-    """Columns text/label/split/augmented, the split taken from the table or made here; InputError if unusable."""
+                  seed: int = 0, context: dict[str, str | None] | None = None) -> pd.DataFrame:
+    """Columns text/label/split/augmented, the split taken from the table or made here; InputError if unusable.
+
+    `context` ({"dialogue_col", "order_col", "speaker_col"}) adds a `context` column, the previous
+    turn (`classifier.context_strings`); a split made here then keeps each dialogue on one side.
+    """
     for col in (text_col, label_col):
         if col not in df.columns:
             raise InputError(source, f"missing column {col!r} (columns: {list(df.columns)})")
     out = pd.DataFrame({"text": df[text_col], "label": df[label_col]})
+    if context is not None:   # augmented copies take the previous turn of the row they copy
+        dialogue, order = context["dialogue_col"], context["order_col"]
+        original = df[~_as_bool(df["augmented"])] if "augmented" in df.columns else df
+        previous = context_strings(original, dialogue, order, text_col, context.get("speaker_col"), source,
+                                   context.get("label_col"))
+        lookup = dict(zip(zip(original[dialogue], original[order]), previous))
+        out["context"] = [lookup.get(key, NO_CONTEXT) for key in zip(df[dialogue], df[order])]
+        out["dialogue"] = df[dialogue].astype(str)
     out["split"] = df[split_col] if split_col in df.columns else None
     out["augmented"] = _as_bool(df["augmented"]) if "augmented" in df.columns else False
     for col in ("text", "label"):
@@ -193,7 +218,12 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     if out["split"].isna().all():
         if out["augmented"].any():
             raise InputError(source, "augmented rows but no split column: split before augmenting")
-        out["split"] = stratified_split(out["label"], val, test, seed, source)
+        if context is not None:  # every dialogue on one side: the corpus's session split, by dialogue
+            dialogues = out["dialogue"].astype(str)
+            by = session_splits(dialogues.unique().tolist(), val, test, seed, source)
+            out["split"] = dialogues.map(dict(zip(by["session_id"], by["split"], strict=True))).to_numpy()
+        else:
+            out["split"] = stratified_split(out["label"], val, test, seed, source)
     else:
         _check_split(out, source, split_col)
     if out.loc[out["split"] == "train", "label"].nunique() < 2:
@@ -325,13 +355,17 @@ def score(y_true: list[str], y_pred: list[str], labels: list[str]) -> dict[str, 
     }
 
 
-def fit_baseline(texts: list[str], labels: list[str], c: float) -> Pipeline:
-    """TF-IDF (word 1-2-grams + char_wb 2-5-grams) + logistic regression fitted on (texts, labels)."""
-    features = FeatureUnion([
+def baseline_features() -> FeatureUnion:
+    """The baseline's text features: TF-IDF word 1-2-grams + char_wb 2-5-grams (unfitted)."""
+    return FeatureUnion([
         ("word", TfidfVectorizer(ngram_range=(1, 2), sublinear_tf=True)),
         ("char", TfidfVectorizer(analyzer="char_wb", ngram_range=(2, 5), sublinear_tf=True)),
     ])
-    return make_pipeline(features, LogisticRegression(C=c, max_iter=3000)).fit(texts, labels)
+
+
+def fit_baseline(texts: list[str], labels: list[str], c: float) -> Pipeline:
+    """TF-IDF (word 1-2-grams + char_wb 2-5-grams) + logistic regression fitted on (texts, labels)."""
+    return make_pipeline(baseline_features(), LogisticRegression(C=c, max_iter=3000)).fit(texts, labels)
 
 
 def train_baseline(train: pd.DataFrame, test: pd.DataFrame, labels: list[str],
@@ -363,11 +397,20 @@ def plot_confusion(matrix: list[list[int]], labels: list[str], path: Path, title
 
 # ---------------------------------------------------------------- training
 
+def _contexts(df: pd.DataFrame) -> list[str] | None:
+    """The previous-turn segment of each row, or None for an utterance-only table."""
+    return df["context"].tolist() if "context" in df.columns else None
+
+
 def _encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int) -> Dataset:
+    """Token ids of the utterance, with the previous turn as the second segment when the table has one."""
     ds = Dataset.from_pandas(pd.DataFrame({"text": df["text"].tolist(),
+                                           "context": _contexts(df) or [None] * len(df),
                                            "labels": [label2id[x] for x in df["label"]]}))
-    return ds.map(lambda b: tokenizer(b["text"], truncation=True, max_length=max_length),
-                  batched=True, remove_columns=["text"])
+    pair = "context" in df.columns
+    return ds.map(lambda b: tokenizer(b["text"], b["context"] if pair else None, truncation=True,
+                                      max_length=max_length),
+                  batched=True, remove_columns=["text", "context"])
 
 
 def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train_ds: Dataset,
@@ -395,7 +438,7 @@ def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train
                 losses.append(loss.item())
                 bar.update()
             model.eval()
-            val_score = score(val["label"].tolist(), classifier.predict(val["text"].tolist()), labels)
+            val_score = score(val["label"].tolist(), classifier.predict(val["text"].tolist(), _contexts(val)), labels)
             history.append({"epoch": epoch, "train_loss": float(np.mean(losses)),
                             "val_accuracy": val_score["accuracy"], "val_macro_f1": val_score["macro_f1"]})
             bar.set_postfix(loss=f"{history[-1]['train_loss']:.3f}", val_f1=f"{val_score['macro_f1']:.3f}")
@@ -423,8 +466,14 @@ class TrainResult:
 
 
 def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainConfig(),
-             source: object = "<table>") -> TrainResult:
-    """Train and save a DA classifier from a table prepared by `prepare_table`."""
+             source: object = "<table>", context: dict[str, str | None] | None = None) -> TrainResult:
+    """Train and save a DA classifier from a table prepared by `prepare_table`.
+
+    With `context` (the columns `prepare_table` derived the `context` column from) the model reads
+    the previous turn as a second segment and the folder records the columns in `context.json`.
+    """
+    if (context is None) != ("context" not in data.columns):
+        raise ValueError("context columns and the table's context column go together")
     out = check_output_dir(out, STAGE)
     backbone = check_backbone(cfg.backbone)
     start = time.perf_counter()
@@ -433,7 +482,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     normaliser = TextNormaliser() if cfg.normalise else None
     parts = {name: data.loc[data["split"] == name].reset_index(drop=True) for name in SPLITS}
     if normaliser is not None:
-        parts = {name: part.assign(text=part["text"].map(normaliser)) for name, part in parts.items()}
+        parts = {name: part.assign(**{c: part[c].map(normaliser) for c in ("text", "context") if c in part})
+                 for name, part in parts.items()}
     if not parts["train"]["text"].str.contains(r"\w\w", regex=True).any():
         raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
                                  "nothing to tokenise")
@@ -442,15 +492,17 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
         tokenizer.model_max_length = max_length
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
-                                  normaliser=normaliser)
+                                  normaliser=normaliser, context=context)
         train_ds = _encode(parts["train"], tokenizer, model.config.label2id, max_length)
         history, best_epoch = _fit(model, classifier, train_ds, parts["val"], labels, cfg)
-        test_score = score(parts["test"]["label"].tolist(), classifier.predict(parts["test"]["text"].tolist()), labels)
-        val_score = score(parts["val"]["label"].tolist(), classifier.predict(parts["val"]["text"].tolist()), labels)
+        test_score = score(parts["test"]["label"].tolist(),
+                           classifier.predict(parts["test"]["text"].tolist(), _contexts(parts["test"])), labels)
+        val_score = score(parts["val"]["label"].tolist(),
+                          classifier.predict(parts["val"]["text"].tolist(), _contexts(parts["val"])), labels)
         baseline, baseline_pipe = train_baseline(parts["train"], parts["test"], labels, cfg.baseline_c)
         majority = parts["train"]["label"].value_counts().idxmax()
         metrics = {
-            "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None,
+            "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None, "context": context,
             "labels": labels, "vocab_size": len(tokenizer),
             "n_train": len(parts["train"]), "n_train_augmented": int(parts["train"]["augmented"].sum()),
             "n_val": len(parts["val"]), "n_test": len(parts["test"]),
@@ -467,6 +519,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         tokenizer.save_pretrained(tmp)
         if normaliser is not None:
             normaliser.save(tmp)
+        if context is not None:
+            (tmp / CONTEXT_FILE).write_text(json.dumps(context, indent=2) + "\n", encoding="utf-8")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
@@ -485,6 +539,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int)
     parser.add_argument("--seed", type=int)
     parser.add_argument("--threads", type=int, help="torch threads (default 1)")
+    parser.add_argument("--dialogue-col", help="context: column naming the dialogue of each turn; with --order-col the "
+                                               "previous turn becomes a second input segment (default: utterance only)")
+    parser.add_argument("--order-col", help="context: column ordering the turns within a dialogue (e.g. start_s)")
+    parser.add_argument("--speaker-col", help="context: column naming the speaker (marks a speaker change)")
+    parser.add_argument("--context-label", action="store_true",
+                        help="context: the previous turn's act (from --label-col) precedes its text; predict-da "
+                             "then needs that column, holding known or predicted acts")
 
 
 def load_config(args: argparse.Namespace) -> DATrainConfig:
@@ -501,9 +562,16 @@ def load_config(args: argparse.Namespace) -> DATrainConfig:
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args)
     check_output_dir(args.out, STAGE)
+    if (args.dialogue_col is None) != (args.order_col is None):
+        raise InputError("command line", "--dialogue-col and --order-col go together")
+    if args.context_label and args.dialogue_col is None:
+        raise InputError("command line", "--context-label needs --dialogue-col and --order-col")
+    context = None if args.dialogue_col is None else {
+        "dialogue_col": args.dialogue_col, "order_col": args.order_col, "speaker_col": args.speaker_col,
+        "label_col": args.label_col if args.context_label else None}
     table = prepare_table(read_text_table(args.data), args.data, args.text_col, args.label_col,
-                          args.split_col, cfg.val, cfg.test, cfg.seed)
-    metrics = train_da(table, args.out, cfg, source=args.data).metrics
+                          args.split_col, cfg.val, cfg.test, cfg.seed, context)
+    metrics = train_da(table, args.out, cfg, source=args.data, context=context).metrics
     log.info("trained DA classifier on %d rows (%d epochs, best %d, %.1f s): test accuracy %.3f, macro-F1 %.3f; "
              "baseline accuracy %.3f, macro-F1 %.3f -> %s", metrics["n_train"], metrics["epochs"],
              metrics["best_epoch"], metrics["wall_time_s"], metrics["accuracy"], metrics["macro_f1"],

@@ -47,7 +47,7 @@ def test_context_strings_follow_the_order_within_each_dialogue() -> None:
 def test_context_model_beats_the_utterance_only_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     table, config = tmp_path / "turns.csv", tmp_path / "fast.yaml"
     _dialogues(100, 0).to_csv(table, index=False)
-    config.write_text("train_da:\n  epochs: 6\n  batch_size: 16\n  lr: 0.001\n  patience: 0\n")
+    config.write_text("train_da:\n  epochs: 6\n  batch_size: 16\n  lr: 0.003\n  patience: 0\n")
     common = ["train-da", "--data", str(table), "--config", str(config), "--seed", "0"]
     assert main(common + ["--out", str(tmp_path / "ctx"), "--dialogue-col", "dialogue", "--order-col", "turn",
                           "--speaker-col", "speaker"]) == 0

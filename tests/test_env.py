@@ -20,7 +20,7 @@ from corpus_tools.core.spec import (
     Var,
     legal,
 )
-from corpus_tools.dialogue.belief import Goal, Scene
+from corpus_tools.dialogue.belief import Goal
 from corpus_tools.dialogue.features import OBSERVATION_LAYOUT, USER_HEADS, FeatureLayout
 from corpus_tools.env.find_task import (
     BatchedFindTaskEnv,
@@ -30,10 +30,8 @@ from corpus_tools.env.find_task import (
 )
 from corpus_tools.simulator.usermodel import (
     RuleUser,
-    realise,
     realise_batch,
     sample_heads,
-    sample_heads_row,
 )
 
 A = ACTION_ID
@@ -283,8 +281,9 @@ def test_rule_user_probabilities_and_sampling():
     assert p["da"][A["ask_object"]].argmax() == INV.da_tags.index("reply-w")
     u = np.random.default_rng(1).random((10, 6))
     batch = sample_heads(p, u)
-    for i in range(10):
-        row = sample_heads_row({k: v[i:i + 1] for k, v in p.items()}, u[i].tolist())
+    for i in range(10):  # the same uniforms give the same samples whatever the batch size
+        one = sample_heads({k: v[i:i + 1] for k, v in p.items()}, u[i:i + 1])
+        row = (one["da"][0], tuple(one["slots"][0]), one["point"][0], one["ho"][0])
         assert row == (batch["da"][i], tuple(batch["slots"][i]), batch["point"][i], batch["ho"][i])
 
 
@@ -296,18 +295,26 @@ def test_rule_user_confirms_and_denies_truthfully():
     assert p[0].argmax() == INV.da_tags.index("reply-y") and p[1].argmax() == INV.da_tags.index("reply-n")
 
 
+def realise(head: dict, goal: Goal, believed: str, rng: np.random.Generator) -> Intent:
+    """One head sample realised through `realise_batch` and decoded."""
+    codec = IntentCodec(INV)
+    heads = {"da": np.array([head["da"]]), "slots": np.array([head["slots"]], bool), "point": np.array([head["point"]]),
+             "ho": np.array([head["ho"]])}
+    codes = realise_batch(heads, np.array([INV.types.index(goal.type)]), np.array([INV.attributes.index(goal.attribute)]),
+                          np.array([INV.locations.index(believed)]), codec, np.array([rng.random()]))
+    return codec.decode(tuple(c[0] for c in codes))
+
+
 def test_realise_fills_slots_from_goal_and_belief():
     goal = Goal("red-cup", "cup", "red", "drawer")
-    scene = Scene(INV.locations, (("red-cup", "blue-cup"), ("green-ball", "white-cup"), ("red-plate", "blue-ball")))
     rng = np.random.default_rng(0)
     da = INV.da_tags.index("instruct")
-    it = realise({"da": da, "slots": [True, True, True], "point": 1, "ho": 0}, goal, "shelf", scene, rng, INV)
+    it = realise({"da": da, "slots": [True, True, True], "point": 1, "ho": 0}, goal, "shelf", rng)
     assert it == Intent("instruct", "cup", "red", "shelf", "red-cup", "shelf", None)
-    silent = realise({"da": len(INV.da_tags), "slots": [True, True, True], "point": 2, "ho": 1}, goal, "shelf",
-                     scene, rng, INV)
+    silent = realise({"da": len(INV.da_tags), "slots": [True, True, True], "point": 2, "ho": 1}, goal, "shelf", rng)
     assert silent == Intent(point_target="red-cup", ho_action=INV.ho_actions[0])
-    elsewhere = {realise({"da": da, "slots": [False] * 3, "point": 3, "ho": 0}, goal, "shelf", scene, rng,
-                         INV).point_target for _ in range(50)}
+    elsewhere = {realise({"da": da, "slots": [False] * 3, "point": 3, "ho": 0}, goal, "shelf", rng).point_target
+                 for _ in range(50)}
     assert elsewhere == {"drawer", "cabinet"}
     codec = IntentCodec(INV)
     heads = {"da": np.array([da]), "slots": np.array([[True, False, True]]), "point": np.array([3]),

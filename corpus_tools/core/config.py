@@ -145,6 +145,17 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
         raise InputError(source, f"bad {name} section: {exc}") from None
 
 
+def load_stage_section(cls: type[T], path: str | Path | None, section: str,
+                       overrides: Mapping[str, Any] | None = None, base: T | None = None) -> T:
+    """A stage's settings: the `section` of its YAML config file (no file: `base` or the dataclass
+    defaults), then the command line's `overrides` that were given (None values are not), both
+    checked by `section_from_dict` (one line naming the file or "command line" when wrong)."""
+    data = load_yaml(path).get(section) if path is not None else None
+    cfg = section_from_dict(cls, data, path or "<defaults>", base=base, section=section)
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    return section_from_dict(cls, given, "command line", base=cfg, section=section) if given else cfg
+
+
 def corpus_config_from_dict(data: dict[str, Any] | None, source: str = "<config>") -> CorpusConfig:
     data = data or {}
     inv = _build(Inventory, data.get("inventory") or {}, source)

@@ -35,7 +35,7 @@ import pandas as pd
 from sklearn.model_selection import train_test_split
 
 from corpus_tools.core import tables
-from corpus_tools.core.config import load_yaml, section_from_dict
+from corpus_tools.core.config import load_stage_section
 from corpus_tools.core.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -211,11 +211,8 @@ class SplitConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    section = load_yaml(args.config).get("split") if args.config else None
-    cfg = section_from_dict(SplitConfig, section, args.config or "<defaults>", section="split")
-    overrides = {k: v for k, v in (("seed", args.seed), ("protocol", args.protocol), ("val", args.val),
-                                   ("test", args.test)) if v is not None}
-    cfg = section_from_dict(SplitConfig, overrides, "command line", base=cfg, section="split")
+    cfg = load_stage_section(SplitConfig, args.config, "split",
+                             {k: getattr(args, k) for k in ("seed", "protocol", "val", "test")})
     df = tables.read_df(args.data, "da_examples")
     if len(df) == 0:
         raise InputError(args.data, "da_examples table is empty")

@@ -203,6 +203,18 @@ def true_state(hyp: np.ndarray, goal_type: np.ndarray, believed_loc: np.ndarray,
     return out
 
 
+def referent_values(action: int, inventory: Inventory) -> tuple[str, ...]:
+    """The names a HEL action's referent code indexes: types (verify_type), locations (verify /
+    search_location), objects (verify_object, hand_over, put_back); () for the other actions."""
+    if action == VERIFY_TYPE:
+        return tuple(inventory.types)
+    if action in (VERIFY_LOCATION, SEARCH_LOCATION):
+        return tuple(inventory.locations)
+    if action in (VERIFY_OBJECT, HAND_OVER, PUT_BACK):
+        return tuple(inventory.objects)
+    return ()
+
+
 def referent_match(action: np.ndarray, target: np.ndarray, goal_type: np.ndarray, believed_loc: np.ndarray,
                    goal_obj: np.ndarray) -> np.ndarray:
     """REF_* codes of the referent HEL's action expressed (`target`: a type code for
@@ -234,9 +246,14 @@ class BeliefTracker:
         return tuple(Var(int(v)) for v in self._state[0])  # type: ignore[return-value]
 
     @property
+    def hyp_codes(self) -> tuple[int, int, int, int]:
+        """The hypotheses as codes (type, attribute, location, object in hand; -1 none)."""
+        return tuple(int(v) for v in self._hyp[0])  # type: ignore[return-value]
+
+    @property
     def hyp(self) -> Hypotheses:
         inv = self.inventory
-        t, a, loc, obj = (int(v) for v in self._hyp[0])
+        t, a, loc, obj = self.hyp_codes
         return Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
                           inv.locations[loc] if loc >= 0 else None, inv.objects[obj] if obj >= 0 else None)
 

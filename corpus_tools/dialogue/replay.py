@@ -46,16 +46,12 @@ from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, Intent, IntentCodec
 from corpus_tools.dialogue.belief import (
     HAND_OVER,
-    PUT_BACK,
     REF_NONE,
-    SEARCH_LOCATION,
-    VERIFY_LOCATION,
-    VERIFY_OBJECT,
-    VERIFY_TYPE,
     BeliefTracker,
     Goal,
     Hypotheses,
     referent_match,
+    referent_values,
     true_state,
 )
 from corpus_tools.dialogue.features import FeatureLayout, ObservationLayout, point_class
@@ -286,11 +282,8 @@ def expressed_referent(action: int, target: str | None, goal: Goal, believed: st
                        codec: IntentCodec) -> int:
     """`belief.referent_match` for one HEL action given by names."""
     inv = codec.inventory
-    names = {VERIFY_TYPE: inv.types, VERIFY_LOCATION: inv.locations, SEARCH_LOCATION: inv.locations}
-    values = names.get(action, inv.objects)
+    values = referent_values(action, inv)
     code = values.index(target) if target in values else -1
-    if action not in (VERIFY_TYPE, VERIFY_LOCATION, SEARCH_LOCATION, VERIFY_OBJECT, HAND_OVER, PUT_BACK):
-        code = -1
     return int(referent_match(np.array([action]), np.array([code]), np.array([inv.types.index(goal.type)]),
                               np.array([inv.locations.index(believed) if believed else -1]),
                               np.array([inv.objects.index(goal.object)]))[0])

@@ -237,6 +237,14 @@ def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> 
             "objects": objects.reshape(b, n_l, n_s)}
 
 
+def best_slot(objects: np.ndarray, shown: np.ndarray, hyp_type: np.ndarray, hyp_attr: np.ndarray,
+              n_attr: int) -> np.ndarray:
+    """The object verify_object takes out, per row: objects [B, S] codes at the location, shown
+    [B, S]; the best type match, then one not shown yet, then the attribute match, then scene order."""
+    score = 4 * (objects // n_attr == hyp_type[:, None]) + 2 * ~shown + (objects % n_attr == hyp_attr[:, None])
+    return np.argmax(score, axis=1)
+
+
 PerceiveHook = Callable[[Intent, np.random.Generator], Intent]
 BatchPerceiveHook = Callable[[IntentCodes, np.random.Generator], IntentCodes]
 
@@ -300,8 +308,6 @@ class BatchedFindTaskEnv:
         self.observation_space = spaces.Box(0.0, 1.0, shape=(n, self.obs_layout.size), dtype=np.float32)
         self._n_a = len(inv.attributes)
         self._n_l = len(inv.locations)
-        self._obj_type = np.arange(len(inv.objects)) // self._n_a
-        self._obj_attr = np.arange(len(inv.objects)) % self._n_a
         ho = ("none",) + tuple(inv.ho_actions)
         self._ho_always = np.array([h == "none" or h in ELD_HO_ALWAYS for h in ho])
         self._ho_opened = self._ho_always | np.array([h in ELD_HO_OPENED for h in ho])
@@ -453,9 +459,7 @@ class BatchedFindTaskEnv:
         li = np.maximum(h_l, 0)
         objs_at = self.objects[rows, li]
         shown_at = self.shown[rows, li]
-        score = (4 * (self._obj_type[objs_at] == h_t[:, None]) + 2 * ~shown_at
-                 + (self._obj_attr[objs_at] == h_a[:, None]))
-        slot = np.argmax(score, axis=1)
+        slot = best_slot(objs_at, shown_at, h_t, h_a, self._n_a)
         x_obj = np.where(take, objs_at[idx, slot], -1)
         shown_rows = self.shown[sel]
         shown_rows[idx[take], li[take], slot[take]] = True
@@ -629,8 +633,7 @@ class FindTaskEnv(gymnasium.Env):
                          inv.locations[loc] if loc >= 0 else None, inv.objects[obj] if obj >= 0 else None)
         last = int(self.batch.last_hel[0])
         tgt = int(info["hel_target"][0])
-        names = {VERIFY_TYPE: inv.types, VERIFY_LOCATION: inv.locations, SEARCH_LOCATION: inv.locations}
-        target = None if tgt < 0 else names.get(last, inv.objects)[tgt]
+        target = None if tgt < 0 else rules.referent_values(last, inv)[tgt]
         row = [IntentCodes(*(x[:1] for x in info[k])) for k in ("clean", "perceived")]
         return {"action_mask": info["action_mask"][0].copy(), "clean_intent": c.decode_many(row[0])[0],
                 "perceived_intent": c.decode_many(row[1])[0],

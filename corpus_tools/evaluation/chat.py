@@ -59,7 +59,7 @@ from corpus_tools.dialogue.belief import (
 )
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
-from corpus_tools.env.find_task import EnvConfig, action_mask
+from corpus_tools.env.find_task import EnvConfig, action_mask, best_slot
 
 if TYPE_CHECKING:
     from corpus_tools.perception.extractor import ActionExtractor
@@ -148,12 +148,10 @@ class ChatWorld:
         self.tracker = BeliefTracker(self.inventory)
 
     def _best_slot(self, location: str) -> int:
-        hyp = self.tracker.hyp
-        scores = []
-        for j, obj in enumerate(self.scene.objects_at(location)):
-            attr, type_ = self.inventory.split_object(obj)
-            scores.append(4 * (type_ == hyp.type) + 2 * ((location, j) not in self.shown) + (attr == hyp.attribute))
-        return int(np.argmax(scores))
+        inv, (t, a, _, _) = self.inventory, self.tracker.hyp_codes
+        objects = np.array([[inv.objects.index(o) for o in self.scene.objects_at(location)]])
+        shown = np.array([[(location, j) in self.shown for j in range(objects.shape[1])]])
+        return int(best_slot(objects, shown, np.array([t]), np.array([a]), len(inv.attributes))[0])
 
     def execute(self, action: int, refused: bool = False) -> tuple[str | None, str]:
         """Carry out HEL's (legal) action: (its target, a description of the physical part)."""

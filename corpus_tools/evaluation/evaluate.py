@@ -88,7 +88,7 @@ from corpus_tools.core.config import (
     Inventory,
     config_hash,
     load_corpus_config,
-    load_yaml,
+    load_stage_section,
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError
@@ -98,13 +98,10 @@ from corpus_tools.core.tables import (
     atomic_write_bytes,
     atomic_write_text,
     check_output_dir,
-    read_df,
     staged_dir,
 )
 from corpus_tools.corpus.split import (
     add_splits_argument,
-    load_or_make_split,
-    sessions_of,
 )
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
@@ -693,15 +690,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def load_config(args: argparse.Namespace) -> EvalConfig:
     """The YAML `evaluate:` section with the command-line overrides applied."""
-    section = load_yaml(args.config).get("evaluate") if args.config else None
-    cfg = EvalConfig.from_dict(section, args.config or "<defaults>")
-    overrides = {k: v for k, v in (("episodes", args.episodes), ("eval_seed", args.eval_seed),
-                                   ("record_episodes", args.record_episodes),
-                                   ("seeds", tuple(args.seeds) if args.seeds else None)) if v is not None}
-    try:
-        return dataclasses.replace(cfg, **overrides)
-    except ValueError as exc:
-        raise InputError("command line", str(exc)) from None
+    return load_stage_section(EvalConfig, args.config, "evaluate",
+                              {"episodes": args.episodes, "eval_seed": args.eval_seed,
+                               "record_episodes": args.record_episodes, "seeds": args.seeds})
 
 
 def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta: dict[str, Any],
@@ -732,10 +723,8 @@ def load_end_to_end(args: argparse.Namespace, inventory: Inventory) -> EndToEndP
         raise InputError("command line", "the end-to-end condition needs --da-model, --extractor and --tables")
     from corpus_tools.perception.end_to_end import EndToEndPerception, UtterancePool
 
-    moves = read_df(Path(args.tables) / "moves.parquet", "moves")
-    split = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)
-    pool = UtterancePool.from_moves(moves, inventory, sessions=sessions_of(split, "test"))
-    return EndToEndPerception(pool, args.da_model, args.extractor)
+    return EndToEndPerception(UtterancePool.held_out(args.tables, inventory, args.splits), args.da_model,
+                              args.extractor)
 
 
 def run(args: argparse.Namespace) -> int:

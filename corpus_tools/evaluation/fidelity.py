@@ -37,7 +37,10 @@ import pandas as pd
 from scipy.spatial.distance import jensenshannon
 from tqdm import tqdm
 
-from corpus_tools.core.config import Inventory, load_yaml, section_from_dict
+from corpus_tools.core.config import (
+    Inventory,
+    load_stage_section,
+)
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png
 from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, N_ACTIONS, IntentCodes
@@ -313,10 +316,7 @@ class FidelityConfig:
 
 def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, STAGE)
-    section = load_yaml(args.config).get("fidelity") if args.config else None
-    cfg = section_from_dict(FidelityConfig, section, args.config or "<defaults>", section="fidelity")
-    cli = {k: getattr(args, k) for k in ("episodes", "seed") if getattr(args, k) is not None}
-    cfg = section_from_dict(FidelityConfig, cli, "command line", base=cfg, section="fidelity")
+    cfg = load_stage_section(FidelityConfig, args.config, "fidelity", {k: getattr(args, k) for k in ("episodes", "seed")})
     moves, tasks = read_tables(args.tables)
     splits = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)
     res = fidelity(moves, tasks, args.simulator, args.out, cfg.episodes, cfg.seed, progress=True, splits=splits)

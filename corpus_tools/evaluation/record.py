@@ -56,8 +56,7 @@ from corpus_tools.core.config import (
     Inventory,
     config_hash,
     load_corpus_config,
-    load_yaml,
-    section_from_dict,
+    load_stage_section,
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.mcap_io import (
@@ -69,8 +68,6 @@ from corpus_tools.core.spec import STATE_VARS, Intent, Var
 from corpus_tools.core.tables import read_df
 from corpus_tools.corpus.split import (
     add_splits_argument,
-    load_or_make_split,
-    sessions_of,
 )
 from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
@@ -120,9 +117,7 @@ def utterance_realiser(tables: Path | None, inventory: Inventory,
         UtterancePool,  # only needed with --tables
     )
 
-    moves = read_df(Path(tables) / "moves.parquet", "moves")
-    split = load_or_make_split(splits, moves["session_id"].astype(str).unique().tolist(), tables)
-    pool = UtterancePool.from_moves(moves, inventory, sessions=sessions_of(split, "test"))
+    pool = UtterancePool.held_out(tables, inventory, splits)
     return (lambda intent, rng: pool.realise_text(intent, rng) or None), f"corpus:{Path(tables).name}:test"
 
 
@@ -279,10 +274,8 @@ class RecordConfig:
 
 def load_config(args: argparse.Namespace) -> RecordConfig:
     """The `record:` section of --config with the command line's overrides."""
-    section = load_yaml(args.config).get("record") if args.config else None
-    cfg = section_from_dict(RecordConfig, section, args.config or "<defaults>", section="record")
-    cli = {k: getattr(args, k) for k in ("episodes", "seed", "noise", "max_turns") if getattr(args, k) is not None}
-    return section_from_dict(RecordConfig, cli, "command line", base=cfg, section="record")
+    return load_stage_section(RecordConfig, args.config, "record",
+                              {k: getattr(args, k) for k in ("episodes", "seed", "noise", "max_turns")})
 
 
 

@@ -52,10 +52,15 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from corpus_tools.core.config import load_yaml, section_from_dict
+from corpus_tools.core.config import load_stage_section
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, png_bytes
-from corpus_tools.core.tables import atomic_write_bytes, atomic_write_text, check_output_dir, staged_dir
+from corpus_tools.core.tables import (
+    atomic_write_bytes,
+    atomic_write_text,
+    check_output_dir,
+    staged_dir,
+)
 
 if TYPE_CHECKING:
     from corpus_tools.evaluation.evaluate import RunLog
@@ -460,11 +465,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    section = load_yaml(args.config).get("study") if args.config else None
-    cfg = section_from_dict(StudyConfig, section, args.config or "<defaults>", section="study")
-    if args.first_trials is not None:
-        cfg = section_from_dict(StudyConfig, {"first_trials": args.first_trials}, "--first-trials", base=cfg,
-                                section="study")
+    cfg = load_stage_section(StudyConfig, args.config, "study", {"first_trials": args.first_trials})
     trials = read_table(args.trials, TRIAL_COLUMNS, "trials")
     q = read_table(args.questionnaire, QUESTIONNAIRE_COLUMNS, "questionnaire") if args.questionnaire else None
     base = read_table(args.baseline, ("subject",), "baseline") if args.baseline else None

@@ -54,7 +54,7 @@ from corpus_tools.core import tables
 from corpus_tools.core.config import (
     Inventory,
     load_corpus_config,
-    load_yaml,
+    load_stage_section,
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError
@@ -399,13 +399,11 @@ def scene_words(inventory: Inventory) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    section = load_yaml(args.config).get("augment") if args.config else None
-    config = AugmentConfig.from_dict(section, args.config)
+    config = load_stage_section(AugmentConfig, args.config, "augment", {"seed": args.seed})
     inventory = load_corpus_config(args.config).inventory
     config = dataclasses.replace(config, protected_words=config.protected_words + scene_words(inventory))
     df = tables.read_df(args.data, "da_examples")
-    seed = config.seed if args.seed is None else args.seed
-    out, stats = augment_examples(df, config, seed, source=args.data, progress=True)
+    out, stats = augment_examples(df, config, config.seed, source=args.data, progress=True)
     tables.write_df(out, "da_examples", args.out)
     log.info("%s -> %s (%d rows)", stats.summary(), args.out, len(out))
     return 0

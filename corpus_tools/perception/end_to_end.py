@@ -38,6 +38,8 @@ import pandas as pd
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import Intent, IntentCodec, IntentCodes
+from corpus_tools.core.tables import read_df
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
 from corpus_tools.perception.classifier import DAClassifier
 from corpus_tools.perception.extractor import (
     ActionExtractor,
@@ -156,6 +158,17 @@ class UtterancePool:
         if not templates:
             raise InputError("moves table", f"no {speaker} utterance with a dialogue act to build a pool from")
         return cls(templates, inv, dropped)
+
+    @classmethod
+    def held_out(cls, tables: str | Path, inventory: Inventory | None = None,
+                 splits: str | Path | None = None) -> UtterancePool:
+        """The pool of the held-out test sessions of the session split (`splits`, else the default
+        split of the tables' sessions) of the moves table in the folder `tables`: words that never
+        fitted the classifier, the extractor or the simulator."""
+        moves = read_df(Path(tables) / "moves.parquet", "moves")
+        split = load_or_make_split(None if splits is None else Path(splits),
+                                   moves["session_id"].astype(str).unique().tolist(), tables)
+        return cls.from_moves(moves, inventory, sessions=sessions_of(split, "test"))
 
     def __len__(self) -> int:
         return len(self.templates)

@@ -32,7 +32,7 @@ from tqdm import tqdm
 from corpus_tools.core.config import (
     Inventory,
     load_corpus_config,
-    load_yaml,
+    load_stage_section,
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError
@@ -106,13 +106,14 @@ class ExtractorConfig:
     landmarks: tuple[str, ...] = ("next to", "behind", "beside", "in front of", "near", "under", "by", "above",
                                   "below", "on top of")
 
+    def __post_init__(self) -> None:
+        if self.min_count < 1 or not 0.0 < self.min_precision <= 1.0:
+            raise ValueError("extractor min_count must be >= 1 and min_precision in (0, 1]")
+
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None, source: str = "<config>") -> ExtractorConfig:
-        """Build from a YAML mapping; unknown keys are an InputError naming `source`."""
-        cfg = section_from_dict(cls, data, source, section="extractor")
-        if cfg.min_count < 1 or not 0.0 < cfg.min_precision <= 1.0:
-            raise InputError(source, "extractor min_count must be >= 1 and min_precision in (0, 1]")
-        return cfg
+        """Build from a YAML mapping; unknown keys and bad values are an InputError naming `source`."""
+        return section_from_dict(cls, data, source, section="extractor")
 
 
 # ---------------------------------------------------------------- tokens and lemmas
@@ -589,8 +590,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _load_config(path: Path | None) -> tuple[Inventory, ExtractorConfig]:
     inventory = load_corpus_config(path).inventory
-    section = (load_yaml(path).get("extractor") if path else None) or {}
-    return inventory, ExtractorConfig.from_dict(section, str(path or "<defaults>"))
+    return inventory, load_stage_section(ExtractorConfig, path, "extractor")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -80,10 +80,7 @@ from transformers import (  # noqa: E402
     set_seed,
 )
 
-from corpus_tools.core.config import (
-    load_yaml,  # noqa: E402
-    section_from_dict,
-)
+from corpus_tools.core.config import load_stage_section, section_from_dict  # noqa: E402
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
 from corpus_tools.core.tables import check_output_dir, staged_dir  # noqa: E402
@@ -550,13 +547,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def load_config(args: argparse.Namespace) -> DATrainConfig:
     """The YAML `train_da:` section with the command-line overrides applied."""
-    section = load_yaml(args.config).get("train_da") if args.config else None
-    cfg = DATrainConfig.from_dict(section, args.config)
-    overrides = {k: getattr(args, k) for k in ("backbone", "epochs", "seed", "threads") if getattr(args, k) is not None}
-    try:
-        return dataclasses.replace(cfg, **overrides)
-    except ValueError as exc:
-        raise InputError("command line", f"bad option: {exc}") from None
+    return load_stage_section(DATrainConfig, args.config, "train_da",
+                              {k: getattr(args, k) for k in ("backbone", "epochs", "seed", "threads")})
 
 
 def run(args: argparse.Namespace) -> int:

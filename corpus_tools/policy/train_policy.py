@@ -24,14 +24,17 @@ built in a temporary folder next to --out and moved into place at the end.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from corpus_tools.core.config import Inventory, load_corpus_config, load_yaml
+from corpus_tools.core.config import (
+    Inventory,
+    load_corpus_config,
+    load_stage_section,
+)
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png, twin_plot
 from corpus_tools.core.tables import check_output_dir, read_df, staged_dir
@@ -86,19 +89,8 @@ def _table(folder: Path, name: str) -> Path:
 
 
 
-def _section(args: argparse.Namespace, name: str) -> dict[str, Any] | None:
-    return load_yaml(args.config).get(name) if args.config else None
-
-
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
-    return {k: getattr(args, k) for k in ("seed", "episodes") if getattr(args, k) is not None}
-
-
-def _replace(cfg: Any, args: argparse.Namespace) -> Any:
-    try:
-        return dataclasses.replace(cfg, **_overrides(args))
-    except ValueError as exc:
-        raise InputError("command line", f"bad option: {exc}") from None
+    return {k: getattr(args, k) for k in ("seed", "episodes")}
 
 
 # --------------------------------------------------------------------------- plots
@@ -145,7 +137,7 @@ def run_dagger(args: argparse.Namespace, inventory: Inventory) -> None:
         raise InputError("command line", "--algo dagger needs --tables (the corpus expert comes from them)")
     if args.init is not None or args.preset not in (None, "paper"):
         raise InputError("command line", "--init and --preset other than paper are DQN options")
-    cfg = _replace(DAggerConfig.from_dict(_section(args, "dagger"), args.config or "<defaults>"), args)
+    cfg = load_stage_section(DAggerConfig, args.config, "dagger", _overrides(args))
     expert = load_expert(args.tables, inventory, args.splits)
     user, user_name = load_user(args.simulator, inventory)
 
@@ -169,7 +161,7 @@ def run_dagger(args: argparse.Namespace, inventory: Inventory) -> None:
 def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
     preset = args.preset or "paper"
     base = DQNConfig.preset(preset)
-    cfg = _replace(DQNConfig.from_dict(_section(args, "dqn"), base, args.config or "<defaults>"), args)
+    cfg = load_stage_section(DQNConfig, args.config, "dqn", _overrides(args), base=base)
     init = None
     if cfg.init == "checkpoint":
         if args.init is None:

@@ -49,7 +49,7 @@ from tqdm import tqdm
 from corpus_tools.core.config import (
     Inventory,
     load_corpus_config,
-    load_yaml,
+    load_stage_section,
     section_from_dict,
 )
 from corpus_tools.core.errors import InputError
@@ -479,16 +479,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def load_config(args: argparse.Namespace) -> tuple[Inventory, SimulatorConfig]:
     """The inventory and the `simulator:` section with command-line overrides."""
     inventory = load_corpus_config(args.config).inventory
-    section = load_yaml(args.config).get("simulator") if args.config else None
-    if section is not None and not isinstance(section, dict):
-        raise InputError(args.config, "simulator: must be a mapping")
-    cfg = SimulatorConfig.from_dict(section, args.config)
-    overrides = {k: getattr(args, k) for k in ("seed", "epochs", "misunderstanding_ratio")
-                 if getattr(args, k) is not None}
-    try:
-        return inventory, dataclasses.replace(cfg, **overrides)
-    except ValueError as exc:
-        raise InputError("command line", f"bad option: {exc}") from None
+    return inventory, load_stage_section(SimulatorConfig, args.config, "simulator",
+                                         {k: getattr(args, k) for k in ("seed", "epochs", "misunderstanding_ratio")})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -21,10 +21,7 @@ location / at the goal object / elsewhere), `ho` (none + the H-O actions).
 
 from __future__ import annotations
 
-from bisect import bisect_right
-from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import accumulate
 from pathlib import Path
 from typing import Protocol
 
@@ -35,10 +32,8 @@ from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import (
     ACTION_NAMES,
     N_ACTIONS,
-    Intent,
     IntentCodec,
     IntentCodes,
-    other_index,
 )
 from corpus_tools.dialogue.belief import (
     HAND_OVER,
@@ -48,8 +43,6 @@ from corpus_tools.dialogue.belief import (
     VERIFY_LOCATION,
     VERIFY_OBJECT,
     VERIFY_TYPE,
-    Goal,
-    Scene,
 )
 from corpus_tools.dialogue.features import (
     POINT_BELIEF,
@@ -194,69 +187,11 @@ def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.nd
             "point": _categorical(probs["point"], u[:, 4]), "ho": _categorical(probs["ho"], u[:, 5])}
 
 
-def _categorical_row(p: list[float], u: float) -> int:
-    cum = list(accumulate(p))
-    return min(bisect_right(cum, u * cum[-1]), len(p) - 1)
-
-
-def sample_heads_row(probs: dict[str, np.ndarray], u: Sequence[float]) -> tuple[int, tuple[bool, bool, bool], int, int]:
-    """`sample_heads` for row 0 of `probs` in plain Python (the single environment's fast path;
-    sequential sums, so it draws exactly what `sample_heads` draws): (da, slots, point, ho)."""
-    slots = probs["slots"][0].tolist()
-    return (_categorical_row(probs["da"][0].tolist(), u[0]),
-            (u[1] < slots[0], u[2] < slots[1], u[3] < slots[2]),
-            _categorical_row(probs["point"][0].tolist(), u[4]), _categorical_row(probs["ho"][0].tolist(), u[5]))
-
-
-
-
-def realise_u(da: int, slots: tuple[bool, bool, bool], point: int, ho: int, goal: Goal,
-              believed_location: str, inventory: Inventory, u_elsewhere: float) -> Intent:
-    """Clean intent from head indices: slot values from ELD's goal and believed location;
-    pointing elsewhere picks another location with `u_elsewhere`. Speech slots need a DA
-    (silence carries no words)."""
-    tags = inventory.da_tags
-    tag = tags[da] if da < len(tags) else None
-    speech = tag is not None
-    type_ = goal.type if speech and slots[0] else None
-    attr = goal.attribute if speech and slots[1] else None
-    loc = believed_location if speech and slots[2] else None
-    if point == POINT_BELIEF:
-        target = believed_location
-    elif point == POINT_GOAL:
-        target = goal.object
-    elif point == POINT_ELSEWHERE:
-        locs = inventory.locations
-        target = locs[other_index(u_elsewhere, len(locs), locs.index(believed_location))]
-    else:
-        target = None
-    return Intent(da=tag, type=type_, attribute=attr, location=loc,
-                  object=goal.object if type_ is not None and attr is not None else None,
-                  point_target=target, ho_action=inventory.ho_actions[ho - 1] if ho > 0 else None)
-
-
-def realise(head_samples: dict, goal: Goal, believed_location: str, scene: Scene,
-            rng: np.random.Generator, inventory: Inventory | None = None) -> Intent:
-    """Turn one sample of the heads ({"da": int, "slots": 3 bools, "point": int, "ho": int})
-    into a clean Intent. Pointing "elsewhere" goes to another of the scene's locations
-    (which must be the inventory's)."""
-    inv = inventory or Inventory()
-    if tuple(scene.locations) != tuple(inv.locations):
-        raise ValueError("scene locations differ from the inventory's")
-    slots = tuple(bool(x) for x in np.asarray(head_samples["slots"]).reshape(-1)[:3])
-    return realise_u(int(head_samples["da"]), slots, int(head_samples["point"]),
-                     int(head_samples["ho"]), goal, believed_location, inv, float(rng.random()))
-
-
-# --------------------------------------------------------------------------- intents as integer codes
-
-
-
-
-
 def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr: np.ndarray,
                   belief: np.ndarray, codec: IntentCodec, u_elsewhere: np.ndarray) -> IntentCodes:
-    """Vectorised `realise_u` on codes (same choices for the same uniforms)."""
+    """Clean intents (codes) from head samples: slot values from ELD's goal and believed location
+    `belief`; pointing "elsewhere" takes another location with `u_elsewhere`; speech slots need a
+    DA (silence carries no words)."""
     da = np.where(heads["da"] < codec.n_da, heads["da"], -1)
     speech = da >= 0
     slots = heads["slots"] & speech[:, None]

@@ -29,7 +29,7 @@ from corpus_tools.policy.policies import CorpusExpert, RulePolicy
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 INV = Inventory()
-SCRIPT = "I want the red cup\nit is in the drawer\nyes that one\n"
+SCRIPT = "I want the red cup\nit is in the drawer\nyes that one\nyes\n"
 GOAL = "red-cup@drawer"
 
 
@@ -92,8 +92,11 @@ def test_world_shows_the_best_match_at_the_location() -> None:
     goal = parse_goal("red-cup@drawer", INV)
     world = ChatWorld(build_scene(goal, INV, 3, np.random.default_rng(0)), INV)
     world.tracker.observe_user(perceiver()("the red cup in the drawer")[0])
-    target, what = world.execute(ACTION_ID["verify_object"])
-    assert target == "red-cup" and "drawer" in what and world.tracker.hyp.object == "red-cup"
+    done, target, what = world.execute(ACTION_ID["verify_object"])  # the drawer is closed: HEL opens it
+    assert (done, target) == (ACTION_ID["search_location"], "drawer") and world.tracker.hyp.object is None
+    done, target, what = world.execute(ACTION_ID["verify_object"])
+    assert done == ACTION_ID["verify_object"] and target == "red-cup" and "drawer" in what
+    assert world.tracker.hyp.object == "red-cup"
     world.execute(ACTION_ID["hand_over"], refused=True)
     assert world.tracker.hyp.object == "red-cup" and world.tracker.state[2] == 2  # refused: still in hand
 
@@ -107,14 +110,15 @@ def test_scripted_session_with_rule_policy_succeeds() -> None:
     out = io.StringIO()
     outcome = chat(io.StringIO(SCRIPT), out, RulePolicy(), perceiver(), INV, parse_goal(GOAL, INV))
     text = out.getvalue()
-    assert outcome.success and outcome.turns == 3 and outcome.ended_by == "success"
-    assert "ELD> it is in the drawer" in text and "verify_object: takes the red-cup out of the drawer" in text
+    assert outcome.success and outcome.turns == 4 and outcome.ended_by == "success"
+    assert "ELD> it is in the drawer" in text and "HEL opens it first" in text  # the drawer was closed
+    assert "verify_object: takes the red-cup out of the drawer" in text
     assert "state: O_T=MATCH L=MATCH O=MATCH" in text and "Task complete" in text
 
 
 def test_without_a_goal_the_session_ends_at_the_hand_over() -> None:
     out = io.StringIO()
-    outcome = chat(io.StringIO("the blue ball\nin the shelf\nyes\n"), out, RulePolicy(), perceiver(), INV)
+    outcome = chat(io.StringIO("the blue ball\nin the shelf\nyes\nyes\n"), out, RulePolicy(), perceiver(), INV)
     assert (outcome.success, outcome.ended_by) == (None, "handed_over") and "HEL handed over the" in out.getvalue()
 
 

@@ -23,8 +23,9 @@ Then every input line is one ELD act, answered by one HEL action:
 HEL's belief applies the shared update rules (`belief.BeliefTracker`); HEL's physical
 actions follow the environment: search_location opens the location ELD gave (the first
 unopened one when L is not MATCH), verify_object takes out and shows the best match
-there (type match, then not yet shown, then attribute match, then scene order), put_back
-puts the object in hand back, hand_over hands it over. An action whose preconditions fail
+there (type match, then not yet shown, then attribute match, then scene order) once the
+location is open (at a closed one it only opens it), put_back puts the object in hand
+back, hand_over hands it over. An action whose preconditions fail
 is reported and HEL only acknowledges (as in the environment). After each turn the
 console prints what was perceived, HEL's utterance (`hel_text`) and physical action, and
 the state (O_T, L, O). Input is read line by line, so piped input works.
@@ -153,13 +154,18 @@ class ChatWorld:
         shown = np.array([[(location, j) in self.shown for j in range(objects.shape[1])]])
         return int(best_slot(objects, shown, np.array([t]), np.array([a]), len(inv.attributes))[0])
 
-    def execute(self, action: int, refused: bool = False) -> tuple[str | None, str]:
-        """Carry out HEL's (legal) action: (its target, a description of the physical part)."""
+    def execute(self, action: int, refused: bool = False) -> tuple[int, str | None, str]:
+        """Carry out HEL's (legal) action: (the action carried out, its target, a description of the
+        physical part). As in the environment, nothing comes out of a closed location: a
+        verify_object with nothing in hand at a location HEL has not opened opens it instead."""
         hyp = self.tracker.hyp
         target: str | None = None
         what = "speaks only"
+        opens_first = action == VERIFY_OBJECT and hyp.object is None and hyp.location not in self.opened
+        if opens_first:
+            action = SEARCH_LOCATION
         if action == SEARCH_LOCATION:
-            given = self.tracker.state[1] == Var.MATCH and hyp.location is not None
+            given = (self.tracker.state[1] == Var.MATCH or opens_first) and hyp.location is not None
             target = hyp.location if given else next((x for x in self.scene.locations if x not in self.opened),
                                                      hyp.location or self.scene.locations[0])
             self.opened.add(target)
@@ -180,7 +186,7 @@ class ChatWorld:
         elif action == PUT_BACK:
             what = f"puts the {hyp.object} back"
         self.tracker.observe_hel(action, target, refused=refused)
-        return self.tracker.last_target, what
+        return action, self.tracker.last_target, what
 
 
 @dataclass(frozen=True)
@@ -259,8 +265,10 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
             action = ACKNOWLEDGE
         handed = hyp_before.object if action == HAND_OVER else None
         refused = handed is not None and goal is not None and handed != goal.object
-        target, what = world.execute(action, refused=refused)
-        utterance = hel_utterance(action, text_rng, **hel_slots(action, hyp_before, target, inventory))
+        done, target, what = world.execute(action, refused=refused)
+        if done != action:
+            what = f"{what} (nothing comes out of a closed place: HEL opens it first)"
+        utterance = hel_utterance(done, text_rng, **hel_slots(done, hyp_before, target, inventory))
         console.print(f"HEL: {utterance}  [{ACTION_NAMES[action]}: {what}]")
         console.print(f"  {_state_line(tracker.state)}")
         if handed is not None and goal is None:

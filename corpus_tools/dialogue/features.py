@@ -59,8 +59,17 @@ TURN_BUCKETS = ("0", "1", "2", "3-4", "5-7", "8+")
 _TURN_LOOKUP = np.array([sum(t >= e for e in TURN_EDGES) for t in range(TURN_EDGES[-1] + 1)])
 
 
+#: The first turn index of each bucket (a representative turn).
+TURN_FIRST = (0,) + TURN_EDGES
+
+
 def turn_bucket(turn: int) -> int:
     return int(_TURN_LOOKUP[min(turn, TURN_EDGES[-1])])
+
+
+def turn_buckets(turn: np.ndarray) -> np.ndarray:
+    """Vectorised `turn_bucket`."""
+    return _TURN_LOOKUP[np.minimum(turn, TURN_EDGES[-1])]
 
 
 def user_heads(inventory: Inventory) -> dict[str, tuple[str, ...]]:
@@ -126,8 +135,27 @@ class FeatureLayout:
         out[:, s["provided"]] = provided
         out[rows, s["prev_da"].start + prev_da] = 1.0
         out[rows, s["ref"].start + ref] = 1.0
-        out[rows, s["turn"].start + _TURN_LOOKUP[np.minimum(turn, TURN_EDGES[-1])]] = 1.0
+        out[rows, s["turn"].start + turn_buckets(turn)] = 1.0
         return out
+
+    @property
+    def n_contexts(self) -> int:
+        """How many distinct context vectors there are (the range of `context_key`)."""
+        return (N_ACTIONS + 1) * 8 * (self.n_da + 1) * 3 * len(TURN_BUCKETS)
+
+    def context_key(self, hel_last: np.ndarray, provided_bits: np.ndarray, prev_da: np.ndarray,
+                    ref: np.ndarray, bucket: np.ndarray) -> np.ndarray:
+        """Integer key of each context: the codes `encode_batch` takes, provided as bits (type 1,
+        attribute 2, location 4) and the turn as its bucket; one key per distinct feature vector."""
+        return (((hel_last * 8 + provided_bits) * (self.n_da + 1) + prev_da) * 3 + ref) * len(TURN_BUCKETS) + bucket
+
+    def contexts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(hel_last, provided [K, 3], prev_da, ref, turn) of every context key 0..K-1, as
+        `encode_batch` takes them (turn = the first turn of the key's bucket)."""
+        hel, bits, prev, ref, bucket = np.unravel_index(
+            np.arange(self.n_contexts), (N_ACTIONS + 1, 8, self.n_da + 1, 3, len(TURN_BUCKETS)))
+        provided = ((bits[:, None] >> np.arange(3)) & 1).astype(bool)
+        return hel, provided, prev, ref, np.asarray(TURN_FIRST)[bucket]
 
     def decode_batch(self, features: np.ndarray) -> dict[str, np.ndarray]:
         """Block-wise argmax back to codes (what `encode_batch` took)."""

@@ -90,14 +90,19 @@ from corpus_tools.dialogue.belief import (
     Hypotheses,
     Scene,
 )
-from corpus_tools.dialogue.features import HEL_NONE, FeatureLayout, ObservationLayout
+from corpus_tools.dialogue.features import (
+    HEL_NONE,
+    FeatureLayout,
+    ObservationLayout,
+    turn_buckets,
+)
 from corpus_tools.env.noise import PerceptionNoise, kth_true
 from corpus_tools.simulator.usermodel import (
+    HeadTable,
     RuleUser,
     UserPolicy,
     load_user,
     realise_batch,
-    sample_heads,
 )
 
 STATE_MODES = ("belief", "oracle")
@@ -114,6 +119,17 @@ N_SCENE_FIXED = 6
 #: ELD's H-O acts that need nothing in its hand: always / once a location is open.
 ELD_HO_ALWAYS = ("open", "close")
 ELD_HO_OPENED = ("take-out",)
+#: Episode keys drawn from a slot's generator at a time (the same keys as drawing them one by one).
+KEY_BLOCK = 64
+#: Up to this many slots the uniforms of a whole episode are hashed when it starts (one call per
+#: episode instead of one per turn); above it per turn (no hashing of turns never played).
+EPISODE_BLOCK_MAX_N = 64
+#: What a HEL action refers to (`hel_target`): nothing, a type, a location or an object.
+REFERS_NONE, REFERS_TYPE, REFERS_LOCATION, REFERS_OBJECT = 0, 1, 2, 3
+REFERENT_KIND = np.full(N_ACTIONS, REFERS_NONE)
+REFERENT_KIND[VERIFY_TYPE] = REFERS_TYPE
+REFERENT_KIND[[VERIFY_LOCATION, SEARCH_LOCATION]] = REFERS_LOCATION
+REFERENT_KIND[[VERIFY_OBJECT, HAND_OVER, PUT_BACK]] = REFERS_OBJECT
 
 
 @dataclass(frozen=True)
@@ -166,13 +182,20 @@ class EnvConfig:
 #: legal(action, O_T, L, O) as a lookup table [action, o_t, l, o].
 LEGAL = np.array([[[[legal(a, ot, lo, ob) for ob in range(3)] for lo in range(3)] for ot in range(3)]
                   for a in range(N_ACTIONS)])
-_MASK_TABLE = LEGAL.reshape(N_ACTIONS, 27).T.astype(np.int8).copy()
+#: LEGAL as [action, state key] (`state_keys`).
+LEGAL_BY_KEY = LEGAL.reshape(N_ACTIONS, 27)
+_MASK_TABLE = LEGAL_BY_KEY.T.astype(np.int8).copy()
+_KEY_WEIGHTS = np.array([9, 3, 1])
+
+
+def state_keys(state: np.ndarray) -> np.ndarray:
+    """The key O_T * 9 + L * 3 + O of each state [n, 3] (the column of LEGAL_BY_KEY)."""
+    return state @ _KEY_WEIGHTS
 
 
 def action_masks(state: np.ndarray) -> np.ndarray:
     """[n, 9] int8: 1 where the action's preconditions hold (`spec.legal`) in states [n, 3]."""
-    state = np.asarray(state, np.int64).reshape(-1, 3)
-    return _MASK_TABLE[state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]]
+    return _MASK_TABLE[state_keys(np.asarray(state, np.int64).reshape(-1, 3))]
 
 
 def action_mask(state: tuple[int, int, int]) -> np.ndarray:
@@ -202,11 +225,6 @@ def uniforms(keys: np.ndarray, streams: np.ndarray, n_columns: int) -> np.ndarra
     out[:, 1::2] = z & _LOW32
     out *= 1.0 / 4294967296.0
     return out[:, :n_columns]
-
-
-def draw_key(rng: np.random.Generator) -> int:
-    """An episode key from the env's seeded generator."""
-    return int(rng.integers(0, 2**63, dtype=np.int64))
 
 
 def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> dict[str, np.ndarray]:
@@ -282,6 +300,10 @@ class BatchedFindTaskEnv:
     location), goal_obj, success, illegal, turn, final_obs; plus action_mask [n, 9] int8 and
     active for the returned observations. `perceive(clean_codes, rng)` replaces the built-in
     perception noise when given (`deaf` silences everything).
+
+    Cost: ELD's head distributions come from a `HeadTable` (the user policy evaluated once on
+    every context), episode keys are drawn KEY_BLOCK at a time per slot, and every array
+    operation of a step runs over all running slots at once (no per-episode Python).
     """
 
     def __init__(self, n: int, config: EnvConfig | None = None, inventory: Inventory | None = None,
@@ -293,7 +315,6 @@ class BatchedFindTaskEnv:
         self.config = config or EnvConfig()
         self.inventory = inv = inventory or Inventory()
         self.config.check(inv)
-        self.user = user or RuleUser(inv)
         self.autoreset = autoreset
         self.perceive = perceive
         self.codec = IntentCodec(inv)
@@ -309,12 +330,29 @@ class BatchedFindTaskEnv:
         self._n_a = len(inv.attributes)
         self._n_l = len(inv.locations)
         ho = ("none",) + tuple(inv.ho_actions)
-        self._ho_always = np.array([h == "none" or h in ELD_HO_ALWAYS for h in ho])
-        self._ho_opened = self._ho_always | np.array([h in ELD_HO_OPENED for h in ho])
+        ho_always = np.array([h == "none" or h in ELD_HO_ALWAYS for h in ho])
+        self._ho_feasible = np.stack([ho_always, ho_always | np.array([h in ELD_HO_OPENED for h in ho])])
+        self.user = user or RuleUser(inv)
+        self._bucket = turn_buckets(np.arange(self.config.turn_limit + 1))
         self._rows = np.arange(n)
+        self._locs = np.arange(self._n_l)
+        # uniform columns a turn uses: noise only with built-in noise, error injection only when on
+        noisy = perceive is None and self.noise.active
+        self._n_u = N_UNIFORMS if self.config.error_rate > 0 else U_INJECT.start if noisy else U_NOISE.start
+        self._episode_block = n <= EPISODE_BLOCK_MAX_N
         self._rngs: list[np.random.Generator] = []
         self._hook_rng = seeding.np_random(None)[0]
         self._alloc()
+
+    @property
+    def user(self) -> UserPolicy:
+        """ELD's policy; setting it rebuilds the head table."""
+        return self._user
+
+    @user.setter
+    def user(self, user: UserPolicy) -> None:
+        self._user = user
+        self.head_table = HeadTable(user, self.layout, self._ho_feasible)
 
     def _alloc(self) -> None:
         n, n_l, n_s = self.n, self._n_l, self.config.n_objects
@@ -323,6 +361,9 @@ class BatchedFindTaskEnv:
             return np.zeros(n, np.int64)
 
         self.keys = np.zeros(n, np.uint64)
+        self._key_block = np.zeros((n, KEY_BLOCK), np.uint64)
+        self._key_next = np.full(n, KEY_BLOCK)
+        self._u_block = np.zeros((n, self.config.turn_limit + 1, self._n_u) if self._episode_block else (0, 0, 0))
         self.turn, self.goal_type, self.goal_attr, self.goal_loc, self.goal_obj = z(), z(), z(), z(), z()
         self.belief = z()
         self.objects = np.zeros((n, n_l, n_s), np.int64)
@@ -332,7 +373,7 @@ class BatchedFindTaskEnv:
         self.last_hel = np.full(n, HEL_NONE, np.int64)
         self.hel_target = np.full(n, -1, np.int64)
         self.ref = z()
-        self.provided = np.zeros((n, 3), bool)
+        self.provided = z()  # bits: ELD has given the type (1), attribute (2), location (4)
         self.prev_da = np.full(n, self.codec.n_da, np.int64)
         self.active = np.zeros(n, bool)
         self.obs = np.zeros((n, self.obs_layout.size), np.float32)
@@ -374,10 +415,21 @@ class BatchedFindTaskEnv:
         info["active"] = self.active.copy()
         return self.obs.copy(), info
 
+    def _next_keys(self, rows: np.ndarray) -> np.ndarray:
+        """The next episode key of each slot in `rows`: its generator's draws, KEY_BLOCK at a time."""
+        empty = rows[self._key_next[rows] >= KEY_BLOCK]
+        for i in empty.tolist():  # once per KEY_BLOCK episodes of a slot
+            self._key_block[i] = self._rngs[i].integers(0, 2**63, size=KEY_BLOCK, dtype=np.int64)
+        self._key_next[empty] = 0
+        keys = self._key_block[rows, self._key_next[rows]]
+        self._key_next[rows] += 1
+        return keys
+
     def _start(self, rows: np.ndarray) -> None:
         """Begin new episodes in `rows`: fresh keys, scenes, beliefs and ELD's opening act."""
-        self.keys[rows] = np.array([draw_key(self._rngs[i]) for i in rows], dtype=np.uint64)
-        sc = sample_scenes(self.keys[rows], self.inventory, self.config)
+        keys = self._next_keys(rows)
+        self.keys[rows] = keys
+        sc = sample_scenes(keys, self.inventory, self.config)
         self.goal_type[rows], self.goal_attr[rows] = sc["goal_type"], sc["goal_attr"]
         self.goal_loc[rows], self.goal_obj[rows] = sc["goal_loc"], sc["goal_obj"]
         self.belief[rows], self.objects[rows] = sc["belief"], sc["objects"]
@@ -387,12 +439,25 @@ class BatchedFindTaskEnv:
         self.last_hel[rows] = HEL_NONE
         self.hel_target[rows] = -1
         self.ref[rows] = REF_NONE
-        self.provided[rows] = False
+        self.provided[rows] = 0
         self.prev_da[rows] = self.codec.n_da
         self.turn[rows] = 0
         self.active[rows] = True
-        u = uniforms(self.keys[rows], np.ones(len(rows), np.int64), N_UNIFORMS)
-        self._user_turn(rows, u, self.state[rows].copy())
+        if self._episode_block:  # every turn's uniforms at once: streams 1 .. turn_limit + 1
+            n_streams = self.config.turn_limit + 1
+            streams = np.tile(np.arange(1, n_streams + 1), len(rows))
+            self._u_block[rows] = uniforms(np.repeat(keys, n_streams), streams, self._n_u).reshape(
+                len(rows), n_streams, self._n_u)
+            u = self._u_block[rows, 0]
+        else:
+            u = uniforms(keys, np.ones(len(rows), np.int64), self._n_u)
+        self._user_turn(rows, u, self.state[rows], None)
+
+    def _turn_uniforms(self, sel: np.ndarray | slice) -> np.ndarray:
+        """The uniforms of the turn the rows `sel` play now (stream = turn + 2)."""
+        if self._episode_block:
+            return self._u_block[self._rows[sel], self.turn[sel] + 1]
+        return uniforms(self.keys[sel], self.turn[sel] + 2, self._n_u)
 
     # ------------------------------------------------------------------ state views
     def true_state(self, rows: np.ndarray | slice) -> np.ndarray:
@@ -415,7 +480,8 @@ class BatchedFindTaskEnv:
         truncated = np.zeros(self.n, bool)
         illegal = np.zeros(self.n, bool)
         if len(rows):
-            self._step_rows(rows, a_all[rows], rewards, success, truncated, illegal)
+            sel = slice(None) if len(rows) == self.n else rows  # views when every episode is running
+            rewards[sel], success[sel], truncated[sel], illegal[sel] = self._step_rows(sel, a_all[sel])
         done = success | truncated
         info = self._info(success, illegal)
         info["final_obs"] = self.obs.copy()
@@ -428,48 +494,45 @@ class BatchedFindTaskEnv:
         info["active"] = self.active.copy()
         return self.obs.copy(), rewards, success, truncated, info
 
-    def _step_rows(self, rows: np.ndarray, a: np.ndarray, rewards: np.ndarray, success_out: np.ndarray,
-                   truncated_out: np.ndarray, illegal_out: np.ndarray) -> None:
-        n_l = self._n_l
-        m = len(rows)
-        idx = np.arange(m)
-        sel = slice(None) if m == self.n else rows  # a view when every episode is running
-        u = uniforms(self.keys[sel], self.turn[sel] + 2, N_UNIFORMS)
+    def _step_rows(self, sel: np.ndarray | slice, a: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One turn of the running rows `sel` (a slice or row indices) under actions `a`:
+        (reward, success, truncated, illegal)."""
+        rows = self._rows[sel]
+        idx = np.arange(len(rows))
+        u = self._turn_uniforms(sel)
         before = self.state[sel].copy()
         seen = self._observed_state(sel)
-        ok = LEGAL[a, seen[:, 0], seen[:, 1], seen[:, 2]]
+        ok = LEGAL_BY_KEY[a, state_keys(seen)]
         act = np.where(ok, a, ACKNOWLEDGE)  # an illegal action changes nothing: ELD hears "okay"
         hyp = self.hyp[sel]
         h_t, h_a, h_l, held = hyp[:, 0], hyp[:, 1], hyp[:, 2], hyp[:, 3]
-        # nothing comes out of a closed location: showing from one that is not open yet opens it
-        closed = (act == VERIFY_OBJECT) & (held < 0) & ~self.opened[rows, np.maximum(h_l, 0)]
-        act = np.where(closed, SEARCH_LOCATION, act)
-        belief = self.belief[sel].copy()
-        goal_l, goal_o = self.goal_loc[sel], self.goal_obj[sel]
+        li = np.maximum(h_l, 0)
         opened = self.opened[sel]
+        # nothing comes out of a closed location: showing from one that is not open yet opens it
+        closed = (act == VERIFY_OBJECT) & (held < 0) & ~opened[idx, li]
+        act = np.where(closed, SEARCH_LOCATION, act)
+        belief = self.belief[sel]
+        goal_l, goal_o = self.goal_loc[sel], self.goal_obj[sel]
 
         # search_location: the location the user gave, else the first unopened one
         srch = act == SEARCH_LOCATION
         unopened = ~opened
-        first = np.where(unopened.any(1), np.argmax(unopened, 1), np.maximum(h_l, 0))
+        first = np.where(unopened.any(1), np.argmax(unopened, 1), li)
         x_loc = np.where(((seen[:, 1] == rules.MATCH) | closed) & (h_l >= 0), h_l, first)
 
         # verify_object: the object in hand again, or the best match at the hypothesised location
         take = (act == VERIFY_OBJECT) & (held < 0)
-        li = np.maximum(h_l, 0)
         objs_at = self.objects[rows, li]
-        shown_at = self.shown[rows, li]
-        slot = best_slot(objs_at, shown_at, h_t, h_a, self._n_a)
+        slot = best_slot(objs_at, self.shown[rows, li], h_t, h_a, self._n_a)
         x_obj = np.where(take, objs_at[idx, slot], -1)
-        shown_rows = self.shown[sel]
-        shown_rows[idx[take], li[take], slot[take]] = True
-        self.shown[sel] = shown_rows
+        self.shown[rows[take], li[take], slot[take]] = True
 
         # HEL looks into a location: ELD's belief reacts to what it (does not) see there
         look = srch | take
         look_loc = np.where(srch, x_loc, li)
-        opened[idx[look], look_loc[look]] = True
-        untried = ~opened & (np.arange(n_l)[None, :] != goal_l[:, None])
+        self.opened[rows[look], look_loc[look]] = True
+        untried = ~self.opened[sel] & (self._locs[None, :] != goal_l[:, None])
         count = untried.sum(1)
         recall = (u[:, U_BELIEF] < self.config.p_recall) | (count == 0)
         moved = np.where(recall, goal_l, kth_true(untried | (count == 0)[:, None],
@@ -480,34 +543,21 @@ class BatchedFindTaskEnv:
         # success, HEL's belief after its own action, the referent it expressed
         success = (act == HAND_OVER) & (held == goal_o)
         refused = (act == HAND_OVER) & ~success
-        in_hand = np.where(take, x_obj, held)
-        target = np.select([act == VERIFY_TYPE, (act == VERIFY_LOCATION) | srch,
-                            (act == VERIFY_OBJECT) | (act == HAND_OVER) | (act == PUT_BACK)],
-                           [h_t, np.where(srch, x_loc, h_l), in_hand], -1)
+        kind = REFERENT_KIND[act]
+        target = np.where(kind == REFERS_TYPE, h_t, np.where(
+            kind == REFERS_LOCATION, np.where(srch, x_loc, h_l), np.where(kind == REFERS_OBJECT,
+                                                                          np.where(take, x_obj, held), -1)))
         self.state[sel], self.hyp[sel] = rules.hel_update(self.state[sel], hyp, act, x_loc, x_obj, refused)
-        self.opened[sel], self.belief[sel] = opened, belief
+        self.belief[sel] = belief
         self.last_hel[sel] = act
         self.hel_target[sel] = target
         self.ref[sel] = rules.referent_match(act, target, self.goal_type[sel], belief, goal_o)
         self.turn[sel] += 1
 
-        # ELD responds (unless the task just succeeded)
-        resp = ~success
-        if resp.all():
-            self._user_turn(sel, u, before)
-        else:
-            self._set_codes(sel, none_codes(m), none_codes(m))
-            self.clean_state[sel] = self.state[sel]
-            self.injected[sel] = False
-            if resp.any():
-                self._user_turn(rows[resp], u[resp], before[resp])
+        # ELD responds, unless the task just succeeded (then its act is silence)
+        self._user_turn(sel, u, before, ~success if success.any() else None)
         trunc = ~success & (self.turn[sel] >= self.config.turn_limit)
-        rewards[sel] = reward(self.config.reward, success=success, reached_m=trunc, illegal=~ok)
-        success_out[sel], truncated_out[sel], illegal_out[sel] = success, trunc, ~ok
-        self.obs[sel] = self.obs_layout.encode_batch(self._observed_state(sel), self._perceived_of(sel))
-
-    def _perceived_of(self, rows: np.ndarray | slice) -> IntentCodes:
-        return IntentCodes(*(x[rows] for x in self._perceived))
+        return reward(self.config.reward, success=success, reached_m=trunc, illegal=~ok), success, trunc, ~ok
 
     def _set_codes(self, rows: np.ndarray | slice, clean: IntentCodes, perceived: IntentCodes) -> None:
         for dst, src in ((self._clean, clean), (self._perceived, perceived)):
@@ -515,46 +565,63 @@ class BatchedFindTaskEnv:
                 d[rows] = s
 
     # ------------------------------------------------------------------ ELD's response
-    def _user_turn(self, rows: np.ndarray | slice, u: np.ndarray, before: np.ndarray) -> None:
+    def _user_turn(self, rows: np.ndarray | slice, u: np.ndarray, before: np.ndarray,
+                   respond: np.ndarray | None) -> None:
         """Sample, realise, perceive and integrate ELD's act for `rows` (u: their uniforms;
-        `before`: HEL's belief at the start of the turn, for the error module)."""
+        `before`: HEL's belief at the start of the turn, for the error module; `respond`: the
+        rows that answer, None = all; the others stay silent and keep what ELD has said)."""
         c = self.codec
-        feats = self.layout.encode_batch(self.last_hel[rows], self.provided[rows], self.prev_da[rows],
-                                         self.ref[rows], self.turn[rows])
-        probs = dict(self.user.probs(feats))
-        feasible = np.where(self.opened[rows].any(1)[:, None], self._ho_opened, self._ho_always)
-        ho = probs["ho"] * feasible
-        total = ho.sum(1, keepdims=True)
-        probs["ho"] = np.where(total > 0, ho / np.where(total > 0, total, 1), feasible / feasible.sum(1, keepdims=True))
-        heads = sample_heads(probs, u[:, U_HEADS])
+        key = self.layout.context_key(self.last_hel[rows], self.provided[rows], self.prev_da[rows],
+                                      self.ref[rows], self._bucket[self.turn[rows]])
+        heads = self.head_table.sample(key, self.opened[rows].any(1).astype(np.intp), u[:, U_HEADS])
         clean = realise_batch(heads, self.goal_type[rows], self.goal_attr[rows], self.belief[rows], c,
                               u[:, U_ELSEWHERE])
-        if self.perceive is not None:
-            perceived = self.perceive(clean, self._hook_rng)
-        elif self.noise.active:
-            perceived = self.noise.corrupt_batch(clean, u[:, U_NOISE])
-        else:
-            perceived = clean
+        if respond is not None:
+            clean = IntentCodes(*(np.where(respond, x, -1) for x in clean))
+        perceived = self._perceive(clean, u, respond)
         state, hyp, last = self.state[rows], self.hyp[rows], self.last_hel[rows]
-        self.clean_state[rows] = rules.user_update(state, hyp, last, clean, self.dims)[0]
-        new_state, new_hyp = rules.user_update(state, hyp, last, perceived, self.dims)
-        self.state[rows], self.injected[rows] = rules.inject(before, new_state, self.config.error_rate,
-                                                             u[:, U_INJECT])
-        self.hyp[rows] = new_hyp
-        self._note_provided(rows, clean)
-        self.prev_da[rows] = np.where(clean.da >= 0, clean.da, c.n_da)
+        # silence changes nothing (success rows keep their state: the hand-over was the last act)
+        clean_state, clean_hyp = rules.user_update(state, hyp, last, clean, self.dims)
+        if perceived is clean:
+            new_state, new_hyp = clean_state, clean_hyp
+        else:
+            new_state, new_hyp = rules.user_update(state, hyp, last, perceived, self.dims)
+        self.clean_state[rows] = clean_state
+        if self.config.error_rate > 0:
+            new_state, self.injected[rows] = rules.inject(before, new_state, self.config.error_rate,
+                                                          u[:, U_INJECT])
+        else:
+            self.injected[rows] = False
+        self.state[rows], self.hyp[rows] = new_state, new_hyp
+        t, a, loc = rules.provided_values(clean, self.dims)
+        self.provided[rows] |= (t >= 0) + 2 * (a >= 0) + 4 * (loc >= 0)
+        prev_da = np.where(clean.da >= 0, clean.da, c.n_da)
+        self.prev_da[rows] = prev_da if respond is None else np.where(respond, prev_da, self.prev_da[rows])
         self._set_codes(rows, clean, perceived)
         self.obs[rows] = self.obs_layout.encode_batch(self._observed_state(rows), perceived)
 
-    def _note_provided(self, rows: np.ndarray | slice, c: IntentCodes) -> None:
-        t, a, loc = rules.provided_values(c, self.dims)
-        self.provided[rows] |= np.stack([t >= 0, a >= 0, loc >= 0], axis=1)
+    def _perceive(self, clean: IntentCodes, u: np.ndarray, respond: np.ndarray | None) -> IntentCodes:
+        """What HEL perceives of `clean`: the perceive hook (called on the answering rows only),
+        the built-in noise, or the act itself."""
+        if self.perceive is None:
+            return self.noise.corrupt_batch(clean, u[:, U_NOISE]) if self.noise.active else clean
+        if respond is None:
+            return self.perceive(clean, self._hook_rng)
+        out = none_codes(len(respond))
+        answering = np.flatnonzero(respond)
+        if len(answering):
+            heard = self.perceive(IntentCodes(*(x[answering] for x in clean)), self._hook_rng)
+            for dst, src in zip(out, heard, strict=True):
+                dst[answering] = src
+        return out
 
     # ------------------------------------------------------------------ outputs
     def _info(self, success: np.ndarray, illegal: np.ndarray) -> dict:
         """What happened in the step (before any autoreset)."""
-        return {"state": self._observed_state(slice(None)), "belief_state": self.state.copy(),
-                "true_state": self.true_state(slice(None)), "clean_state": self.clean_state.copy(),
+        true = self.true_state(slice(None))
+        return {"state": true.copy() if self.config.state == "oracle" else self.state.copy(),
+                "belief_state": self.state.copy(),
+                "true_state": true, "clean_state": self.clean_state.copy(),
                 "injected": self.injected.copy(), "clean": IntentCodes(*(x.copy() for x in self._clean)),
                 "perceived": IntentCodes(*(x.copy() for x in self._perceived)),
                 "hypotheses": self.hyp.copy(), "hel_action": self.last_hel.copy(),

@@ -174,17 +174,54 @@ def _distribution(weights: dict[str | None, float], labels: tuple[str, ...], non
 HEAD_UNIFORMS = ("da", "slot_type", "slot_attribute", "slot_location", "point", "ho")
 
 
-def _categorical(p: np.ndarray, u: np.ndarray) -> np.ndarray:
-    cum = np.cumsum(p, axis=1)
+def inverse_cdf(cum: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Category drawn by u [B] from each row of cumulative weights cum [B, K] (unnormalised)."""
     idx = (cum <= (u * cum[:, -1])[:, None]).sum(axis=1)
-    return np.minimum(idx, p.shape[1] - 1)
+    return np.minimum(idx, cum.shape[1] - 1)
 
 
 def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.ndarray]:
     """Inverse-CDF sampling of every head from uniforms u [B, 6] (columns HEAD_UNIFORMS);
     the same uniforms give the same samples whatever the batch size."""
-    return {"da": _categorical(probs["da"], u[:, 0]), "slots": u[:, 1:4] < probs["slots"],
-            "point": _categorical(probs["point"], u[:, 4]), "ho": _categorical(probs["ho"], u[:, 5])}
+    return {"da": inverse_cdf(np.cumsum(probs["da"], axis=1), u[:, 0]), "slots": u[:, 1:4] < probs["slots"],
+            "point": inverse_cdf(np.cumsum(probs["point"], axis=1), u[:, 4]),
+            "ho": inverse_cdf(np.cumsum(probs["ho"], axis=1), u[:, 5])}
+
+
+def restrict_ho(ho: np.ndarray, feasible: np.ndarray) -> np.ndarray:
+    """H-O probabilities [B, K] renormalised over the feasible acts `feasible` [B or 1, K] (bool);
+    uniform over them where the model gives them no mass."""
+    masked = ho * feasible
+    total = masked.sum(1, keepdims=True)
+    fallback = np.broadcast_to(feasible / feasible.sum(1, keepdims=True), masked.shape)
+    return np.where(total > 0, masked / np.where(total > 0, total, 1), fallback)
+
+
+class HeadTable:
+    """A user policy's head distributions for every context, computed once.
+
+    The context vector takes `FeatureLayout.n_contexts` values, so the policy is evaluated
+    on all of them in one batch at construction (a `UserPolicy` is a function of its
+    features); a turn then costs a table lookup per head instead of encoding features and
+    calling the model. `ho_feasible` [2, n_ho + 1] bool is what ELD can do with no location
+    open (row 0) and with one open (row 1): ELD's H-O head is restricted to it
+    (`restrict_ho`). `sample` gives what `sample_heads` gives on those probabilities.
+    """
+
+    def __init__(self, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> None:
+        self.layout = layout
+        probs = user.probs(layout.encode_batch(*layout.contexts()))
+        self.cum_da = np.cumsum(probs["da"], axis=1)
+        self.slots = np.asarray(probs["slots"])
+        self.cum_point = np.cumsum(probs["point"], axis=1)
+        self.cum_ho = np.stack([np.cumsum(restrict_ho(probs["ho"], f[None, :]), axis=1) for f in ho_feasible])
+
+    def sample(self, key: np.ndarray, opened: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        """Heads for context keys `key` (`FeatureLayout.context_key`), `opened` (int 0/1: a
+        location is open) and uniforms u [B, 6] (columns HEAD_UNIFORMS)."""
+        return {"da": inverse_cdf(self.cum_da[key], u[:, 0]), "slots": u[:, 1:4] < self.slots[key],
+                "point": inverse_cdf(self.cum_point[key], u[:, 4]),
+                "ho": inverse_cdf(self.cum_ho[opened, key], u[:, 5])}
 
 
 def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr: np.ndarray,
@@ -202,8 +239,9 @@ def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr
     k = (u_elsewhere * (codec.n_locs - 1)).astype(np.int64)
     elsewhere = k + (k >= belief)
     pc = heads["point"]
-    point = np.select([pc == POINT_BELIEF, pc == POINT_GOAL, pc == POINT_ELSEWHERE],
-                      [belief, codec.n_locs + codec.object_code(goal_type, goal_attr), elsewhere], -1)
+    goal_point = codec.n_locs + codec.object_code(goal_type, goal_attr)
+    point = np.where(pc == POINT_BELIEF, belief, np.where(pc == POINT_GOAL, goal_point,
+                                                          np.where(pc == POINT_ELSEWHERE, elsewhere, -1)))
     return IntentCodes(da, t, a, loc, obj, point, heads["ho"] - 1)
 
 

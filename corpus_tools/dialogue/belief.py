@@ -134,20 +134,22 @@ def initial(b: int) -> tuple[np.ndarray, np.ndarray]:
 
 def provided_values(p: IntentCodes, d: Dims) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(type, attribute, location) codes an act provides, -1 where it provides none."""
-    pt_loc = (p.point >= 0) & (p.point < d.n_loc)
     obj = np.where(p.point >= d.n_loc, p.point - d.n_loc, p.object)
-    t = np.where(p.type >= 0, p.type, np.where(obj >= 0, obj // d.n_attr, -1))
-    a = np.where(p.attribute >= 0, p.attribute, np.where(obj >= 0, obj % d.n_attr, -1))
-    loc = np.where(p.location >= 0, p.location, np.where(pt_loc, p.point, -1))
+    has_obj = obj >= 0
+    t = np.where(p.type >= 0, p.type, np.where(has_obj, obj // d.n_attr, -1))
+    a = np.where(p.attribute >= 0, p.attribute, np.where(has_obj, obj % d.n_attr, -1))
+    loc = np.where(p.location >= 0, p.location, np.where(p.point < d.n_loc, p.point, -1))
     return t, a, loc
 
 
 def user_update(state: np.ndarray, hyp: np.ndarray, last_hel: np.ndarray, p: IntentCodes,
-                d: Dims) -> tuple[np.ndarray, np.ndarray]:
+                d: Dims, given: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Belief and hypotheses after the perceived user act `p` (the rule table of the module
-    docstring); `last_hel` is HEL's previous action id (anything else, e.g. 9, for none)."""
+    docstring); `last_hel` is HEL's previous action id (anything else, e.g. 9, for none);
+    `given` is `provided_values(p, d)` when the caller has it already."""
     state, hyp = state.copy(), hyp.copy()
-    new_t, new_a, new_l = provided_values(p, d)
+    new_t, new_a, new_l = provided_values(p, d) if given is None else given
     gave_t, gave_a, gave_l = new_t >= 0, new_a >= 0, new_l >= 0
     held = hyp[:, H_OBJ]
     contra = (held >= 0) & ((gave_t & (new_t != held // d.n_attr)) | (gave_a & (new_a != held % d.n_attr)))
@@ -220,8 +222,8 @@ def referent_match(action: np.ndarray, target: np.ndarray, goal_type: np.ndarray
     """REF_* codes of the referent HEL's action expressed (`target`: a type code for
     verify_type, a location code for verify / search_location, an object code for
     verify_object / hand_over / put_back; -1 none) against ELD's goal or believed location."""
-    wanted = np.select([action == VERIFY_TYPE, (action == VERIFY_LOCATION) | (action == SEARCH_LOCATION)],
-                       [goal_type, believed_loc], goal_obj)
+    wanted = np.where(action == VERIFY_TYPE, goal_type,
+                      np.where((action == VERIFY_LOCATION) | (action == SEARCH_LOCATION), believed_loc, goal_obj))
     return np.where(target < 0, REF_NONE, np.where(target == wanted, REF_MATCH, REF_MISMATCH))
 
 

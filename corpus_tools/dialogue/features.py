@@ -224,17 +224,14 @@ class ObservationLayout:
         rows = np.arange(b)
         s = self.slices
         out = np.zeros((b, self.size), np.float32)
-        for i in range(3):
-            out[rows, 3 * i + state[:, i]] = 1.0
-        out[rows, np.where(codes.da >= 0, s["da"].start + codes.da, s["da"].stop - 1)] = 1.0
-        out[:, s["slots"].start] = codes.type >= 0
-        out[:, s["slots"].start + 1] = codes.attribute >= 0
-        out[:, s["slots"].start + 2] = codes.location >= 0
-        p = s["point"].start
-        out[:, p] = codes.point >= 0
-        out[:, p + 1] = (codes.point >= 0) & (codes.point < n_loc)
-        out[:, p + 2] = codes.point >= n_loc
-        out[rows, s["ho"].start + 1 + codes.ho] = 1.0
+        hot = np.stack([state[:, 0], 3 + state[:, 1], 6 + state[:, 2],
+                        np.where(codes.da >= 0, s["da"].start + codes.da, s["da"].stop - 1),
+                        s["ho"].start + 1 + codes.ho], axis=1)
+        out[rows[:, None], hot] = 1.0
+        pointing = codes.point >= 0
+        out[:, s["slots"].start:s["point"].stop] = np.stack(
+            [codes.type >= 0, codes.attribute >= 0, codes.location >= 0,
+             pointing, pointing & (codes.point < n_loc), codes.point >= n_loc], axis=1)
         return out
 
 

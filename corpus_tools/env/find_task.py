@@ -522,23 +522,27 @@ class BatchedFindTaskEnv:
         x_loc = np.where(((seen[:, 1] == rules.MATCH) | closed) & (h_l >= 0), h_l, first)
 
         # verify_object: the object in hand again, or the best match at the hypothesised location
+        # (the `if`s skip work no row needs, which is most of a small batch's steps)
         take = (act == VERIFY_OBJECT) & (held < 0)
-        objs_at = self.objects[rows, li]
-        slot = best_slot(objs_at, self.shown[rows, li], h_t, h_a, self._n_a)
-        x_obj = np.where(take, objs_at[idx, slot], -1)
-        self.shown[rows[take], li[take], slot[take]] = True
+        x_obj = np.full(len(rows), -1)
+        if take.any():
+            objs_at = self.objects[rows, li]
+            slot = best_slot(objs_at, self.shown[rows, li], h_t, h_a, self._n_a)
+            x_obj = np.where(take, objs_at[idx, slot], -1)
+            self.shown[rows[take], li[take], slot[take]] = True
 
         # HEL looks into a location: ELD's belief reacts to what it (does not) see there
         look = srch | take
-        look_loc = np.where(srch, x_loc, li)
-        self.opened[rows[look], look_loc[look]] = True
-        untried = ~self.opened[sel] & (self._locs[None, :] != goal_l[:, None])
-        count = untried.sum(1)
-        recall = (u[:, U_BELIEF] < self.config.p_recall) | (count == 0)
-        moved = np.where(recall, goal_l, kth_true(untried | (count == 0)[:, None],
-                                                  (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)))
-        belief = np.where(look & (look_loc != goal_l) & (look_loc == belief), moved, belief)
-        belief = np.where(look & (look_loc == goal_l), goal_l, belief)
+        if look.any():
+            look_loc = np.where(srch, x_loc, li)
+            self.opened[rows[look], look_loc[look]] = True
+            untried = ~self.opened[sel] & (self._locs[None, :] != goal_l[:, None])
+            count = untried.sum(1)
+            recall = (u[:, U_BELIEF] < self.config.p_recall) | (count == 0)
+            moved = np.where(recall, goal_l, kth_true(untried | (count == 0)[:, None],
+                                                      (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)))
+            belief = np.where(look & (look_loc != goal_l) & (look_loc == belief), moved, belief)
+            belief = np.where(look & (look_loc == goal_l), goal_l, belief)
 
         # success, HEL's belief after its own action, the referent it expressed
         success = (act == HAND_OVER) & (held == goal_o)
@@ -581,19 +585,20 @@ class BatchedFindTaskEnv:
         perceived = self._perceive(clean, u, respond)
         state, hyp, last = self.state[rows], self.hyp[rows], self.last_hel[rows]
         # silence changes nothing (success rows keep their state: the hand-over was the last act)
-        clean_state, clean_hyp = rules.user_update(state, hyp, last, clean, self.dims)
+        given = rules.provided_values(clean, self.dims)
+        clean_state, clean_hyp = rules.user_update(state, hyp, last, clean, self.dims, given)
         if perceived is clean:
             new_state, new_hyp = clean_state, clean_hyp
         else:
             new_state, new_hyp = rules.user_update(state, hyp, last, perceived, self.dims)
         self.clean_state[rows] = clean_state
-        if self.config.error_rate > 0:
-            new_state, self.injected[rows] = rules.inject(before, new_state, self.config.error_rate,
-                                                          u[:, U_INJECT])
-        else:
+        u_inject = u[:, U_INJECT] if self.config.error_rate > 0 else None
+        if u_inject is not None and (u_inject < self.config.error_rate).any():
+            new_state, self.injected[rows] = rules.inject(before, new_state, self.config.error_rate, u_inject)
+        else:  # no flip drawn (`inject` would change nothing)
             self.injected[rows] = False
         self.state[rows], self.hyp[rows] = new_state, new_hyp
-        t, a, loc = rules.provided_values(clean, self.dims)
+        t, a, loc = given
         self.provided[rows] |= (t >= 0) + 2 * (a >= 0) + 4 * (loc >= 0)
         prev_da = np.where(clean.da >= 0, clean.da, c.n_da)
         self.prev_da[rows] = prev_da if respond is None else np.where(respond, prev_da, self.prev_da[rows])
@@ -701,9 +706,8 @@ class FindTaskEnv(gymnasium.Env):
         last = int(self.batch.last_hel[0])
         tgt = int(info["hel_target"][0])
         target = None if tgt < 0 else rules.referent_values(last, inv)[tgt]
-        row = [IntentCodes(*(x[:1] for x in info[k])) for k in ("clean", "perceived")]
-        return {"action_mask": info["action_mask"][0].copy(), "clean_intent": c.decode_many(row[0])[0],
-                "perceived_intent": c.decode_many(row[1])[0],
+        return {"action_mask": info["action_mask"][0], "clean_intent": c.decode([x[0] for x in info["clean"]]),
+                "perceived_intent": c.decode([x[0] for x in info["perceived"]]),
                 "state": tuple(int(v) for v in info["state"][0]),
                 "true_state": tuple(int(v) for v in info["true_state"][0]),
                 "clean_state": tuple(int(v) for v in info["clean_state"][0]), "hypotheses": hyp,

@@ -165,6 +165,8 @@ class PerceptionNoise:
         """Perceived codes for a batch; u [B, N_NOISE_UNIFORMS] (same choices as `corrupt_u`)."""
         c = self.codec
         da, t, a, loc, obj, point, ho = codes
+        if not ((u[:, 0] < self.ssre) | (u[:, 8] < self.wrong_da) | (u[:, 10] < self.wrong_point)).any():
+            return codes  # no corruption drawn for any act (most turns of a small batch)
         speech = da >= 0
         ssre = speech & (u[:, 0] < self.ssre)
         t2 = np.where(ssre, self._garble_batch(t, c.n_types, u[:, 2], u[:, 3]), t)

@@ -55,6 +55,7 @@ Randomness: each episode has a 64-bit key drawn from its slot's generator
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -96,7 +97,7 @@ from corpus_tools.dialogue.features import (
     ObservationLayout,
     turn_buckets,
 )
-from corpus_tools.env.noise import PerceptionNoise, kth_true
+from corpus_tools.env.noise import PerceptionNoise
 from corpus_tools.simulator.usermodel import (
     HeadTable,
     RuleUser,
@@ -205,7 +206,8 @@ def action_mask(state: tuple[int, int, int]) -> np.ndarray:
 
 # --------------------------------------------------------------------------- counter-based randomness
 
-_LOW32 = np.uint64(0xFFFFFFFF)
+#: The 32-bit halves of a uint64 viewed as two uint32, high half first.
+_HIGH_FIRST = slice(None, None, -1) if sys.byteorder == "little" else slice(None)
 _C_STREAM = np.uint64(0x9E3779B97F4A7C15)
 _C_COLUMN = np.uint64(0xD1B54A32D192ED03)
 _MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
@@ -220,11 +222,10 @@ def uniforms(keys: np.ndarray, streams: np.ndarray, n_columns: int) -> np.ndarra
     z = (z ^ (z >> np.uint64(30))) * _MIX1
     z = (z ^ (z >> np.uint64(27))) * _MIX2
     z = z ^ (z >> np.uint64(31))
-    out = np.empty((len(keys), 2 * n_hash))
-    out[:, 0::2] = z >> np.uint64(32)
-    out[:, 1::2] = z & _LOW32
+    out = np.empty((len(keys), n_hash, 2))
+    out[...] = z.view(np.uint32).reshape(len(keys), n_hash, 2)[:, :, _HIGH_FIRST]  # (z >> 32, z & 0xFFFFFFFF)
     out *= 1.0 / 4294967296.0
-    return out[:, :n_columns]
+    return out.reshape(len(keys), 2 * n_hash)[:, :n_columns]
 
 
 def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> dict[str, np.ndarray]:
@@ -253,6 +254,19 @@ def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> 
     objects[np.arange(b), goal_slot] = goal_o
     return {"goal_type": gt, "goal_attr": ga, "goal_loc": gl, "goal_obj": goal_o, "belief": belief,
             "objects": objects.reshape(b, n_l, n_s)}
+
+
+def location_tables(n_locations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lookup tables over sets of locations as bit masks (bit i = location i): the first
+    location not in the set (-1 if none), the set's size, and its k-th location [mask, k]
+    (0 where k >= size)."""
+    masks = np.arange(2 ** n_locations)
+    member = (masks[:, None] >> np.arange(n_locations)) & 1 == 1
+    first_out = np.where(member.all(1), -1, np.argmax(~member, 1))
+    kth = np.zeros((len(masks), n_locations), np.int64)
+    for m in masks:
+        kth[m, :member[m].sum()] = np.flatnonzero(member[m])
+    return first_out, member.sum(1), kth
 
 
 def best_slot(objects: np.ndarray, shown: np.ndarray, hyp_type: np.ndarray, hyp_attr: np.ndarray,
@@ -335,7 +349,8 @@ class BatchedFindTaskEnv:
         self.user = user or RuleUser(inv)
         self._bucket = turn_buckets(np.arange(self.config.turn_limit + 1))
         self._rows = np.arange(n)
-        self._locs = np.arange(self._n_l)
+        self._loc_bit = 1 << np.arange(self._n_l)
+        self._first_closed, self._n_in, self._kth_in = location_tables(self._n_l)
         # uniform columns a turn uses: noise only with built-in noise, error injection only when on
         noisy = perceive is None and self.noise.active
         self._n_u = N_UNIFORMS if self.config.error_rate > 0 else U_INJECT.start if noisy else U_NOISE.start
@@ -517,8 +532,9 @@ class BatchedFindTaskEnv:
 
         # search_location: the location the user gave, else the first unopened one
         srch = act == SEARCH_LOCATION
-        unopened = ~opened
-        first = np.where(unopened.any(1), np.argmax(unopened, 1), li)
+        opened_bits = opened @ self._loc_bit
+        first = self._first_closed[opened_bits]
+        first = np.where(first >= 0, first, li)
         x_loc = np.where(((seen[:, 1] == rules.MATCH) | closed) & (h_l >= 0), h_l, first)
 
         # verify_object: the object in hand again, or the best match at the hypothesised location
@@ -536,11 +552,11 @@ class BatchedFindTaskEnv:
         if look.any():
             look_loc = np.where(srch, x_loc, li)
             self.opened[rows[look], look_loc[look]] = True
-            untried = ~self.opened[sel] & (self._locs[None, :] != goal_l[:, None])
-            count = untried.sum(1)
+            opened_bits |= np.where(look, self._loc_bit[look_loc], 0)
+            untried = ~(opened_bits | self._loc_bit[goal_l]) & self._loc_bit.sum()  # neither opened nor the goal's
+            count = self._n_in[untried]
             recall = (u[:, U_BELIEF] < self.config.p_recall) | (count == 0)
-            moved = np.where(recall, goal_l, kth_true(untried | (count == 0)[:, None],
-                                                      (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)))
+            moved = np.where(recall, goal_l, self._kth_in[untried, (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)])
             belief = np.where(look & (look_loc != goal_l) & (look_loc == belief), moved, belief)
             belief = np.where(look & (look_loc == goal_l), goal_l, belief)
 
@@ -670,6 +686,8 @@ class FindTaskEnv(gymnasium.Env):
         self._seeded = False
         self.goal: Goal | None = None
         self.scene: Scene | None = None
+        self._objects = inv.objects
+        self._referents = [rules.referent_values(a, inv) for a in range(N_ACTIONS + 1)]
 
     def _batch_hook(self, codes: IntentCodes, rng: np.random.Generator) -> IntentCodes:
         assert self.perceive is not None
@@ -683,7 +701,7 @@ class FindTaskEnv(gymnasium.Env):
         else:
             obs, info = self.batch.restart(np.array([0]))
         b, inv = self.batch, self.inventory
-        objs = inv.objects
+        objs = self._objects
         self.scene = Scene(tuple(inv.locations), tuple(tuple(objs[c] for c in row) for row in b.objects[0]))
         self.goal = Goal(objs[int(b.goal_obj[0])], inv.types[int(b.goal_type[0])],
                          inv.attributes[int(b.goal_attr[0])], inv.locations[int(b.goal_loc[0])])
@@ -699,19 +717,19 @@ class FindTaskEnv(gymnasium.Env):
         return obs[0], float(rew[0]), bool(success[0]), bool(truncated[0]), self._single_info(info)
 
     def _single_info(self, info: dict) -> dict:
-        inv, c = self.inventory, self.codec
-        t, a, loc, obj = (int(v) for v in info["hypotheses"][0])
+        inv, c, objs = self.inventory, self.codec, self._objects
+        t, a, loc, obj = info["hypotheses"][0].tolist()
         hyp = Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
-                         inv.locations[loc] if loc >= 0 else None, inv.objects[obj] if obj >= 0 else None)
-        last = int(self.batch.last_hel[0])
+                         inv.locations[loc] if loc >= 0 else None, objs[obj] if obj >= 0 else None)
+        last = int(info["hel_action"][0])
         tgt = int(info["hel_target"][0])
-        target = None if tgt < 0 else rules.referent_values(last, inv)[tgt]
         return {"action_mask": info["action_mask"][0], "clean_intent": c.decode([x[0] for x in info["clean"]]),
                 "perceived_intent": c.decode([x[0] for x in info["perceived"]]),
-                "state": tuple(int(v) for v in info["state"][0]),
-                "true_state": tuple(int(v) for v in info["true_state"][0]),
-                "clean_state": tuple(int(v) for v in info["clean_state"][0]), "hypotheses": hyp,
+                "state": tuple(info["state"][0].tolist()), "true_state": tuple(info["true_state"][0].tolist()),
+                "clean_state": tuple(info["clean_state"][0].tolist()), "hypotheses": hyp,
                 "goal": self.goal, "believed_location": inv.locations[int(info["belief"][0])],
                 "scene": self.scene, "turn": int(info["turn"][0]), "success": bool(info["success"][0]),
-                "illegal": bool(info["illegal"][0]), "hel_action": last, "hel_target": target,
-                "injected": tuple(v for v, f in zip(("O_T", "L", "O"), info["injected"][0], strict=True) if f)}
+                "illegal": bool(info["illegal"][0]), "hel_action": last,
+                "hel_target": None if tgt < 0 else self._referents[last][tgt],
+                "injected": tuple(v for v, f in zip(("O_T", "L", "O"), info["injected"][0].tolist(), strict=True)
+                                  if f)}

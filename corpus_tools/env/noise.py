@@ -39,11 +39,6 @@ def _other_batch(u: np.ndarray, n_values: int, excluded: np.ndarray) -> np.ndarr
     return k + (k >= excluded)
 
 
-def kth_true(mask: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Column of the k-th (0-based) True in each row of `mask` (rows need > k Trues)."""
-    return np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
-
-
 #: Columns of the uniforms one perception-noise draw consumes, in order.
 NOISE_UNIFORMS = ("ssre", "ssre_da", "drop_type", "value_type", "drop_attribute", "value_attribute",
                   "drop_location", "value_location", "wrong_da", "wrong_da_value",

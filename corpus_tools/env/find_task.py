@@ -214,18 +214,19 @@ _MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 
 
 def uniforms(keys: np.ndarray, streams: np.ndarray, n_columns: int) -> np.ndarray:
-    """[len(keys), n_columns] uniforms in [0, 1) with 32-bit resolution: the two halves of a
-    splitmix64 hash of (key, stream, column // 2)."""
+    """[len(keys), n_columns] uniforms in [0, 1) with 32-bit resolution: the two halves (high
+    first) of a splitmix64 hash of (key, stream, column // 2). Returned as a transposed view of a
+    column-major block, so that each column (one draw for every row) is contiguous."""
     n_hash = (n_columns + 1) // 2
-    z = (keys.astype(np.uint64)[:, None] + streams.astype(np.uint64)[:, None] * _C_STREAM
-         + np.arange(n_hash, dtype=np.uint64)[None, :] * _C_COLUMN)
+    z = (keys.astype(np.uint64)[None, :] + streams.astype(np.uint64)[None, :] * _C_STREAM
+         + np.arange(n_hash, dtype=np.uint64)[:, None] * _C_COLUMN)
     z = (z ^ (z >> np.uint64(30))) * _MIX1
     z = (z ^ (z >> np.uint64(27))) * _MIX2
     z = z ^ (z >> np.uint64(31))
-    out = np.empty((len(keys), n_hash, 2))
-    out[...] = z.view(np.uint32).reshape(len(keys), n_hash, 2)[:, :, _HIGH_FIRST]  # (z >> 32, z & 0xFFFFFFFF)
+    out = np.empty((n_hash, 2, len(keys)))
+    out[...] = z.view(np.uint32).reshape(n_hash, len(keys), 2)[:, :, _HIGH_FIRST].transpose(0, 2, 1)
     out *= 1.0 / 4294967296.0
-    return out.reshape(len(keys), 2 * n_hash)[:, :n_columns]
+    return out.reshape(2 * n_hash, len(keys))[:n_columns].T
 
 
 def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> dict[str, np.ndarray]:

@@ -59,27 +59,26 @@ def measure(kind: str, setting: str, n: int, steps: int, simulator: str | None) 
     rng = np.random.default_rng(0)
     if kind == "single":
         env = FindTaskEnv(config, inventory, user)
-        obs, info = env.reset(seed=0)
+        _, info = env.reset(seed=0)
         t0 = time.process_time()
         for _ in range(steps):
             legal = np.flatnonzero(info["action_mask"])
-            obs, r, term, trunc, info = env.step(int(legal[rng.integers(len(legal))]))
+            _, _, term, trunc, info = env.step(int(legal[rng.integers(len(legal))]))
             if term or trunc:
-                obs, info = env.reset()
+                _, info = env.reset()
         return steps / (time.process_time() - t0)
     if kind == "sync":
         from gymnasium.vector import SyncVectorEnv
 
         env = SyncVectorEnv([lambda: FindTaskEnv(config, inventory, user) for _ in range(n)])
-        obs, info = env.reset(seed=0)
     else:
         env = BatchedFindTaskEnv(n, config, inventory, user)
-        obs, info = env.reset(seed=0)
+    _, info = env.reset(seed=0)
     calls = max(1, steps // n)
     t0 = time.process_time()
     for _ in range(calls):
         actions = np.argmax(rng.random((n, 9)) * info["action_mask"], axis=1)
-        obs, r, term, trunc, info = env.step(actions)
+        _, _, _, _, info = env.step(actions)
     return calls * n / (time.process_time() - t0)
 
 

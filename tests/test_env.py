@@ -21,16 +21,25 @@ from corpus_tools.core.spec import (
     legal,
 )
 from corpus_tools.dialogue.belief import Goal
-from corpus_tools.dialogue.features import OBSERVATION_LAYOUT, USER_HEADS, FeatureLayout
+from corpus_tools.dialogue.features import (
+    OBSERVATION_LAYOUT,
+    USER_HEADS,
+    FeatureLayout,
+    turn_buckets,
+)
 from corpus_tools.env.find_task import (
+    KEY_BLOCK,
     BatchedFindTaskEnv,
     EnvConfig,
     FindTaskEnv,
     action_mask,
+    location_tables,
 )
 from corpus_tools.simulator.usermodel import (
+    HeadTable,
     RuleUser,
     realise_batch,
+    restrict_ho,
     sample_heads,
 )
 
@@ -93,6 +102,68 @@ def test_deterministic_given_seed():
 
     assert np.array_equal(trajectory(11), trajectory(11))
     assert not np.array_equal(trajectory(11), trajectory(12))
+
+
+def test_slots_do_not_depend_on_the_batch_size():
+    """Slot i of a batch of 100 (uniforms hashed per turn) plays what a batch of 4 playing the
+    same seeds plays (whole-episode uniform blocks), episode after episode."""
+    big = BatchedFindTaskEnv(100, NOISY)
+    small = BatchedFindTaskEnv(4, NOISY)
+    rng = np.random.default_rng(0)
+    big.reset(seed=list(range(100, 200)))
+    small.reset(seed=list(range(100, 104)))
+    for _ in range(80):
+        a = rng.integers(0, N_ACTIONS, 100)
+        ob, rb, tb, ub, ib = big.step(a)
+        o4, r4, t4, u4, i4 = small.step(a[:4])
+        assert np.array_equal(ob[:4], o4) and np.array_equal(rb[:4], r4) and np.array_equal(tb[:4], t4)
+        assert np.array_equal(ub[:4], u4) and np.array_equal(ib["hypotheses"][:4], i4["hypotheses"])
+        assert np.array_equal(ib["turn"][:4], i4["turn"]) and np.array_equal(ib["clean_state"][:4], i4["clean_state"])
+
+
+def test_episode_keys_are_the_slot_generators_draws_in_order():
+    env = BatchedFindTaskEnv(3, EnvConfig(max_turns=2))
+    env.reset(seed=5)
+    keys = [env.keys.copy()]
+    for _ in range(KEY_BLOCK + 3):  # two turns per episode: past one key block
+        env.step(np.full(3, A["acknowledge"]))
+        env.step(np.full(3, A["acknowledge"]))
+        keys.append(env.keys.copy())
+    for slot in range(3):
+        rng = np.random.default_rng(5 + slot)
+        expected = [int(rng.integers(0, 2**63, dtype=np.int64)) for _ in keys]
+        assert [int(k[slot]) for k in keys] == expected
+
+
+def test_seeded_outcomes_equal_the_previous_implementation():
+    """Success / truncation counts, summed reward and ended-episode turns of random legal play,
+    as the env before the speed rework (per-turn model calls, one key draw per episode)
+    produced them for the same seeds: the rework changed the cost, not the episodes."""
+    def summary(config: EnvConfig) -> tuple[int, int, float, int]:
+        env = BatchedFindTaskEnv(300, config)
+        rng = np.random.default_rng(7)
+        _, info = env.reset(seed=0)
+        succ = trunc = turns = 0
+        total = 0.0
+        for _ in range(200):
+            a = np.argmax(rng.random((300, N_ACTIONS)) * info["action_mask"], axis=1)
+            _, r, te, tr, info = env.step(a)
+            succ, trunc, total = succ + int(te.sum()), trunc + int(tr.sum()), total + float(r.sum())
+            turns += int(info["turn"][te | tr].sum())
+        return succ, trunc, total, turns
+
+    assert summary(EnvConfig()) == (1345, 2011, -57976.0, 57532)
+    assert summary(EnvConfig(error_rate=0.25, ssre=0.064, wrong_da=0.151, wrong_point=0.136)) == (
+        1242, 2056, -58330.0, 57507)
+
+
+def test_info_state_describes_the_step_before_autoreset():
+    env = BatchedFindTaskEnv(50, EnvConfig(max_turns=3))
+    env.reset(seed=0)
+    for _ in range(3):
+        _, _, _, trunc, info = env.step(np.full(50, A["ask_object"]))
+    assert trunc.all() and np.array_equal(info["state"], info["belief_state"])
+    assert (info["state"][:, 0] != Var.UNKNOWN).any()  # the finished episodes' belief, not the new ones'
 
 
 @given(st.tuples(st.integers(0, 2), st.integers(0, 2), st.integers(0, 2)))
@@ -285,6 +356,37 @@ def test_rule_user_probabilities_and_sampling():
         one = sample_heads({k: v[i:i + 1] for k, v in p.items()}, u[i:i + 1])
         row = (one["da"][0], tuple(one["slots"][0]), one["point"][0], one["ho"][0])
         assert row == (batch["da"][i], tuple(batch["slots"][i]), batch["point"][i], batch["ho"][i])
+
+
+def test_head_table_samples_what_the_user_policy_gives():
+    user = RuleUser(INV)
+    layout = user.layout
+    feasible = np.array([[True, True, True, False, False, False, False], [True] * 4 + [False] * 3])
+    table = HeadTable(user, layout, feasible)
+    hel, provided, prev, ref, turn = layout.contexts()
+    feats = layout.encode_batch(hel, provided, prev, ref, turn)
+    assert len(np.unique(feats, axis=0)) == layout.n_contexts == len(hel)  # every context once
+    bits = provided @ np.array([1, 2, 4])
+    assert np.array_equal(layout.context_key(hel, bits, prev, ref, turn_buckets(turn)), np.arange(len(hel)))
+    rng = np.random.default_rng(3)
+    key = rng.integers(0, layout.n_contexts, 500)
+    opened = rng.integers(0, 2, 500)
+    u = rng.random((500, 6))
+    probs = dict(user.probs(feats[key]))
+    probs["ho"] = restrict_ho(probs["ho"], feasible[opened])
+    want, got = sample_heads(probs, u), table.sample(key, opened, u)
+    for head in ("da", "slots", "point", "ho"):
+        assert np.array_equal(want[head], got[head])
+    assert not np.isin(got["ho"][opened == 0], [3, 4, 5, 6]).any()
+
+
+def test_location_tables_agree_with_the_sets():
+    first_out, size, kth = location_tables(4)
+    for mask in range(16):
+        members = [i for i in range(4) if mask >> i & 1]
+        outside = [i for i in range(4) if i not in members]
+        assert first_out[mask] == (outside[0] if outside else -1) and size[mask] == len(members)
+        assert kth[mask, :len(members)].tolist() == members
 
 
 def test_rule_user_confirms_and_denies_truthfully():

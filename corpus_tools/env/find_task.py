@@ -490,6 +490,19 @@ class BatchedFindTaskEnv:
         a_all = np.asarray(actions, dtype=np.int64).reshape(self.n)
         if ((a_all < 0) | (a_all >= N_ACTIONS)).any():
             raise ValueError(f"actions outside Discrete({N_ACTIONS})")
+        rewards, success, truncated, illegal = self._advance(a_all)
+        info = self._info(success, illegal)
+        info["final_obs"] = self.obs.copy()
+        ended = np.flatnonzero(success | truncated)
+        if len(ended) and self.autoreset:
+            self._start(ended)
+        info["action_mask"] = action_masks(self._observed_state(slice(None)))
+        info["active"] = self.active.copy()
+        return self.obs.copy(), rewards, success, truncated, info
+
+    def _advance(self, a_all: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One turn of every running episode under actions `a_all` [n]; finished ones become
+        inactive. (reward, success, truncated, illegal) over all slots."""
         rows = np.flatnonzero(self.active)
         rewards = np.zeros(self.n)
         success = np.zeros(self.n, bool)
@@ -498,17 +511,8 @@ class BatchedFindTaskEnv:
         if len(rows):
             sel = slice(None) if len(rows) == self.n else rows  # views when every episode is running
             rewards[sel], success[sel], truncated[sel], illegal[sel] = self._step_rows(sel, a_all[sel])
-        done = success | truncated
-        info = self._info(success, illegal)
-        info["final_obs"] = self.obs.copy()
-        if done.any():
-            ended = np.flatnonzero(done)
-            self.active[ended] = False
-            if self.autoreset:
-                self._start(ended)
-        info["action_mask"] = action_masks(self._observed_state(slice(None)))
-        info["active"] = self.active.copy()
-        return self.obs.copy(), rewards, success, truncated, info
+            self.active[success | truncated] = False
+        return rewards, success, truncated, illegal
 
     def _step_rows(self, sel: np.ndarray | slice, a: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -697,16 +701,16 @@ class FindTaskEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         if seed is not None or not self._seeded:
-            obs, info = self.batch.reset(seed=[seed])
+            obs, _ = self.batch.reset(seed=[seed])
             self._seeded = True
         else:
-            obs, info = self.batch.restart(np.array([0]))
+            obs, _ = self.batch.restart(np.array([0]))
         b, inv = self.batch, self.inventory
         objs = self._objects
         self.scene = Scene(tuple(inv.locations), tuple(tuple(objs[c] for c in row) for row in b.objects[0]))
         self.goal = Goal(objs[int(b.goal_obj[0])], inv.types[int(b.goal_type[0])],
                          inv.attributes[int(b.goal_attr[0])], inv.locations[int(b.goal_loc[0])])
-        return obs[0], self._single_info(info)
+        return obs[0], self._single_info(False, False)
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
         if self.goal is None or not self.batch.active[0]:
@@ -714,23 +718,27 @@ class FindTaskEnv(gymnasium.Env):
         a = int(action)
         if not 0 <= a < N_ACTIONS:
             raise ValueError(f"action {action!r} outside Discrete({N_ACTIONS})")
-        obs, rew, success, truncated, info = self.batch.step(np.array([a]))
-        return obs[0], float(rew[0]), bool(success[0]), bool(truncated[0]), self._single_info(info)
+        rew, success, truncated, illegal = self.batch._advance(np.array([a]))  # no batch info dict to build
+        ok = bool(success[0])
+        return self.batch.obs[0].copy(), float(rew[0]), ok, bool(truncated[0]), self._single_info(ok, bool(illegal[0]))
 
-    def _single_info(self, info: dict) -> dict:
-        inv, c, objs = self.inventory, self.codec, self._objects
-        t, a, loc, obj = info["hypotheses"][0].tolist()
+    def _single_info(self, success: bool, illegal: bool) -> dict:
+        """The info dict, read from the batch of one's current arrays."""
+        b, inv, c, objs = self.batch, self.inventory, self.codec, self._objects
+        true = b.true_state(slice(None))[0]
+        state = true if self.config.state == "oracle" else b.state[0]
+        t, a, loc, obj = b.hyp[0].tolist()
         hyp = Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
                          inv.locations[loc] if loc >= 0 else None, objs[obj] if obj >= 0 else None)
-        last = int(info["hel_action"][0])
-        tgt = int(info["hel_target"][0])
-        return {"action_mask": info["action_mask"][0], "clean_intent": c.decode([x[0] for x in info["clean"]]),
-                "perceived_intent": c.decode([x[0] for x in info["perceived"]]),
-                "state": tuple(info["state"][0].tolist()), "true_state": tuple(info["true_state"][0].tolist()),
-                "clean_state": tuple(info["clean_state"][0].tolist()), "hypotheses": hyp,
-                "goal": self.goal, "believed_location": inv.locations[int(info["belief"][0])],
-                "scene": self.scene, "turn": int(info["turn"][0]), "success": bool(info["success"][0]),
-                "illegal": bool(info["illegal"][0]), "hel_action": last,
+        last = int(b.last_hel[0])
+        tgt = int(b.hel_target[0])
+        return {"action_mask": action_masks(state[None, :])[0],
+                "clean_intent": c.decode([x[0] for x in b._clean]),
+                "perceived_intent": c.decode([x[0] for x in b._perceived]),
+                "state": tuple(state.tolist()), "true_state": tuple(true.tolist()),
+                "clean_state": tuple(b.clean_state[0].tolist()), "hypotheses": hyp,
+                "goal": self.goal, "believed_location": inv.locations[int(b.belief[0])],
+                "scene": self.scene, "turn": int(b.turn[0]), "success": success,
+                "illegal": illegal, "hel_action": last,
                 "hel_target": None if tgt < 0 else self._referents[last][tgt],
-                "injected": tuple(v for v, f in zip(("O_T", "L", "O"), info["injected"][0].tolist(), strict=True)
-                                  if f)}
+                "injected": tuple(v for v, f in zip(("O_T", "L", "O"), b.injected[0].tolist(), strict=True) if f)}

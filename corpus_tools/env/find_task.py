@@ -49,8 +49,18 @@ HEL's action, whether the referent HEL expressed matches ELD's goal, what
 ELD has said so far; never to HEL's hidden hypotheses or belief.
 
 Randomness: each episode has a 64-bit key drawn from its slot's generator
-(gymnasium seeding); all draws inside the episode are a counter-based hash of
-(key, turn, column), so results do not depend on the batch size.
+(gymnasium seeding; KEY_BLOCK keys are drawn at a time, the same keys as one
+by one); all draws inside the episode are a counter-based hash of (key, turn,
+column), so results do not depend on the batch size. Up to EPISODE_BLOCK_MAX_N
+slots, an episode's draws for every turn are hashed when it starts, above it
+turn by turn (the same numbers either way).
+
+Cost: ELD's head distributions come from a `usermodel.HeadTable` (the user
+policy evaluated once on every context vector), every step is a fixed number
+of array operations over all running slots (no per-episode Python), and work
+no slot needs in a turn (taking an object out, ELD's belief moving, noise or
+error flips nobody drew) is skipped, which is what makes a batch of one fast.
+`FindTaskEnv` steps its batch without building the batch's info dict.
 """
 
 from __future__ import annotations

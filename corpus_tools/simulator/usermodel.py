@@ -1,7 +1,9 @@
 """The user-model interface: ELD's context as a feature vector, ELD's act as four output heads.
 
-The environment asks a `UserPolicy` for head probabilities on a batch of
-context vectors, samples the heads and `realise`s them into a clean Intent.
+The environment asks a `UserPolicy` for head probabilities on every possible
+context vector once (`HeadTable`: the context takes `FeatureLayout.n_contexts`
+values), samples the heads per turn from that table and `realise`s them into a
+clean Intent.
 The corpus replay writes the same context vectors and head targets, so a
 behaviour-cloned simulator fit on the replay is a drop-in `UserPolicy`.
 

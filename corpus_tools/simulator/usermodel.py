@@ -59,7 +59,8 @@ class UserPolicy(Protocol):
     """What the environment calls: head probabilities for a batch of context vectors.
 
     Returns {"da": [B, n_da+1], "slots": [B, 3] (Bernoulli p), "point": [B, 4], "ho": [B, n_ho+1]};
-    categorical rows sum to 1.
+    categorical rows sum to 1. Each row must depend on its feature vector only: the
+    environment evaluates the policy once on every context (`HeadTable`).
     """
 
     def probs(self, features: np.ndarray) -> dict[str, np.ndarray]: ...
@@ -176,18 +177,30 @@ def _distribution(weights: dict[str | None, float], labels: tuple[str, ...], non
 HEAD_UNIFORMS = ("da", "slot_type", "slot_attribute", "slot_location", "point", "ho")
 
 
-def inverse_cdf(cum: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Category drawn by u [B] from each row of cumulative weights cum [B, K] (unnormalised)."""
-    idx = (cum <= (u * cum[:, -1])[:, None]).sum(axis=1)
-    return np.minimum(idx, cum.shape[1] - 1)
+#: The categorical heads, in the order their cumulative weights sit side by side.
+CATEGORICAL_HEADS = ("da", "point", "ho")
+_CATEGORICAL_U = [HEAD_UNIFORMS.index(h) for h in CATEGORICAL_HEADS]
+
+
+def inverse_cdf(cum: np.ndarray, u: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """Categories [B, H] drawn by uniforms u [B, H] from H heads whose cumulative (unnormalised)
+    weights lie side by side in cum [B, sum(sizes)]: per head, how many of its cumulative
+    weights are <= u * its total, capped at its last category."""
+    ends = np.cumsum(sizes)
+    below = cum <= np.repeat(u * cum[:, ends - 1], sizes, axis=1)
+    return np.minimum(np.add.reduceat(below, ends - sizes, axis=1, dtype=np.int64), sizes - 1)
+
+
+def _heads(categories: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:
+    return {"da": categories[:, 0], "slots": slots, "point": categories[:, 1], "ho": categories[:, 2]}
 
 
 def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.ndarray]:
     """Inverse-CDF sampling of every head from uniforms u [B, 6] (columns HEAD_UNIFORMS);
     the same uniforms give the same samples whatever the batch size."""
-    return {"da": inverse_cdf(np.cumsum(probs["da"], axis=1), u[:, 0]), "slots": u[:, 1:4] < probs["slots"],
-            "point": inverse_cdf(np.cumsum(probs["point"], axis=1), u[:, 4]),
-            "ho": inverse_cdf(np.cumsum(probs["ho"], axis=1), u[:, 5])}
+    sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
+    cum = np.concatenate([np.cumsum(probs[h], axis=1) for h in CATEGORICAL_HEADS], axis=1)
+    return _heads(inverse_cdf(cum, u[:, _CATEGORICAL_U], sizes), u[:, 1:4] < probs["slots"])
 
 
 def restrict_ho(ho: np.ndarray, feasible: np.ndarray) -> np.ndarray:
@@ -204,26 +217,27 @@ class HeadTable:
 
     The context vector takes `FeatureLayout.n_contexts` values, so the policy is evaluated
     on all of them in one batch at construction (a `UserPolicy` is a function of its
-    features); a turn then costs a table lookup per head instead of encoding features and
-    calling the model. `ho_feasible` [2, n_ho + 1] bool is what ELD can do with no location
-    open (row 0) and with one open (row 1): ELD's H-O head is restricted to it
-    (`restrict_ho`). `sample` gives what `sample_heads` gives on those probabilities.
+    features); a turn then costs one table lookup instead of encoding features and calling
+    the model. `ho_feasible` [2, n_ho + 1] bool is what ELD can do with no location open
+    (row 0) and with one open (row 1): ELD's H-O head is restricted to it (`restrict_ho`).
+    `sample` gives what `sample_heads` gives on those probabilities.
     """
 
     def __init__(self, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> None:
         self.layout = layout
         probs = user.probs(layout.encode_batch(*layout.contexts()))
-        self.cum_da = np.cumsum(probs["da"], axis=1)
         self.slots = np.asarray(probs["slots"])
-        self.cum_point = np.cumsum(probs["point"], axis=1)
-        self.cum_ho = np.stack([np.cumsum(restrict_ho(probs["ho"], f[None, :]), axis=1) for f in ho_feasible])
+        self.sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
+        #: [opened, context, da | point | ho cumulative weights]
+        self.cum = np.stack([np.concatenate([np.cumsum(probs["da"], axis=1), np.cumsum(probs["point"], axis=1),
+                                             np.cumsum(restrict_ho(probs["ho"], f[None, :]), axis=1)], axis=1)
+                             for f in ho_feasible])
 
     def sample(self, key: np.ndarray, opened: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Heads for context keys `key` (`FeatureLayout.context_key`), `opened` (int 0/1: a
         location is open) and uniforms u [B, 6] (columns HEAD_UNIFORMS)."""
-        return {"da": inverse_cdf(self.cum_da[key], u[:, 0]), "slots": u[:, 1:4] < self.slots[key],
-                "point": inverse_cdf(self.cum_point[key], u[:, 4]),
-                "ho": inverse_cdf(self.cum_ho[opened, key], u[:, 5])}
+        categories = inverse_cdf(self.cum[opened, key], u[:, _CATEGORICAL_U], self.sizes)
+        return _heads(categories, u[:, 1:4] < self.slots[key])
 
 
 def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr: np.ndarray,

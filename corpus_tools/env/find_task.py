@@ -273,11 +273,11 @@ def location_tables(n_locations: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     (0 where k >= size)."""
     masks = np.arange(2 ** n_locations)
     member = (masks[:, None] >> np.arange(n_locations)) & 1 == 1
+    size = member.sum(1)
     first_out = np.where(member.all(1), -1, np.argmax(~member, 1))
-    kth = np.zeros((len(masks), n_locations), np.int64)
-    for m in masks:
-        kth[m, :member[m].sum()] = np.flatnonzero(member[m])
-    return first_out, member.sum(1), kth
+    members_first = np.argsort(~member, axis=1, kind="stable")  # a set's locations in order, then the rest
+    kth = np.where(np.arange(n_locations)[None, :] < size[:, None], members_first, 0)
+    return first_out, size, kth
 
 
 def best_slot(objects: np.ndarray, shown: np.ndarray, hyp_type: np.ndarray, hyp_attr: np.ndarray,

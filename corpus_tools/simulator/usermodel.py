@@ -229,9 +229,13 @@ class HeadTable:
         self.slots = np.asarray(probs["slots"])
         self.sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
         #: [opened, context, da | point | ho cumulative weights]
-        self.cum = np.stack([np.concatenate([np.cumsum(probs["da"], axis=1), np.cumsum(probs["point"], axis=1),
-                                             np.cumsum(restrict_ho(probs["ho"], f[None, :]), axis=1)], axis=1)
-                             for f in ho_feasible])
+        self.cum = np.empty((len(ho_feasible), len(self.slots), self.sizes.sum()))
+        n_da_point = self.sizes[0] + self.sizes[1]
+        np.cumsum(probs["da"], axis=1, out=self.cum[0, :, :self.sizes[0]])
+        np.cumsum(probs["point"], axis=1, out=self.cum[0, :, self.sizes[0]:n_da_point])
+        self.cum[1:, :, :n_da_point] = self.cum[0, :, :n_da_point]
+        for i, feasible in enumerate(ho_feasible):
+            np.cumsum(restrict_ho(probs["ho"], feasible[None, :]), axis=1, out=self.cum[i, :, n_da_point:])
 
     def sample(self, key: np.ndarray, opened: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Heads for context keys `key` (`FeatureLayout.context_key`), `opened` (int 0/1: a

@@ -59,8 +59,17 @@ TURN_BUCKETS = ("0", "1", "2", "3-4", "5-7", "8+")
 _TURN_LOOKUP = np.array([sum(t >= e for e in TURN_EDGES) for t in range(TURN_EDGES[-1] + 1)])
 
 
+#: The first turn index of each bucket (a representative turn).
+TURN_FIRST = (0,) + TURN_EDGES
+
+
 def turn_bucket(turn: int) -> int:
     return int(_TURN_LOOKUP[min(turn, TURN_EDGES[-1])])
+
+
+def turn_buckets(turn: np.ndarray) -> np.ndarray:
+    """Vectorised `turn_bucket`."""
+    return _TURN_LOOKUP[np.minimum(turn, TURN_EDGES[-1])]
 
 
 def user_heads(inventory: Inventory) -> dict[str, tuple[str, ...]]:
@@ -126,8 +135,27 @@ class FeatureLayout:
         out[:, s["provided"]] = provided
         out[rows, s["prev_da"].start + prev_da] = 1.0
         out[rows, s["ref"].start + ref] = 1.0
-        out[rows, s["turn"].start + _TURN_LOOKUP[np.minimum(turn, TURN_EDGES[-1])]] = 1.0
+        out[rows, s["turn"].start + turn_buckets(turn)] = 1.0
         return out
+
+    @property
+    def n_contexts(self) -> int:
+        """How many distinct context vectors there are (the range of `context_key`)."""
+        return (N_ACTIONS + 1) * 8 * (self.n_da + 1) * 3 * len(TURN_BUCKETS)
+
+    def context_key(self, hel_last: np.ndarray, provided_bits: np.ndarray, prev_da: np.ndarray,
+                    ref: np.ndarray, bucket: np.ndarray) -> np.ndarray:
+        """Integer key of each context: the codes `encode_batch` takes, provided as bits (type 1,
+        attribute 2, location 4) and the turn as its bucket; one key per distinct feature vector."""
+        return (((hel_last * 8 + provided_bits) * (self.n_da + 1) + prev_da) * 3 + ref) * len(TURN_BUCKETS) + bucket
+
+    def contexts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(hel_last, provided [K, 3], prev_da, ref, turn) of every context key 0..K-1, as
+        `encode_batch` takes them (turn = the first turn of the key's bucket)."""
+        hel, bits, prev, ref, bucket = np.unravel_index(
+            np.arange(self.n_contexts), (N_ACTIONS + 1, 8, self.n_da + 1, 3, len(TURN_BUCKETS)))
+        provided = ((bits[:, None] >> np.arange(3)) & 1).astype(bool)
+        return hel, provided, prev, ref, np.asarray(TURN_FIRST)[bucket]
 
     def decode_batch(self, features: np.ndarray) -> dict[str, np.ndarray]:
         """Block-wise argmax back to codes (what `encode_batch` took)."""
@@ -196,17 +224,14 @@ class ObservationLayout:
         rows = np.arange(b)
         s = self.slices
         out = np.zeros((b, self.size), np.float32)
-        for i in range(3):
-            out[rows, 3 * i + state[:, i]] = 1.0
-        out[rows, np.where(codes.da >= 0, s["da"].start + codes.da, s["da"].stop - 1)] = 1.0
-        out[:, s["slots"].start] = codes.type >= 0
-        out[:, s["slots"].start + 1] = codes.attribute >= 0
-        out[:, s["slots"].start + 2] = codes.location >= 0
-        p = s["point"].start
-        out[:, p] = codes.point >= 0
-        out[:, p + 1] = (codes.point >= 0) & (codes.point < n_loc)
-        out[:, p + 2] = codes.point >= n_loc
-        out[rows, s["ho"].start + 1 + codes.ho] = 1.0
+        hot = np.stack([state[:, 0], 3 + state[:, 1], 6 + state[:, 2],
+                        np.where(codes.da >= 0, s["da"].start + codes.da, s["da"].stop - 1),
+                        s["ho"].start + 1 + codes.ho], axis=1)
+        out[rows[:, None], hot] = 1.0
+        pointing = codes.point >= 0
+        out[:, s["slots"].start:s["point"].stop] = np.stack(
+            [codes.type >= 0, codes.attribute >= 0, codes.location >= 0,
+             pointing, pointing & (codes.point < n_loc), codes.point >= n_loc], axis=1)
         return out
 
 

@@ -39,11 +39,6 @@ def _other_batch(u: np.ndarray, n_values: int, excluded: np.ndarray) -> np.ndarr
     return k + (k >= excluded)
 
 
-def kth_true(mask: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Column of the k-th (0-based) True in each row of `mask` (rows need > k Trues)."""
-    return np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
-
-
 #: Columns of the uniforms one perception-noise draw consumes, in order.
 NOISE_UNIFORMS = ("ssre", "ssre_da", "drop_type", "value_type", "drop_attribute", "value_attribute",
                   "drop_location", "value_location", "wrong_da", "wrong_da_value",
@@ -165,6 +160,8 @@ class PerceptionNoise:
         """Perceived codes for a batch; u [B, N_NOISE_UNIFORMS] (same choices as `corrupt_u`)."""
         c = self.codec
         da, t, a, loc, obj, point, ho = codes
+        if not ((u[:, 0] < self.ssre) | (u[:, 8] < self.wrong_da) | (u[:, 10] < self.wrong_point)).any():
+            return codes  # no corruption drawn for any act (most turns of a small batch)
         speech = da >= 0
         ssre = speech & (u[:, 0] < self.ssre)
         t2 = np.where(ssre, self._garble_batch(t, c.n_types, u[:, 2], u[:, 3]), t)

@@ -1,7 +1,9 @@
 """The user-model interface: ELD's context as a feature vector, ELD's act as four output heads.
 
-The environment asks a `UserPolicy` for head probabilities on a batch of
-context vectors, samples the heads and `realise`s them into a clean Intent.
+The environment asks a `UserPolicy` for head probabilities on every possible
+context vector once (`HeadTable`: the context takes `FeatureLayout.n_contexts`
+values), samples the heads per turn from that table and `realise`s them into a
+clean Intent.
 The corpus replay writes the same context vectors and head targets, so a
 behaviour-cloned simulator fit on the replay is a drop-in `UserPolicy`.
 
@@ -57,7 +59,8 @@ class UserPolicy(Protocol):
     """What the environment calls: head probabilities for a batch of context vectors.
 
     Returns {"da": [B, n_da+1], "slots": [B, 3] (Bernoulli p), "point": [B, 4], "ho": [B, n_ho+1]};
-    categorical rows sum to 1.
+    categorical rows sum to 1. Each row must depend on its feature vector only: the
+    environment evaluates the policy once on every context (`HeadTable`).
     """
 
     def probs(self, features: np.ndarray) -> dict[str, np.ndarray]: ...
@@ -174,17 +177,71 @@ def _distribution(weights: dict[str | None, float], labels: tuple[str, ...], non
 HEAD_UNIFORMS = ("da", "slot_type", "slot_attribute", "slot_location", "point", "ho")
 
 
-def _categorical(p: np.ndarray, u: np.ndarray) -> np.ndarray:
-    cum = np.cumsum(p, axis=1)
-    idx = (cum <= (u * cum[:, -1])[:, None]).sum(axis=1)
-    return np.minimum(idx, p.shape[1] - 1)
+#: The categorical heads, in the order their cumulative weights sit side by side.
+CATEGORICAL_HEADS = ("da", "point", "ho")
+_CATEGORICAL_U = [HEAD_UNIFORMS.index(h) for h in CATEGORICAL_HEADS]
+
+
+def inverse_cdf(cum: np.ndarray, u: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """Categories [B, H] drawn by uniforms u [B, H] from H heads whose cumulative (unnormalised)
+    weights lie side by side in cum [B, sum(sizes)]: per head, how many of its cumulative
+    weights are <= u * its total, capped at its last category."""
+    ends = np.cumsum(sizes)
+    below = cum <= np.repeat(u * cum[:, ends - 1], sizes, axis=1)
+    return np.minimum(np.add.reduceat(below, ends - sizes, axis=1, dtype=np.int64), sizes - 1)
+
+
+def _heads(categories: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:
+    return {"da": categories[:, 0], "slots": slots, "point": categories[:, 1], "ho": categories[:, 2]}
 
 
 def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.ndarray]:
     """Inverse-CDF sampling of every head from uniforms u [B, 6] (columns HEAD_UNIFORMS);
     the same uniforms give the same samples whatever the batch size."""
-    return {"da": _categorical(probs["da"], u[:, 0]), "slots": u[:, 1:4] < probs["slots"],
-            "point": _categorical(probs["point"], u[:, 4]), "ho": _categorical(probs["ho"], u[:, 5])}
+    sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
+    cum = np.concatenate([np.cumsum(probs[h], axis=1) for h in CATEGORICAL_HEADS], axis=1)
+    return _heads(inverse_cdf(cum, u[:, _CATEGORICAL_U], sizes), u[:, 1:4] < probs["slots"])
+
+
+def restrict_ho(ho: np.ndarray, feasible: np.ndarray) -> np.ndarray:
+    """H-O probabilities [B, K] renormalised over the feasible acts `feasible` [B or 1, K] (bool);
+    uniform over them where the model gives them no mass."""
+    masked = ho * feasible
+    total = masked.sum(1, keepdims=True)
+    fallback = np.broadcast_to(feasible / feasible.sum(1, keepdims=True), masked.shape)
+    return np.where(total > 0, masked / np.where(total > 0, total, 1), fallback)
+
+
+class HeadTable:
+    """A user policy's head distributions for every context, computed once.
+
+    The context vector takes `FeatureLayout.n_contexts` values, so the policy is evaluated
+    on all of them in one batch at construction (a `UserPolicy` is a function of its
+    features); a turn then costs one table lookup instead of encoding features and calling
+    the model. `ho_feasible` [2, n_ho + 1] bool is what ELD can do with no location open
+    (row 0) and with one open (row 1): ELD's H-O head is restricted to it (`restrict_ho`).
+    `sample` gives what `sample_heads` gives on those probabilities.
+    """
+
+    def __init__(self, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> None:
+        self.layout = layout
+        probs = user.probs(layout.encode_batch(*layout.contexts()))
+        self.slots = np.asarray(probs["slots"])
+        self.sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
+        #: [opened, context, da | point | ho cumulative weights]
+        self.cum = np.empty((len(ho_feasible), len(self.slots), self.sizes.sum()))
+        n_da_point = self.sizes[0] + self.sizes[1]
+        np.cumsum(probs["da"], axis=1, out=self.cum[0, :, :self.sizes[0]])
+        np.cumsum(probs["point"], axis=1, out=self.cum[0, :, self.sizes[0]:n_da_point])
+        self.cum[1:, :, :n_da_point] = self.cum[0, :, :n_da_point]
+        for i, feasible in enumerate(ho_feasible):
+            np.cumsum(restrict_ho(probs["ho"], feasible[None, :]), axis=1, out=self.cum[i, :, n_da_point:])
+
+    def sample(self, key: np.ndarray, opened: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        """Heads for context keys `key` (`FeatureLayout.context_key`), `opened` (int 0/1: a
+        location is open) and uniforms u [B, 6] (columns HEAD_UNIFORMS)."""
+        categories = inverse_cdf(self.cum[opened, key], u[:, _CATEGORICAL_U], self.sizes)
+        return _heads(categories, u[:, 1:4] < self.slots[key])
 
 
 def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr: np.ndarray,
@@ -202,8 +259,9 @@ def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr
     k = (u_elsewhere * (codec.n_locs - 1)).astype(np.int64)
     elsewhere = k + (k >= belief)
     pc = heads["point"]
-    point = np.select([pc == POINT_BELIEF, pc == POINT_GOAL, pc == POINT_ELSEWHERE],
-                      [belief, codec.n_locs + codec.object_code(goal_type, goal_attr), elsewhere], -1)
+    goal_point = codec.n_locs + codec.object_code(goal_type, goal_attr)
+    point = np.where(pc == POINT_BELIEF, belief, np.where(pc == POINT_GOAL, goal_point,
+                                                          np.where(pc == POINT_ELSEWHERE, elsewhere, -1)))
     return IntentCodes(da, t, a, loc, obj, point, heads["ho"] - 1)
 
 

@@ -24,14 +24,19 @@ from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, train_dagg
 from corpus_tools.policy.dqn import (
     WINDOW_COLUMNS,
     DQNConfig,
+    Batch,
     ReplayBuffer,
+    epsilon_greedy,
+    initial_network,
+    masks_of,
     rescale_outputs,
-    td_update,
+    td_updates,
     train_dqn,
 )
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name
 from corpus_tools.policy.policies import (
     CorpusExpert,
+    ObsCodec,
     QPolicy,
     RandomPolicy,
     evaluate_policy,
@@ -131,13 +136,15 @@ def test_replay_buffer_is_a_ring():
     for start in (0, 3, 6):
         x = np.arange(start, start + 3, dtype=np.float32)
         buf.add(np.stack([x, x], 1), x.astype(np.int64), x, np.stack([x, x], 1), np.zeros(3), np.ones((3, 9), bool))
-    assert buf.size == 5 and sorted(buf.actions.tolist()) == [4, 5, 6, 7, 8]  # the oldest were replaced
-    obs, actions, rewards, *_ = buf.sample(64, np.random.default_rng(0))
-    assert obs.shape == (64, 2) and set(actions.tolist()) <= {4, 5, 6, 7, 8}
-    assert torch.equal(rewards, actions.float())
+    assert buf.size == 5 and sorted(buf.data.actions.tolist()) == [4, 5, 6, 7, 8]  # the oldest were replaced
+    batch = buf.sample(64, torch.Generator().manual_seed(0), k=3)
+    assert batch.obs.shape == (3, 64, 2) and set(batch.actions.flatten().tolist()) <= {4, 5, 6, 7, 8}
+    assert torch.equal(batch.rewards, batch.actions.float()) and torch.equal(batch.obs[..., 0], batch.rewards)
+    again = buf.sample(64, torch.Generator().manual_seed(0), k=3)
+    assert torch.equal(again.actions, batch.actions)  # seeded index draws
 
 
-def test_td_update_moves_q_to_the_bellman_target():
+def test_td_updates_move_q_to_the_bellman_target():
     torch.manual_seed(0)
     cfg = DQNConfig(gamma=0.5, lr=1e-2, max_grad_norm=0.0)
     net = QNetwork(QNetConfig(2, 9, 16, 16, 0.0))
@@ -148,12 +155,12 @@ def test_td_update_moves_q_to_the_bellman_target():
         target.net[-1].bias.fill_(4.0)  # max_a' q_target(s', a') = 4
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     s = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
-    batch = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
-             torch.ones(2, 9, dtype=torch.bool))
-    for _ in range(300):
-        loss = td_update(net, target, opt, batch, cfg)
+    one = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
+           torch.ones(2, 9, dtype=torch.bool))
+    batches = Batch(*(x.expand(300, *x.shape) for x in one))  # 300 steps on the same minibatch
+    losses = td_updates(net, target, opt, batches, cfg)
     q = net(s).detach()
-    assert loss < 1e-3
+    assert losses.shape == (300,) and losses[-1] < 1e-3 < losses[0]
     assert q[0, 3].item() == pytest.approx(-1 + 0.5 * 4, abs=0.05)  # bootstraps
     assert q[1, 5].item() == pytest.approx(2.0, abs=0.05)  # terminal: no bootstrap
 
@@ -181,6 +188,8 @@ def test_dqn_presets_and_epsilon_schedule():
     assert p.margin_weight == 1.0 and cold.margin_weight == alt.margin_weight == 0.0
     assert p.epsilon(0) == p.eps_start and p.epsilon(p.eps_decay_episodes) == p.eps_end == p.epsilon(10**6)
     assert p.epsilon(p.eps_decay_episodes // 2) == pytest.approx((p.eps_start + p.eps_end) / 2)
+    episodes = np.arange(0, 2 * p.eps_decay_episodes, 37)
+    assert np.array_equal(p.epsilon(episodes), [p.epsilon(int(e)) for e in episodes])  # per-episode, vectorised
     with pytest.raises(ValueError, match="exactly one"):
         dataclasses.replace(p, train_every_steps=4)
     with pytest.raises(ValueError):
@@ -228,6 +237,53 @@ def test_margin_term_keeps_the_warm_start(dagger_run, expert):
     assert after_training(kept)[-1] >= kept.initial_eval["eval_success"] - 0.1
     with pytest.raises(ValueError, match="expert"):
         train_dqn(cfg, dagger.net)
+
+
+def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> dict[str, float]:
+    """The reference for the batched phase rollouts: the paper schedule played one dialogue at a
+    time (episode e explores with epsilon(e), e = the dialogues finished before it), with the
+    module's update; returns the final greedy evaluation (own seeds: the same in distribution only)."""
+    layout, codec = OBSERVATION_LAYOUT, ObsCodec(OBSERVATION_LAYOUT)
+    net = initial_network(cfg, layout.size, init)
+    eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, autoreset=False)
+    eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
+    rescale_outputs(net, cfg.logit_scale, evaluate_policy(QPolicy(net), eval_env, eval_seed).reward)
+    target = copy.deepcopy(net).eval()
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
+    rng, gen = np.random.default_rng(cfg.seed + 1000), torch.Generator().manual_seed(cfg.seed + 1000)
+    buf = ReplayBuffer(cfg.buffer_size, layout.size)
+    env = BatchedFindTaskEnv(1, cfg.env, autoreset=False)
+    for episode in range(1, cfg.episodes + 1):
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        while env.active[0]:
+            actions = epsilon_greedy(net.greedy(obs), info["action_mask"].astype(bool), cfg.epsilon(episode - 1),
+                                     False, rng)
+            next_obs, rewards, term, _, info = env.step(actions)
+            buf.add(obs, actions, rewards, next_obs, term, masks_of(next_obs, codec))
+            obs = next_obs
+        if episode % cfg.train_every_episodes == 0 and buf.size >= cfg.learning_starts:
+            batches = buf.sample(cfg.batch_size, gen, cfg.gradient_steps)
+            labels = expert.act(batches.obs.reshape(-1, layout.size).numpy()).reshape(batches.actions.shape)
+            td_updates(net, target, opt, batches, cfg, torch.from_numpy(labels))
+        if episode % cfg.target_sync_episodes == 0:
+            target.load_state_dict(net.state_dict())
+    return evaluate_policy(QPolicy(net), eval_env, eval_seed).as_dict("eval_")
+
+
+@pytest.mark.slow
+def test_batched_phases_learn_like_the_sequential_loop(dagger_run, expert):
+    """Each optimisation phase's episodes played together give the learning of the sequential loop."""
+    _, dagger = dagger_run
+    cfg = dataclasses.replace(DQNConfig.paper(), **{**TINY_DQN, "eval_episodes": 200})
+    batched, sequential = [], []
+    for seed in (0, 1, 2):
+        run = train_dqn(dataclasses.replace(cfg, seed=seed), dagger.net, expert=expert)
+        assert run.updates == 3 * cfg.gradient_steps and len(run.episodes["reward"]) == cfg.episodes
+        batched.append(run.windows[-1]["eval_success"])
+        sequential.append(sequential_dqn(dataclasses.replace(cfg, seed=seed), dagger.net, expert)["eval_success"])
+    print("final greedy success, batched", batched, "sequential", sequential)
+    assert abs(np.mean(batched) - np.mean(sequential)) <= 0.1
+    assert min(batched) >= 0.5 and min(sequential) >= 0.5
 
 
 # --------------------------------------------------------------------------- CLI

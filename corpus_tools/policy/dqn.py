@@ -6,7 +6,7 @@
              (optional: the large-margin term of DQfD, Hester et al. 2018, with a_E the corpus
               expert's action on the replayed state s; 0 in the paper's wording)
     acting = epsilon-greedy on q(s, .); epsilon falls linearly from eps_start to eps_end over
-             the first eps_decay_episodes finished dialogues, then stays at eps_end
+             the first eps_decay_episodes episodes (episode e: epsilon(e)), then stays at eps_end
 
 The policy and target networks start from a checkpoint (the DAgger policy after episode
 10, `dagger.py`) or from random weights (the cold-start ablation). A DAgger network's
@@ -18,14 +18,26 @@ rescaled, q0 = logit_scale * logits + value_offset, which keeps its greedy polic
 warm-start policy's mean return on the initial evaluation); logit_scale = 1 and
 value_offset = 0 give the raw initialisation.
 
-Transitions (s, a, r, s', done) go to a numpy ring-buffer replay memory. `done` is True
-only on success (termination); a dialogue cut at M turns is a time limit, so its last
-transition bootstraps from s' (its reward already holds the -2r penalty).
+Transitions (s, a, r, s', done) go to a replay memory of preallocated torch ring buffers;
+minibatches are index draws from a seeded torch generator. `done` is True only on success
+(termination); a dialogue cut at M turns is a time limit, so its last transition bootstraps
+from s' (its reward already holds the -2r penalty). The reward and preconditions are the
+environment's (the paper's: -r per turn, +2r success, -2r at M turns, -Z for an illegal action).
 
-The environment is `BatchedFindTaskEnv` with `n_envs` dialogues stepped together (autoreset);
-an *episode* is still one finished dialogue, counted in the order they end. The reward and
-preconditions are the environment's (the paper's: -r per turn, +2r success, -2r at M turns,
--Z for an illegal action).
+Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
+- Per-episode schedules (paper, cold): the policy changes only at an optimisation every C
+  episodes, so the C episodes of a phase (or what remains of `episodes`) are played together
+  in one batched environment without autoreset, each to its end. Episode e (0-based, counted
+  over the whole run: e = the number of episodes of earlier phases plus its slot in the
+  phase) explores with epsilon(e), i.e. with the rate the sequential loop gives an episode that
+  starts after e finished ones. Its transitions enter the replay memory turn by turn, all
+  slots of a turn together; then the phase's episode events run in order (optimisation at
+  e % C == 0, target copy, metrics window, evaluation, checkpoint).
+- Per-step schedule (alternative): `n_envs` = 100 dialogues stepped together with autoreset;
+  episodes are counted in the order they end, and epsilon follows that count.
+Each optimisation draws its K minibatches at once, computes their TD targets in one pass of
+the (frozen) target network and the margin term's expert labels in one table lookup, then
+runs the K gradient steps; losses stay tensors until a metrics window reads them.
 
 Schedules (`DQNConfig`):
 - paper: every C = 500 finished episodes run K = 500 minibatch updates (batch 128, Adam
@@ -56,7 +68,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -89,7 +101,8 @@ WINDOW_COLUMNS = ("episode", "transitions", "updates", "epsilon", "loss", "rewar
 class DQNConfig:
     """DQN hyperparameters; `paper()`, `alternative()` and `cold()` are the presets.
 
-    episodes: finished dialogues to train on. n_envs: dialogues stepped together. env: the
+    episodes: dialogues to train on. n_envs: dialogues stepped together by the per-step schedule
+    (the per-episode schedules play each phase's C dialogues together). env: the
     training environment (default: the paper's reward with M = 20 and the error module at
     25 %, as in the warm-up). init: "checkpoint" (policy and target from --init) or "random".
     gamma, lr, batch_size, loss ("mse" | "huber"), max_grad_norm (0 = no clipping): the
@@ -166,11 +179,12 @@ class DQNConfig:
         if self.eval_every and self.eval_every % self.log_every:
             raise ValueError("eval_every must be a multiple of log_every")
 
-    def epsilon(self, finished: int) -> float:
-        """Exploration rate after `finished` dialogues (linear decay, then constant)."""
+    def epsilon(self, finished: int | np.ndarray) -> float | np.ndarray:
+        """Exploration rate of an episode that starts after `finished` dialogues (linear decay, then
+        constant); elementwise for an array."""
         if self.eps_decay_episodes == 0:
-            return self.eps_end
-        frac = min(finished / self.eps_decay_episodes, 1.0)
+            return self.eps_end + 0.0 * np.asarray(finished, np.float64)
+        frac = np.minimum(np.asarray(finished, np.float64) / self.eps_decay_episodes, 1.0)
         return (1.0 - frac) * self.eps_start + frac * self.eps_end
 
     # ------------------------------------------------------------------ presets
@@ -208,48 +222,61 @@ class DQNConfig:
 
 # --------------------------------------------------------------------------- replay memory
 
+class Batch(NamedTuple):
+    """Transitions (s, a, r, s', done, legal(s')) as tensors; one row each, or [k, B] for k minibatches."""
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    next_obs: torch.Tensor
+    dones: torch.Tensor
+    next_mask: torch.Tensor
+
+
 class ReplayBuffer:
-    """Ring buffers of (s, a, r, s', done, legal(s')); the oldest transitions are replaced first."""
+    """Preallocated torch ring buffers of (s, a, r, s', done, legal(s')); the oldest transitions are
+    replaced first. Minibatches are uniform index draws (with replacement) from a seeded generator."""
 
     def __init__(self, capacity: int, obs_dim: int, n_actions: int = N_ACTIONS) -> None:
         self.capacity = capacity
-        self.obs = np.zeros((capacity, obs_dim), np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
-        self.actions = np.zeros(capacity, np.int64)
-        self.rewards = np.zeros(capacity, np.float32)
-        self.dones = np.zeros(capacity, np.float32)
-        self.next_mask = np.zeros((capacity, n_actions), bool)
+        self.data = Batch(torch.zeros(capacity, obs_dim), torch.zeros(capacity, dtype=torch.int64),
+                          torch.zeros(capacity), torch.zeros(capacity, obs_dim), torch.zeros(capacity),
+                          torch.zeros(capacity, n_actions, dtype=torch.bool))
         self.pos = 0
         self.size = 0
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
             dones: np.ndarray, next_mask: np.ndarray) -> None:
-        idx = (self.pos + np.arange(len(obs))) % self.capacity
-        self.obs[idx], self.actions[idx], self.rewards[idx] = obs, actions, rewards
-        self.next_obs[idx], self.dones[idx], self.next_mask[idx] = next_obs, dones, next_mask
+        """Append transitions given as numpy arrays (one row each)."""
+        idx = torch.from_numpy((self.pos + np.arange(len(obs))) % self.capacity)
+        for store, x in zip(self.data, (obs, actions, rewards, next_obs, dones, next_mask), strict=True):
+            store[idx] = torch.as_tensor(np.asarray(x), dtype=store.dtype)
         self.pos = int((self.pos + len(obs)) % self.capacity)
         self.size = min(self.size + len(obs), self.capacity)
 
-    def sample(self, batch_size: int, rng: np.random.Generator, k: int | None = None) -> tuple[torch.Tensor, ...]:
-        """A uniform minibatch (with replacement); with `k`, k minibatches stacked on a leading axis
-        (drawn at once for a burst of updates on an unchanged buffer)."""
-        i = rng.integers(0, self.size, batch_size if k is None else (k, batch_size))
-        return tuple(torch.from_numpy(x[i]) for x in (self.obs, self.actions, self.rewards, self.next_obs,
-                                                      self.dones, self.next_mask))
+    def sample(self, batch_size: int, gen: torch.Generator, k: int = 1) -> Batch:
+        """k minibatches stacked on a leading axis [k, batch_size] (drawn at once for a burst of
+        updates on an unchanged buffer)."""
+        i = torch.randint(self.size, (k, batch_size), generator=gen)
+        return Batch(*(x[i] for x in self.data))
 
 
-# --------------------------------------------------------------------------- one update
+# --------------------------------------------------------------------------- updates
 
-def td_update(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batch: tuple[torch.Tensor, ...],
-              cfg: DQNConfig, expert_actions: torch.Tensor | None = None) -> float:
-    """One gradient step on the TD error of a minibatch (plus the margin term when the expert's
-    actions on its states are given); returns the loss."""
-    obs, actions, rewards, next_obs, dones, next_mask = batch
-    with torch.no_grad():
-        q_next = target(next_obs)
-        if cfg.masked:
-            q_next = q_next.masked_fill(~next_mask, float("-inf"))
-        y = rewards + cfg.gamma * (1.0 - dones) * q_next.max(dim=1).values
+@torch.no_grad()
+def td_targets(target: QNetwork, batch: Batch, cfg: DQNConfig) -> torch.Tensor:
+    """y = r + gamma * (1 - done) * max_a' q_target(s', a') (a' legal only if `masked`) of every
+    transition in `batch` at once: the target network is frozen during a burst of updates."""
+    q_next = target(batch.next_obs)
+    if cfg.masked:
+        q_next = q_next.masked_fill(~batch.next_mask, float("-inf"))
+    return batch.rewards + cfg.gamma * (1.0 - batch.dones) * q_next.max(dim=-1).values
+
+
+def td_loss(net: QNetwork, obs: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
+            expert_actions: torch.Tensor | None = None) -> torch.Tensor:
+    """The loss of one minibatch: TD error (squared or Huber) plus the margin term when the expert's
+    actions on its states are given (module docstring)."""
     q_all = net(obs)
     q = q_all.gather(1, actions[:, None]).squeeze(1)
     loss = F.mse_loss(q, y) if cfg.loss == "mse" else F.smooth_l1_loss(q, y)
@@ -257,12 +284,25 @@ def td_update(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batch
         margins = torch.full_like(q_all, cfg.margin).scatter_(1, expert_actions[:, None], 0.0)
         q_expert = q_all.gather(1, expert_actions[:, None]).squeeze(1)
         loss = loss + cfg.margin_weight * ((q_all + margins).max(dim=1).values - q_expert).mean()
-    opt.zero_grad()
-    loss.backward()
-    if cfg.max_grad_norm:
-        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-    opt.step()
-    return float(loss.item())
+    return loss
+
+
+def td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
+               expert_actions: torch.Tensor | None = None) -> torch.Tensor:
+    """One gradient step per minibatch of `batches` ([k, B]), in order; returns the k losses as a
+    tensor (read by the caller once per metrics window, not per step)."""
+    y = td_targets(target, batches, cfg)
+    losses = torch.empty(len(y))
+    for j in range(len(y)):
+        guide = None if expert_actions is None else expert_actions[j]
+        loss = td_loss(net, batches.obs[j], batches.actions[j], y[j], cfg, guide)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+        opt.step()
+        losses[j] = loss.detach()
+    return losses
 
 
 # --------------------------------------------------------------------------- training loop
@@ -281,18 +321,32 @@ class DQNResult:
     updates: int
 
 
-class _Window:
-    """Accumulates one metrics window (episodes, steps, losses)."""
+class _Episodes:
+    """Per-episode records in episode order: return, success, turns, illegal actions, and turns whose
+    greedy action equals the corpus expert's."""
+
+    FIELDS = ("reward", "success", "turns", "illegal", "agree")
 
     def __init__(self) -> None:
-        self.losses: list[float] = []
-        self.illegal = self.steps = self.agree = self.agree_n = 0
+        self.columns: dict[str, list[Any]] = {k: [] for k in self.FIELDS}
 
-    def row(self, returns: list[float], successes: list[bool], turns: list[int]) -> dict[str, Any]:
-        return {"loss": float(np.mean(self.losses)) if self.losses else None,
-                "reward": float(np.mean(returns)), "success": float(np.mean(successes)),
-                "turns": float(np.mean(turns)), "illegal": self.illegal / max(self.steps, 1),
-                "expert_agreement": self.agree / self.agree_n if self.agree_n else None}
+    def __len__(self) -> int:
+        return len(self.columns["reward"])
+
+    def add(self, rows: np.ndarray, **values: np.ndarray) -> None:
+        for k in self.FIELDS:
+            self.columns[k].extend(values[k][rows].tolist())
+
+    def window(self, lo: int, hi: int, with_expert: bool) -> dict[str, Any]:
+        """Means over episodes lo .. hi - 1; illegal and agreement as shares of their turns."""
+        c = {k: np.asarray(v[lo:hi]) for k, v in self.columns.items()}
+        steps = max(int(c["turns"].sum()), 1)
+        return {"reward": float(c["reward"].mean()), "success": float(c["success"].mean()),
+                "turns": float(c["turns"].mean()), "illegal": float(c["illegal"].sum()) / steps,
+                "expert_agreement": float(c["agree"].sum()) / steps if with_expert else None}
+
+    def arrays(self, n: int) -> dict[str, np.ndarray]:
+        return {k: np.array(self.columns[k][:n]) for k in ("reward", "success", "turns")}
 
 
 def initial_network(cfg: DQNConfig, obs_dim: int, init: QNetwork | None) -> QNetwork:
@@ -320,10 +374,10 @@ def masks_of(obs: np.ndarray, codec: ObsCodec) -> np.ndarray:
     return LEGAL_BY_STATE[codec.fields(obs).state_index]
 
 
-def epsilon_greedy(greedy: np.ndarray, mask: np.ndarray, epsilon: float, masked: bool,
+def epsilon_greedy(greedy: np.ndarray, mask: np.ndarray, epsilon: float | np.ndarray, masked: bool,
                    rng: np.random.Generator) -> np.ndarray:
-    """With probability epsilon per row a uniform action (among the legal ones if `masked`),
-    else the greedy one."""
+    """With probability epsilon per row (a scalar, or one per row) a uniform action (among the legal
+    ones if `masked`), else the greedy one."""
     n = len(greedy)
     if masked:
         k = (rng.random(n) * mask.sum(1)).astype(np.int64)
@@ -351,9 +405,9 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     if net.cfg.obs_dim != layout.size or net.cfg.n_actions != N_ACTIONS:
         raise ValueError("the initial network does not fit this observation / action space")
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
-    rng = np.random.default_rng(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)  # environment seeds and exploration
+    gen = torch.Generator().manual_seed(cfg.seed)  # replay minibatches
     buf = ReplayBuffer(cfg.buffer_size, layout.size)
-    env = BatchedFindTaskEnv(cfg.n_envs, cfg.env, inv, user, autoreset=True)
     eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, inv, user, autoreset=False)
     eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
 
@@ -366,87 +420,131 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         offset = cfg.value_offset if cfg.value_offset is not None else initial_eval["eval_reward"]
         rescale_outputs(net, cfg.logit_scale, offset)
     target = copy.deepcopy(net).eval()
-    obs, info = env.reset(seed=int(rng.integers(2**31)))
-    mask = info["action_mask"].astype(bool)
-    n = cfg.n_envs
-    ep_ret, ep_len = np.zeros(n), np.zeros(n, np.int64)
-    rec_ret: list[float] = []
-    rec_success: list[bool] = []
-    rec_turns: list[int] = []
+    records = _Episodes()
     windows: list[dict[str, Any]] = []
-    win = _Window()
+    losses: list[torch.Tensor] = []  # of the current window, read when it is logged
     transitions = updates = 0
-    step_credit = 0.0
+
+    def act(obs: np.ndarray, mask: np.ndarray, epsilon: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Epsilon-greedy actions and whether the greedy action equals the expert's."""
+        greedy = net.greedy(obs, mask if cfg.masked else None)
+        agree = greedy == expert.act(obs) if expert is not None else np.zeros(len(obs), bool)
+        return epsilon_greedy(greedy, mask, epsilon, cfg.masked, rng), agree
+
+    def store(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
+              success: np.ndarray) -> None:
+        nonlocal transitions
+        buf.add(obs, actions, rewards, next_obs, success, masks_of(next_obs, codec))
+        transitions += len(obs)
 
     def update(k: int) -> None:
-        """k gradient steps (none before learning_starts), their minibatches drawn at once."""
+        """k gradient steps (none before learning_starts), their minibatches and the expert's labels
+        on them drawn at once."""
         nonlocal updates
         if buf.size >= max(cfg.learning_starts, cfg.batch_size):
-            batches = buf.sample(cfg.batch_size, rng, k)
-            for j in range(k):
-                batch = tuple(x[j] for x in batches)
-                guide = None
-                if margin:
-                    guide = torch.as_tensor(expert.act(batch[0].numpy()), dtype=torch.int64)
-                win.losses.append(td_update(net, target, opt, batch, cfg, guide))
+            batches = buf.sample(cfg.batch_size, gen, k)
+            guide = None
+            if margin:
+                labels = expert.act(batches.obs.reshape(-1, layout.size).numpy())
+                guide = torch.from_numpy(labels.reshape(k, cfg.batch_size))
+            losses.append(td_updates(net, target, opt, batches, cfg, guide))
             updates += k
 
-    bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)
-    while len(rec_ret) < cfg.episodes:
-        finished = len(rec_ret)
-        greedy = net.greedy(obs, mask if cfg.masked else None)
-        if expert is not None:
-            win.agree += int((greedy == expert.act(obs)).sum())
-            win.agree_n += n
-        actions = epsilon_greedy(greedy, mask, cfg.epsilon(finished), cfg.masked, rng)
-        next_obs, rewards, term, trunc, info = env.step(actions)
-        final_obs = info["final_obs"]
-        buf.add(obs, actions, rewards, final_obs, term, masks_of(final_obs, codec))
-        transitions += n
-        win.illegal += int(info["illegal"].sum())
-        win.steps += n
-        ep_ret += rewards
-        ep_len += 1
-        for i in np.flatnonzero(term | trunc):
-            rec_ret.append(float(ep_ret[i]))
-            rec_success.append(bool(term[i]))
-            rec_turns.append(int(ep_len[i]))
-        done = term | trunc
-        ep_ret[done], ep_len[done] = 0.0, 0
-        obs, mask = next_obs, info["action_mask"].astype(bool)
-
-        if cfg.train_every_steps:  # alternative: one update per train_every_steps transitions
-            step_credit += n / cfg.train_every_steps
-            if step_credit >= 1:
-                update(int(step_credit))
-                step_credit -= int(step_credit)
-            if transitions // cfg.target_sync_steps > (transitions - n) // cfg.target_sync_steps:
-                target.load_state_dict(net.state_dict())
-        now = min(len(rec_ret), cfg.episodes)
-        for ep in range(finished + 1, now + 1):  # episode-count events, in order
+    def reached(before: int, now: int) -> None:
+        """The episode-count events of episodes before+1 .. now, in order: optimisation, target copy,
+        metrics window (+ evaluation), checkpoint."""
+        for ep in range(before + 1, now + 1):
             if cfg.train_every_episodes and ep % cfg.train_every_episodes == 0:
                 update(cfg.gradient_steps)
             if cfg.target_sync_episodes and ep % cfg.target_sync_episodes == 0:
                 target.load_state_dict(net.state_dict())
             if ep % cfg.log_every == 0 or ep == cfg.episodes:
                 lo = windows[-1]["episode"] if windows else 0
+                loss = float(torch.cat(losses).mean()) if losses else None
+                losses.clear()
                 row = {"episode": ep, "transitions": transitions, "updates": updates,
-                       "epsilon": cfg.epsilon(ep),
-                       **win.row(rec_ret[lo:ep], rec_success[lo:ep], rec_turns[lo:ep]), "buffer": buf.size}
+                       "epsilon": float(cfg.epsilon(ep)), "loss": loss,
+                       **records.window(lo, ep, expert is not None), "buffer": buf.size}
                 is_eval = ep == cfg.episodes or (cfg.eval_every and ep % cfg.eval_every == 0)
                 row.update(evaluate() if is_eval else dict.fromkeys(WINDOW_COLUMNS[-4:]))
                 windows.append(row)
-                win = _Window()
                 bar.set_postfix(success=f"{row['success']:.2f}", reward=f"{row['reward']:.1f}")
             if checkpoint is not None and ((cfg.checkpoint_every and ep % cfg.checkpoint_every == 0)
                                            or ep == cfg.episodes):
                 checkpoint(ep, net)
-        bar.update(now - finished)
+        bar.update(now - before)
+
+    envs: dict[int, BatchedFindTaskEnv] = {}
+
+    def phase(first: int, n: int) -> None:
+        """Episodes first .. first + n - 1 played together to the end (the policy is fixed until
+        the next optimisation); episode e explores with epsilon(e)."""
+        if n not in envs:
+            envs[n] = BatchedFindTaskEnv(n, cfg.env, inv, user, autoreset=False)
+        env = envs[n]
+        eps = cfg.epsilon(first + np.arange(n))
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        ret, success = np.zeros(n), np.zeros(n, bool)
+        turns, illegal, agree = (np.zeros(n, np.int64) for _ in range(3))
+        while env.active.any():
+            rows = np.flatnonzero(env.active)
+            mask = info["action_mask"][rows].astype(bool)
+            a, agreed = act(obs[rows], mask, eps[rows])
+            agree[rows] += agreed
+            actions = np.zeros(n, np.int64)
+            actions[rows] = a
+            obs_rows = obs[rows]
+            obs, rewards, term, _, info = env.step(actions)
+            store(obs_rows, a, rewards[rows], obs[rows], term[rows])
+            ret += rewards
+            success |= term
+            turns[rows] += 1
+            illegal[rows] += info["illegal"][rows]
+        records.add(np.arange(n), reward=ret, success=success, turns=turns, illegal=illegal, agree=agree)
+
+    def stepped() -> None:
+        """The per-step schedule: n_envs dialogues with autoreset, one update per train_every_steps
+        transitions, a target copy every target_sync_steps; episodes counted in the order they end."""
+        n = cfg.n_envs
+        env = BatchedFindTaskEnv(n, cfg.env, inv, user, autoreset=True)
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        ret = np.zeros(n)
+        turns, illegal, agree = (np.zeros(n, np.int64) for _ in range(3))
+        credit = 0.0
+        while len(records) < cfg.episodes:
+            before = len(records)
+            a, agreed = act(obs, info["action_mask"].astype(bool), cfg.epsilon(before))
+            next_obs, rewards, term, trunc, info = env.step(a)
+            store(obs, a, rewards, info["final_obs"], term)
+            ret += rewards
+            turns += 1
+            illegal += info["illegal"]
+            agree += agreed
+            done = np.flatnonzero(term | trunc)
+            records.add(done, reward=ret, success=term, turns=turns, illegal=illegal, agree=agree)
+            for x in (ret, turns, illegal, agree):
+                x[done] = 0
+            obs = next_obs
+            credit += n / cfg.train_every_steps
+            if credit >= 1:
+                update(int(credit))
+                credit -= int(credit)
+            if transitions // cfg.target_sync_steps > (transitions - n) // cfg.target_sync_steps:
+                target.load_state_dict(net.state_dict())
+            reached(before, min(len(records), cfg.episodes))
+
+    bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)
+    if cfg.train_every_episodes:
+        while len(records) < cfg.episodes:
+            before = len(records)
+            phase(before, min(cfg.train_every_episodes, cfg.episodes - before))
+            reached(before, len(records))
+    else:
+        stepped()
     bar.close()
     net.eval()
-    episodes = {"reward": np.array(rec_ret[:cfg.episodes]), "success": np.array(rec_success[:cfg.episodes]),
-                "turns": np.array(rec_turns[:cfg.episodes])}
-    return DQNResult(net, windows, episodes, initial_eval, offset, time.perf_counter() - start, transitions, updates)
+    return DQNResult(net, windows, records.arrays(cfg.episodes), initial_eval, offset, time.perf_counter() - start,
+                     transitions, updates)
 
 
 def save_run(result: DQNResult, cfg: DQNConfig, out: Path, meta: dict[str, Any] | None = None) -> None:

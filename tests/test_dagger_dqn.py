@@ -23,13 +23,14 @@ from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, train_dagger
 from corpus_tools.policy.dqn import (
     WINDOW_COLUMNS,
-    DQNConfig,
     Batch,
+    DQNConfig,
     ReplayBuffer,
     epsilon_greedy,
     initial_network,
     masks_of,
     rescale_outputs,
+    save_run,
     td_updates,
     train_dqn,
 )
@@ -209,7 +210,7 @@ def test_dqn_improves_reward_over_its_random_init():
     assert len(result.episodes["reward"]) == 300 and [w["episode"] for w in result.windows][-1] == 300
 
 
-def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert):
+def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert, tmp_path):
     out, _ = dagger_run
     init = QNetwork.load(out / ckpt_name(3))
     cfg = dataclasses.replace(DQNConfig.paper(), **{**TINY_DQN, "episodes": 200})
@@ -218,6 +219,11 @@ def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert):
                   checkpoint=lambda ep, net: saved.setdefault(ep, copy.deepcopy(net.state_dict())))
     b = train_dqn(cfg, init, expert=expert)
     assert a.windows == b.windows and np.array_equal(a.episodes["reward"], b.episodes["reward"])
+    for run, folder in ((a, tmp_path / "a"), (b, tmp_path / "b")):
+        save_run(run, cfg, folder)
+        run.net.save(folder / "final")
+    for name in ("metrics.csv", "episodes.csv", "final/model.safetensors"):  # byte-identical reruns
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     assert sorted(saved) == [100, 200] and a.updates == 2 * cfg.gradient_steps
     assert all(torch.equal(saved[200][k], v) for k, v in a.net.state_dict().items())
     assert a.value_offset == pytest.approx(a.initial_eval["eval_reward"])

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from corpus_tools.core.config import Inventory, section_from_dict
@@ -116,7 +116,7 @@ class DAggerResult:
 def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta: float, seed: int,
              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """One batch of rollouts: visited observations, the expert's labels, rollout statistics."""
-    obs, info = env.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)
     n = env.n
     seen, labels = [], []
     agree = steps = 0
@@ -131,7 +131,7 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
         labels.append(expert_a[active])
         agree += int((agent_a == expert_a)[active].sum())
         steps += int(active.sum())
-        obs, r, term, _, info = env.step(executed)
+        obs, r, term, _, _ = env.step(executed)
         ret += r
         turns += active
         success |= term
@@ -142,25 +142,26 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
 
 def _fit(net: QNetwork, opt: torch.optim.Optimizer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
          gen: torch.Generator) -> tuple[float, float]:
-    """`cfg.epochs` epochs of cross-entropy on (obs, labels); (last epoch's mean loss, accuracy on D)."""
+    """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
+    fresh random order each epoch; (last epoch's mean loss, accuracy on D). The loss is summed
+    as a tensor and read once, after the last epoch."""
     x = torch.as_tensor(obs)
     y = torch.as_tensor(labels, dtype=torch.int64)
-    loss_fn = nn.CrossEntropyLoss()
     net.train()
-    last = 0.0
+    total = torch.zeros(())
     for _ in range(cfg.epochs):
         order = torch.randperm(len(x), generator=gen)
-        total = 0.0
+        xs, ys = x[order], y[order]
+        total = torch.zeros(())
         for start in range(0, len(x), cfg.batch_size):
-            idx = order[start:start + cfg.batch_size]
-            loss = loss_fn(net(x[idx]), y[idx])
-            opt.zero_grad()
+            xb, yb = xs[start:start + cfg.batch_size], ys[start:start + cfg.batch_size]
+            loss = F.cross_entropy(net(xb), yb)
+            opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            total += loss.item() * len(idx)
-        last = total / len(x)
+            total += loss.detach() * len(yb)
     accuracy = float((net.greedy(obs) == labels).mean())
-    return last, accuracy
+    return float(total) / len(x), accuracy
 
 
 def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = None, user: UserPolicy | None = None,
@@ -175,7 +176,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     net = QNetwork(QNetConfig(layout.size, N_ACTIONS, cfg.hidden1, cfg.hidden2, cfg.dropout))
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
     env = BatchedFindTaskEnv(cfg.rollouts, cfg.env, inv, user, autoreset=False)
     eval_env = BatchedFindTaskEnv(cfg.eval_rollouts, cfg.env, inv, user, autoreset=False)
     data_obs = np.zeros((0, layout.size), np.float32)

@@ -288,27 +288,25 @@ def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_c
                              inv, user, perceive=condition_hook(condition, perception, end_to_end),
                              autoreset=False)
     rng = rng if rng is not None else np.random.default_rng(0)
-    layout, codec = env.obs_layout, ObsCodec(env.obs_layout)
+    layout = env.obs_layout
     obs, info = env.reset(seed=list(seeds))
-    logs: dict[str, list[np.ndarray]] = {"eligible": [], "agree": [], "ok": [], "illegal": [], "actions": []}
+    logs: dict[str, list[np.ndarray]] = {"eligible": [], "agree": [], "ok": [], "illegal": [], "actions": [],
+                                         "keys": []}
     errors = perception_errors(info["clean"], info["perceived"])
-    keys: dict[int, int] = {}
     success, reward = np.zeros(env.n, bool), np.zeros(env.n)
     while env.active.any():
         rows = np.flatnonzero(env.active)
         clean_codes = IntentCodes(*(x[rows] for x in info["clean"]))
         perceived = IntentCodes(*(x[rows] for x in info["perceived"]))
-        clean_obs = layout.encode_batch(info["clean_state"][rows], clean_codes)
-        ok = np.all([c == p for c, p in zip(clean_codes, perceived, strict=True)], axis=0)
-        for k in codec.key(codec.fields(obs[rows])).tolist():
-            keys[k] = keys.get(k, 0) + 1
+        clean_keys = expert.keys(layout.encode_batch(info["clean_state"][rows], clean_codes))
         actions = np.zeros(env.n, np.int64)
         actions[rows] = policy.act(obs[rows], info["action_mask"][rows], rng)
         a = actions[rows]
-        logs["eligible"].append(expert.eligible(clean_obs, eligible_share)[np.arange(len(rows)), a])
-        logs["agree"].append(a == np.asarray(expert.act(clean_obs)))
-        logs["ok"].append(ok)
+        logs["eligible"].append(expert.eligible_at(clean_keys, eligible_share)[np.arange(len(rows)), a])
+        logs["agree"].append(a == expert.table[clean_keys])
+        logs["ok"].append(np.all([c == p for c, p in zip(clean_codes, perceived, strict=True)], axis=0))
         logs["actions"].append(a)
+        logs["keys"].append(expert.keys(obs[rows]))
         obs, r, term, _, info = env.step(actions)
         logs["illegal"].append(info["illegal"][rows])
         reward += r
@@ -317,9 +315,11 @@ def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_c
         for key, value in perception_errors(IntentCodes(*(x[responding] for x in info["clean"])),
                                             IntentCodes(*(x[responding] for x in info["perceived"]))).items():
             errors[key] += value
-    cat = {k: np.concatenate(v) if v else np.zeros(0, bool) for k, v in logs.items()}
-    return RunLog(cat["eligible"], cat["agree"], cat["ok"], cat["illegal"], cat["actions"], success,
-                  info["turn"].copy(), reward, errors, keys, perception.tally)
+    cat = {k: np.concatenate(v) if v else np.zeros(0, np.int64) for k, v in logs.items()}
+    seen, counts = np.unique(cat["keys"], return_counts=True)
+    return RunLog(cat["eligible"].astype(bool), cat["agree"].astype(bool), cat["ok"].astype(bool),
+                  cat["illegal"].astype(bool), cat["actions"], success, info["turn"].copy(), reward, errors,
+                  dict(zip(seen.tolist(), counts.tolist(), strict=True)), perception.tally)
 
 
 # --------------------------------------------------------------------------- intervals and the whole evaluation

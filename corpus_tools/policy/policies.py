@@ -260,15 +260,22 @@ class CorpusExpert:
         return table, level, chosen
 
     # ------------------------------------------------------------------ acting
+    def keys(self, obs: np.ndarray) -> np.ndarray:
+        """The full key code of each observation (the row of every table)."""
+        return self.codec.key(self.codec.fields(obs))
+
     def act(self, obs: np.ndarray, mask: np.ndarray | None = None,
             rng: np.random.Generator | None = None) -> np.ndarray:
-        return self.table[self.codec.key(self.codec.fields(obs))]
+        return self.table[self.keys(obs)]
 
     def eligible(self, obs: np.ndarray, min_share: float) -> np.ndarray:
         """[B, 9] bool: the actions corpus helpers took in the observation's key (belief state and
         perceived act) with at least `min_share` of that key's legal counts, at the level the
         back-off decides on; always including the expert's own action."""
-        keys = self.codec.key(self.codec.fields(obs))
+        return self.eligible_at(self.keys(obs), min_share)
+
+    def eligible_at(self, keys: np.ndarray, min_share: float) -> np.ndarray:
+        """`eligible` of key codes (`keys`), for callers that also need the keys themselves."""
         counts = self.count_table[keys].astype(np.float64)
         total = counts.sum(1, keepdims=True)
         out = (counts > 0) & (counts >= min_share * total)
@@ -277,7 +284,7 @@ class CorpusExpert:
 
     def levels(self, obs: np.ndarray) -> list[str]:
         """Which back-off level decided each observation (for inspection and tests)."""
-        return [EXPERT_LEVELS[i] for i in self.level_table[self.codec.key(self.codec.fields(obs))]]
+        return [EXPERT_LEVELS[i] for i in self.level_table[self.keys(obs)]]
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict[str, Any]:

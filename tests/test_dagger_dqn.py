@@ -159,11 +159,27 @@ def test_td_updates_move_q_to_the_bellman_target():
     one = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
            torch.ones(2, 9, dtype=torch.bool))
     batches = Batch(*(x.expand(300, *x.shape) for x in one))  # 300 steps on the same minibatch
-    losses = td_updates(net, target, opt, batches, cfg)
+    losses = td_updates(net, target, opt, batches, cfg, np.random.default_rng(0))
     q = net(s).detach()
     assert losses.shape == (300,) and losses[-1] < 1e-3 < losses[0]
     assert q[0, 3].item() == pytest.approx(-1 + 0.5 * 4, abs=0.05)  # bootstraps
     assert q[1, 5].item() == pytest.approx(2.0, abs=0.05)  # terminal: no bootstrap
+
+
+def test_dropout_masks_are_the_training_mode_dropout():
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 32, 16, 0.25))
+    m1, m2 = net.dropout_masks((200, 8), np.random.default_rng(0))
+    assert m1.shape == (200, 8, 32) and m2.shape == (200, 8, 16)
+    assert torch.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).float().mean().item() - 0.25) < 0.01
+    x = torch.rand(8, OBSERVATION_LAYOUT.size)
+    with torch.no_grad():
+        ones = (torch.ones(8, 32), torch.ones(8, 16))
+        assert torch.allclose(net(x, ones), net.eval()(x))  # all kept, unscaled: the evaluation network
+        masked = net(x, (m1[0], m2[0]))
+        fc1, _, _, fc2, _, _, out = net.net
+        manual = out(torch.relu(fc2(torch.relu(fc1(x)) * m1[0])) * m2[0])
+    assert torch.equal(masked, manual)
 
 
 def test_rescale_keeps_greedy_actions():
@@ -257,6 +273,7 @@ def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> dict
     target = copy.deepcopy(net).eval()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
     rng, gen = np.random.default_rng(cfg.seed + 1000), torch.Generator().manual_seed(cfg.seed + 1000)
+    drop_rng = np.random.default_rng(cfg.seed + 2000)
     buf = ReplayBuffer(cfg.buffer_size, layout.size)
     env = BatchedFindTaskEnv(1, cfg.env, autoreset=False)
     for episode in range(1, cfg.episodes + 1):
@@ -270,7 +287,7 @@ def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> dict
         if episode % cfg.train_every_episodes == 0 and buf.size >= cfg.learning_starts:
             batches = buf.sample(cfg.batch_size, gen, cfg.gradient_steps)
             labels = expert.act(batches.obs.reshape(-1, layout.size).numpy()).reshape(batches.actions.shape)
-            td_updates(net, target, opt, batches, cfg, torch.from_numpy(labels))
+            td_updates(net, target, opt, batches, cfg, drop_rng, torch.from_numpy(labels))
         if episode % cfg.target_sync_episodes == 0:
             target.load_state_dict(net.state_dict())
     return evaluate_policy(QPolicy(net), eval_env, eval_seed).as_dict("eval_")

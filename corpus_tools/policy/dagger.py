@@ -141,10 +141,10 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
 
 
 def _fit(net: QNetwork, opt: torch.optim.Optimizer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
-         gen: torch.Generator) -> tuple[float, float]:
+         gen: torch.Generator, rng: np.random.Generator) -> tuple[float, float]:
     """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
-    fresh random order each epoch; (last epoch's mean loss, accuracy on D). The loss is summed
-    as a tensor and read once, after the last epoch."""
+    fresh random order each epoch (dropout masks of an epoch drawn at once from `rng`); (last
+    epoch's mean loss, accuracy on D). The loss is summed as a tensor and read once, at the end."""
     x = torch.as_tensor(obs)
     y = torch.as_tensor(labels, dtype=torch.int64)
     net.train()
@@ -152,10 +152,12 @@ def _fit(net: QNetwork, opt: torch.optim.Optimizer, obs: np.ndarray, labels: np.
     for _ in range(cfg.epochs):
         order = torch.randperm(len(x), generator=gen)
         xs, ys = x[order], y[order]
+        drop1, drop2 = net.dropout_masks((len(x),), rng)
         total = torch.zeros(())
         for start in range(0, len(x), cfg.batch_size):
-            xb, yb = xs[start:start + cfg.batch_size], ys[start:start + cfg.batch_size]
-            loss = F.cross_entropy(net(xb), yb)
+            b = slice(start, start + cfg.batch_size)
+            xb, yb = xs[b], ys[b]
+            loss = F.cross_entropy(net(xb, (drop1[b], drop2[b])), yb)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -174,7 +176,8 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)  # minibatch order
+    drop_rng = np.random.default_rng([cfg.seed, 1])  # dropout masks
     net = QNetwork(QNetConfig(layout.size, N_ACTIONS, cfg.hidden1, cfg.hidden2, cfg.dropout))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
     env = BatchedFindTaskEnv(cfg.rollouts, cfg.env, inv, user, autoreset=False)
@@ -187,7 +190,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
         seen, labels, stats = _collect(env, net, expert, beta, int(rng.integers(2**31)), rng)
         data_obs = np.concatenate([data_obs, seen])
         data_y = np.concatenate([data_y, labels])
-        loss, accuracy = _fit(net, opt, data_obs, data_y, cfg, gen)
+        loss, accuracy = _fit(net, opt, data_obs, data_y, cfg, gen, drop_rng)
         ev = evaluate_policy(QPolicy(net), eval_env, EVAL_SEED_OFFSET + cfg.seed)
         row = {"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
                "dataset_size": len(data_y), **stats, **ev.as_dict("eval_")}

@@ -274,10 +274,11 @@ def td_targets(target: QNetwork, batch: Batch, cfg: DQNConfig) -> torch.Tensor:
 
 
 def td_loss(net: QNetwork, obs: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
-            expert_actions: torch.Tensor | None = None) -> torch.Tensor:
+            expert_actions: torch.Tensor | None = None,
+            masks: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
     """The loss of one minibatch: TD error (squared or Huber) plus the margin term when the expert's
-    actions on its states are given (module docstring)."""
-    q_all = net(obs)
+    actions on its states are given (module docstring); `masks`: the network's dropout masks."""
+    q_all = net(obs, masks)
     q = q_all.gather(1, actions[:, None]).squeeze(1)
     loss = F.mse_loss(q, y) if cfg.loss == "mse" else F.smooth_l1_loss(q, y)
     if expert_actions is not None:
@@ -288,14 +289,16 @@ def td_loss(net: QNetwork, obs: torch.Tensor, actions: torch.Tensor, y: torch.Te
 
 
 def td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
-               expert_actions: torch.Tensor | None = None) -> torch.Tensor:
-    """One gradient step per minibatch of `batches` ([k, B]), in order; returns the k losses as a
-    tensor (read by the caller once per metrics window, not per step)."""
+               rng: np.random.Generator, expert_actions: torch.Tensor | None = None) -> torch.Tensor:
+    """One gradient step per minibatch of `batches` ([k, B]), in order, with the dropout masks of all
+    k drawn from `rng` at once; returns the k losses as a tensor (read by the caller once per
+    metrics window, not per step)."""
     y = td_targets(target, batches, cfg)
+    drop1, drop2 = net.dropout_masks(tuple(y.shape), rng)
     losses = torch.empty(len(y))
     for j in range(len(y)):
         guide = None if expert_actions is None else expert_actions[j]
-        loss = td_loss(net, batches.obs[j], batches.actions[j], y[j], cfg, guide)
+        loss = td_loss(net, batches.obs[j], batches.actions[j], y[j], cfg, guide, (drop1[j], drop2[j]))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.max_grad_norm:
@@ -407,6 +410,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
     rng = np.random.default_rng(cfg.seed)  # environment seeds and exploration
     gen = torch.Generator().manual_seed(cfg.seed)  # replay minibatches
+    drop_rng = np.random.default_rng([cfg.seed, 1])  # dropout masks
     buf = ReplayBuffer(cfg.buffer_size, layout.size)
     eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, inv, user, autoreset=False)
     eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
@@ -447,7 +451,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
             if margin:
                 labels = expert.act(batches.obs.reshape(-1, layout.size).numpy())
                 guide = torch.from_numpy(labels.reshape(k, cfg.batch_size))
-            losses.append(td_updates(net, target, opt, batches, cfg, guide))
+            losses.append(td_updates(net, target, opt, batches, cfg, drop_rng, guide))
             updates += k
 
     def reached(before: int, now: int) -> None:

@@ -2,6 +2,9 @@
 
     q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
 
+drop(h) = h * m / (1 - p), m ~ Bernoulli(1 - p), in training; the identity in evaluation. The
+trainers draw the masks of a whole burst of gradient steps at once (`dropout_masks`).
+
 Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
 a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
 sha256 of the weights, and `load` refuses a folder whose weights differ from it, do not fit the
@@ -45,8 +48,23 @@ class QNetwork(nn.Module):
             nn.Linear(cfg.hidden2, cfg.n_actions),
         )
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+    def forward(self, obs: torch.Tensor, masks: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        """q(s, ·); with `masks` (`dropout_masks`) the two dropout layers multiply by them instead of
+        drawing their own (a burst of gradient steps draws all of its masks at once)."""
+        if masks is None:
+            return self.net(obs)
+        fc1, _, _, fc2, _, _, out = self.net
+        return out(torch.relu(fc2(torch.relu(fc1(obs)) * masks[0])) * masks[1])
+
+    def dropout_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """Training-mode dropout masks of both hidden layers for inputs of batch shape `shape`:
+        1 / (1 - p) with probability 1 - p, else 0, as nn.Dropout draws them. numpy's generator
+        draws them several times faster than torch's CPU one, which dominated a gradient step."""
+        keep = 1.0 - self.cfg.dropout
+        scale = np.float32(1.0 / keep)
+        m1, m2 = ((rng.random((*shape, h), dtype=np.float32) < keep) * scale
+                  for h in (self.cfg.hidden1, self.cfg.hidden2))
+        return torch.from_numpy(m1), torch.from_numpy(m2)
 
     @torch.no_grad()
     def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:

@@ -35,9 +35,10 @@ Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
   e % C == 0, target copy, metrics window, evaluation, checkpoint).
 - Per-step schedule (alternative): `n_envs` = 100 dialogues stepped together with autoreset;
   episodes are counted in the order they end, and epsilon follows that count.
-Each optimisation draws its K minibatches at once, computes their TD targets in one pass of
-the (frozen) target network and the margin term's expert labels in one table lookup, then
-runs the K gradient steps; losses stay tensors until a metrics window reads them.
+Each optimisation draws its K minibatches and their dropout masks at once, computes their TD
+targets in one pass of the (frozen) target network and the margin term's expert labels in one
+table lookup, then runs the K gradient steps; losses stay tensors until a metrics window reads
+them.
 
 Schedules (`DQNConfig`):
 - paper: every C = 500 finished episodes run K = 500 minibatch updates (batch 128, Adam
@@ -182,9 +183,8 @@ class DQNConfig:
     def epsilon(self, finished: int | np.ndarray) -> float | np.ndarray:
         """Exploration rate of an episode that starts after `finished` dialogues (linear decay, then
         constant); elementwise for an array."""
-        if self.eps_decay_episodes == 0:
-            return self.eps_end + 0.0 * np.asarray(finished, np.float64)
-        frac = np.minimum(np.asarray(finished, np.float64) / self.eps_decay_episodes, 1.0)
+        finished = np.asarray(finished, np.float64)
+        frac = np.minimum(finished / self.eps_decay_episodes, 1.0) if self.eps_decay_episodes else np.ones_like(finished)
         return (1.0 - frac) * self.eps_start + frac * self.eps_end
 
     # ------------------------------------------------------------------ presets

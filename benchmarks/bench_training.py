@@ -111,12 +111,12 @@ def main() -> int:
         for _ in range(args.repeats):
             for name, tree in trees.items():
                 rows.setdefault(("evaluate", name), []).append(measure(tree, "evaluate", shared, args.episodes))
-    print(f"{'task':<44}{'tree':<10}{'best s':>9}{'all s':>22}  result")
+    print(f"{'task':<52}{'tree':<10}{'best s':>9}{'all s':>22}  result")
     for (task, name), runs in rows.items():
         label = ("DAgger, 25 iterations (default config)" if task == "dagger"
                  else f"evaluation, 4 policies x 4 conditions x 3 x {args.episodes}")
         times = " ".join(f"{r['seconds']:.2f}" for r in runs)
-        print(f"{label:<44}{name:<10}{min(r['seconds'] for r in runs):>9.2f}{times:>22}  {runs[0]['summary']}")
+        print(f"{label:<52}{name:<10}{min(r['seconds'] for r in runs):>9.2f}{times:>22}  {runs[0]['summary']}")
     for task in ("dagger", "evaluate"):
         ratio = min(r["seconds"] for r in rows[(task, "baseline")]) / min(r["seconds"] for r in rows[(task, "ours")])
         print(f"{task}: baseline / ours = {ratio:.2f}x (target >= {TARGET_RATIO:.0f}x: "

@@ -23,15 +23,21 @@ from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, train_dagger
 from corpus_tools.policy.dqn import (
     WINDOW_COLUMNS,
+    Batch,
     DQNConfig,
     ReplayBuffer,
+    epsilon_greedy,
+    initial_network,
+    masks_of,
     rescale_outputs,
-    td_update,
+    save_run,
+    td_updates,
     train_dqn,
 )
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name
 from corpus_tools.policy.policies import (
     CorpusExpert,
+    ObsCodec,
     QPolicy,
     RandomPolicy,
     evaluate_policy,
@@ -131,13 +137,15 @@ def test_replay_buffer_is_a_ring():
     for start in (0, 3, 6):
         x = np.arange(start, start + 3, dtype=np.float32)
         buf.add(np.stack([x, x], 1), x.astype(np.int64), x, np.stack([x, x], 1), np.zeros(3), np.ones((3, 9), bool))
-    assert buf.size == 5 and sorted(buf.actions.tolist()) == [4, 5, 6, 7, 8]  # the oldest were replaced
-    obs, actions, rewards, *_ = buf.sample(64, np.random.default_rng(0))
-    assert obs.shape == (64, 2) and set(actions.tolist()) <= {4, 5, 6, 7, 8}
-    assert torch.equal(rewards, actions.float())
+    assert buf.size == 5 and sorted(buf.data.actions.tolist()) == [4, 5, 6, 7, 8]  # the oldest were replaced
+    batch = buf.sample(64, torch.Generator().manual_seed(0), k=3)
+    assert batch.obs.shape == (3, 64, 2) and set(batch.actions.flatten().tolist()) <= {4, 5, 6, 7, 8}
+    assert torch.equal(batch.rewards, batch.actions.float()) and torch.equal(batch.obs[..., 0], batch.rewards)
+    again = buf.sample(64, torch.Generator().manual_seed(0), k=3)
+    assert torch.equal(again.actions, batch.actions)  # seeded index draws
 
 
-def test_td_update_moves_q_to_the_bellman_target():
+def test_td_updates_move_q_to_the_bellman_target():
     torch.manual_seed(0)
     cfg = DQNConfig(gamma=0.5, lr=1e-2, max_grad_norm=0.0)
     net = QNetwork(QNetConfig(2, 9, 16, 16, 0.0))
@@ -148,14 +156,30 @@ def test_td_update_moves_q_to_the_bellman_target():
         target.net[-1].bias.fill_(4.0)  # max_a' q_target(s', a') = 4
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     s = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
-    batch = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
-             torch.ones(2, 9, dtype=torch.bool))
-    for _ in range(300):
-        loss = td_update(net, target, opt, batch, cfg)
+    one = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
+           torch.ones(2, 9, dtype=torch.bool))
+    batches = Batch(*(x.expand(300, *x.shape) for x in one))  # 300 steps on the same minibatch
+    losses = td_updates(net, target, opt, batches, cfg, np.random.default_rng(0))
     q = net(s).detach()
-    assert loss < 1e-3
+    assert losses.shape == (300,) and losses[-1] < 1e-3 < losses[0]
     assert q[0, 3].item() == pytest.approx(-1 + 0.5 * 4, abs=0.05)  # bootstraps
     assert q[1, 5].item() == pytest.approx(2.0, abs=0.05)  # terminal: no bootstrap
+
+
+def test_dropout_masks_are_the_training_mode_dropout():
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 32, 16, 0.25))
+    m1, m2 = net.dropout_masks((200, 8), np.random.default_rng(0))
+    assert m1.shape == (200, 8, 32) and m2.shape == (200, 8, 16)
+    assert torch.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).float().mean().item() - 0.25) < 0.01
+    x = torch.rand(8, OBSERVATION_LAYOUT.size)
+    with torch.no_grad():
+        ones = (torch.ones(8, 32), torch.ones(8, 16))
+        assert torch.allclose(net(x, ones), net.eval()(x))  # all kept, unscaled: the evaluation network
+        masked = net(x, (m1[0], m2[0]))
+        fc1, _, _, fc2, _, _, out = net.net
+        manual = out(torch.relu(fc2(torch.relu(fc1(x)) * m1[0])) * m2[0])
+    assert torch.equal(masked, manual)
 
 
 def test_rescale_keeps_greedy_actions():
@@ -181,6 +205,8 @@ def test_dqn_presets_and_epsilon_schedule():
     assert p.margin_weight == 1.0 and cold.margin_weight == alt.margin_weight == 0.0
     assert p.epsilon(0) == p.eps_start and p.epsilon(p.eps_decay_episodes) == p.eps_end == p.epsilon(10**6)
     assert p.epsilon(p.eps_decay_episodes // 2) == pytest.approx((p.eps_start + p.eps_end) / 2)
+    episodes = np.arange(0, 2 * p.eps_decay_episodes, 37)
+    assert np.array_equal(p.epsilon(episodes), [p.epsilon(int(e)) for e in episodes])  # per-episode, vectorised
     with pytest.raises(ValueError, match="exactly one"):
         dataclasses.replace(p, train_every_steps=4)
     with pytest.raises(ValueError):
@@ -200,7 +226,7 @@ def test_dqn_improves_reward_over_its_random_init():
     assert len(result.episodes["reward"]) == 300 and [w["episode"] for w in result.windows][-1] == 300
 
 
-def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert):
+def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert, tmp_path):
     out, _ = dagger_run
     init = QNetwork.load(out / ckpt_name(3))
     cfg = dataclasses.replace(DQNConfig.paper(), **{**TINY_DQN, "episodes": 200})
@@ -209,6 +235,11 @@ def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert):
                   checkpoint=lambda ep, net: saved.setdefault(ep, copy.deepcopy(net.state_dict())))
     b = train_dqn(cfg, init, expert=expert)
     assert a.windows == b.windows and np.array_equal(a.episodes["reward"], b.episodes["reward"])
+    for run, folder in ((a, tmp_path / "a"), (b, tmp_path / "b")):
+        save_run(run, cfg, folder)
+        run.net.save(folder / "final")
+    for name in ("metrics.csv", "episodes.csv", "final/model.safetensors"):  # byte-identical reruns
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     assert sorted(saved) == [100, 200] and a.updates == 2 * cfg.gradient_steps
     assert all(torch.equal(saved[200][k], v) for k, v in a.net.state_dict().items())
     assert a.value_offset == pytest.approx(a.initial_eval["eval_reward"])
@@ -228,6 +259,66 @@ def test_margin_term_keeps_the_warm_start(dagger_run, expert):
     assert after_training(kept)[-1] >= kept.initial_eval["eval_success"] - 0.1
     with pytest.raises(ValueError, match="expert"):
         train_dqn(cfg, dagger.net)
+
+
+def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> tuple[np.ndarray, float]:
+    """The reference for the batched phase rollouts: the paper schedule played one dialogue at a
+    time (episode e explores with epsilon(e), e = the dialogues finished before it), with the
+    module's update. Returns the training episodes' successes and the final greedy success (own
+    seeds: comparable in distribution only)."""
+    layout, codec = OBSERVATION_LAYOUT, ObsCodec(OBSERVATION_LAYOUT)
+    net = initial_network(cfg, layout.size, init)
+    eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, autoreset=False)
+    eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
+    rescale_outputs(net, cfg.logit_scale, evaluate_policy(QPolicy(net), eval_env, eval_seed).reward)
+    target = copy.deepcopy(net).eval()
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
+    rng, gen = np.random.default_rng(cfg.seed + 1000), torch.Generator().manual_seed(cfg.seed + 1000)
+    drop_rng = np.random.default_rng(cfg.seed + 2000)
+    buf = ReplayBuffer(cfg.buffer_size, layout.size)
+    env = BatchedFindTaskEnv(1, cfg.env, autoreset=False)
+    success = np.zeros(cfg.episodes, bool)
+    for episode in range(1, cfg.episodes + 1):
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        while env.active[0]:
+            actions = epsilon_greedy(net.greedy(obs), info["action_mask"].astype(bool), cfg.epsilon(episode - 1),
+                                     False, rng)
+            next_obs, rewards, term, _, info = env.step(actions)
+            buf.add(obs, actions, rewards, next_obs, term, masks_of(next_obs, codec))
+            success[episode - 1] |= term[0]
+            obs = next_obs
+        if episode % cfg.train_every_episodes == 0 and buf.size >= cfg.learning_starts:
+            batches = buf.sample(cfg.batch_size, gen, cfg.gradient_steps)
+            labels = expert.act(batches.obs.reshape(-1, layout.size).numpy()).reshape(batches.actions.shape)
+            td_updates(net, target, opt, batches, cfg, drop_rng, torch.from_numpy(labels))
+        if episode % cfg.target_sync_episodes == 0:
+            target.load_state_dict(net.state_dict())
+    return success, evaluate_policy(QPolicy(net), eval_env, eval_seed).success
+
+
+@pytest.mark.slow
+def test_batched_phases_learn_like_the_sequential_loop(dagger_run, expert):
+    """Each optimisation phase's episodes played together behave like the sequential loop: the same
+    success before the first optimisation (same policy, same epsilon per episode) and comparable
+    final greedy success (on the tiny schedule the warm start collapses in some seeds of either loop,
+    as it did in some seeds of the autoreset loop this replaced)."""
+    _, dagger = dagger_run
+    cfg = dataclasses.replace(DQNConfig.paper(), **{**TINY_DQN, "eval_episodes": 200})
+    phase = cfg.train_every_episodes
+    first = {"batched": [], "sequential": []}
+    final = {"batched": [], "sequential": []}
+    for seed in range(4):
+        run = train_dqn(dataclasses.replace(cfg, seed=seed), dagger.net, expert=expert)
+        assert run.updates == 3 * cfg.gradient_steps and len(run.episodes["reward"]) == cfg.episodes
+        first["batched"].append(run.episodes["success"][:phase].mean())
+        final["batched"].append(run.windows[-1]["eval_success"])
+        success, greedy = sequential_dqn(dataclasses.replace(cfg, seed=seed), dagger.net, expert)
+        first["sequential"].append(success[:phase].mean())
+        final["sequential"].append(greedy)
+    print("first phase training success", first, "final greedy success", final)
+    assert abs(np.mean(first["batched"]) - np.mean(first["sequential"])) <= 0.05
+    assert abs(np.mean(final["batched"]) - np.mean(final["sequential"])) <= 0.25
+    assert np.mean(final["batched"]) >= 0.5 and np.mean(final["sequential"]) >= 0.5
 
 
 # --------------------------------------------------------------------------- CLI

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from corpus_tools.core.config import Inventory, section_from_dict
@@ -116,7 +116,7 @@ class DAggerResult:
 def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta: float, seed: int,
              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """One batch of rollouts: visited observations, the expert's labels, rollout statistics."""
-    obs, info = env.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)
     n = env.n
     seen, labels = [], []
     agree = steps = 0
@@ -131,7 +131,7 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
         labels.append(expert_a[active])
         agree += int((agent_a == expert_a)[active].sum())
         steps += int(active.sum())
-        obs, r, term, _, info = env.step(executed)
+        obs, r, term, _, _ = env.step(executed)
         ret += r
         turns += active
         success |= term
@@ -141,26 +141,29 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
 
 
 def _fit(net: QNetwork, opt: torch.optim.Optimizer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
-         gen: torch.Generator) -> tuple[float, float]:
-    """`cfg.epochs` epochs of cross-entropy on (obs, labels); (last epoch's mean loss, accuracy on D)."""
+         gen: torch.Generator, rng: np.random.Generator) -> tuple[float, float]:
+    """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
+    fresh random order each epoch (dropout masks of an epoch drawn at once from `rng`); (last
+    epoch's mean loss, accuracy on D). The loss is summed as a tensor and read once, at the end."""
     x = torch.as_tensor(obs)
     y = torch.as_tensor(labels, dtype=torch.int64)
-    loss_fn = nn.CrossEntropyLoss()
     net.train()
-    last = 0.0
+    total = torch.zeros(())
     for _ in range(cfg.epochs):
         order = torch.randperm(len(x), generator=gen)
-        total = 0.0
+        xs, ys = x[order], y[order]
+        drop1, drop2 = net.dropout_masks((len(x),), rng)
+        total = torch.zeros(())
         for start in range(0, len(x), cfg.batch_size):
-            idx = order[start:start + cfg.batch_size]
-            loss = loss_fn(net(x[idx]), y[idx])
-            opt.zero_grad()
+            b = slice(start, start + cfg.batch_size)
+            xb, yb = xs[b], ys[b]
+            loss = F.cross_entropy(net(xb, (drop1[b], drop2[b])), yb)
+            opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            total += loss.item() * len(idx)
-        last = total / len(x)
+            total += loss.detach() * len(yb)
     accuracy = float((net.greedy(obs) == labels).mean())
-    return last, accuracy
+    return float(total) / len(x), accuracy
 
 
 def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = None, user: UserPolicy | None = None,
@@ -173,9 +176,10 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)  # minibatch order
+    drop_rng = np.random.default_rng([cfg.seed, 1])  # dropout masks
     net = QNetwork(QNetConfig(layout.size, N_ACTIONS, cfg.hidden1, cfg.hidden2, cfg.dropout))
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
     env = BatchedFindTaskEnv(cfg.rollouts, cfg.env, inv, user, autoreset=False)
     eval_env = BatchedFindTaskEnv(cfg.eval_rollouts, cfg.env, inv, user, autoreset=False)
     data_obs = np.zeros((0, layout.size), np.float32)
@@ -186,7 +190,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
         seen, labels, stats = _collect(env, net, expert, beta, int(rng.integers(2**31)), rng)
         data_obs = np.concatenate([data_obs, seen])
         data_y = np.concatenate([data_y, labels])
-        loss, accuracy = _fit(net, opt, data_obs, data_y, cfg, gen)
+        loss, accuracy = _fit(net, opt, data_obs, data_y, cfg, gen, drop_rng)
         ev = evaluate_policy(QPolicy(net), eval_env, EVAL_SEED_OFFSET + cfg.seed)
         row = {"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
                "dataset_size": len(data_y), **stats, **ev.as_dict("eval_")}

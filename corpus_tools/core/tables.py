@@ -51,6 +51,7 @@ SCHEMAS: dict[str, pa.Schema] = {
         ("start_s", pa.float64()), ("end_s", pa.float64()), ("text", _s), ("da", _s),
         ("point_target", _s), ("ho_action", _s), ("ho_target", _s),
         ("ref_type", _s), ("ref_attribute", _s), ("ref_location", _s), ("ref_object", _s),
+        ("intent_type", _s), ("intent_attribute", _s), ("intent_location", _s), ("intent_object", _s),
     ]),
     "da_examples": pa.schema([
         ("text", _s), ("label", _s), ("session_id", _s), ("task_id", pa.int32()), ("speaker", _s),

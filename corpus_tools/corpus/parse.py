@@ -37,8 +37,11 @@ Move grouping:
   with a null task_id.
 - A task succeeds iff a HEL `hand-over <target object>` starts inside its span.
 - Referents: `ref_type`, `ref_attribute`, `ref_location` are the keys the
-  annotation gives; `ref_object` is `object=` or, with both type and color,
-  `<color>-<type>`. An `object=` that contradicts `type=` or `color=` is an error.
+  annotation states explicitly (`key=value`); `ref_object` is `object=` or, with both
+  type and color, `<color>-<type>`. An `object=` that contradicts `type=` or `color=` is
+  an error. `intent_*` are the intent level: the explicit keys plus those resolved from
+  the context (`key~value`, docs/ANNOTATION.md); a value without `~` is explicit, so a
+  corpus annotated without the flag gives `intent_*` equal to `ref_*`.
 
 Refused: malformed, truncated or unsafe XML; bytes not in the declared
 encoding; an empty file or another root than ANNOTATION_DOCUMENT; TIME_UNITS
@@ -108,6 +111,8 @@ SUFFIXES = (".eaf", ".anvil")
 #: Largest annotation file read (ELAN / Anvil files of hour-long sessions are a few MB).
 MAX_EAF_BYTES = 256 * 1024 * 1024
 REF_KEYS = ("type", "color", "location", "object")
+#: `key=value`: stated explicitly in the move; `key~value`: meant, resolved from the context.
+REF_EXPLICIT, REF_INFERRED = "=", "~"
 HAND_OVER = "hand-over"
 _ALIGNED_KINDS = ("utt", "point", "ho")
 _REFERENCE_KINDS = ("da", "ref")
@@ -126,12 +131,17 @@ class Aligned(NamedTuple):
 
 
 class Referent(NamedTuple):
-    """Gold referents of an utterance (`{speaker}-ref`)."""
+    """Gold referents of an utterance (`{speaker}-ref`): the explicit (move-level) values, then
+    the intent-level ones (explicit plus resolved from the context)."""
 
     type: str | None
     attribute: str | None
     location: str | None
     object: str | None
+    intent_type: str | None = None
+    intent_attribute: str | None = None
+    intent_location: str | None = None
+    intent_object: str | None = None
 
 
 class HoAct(NamedTuple):
@@ -372,16 +382,26 @@ class _Values:
         return hit
 
     def _parse_ref(self, value: str) -> Referent:
-        given: dict[str, str] = {}
+        given: dict[str, tuple[str, bool]] = {}   # key -> (value, stated explicitly)
         for token in value.split():
-            key, sep, val = token.partition("=")
-            if not sep or not key or not val:
-                raise _Bad(f"malformed referent {token!r} in {value!r} (expected key=value)")
+            cut = min((i for i in (token.find(REF_EXPLICIT), token.find(REF_INFERRED)) if i >= 0), default=-1)
+            key, sep, val = (token[:cut], token[cut], token[cut + 1:]) if cut >= 0 else (token, "", "")
+            if not sep or not key or not val or REF_EXPLICIT in val or REF_INFERRED in val:
+                raise _Bad(f"malformed referent {token!r} in {value!r} (expected key=value or key~value)")
             if key not in REF_KEYS:
                 raise _Bad(f"unknown referent key {key!r} (expected one of {', '.join(REF_KEYS)})")
             if key in given:
                 raise _Bad(f"referent key {key!r} given twice")
-            given[key] = val
+            given[key] = (val, sep == REF_EXPLICIT)
+        explicit = self._referent({k: v for k, (v, stated) in given.items() if stated}, value)
+        intent = self._referent({k: v for k, (v, _) in given.items()}, value)
+        if given.get("object", ("", False))[1] and not (given.get("type", ("", True))[1]
+                                                        and given.get("color", ("", True))[1]):
+            raise _Bad(f"explicit object= with an inferred type or color in {value!r} (write object~)")
+        return Referent(*explicit, *intent)
+
+    def _referent(self, given: dict[str, str], value: str) -> tuple[str | None, ...]:
+        """(type, color, location, object) of one level, checked against the inventory."""
         typ, attr, loc, obj = (given.get(k) for k in REF_KEYS)
         if typ is not None and typ not in self.types:
             raise _Bad(f"unknown object type {typ!r}")
@@ -397,7 +417,7 @@ class _Values:
                 raise _Bad(f"object {obj!r} contradicts the type/color given in {value!r}")
         elif typ is not None and attr is not None:
             obj = self.inv.object_id(attr, typ)
-        return Referent(typ, attr, loc, obj)
+        return typ, attr, loc, obj
 
 
 # --- one file -----------------------------------------------------------------------------------
@@ -660,7 +680,9 @@ def _move_rows(sid: str, moves: list[Move], index: _TaskIndex, n_tasks: int,
                            ("start_s", start / 1000.0), ("end_s", m.end / 1000.0), ("text", text), ("da", tag),
                            ("point_target", m.point), ("ho_action", m.ho_action), ("ho_target", m.ho_target),
                            ("ref_type", ref.type), ("ref_attribute", ref.attribute), ("ref_location", ref.location),
-                           ("ref_object", ref.object)):
+                           ("ref_object", ref.object), ("intent_type", ref.intent_type),
+                           ("intent_attribute", ref.intent_attribute), ("intent_location", ref.intent_location),
+                           ("intent_object", ref.intent_object)):
             mv[key].append(value)
         n_moves[t] += 1
     mv["session_id"] = [sid] * len(mv["task_id"])

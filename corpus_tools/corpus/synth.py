@@ -37,12 +37,22 @@ every utterance): a referent is annotated only when the move itself shows it.
    resolved by the target of the speaker's own H-O action in the same move
    ("it's in here" while opening the drawer; "here you go" while handing over
    the red cup). An H-O action without a deictic word adds nothing.
-Nothing comes from the conversation: a bare "there" / "in there" / "here"
-with no gesture of the speaker ("yes in there", "is it there?", "it should
-be there, the white plate" about the place HEL just searched) gets no
-location, even though the listener resolves it from the context. A move
-without words (a silent gesture) has no ref annotation; `object=` is written
-whenever both type and colour are annotated.
+Nothing comes from the conversation at this level: a bare "there" / "in
+there" / "here" with no gesture of the speaker ("yes in there", "is it
+there?", "it should be there, the white plate" about the place HEL just
+searched) gets no explicit location. A move without words (a silent gesture)
+has no ref annotation; `object=` is written whenever both type and colour are
+annotated.
+
+The same tier also holds the intent level (`intended_referents`): what the
+speaker meant, resolved in context, written `key~value` beside the explicit
+`key=value` (docs/ANNOTATION.md). A meant type or colour the words leave open
+is added when the words refer to an object without naming that slot ("the red
+one", "the red", "it", "that one": ellipsis and anaphora), a meant location
+when they say "there" / "here"; what a pronoun or deictic refers to in the
+dialogue (`anaphor`: the object HEL shows for "yes that's it" / "no, not that
+one", the place HEL opened for "no, not there") is added when the words hold
+one. An explicit value is always part of the intent.
 
     corpus-tools synth --out DIR [--sessions N --seed S | --preset fixture|paper|ood] [--config YAML]
 """
@@ -153,6 +163,7 @@ class SynthConfig:
     p_off_task: float = 0.25             # ELD makes an off-task remark while HEL searches
     p_self_talk: float = 0.25            # a guessing ELD talks to herself before answering
     p_hear_repair: float = 0.06          # HEL asks ELD to repeat ("sorry, where?")
+    p_confirm: float = 0.7               # after a failed search for a misheard type/colour, HEL asks to confirm
     p_eld_repair: float = 0.04           # ELD asks HEL to repeat a question ("pardon?")
     p_abandon: float = 0.05              # ELD abandons her first request and restarts
     p_backchannel: float = 0.5           # HEL backchannels ("mhm") during a long ELD turn, overlapping it
@@ -206,6 +217,7 @@ class Move:
 
     `da` is the annotated label (after annotation noise), `da_clean` the label
     the generator meant. `refs` are the gold referents (REF_KEYS, by the annotation rule),
+    `intent` the intent-level ones (`refs` plus those resolved from the context),
     `hel_action` the spec.HEL_ACTIONS id a HEL move was generated as.
     """
 
@@ -225,11 +237,14 @@ class Move:
     hel_action: int | None = None
     features: tuple[str, ...] = ()
     text_clean: str | None = None
+    intent: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def ref_value(self) -> str | None:
-        """The `{speaker}-ref` annotation value, or None when the utterance names nothing."""
-        parts = [f"{k}={self.refs[k]}" for k in REF_KEYS if k in self.refs]
+        """The `{speaker}-ref` annotation value (`key=value` explicit, `key~value` resolved from the
+        context), or None when the utterance refers to nothing."""
+        parts = [f"{k}{'=' if self.refs.get(k) == v else '~'}{v}" for k in REF_KEYS
+                 if (v := {**self.intent, **self.refs}.get(k)) is not None]
         return " ".join(parts) or None
 
     @property
@@ -538,6 +553,15 @@ HEL_OPEN_TALK: tuple[Phrase, ...] = (
     ("[one moment|just a second|hang on][, let me look|, I'm looking|]", "explain"),
     ("[okay|sure|right] [I'll have a look|I'm looking|let me look]", ("explain", "acknowledge")),
 )
+#: HEL's confirmation of a confusable word after a failed search ({alt}: the value asked about, {heard}: what
+#: HEL heard); answered "yes" (reply-y) or "no, the red one" (reply-n), never misheard again.
+HEL_CONFIRM: tuple[Phrase, ...] = (
+    ("sorry, was it {alt}?", "check"), ("{heard}? or did you say {alt}?", "check"), ("did you say {alt}?", "query-yn"),
+    ("I can't see {heard}, did you say {alt}?", "query-yn"), ("{alt}, did you say?", "check"),
+    ("hang on, {alt}? not {heard}?", "check"), ("[oh|hmm] was that {alt}?", "check"),
+)
+ELD_CONFIRM_YES = ("yes", "yes, {x}", "that's right, {x}", "yeah {x}", "yes please")
+ELD_CONFIRM_NO = ("no, {x}", "no, I said {x}", "no no, {x}", "[no|] {x}")
 HEL_NOT_HERE: tuple[Phrase, ...] = (
     ("[it's|it is] not [here|in here|in this one][, I'm afraid|, sorry|]", "explain"),
     ("I [don't|can't] see [it|one|any][ in here| here|, sorry|]", "explain"),
@@ -749,6 +773,7 @@ class _Act:
     hel_action: int | None = None
     features: tuple[str, ...] = ()
     overlap: bool = False
+    intent: dict[str, str] = field(default_factory=dict)
 
 
 #: Disfluency scale (`_Talk.finish`) of routine moves, of memory retrieval and of corrections.
@@ -1009,9 +1034,40 @@ def annotate_referents(text: str, meant: Mapping[str, str], point: str | None, h
     gesture = _target_slots(point, inv) if point is not None else (
         _target_slots(ho_target, inv) if DEICTIC_WORDS.intersection(words) else {})
     refs = {**gesture, **named} if all(named.get(k, v) == v for k, v in gesture.items()) else named
-    if "type" in refs and "color" in refs:
-        refs["object"] = inv.object_id(refs["color"], refs["type"])
-    return {k: refs[k] for k in REF_KEYS if k in refs}
+    return _with_object(refs, inv)
+
+
+def _with_object(refs: Mapping[str, str], inv: Inventory) -> dict[str, str]:
+    """`refs` in REF_KEYS order, with `object` whenever type and colour are both given."""
+    out = {k: v for k, v in refs.items() if k != "object"}
+    if "type" in out and "color" in out:
+        out["object"] = inv.object_id(out["color"], out["type"])
+    return {k: out[k] for k in REF_KEYS if k in out}
+
+
+#: Words that refer to an object or a place without naming it (anaphora, deixis, "the red one").
+REFERRING_WORDS = DEICTIC_WORDS | {"it", "one", "them"}
+PLACE_WORDS = frozenset({"there", "here"})
+
+
+def intended_referents(text: str, meant: Mapping[str, str], anaphor: Mapping[str, str],
+                       explicit: Mapping[str, str], inv: Inventory) -> dict[str, str]:
+    """The intent level of one utterance (module docstring): the explicit referents, plus the
+    meant type/colour the words leave open when they refer to an object (a referring word, or the
+    other of type/colour named), the meant location when they say there/here, and what a
+    referring word refers to in the dialogue (`anaphor`)."""
+    words = set(_words(text))
+    refers = bool(REFERRING_WORDS & words)
+    intent = dict(explicit)
+    for key, value in meant.items():
+        other = {"type": "color", "color": "type"}.get(key)
+        if key not in intent and ((other is not None and (refers or other in explicit))
+                                  or (key == "location" and PLACE_WORDS & words)):
+            intent[key] = value
+    if refers:
+        for key, value in anaphor.items():
+            intent.setdefault(key, value)
+    return _with_object(intent, inv)
 
 
 # ----------------------------------------------------------------------------- the dialogue model
@@ -1030,6 +1086,7 @@ class _Hel:
     rejected: list[str] = field(default_factory=list)
     verified_loc: bool = False
     verified_type: bool = False
+    misheard: tuple[str, str] | None = None   # (slot, value HEL heard instead of what ELD said)
 
 
 class _TaskSim:
@@ -1055,6 +1112,7 @@ class _TaskSim:
         self.acts: list[_Act] = []
         self.pending = "request"
         self.verdict: str | None = None
+        self.confirming: tuple[str, str] = ("", "")   # (slot, value) of HEL's pending confirmation
         self.done = self.success = self.misunderstanding = False
         self.wrong_guesses = 0
         self.opening = "neither"
@@ -1063,8 +1121,10 @@ class _TaskSim:
 
     def _say(self, speaker: str, template: str, da: str | None = None, refs: Mapping[str, str] | None = None,
              feats: list[str] | None = None, point: str | None = None, ho: tuple[str, str] | None = None,
-             action: str | None = None, effort: float = ROUTINE, overlap: bool = False, **fill: Any) -> _Act:
-        """Append one move; `refs` are the meant referents, the act keeps the annotated ones.
+             action: str | None = None, effort: float = ROUTINE, overlap: bool = False,
+             anaphor: Mapping[str, str] | None = None, **fill: Any) -> _Act:
+        """Append one move; `refs` are the meant referents, the act keeps the annotated ones (and
+        the intent level, with `anaphor`: what a referring word of the move refers to in context).
 
         Fill values may be callables, evaluated only when the template uses them.
         `effort` scales disfluency (`_Talk.finish`); `overlap` starts the move
@@ -1075,8 +1135,9 @@ class _TaskSim:
         values = {k: (v() if callable(v) else v) for k, v in fill.items() if "{" + k + "}" in template}
         text = self.t.finish(template.format(**values), feats, speaker, effort) if template else None
         gold = annotate_referents(text, refs or {}, point, ho[1] if ho else None, self.inv) if text else {}
+        intent = intended_referents(text, refs or {}, anaphor or {}, gold, self.inv) if text else {}
         act = _Act(speaker, text, da if text else None, gold, point, ho,
-                   ACTION_ID[action] if action else None, tuple(sorted(set(feats))), overlap)
+                   ACTION_ID[action] if action else None, tuple(sorted(set(feats))), overlap, intent)
         self.acts.append(act)
         return act
 
@@ -1135,6 +1196,10 @@ class _TaskSim:
         if all(refs.get(k, v) == v for k, v in shown.items()):   # words that contradict the gesture win
             heard.update(shown)
         h = self.h
+        for key in ("type", "color"):
+            if key in heard:
+                h.misheard = (key, heard[key]) if heard[key] != refs.get(key, heard[key]) else (
+                    None if h.misheard is not None and h.misheard[0] == key else h.misheard)
         if "type" in heard:
             h.verified_type = h.verified_type and heard["type"] == h.type_hyp
             h.type_hyp = heard["type"]
@@ -1366,6 +1431,8 @@ class _TaskSim:
         if h.type_hyp is None:
             return self._ask_object()
         cands = self._candidates()
+        if not cands and h.misheard is not None and t.chance(self.cfg.p_confirm):
+            return self._confirm()
         if not cands:
             return self._not_here()
         if h.attr_hyp is None and len(cands) > 1 and not t.chance(self.cfg.p_hel_guess_colour):
@@ -1411,13 +1478,34 @@ class _TaskSim:
         self.verdict = None
         self.pending = "showing"
 
+    def _confirm(self) -> None:
+        """After a failed search for a misheard value, HEL asks about the value most easily taken for
+        the one it heard (drawn by `confusability`, as the mishearing was), instead of giving up on the place."""
+        t, h = self.t, self.h
+        key, heard = h.misheard  # type: ignore[misc]
+        pool = self.inv.types if key == "type" else self.inv.attributes
+        others = [v for v in pool if v != heard]
+        w = np.array([confusability(heard, v) for v in others])
+        alt = others[int(t.rng.choice(len(others), p=w / w.sum()))]
+        type_, attr = (alt, None) if key == "type" else (h.type_hyp, alt)
+        heard_type, heard_attr = (heard, None) if key == "type" else (h.type_hyp, heard)
+        feats: list[str] = ["confirm"]
+        template, da = _phrase(t, HEL_CONFIRM)
+        self._say(HEL, template, da, _slots(type_, attr), feats, action="verify_type",
+                  alt=lambda: t.np(type_, attr, feats, HEL, det="the"),
+                  heard=lambda: t.np(heard_type, heard_attr, feats, HEL, det="the"))
+        h.misheard = None
+        self.pending = "confirm"
+        self.confirming = (key, alt)
+
     def _not_here(self) -> None:
         t, h = self.t, self.h
         loc = h.open_loc
         feats: list[str] = []
         template, da = _phrase(t, HEL_NOT_HERE, answering=self._answering(("query-yn",)))
         refs = _slots(h.type_hyp if "{type}" in template else None, loc=loc if "{loc}" in template else None)
-        fill = dict(type=self._word(h.type_hyp, feats), loc=lambda: t.loc(loc, feats))
+        fill = dict(type=self._word(h.type_hyp, feats), loc=lambda: t.loc(loc, feats),
+                    anaphor=_slots(h.type_hyp, h.attr_hyp, loc))   # "it's not in here": the sought thing, the place
         after_put_back = bool(self.acts) and self.acts[-1].ho is not None and self.acts[-1].ho[0] == "put-back"
         if t.chance(0.4) and not after_put_back:   # (a close right after a put-back would belong to it)
             self._say(HEL, template, da, refs, feats, ho=("close", loc), action="acknowledge", **fill)
@@ -1456,9 +1544,10 @@ class _TaskSim:
         self._say(HEL, template, da, refs, feats, ho=("hand-over", h.obj), action="hand_over",
                   type=self._word(type_, feats))
         self.success = h.obj == self.target
+        handed = _target_slots(h.obj, self.inv)   # "thanks, that's the one"
         h.obj = None
         if t.chance(0.85):
-            self._say(ELD, t.pick(ELD_THANKS), "acknowledge")
+            self._say(ELD, t.pick(ELD_THANKS), "acknowledge", anaphor=handed)
             if t.chance(0.4):
                 self._say(HEL, t.pick(HEL_WELCOME), "acknowledge", action="acknowledge")
         if h.open_loc is not None and t.chance(0.5):
@@ -1484,6 +1573,7 @@ class _TaskSim:
         handler = {
             "ask_object": self._answer_object, "ask_attr": self._answer_attr,
             "ask_location": self._answer_location, "verify_type": self._answer_verify_type,
+            "confirm": self._answer_confirm,
             "verify_location": self._answer_verify_location, "opened": self._react_opened,
             "not_here": self._react_not_here, "showing": self._react_shown,
         }.get(self.pending, self._react_quiet)
@@ -1517,7 +1607,7 @@ class _TaskSim:
         if neighbours and self.t.chance(self.cfg.p_point_slip):
             feats = ["deixis", "imprecise_point"]
             text = self.t.pick(ELD_NAMED_DEIXIS).format(one=self._one(feats))
-            return self._answer(text, da, _slots(None, self.attr), feats, point=self.t.uniform(neighbours))
+            return self._answer(text, da, _slots(self.type, self.attr), feats, point=self.t.uniform(neighbours))
         self._answer(self.t.pick(ELD_DEICTIC_OBJ), da, _slots(self.type, self.attr), ["deixis"],
                      point=self.target)
 
@@ -1549,7 +1639,7 @@ class _TaskSim:
         if others and t.chance(0.3):   # ruling out the distractor: "the red one, not the blue one"
             feats.append("negated")
             text += f", not the {t.uniform(others)} one"
-        self._answer(text, "reply-w", _slots(None, self.attr), feats)
+        self._answer(text, "reply-w", _slots(self.type, self.attr), feats)
 
     def _answer_location(self) -> None:
         t = self.t
@@ -1593,44 +1683,69 @@ class _TaskSim:
             return f"{self.t.pick(ELD_SELF_TALK)}, {text}"
         return text
 
-    def _correct(self, x_text: str, refs: dict[str, str], feats: list[str]) -> None:
-        """ELD rejects and corrects: 'no, the red one' in one go, or 'no' then a clarification."""
+    def _correct(self, x_text: str, refs: dict[str, str], feats: list[str],
+                 anaphor: Mapping[str, str] | None = None) -> None:
+        """ELD rejects and corrects: 'no, the red one' in one go, or 'no' then a clarification;
+        `anaphor` is what HEL offered ("not that one" refers to it)."""
         t = self.t
         if t.chance(0.4):
-            self._say(ELD, t.pick(ELD_NO), "reply-n")
+            self._say(ELD, t.pick(ELD_NO), "reply-n", anaphor=anaphor)
             act = self._say(ELD, t.pick(ELD_CLARIFY_X), "clarify", refs, feats, effort=CORRECTION, x=x_text)
         else:   # a multifunctional "no, the blue one" answers first: reply-n (docs/ANNOTATION.md)
-            act = self._say(ELD, t.pick(ELD_NO_CORRECT), "reply-n", refs, feats, effort=CORRECTION, x=x_text)
+            act = self._say(ELD, t.pick(ELD_NO_CORRECT), "reply-n", refs, feats, effort=CORRECTION,
+                            anaphor=anaphor, x=x_text)
         self._hear(act.refs)
 
     def _answer_verify_type(self) -> None:
         t, h = self.t, self.h
+        offered = _slots(h.type_hyp, h.attr_hyp)   # "a cup?": what "yes, that's it" refers to
         if h.type_hyp == self.type and h.attr_hyp in (None, self.attr):
-            self._say(ELD, t.pick(ELD_YES), "reply-y")
+            self._say(ELD, t.pick(ELD_YES), "reply-y", anaphor=offered)
         else:
             self.misunderstanding = True
             feats: list[str] = []
             np_text, refs = self._goal_np(feats, with_attr=h.attr_hyp is not None or t.chance(0.5))
             h.type_hyp = h.attr_hyp = None
-            self._correct(np_text, refs, feats)
+            self._correct(np_text, refs, feats, anaphor=offered)
+        self.pending = "answer"
+
+    def _answer_confirm(self) -> None:
+        """ELD answers HEL's confirmation: "yes" when it asked about what she said, else "no, the red
+        one"; HEL hears the answer exactly (a confirmation does not chain another mishearing)."""
+        t, h = self.t, self.h
+        key, alt = self.confirming
+        said = self.type if key == "type" else self.attr
+        feats: list[str] = []
+        x = t.np(self.type if key == "type" else None, said if key == "color" else None, feats, ELD, det="the")
+        refs = _slots(self.type, said if key == "color" else None)
+        if alt == said:
+            act = self._say(ELD, t.pick(ELD_CONFIRM_YES), "reply-y", refs, feats, anaphor=refs, x=x)
+        else:
+            act = self._say(ELD, t.pick(ELD_CONFIRM_NO), "reply-n", refs, feats, effort=CORRECTION, x=x)
+        if key == "type":
+            h.type_hyp = said
+        else:
+            h.attr_hyp = said
+        self._hear(act.refs, exact=True)
         self.pending = "answer"
 
     def _answer_verify_location(self) -> None:
         t, h = self.t, self.h
         if self.belief is None:
             self.belief = self._guess()
+        offered = _slots(loc=h.loc_hyp)   # the place HEL points at: "yes, in there" / "no, not there"
         if h.loc_hyp == self.belief:
             self._tell_location(self.belief)
-            self._say(ELD, t.pick(ELD_YES_LOC), "reply-y")
+            self._say(ELD, t.pick(ELD_YES_LOC), "reply-y", anaphor=offered)
         else:
             self.misunderstanding = self.misunderstanding or self.stated_loc is not None
             self._tell_location(self.belief)
             h.loc_hyp = None
             if t.chance(0.3):
-                self._say(ELD, t.pick(ELD_NO_LOC), "reply-n")
+                self._say(ELD, t.pick(ELD_NO_LOC), "reply-n", anaphor=offered)
             else:
                 feats: list[str] = []
-                self._correct(t.loc(self.belief, feats), _slots(loc=self.belief), feats)
+                self._correct(t.loc(self.belief, feats), _slots(loc=self.belief), feats, anaphor=offered)
         self.pending = "answer"
 
     def _react_opened(self) -> None:
@@ -1653,7 +1768,7 @@ class _TaskSim:
         elif self.told_type and not self.told_attr and t.chance(0.3):
             feats: list[str] = []
             self._answer(t.pick(ELD_CLARIFY_ATTR).format(one=self._one(feats), attr=self.attr), "clarify",
-                         _slots(None, self.attr), feats)
+                         _slots(self.type, self.attr), feats)
         elif t.chance(self.cfg.p_off_task * 2 * t.style[ELD].verbosity):
             self._off_task()
         else:
@@ -1673,7 +1788,7 @@ class _TaskSim:
         """HEL opened another place than ELD said: 'no, not there' + the place; HEL closes it again."""
         t, h = self.t, self.h
         self.misunderstanding = True
-        self._say(ELD, t.pick(ELD_NO_LOC), "reply-n")
+        self._say(ELD, t.pick(ELD_NO_LOC), "reply-n", anaphor=_slots(loc=opened))
         if t.chance(0.4):   # a negated constraint: "it's in the drawer, not in the cabinet"
             loc, feats = self.stated_loc, ["negated"]
             self._tell_location(loc)
@@ -1703,13 +1818,14 @@ class _TaskSim:
     def _eld_query(self) -> None:
         """ELD asks while HEL searches; HEL answers without acting."""
         t, h = self.t, self.h
+        here = _slots(loc=h.open_loc)   # "is it in there?", "do you see it?": the place HEL searches
         if t.chance(0.7):
-            self._say(ELD, t.pick(ELD_QUERY_YN), "query-yn")
+            self._say(ELD, t.pick(ELD_QUERY_YN), "query-yn", anaphor=here)
             found = h.type_hyp is not None and bool(self._candidates())
             self._say(HEL, t.pick(HEL_YES if found else HEL_NOT_YET), "reply-y" if found else "reply-n",
                       action="acknowledge")
         else:
-            self._say(ELD, t.pick(ELD_QUERY_W), "query-w")
+            self._say(ELD, t.pick(ELD_QUERY_W), "query-w", anaphor=here)
             inside = self.scene[h.open_loc]
             if not inside:
                 self._say(HEL, t.pick(("nothing", "it's empty", "nothing at all")), "reply-w", action="acknowledge")
@@ -1762,16 +1878,17 @@ class _TaskSim:
 
     def _react_shown(self) -> None:
         t, h = self.t, self.h
+        shown = _target_slots(h.obj, self.inv)   # what "that (one)" / "it" refers to
         if h.obj == self.target:
             self.verdict = "yes"
             self.pending = "answer"
             if not t.chance(0.07):
-                self._say(ELD, t.pick(ELD_YES), "reply-y")
+                self._say(ELD, t.pick(ELD_YES), "reply-y", anaphor=shown)
                 return
             feats: list[str] = []   # ELD double-checks before accepting
             template = t.pick(ELD_CHECK)
-            refs = _slots(self.type if "{np}" in template else None, self.attr)
-            self._say(ELD, template, "check", refs, feats, np=lambda: t.np(self.type, self.attr, feats, ELD, "the"),
+            self._say(ELD, template, "check", _slots(self.type, self.attr), feats, anaphor=shown,
+                      np=lambda: t.np(self.type, self.attr, feats, ELD, "the"),
                       one=lambda: t.np(None, self.attr, feats, ELD, "the"), attr=self.attr)
             self._say(HEL, t.pick(HEL_YES), "reply-y", action="acknowledge")
             self._say(ELD, t.pick(SHORT_YES), "acknowledge")   # receipt of HEL's answer
@@ -1784,7 +1901,7 @@ class _TaskSim:
         feats = []
         self.pending = "answer"
         if self._visible_goal() and t.chance(self.cfg.p_eld_point):
-            self._say(ELD, t.pick(ELD_NO), "reply-n")
+            self._say(ELD, t.pick(ELD_NO), "reply-n", anaphor=shown)
             if t.chance(0.3):
                 self._say(ELD, t.pick(ELD_CLARIFY_OTHER), "clarify", {}, ["deixis"], point=self.target)
                 self._hear({}, self.target)
@@ -1793,16 +1910,16 @@ class _TaskSim:
         elif shown_type != self.type:
             np_text, refs = self._goal_np(feats, with_attr=t.chance(0.5))
             h.type_hyp = h.attr_hyp = None
-            self._correct(np_text, refs, feats)
+            self._correct(np_text, refs, feats, anaphor=shown)
         elif t.chance(0.2):
-            self._say(ELD, t.pick(ELD_NO), "reply-n")
+            self._say(ELD, t.pick(ELD_NO), "reply-n", anaphor=shown)
             h.attr_hyp = None
         else:
             one = self._one(feats)
             if t.chance(0.6):   # a negated constraint: "the blue one, not the red one"
                 feats.append("negated")
                 one += f", not the {self.inv.split_object(h.obj)[0]} one"  # type: ignore[index]
-            self._correct(one, _slots(None, self.attr), feats)
+            self._correct(one, _slots(self.type, self.attr), feats, anaphor=shown)
 
     def _react_quiet(self) -> None:
         """After an acknowledgement, a put-back or an answer: mostly silence, sometimes more detail."""
@@ -1815,7 +1932,7 @@ class _TaskSim:
         if self.told_type and not self.told_attr and t.chance(0.2):
             feats = []
             return self._answer(t.pick(ELD_CLARIFY_ATTR).format(one=self._one(feats), attr=self.attr), "clarify",
-                                _slots(None, self.attr), feats)
+                                _slots(self.type, self.attr), feats)
         if t.chance(0.08):
             self._say(ELD, t.pick(ELD_ALIGN), "align")
             self._say(HEL, t.pick(HEL_YES), "reply-y", action="acknowledge")
@@ -1906,7 +2023,7 @@ class _Clock:
         self.last_end[act.speaker] = end
         self.cursor = max(self.cursor, end)
         return Move(speaker=act.speaker, start_ms=begin, end_ms=end, text=act.text, da=act.da, da_clean=act.da,
-                    refs=act.refs, point=act.point, ho_action=act.ho[0] if act.ho else None,
+                    refs=act.refs, intent=act.intent, point=act.point, ho_action=act.ho[0] if act.ho else None,
                     ho_target=act.ho[1] if act.ho else None, utt_span=spans.get("utt"),
                     point_span=spans.get("point"), ho_span=spans.get("ho"), hel_action=act.hel_action,
                     features=act.features)

@@ -27,7 +27,9 @@ task-oriented corpus):
   plus the move's own gesture reproduces exactly: each slot takes the last
   inventory word or synonym the words name, and a slot the words leave open
   takes the move's pointing target, or its H-O target when a deictic word
-  (this, that, here, there, ...) is spoken.
+  (this, that, here, there, ...) is spoken. The gold is the intent level
+  (`intent_*`: what the speaker meant, resolved in context) when the table has
+  it, else the move level (`ref_*`); `bow_gesture_ref_gold` says which.
 """
 
 from __future__ import annotations
@@ -130,16 +132,19 @@ def bow_referents(text: str, point: str | None, ho_target: str | None, inv: Inve
 
 
 def referent_measures(utts: pd.DataFrame, inv: Inventory) -> dict[str, Any]:
-    """Share of referring utterances whose annotated (type, colour, location) the bag-of-words rule reproduces."""
-    cols = {"type": "ref_type", "color": "ref_attribute", "location": "ref_location"}
+    """Share of referring utterances whose annotated (type, colour, location) the bag-of-words rule
+    reproduces, against the intent-level gold when the table has it (else the move level)."""
+    level = "intent" if {"intent_type", "intent_attribute", "intent_location"} <= set(utts.columns) else "ref"
+    cols = {"type": f"{level}_type", "color": f"{level}_attribute", "location": f"{level}_location"}
     referring = utts[utts[list(cols.values())].notna().any(axis=1)]
     if referring.empty:
-        return {"referring_utterances": 0, "bow_gesture_ref_reproduction": None}
+        return {"referring_utterances": 0, "bow_gesture_ref_reproduction": None, "bow_gesture_ref_gold": level}
     hits = 0
-    for row in referring.itertuples(index=False):
-        gold = {k: getattr(row, c) for k, c in cols.items() if isinstance(getattr(row, c), str)}
-        hits += bow_referents(row.text, row.point_target, row.ho_target, inv) == gold
-    return {"referring_utterances": len(referring), "bow_gesture_ref_reproduction": hits / len(referring)}
+    for row in referring[["text", "point_target", "ho_target", *cols.values()]].itertuples(index=False):
+        gold = {k: v for k, v in zip(cols, row[3:]) if isinstance(v, str)}
+        hits += bow_referents(row[0], row[1], row[2], inv) == gold
+    return {"referring_utterances": len(referring), "bow_gesture_ref_reproduction": hits / len(referring),
+            "bow_gesture_ref_gold": level}
 
 
 def realism_report(tables_dir: str | Path, inventory: Inventory | None = None) -> dict[str, Any]:

@@ -7,6 +7,13 @@ deictic word ("that one", "over there") is resolved by what the speaker points
 at (docs/ARCHITECTURE.md, "perception"). The `extract` stage builds the lexicon on training sessions,
 runs the extractor over the moves table and scores per-slot precision, recall
 and F1 against the gold `ref_*` columns on held-out sessions.
+
+Two modes: the move-level extractor reads one move alone (scored against the
+explicit `ref_*`); the context mode (`ContextResolver`) also resolves what the
+move leaves to the dialogue so far ("it", "that one", "the other one", "the red
+one", "not there"): the latest object or place the previous moves of the task
+mentioned, showed, pointed at or opened, as perceived (never the task's target),
+scored against the intent-level `intent_*` (docs/ANNOTATION.md).
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ import logging
 import re
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +63,8 @@ WORD_SLOTS = ("type", "attribute", "location")
 SLOTS = (*WORD_SLOTS, "object")
 REQUIRED_COLUMNS = ("session_id", "speaker", "text", "point_target",
                     "ref_type", "ref_attribute", "ref_location", "ref_object")
+#: Gold levels: the move-level (explicit) referents, and the intent level (absent in old tables: = ref).
+GOLD_LEVELS = ("ref", "intent")
 STAGE = "extract"
 LEXICON_FORMAT = 1
 
@@ -88,6 +97,12 @@ class ExtractorConfig:
     landmarks: prepositions that introduce a landmark, not the referent: the mentions
         after one, up to and including the landmark's head (a type or a location), are
         left out ("the cup next to the green bottle" is the cup; docs/ANNOTATION.md).
+    anaphors: words that refer to an object or place without naming it; in context mode a
+        move with one and no gesture of its own takes the latest salient object or place.
+    place_words: anaphors that refer to a place ("there", "here").
+    contrast_words: "the other one": the latest object's type, not its colour.
+    non_referring: phrases whose anaphor refers to talk or to the task, not to an object or
+        place ("say that again?", "forget it", "where did I put it"): no context is taken.
     """
 
     min_count: int = 5
@@ -104,7 +119,13 @@ class ExtractorConfig:
     point_only_moves: bool = False
     ho_deixis: bool = True
     landmarks: tuple[str, ...] = ("next to", "behind", "beside", "in front of", "near", "under", "by", "above",
-                                  "below", "on top of")
+                                  "below")
+    anaphors: tuple[str, ...] = ("it", "one", "them", "this", "that", "these", "those", "there", "here")
+    place_words: tuple[str, ...] = ("there", "here")
+    contrast_words: tuple[str, ...] = ("other",)
+    non_referring: tuple[str, ...] = ("say that", "hear that", "catch that", "what was that", "put it", "forget it",
+                                      "forget about it", "leave it", "where was it", "where is it", "what was it",
+                                      "makes me think")
 
     def __post_init__(self) -> None:
         if self.min_count < 1 or not 0.0 < self.min_precision <= 1.0:
@@ -206,6 +227,10 @@ class Rules:
     point_only_moves: bool
     ho_deixis: bool
     landmarks: tuple[str, ...] = ()   # absent from lexicon files written before landmarks were known
+    anaphors: tuple[str, ...] = ()    # absent from lexicon files written before the context mode
+    place_words: tuple[str, ...] = ()
+    contrast_words: tuple[str, ...] = ()
+    non_referring: tuple[str, ...] = ()
 
     @classmethod
     def from_config(cls, cfg: ExtractorConfig) -> Rules:
@@ -427,8 +452,8 @@ class ActionExtractor:
                 scope = _Scope()
             if tok in self._rules.scope_breakers:
                 landmark = False
-            elif any(tuple(tokens[i:i + len(p)]) == p for p in landmarks):
-                landmark = True
+            elif any(m.counts for m in found) and any(tuple(tokens[i:i + len(p)]) == p for p in landmarks):
+                landmark = True   # a landmark places a referent already named ("on top of the shelf" is none)
             hit = self.lexicon.match(tokens, lemmas, i)
             if hit is None:
                 i += 1
@@ -497,6 +522,140 @@ def extract_moves(moves: pd.DataFrame, extractor: ActionExtractor, progress: boo
     return out
 
 
+# ---------------------------------------------------------------- context
+
+
+@dataclass
+class DialogueContext:
+    """What the task's dialogue so far makes salient, as perceived: the latest object (type and
+    colour as far as known) and place mentioned, shown, pointed at or opened, and which came last."""
+
+    object: dict[str, str] = field(default_factory=dict)
+    location: str | None = None
+    latest: str | None = None   # "object" or "location"
+    said_type: dict[str, str] = field(default_factory=dict)   # speaker -> the type they named last
+
+    def see_object(self, values: dict[str, str]) -> None:
+        """An object referred to: a new type replaces the colour known for the old one."""
+        if "type" in values and values["type"] != self.object.get("type"):
+            self.object = {}
+        self.object.update({k: values[k] for k in ("type", "attribute") if k in values})
+        self.latest = "object"
+
+    def see_location(self, location: str) -> None:
+        self.location, self.latest = location, "location"
+
+
+class ContextResolver:
+    """Context mode: each move's extraction completed from the `DialogueContext` of the moves before it.
+
+    Rules (what the words leave open, never what they state; a slot is filled only when empty):
+    1. A colour without a type ("the red one", "the red") takes the type its speaker named last
+       (an ellipsis continues the speaker's own description), else the latest object's.
+    2. A move with an anaphor and no gesture of its own refers back: "there"/"here" to the latest
+       place (not in "there it is", "here you go": those present an object); "it", "that (one)",
+       "this", "one" in a move that names nothing to the latest salient entity: the latest object
+       (its type only after "other": "the other one"), or the latest place. Negation does not stop
+       this: "no, not that one" refers to the object it rejects.
+    Then the move's own words, pointing and H-O action update the context.
+    """
+
+    def __init__(self, extractor: ActionExtractor) -> None:
+        self.extractor = extractor
+        self.lexicon = extractor.lexicon
+        rules = extractor.lexicon.rules
+        self._anaphors, self._places = set(rules.anaphors), set(rules.place_words)
+        self._contrast = set(rules.contrast_words)
+        self._non_referring = rules.non_referring
+
+    def resolve(self, extraction: Extraction, text: str | None, point_target: str | None,
+                ho_target: str | None, ctx: DialogueContext, speaker: str | None = None) -> Extraction:
+        """`extraction` (the move-level reading of `speaker`'s move) completed from `ctx`."""
+        tokens = tokenize(text) if text else []
+        words = set(tokens)
+        chosen = {s: v for s in WORD_SLOTS if (v := getattr(extraction, s)) is not None}
+        if "attribute" in chosen and "type" not in chosen:
+            own = ctx.said_type.get(speaker) if speaker is not None else None
+            if own is not None or "type" in ctx.object:
+                chosen["type"] = own or ctx.object["type"]
+        joined = f" {' '.join(tokens)} "
+        talk = any(f" {' '.join(tokenize(p))} " in joined for p in self._non_referring)
+        presents = any(a in self._places and b in ("it", "you", "we") for a, b in zip(tokens, tokens[1:]))
+        if words & self._anaphors and point_target is None and ho_target is None and not talk:
+            if words & self._places and not presents and "location" not in chosen and ctx.location is not None:
+                chosen["location"] = ctx.location
+            elif not chosen and words & (self._anaphors - self._places):
+                if ctx.latest == "object":
+                    keep = ("type",) if words & self._contrast else ("type", "attribute")
+                    chosen.update({k: v for k, v in ctx.object.items() if k in keep})
+                elif ctx.latest == "location" and "location" not in chosen:
+                    chosen["location"] = ctx.location  # type: ignore[assignment]
+        attr, typ = chosen.get("attribute"), chosen.get("type")
+        obj = self.lexicon.inventory.object_id(attr, typ) if attr and typ else None
+        return Extraction(type=typ, attribute=attr, location=chosen.get("location"), object=obj)
+
+    def observe(self, resolved: Extraction, point_target: str | None, ho_target: str | None,
+                ctx: DialogueContext, speaker: str | None = None, named_type: str | None = None) -> None:
+        """What the move makes salient: its place and object in words, then its gesture or H-O target
+        (`named_type`: the type the words name, remembered as the speaker's own)."""
+        if named_type is not None and speaker is not None:
+            ctx.said_type[speaker] = named_type
+        if resolved.location is not None:
+            ctx.see_location(resolved.location)
+        named = {k: v for k in ("type", "attribute") if (v := getattr(resolved, k)) is not None}
+        if named:
+            ctx.see_object(named)
+        for target in (point_target, ho_target):
+            shown = self.lexicon.target_values(target)
+            if "location" in shown:
+                ctx.see_location(shown["location"])
+            elif shown:
+                ctx.see_object(shown)
+
+
+def context_order(moves: pd.DataFrame) -> list[Any]:
+    """The index labels of `moves` in dialogue order (session, start time, task, move)."""
+    keys = [c for c in ("session_id", "start_s", "task_id", "move_idx") if c in moves.columns]
+    return moves.sort_values(keys, kind="stable").index.tolist() if keys else moves.index.tolist()
+
+
+def extract_moves_in_context(moves: pd.DataFrame, extractor: ActionExtractor) -> pd.DataFrame:
+    """A copy of `moves` with ctx_type/ctx_attribute/ctx_location/ctx_object: the context mode.
+
+    The context starts empty at each task (each session, without `task_id`) and runs over the
+    moves of both speakers in dialogue order; only perceived values enter it.
+    """
+    resolver = ContextResolver(extractor)
+    no_ho = pd.Series(None, index=moves.index, dtype=object)
+    ho = moves["ho_target"] if "ho_target" in moves.columns else no_ho
+    task = moves["task_id"] if "task_id" in moves.columns else no_ho
+    out: dict[Any, Extraction] = {}
+    ctx, current = DialogueContext(), None
+    for i in context_order(moves):
+        key = (moves.at[i, "session_id"], _clean(task.at[i]))
+        if key != current:
+            ctx, current = DialogueContext(), key
+        text, point, target = _clean(moves.at[i, "text"]), _clean(moves.at[i, "point_target"]), _clean(ho.at[i])
+        speaker = _clean(moves.at[i, "speaker"])
+        alone = extractor.extract(text, point, target)
+        resolved = resolver.resolve(alone, text, point, target, ctx, speaker)
+        said = extractor.extract(text).type if alone.type is not None else None   # named, not pointed at
+        resolver.observe(resolved, point, target, ctx, speaker, said)
+        out[i] = resolved
+    result = moves.copy()
+    for slot in SLOTS:
+        result[f"ctx_{slot}"] = pd.Series([getattr(out[i], slot) for i in moves.index], index=moves.index,
+                                          dtype=object)
+    return result
+
+
+def with_intent_gold(moves: pd.DataFrame) -> pd.DataFrame:
+    """`moves` with `intent_*` columns: as given, or the `ref_*` values when a table has none
+    (a corpus annotated without the intent level: every value counts as explicit)."""
+    missing = {f"intent_{s}": moves[f"ref_{s}"] for s in SLOTS if f"intent_{s}" not in moves.columns}
+    return moves.assign(**missing) if missing else moves
+
+
 # ---------------------------------------------------------------- evaluation
 
 
@@ -522,12 +681,13 @@ def _prf(tp: int, fp: int, fn: int) -> dict[str, float | int]:
     return {"precision": precision, "recall": recall, "f1": f1, "tp": tp, "fp": fp, "fn": fn}
 
 
-def evaluate(df: pd.DataFrame) -> dict[str, Any]:
-    """Per-slot scores of pred_* against ref_*, their micro average, and whole-move exact match."""
-    per_slot = {s: slot_scores(df[f"ref_{s}"].tolist(), df[f"pred_{s}"].tolist()) for s in SLOTS}
+def evaluate(df: pd.DataFrame, gold: str = "ref", pred: str = "pred") -> dict[str, Any]:
+    """Per-slot scores of `{pred}_*` against `{gold}_*` (default pred_* against ref_*), their micro
+    average, and whole-move exact match."""
+    per_slot = {s: slot_scores(df[f"{gold}_{s}"].tolist(), df[f"{pred}_{s}"].tolist()) for s in SLOTS}
     micro = _prf(*(sum(int(per_slot[s][k]) for s in SLOTS) for k in ("tp", "fp", "fn")))
-    exact = [all(_clean(r[f"ref_{s}"]) == _clean(r[f"pred_{s}"]) for s in SLOTS)
-             for r in df[[f"{c}_{s}" for c in ("ref", "pred") for s in SLOTS]].to_dict("records")]
+    exact = [all(_clean(r[f"{gold}_{s}"]) == _clean(r[f"{pred}_{s}"]) for s in SLOTS)
+             for r in df[[f"{c}_{s}" for c in (gold, pred) for s in SLOTS]].to_dict("records")]
     return {"n_moves": len(df), "slots": per_slot, "micro": micro,
             "exact_match": sum(exact) / len(exact) if exact else 0.0}
 
@@ -564,6 +724,11 @@ def read_moves(path: Path) -> pd.DataFrame:
     return df
 
 
+def intent_metrics(scored: pd.DataFrame) -> dict[str, Any]:
+    """Both modes against the intent-level gold: the move alone (pred_*) and in context (ctx_*)."""
+    return {"without_context": evaluate(scored, "intent", "pred"), "with_context": evaluate(scored, "intent", "ctx")}
+
+
 def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig) -> dict[str, Any]:
     """Held-out scores over the configured speakers, plus train/by-speaker views and the baseline."""
     def part(df: pd.DataFrame, split: str) -> pd.DataFrame:
@@ -572,6 +737,7 @@ def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig)
     test = part(scored, "test")
     return {
         "test": evaluate(test),
+        "test_intent": intent_metrics(test),
         "train": evaluate(part(scored, "train")),
         "test_by_speaker": {sp: evaluate(g) for sp, g in scored[scored["split"] == "test"].groupby("speaker")},
         "baseline_inventory_lexicon_test": evaluate(part(baseline, "test")),
@@ -585,6 +751,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="output folder (lexicon, metrics, extractions)")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `extractor:` sections")
     add_splits_argument(parser, "the lexicon is learned on train and val, scored on test")
+    parser.add_argument("--ood", type=Path, help="a second moves table (another style) to score both modes on")
     parser.add_argument("--no-extractions", action="store_true", help="do not write extractions.parquet")
 
 
@@ -596,12 +763,14 @@ def _load_config(path: Path | None) -> tuple[Inventory, ExtractorConfig]:
 def run(args: argparse.Namespace) -> int:
     inventory, cfg = _load_config(args.config)
     check_output_dir(args.out, STAGE)
-    moves = read_moves(args.moves)
+    moves = with_intent_gold(read_moves(args.moves))
+    ood = with_intent_gold(read_moves(args.ood)) if args.ood else None
     train_ids, test_ids = split_sessions(moves, args.splits, str(args.moves))
     split = moves["session_id"].astype(str).map(lambda s: "test" if s in test_ids else "train")
     base_lexicon = Lexicon.from_inventory(inventory, cfg)
     lexicon = base_lexicon.extend_from_moves(moves[split == "train"], cfg)
-    scored = extract_moves(moves, ActionExtractor(lexicon), progress=True).assign(split=split)
+    extractor = ActionExtractor(lexicon)
+    scored = extract_moves_in_context(extract_moves(moves, extractor, progress=True), extractor).assign(split=split)
     baseline = extract_moves(moves, ActionExtractor(base_lexicon)).assign(split=split)
     metrics = {
         "config": asdict(cfg), "lemmatizer": lemmatizer_name(),
@@ -609,6 +778,11 @@ def run(args: argparse.Namespace) -> int:
         "lexicon_size": len(lexicon), "learned_words": [asdict(e) for e in lexicon.learned],
         **_metrics(scored, baseline, cfg),
     }
+    if ood is not None:
+        ood_scored = extract_moves_in_context(extract_moves(ood, extractor), extractor)
+        ood_eld = ood_scored[ood_scored["speaker"].isin(cfg.speakers)]
+        metrics["ood"] = {"moves": str(args.ood), "n_sessions": int(ood["session_id"].nunique()),
+                          "move_level": evaluate(ood_eld), "intent": intent_metrics(ood_eld)}
     out: Path = args.out
     with staged_dir(out, STAGE) as tmp:
         lexicon.save(tmp / "lexicon.json")
@@ -616,6 +790,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.no_extractions:
             atomic_write_table(pa.Table.from_pandas(scored, preserve_index=False), tmp / "extractions.parquet")
     f1 = {s: round(metrics["test"]["slots"][s]["f1"], 4) for s in SLOTS}
-    log.info("extract: %d moves (%d test sessions), lexicon %d entries (%d learned); test slot F1 %s -> %s",
-             len(moves), len(test_ids), len(lexicon), len(lexicon.learned), f1, out)
+    intent = {k: round(v["micro"]["f1"], 4) for k, v in metrics["test_intent"].items()}
+    log.info("extract: %d moves (%d test sessions), lexicon %d entries (%d learned); test slot F1 %s; "
+             "intent micro-F1 %s -> %s", len(moves), len(test_ids), len(lexicon), len(lexicon.learned), f1, intent, out)
     return 0

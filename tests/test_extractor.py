@@ -21,9 +21,13 @@ from corpus_tools.perception.extractor import (
     Lexicon,
     evaluate,
     extract_moves,
+    extract_moves_in_context,
     lemma,
     slot_scores,
+    with_intent_gold,
 )
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(params=["installed", "snowball"])
@@ -164,6 +168,8 @@ def _moves(rows: list[tuple[str, str | None, str | None, str | None]], session: 
         "ref_attribute": [r[3] for r in rows], "ref_location": None, "ref_object": None,
     })
     df["ref_object"] = [f"{a}-{t}" if a and t else None for t, a in zip(df["ref_type"], df["ref_attribute"])]
+    for slot in ("type", "attribute", "location", "object"):   # intent level = move level (all explicit)
+        df[f"intent_{slot}"] = df[f"ref_{slot}"]
     return df[[f.name for f in SCHEMAS["moves"]]]
 
 
@@ -295,3 +301,88 @@ def test_cli_reads_csv_and_refuses_a_foreign_output_folder(tmp_path: Path) -> No
     (out / "notes.txt").write_text("mine")
     assert main(["extract", "--moves", str(tmp_path / "moves.csv"), "--out", str(out)]) == 2
     assert (out / "notes.txt").read_text() == "mine"
+
+
+# ---------------------------------------------------------------- context mode
+
+
+def _dialogue(rows: list[tuple[str, str | None, str | None, str | None]], task_id: int = 0) -> pd.DataFrame:
+    """A moves table of one task from (speaker, text, point_target, ho_target) rows, in time order."""
+    n = len(rows)
+    return pd.DataFrame({
+        "session_id": "s1", "task_id": task_id, "move_idx": range(n), "speaker": [r[0] for r in rows],
+        "start_s": [float(i) for i in range(n)], "text": [r[1] for r in rows],
+        "point_target": [r[2] for r in rows], "ho_target": [r[3] for r in rows]})
+
+
+def _in_context(rows: list[tuple[str, str | None, str | None, str | None]]) -> Extraction:
+    """The context-mode reading of the last row of a dialogue."""
+    out = extract_moves_in_context(_dialogue(rows), ActionExtractor(Lexicon.from_inventory(Inventory())))
+    last = out.iloc[-1]
+    return Extraction(*(last[f"ctx_{s}"] for s in ("type", "attribute", "location", "object")))
+
+
+def test_context_resolves_anaphora_to_the_shown_object() -> None:
+    rows = [("ELD", "I need a mug", None, None), ("HEL", "this one?", None, "red-cup"), ("ELD", "yes that's it", None, None)]
+    assert _in_context(rows) == Extraction(type="cup", attribute="red", object="red-cup")
+    assert ActionExtractor(Lexicon.from_inventory(Inventory())).extract("yes that's it") == Extraction()
+
+
+def test_context_completes_an_elliptic_colour_with_the_speakers_own_type() -> None:
+    rows = [("ELD", "the ball please", None, None), ("HEL", "this one?", None, "white-cup"),
+            ("ELD", "no, the red one", None, None)]
+    assert _in_context(rows) == Extraction(type="ball", attribute="red", object="red-ball")
+
+
+def test_context_the_other_one_keeps_the_type_not_the_colour() -> None:
+    rows = [("HEL", "this one?", None, "blue-plate"), ("ELD", "no, the other one", None, None)]
+    assert _in_context(rows) == Extraction(type="plate")
+
+
+def test_context_a_negated_place_deictic_refers_to_the_opened_place() -> None:
+    rows = [("ELD", "it's in the drawer", None, None), ("HEL", "let me look", None, "cabinet"),
+            ("ELD", "no, not there", None, None)]
+    assert _in_context(rows) == Extraction(location="cabinet")
+    rows[-1] = ("ELD", "the drawer, not the cabinet", None, None)   # a negated alternative is not the referent
+    assert _in_context(rows) == Extraction(location="drawer")
+
+
+def test_context_never_overrides_the_words_or_the_own_gesture() -> None:
+    rows = [("HEL", "this one?", None, "red-cup"), ("ELD", "no, the blue ball", None, None)]
+    assert _in_context(rows) == Extraction(type="ball", attribute="blue", object="blue-ball")
+    rows[-1] = ("ELD", "that one", "green-plate", None)
+    assert _in_context(rows) == Extraction(type="plate", attribute="green", object="green-plate")
+
+
+def test_context_starts_empty_at_each_task_and_never_reads_the_goal() -> None:
+    """Only the perceived moves feed the context: a task's target (tasks table) is not an input, and a
+    new task does not inherit the previous one's referents."""
+    first = _dialogue([("HEL", "this one?", None, "red-cup")], task_id=0)
+    second = _dialogue([("ELD", "yes that's it", None, None)], task_id=1).assign(start_s=5.0)
+    out = extract_moves_in_context(pd.concat([first, second], ignore_index=True),
+                                   ActionExtractor(Lexicon.from_inventory(Inventory())))
+    assert out.iloc[-1][["ctx_type", "ctx_attribute", "ctx_location"]].isna().all()
+    talk = [("HEL", "this one?", None, "red-cup"), ("ELD", "sorry, say that again?", None, None)]
+    assert _in_context(talk) == Extraction()   # "that" refers to the talk, not to the cup
+
+
+def test_old_tables_without_intent_columns_score_against_ref() -> None:
+    moves = _moves([("the red mug", None, "cup", "red")]).drop(
+        columns=["intent_type", "intent_attribute", "intent_location", "intent_object"])
+    filled = with_intent_gold(moves)
+    assert filled["intent_object"].tolist() == ["red-cup"] and filled["intent_type"].tolist() == ["cup"]
+
+
+def test_context_mode_beats_the_move_level_on_intent_gold_of_the_fixture(tmp_path: Path) -> None:
+    """On the committed fixture (lexicon from the training sessions), the context mode's micro-F1 against
+    the intent-level gold is well above the move-level mode's, and reaches 0.9."""
+    tables = tmp_path / "tables"
+    assert main(["parse", str(REPO / "data" / "raw" / "fixture"), "--out", str(tables)]) == 0
+    out = tmp_path / "ext"
+    assert main(["extract", "--moves", str(tables / "moves.parquet"), "--out", str(out)]) == 0
+    intent = json.loads((out / "extractor_metrics.json").read_text())["test_intent"]
+    scored = pd.read_parquet(out / "extractions.parquet")
+    eld = scored[scored["speaker"] == "ELD"]
+    everywhere = {m: evaluate(eld, "intent", m)["micro"]["f1"] for m in ("pred", "ctx")}
+    assert everywhere["ctx"] >= everywhere["pred"] + 0.1 and everywhere["ctx"] >= 0.9, everywhere
+    assert intent["with_context"]["micro"]["f1"] > intent["without_context"]["micro"]["f1"]

@@ -121,14 +121,65 @@ def test_pympi_reads_fixture_with_ground_truth_values(fixture_truth: list[synth.
 
 
 def test_ref_values_use_the_convention_keys(fixture_truth: list[synth.Session]) -> None:
-    values = [m.ref_value for m in _utterances(fixture_truth) if m.ref_value]
-    assert values
-    for value in values:
-        pairs = dict(p.split("=") for p in value.split())
+    """`key=value` holds the explicit referents (`refs`), `key~value` the rest of the intent level."""
+    moves = [m for m in _utterances(fixture_truth) if m.ref_value]
+    assert moves
+    n_inferred = 0
+    for m in moves:
+        tokens = [re.match(r"^([a-z]+)([=~])(\S+)$", p) for p in m.ref_value.split()]
+        assert all(tokens), m.ref_value
+        pairs = {t.group(1): t.group(3) for t in tokens}
+        explicit = {t.group(1): t.group(3) for t in tokens if t.group(2) == "="}
+        assert explicit == dict(m.refs) and m.refs.items() <= m.intent.items() and pairs == dict(m.intent)
         assert set(pairs) <= {"type", "color", "location", "object"}
         assert pairs.get("type", "cup") in INV.types and pairs.get("color", "red") in INV.attributes
         assert pairs.get("location", "shelf") in INV.locations
         assert "object" not in pairs or pairs["object"] == f"{pairs['color']}-{pairs['type']}"
+        n_inferred += len(pairs) > len(explicit)
+    assert n_inferred >= 20   # ellipsis, anaphora, "no, not there" after HEL opened a place
+
+
+@pytest.mark.parametrize(("text", "meant", "anaphor", "explicit", "expected"), [
+    # ellipsis: "the red one" / "the red" means the red cup
+    ("the red one", {"type": "cup", "color": "red"}, {}, {"color": "red"}, {"type": "cup", "color": "red"}),
+    ("the red", {"type": "cup", "color": "red"}, {}, {"color": "red"}, {"type": "cup", "color": "red"}),
+    # anaphora: "yes that's it" refers to what HEL shows; "yes" alone refers to nothing
+    ("yes that's it", {}, {"type": "ball", "color": "blue"}, {}, {"type": "ball", "color": "blue"}),
+    ("yes", {}, {"type": "ball", "color": "blue"}, {}, {}),
+    # a negated deictic still refers: "no, not there" about the place HEL opened
+    ("no, not there", {}, {"location": "shelf"}, {}, {"location": "shelf"}),
+    # a meant place needs "there"/"here"; "look again" leaves it out
+    ("it should be there, the white plate", {"type": "plate", "color": "white", "location": "drawer"}, {},
+     {"type": "plate", "color": "white"}, {"type": "plate", "color": "white", "location": "drawer"}),
+    ("look again, my red flask", {"type": "bottle", "color": "red", "location": "shelf"}, {},
+     {"type": "bottle", "color": "red"}, {"type": "bottle", "color": "red"}),
+    # the words' value wins over the anaphor's; explicit values are always meant
+    ("no, the blue one", {"type": "cup", "color": "blue"}, {"type": "cup", "color": "red"}, {"color": "blue"},
+     {"type": "cup", "color": "blue"}),
+])
+def test_intent_level_examples(text: str, meant: dict[str, str], anaphor: dict[str, str],
+                               explicit: dict[str, str], expected: dict[str, str]) -> None:
+    got = synth.intended_referents(text, meant, anaphor, explicit, INV)
+    obj = {"object": f"{expected['color']}-{expected['type']}"} if {"type", "color"} <= set(expected) else {}
+    assert got == {**expected, **obj}
+
+
+def test_hel_confirms_a_confusable_word_after_a_failed_search(paper_truth: list[synth.Session]) -> None:
+    """After a failed search for a misheard type or colour HEL asks about a confusable value (a check
+    or query-yn) and ELD's next move answers it (reply-y when HEL asked about her word, else reply-n)."""
+    n = 0
+    for task in (t for s in paper_truth for t in s.tasks):
+        moves = [m for m in task.moves if m.text]
+        for i, m in enumerate(moves[:-1]):
+            if "confirm" not in m.features:
+                continue
+            n += 1
+            assert m.speaker == "HEL" and m.da_clean in ("check", "query-yn"), m
+            answer = moves[i + 1]
+            key = "color" if "color" in m.refs else "type"   # the slot HEL asks about
+            said = m.refs[key] == {"type": task.target_type, "color": task.target_attribute}[key]
+            assert answer.speaker == "ELD" and answer.da_clean == ("reply-y" if said else "reply-n"), (m, answer)
+    assert n >= 20
 
 
 @pytest.mark.parametrize(("text", "meant", "point", "ho", "expected"), [

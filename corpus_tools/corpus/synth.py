@@ -163,7 +163,8 @@ class SynthConfig:
     p_off_task: float = 0.25             # ELD makes an off-task remark while HEL searches
     p_self_talk: float = 0.25            # a guessing ELD talks to herself before answering
     p_hear_repair: float = 0.06          # HEL asks ELD to repeat ("sorry, where?")
-    p_confirm: float = 0.7               # after a failed search for a misheard type/colour, HEL asks to confirm
+    p_confirm: float = 1.0               # after a failed search for a misheard type/colour, HEL asks to confirm
+    #                                      (0 gives the generator without confirmations, draw for draw)
     p_eld_repair: float = 0.04           # ELD asks HEL to repeat a question ("pardon?")
     p_abandon: float = 0.05              # ELD abandons her first request and restarts
     p_backchannel: float = 0.5           # HEL backchannels ("mhm") during a long ELD turn, overlapping it
@@ -560,7 +561,7 @@ HEL_CONFIRM: tuple[Phrase, ...] = (
     ("I can't see {heard}, did you say {alt}?", "query-yn"), ("{alt}, did you say?", "check"),
     ("hang on, {alt}? not {heard}?", "check"), ("[oh|hmm] was that {alt}?", "check"),
 )
-ELD_CONFIRM_YES = ("yes", "yes, {x}", "that's right, {x}", "yeah {x}", "yes please")
+ELD_CONFIRM_YES = SHORT_YES + ("yes, {x}", "that's right, {x}", "yeah {x}", "yes please", "[yes|right|mhm] {x}")
 ELD_CONFIRM_NO = ("no, {x}", "no, I said {x}", "no no, {x}", "[no|] {x}")
 HEL_NOT_HERE: tuple[Phrase, ...] = (
     ("[it's|it is] not [here|in here|in this one][, I'm afraid|, sorry|]", "explain"),
@@ -1431,7 +1432,7 @@ class _TaskSim:
         if h.type_hyp is None:
             return self._ask_object()
         cands = self._candidates()
-        if not cands and h.misheard is not None and t.chance(self.cfg.p_confirm):
+        if not cands and h.misheard is not None and self.cfg.p_confirm > 0 and t.chance(self.cfg.p_confirm):
             return self._confirm()
         if not cands:
             return self._not_here()

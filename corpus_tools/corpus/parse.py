@@ -395,8 +395,8 @@ class _Values:
             given[key] = (val, sep == REF_EXPLICIT)
         explicit = self._referent({k: v for k, (v, stated) in given.items() if stated}, value)
         intent = self._referent({k: v for k, (v, _) in given.items()}, value)
-        if given.get("object", ("", False))[1] and not (given.get("type", ("", True))[1]
-                                                        and given.get("color", ("", True))[1]):
+        stated = {k for k, (_, explicitly) in given.items() if explicitly}
+        if "object" in stated and {"type", "color"} & set(given) - stated:
             raise _Bad(f"explicit object= with an inferred type or color in {value!r} (write object~)")
         return Referent(*explicit, *intent)
 

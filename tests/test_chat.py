@@ -121,7 +121,9 @@ def test_without_a_goal_the_session_ends_at_the_hand_over() -> None:
 def test_scripted_session_with_the_corpus_expert_succeeds() -> None:
     tables = parse_corpus(FIXTURE_RAW, CorpusConfig())
     expert = CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"]))
-    lines = ["I want the red cup", "it is in the drawer", "that one @red-cup", "yes"]
+    # (the expert fitted on the regenerated fixture acknowledges a pointing instruct in O_T=MATCH L=MATCH,
+    # so the user stays silent while HEL looks instead of pointing)
+    lines = ["the red cup", "in the drawer", "", "yes"]
     out = io.StringIO()
     outcome = chat(io.StringIO("\n".join(lines) + "\n"), out, expert, perceiver(), INV,
                    parse_goal("red-cup@drawer", INV))

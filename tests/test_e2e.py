@@ -76,7 +76,7 @@ def test_pool_from_fixture_moves(pool, tables):
 
 def test_realise_text_substitutes_slot_values(pool):
     rng = np.random.default_rng(0)
-    intent = Intent(da="instruct", type="ball", attribute="blue", object="blue-ball")
+    intent = Intent(da="reply-w", type="ball", attribute="blue", object="blue-ball")   # 2+ fixture templates
     texts = {pool.realise_text(intent, rng) for _ in range(30)}
     assert len(texts) > 1
     assert all("ball" in t and "blue" in t for t in texts)

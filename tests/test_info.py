@@ -27,6 +27,8 @@ def moves_table(path: Path) -> pd.DataFrame:
         "point_target": [None] * 38 + ["drawer", "shelf"],
         "ho_action": [None] * n, "ho_target": [None] * n, "ref_type": ["cup" if i % 5 == 0 else None for i in range(n)],
         "ref_attribute": [None] * n, "ref_location": [None] * n, "ref_object": [None] * n})
+    for slot in ("type", "attribute", "location", "object"):   # the intent level: here all explicit
+        df[f"intent_{slot}"] = df[f"ref_{slot}"]
     write_df(df, "moves", path)
     return df
 

@@ -6,6 +6,8 @@ written and parsed through the CLI (Parquet tables read back).
 
 from __future__ import annotations
 
+import re
+
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -116,11 +118,15 @@ def test_pympi_reads_what_the_parser_reads(fixture_case: tuple[list[synth.Sessio
             said = own[own["text"].notna()]
             assert [a[2] for a in data("utt")] == list(said["text"])
             assert [(a[3], a[2]) for a in data("da")] == _rows(said, ["text", "da"])
-            refs = [(a[3], dict(kv.split("=") for kv in a[2].split())) for a in data("ref")]
-            parsed = [(text, {k: v for k, v in zip(synth.REF_KEYS, slots) if v is not None})
-                      for text, *slots in _rows(said, ["text", "ref_type", "ref_attribute", "ref_location",
-                                                       "ref_object"]) if any(slots)]
-            assert refs == parsed
+            tokens = [(a[3], [re.match(r"([a-z]+)([=~])(\S+)$", kv).groups() for kv in a[2].split()])
+                      for a in data("ref")]   # key=value: explicit (ref_*); key~value: intent level only
+            refs = [(text, {k: v for k, flag, v in kvs if flag == "="}) for text, kvs in tokens]
+            intents = [(text, {k: v for k, _, v in kvs}) for text, kvs in tokens]
+            for level, got in (("ref", refs), ("intent", intents)):
+                parsed = [(text, {k: v for k, v in zip(synth.REF_KEYS, slots) if v is not None})
+                          for text, *slots in _rows(said, ["text", f"{level}_type", f"{level}_attribute",
+                                                           f"{level}_location", f"{level}_object"]) if any(slots)]
+                assert [r for r in got if r[1]] == parsed
             assert [a[2] for a in data("point")] == list(own["point_target"].dropna())
             assert [a[2] for a in data("ho")] == [f"{a} {t}" for a, t in _rows(own[own["ho_action"].notna()],
                                                                                 ["ho_action", "ho_target"])]

@@ -7,7 +7,6 @@ written and parsed through the CLI (Parquet tables read back).
 from __future__ import annotations
 
 import re
-
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path

@@ -5,7 +5,8 @@ project's raw convention (tiers `{speaker}-utt/-da/-ref/-point/-ho` and
 `task`) from a seeded generative model of the interaction. It is a model of
 people, not of templates: ELD may know where the object is or only guess
 (wrong guesses get corrected after HEL looks), either side may take the
-initiative, HEL mishears or guesses a colour and gets corrected, words vary
+initiative, HEL mishears or guesses a colour and gets corrected (after a
+failed search for a misheard word it asks to confirm a confusable one), words vary
 (synonyms, fillers, false starts, repairs, ellipsis, deixis with pointing),
 and the same words carry different dialogue acts in different contexts, with
 a configurable rate of annotation noise. The wording is realised from a small
@@ -1505,13 +1506,13 @@ class _TaskSim:
         feats: list[str] = []
         template, da = _phrase(t, HEL_NOT_HERE, answering=self._answering(("query-yn",)))
         refs = _slots(h.type_hyp if "{type}" in template else None, loc=loc if "{loc}" in template else None)
-        fill = dict(type=self._word(h.type_hyp, feats), loc=lambda: t.loc(loc, feats),
-                    anaphor=_slots(h.type_hyp, h.attr_hyp, loc))   # "it's not in here": the sought thing, the place
+        fill = dict(type=self._word(h.type_hyp, feats), loc=lambda: t.loc(loc, feats))
+        sought = _slots(h.type_hyp, h.attr_hyp, loc)   # "it's not in here": the thing HEL looks for, the place
         after_put_back = bool(self.acts) and self.acts[-1].ho is not None and self.acts[-1].ho[0] == "put-back"
         if t.chance(0.4) and not after_put_back:   # (a close right after a put-back would belong to it)
-            self._say(HEL, template, da, refs, feats, ho=("close", loc), action="acknowledge", **fill)
+            self._say(HEL, template, da, refs, feats, ho=("close", loc), action="acknowledge", anaphor=sought, **fill)
         else:
-            self._say(HEL, template, da, refs, feats, action="acknowledge", **fill)
+            self._say(HEL, template, da, refs, feats, action="acknowledge", anaphor=sought, **fill)
             if t.chance(0.7):
                 self._close(loc)
         h.searched.append(loc)

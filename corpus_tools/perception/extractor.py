@@ -580,7 +580,7 @@ class ContextResolver:
                 chosen["type"] = own or ctx.object["type"]
         joined = f" {' '.join(tokens)} "
         talk = any(f" {' '.join(tokenize(p))} " in joined for p in self._non_referring)
-        presents = any(a in self._places and b in ("it", "you", "we") for a, b in zip(tokens, tokens[1:]))
+        presents = any(a in self._places and b in ("it", "you", "we") for a, b in zip(tokens, tokens[1:], strict=False))
         if words & self._anaphors and point_target is None and ho_target is None and not talk:
             if words & self._places and not presents and "location" not in chosen and ctx.location is not None:
                 chosen["location"] = ctx.location

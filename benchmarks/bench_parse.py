@@ -5,9 +5,11 @@
 Without --raw a corpus is generated in a temporary folder: with the synthetic
 generator (`corpus-tools synth --preset paper`) when the package has it, else by
 replicating the hand-built test session of tests/eaf_builder.py. --compare also
-times pympi-ling reading the same files (parse the XML and fetch every tier's
-annotations, without validation or move grouping) and prints the ratio.
-Target: under 5 s for the paper-scale corpus.
+times pympi-ling reading the same files, twice: loading each file only, and loading it
+and fetching every tier's annotations (neither validates nor groups moves), and prints
+the ratios. The readers take turns, round after round, so a busy machine slows them
+alike; the best round of each is reported. Targets: under 5 s for the paper-scale
+corpus, and a time ratio to pympi-ling of at most 1.0.
 """
 
 from __future__ import annotations
@@ -54,13 +56,22 @@ def build_corpus(out: Path, sessions: int = 80, tasks_per_session: int = 16) -> 
     return f"tests/eaf_builder.py sample session x {sessions * tasks_per_session}"
 
 
-def best_of(repeat: int, fn: Callable[[], object]) -> tuple[float, object]:
-    best, result = float("inf"), None
+def interleaved(repeat: int, readers: dict[str, Callable[[], object]]) -> dict[str, tuple[float, object]]:
+    """Best time (and last result) of each reader over `repeat` rounds, one run of each per round."""
+    best: dict[str, tuple[float, object]] = {name: (float("inf"), None) for name in readers}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, result
+        for name, fn in readers.items():
+            t0 = time.perf_counter()
+            result = fn()
+            best[name] = (min(best[name][0], time.perf_counter() - t0), result)
+    return best
+
+
+def pympi_load(files: list[Path]) -> int:
+    """The peer, reading only: pympi-ling loads each file into its tier dictionaries."""
+    from pympi.Elan import Eaf
+
+    return sum(len(Eaf(str(f)).tiers) for f in files)
 
 
 def pympi_read(files: list[Path]) -> int:
@@ -93,17 +104,26 @@ def main(argv: list[str] | None = None) -> int:
             source = build_corpus(raw)
         files = sorted(raw.glob("*.eaf"))
         megabytes = sum(f.stat().st_size for f in files) / 1e6
-        seconds, (tables, summary) = best_of(args.repeat, lambda: parse_corpus_summary(raw, CorpusConfig()))
-        moves = len(tables["moves"])
-        print(f"corpus: {source} ({megabytes:.1f} MB), one core, best of {args.repeat}")
-        print(f"{'reader':<14} {'files':>6} {'utterances':>11} {'moves':>7} {'seconds':>8} {'moves/s':>9}")
-        print(f"{'corpus-tools':<14} {len(files):>6} {summary.utterances:>11} {moves:>7} {seconds:>8.3f} "
-              f"{moves / seconds:>9.0f}")
+        readers: dict[str, Callable[[], object]] = {"corpus-tools": lambda: parse_corpus_summary(raw, CorpusConfig())}
         if args.compare:
-            peer_s, n_ann = best_of(args.repeat, lambda: pympi_read(files))
-            print(f"{'pympi-ling':<14} {len(files):>6} {'-':>11} {'-':>7} {peer_s:>8.3f} {'-':>9}"
-                  f"   ({n_ann} annotations read, no validation)")
-            print(f"corpus-tools / pympi-ling time ratio: {seconds / peer_s:.2f}")
+            readers["pympi-ling load"] = lambda: pympi_load(files)
+            readers["pympi-ling read"] = lambda: pympi_read(files)
+        best = interleaved(args.repeat, readers)
+        seconds, (tables, summary) = best["corpus-tools"]
+        moves = len(tables["moves"])
+        print(f"corpus: {source} ({megabytes:.1f} MB), one core, best of {args.repeat} interleaved rounds")
+        print(f"{'reader':<16} {'files':>6} {'utterances':>11} {'moves':>7} {'seconds':>8} {'moves/s':>9}  validates")
+        print(f"{'corpus-tools':<16} {len(files):>6} {summary.utterances:>11} {moves:>7} {seconds:>8.3f} "
+              f"{moves / seconds:>9.0f}  yes")
+        if args.compare:
+            load_s = best["pympi-ling load"][0]
+            read_s, n_ann = best["pympi-ling read"]
+            print(f"{'pympi-ling load':<16} {len(files):>6} {'-':>11} {'-':>7} {load_s:>8.3f} {'-':>9}  no")
+            print(f"{'pympi-ling read':<16} {len(files):>6} {'-':>11} {'-':>7} {read_s:>8.3f} {'-':>9}  no"
+                  f"   ({n_ann} annotations fetched)")
+            print(f"corpus-tools / pympi-ling time ratio: {seconds / read_s:.2f} (load and fetch), "
+                  f"{seconds / load_s:.2f} (load only); target <= 1.0: "
+                  f"{'met' if seconds <= min(load_s, read_s) else 'MISSED'}")
         print(f"target < {TARGET_S:.0f} s: {'met' if seconds < TARGET_S else 'MISSED'}")
     return 0
 

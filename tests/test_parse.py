@@ -250,6 +250,27 @@ def test_other_tiers_and_encodings_accepted(tmp_path: Path) -> None:
     assert len(tables["moves"]) == 18
 
 
+def test_both_xml_readers_give_the_same_tables(tmp_path: Path) -> None:
+    """A file without DOCTYPE goes to the C parser, one with it (here an inert one, and one only
+    named in a comment) to defusedxml: the same annotations give the same rows either way."""
+    text = sample_session().xml()
+    head, sep, body = text.partition("?>")
+    assert sep and "<!DOCTYPE" not in text
+    variants = {"plain": text, "doctype": f"{head}?>\n<!DOCTYPE ANNOTATION_DOCUMENT>{body}",
+                "comment": f"{head}?>\n<!-- no <!DOCTYPE here -->{body}"}
+    tables = {}
+    for name, variant in variants.items():
+        raw = tmp_path / name
+        raw.mkdir()
+        (raw / "s.eaf").write_text(variant, encoding="utf-8")
+        tables[name] = parse_corpus(raw, CFG)
+    for name in ("doctype", "comment"):
+        for table in TABLES:
+            pd.testing.assert_frame_equal(tables[name][table].drop(columns="source_sha256", errors="ignore"),
+                                          tables["plain"][table].drop(columns="source_sha256", errors="ignore"))
+    assert len(tables["plain"]["moves"]) == 9
+
+
 def test_parse_file_returns_one_session(tmp_path: Path) -> None:
     path = sample_session().write(tmp_path / "one.eaf")
     session = parse_file(path, CFG)

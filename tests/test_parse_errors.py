@@ -195,6 +195,10 @@ CASES = [
     Case("truncated-xml", raw_bytes(lambda: base().xml().encode()[:700], "malformed XML")),
     Case("entity-bomb", raw_bytes(BILLION_LAUGHS.encode, "lol", "entity")),
     Case("external-entity", raw_bytes(EXTERNAL_ENTITY.encode, "external entity", "file:///etc/passwd")),
+    Case("undefined-entity-without-doctype", edited(">okay<", ">&lol9;<", "malformed XML", "undefined entity")),
+    Case("external-entity-doctype-in-comment", raw_bytes(
+        lambda: EXTERNAL_ENTITY.replace("<?xml version=\"1.0\"?>", "<?xml version=\"1.0\"?><!-- x -->").encode(),
+        "external entity", "file:///etc/passwd")),
     Case("latin1-declared-utf8", raw_bytes(lambda: base().xml().replace("okay", "café").encode("latin-1"),
                                            "utf-8")),
     Case("utf16-garbage", raw_bytes(lambda: b"\xff\xfe" + "<?xml ver".encode("utf-16-le") + b"\x00\xd8\x00",

@@ -1,7 +1,8 @@
 """Parse ELAN .eaf (and Anvil .anvil) Find-task annotations into the sessions/tasks/moves/da_examples tables.
 
 Every `*.eaf` and `*.anvil` in RAW_DIR (sorted by name; a folder may mix both) is
-read with defusedxml (entity declarations and external references are refused) and checked against the
+read with the C XML parser, or defusedxml when it has a DOCTYPE (entity declarations and external
+references are refused) and checked against the
 annotation convention: tiers `{speaker}-utt`, `-da`, `-ref`, `-point`, `-ho`
 for ELD and HEL plus `task` (names mappable with the `tiers:` section of
 --config). Anything that cannot be trusted stops the run with one line naming
@@ -56,6 +57,7 @@ from __future__ import annotations
 import argparse
 import codecs
 import dataclasses
+import gc
 import hashlib
 import json
 import logging
@@ -64,10 +66,11 @@ import re
 import stat
 from bisect import bisect_left, bisect_right
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
-from xml.etree.ElementTree import Element, ParseError
+from typing import Any, Callable, Iterator, NamedTuple
+from xml.etree.ElementTree import Element, ParseError, fromstring
 
 import defusedxml.ElementTree as defused_et
 import pandas as pd
@@ -202,10 +205,35 @@ def _decode(path: Path, data: bytes, writes: str = "ELAN writes UTF-8") -> str:
         raise InputError(path, f"bytes are not valid {enc} text ({exc}); {writes}") from None
 
 
-def _safe_xml(path: Path, text: str) -> Element:
-    """Parse with defusedxml; entity expansion and external entities are refused."""
+@contextmanager
+def _no_gc() -> Iterator[None]:
+    """Pause the cyclic garbage collector while one file's element tree lives: its tens of
+    thousands of Elements hold no cycles, yet each batch of allocations would start a collection
+    walking them. Freed (by reference counting) before the collector runs again, they are never
+    walked at all."""
+    was_enabled = gc.isenabled()
+    gc.disable()
     try:
-        root = defused_et.fromstring(text, forbid_dtd=False, forbid_entities=True, forbid_external=True)
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _safe_xml(path: Path, text: str) -> Element:
+    """Parse XML that declares no entities and references nothing outside itself.
+
+    Entities can only be declared in a document type declaration, so a text without the
+    string `<!DOCTYPE` (the usual annotation file) goes straight to the C parser of
+    `xml.etree.ElementTree`: any entity reference other than the five predefined ones is then
+    an "undefined entity" error, and nothing is fetched. A text containing it (even in a
+    comment) is parsed by defusedxml, which refuses entity declarations and external
+    references with their names.
+    """
+    try:
+        if "<!DOCTYPE" not in text:
+            return fromstring(text)
+        return defused_et.fromstring(text, forbid_dtd=False, forbid_entities=True, forbid_external=True)
     except EntitiesForbidden as exc:
         if exc.sysid or exc.pubid:
             reason = f"external entity {exc.name!r} ({exc.sysid or exc.pubid}) refused"
@@ -218,7 +246,6 @@ def _safe_xml(path: Path, text: str) -> Element:
         raise InputError(path, f"refused XML construct ({exc})") from None
     except ParseError as exc:
         raise InputError(path, f"malformed XML ({exc})") from None
-    return root
 
 
 def _parse_xml(path: Path, text: str) -> Element:
@@ -738,10 +765,12 @@ def _parse_path(path: Path, cfg: CorpusConfig, values: _Values, anvil: AnvilMapp
         raise InputError(path, "file name gives an empty or hidden session id")
     data = _read_regular(path)
     if path.suffix.lower() == ".anvil":
-        layers = read_anvil(path, _safe_xml(path, _decode(path, data, _ANVIL_WRITES)), anvil, _load_anvil_xml)
+        with _no_gc():
+            layers = read_anvil(path, _safe_xml(path, _decode(path, data, _ANVIL_WRITES)), anvil, _load_anvil_xml)
         cfg = dataclasses.replace(cfg, tiers=layers.tier_names)
         return _FileParser(path, cfg, values, _anvil_document(layers)).session(data)
-    doc = _read_document(path, _parse_xml(path, _decode(path, data)))
+    with _no_gc():
+        doc = _read_document(path, _parse_xml(path, _decode(path, data)))
     return _FileParser(path, cfg, values, doc).session(data)
 
 

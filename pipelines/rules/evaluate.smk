@@ -41,6 +41,8 @@ rule evaluate:
         ),
     log:
         f"{LOGS}/evaluate.log",
+    benchmark:
+        f"{LOGS}/benchmarks/evaluate.tsv",
     threads: 1
     conda:
         CONDA_ENV

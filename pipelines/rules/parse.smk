@@ -15,6 +15,8 @@ rule parse:
         out=lambda w, output: os.path.dirname(output.report),
     log:
         f"{LOGS}/parse.log",
+    benchmark:
+        f"{LOGS}/benchmarks/parse.tsv",
     threads: 1
     conda:
         CONDA_ENV

@@ -18,6 +18,8 @@ rule split:
         out=lambda w, output: os.path.dirname(output[0]),
     log:
         f"{LOGS}/split.log",
+    benchmark:
+        f"{LOGS}/benchmarks/split.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -36,6 +38,8 @@ rule augment:
         DA_TRAIN,
     log:
         f"{LOGS}/augment.log",
+    benchmark:
+        f"{LOGS}/benchmarks/augment.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -55,6 +59,8 @@ rule train_da:
                      caption="../report/da_classifier.rst", category="Perception"),
     log:
         f"{LOGS}/train_da.log",
+    benchmark:
+        f"{LOGS}/benchmarks/train_da.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -75,6 +81,8 @@ rule extract:
         directory(EXTRACTOR),
     log:
         f"{LOGS}/extract.log",
+    benchmark:
+        f"{LOGS}/benchmarks/extract.tsv",
     threads: 1
     conda:
         CONDA_ENV

@@ -16,6 +16,8 @@ rule dagger:
         tables=lambda w, input: os.path.dirname(input.tables[0]),
     log:
         f"{LOGS}/dagger_s{{seed}}.log",
+    benchmark:
+        f"{LOGS}/benchmarks/dagger_s{{seed}}.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -39,6 +41,8 @@ rule dqn:
         preset="|".join(DQN_PRESETS),
     log:
         f"{LOGS}/dqn_{{preset}}_s{{seed}}.log",
+    benchmark:
+        f"{LOGS}/benchmarks/dqn_{{preset}}_s{{seed}}.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -59,6 +63,8 @@ rule dqn_cold:
         directory(f"{POLICY_DIR}/dqn_cold_s{{seed}}"),
     log:
         f"{LOGS}/dqn_cold_s{{seed}}.log",
+    benchmark:
+        f"{LOGS}/benchmarks/dqn_cold_s{{seed}}.tsv",
     threads: 1
     conda:
         CONDA_ENV

@@ -17,6 +17,8 @@ rule record_expert:
         corpus=CORPUS,
     log:
         f"{LOGS}/record_expert.log",
+    benchmark:
+        f"{LOGS}/benchmarks/record_expert.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -38,6 +40,8 @@ rule record_corpus:
         tables=lambda w, input: os.path.dirname(input.tables[0]),
     log:
         f"{LOGS}/record_corpus.log",
+    benchmark:
+        f"{LOGS}/benchmarks/record_corpus.tsv",
     threads: 1
     conda:
         CONDA_ENV

@@ -14,6 +14,8 @@ rule fit_simulator:
         tables=lambda w, input: os.path.dirname(input.tables[0]),
     log:
         f"{LOGS}/fit_simulator.log",
+    benchmark:
+        f"{LOGS}/benchmarks/fit_simulator.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -39,6 +41,8 @@ rule fidelity:
         tables=lambda w, input: os.path.dirname(input.tables[0]),
     log:
         f"{LOGS}/fidelity.log",
+    benchmark:
+        f"{LOGS}/benchmarks/fidelity.tsv",
     threads: 1
     conda:
         CONDA_ENV

@@ -18,6 +18,8 @@ rule stage_config:
         },
     log:
         f"{LOGS}/stage_config_{{stage}}.log",
+    benchmark:
+        f"{LOGS}/benchmarks/stage_config_{{stage}}.tsv",
     threads: 1
     conda:
         CONDA_ENV

@@ -20,6 +20,8 @@ rule study_trials:
         seed=SEEDS[0],
     log:
         f"{LOGS}/study_trials.log",
+    benchmark:
+        f"{LOGS}/benchmarks/study_trials.tsv",
     threads: 1
     conda:
         CONDA_ENV
@@ -42,6 +44,8 @@ rule study:
                caption="../report/study.rst", category="User study"),
     log:
         f"{LOGS}/study.log",
+    benchmark:
+        f"{LOGS}/benchmarks/study.tsv",
     threads: 1
     conda:
         CONDA_ENV

@@ -12,6 +12,8 @@ if config.get("synth"):
             out=lambda w, output: os.path.dirname(output.report),
         log:
             f"{LOGS}/synth.log",
+        benchmark:
+            f"{LOGS}/benchmarks/synth.tsv",
         threads: 1
         resources:
             mem_mb=1000,

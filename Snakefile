@@ -28,8 +28,10 @@ include: "pipelines/rules/policy.smk"
 include: "pipelines/rules/record.smk"
 include: "pipelines/rules/evaluate.smk"
 include: "pipelines/rules/study.smk"
+include: "pipelines/rules/timings.smk"
 
 
 rule all:
     input:
         ALL_TARGETS,
+        TIMINGS,

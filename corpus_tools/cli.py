@@ -35,6 +35,7 @@ STAGES: dict[str, tuple[str, str]] = {
     "evaluate": ("corpus_tools.evaluation.evaluate", "evaluate policies like the seed's Tables I and II"),
     "study": ("corpus_tools.evaluation.study", "analyse a user study: learning effect, baseline, errors, questionnaire"),
     "chat": ("corpus_tools.evaluation.chat", "play ELD by typing; a trained policy answers as HEL"),
+    "timings": ("corpus_tools.evaluation.timings", "where a rebuild spent its time: Snakemake benchmark files as a table and plot"),
     "info": ("corpus_tools.evaluation.info", "summarise a Parquet table or MCAP file"),
 }
 

@@ -1,6 +1,7 @@
 """The Snakemake workflow: dry-runs of the whole chain with the default (fixture) config, the
 paper config and the SLURM profile succeed; `snakemake --lint` is clean; every rule declares a
-log, threads and resources (mem_mb, runtime), which the SLURM executor turns into sbatch requests.
+log, a benchmark file, threads and resources (mem_mb, runtime), which the SLURM executor turns
+into sbatch requests.
 
 Snakemake runs on a copy of the workflow (Snakefile, pipelines/, the fixture corpus) in a
 temporary folder, so its `.snakemake/` state never touches the working tree.
@@ -21,7 +22,7 @@ from conftest import FIXTURE_RAW, REPO
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 #: rules every full dry-run must schedule (synth only where the config asks for a synthetic corpus)
 CORE_RULES = {"stage_config", "parse", "split", "augment", "train_da", "extract", "fit_simulator", "fidelity",
-              "record_expert", "record_corpus", "dagger", "dqn", "dqn_cold", "evaluate", "all"}
+              "record_expert", "record_corpus", "dagger", "dqn", "dqn_cold", "evaluate", "timings", "all"}
 #: target-only rules: they run nothing, so they need no log, threads or resources
 TARGET_RULES = {"all"}
 
@@ -70,6 +71,7 @@ def assert_dry_run_ok(result: subprocess.CompletedProcess, extra_rules: set[str]
             continue
         for job in details:
             assert any(d.startswith("log: ") for d in job), (rule, job)
+            assert any(d.startswith("benchmark: ") and d.endswith(".tsv") for d in job), (rule, job)
             resources = next(d for d in job if d.startswith("resources: "))
             assert "mem_mb=" in resources and "runtime=" in resources, (rule, resources)
 

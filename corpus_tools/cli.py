@@ -21,6 +21,7 @@ from corpus_tools.core.errors import InputError
 
 #: command -> (module, one-line help)
 STAGES: dict[str, tuple[str, str]] = {
+    "stage-config": ("corpus_tools.core.stage_config", "write one stage's effective config file (the workflow's per-stage writer)"),
     "synth": ("corpus_tools.corpus.synth", "generate a synthetic Find-task corpus as ELAN .eaf (or Anvil) files"),
     "parse": ("corpus_tools.corpus.parse", "parse .eaf/.anvil annotations into the sessions/tasks/moves/da_examples tables"),
     "split": ("corpus_tools.corpus.split", "80/10/10 stratified (or by-session) split of da_examples"),

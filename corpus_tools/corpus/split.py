@@ -32,7 +32,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from sklearn.model_selection import train_test_split
 
 from corpus_tools.core import tables
 from corpus_tools.core.config import load_stage_section
@@ -66,6 +65,9 @@ def _strata(labels: np.ndarray, test_size: float) -> np.ndarray | None:
 
 
 def _two_way(idx: np.ndarray, labels: np.ndarray, test_size: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    # imported here: every stage that reads a session split imports this module, only `split` cuts one
+    from sklearn.model_selection import train_test_split
+
     strata = _strata(labels[idx], test_size)
     if strata is None:
         log.warning("too few rows per label to stratify %d rows; splitting them unstratified", len(idx))

@@ -1,4 +1,6 @@
-# One effective config file per stage (see STAGE_SECTIONS in common.smk).
+# One effective config file per stage (see STAGE_SECTIONS in common.smk). A shell job, not a `run:`
+# block: Snakemake spawns every `run:` job as a second Snakemake process parsing the whole workflow.
+import json
 
 
 localrules:
@@ -11,11 +13,11 @@ rule stage_config:
     wildcard_constraints:
         stage="|".join(STAGE_SECTIONS),
     params:
-        sections=lambda wc: {
+        sections=lambda wc: json.dumps({
             "inventory": config.get("inventory"),
             "tiers": config.get("tiers"),
             **{section: config.get(section) for section in STAGE_SECTIONS[wc.stage]},
-        },
+        }, sort_keys=True),
     log:
         f"{LOGS}/stage_config_{{stage}}.log",
     benchmark:
@@ -26,7 +28,5 @@ rule stage_config:
     resources:
         mem_mb=200,
         runtime=5,
-    run:
-        from corpus_tools.core.config import write_stage_config
-
-        write_stage_config(output[0], params.sections, log[0])
+    shell:
+        "corpus-tools stage-config --sections {params.sections:q} --out {output} --log {log}"

@@ -63,6 +63,19 @@ def test_end_to_end_outputs(workflow: Path) -> None:
     assert list((proc / "mcap" / "corpus_sessions").glob("*.mcap"))
 
 
+def test_timings_cover_every_job(workflow: Path) -> None:
+    """Every job wrote its benchmark file, and the timings table lists each one."""
+    benchmarks = sorted(p.stem for p in (workflow / "logs/fixture/benchmarks").glob("*.tsv"))
+    assert {"parse", "train_da", "evaluate", "dagger_s0", "dqn_paper_s2", "stage_config_parse"} <= set(benchmarks)
+    assert len(benchmarks) == 12 + 12 + 12  # stage configs, one-off stages, 4 trainings x 3 seeds
+    timings = pd.read_csv(workflow / "results/fixture/timings/timings.csv")
+    assert sorted(timings["job"]) == benchmarks and (timings["seconds"] > 0).all()
+    assert (workflow / "results/fixture/timings/timings.png").stat().st_size > 0
+    report = _snakemake(workflow, "--report", "report.html")
+    assert report.returncode == 0, report.stderr[-2000:]
+    assert "timings" in (workflow / "report.html").read_text(encoding="utf-8", errors="replace")
+
+
 def test_no_held_out_session_fits_anything(workflow: Path) -> None:
     """The session split's test sessions never reach the DA classifier's training rows, the
     extractor's lexicon or the simulator's training and validation data."""
@@ -96,7 +109,7 @@ def test_parameter_change_reruns_only_its_stage(workflow: Path) -> None:
     override.write_text("fidelity:\n  episodes: 50\n")
     run = _snakemake(workflow, "-j2", "-n", "--configfile", str(override))
     assert run.returncode == 0, run.stderr[-2000:]
-    assert _jobs(run.stdout) == {"stage_config", "fidelity", "all"}
+    assert _jobs(run.stdout) == {"stage_config", "fidelity", "timings", "all"}
 
 
 def test_dqn_change_leaves_dagger_alone(workflow: Path) -> None:
@@ -104,7 +117,8 @@ def test_dqn_change_leaves_dagger_alone(workflow: Path) -> None:
     override.write_text("dqn:\n  lr: 0.0005\n")
     run = _snakemake(workflow, "-j2", "-n", "--configfile", str(override))
     assert run.returncode == 0, run.stderr[-2000:]
-    assert _jobs(run.stdout) == {"stage_config", "dqn", "dqn_cold", "evaluate", "study_trials", "study", "all"}
+    assert _jobs(run.stdout) == {"stage_config", "dqn", "dqn_cold", "evaluate", "study_trials", "study", "timings",
+                                 "all"}
 
 
 def test_train_da_alone(workflow: Path) -> None:

@@ -3,7 +3,8 @@
     python benchmarks/bench_parse.py [--raw DIR] [--repeat N] [--compare]
 
 Without --raw a corpus is generated in a temporary folder: with the synthetic
-generator (`corpus-tools synth --preset paper`) when the package has it, else by
+generator (`corpus-tools synth --preset paper --seed 7`, the corpus of
+pipelines/config/paper.yaml) when the package has it, else by
 replicating the hand-built test session of tests/eaf_builder.py. --compare also
 times pympi-ling reading the same files, twice: loading each file only, and loading it
 and fetching every tier's annotations (neither validates nor groups moves), and prints
@@ -42,9 +43,9 @@ def one_core() -> None:
 def build_corpus(out: Path, sessions: int = 80, tasks_per_session: int = 16) -> str:
     """Write a paper-scale corpus into `out`; returns how it was made."""
     if importlib.util.find_spec("corpus_tools.corpus.synth") is not None:
-        subprocess.run([sys.executable, "-m", "corpus_tools.cli", "synth", "--preset", "paper", "--out", str(out)],
-                       check=True, cwd=ROOT)
-        return "corpus-tools synth --preset paper"
+        subprocess.run([sys.executable, "-m", "corpus_tools.cli", "synth", "--preset", "paper", "--seed", "7",
+                        "--out", str(out)], check=True, cwd=ROOT)
+        return "corpus-tools synth --preset paper --seed 7 (the paper config's corpus)"
     sys.path.insert(0, str(ROOT / "tests"))
     from eaf_builder import EafBuilder, sample_session
 

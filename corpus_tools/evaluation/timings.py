@@ -99,9 +99,9 @@ def _cell(value: object, digits: int) -> str:
 def timings_markdown(frame: pd.DataFrame) -> str:
     """Per-rule sums, then every job, as Markdown tables."""
     rules = per_rule(frame)
-    lines = ["# Where the rebuild spent its time", "",
-             f"{len(frame)} jobs, {frame['seconds'].sum():.1f} s of job wall time in all (jobs running "
-             "side by side overlap, so the run itself took less).", "",
+    total = (f"{len(frame)} jobs, {frame['seconds'].sum():.1f} s of job wall time in all (jobs running "
+             "side by side overlap, so the run itself took less).")
+    lines = ["# Where the rebuild spent its time", "", total, "",
              "| rule | jobs | seconds | CPU seconds | max RSS (MB) |", "|---|---:|---:|---:|---:|"]
     lines += [f"| {r.rule} | {r.jobs} | {r.seconds:.1f} | {_cell(r.cpu_seconds, 1)} | {_cell(r.max_rss_mb, 0)} |"
               for r in rules.itertuples(index=False)]

@@ -196,6 +196,8 @@ CASES = [
     Case("entity-bomb", raw_bytes(BILLION_LAUGHS.encode, "lol", "entity")),
     Case("external-entity", raw_bytes(EXTERNAL_ENTITY.encode, "external entity", "file:///etc/passwd")),
     Case("undefined-entity-without-doctype", edited(">okay<", ">&lol9;<", "malformed XML", "undefined entity")),
+    Case("entity-bomb-lowercase-doctype", raw_bytes(lambda: BILLION_LAUGHS.replace("DOCTYPE", "doctype").encode(),
+                                                    "malformed XML")),
     Case("external-entity-doctype-in-comment", raw_bytes(
         lambda: EXTERNAL_ENTITY.replace("<?xml version=\"1.0\"?>", "<?xml version=\"1.0\"?><!-- x -->").encode(),
         "external entity", "file:///etc/passwd")),

@@ -5,6 +5,7 @@ workflow, then a no-op rerun, a one-parameter change that reruns only its stage,
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -22,6 +23,8 @@ pytestmark = pytest.mark.slow
 
 def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
     env = {"OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1", "PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin"}
+    if "PYTHONPATH" in os.environ:  # a checkout run without installing it: its stages, not the installed ones
+        env["PYTHONPATH"] = os.environ["PYTHONPATH"]
     return subprocess.run([str(SNAKEMAKE), *args], cwd=workdir, capture_output=True, text=True, env=env,
                           timeout=1800)
 

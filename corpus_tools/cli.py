@@ -21,6 +21,7 @@ from corpus_tools.core.errors import InputError
 
 #: command -> (module, one-line help)
 STAGES: dict[str, tuple[str, str]] = {
+    "stage-config": ("corpus_tools.core.stage_config", "write one stage's effective config file (the workflow's per-stage writer)"),
     "synth": ("corpus_tools.corpus.synth", "generate a synthetic Find-task corpus as ELAN .eaf (or Anvil) files"),
     "parse": ("corpus_tools.corpus.parse", "parse .eaf/.anvil annotations into the sessions/tasks/moves/da_examples tables"),
     "split": ("corpus_tools.corpus.split", "80/10/10 stratified (or by-session) split of da_examples"),
@@ -35,6 +36,7 @@ STAGES: dict[str, tuple[str, str]] = {
     "evaluate": ("corpus_tools.evaluation.evaluate", "evaluate policies like the seed's Tables I and II"),
     "study": ("corpus_tools.evaluation.study", "analyse a user study: learning effect, baseline, errors, questionnaire"),
     "chat": ("corpus_tools.evaluation.chat", "play ELD by typing; a trained policy answers as HEL"),
+    "timings": ("corpus_tools.evaluation.timings", "where a rebuild spent its time: Snakemake benchmark files as a table and plot"),
     "info": ("corpus_tools.evaluation.info", "summarise a Parquet table or MCAP file"),
 }
 

@@ -10,7 +10,7 @@ imports are paid before the clock starts. The trees alternate (baseline, ours, b
 
 1. DAgger: `train_dagger` with the default `DAggerConfig` (25 iterations of 64 rollouts, 4 epochs
    of minibatches of 128 on the aggregated data, greedy evaluation of 200 dialogues per
-   iteration) on the fixture corpus's expert.
+   iteration) on the expert of the baseline checkout's fixture corpus (both parsers read it).
 2. Evaluation: `evaluate_policies` as `corpus-tools evaluate` runs it with the default
    `EvalConfig` (3 runs x --episodes episodes per policy and condition, all episodes of a run
    played at once) for random, rule, the corpus expert and a DAgger checkpoint (the first
@@ -38,8 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGET_RATIO = 10.0
 
 
-def child(task: str, folder: Path, episodes: int) -> dict:
-    """One measurement in this process (the tree on PYTHONPATH); returns seconds and a digest."""
+def child(task: str, folder: Path, episodes: int, fixture: Path) -> dict:
+    """One measurement in this process (the tree on PYTHONPATH) on the corpus at `fixture`;
+    returns seconds and a digest."""
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     import numpy as np
     import torch
@@ -51,7 +52,7 @@ def child(task: str, folder: Path, episodes: int) -> dict:
     from corpus_tools.dialogue.replay import replay_corpus
     from corpus_tools.policy.policies import CorpusExpert
 
-    tables = parse_corpus(ROOT / "data" / "raw" / "fixture", CorpusConfig())
+    tables = parse_corpus(fixture, CorpusConfig())
     expert = CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"]))
     if task == "dagger":
         from corpus_tools.policy.dagger import DAggerConfig, train_dagger
@@ -81,16 +82,16 @@ def child(task: str, folder: Path, episodes: int) -> dict:
             "summary": f"{len(results)} (policy, condition) cells, mean user-study success {success:.3f}"}
 
 
-def measure(tree: Path, task: str, folder: Path, episodes: int) -> dict:
+def measure(tree: Path, task: str, folder: Path, episodes: int, fixture: Path) -> dict:
     """Run `child` in a subprocess with `tree` first on the path (started outside both trees, so
     that the working directory does not shadow it)."""
     env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1"}
     code = ("import json, sys; from pathlib import Path; sys.path.insert(0, sys.argv[1]); "
             "import corpus_tools, bench_training as b; "
             "assert Path(corpus_tools.__file__).resolve().is_relative_to(Path(sys.argv[2]).resolve()); "
-            "print(json.dumps(b.child(sys.argv[3], Path(sys.argv[4]), int(sys.argv[5]))))")
+            "print(json.dumps(b.child(sys.argv[3], Path(sys.argv[4]), int(sys.argv[5]), Path(sys.argv[6]))))")
     out = subprocess.run([sys.executable, "-c", code, str(ROOT / "benchmarks"), str(tree), task, str(folder),
-                          str(episodes)], env=env, cwd=folder.parent, check=True, capture_output=True, text=True)
+                          str(episodes), str(fixture)], env=env, cwd=folder.parent, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -101,16 +102,17 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per run and condition")
     args = parser.parse_args()
     trees = {"baseline": args.baseline.resolve(), "ours": ROOT}
+    fixture = trees["baseline"] / "data" / "raw" / "fixture"  # both parsers read the baseline's fixture
     rows: dict[tuple[str, str], list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         folders = {name: Path(tmp) / name for name in trees}
         for _ in range(args.repeats):
             for name, tree in trees.items():
-                rows.setdefault(("dagger", name), []).append(measure(tree, "dagger", folders[name], 0))
+                rows.setdefault(("dagger", name), []).append(measure(tree, "dagger", folders[name], 0, fixture))
         shared = folders["baseline"]  # both trees evaluate the baseline's DAgger checkpoint
         for _ in range(args.repeats):
             for name, tree in trees.items():
-                rows.setdefault(("evaluate", name), []).append(measure(tree, "evaluate", shared, args.episodes))
+                rows.setdefault(("evaluate", name), []).append(measure(tree, "evaluate", shared, args.episodes, fixture))
     print(f"{'task':<52}{'tree':<10}{'best s':>9}{'all s':>22}  result")
     for (task, name), runs in rows.items():
         label = ("DAgger, 25 iterations (default config)" if task == "dagger"

@@ -1,10 +1,22 @@
-"""Benchmark the DA classifier: train-da wall time, accuracy vs the TF-IDF baseline, robustness, speed.
+"""Benchmark the DA classifier: train-da wall time vs an earlier revision, accuracy vs TF-IDF, robustness, speed.
 
-    python benchmarks/bench_da.py --data data/processed/paper/augmented.parquet [--epochs N] [--out DIR]
+    python benchmarks/bench_da.py --data data/processed/paper/da_train.parquet [--baseline-rev REV]
+                                  [--seeds 0 1 2] [--epochs N] [--out DIR]
                                   [--no-ablation] [--no-normalise] [--by-session]
 
-Trains with one torch thread (the CI setting) on the table as given (training
-split with its augmented rows), then measures single-utterance prediction
+First the speed comparison: `train_da` of this checkout and of `--baseline-rev`
+(default d48641b, the fixed-epoch loop over randomly padded batches; its
+`corpus_tools` is taken with `git archive` into a temporary folder; `none`
+skips it) train on the same table with each of `--seeds`, alternately, each in
+a fresh interpreter with one torch thread (pin the benchmark to one core, e.g. with
+`taskset -c 1`, so both run alike); the table gives both wall
+times and CPU times (the CPU time is less disturbed by other jobs on the
+machine), their ratio, and both test accuracies and macro-F1. Targets: ours
+at most 60 s, and test accuracy at most 0.5 points below the baseline's (mean
+over the seeds).
+
+Then it trains with one torch thread (the CI setting) on the table as given (training
+split with its augmented rows), and measures single-utterance prediction
 latency (median and 90th percentile over 200 calls on distinct test
 utterances, cache disabled) and batch throughput (all test utterances, batches
 of 64, cache disabled). Both the ALBERT model and the TF-IDF baseline are
@@ -17,15 +29,18 @@ augmented rows, to show what augmentation does; `--by-session` also trains on
 the non-augmented rows re-split by session (no session on both sides), beside
 the seed paper's random split. The ASR-like set is small:
 one utterance is about 2.3 points of accuracy.
-Targets: train-da under 5 minutes on about 7,600 rows; latency under 5 ms.
+Targets: latency under 5 ms.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import logging
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -48,8 +63,61 @@ from corpus_tools.perception.train_da import (  # noqa: E402
 )
 
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
-TRAIN_TARGET_S = 300.0
+TRAIN_TARGET_S = 60.0
+ACCURACY_TOLERANCE = 0.005
 LATENCY_TARGET_MS = 5.0
+BASELINE_REV = "d48641b"
+#: Run in a fresh interpreter with PYTHONPATH at a checkout: train_da on argv[1] with seed argv[2].
+WORKER = """
+import json, sys, tempfile, time
+from pathlib import Path
+from corpus_tools.perception.classifier import read_text_table
+from corpus_tools.perception.train_da import DATrainConfig, prepare_table, train_da
+data, seed = Path(sys.argv[1]), int(sys.argv[2])
+cfg = DATrainConfig(threads=1, seed=seed)
+table = prepare_table(read_text_table(data), data, seed=cfg.seed)
+with tempfile.TemporaryDirectory() as tmp:
+    wall, cpu = time.perf_counter(), time.process_time()
+    m = train_da(table, Path(tmp) / "model", cfg, source=data).metrics
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "accuracy": m["accuracy"], "macro_f1": m["macro_f1"],
+                  "epochs": m["epochs"], "steps": m.get("steps")}))
+"""
+
+
+def checkout(rev: str, folder: Path) -> Path:
+    """`corpus_tools` of git revision `rev` of this repository, extracted under `folder`."""
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "corpus_tools"], capture_output=True, check=True)
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive.stdout, check=True)
+    return folder
+
+
+def timed_train(src: Path, data: Path, seed: int) -> dict[str, float]:
+    """`WORKER` on the code under `src`: wall and CPU seconds of train_da, test accuracy and macro-F1."""
+    env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
+    done = subprocess.run([sys.executable, "-c", WORKER, str(data.resolve()), str(seed)], env=env,
+                          capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compare(data: Path, rev: str, seeds: list[int]) -> None:
+    """Print train_da of this checkout vs `rev`, seed by seed (alternating), and the targets' verdicts."""
+    with tempfile.TemporaryDirectory() as tmp:
+        old_src = checkout(rev, Path(tmp))
+        runs = [(seed, timed_train(old_src, data, seed), timed_train(REPO, data, seed)) for seed in seeds]
+    print(f"train-da on {data}, one torch thread: this checkout vs {rev}")
+    print(f"  {'seed':>4}  {'wall s (' + rev + ' / ours)':>24}  {'CPU s':>15}  {'speed-up wall / CPU':>19}  "
+          f"{'test accuracy':>15}  {'macro-F1':>15}")
+    for seed, old, new in runs:
+        print(f"  {seed:>4}  {old['wall_s']:>10.1f} / {new['wall_s']:<11.1f}  {old['cpu_s']:>6.1f} / {new['cpu_s']:<6.1f}  "
+              f"{old['wall_s'] / new['wall_s']:>9.2f} / {old['cpu_s'] / new['cpu_s']:<7.2f}  "
+              f"{old['accuracy']:.4f} / {new['accuracy']:.4f}  {old['macro_f1']:.4f} / {new['macro_f1']:.4f}")
+    slowest = max(new["wall_s"] for _, _, new in runs)
+    gap = statistics.mean(new["accuracy"] - old["accuracy"] for _, old, new in runs)
+    print(f"  ours at most {slowest:.1f} s: {'ok' if slowest <= TRAIN_TARGET_S else 'over'} "
+          f"the {TRAIN_TARGET_S:.0f} s target; mean test accuracy ours - {rev}: {100 * gap:+.2f} points "
+          f"({'ok' if gap >= -ACCURACY_TOLERANCE else 'below'} the "
+          f"{100 * ACCURACY_TOLERANCE:.1f}-point tolerance)")
 
 
 def latency_ms(clf: DAClassifier, texts: list[str], calls: int = 200) -> tuple[float, float]:
@@ -105,6 +173,9 @@ def main() -> None:
     ap.add_argument("--data", required=True, type=Path, help="da_examples-like table (Parquet or CSV)")
     ap.add_argument("--epochs", type=int, help="override DATrainConfig.epochs")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--baseline-rev", default=BASELINE_REV,
+                    help=f"git revision whose train_da is timed beside ours (default {BASELINE_REV}; none: skip)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="seeds of the speed comparison (default 0)")
     ap.add_argument("--out", type=Path, help="keep the model here (default: a temporary folder)")
     ap.add_argument("--no-ablation", action="store_true", help="skip the run without augmented rows")
     ap.add_argument("--no-normalise", action="store_true", help="train on the texts as they are")
@@ -112,6 +183,8 @@ def main() -> None:
                     help="also train on a by-session split of the non-augmented rows (needs session_id)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
+    if args.baseline_rev != "none":
+        compare(args.data, args.baseline_rev, args.seeds)
 
     cfg = dataclasses.replace(DATrainConfig(threads=1, seed=args.seed, normalise=not args.no_normalise),
                               **({"epochs": args.epochs} if args.epochs else {}))
@@ -147,8 +220,9 @@ def main() -> None:
         ("rows (train incl. augmented / val / test)",
          f"{m['n_train']} ({m['n_train_augmented']} aug) / {m['n_val']} / {m['n_test']}", ""),
         ("text fed to the models", text_kind, ""),
-        ("train-da wall time, 1 thread", f"{train_s:.1f} s ({m['epochs']} epochs, best {m['best_epoch']})",
-         "ok" if train_s < TRAIN_TARGET_S else f"over {TRAIN_TARGET_S:.0f} s"),
+        ("train-da wall time, 1 thread",
+         f"{train_s:.1f} s ({m['steps']} steps, {m['epochs']} epochs, best step {m['best_step']})",
+         "ok" if train_s <= TRAIN_TARGET_S else f"over {TRAIN_TARGET_S:.0f} s"),
         ("test accuracy / macro-F1 (ALBERT tiny)", f"{m['accuracy']:.4f} / {m['macro_f1']:.4f}",
          "ok" if m["accuracy"] >= m["baseline"]["accuracy"] - 0.01 else "over 1 point below TF-IDF"),
         (f"test accuracy / macro-F1 (TF-IDF + LR, {text_kind})",

@@ -59,7 +59,6 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import sentencepiece as spm  # noqa: E402
 import torch  # noqa: E402
-from datasets import Dataset  # noqa: E402
 from sklearn.feature_extraction.text import TfidfVectorizer  # noqa: E402
 from sklearn.linear_model import LogisticRegression  # noqa: E402
 from sklearn.metrics import (  # noqa: E402
@@ -69,13 +68,11 @@ from sklearn.metrics import (  # noqa: E402
     precision_recall_fscore_support,
 )
 from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline  # noqa: E402
-from torch.utils.data import DataLoader  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 from transformers import (  # noqa: E402
     AlbertConfig,
     AlbertForSequenceClassification,
     AlbertTokenizer,
-    DataCollatorWithPadding,
     get_linear_schedule_with_warmup,
     set_seed,
 )
@@ -117,10 +114,18 @@ class DATrainConfig:
         the `tiny` AlbertConfig (max_length = max_position_embeddings; texts are truncated to it).
     dropout: hidden and classifier dropout of the `tiny` model.
     vocab_size: SentencePiece vocabulary asked for (a soft limit: small corpora get fewer pieces).
-    epochs, batch_size, lr, weight_decay, warmup_ratio, max_grad_norm: the AdamW loop with a
-        linear warm-up (warmup_ratio of all steps) then linear decay; lr 2e-3 suits `tiny`,
-        use about 3e-5 for a pretrained backbone.
-    patience: stop after this many epochs without a better validation score (0: never).
+    max_steps, epochs: the step budget, `min(max_steps, epochs * batches per epoch)`: at most
+        max_steps optimizer steps and at most `epochs` passes over the training rows (small
+        tables stop at the epochs, large ones at the steps).
+    batch_size, lr, weight_decay, warmup_ratio, max_grad_norm: the AdamW loop with a linear
+        warm-up (warmup_ratio of the budget) then linear decay to zero at the end of the budget;
+        lr 2e-3 suits `tiny`, use about 3e-5 for a pretrained backbone.
+    sort_window: batches per window of shuffled rows sorted by length before being cut into
+        batches (each batch is padded to its longest row only; 1, or a table of fewer than two
+        windows: random batches).
+    eval_every: validation macro-F1 (then accuracy) is computed every eval_every steps (at least
+        once an epoch, and after the last step); the best-scoring weights are kept.
+    patience: stop after this many validations without a better score (0: never).
     val, test: fractions of the split made when the table has no split column.
     baseline_c: inverse regularisation of the TF-IDF logistic-regression baseline.
     eval_batch_size, seed, threads: inference batch size, seed of everything, torch threads.
@@ -137,11 +142,14 @@ class DATrainConfig:
     dropout: float = 0.1
     vocab_size: int = 2000
     epochs: int = 15
+    max_steps: int = 4500
     batch_size: int = 32
     lr: float = 2e-3
     weight_decay: float = 0.01
     warmup_ratio: float = 0.1
     max_grad_norm: float = 1.0
+    sort_window: int = 50
+    eval_every: int = 100
     patience: int = 5
     val: float = 0.1
     test: float = 0.1
@@ -152,10 +160,11 @@ class DATrainConfig:
 
     def __post_init__(self) -> None:
         positive = ("embedding_size", "hidden_size", "num_layers", "num_heads", "intermediate_size", "max_length",
-                    "vocab_size", "epochs", "batch_size", "eval_batch_size", "threads")
+                    "vocab_size", "epochs", "max_steps", "batch_size", "sort_window", "eval_every",
+                    "eval_batch_size", "threads")
         bad = [name for name in positive if not (isinstance(getattr(self, name), int) and getattr(self, name) > 0)]
         if bad or not (self.lr > 0 and 0 <= self.dropout < 1 and 0 <= self.warmup_ratio < 1 and self.patience >= 0):
-            raise ValueError(f"invalid train_da values {bad or ''} (sizes, epochs, threads must be positive integers; "
+            raise ValueError(f"invalid train_da values {bad or ''} (sizes, epochs, steps, threads must be positive integers; "
                              "lr > 0; dropout and warmup_ratio in [0, 1); patience >= 0)")
 
     @classmethod
@@ -323,6 +332,7 @@ def build_model(cfg: DATrainConfig, backbone: Path | None, tokenizer_dir: Path, 
             vocab_size=len(tokenizer), embedding_size=cfg.embedding_size, hidden_size=cfg.hidden_size,
             num_hidden_layers=cfg.num_layers, num_attention_heads=cfg.num_heads,
             intermediate_size=cfg.intermediate_size, max_position_embeddings=cfg.max_length,
+            hidden_act="gelu_pytorch_tanh",  # ALBERT's tanh GELU ("gelu_new") as one fused kernel
             hidden_dropout_prob=cfg.dropout, attention_probs_dropout_prob=cfg.dropout,
             classifier_dropout_prob=cfg.dropout, pad_token_id=tokenizer.pad_token_id,
             num_labels=len(labels), label2id=label2id, id2label=id2label)
@@ -394,60 +404,145 @@ def plot_confusion(matrix: list[list[int]], labels: list[str], path: Path, title
 
 # ---------------------------------------------------------------- training
 
+@dataclass(frozen=True)
+class Encoded:
+    """A split tokenised once: token ids right-padded to one width, their lengths and label ids.
+
+    `batch(idx)` cuts the rows `idx` to their longest sequence (dynamic padding), so a batch of
+    short utterances costs what its tokens cost, not what the longest training text costs.
+    """
+
+    input_ids: torch.Tensor  # (rows, width) int64, padded with the tokenizer's pad id
+    lengths: torch.Tensor    # (rows,) int64, tokens before padding
+    labels: torch.Tensor     # (rows,) int64
+
+    def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The model inputs (and labels) of rows `idx`, padded to their longest sequence."""
+        lengths = self.lengths[idx]
+        width = int(lengths.max())
+        return {"input_ids": self.input_ids[idx, :width], "attention_mask": (torch.arange(width) < lengths[:, None]).long(), "labels": self.labels[idx]}
+
+
 def _contexts(df: pd.DataFrame) -> list[str] | None:
     """The previous-turn segment of each row, or None for an utterance-only table."""
     return df["context"].tolist() if "context" in df.columns else None
 
 
-def _encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int) -> Dataset:
-    """Token ids of the utterance, with the previous turn as the second segment when the table has one."""
-    ds = Dataset.from_pandas(pd.DataFrame({"text": df["text"].tolist(),
-                                           "context": _contexts(df) or [None] * len(df),
-                                           "labels": [label2id[x] for x in df["label"]]}))
-    pair = "context" in df.columns
-    return ds.map(lambda b: tokenizer(b["text"], b["context"] if pair else None, truncation=True,
-                                      max_length=max_length),
-                  batched=True, remove_columns=["text", "context"])
+def encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int) -> Encoded:
+    """Tokenise the utterances (with the previous turn as the second segment when the table has one) once.
+
+    The model inputs are those `DAClassifier` gives the model: the token ids and the attention mask.
+    """
+    tokens = tokenizer(df["text"].tolist(), _contexts(df), truncation=True, max_length=max_length)["input_ids"]
+    lengths = [len(ids) for ids in tokens]
+    ids = np.full((len(lengths), max(lengths, default=1)), tokenizer.pad_token_id, dtype=np.int64)
+    for row, row_ids in enumerate(tokens):
+        ids[row, :len(row_ids)] = row_ids
+    return Encoded(torch.from_numpy(ids), torch.tensor(lengths, dtype=torch.int64),
+                   torch.tensor([label2id[x] for x in df["label"]], dtype=torch.int64))
 
 
-def _fit(model: AlbertForSequenceClassification, classifier: DAClassifier, train_ds: Dataset,
-         val: pd.DataFrame, labels: list[str], cfg: DATrainConfig) -> tuple[list[dict[str, float]], int]:
-    """AdamW + linear warm-up; keeps the weights of the best validation epoch. Returns (history, best epoch)."""
-    loader = DataLoader(train_ds, batch_size=cfg.batch_size, shuffle=True,
-                        generator=torch.Generator().manual_seed(cfg.seed),
-                        collate_fn=DataCollatorWithPadding(classifier.tokenizer))
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    total = cfg.epochs * len(loader)
+def bucketed_batches(lengths: torch.Tensor, batch_size: int, window: int, generator: torch.Generator
+                     ) -> list[torch.Tensor]:
+    """One epoch of row batches: shuffled, length-sorted within windows of `window` batches, batches shuffled.
+
+    Sorting only within a random window keeps batches random while their rows have similar lengths
+    (little padding); the final shuffle keeps short and long batches mixed over the epoch. A table
+    of fewer than two windows is batched at random: sorting it would order the whole table by
+    length, and where length goes with the label (a few fixed phrasings) batches would hold one label.
+    """
+    order = torch.randperm(len(lengths), generator=generator)
+    span = window * batch_size if len(lengths) >= 2 * window * batch_size else batch_size
+    batches = []
+    for start in range(0, len(order), span):
+        chunk = order[start:start + span]
+        chunk = chunk[torch.sort(lengths[chunk], stable=True).indices]
+        batches += list(torch.split(chunk, batch_size))
+    return [batches[i] for i in torch.randperm(len(batches), generator=generator).tolist()]
+
+
+@torch.inference_mode()
+def predict_encoded(model: AlbertForSequenceClassification, data: Encoded, batch_size: int) -> np.ndarray:
+    """Predicted label ids of every row of `data`, in batches of similar length (eval mode is the caller's)."""
+    order = torch.sort(data.lengths, stable=True).indices
+    pred = torch.empty(len(order), dtype=torch.int64)
+    for idx in torch.split(order, batch_size):
+        batch = data.batch(idx)
+        batch.pop("labels")
+        pred[idx] = model(**batch).logits.argmax(dim=-1)
+    return pred.numpy()
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What `fit` did: one history row per validation, the steps run and the best validation's step,
+    and the (1-based) epochs these lie in."""
+
+    history: list[dict[str, float]]
+    steps: int
+    best_step: int
+    epochs: int
+    best_epoch: int
+
+
+def fit(model: AlbertForSequenceClassification, train: Encoded, val: Encoded, labels: list[str],
+        cfg: DATrainConfig) -> FitResult:
+    """AdamW + linear warm-up over a step budget; keeps the weights of the best validation score.
+
+    The budget is `min(max_steps, epochs * batches per epoch)`; the warm-up and the linear decay
+    span it. Validation macro-F1 (then accuracy) is computed every `eval_every` steps, at least
+    once an epoch, and at the last step; training stops after `patience` validations without a
+    better score, and the best weights (kept in memory) are restored.
+    """
+    generator = torch.Generator().manual_seed(cfg.seed)
+    steps_per_epoch = -(-len(train.lengths) // cfg.batch_size)
+    total = min(cfg.max_steps, cfg.epochs * steps_per_epoch)
+    every = min(cfg.eval_every, steps_per_epoch)
+
+    def epoch_of(step: int) -> int:
+        return -(-step // steps_per_epoch)
+
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, foreach=True)
     schedule = get_linear_schedule_with_warmup(optimizer, int(cfg.warmup_ratio * total), total)
+    val_labels = [labels[i] for i in val.labels.tolist()]
     history: list[dict[str, float]] = []
-    best_key, best_state, best_epoch = None, None, 0
+    best_key, best_state, best_step = None, None, 0
+    step, stale, stop, losses = 0, 0, False, []
     with tqdm(total=total, desc="train-da", unit="batch") as bar:
-        for epoch in range(1, cfg.epochs + 1):
-            model.train()
-            losses = []
-            for batch in loader:
-                loss = model(**batch).loss
+        model.train()
+        while not stop:
+            for idx in bucketed_batches(train.lengths, cfg.batch_size, cfg.sort_window, generator):
+                loss = model(**train.batch(idx)).loss
                 loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm, foreach=True)
                 optimizer.step()
                 schedule.step()
                 optimizer.zero_grad()
                 losses.append(loss.item())
+                step += 1
                 bar.update()
-            model.eval()
-            val_score = score(val["label"].tolist(), classifier.predict(val["text"].tolist(), _contexts(val)), labels)
-            history.append({"epoch": epoch, "train_loss": float(np.mean(losses)),
-                            "val_accuracy": val_score["accuracy"], "val_macro_f1": val_score["macro_f1"]})
-            bar.set_postfix(loss=f"{history[-1]['train_loss']:.3f}", val_f1=f"{val_score['macro_f1']:.3f}")
-            key = (val_score["macro_f1"], val_score["accuracy"])
-            if best_key is None or key > best_key:
-                best_key, best_epoch = key, epoch
-                best_state = copy.deepcopy(model.state_dict())
-            elif cfg.patience and epoch - best_epoch >= cfg.patience:
-                break
+                if step % every == 0 or step == total:
+                    model.eval()
+                    pred = [labels[i] for i in predict_encoded(model, val, cfg.eval_batch_size)]
+                    val_score = score(val_labels, pred, labels)
+                    history.append({"step": step, "epoch": epoch_of(step),
+                                    "train_loss": float(np.mean(losses)),
+                                    "val_accuracy": val_score["accuracy"], "val_macro_f1": val_score["macro_f1"]})
+                    losses = []
+                    bar.set_postfix(loss=f"{history[-1]['train_loss']:.3f}", val_f1=f"{val_score['macro_f1']:.3f}")
+                    key = (val_score["macro_f1"], val_score["accuracy"])
+                    if best_key is None or key > best_key:
+                        best_key, best_step, stale = key, step, 0
+                        best_state = copy.deepcopy(model.state_dict())
+                    else:
+                        stale += 1
+                    model.train()
+                stop = step == total or bool(cfg.patience) and stale >= cfg.patience
+                if stop:
+                    break
     model.load_state_dict(best_state)
     model.eval()
-    return history, best_epoch
+    return FitResult(history, step, best_step, epoch_of(step), epoch_of(best_step))
 
 
 @dataclass
@@ -490,8 +585,9 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         tokenizer.model_max_length = max_length
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
                                   normaliser=normaliser, context=context)
-        train_ds = _encode(parts["train"], tokenizer, model.config.label2id, max_length)
-        history, best_epoch = _fit(model, classifier, train_ds, parts["val"], labels, cfg)
+        label2id = model.config.label2id
+        fitted = fit(model, encode(parts["train"], tokenizer, label2id, max_length),
+                     encode(parts["val"], tokenizer, label2id, max_length), labels, cfg)
         test_score = score(parts["test"]["label"].tolist(),
                            classifier.predict(parts["test"]["text"].tolist(), _contexts(parts["test"])), labels)
         val_score = score(parts["val"]["label"].tolist(),
@@ -503,14 +599,15 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
             "labels": labels, "vocab_size": len(tokenizer),
             "n_train": len(parts["train"]), "n_train_augmented": int(parts["train"]["augmented"].sum()),
             "n_val": len(parts["val"]), "n_test": len(parts["test"]),
-            "epochs": len(history), "best_epoch": best_epoch,
+            "epochs": fitted.epochs, "best_epoch": fitted.best_epoch,
+            "steps": fitted.steps, "best_step": fitted.best_step,
             "wall_time_s": round(time.perf_counter() - start, 2),
             **test_score,
             "val": {k: val_score[k] for k in ("accuracy", "macro_f1")},
             "baseline": {k: baseline[k] for k in ("accuracy", "macro_f1")},
             "majority_class": {"label": majority,
                                "accuracy": float((parts["test"]["label"] == majority).mean())},
-            "history": history, "config": dataclasses.asdict(cfg),
+            "history": fitted.history, "config": dataclasses.asdict(cfg),
         }
         model.save_pretrained(tmp, safe_serialization=True)
         tokenizer.save_pretrained(tmp)

@@ -95,8 +95,8 @@ def checkout(rev: str, folder: Path) -> Path:
 def timed_train(src: Path, data: Path, seed: int) -> dict[str, float]:
     """`WORKER` on the code under `src`: wall and CPU seconds of train_da, test accuracy and macro-F1."""
     env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
-    done = subprocess.run([sys.executable, "-c", WORKER, str(data.resolve()), str(seed)], env=env,
-                          capture_output=True, text=True, check=True)
+    done = subprocess.run([sys.executable, "-c", WORKER, str(data.resolve()), str(seed)], env=env, cwd=src,
+                          capture_output=True, text=True, check=True)  # cwd: `-c` puts it first on sys.path
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -109,7 +109,8 @@ def compare(data: Path, rev: str, seeds: list[int]) -> None:
     print(f"  {'seed':>4}  {'wall s (' + rev + ' / ours)':>24}  {'CPU s':>15}  {'speed-up wall / CPU':>19}  "
           f"{'test accuracy':>15}  {'macro-F1':>15}")
     for seed, old, new in runs:
-        print(f"  {seed:>4}  {old['wall_s']:>10.1f} / {new['wall_s']:<11.1f}  {old['cpu_s']:>6.1f} / {new['cpu_s']:<6.1f}  "
+        print(f"  {seed:>4}  {old['wall_s']:>10.1f} / {new['wall_s']:<11.1f}  "
+              f"{old['cpu_s']:>6.1f} / {new['cpu_s']:<6.1f}  "
               f"{old['wall_s'] / new['wall_s']:>9.2f} / {old['cpu_s'] / new['cpu_s']:<7.2f}  "
               f"{old['accuracy']:.4f} / {new['accuracy']:.4f}  {old['macro_f1']:.4f} / {new['macro_f1']:.4f}")
     slowest = max(new["wall_s"] for _, _, new in runs)

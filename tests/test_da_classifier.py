@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import sentencepiece as spm
+import torch
 from hypothesis import given
 from hypothesis import strategies as st
 from transformers import AlbertTokenizer
@@ -32,6 +33,8 @@ from corpus_tools.perception.textnorm import (
 from corpus_tools.perception.train_da import (
     DATrainConfig,
     TrainResult,
+    bucketed_batches,
+    encode,
     prepare_table,
     train_da,
     train_sentencepiece,
@@ -142,6 +145,47 @@ def test_round_trip_and_determinism(tmp_path) -> None:
     raw = train_da(table, tmp_path / "raw", dataclasses.replace(cfg, normalise=False))
     assert not (tmp_path / "raw" / NORM_FILE).exists() and not raw.metrics["normalised"]
     assert DAClassifier.load(tmp_path / "raw").normaliser is None
+
+
+def test_length_bucketed_batches_cover_every_row_once_with_little_padding() -> None:
+    lengths = torch.from_numpy(np.random.default_rng(0).geometric(0.15, size=2000).clip(3, 64))
+    batches = bucketed_batches(lengths, 32, 10, torch.Generator().manual_seed(0))
+    rows = torch.cat(batches)
+    assert sorted(rows.tolist()) == list(range(2000)) and max(len(b) for b in batches) == 32
+    padded = sum(int(lengths[b].max()) * len(b) for b in batches)
+    shuffled = torch.randperm(2000, generator=torch.Generator().manual_seed(0)).split(32)
+    random_padded = sum(int(lengths[b].max()) * len(b) for b in shuffled)
+    assert padded < 0.5 * random_padded and padded < 1.5 * int(lengths.sum())
+    again = bucketed_batches(lengths, 32, 10, torch.Generator().manual_seed(0))
+    assert all(torch.equal(a, b) for a, b in zip(batches, again))
+    # fewer rows than two windows: random batches (each batch one slice of the shuffled rows)
+    small = bucketed_batches(lengths[:500], 32, 10, torch.Generator().manual_seed(1))
+    order = torch.randperm(500, generator=torch.Generator().manual_seed(1)).split(32)
+    assert sorted(sorted(b.tolist()) for b in small) == sorted(sorted(b.tolist()) for b in order)
+
+
+def test_encoded_batches_are_padded_to_their_longest_row(tmp_path) -> None:
+    table = synthetic_table(60)
+    tok = train_sentencepiece(table["text"].tolist(), tmp_path, vocab_size=200)
+    enc = encode(table, tok, {lab: i for i, lab in enumerate(sorted(KEYWORDS))}, max_length=64)
+    idx = torch.tensor([0, 5, 7])
+    batch = enc.batch(idx)
+    assert batch["input_ids"].shape[1] == int(enc.lengths[idx].max())
+    assert batch["attention_mask"].sum(dim=1).tolist() == enc.lengths[idx].tolist()
+    for row, i in enumerate(idx.tolist()):
+        assert batch["input_ids"][row, :int(enc.lengths[i])].tolist() == tok(table["text"][i])["input_ids"]
+
+
+def test_step_budget_and_validation_every_n_steps(tmp_path) -> None:
+    table = prepare_table(synthetic_table(360), "synthetic")
+    result = train_da(table, tmp_path / "m", dataclasses.replace(FAST, max_steps=25, eval_every=10))
+    m = result.metrics
+    # about 288 training rows in batches of 16: 18 steps an epoch; the budget stops at step 25, in epoch 2
+    per_epoch = -(-m["n_train"] // 16)
+    assert (m["steps"], m["epochs"]) == (25, 2) and m["config"]["max_steps"] == 25
+    assert [h["step"] for h in m["history"]] == [10, 20, 25]   # every 10 steps and after the last
+    assert m["best_step"] in (10, 20, 25) and m["best_epoch"] == -(-m["best_step"] // per_epoch)
+    assert m["history"][-1]["epoch"] == 2
 
 
 # ---------------------------------------------------------------- normalisation
@@ -270,6 +314,7 @@ def test_bad_options_exit_2(tmp_path) -> None:
     (tmp_path / "cfg.yaml").write_text("train_da:\n  learning_rate: 0.1\n", encoding="utf-8")
     base = ["train-da", "--data", str(tmp_path / "t.csv"), "--out", str(tmp_path / "m")]
     assert main(base + ["--epochs", "0"]) == 2
+    assert main(base + ["--max-steps", "0"]) == 2
     assert main(base + ["--config", str(tmp_path / "cfg.yaml")]) == 2
     assert not (tmp_path / "m").exists()
 

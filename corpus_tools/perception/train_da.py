@@ -28,13 +28,21 @@ classifies, so the model is usable on speech-recogniser output and never
 learns cues (such as "?") that such output lacks. `normalise: false` trains
 on the texts as they are.
 
-Training: AdamW with a linear warm-up schedule, the epoch with the best
-validation macro-F1 (then accuracy) is kept; one torch thread by default;
-seeded. Output folder (`tables.staged_dir`: built beside the target, renamed into
+Training: every split is tokenised once; batches are drawn from shuffled
+windows of rows sorted by length and padded to their own longest row (little
+padding: utterances are short); AdamW with a linear warm-up and decay over a
+step budget (`max_steps`, at most `epochs` passes over the rows); validation
+macro-F1 (then accuracy) every `eval_every` steps on the tokenised validation
+split, early stopping after `patience` validations without progress, and the
+best weights (kept in memory) are restored; one torch thread by default;
+seeded (same table, config and seed: byte-identical folder).
+
+Output folder (`tables.staged_dir`: built beside the target, renamed into
 place; `--out` must be new, empty or an earlier train-da folder):
 the model and tokenizer (`save_pretrained`, safetensors, label2id/id2label in
 config.json), `textnorm.json` (when normalising), `metrics.json` (test accuracy, macro-F1, per-class P/R/F1,
-confusion matrix, sizes, epochs, wall time, baseline), `baseline.json`
+confusion matrix, sizes, steps and epochs run and of the best validation, validation
+history, wall time, baseline), `baseline.json`
 (TF-IDF word 1-2-grams + char 2-5-grams with logistic regression, same split)
 and `confusion_matrix.png`.
 """
@@ -164,8 +172,8 @@ class DATrainConfig:
                     "eval_batch_size", "threads")
         bad = [name for name in positive if not (isinstance(getattr(self, name), int) and getattr(self, name) > 0)]
         if bad or not (self.lr > 0 and 0 <= self.dropout < 1 and 0 <= self.warmup_ratio < 1 and self.patience >= 0):
-            raise ValueError(f"invalid train_da values {bad or ''} (sizes, epochs, steps, threads must be positive integers; "
-                             "lr > 0; dropout and warmup_ratio in [0, 1); patience >= 0)")
+            raise ValueError(f"invalid train_da values {bad or ''} (sizes, epochs, steps, windows, threads must be "
+                             "positive integers; lr > 0; dropout and warmup_ratio in [0, 1); patience >= 0)")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> DATrainConfig:
@@ -420,7 +428,8 @@ class Encoded:
         """The model inputs (and labels) of rows `idx`, padded to their longest sequence."""
         lengths = self.lengths[idx]
         width = int(lengths.max())
-        return {"input_ids": self.input_ids[idx, :width], "attention_mask": (torch.arange(width) < lengths[:, None]).long(), "labels": self.labels[idx]}
+        mask = (torch.arange(width) < lengths[:, None]).long()
+        return {"input_ids": self.input_ids[idx, :width], "attention_mask": mask, "labels": self.labels[idx]}
 
 
 def _contexts(df: pd.DataFrame) -> list[str] | None:
@@ -630,7 +639,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split-col", default="split", help="train/val/test column; absent: 80/10/10 split here")
     parser.add_argument("--config", type=Path, help="YAML file with a `train_da:` section (DATrainConfig)")
     parser.add_argument("--backbone", help=f"{TINY!r} (default) or a local pretrained ALBERT folder")
-    parser.add_argument("--epochs", type=int)
+    parser.add_argument("--epochs", type=int, help="at most this many passes over the training rows")
+    parser.add_argument("--max-steps", type=int, help="at most this many optimizer steps (the step budget)")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--threads", type=int, help="torch threads (default 1)")
     parser.add_argument("--dialogue-col", help="context: column naming the dialogue of each turn; with --order-col the "
@@ -645,7 +655,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def load_config(args: argparse.Namespace) -> DATrainConfig:
     """The YAML `train_da:` section with the command-line overrides applied."""
     return load_stage_section(DATrainConfig, args.config, "train_da",
-                              {k: getattr(args, k) for k in ("backbone", "epochs", "seed", "threads")})
+                              {k: getattr(args, k) for k in ("backbone", "epochs", "max_steps", "seed", "threads")})
 
 
 def run(args: argparse.Namespace) -> int:
@@ -661,8 +671,8 @@ def run(args: argparse.Namespace) -> int:
     table = prepare_table(read_text_table(args.data), args.data, args.text_col, args.label_col,
                           args.split_col, cfg.val, cfg.test, cfg.seed, context)
     metrics = train_da(table, args.out, cfg, source=args.data, context=context).metrics
-    log.info("trained DA classifier on %d rows (%d epochs, best %d, %.1f s): test accuracy %.3f, macro-F1 %.3f; "
-             "baseline accuracy %.3f, macro-F1 %.3f -> %s", metrics["n_train"], metrics["epochs"],
-             metrics["best_epoch"], metrics["wall_time_s"], metrics["accuracy"], metrics["macro_f1"],
+    log.info("trained DA classifier on %d rows (%d steps in %d epochs, best step %d, %.1f s): test accuracy %.3f, "
+             "macro-F1 %.3f; baseline accuracy %.3f, macro-F1 %.3f -> %s", metrics["n_train"], metrics["steps"],
+             metrics["epochs"], metrics["best_step"], metrics["wall_time_s"], metrics["accuracy"], metrics["macro_f1"],
              metrics["baseline"]["accuracy"], metrics["baseline"]["macro_f1"], args.out)
     return 0

@@ -157,7 +157,7 @@ class DATrainConfig:
     warmup_ratio: float = 0.1
     max_grad_norm: float = 1.0
     sort_window: int = 50
-    eval_every: int = 100
+    eval_every: int = 300
     patience: int = 5
     val: float = 0.1
     test: float = 0.1

@@ -37,7 +37,7 @@ from corpus_tools.core.config import (
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png, twin_plot
-from corpus_tools.core.tables import check_output_dir, read_df, staged_dir
+from corpus_tools.core.tables import check_output_dir, read_tables, staged_dir
 from corpus_tools.corpus.split import (
     add_splits_argument,
     load_or_make_split,
@@ -63,10 +63,7 @@ def load_expert(tables: Path, inventory: Inventory, splits: Path | None = None) 
     """The corpus expert fitted on the replay of `tables`/moves.parquet and tasks.parquet, on the
     train and val sessions of the session split only (`splits`, else the default split): the
     held-out test sessions never fit it."""
-    if not tables.is_dir():
-        raise InputError(tables, "tables folder not found")
-    moves = read_df(_table(tables, "moves"), "moves")
-    tasks = read_df(_table(tables, "tasks"), "tasks")
+    moves, tasks = read_tables(tables)
     split = load_or_make_split(splits, moves["session_id"].astype(str).unique().tolist(), tables)
     fit = sessions_of(split, "train", "val")
     moves = moves[moves["session_id"].astype(str).isin(fit)]
@@ -76,17 +73,6 @@ def load_expert(tables: Path, inventory: Inventory, splits: Path | None = None) 
         return CorpusExpert.fit(replay, ObservationLayout(inventory))
     except ValueError as exc:
         raise InputError(tables, str(exc)) from None
-
-
-def _table(folder: Path, name: str) -> Path:
-    path = folder / f"{name}.parquet"
-    if not path.is_file():
-        raise InputError(path, f"{name} table not found")
-    return path
-
-
-
-
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 """The DA classifier with and without context, on the same by-session split of a parsed corpus.
 
-    python benchmarks/bench_da_context.py --tables data/processed/paper [--ood TABLES] [--epochs N] [--out FILE]
+    python benchmarks/bench_da_context.py --tables data/processed/paper [--ood TABLES] [--epochs N] [--seed N] [--out FILE]
 
 Reads `moves.parquet` (utterances with `da`, `session_id`, `start_s`,
 `speaker`), makes one 80/10/10 split by session (`train_da.prepare_table`
@@ -58,10 +58,13 @@ def main() -> int:
                         help="which classifiers to train (default: all three)")
     parser.add_argument("--ood", type=Path, default=None, help="a parsed out-of-distribution corpus to score on")
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
+    parser.add_argument("--seed", type=int, default=None, help="split and training seed (default: DATrainConfig's)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     moves = _utterances(args.tables)
     cfg = DATrainConfig() if args.epochs is None else dataclasses.replace(DATrainConfig(), epochs=args.epochs)
+    if args.seed is not None:
+        cfg = dataclasses.replace(cfg, seed=args.seed)
     tables = {name: prepare_table(moves, args.tables, label_col="da", seed=cfg.seed, context=ctx or CONTEXT)
               for name, ctx in MODELS.items() if name in args.models}
     tables = {name: t.drop(columns=["context"]) if MODELS[name] is None else t for name, t in tables.items()}

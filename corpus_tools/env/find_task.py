@@ -280,6 +280,12 @@ def location_tables(n_locations: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return first_out, size, kth
 
 
+def opens_first(actions: np.ndarray, held: np.ndarray, opened: np.ndarray) -> np.ndarray:
+    """Nothing comes out of a closed location: a verify_object with nothing in hand (`held` < 0) at
+    a location HEL has not `opened` only opens it (corpus helpers open before they take out)."""
+    return (actions == VERIFY_OBJECT) & (held < 0) & ~opened
+
+
 def best_slot(objects: np.ndarray, shown: np.ndarray, hyp_type: np.ndarray, hyp_attr: np.ndarray,
               n_attr: int) -> np.ndarray:
     """The object verify_object takes out, per row: objects [B, S] codes at the location, shown
@@ -539,8 +545,7 @@ class BatchedFindTaskEnv:
         h_t, h_a, h_l, held = hyp[:, 0], hyp[:, 1], hyp[:, 2], hyp[:, 3]
         li = np.maximum(h_l, 0)
         opened = self.opened[sel]
-        # nothing comes out of a closed location: showing from one that is not open yet opens it
-        closed = (act == VERIFY_OBJECT) & (held < 0) & ~opened[idx, li]
+        closed = opens_first(act, held, opened[idx, li])
         act = np.where(closed, SEARCH_LOCATION, act)
         belief = self.belief[sel]
         goal_l, goal_o = self.goal_loc[sel], self.goal_obj[sel]

@@ -60,7 +60,7 @@ from corpus_tools.dialogue.belief import (
 )
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
-from corpus_tools.env.find_task import EnvConfig, action_mask, best_slot
+from corpus_tools.env.find_task import EnvConfig, action_mask, best_slot, opens_first
 
 if TYPE_CHECKING:
     from corpus_tools.perception.extractor import ActionExtractor
@@ -161,11 +161,12 @@ class ChatWorld:
         hyp = self.tracker.hyp
         target: str | None = None
         what = "speaks only"
-        opens_first = action == VERIFY_OBJECT and hyp.object is None and hyp.location not in self.opened
-        if opens_first:
+        closed = bool(opens_first(np.array(action), np.array(-1 if hyp.object is None else 0),
+                                  np.array(hyp.location in self.opened)))
+        if closed:
             action = SEARCH_LOCATION
         if action == SEARCH_LOCATION:
-            given = (self.tracker.state[1] == Var.MATCH or opens_first) and hyp.location is not None
+            given = (self.tracker.state[1] == Var.MATCH or closed) and hyp.location is not None
             target = hyp.location if given else next((x for x in self.scene.locations if x not in self.opened),
                                                      hyp.location or self.scene.locations[0])
             self.opened.add(target)

@@ -1,6 +1,7 @@
 """The DA classifier with and without context, on the same by-session split of a parsed corpus.
 
-    python benchmarks/bench_da_context.py --tables data/processed/paper [--ood TABLES] [--epochs N] [--seed N] [--out FILE]
+    python benchmarks/bench_da_context.py --tables data/processed/paper [--ood TABLES] [--epochs N] [--seed N]
+        [--set FIELD=VALUE ...] [--out FILE]
 
 Reads `moves.parquet` (utterances with `da`, `session_id`, `start_s`,
 `speaker`), makes one 80/10/10 split by session (`train_da.prepare_table`
@@ -17,6 +18,12 @@ there is one). `--ood` also scores both
 models and the baseline on every utterance of another parsed corpus, e.g. the
 held-out style (`corpus-tools synth --preset ood --seed 777`), with its own
 previous turns as contexts. One torch thread.
+
+Every model is trained with `CONTEXT_SETTINGS` (a 500-piece vocabulary) on top
+of `DATrainConfig`; the context models give the previous turn ALBERT's second
+token type (`DATrainConfig.segment_ids`). `--set FIELD=VALUE` overrides any
+field, e.g. `--set vocab_size=2000 --set segment_ids=false` for the earlier
+settings.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -42,6 +50,10 @@ CONTEXT = {"dialogue_col": "session_id", "order_col": "start_s", "speaker_col": 
 #: the previous turn's annotated act before its text (`train-da --context-label`)
 CONTEXT_ACT = {**CONTEXT, "label_col": "da"}
 MODELS = {"utterance_only": None, "context": CONTEXT, "context_act": CONTEXT_ACT}
+#: DATrainConfig fields every model here is trained with (`--set` overrides them): the
+#: context-aware classifier's vocabulary, chosen on a held-out-style development corpus
+#: (`synth --preset ood --seed 778`), never on the OOD set scored here.
+CONTEXT_SETTINGS = {"vocab_size": "500"}
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
 
 
@@ -59,12 +71,16 @@ def main() -> int:
     parser.add_argument("--ood", type=Path, default=None, help="a parsed out-of-distribution corpus to score on")
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     parser.add_argument("--seed", type=int, default=None, help="split and training seed (default: DATrainConfig's)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a DATrainConfig field (YAML value), e.g. --set token_dropout=0.1; repeatable")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     moves = _utterances(args.tables)
     cfg = DATrainConfig() if args.epochs is None else dataclasses.replace(DATrainConfig(), epochs=args.epochs)
     if args.seed is not None:
         cfg = dataclasses.replace(cfg, seed=args.seed)
+    overrides = {**CONTEXT_SETTINGS, **dict(item.split("=", 1) for item in args.set)}
+    cfg = DATrainConfig.from_dict({**dataclasses.asdict(cfg), **{k: yaml.safe_load(v) for k, v in overrides.items()}})
     tables = {name: prepare_table(moves, args.tables, label_col="da", seed=cfg.seed, context=ctx or CONTEXT)
               for name, ctx in MODELS.items() if name in args.models}
     tables = {name: t.drop(columns=["context"]) if MODELS[name] is None else t for name, t in tables.items()}

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from corpus_tools.cli import main
 from corpus_tools.core.errors import InputError
-from corpus_tools.perception.classifier import DAClassifier, context_strings
+from corpus_tools.perception.classifier import DAClassifier, context_strings, segment_ids
 
 #: The same word "okay" is a reply-y after a question and an acknowledge after a statement.
 PROMPTS = {"is it this one": "query-yn", "do you see the red cup": "query-yn", "is it in the drawer": "query-yn",
@@ -32,6 +33,12 @@ def _dialogues(n: int, seed: int) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["dialogue", "turn", "speaker", "text", "label"])
 
 
+def test_segment_ids_mark_everything_after_the_first_separator() -> None:
+    cls, sep, pad = 2, 3, 0
+    ids = torch.tensor([[cls, 7, 8, sep, 9, sep, pad], [cls, 7, sep, 9, 9, 9, sep]])
+    assert segment_ids(ids, sep).tolist() == [[0, 0, 0, 0, 1, 1, 1], [0, 0, 0, 1, 1, 1, 1]]
+
+
 def test_context_strings_follow_the_order_within_each_dialogue() -> None:
     df = pd.DataFrame({"d": ["a", "a", "b", "a"], "t": [2, 0, 0, 1], "s": ["X", "X", "Y", "Y"],
                        "text": ["third", "first", "only", None]})
@@ -47,13 +54,15 @@ def test_context_strings_follow_the_order_within_each_dialogue() -> None:
 def test_context_model_beats_the_utterance_only_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     table, config = tmp_path / "turns.csv", tmp_path / "fast.yaml"
     _dialogues(100, 0).to_csv(table, index=False)
-    config.write_text("train_da:\n  epochs: 6\n  batch_size: 16\n  lr: 0.003\n  patience: 0\n")
+    # from scratch, small batches need a small lr: at 3e-3 (or 6 epochs) 1 to 2 of 3 seeds never learn to
+    # read the previous turn, with or without segment ids; 20 epochs at 5e-4 learnt it on all 3
+    config.write_text("train_da:\n  epochs: 20\n  batch_size: 16\n  lr: 0.0005\n  patience: 0\n")
     common = ["train-da", "--data", str(table), "--config", str(config), "--seed", "0"]
     assert main(common + ["--out", str(tmp_path / "ctx"), "--dialogue-col", "dialogue", "--order-col", "turn",
                           "--speaker-col", "speaker"]) == 0
     ctx = json.loads((tmp_path / "ctx" / "metrics.json").read_text())
     assert ctx["context"] == {"dialogue_col": "dialogue", "order_col": "turn", "speaker_col": "speaker",
-                              "label_col": None}
+                              "label_col": None, "segment_ids": True}
     # the utterance-only model on the same rows and the same (by-dialogue) test split
     split = pd.read_csv(table).assign(split=_split_of(tmp_path / "ctx", table))
     split.to_csv(tmp_path / "split.csv", index=False)
@@ -69,6 +78,13 @@ def test_context_model_beats_the_utterance_only_model(tmp_path: Path, capsys: py
         "reply-y", "acknowledge"]
     with pytest.raises(ValueError):
         DAClassifier.load(tmp_path / "alone").predict(["okay"], ["other is it this one"])
+    # the previous turn reaches the model as token type 1; a folder written before segment ids
+    # (no "segment_ids" in context.json) is read without them
+    pair = (["okay"], ["other is it this one"])
+    with_types = clf.predict_proba(*pair)
+    clf.context = {k: v for k, v in clf.context.items() if k != "segment_ids"}
+    clf._cache.clear()
+    assert not np.allclose(with_types, clf.predict_proba(*pair))
     out = tmp_path / "pred.csv"
     capsys.readouterr()
     assert main(["predict-da", str(tmp_path / "ctx"), "--input", str(table), "--out", str(out)]) == 0

@@ -117,6 +117,13 @@ def context_strings(df: pd.DataFrame, dialogue_col: str, order_col: str, text_co
     return context.fillna(NO_CONTEXT).reindex(df.index).fillna(NO_CONTEXT).astype(str)
 
 
+def segment_ids(input_ids: torch.Tensor, sep_id: int) -> torch.Tensor:
+    """ALBERT's token type ids of a batch of "[CLS] utterance [SEP] context [SEP]" rows: 1 for every
+    position after the first [SEP] (the previous turn), 0 before it. The tokenizer returns none."""
+    sep = input_ids.eq(sep_id).long()
+    return (sep.cumsum(dim=1) - sep).clamp(max=1)
+
+
 def read_text_table(path: str | Path) -> pd.DataFrame:
     """A Parquet (.parquet/.pq) or CSV (.csv) table; InputError naming the file otherwise."""
     path = Path(path)
@@ -221,6 +228,8 @@ class DAClassifier:
             second = None if pairs is None else [pairs[i] for i in idx]
             enc = self.tokenizer([texts[i] for i in idx], second, padding=True, truncation=True,
                                  max_length=self.max_length, return_tensors="pt")
+            if self.context is not None and self.context.get("segment_ids"):
+                enc["token_type_ids"] = segment_ids(enc["input_ids"], self.tokenizer.sep_token_id)
             logits = self.model(**enc).logits
             out[idx] = torch.softmax(logits, dim=-1).numpy()
         return out

@@ -95,6 +95,7 @@ from corpus_tools.perception.classifier import (  # noqa: E402
     NO_CONTEXT,
     DAClassifier,
     context_strings,
+    segment_ids,
     read_text_table,
 )
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
@@ -121,7 +122,13 @@ class DATrainConfig:
     embedding_size, hidden_size, num_layers, num_heads, intermediate_size, max_length:
         the `tiny` AlbertConfig (max_length = max_position_embeddings; texts are truncated to it).
     dropout: hidden and classifier dropout of the `tiny` model.
+    segment_ids: with context, give the previous turn token type 1 (ALBERT's second-segment
+        embedding), so the model tells the utterance from its context by more than position.
     vocab_size: SentencePiece vocabulary asked for (a soft limit: small corpora get fewer pieces).
+        The context-aware classifier is measured with 500 (`benchmarks/bench_da_context.py`):
+        smaller pieces are shared by more unseen words, which the previous turn holds more often;
+        the utterance-only model loses about 1.7 points with it on the paper corpus, so 2000 stays
+        the default.
     max_steps, epochs: the step budget, `min(max_steps, epochs * batches per epoch)`: at most
         max_steps optimizer steps and at most `epochs` passes over the training rows (small
         tables stop at the epochs, large ones at the steps).
@@ -148,6 +155,7 @@ class DATrainConfig:
     intermediate_size: int = 256
     max_length: int = 64
     dropout: float = 0.1
+    segment_ids: bool = True
     vocab_size: int = 2000
     epochs: int = 15
     max_steps: int = 4500
@@ -423,13 +431,17 @@ class Encoded:
     input_ids: torch.Tensor  # (rows, width) int64, padded with the tokenizer's pad id
     lengths: torch.Tensor    # (rows,) int64, tokens before padding
     labels: torch.Tensor     # (rows,) int64
+    types: torch.Tensor | None = None  # (rows, width) int64 token type ids (`segment_ids`), or None
 
     def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         """The model inputs (and labels) of rows `idx`, padded to their longest sequence."""
         lengths = self.lengths[idx]
         width = int(lengths.max())
         mask = (torch.arange(width) < lengths[:, None]).long()
-        return {"input_ids": self.input_ids[idx, :width], "attention_mask": mask, "labels": self.labels[idx]}
+        inputs = {"input_ids": self.input_ids[idx, :width], "attention_mask": mask, "labels": self.labels[idx]}
+        if self.types is not None:
+            inputs["token_type_ids"] = self.types[idx, :width]
+        return inputs
 
 
 def _contexts(df: pd.DataFrame) -> list[str] | None:
@@ -437,18 +449,22 @@ def _contexts(df: pd.DataFrame) -> list[str] | None:
     return df["context"].tolist() if "context" in df.columns else None
 
 
-def encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int) -> Encoded:
+def encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int,
+           segments: bool = False) -> Encoded:
     """Tokenise the utterances (with the previous turn as the second segment when the table has one) once.
 
-    The model inputs are those `DAClassifier` gives the model: the token ids and the attention mask.
+    The model inputs are those `DAClassifier` gives the model: the token ids, the attention mask and,
+    with `segments`, the token type ids that mark the previous turn (`segment_ids`).
     """
     tokens = tokenizer(df["text"].tolist(), _contexts(df), truncation=True, max_length=max_length)["input_ids"]
     lengths = [len(ids) for ids in tokens]
     ids = np.full((len(lengths), max(lengths, default=1)), tokenizer.pad_token_id, dtype=np.int64)
     for row, row_ids in enumerate(tokens):
         ids[row, :len(row_ids)] = row_ids
-    return Encoded(torch.from_numpy(ids), torch.tensor(lengths, dtype=torch.int64),
-                   torch.tensor([label2id[x] for x in df["label"]], dtype=torch.int64))
+    ids = torch.from_numpy(ids)
+    return Encoded(ids, torch.tensor(lengths, dtype=torch.int64),
+                   torch.tensor([label2id[x] for x in df["label"]], dtype=torch.int64),
+                   segment_ids(ids, tokenizer.sep_token_id) if segments else None)
 
 
 def bucketed_batches(lengths: torch.Tensor, batch_size: int, window: int, generator: torch.Generator
@@ -589,14 +605,17 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
                                  "nothing to tokenise")
     labels = sorted(data["label"].unique())
+    segments = context is not None and cfg.segment_ids
+    if context is not None:
+        context = {**context, "segment_ids": segments}
     with staged_dir(out, STAGE) as tmp:
         model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
         tokenizer.model_max_length = max_length
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
                                   normaliser=normaliser, context=context)
         label2id = model.config.label2id
-        fitted = fit(model, encode(parts["train"], tokenizer, label2id, max_length),
-                     encode(parts["val"], tokenizer, label2id, max_length), labels, cfg)
+        fitted = fit(model, encode(parts["train"], tokenizer, label2id, max_length, segments),
+                     encode(parts["val"], tokenizer, label2id, max_length, segments), labels, cfg)
         test_score = score(parts["test"]["label"].tolist(),
                            classifier.predict(parts["test"]["text"].tolist(), _contexts(parts["test"])), labels)
         val_score = score(parts["val"]["label"].tolist(),
@@ -641,6 +660,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backbone", help=f"{TINY!r} (default) or a local pretrained ALBERT folder")
     parser.add_argument("--epochs", type=int, help="at most this many passes over the training rows")
     parser.add_argument("--max-steps", type=int, help="at most this many optimizer steps (the step budget)")
+    parser.add_argument("--vocab-size", type=int, help="SentencePiece pieces asked for (default 2000; the "
+                                                       "context-aware classifier is measured with 500)")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--threads", type=int, help="torch threads (default 1)")
     parser.add_argument("--dialogue-col", help="context: column naming the dialogue of each turn; with --order-col the "
@@ -655,7 +676,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def load_config(args: argparse.Namespace) -> DATrainConfig:
     """The YAML `train_da:` section with the command-line overrides applied."""
     return load_stage_section(DATrainConfig, args.config, "train_da",
-                              {k: getattr(args, k) for k in ("backbone", "epochs", "max_steps", "seed", "threads")})
+                              {k: getattr(args, k) for k in ("backbone", "epochs", "max_steps", "vocab_size", "seed",
+                                                             "threads")})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+import torch.nn.functional as F
 import yaml
 
 from corpus_tools.cli import main
@@ -20,7 +21,7 @@ from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
-from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, train_dagger
+from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, fit_classifier, train_dagger
 from corpus_tools.policy.dqn import (
     WINDOW_COLUMNS,
     Batch,
@@ -31,6 +32,7 @@ from corpus_tools.policy.dqn import (
     masks_of,
     rescale_outputs,
     save_run,
+    td_targets,
     td_updates,
     train_dqn,
 )
@@ -42,7 +44,7 @@ from corpus_tools.policy.policies import (
     RandomPolicy,
     evaluate_policy,
 )
-from corpus_tools.policy.qnet import QNetConfig, QNetwork
+from corpus_tools.policy.qnet import QNetConfig, QNetTrainer, QNetwork, subnormals_flushed
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 TINY_DAGGER = DAggerConfig(episodes=4, rollouts=32, epochs=4, batch_size=64, eval_rollouts=100, init_episode=3)
@@ -154,16 +156,152 @@ def test_td_updates_move_q_to_the_bellman_target():
         for p in target.parameters():
             p.zero_()
         target.net[-1].bias.fill_(4.0)  # max_a' q_target(s', a') = 4
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    trainer = QNetTrainer(net, cfg.lr)
     s = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
     one = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
            torch.ones(2, 9, dtype=torch.bool))
     batches = Batch(*(x.expand(300, *x.shape) for x in one))  # 300 steps on the same minibatch
-    losses = td_updates(net, target, opt, batches, cfg, np.random.default_rng(0))
+    losses = td_updates(trainer, target.eval(), batches, cfg, np.random.default_rng(0))
     q = net(s).detach()
     assert losses.shape == (300,) and losses[-1] < 1e-3 < losses[0]
     assert q[0, 3].item() == pytest.approx(-1 + 0.5 * 4, abs=0.05)  # bootstraps
     assert q[1, 5].item() == pytest.approx(2.0, abs=0.05)  # terminal: no bootstrap
+
+
+def random_burst(k: int, b: int, obs_dim: int, seed: int) -> tuple[Batch, torch.Tensor]:
+    """k minibatches of b random transitions and random expert labels."""
+    g = torch.Generator().manual_seed(seed)
+    batches = Batch(torch.rand(k, b, obs_dim, generator=g), torch.randint(0, 9, (k, b), generator=g),
+                    torch.randn(k, b, generator=g), torch.rand(k, b, obs_dim, generator=g),
+                    (torch.rand(k, b, generator=g) < 0.2).float(), torch.rand(k, b, 9, generator=g) < 0.7)
+    return batches, torch.randint(0, 9, (k, b), generator=g)
+
+
+def test_trainer_backward_equals_autograd():
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 32, 16, 0.25))
+    reference = copy.deepcopy(net)
+    x = torch.randn(40, OBSERVATION_LAYOUT.size)
+    masks = net.dropout_masks((40,), np.random.default_rng(0))
+    dq = torch.randn(40, 9)
+    (reference(x, masks) * dq).sum().backward()  # d/dq of sum(q * dq) = dq
+    trainer = QNetTrainer(net, 1e-3)
+    q = trainer.forward(x, masks)
+    trainer.backward(dq)
+    with torch.no_grad():
+        assert torch.allclose(q, reference(x, masks), atol=1e-6)
+    for g, p in zip(trainer.grads, reference.parameters(), strict=True):
+        assert g.shape == p.shape and torch.allclose(g, p.grad, atol=1e-6)
+    assert trainer.grad.abs().sum() > 0 and (masks[0] == 0).any()
+
+
+def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
+                        rng: np.random.Generator, expert_actions: torch.Tensor | None) -> torch.Tensor:
+    """The reference for `td_updates`: the loss of each minibatch built with autograd, stepped with
+    torch.optim (the loop `td_updates` replaced)."""
+    y = td_targets(target, batches, cfg)
+    drop1, drop2 = net.dropout_masks(tuple(y.shape), rng)
+    losses = torch.empty(len(y))
+    for j in range(len(y)):
+        q_all = net(batches.obs[j], (drop1[j], drop2[j]))
+        q = q_all.gather(1, batches.actions[j][:, None]).squeeze(1)
+        loss = F.mse_loss(q, y[j]) if cfg.loss == "mse" else F.smooth_l1_loss(q, y[j])
+        if expert_actions is not None:
+            a_e = expert_actions[j][:, None]
+            margins = torch.full_like(q_all, cfg.margin).scatter_(1, a_e, 0.0)
+            loss = loss + cfg.margin_weight * ((q_all + margins).max(1).values - q_all.gather(1, a_e).squeeze(1)).mean()
+        opt.zero_grad()
+        loss.backward()
+        if cfg.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+        opt.step()
+        losses[j] = loss.detach()
+    return losses
+
+
+@pytest.mark.parametrize("loss, max_grad_norm, margin_weight, masked",
+                         [("mse", 0.0, 1.0, False), ("huber", 0.5, 0.0, True), ("mse", 0.0, 0.0, False)])
+def test_td_updates_equal_the_autograd_loop(loss, max_grad_norm, margin_weight, masked):
+    """The written-out gradient steps give the autograd loop's losses and weights (torch.optim.Adam)."""
+    cfg = DQNConfig(loss=loss, max_grad_norm=max_grad_norm, margin_weight=margin_weight, masked=masked, lr=1e-3)
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
+    target = copy.deepcopy(net).eval()
+    reference = copy.deepcopy(net)
+    rescale_outputs(target, 0.5, -1.0)
+    batches, experts = random_burst(60, 64, OBSERVATION_LAYOUT.size, seed=1)
+    guide = experts if margin_weight else None
+    opt = torch.optim.Adam(reference.parameters(), lr=cfg.lr, foreach=False)
+    expected = autograd_td_updates(reference, target, opt, batches, cfg, np.random.default_rng(5), guide)
+    losses = td_updates(QNetTrainer(net, cfg.lr, cfg.max_grad_norm), target, batches, cfg,
+                        np.random.default_rng(5), guide)
+    assert losses.shape == (60,) and torch.allclose(losses, expected, atol=1e-6)
+    assert not torch.allclose(losses[-1], losses[0])  # the steps moved the network
+    for name, p in reference.state_dict().items():
+        assert torch.allclose(net.state_dict()[name], p, atol=1e-6), name
+    fused = copy.deepcopy(net)  # the fused Adam of the former loop: the same up to rounding
+    fused_losses = autograd_td_updates(fused, target, torch.optim.Adam(fused.parameters(), lr=cfg.lr, fused=True),
+                                       batches, cfg, np.random.default_rng(6), guide)
+    again = td_updates(QNetTrainer(copy.deepcopy(net), cfg.lr, cfg.max_grad_norm), target, batches, cfg,
+                       np.random.default_rng(6), guide)
+    assert torch.allclose(again[:5], fused_losses[:5], atol=1e-5)
+
+
+def test_fit_classifier_equals_the_autograd_loop():
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
+    reference = copy.deepcopy(net)
+    rng = np.random.default_rng(0)
+    obs = rng.random((300, OBSERVATION_LAYOUT.size), dtype=np.float32)
+    labels = obs[:, :9].argmax(1)  # learnable labels
+    cfg = DAggerConfig(epochs=3, batch_size=64)
+    loss, accuracy = fit_classifier(QNetTrainer(net, cfg.lr), obs, labels, cfg, torch.Generator().manual_seed(1),
+                                    np.random.default_rng(2))
+    opt = torch.optim.Adam(reference.parameters(), lr=cfg.lr, foreach=False)
+    gen, drop_rng = torch.Generator().manual_seed(1), np.random.default_rng(2)
+    x, y = torch.as_tensor(obs), torch.as_tensor(labels)
+    for _ in range(cfg.epochs):  # the autograd loop fit_classifier replaced
+        order = torch.randperm(len(x), generator=gen)
+        drop1, drop2 = reference.dropout_masks((len(x),), drop_rng)
+        total = 0.0
+        for start in range(0, len(x), cfg.batch_size):
+            b = order[start:start + cfg.batch_size]
+            step_loss = F.cross_entropy(reference(x[b], (drop1[start:start + 64], drop2[start:start + 64])), y[b])
+            opt.zero_grad()
+            step_loss.backward()
+            opt.step()
+            total += float(step_loss.detach()) * len(b)
+    assert loss == pytest.approx(total / len(x), abs=1e-6) and loss < np.log(9)
+    for name, p in reference.state_dict().items():
+        assert torch.allclose(net.state_dict()[name], p, atol=1e-6), name
+    assert accuracy == float((reference.greedy(obs) == labels).mean()) > 1 / 9 + 0.05
+
+
+def test_trainer_clips_like_clip_grad_norm_and_saves_its_weights(tmp_path):
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 16, 8, 0.0))
+    reference = copy.deepcopy(net)
+    x, dq = torch.randn(32, OBSERVATION_LAYOUT.size), 100 * torch.randn(32, 9)
+    masks = net.dropout_masks((32,), np.random.default_rng(0))
+    (reference(x, masks) * dq).sum().backward()
+    total = torch.nn.utils.clip_grad_norm_(reference.parameters(), 0.1)
+    torch.optim.SGD(reference.parameters(), lr=1.0).step()  # one Adam step of lr is sign-like: compare g directly
+    trainer = QNetTrainer(net, 1e-2, max_grad_norm=0.1)
+    trainer.forward(x, masks)
+    trainer.step(dq)
+    assert total > 1 and torch.linalg.vector_norm(trainer.grad) == pytest.approx(0.1, rel=1e-4)
+    assert torch.allclose(trainer.grad, torch.cat([p.grad.reshape(-1) for p in reference.parameters()]), atol=1e-6)
+    net.save(tmp_path / "net")  # the parameters are views of one vector: saved and reloaded all the same
+    loaded = QNetwork.load(tmp_path / "net")
+    assert all(torch.equal(v, net.state_dict()[k]) for k, v in loaded.state_dict().items())
+    assert not torch.equal(loaded.net[0].weight, reference.net[0].weight)  # the step changed the weights
+
+
+def test_subnormals_are_flushed_inside_the_block_only():
+    tiny = torch.tensor([1e-39])  # subnormal in float32
+    with subnormals_flushed():
+        assert (tiny * 1.0).item() == 0.0
+    assert (tiny * 1.0).item() > 0.0
 
 
 def test_dropout_masks_are_the_training_mode_dropout():
@@ -272,7 +410,7 @@ def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> tupl
     eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
     rescale_outputs(net, cfg.logit_scale, evaluate_policy(QPolicy(net), eval_env, eval_seed).reward)
     target = copy.deepcopy(net).eval()
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
+    trainer = QNetTrainer(net, cfg.lr, cfg.max_grad_norm)
     rng, gen = np.random.default_rng(cfg.seed + 1000), torch.Generator().manual_seed(cfg.seed + 1000)
     drop_rng = np.random.default_rng(cfg.seed + 2000)
     buf = ReplayBuffer(cfg.buffer_size, layout.size)
@@ -290,7 +428,7 @@ def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> tupl
         if episode % cfg.train_every_episodes == 0 and buf.size >= cfg.learning_starts:
             batches = buf.sample(cfg.batch_size, gen, cfg.gradient_steps)
             labels = expert.act(batches.obs.reshape(-1, layout.size).numpy()).reshape(batches.actions.shape)
-            td_updates(net, target, opt, batches, cfg, drop_rng, torch.from_numpy(labels))
+            td_updates(trainer, target, batches, cfg, drop_rng, torch.from_numpy(labels))
         if episode % cfg.target_sync_episodes == 0:
             target.load_state_dict(net.state_dict())
     return success, evaluate_policy(QPolicy(net), eval_env, eval_seed).success

@@ -42,7 +42,7 @@ from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
 from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_policy
-from corpus_tools.policy.qnet import QNetConfig, QNetwork
+from corpus_tools.policy.qnet import QNetConfig, QNetTrainer, QNetwork, subnormals_flushed
 from corpus_tools.simulator.usermodel import UserPolicy
 
 HISTORY_COLUMNS = ("episode", "beta", "loss", "train_accuracy", "dataset_size", "expert_agreement",
@@ -140,30 +140,30 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
     return np.concatenate(seen), np.concatenate(labels), stats
 
 
-def _fit(net: QNetwork, opt: torch.optim.Optimizer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
-         gen: torch.Generator, rng: np.random.Generator) -> tuple[float, float]:
+def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig, gen: torch.Generator,
+         rng: np.random.Generator) -> tuple[float, float]:
     """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
     fresh random order each epoch (dropout masks of an epoch drawn at once from `rng`); (last
-    epoch's mean loss, accuracy on D). The loss is summed as a tensor and read once, at the end."""
+    epoch's mean loss, accuracy on D). The gradient of a minibatch's mean cross-entropy with
+    respect to the logits q is (softmax(q) - onehot(y)) / B; the epoch's loss is computed once, at
+    its end, from the logits its steps saw."""
     x = torch.as_tensor(obs)
     y = torch.as_tensor(labels, dtype=torch.int64)
-    net.train()
-    total = torch.zeros(())
-    for _ in range(cfg.epochs):
-        order = torch.randperm(len(x), generator=gen)
-        xs, ys = x[order], y[order]
-        drop1, drop2 = net.dropout_masks((len(x),), rng)
-        total = torch.zeros(())
-        for start in range(0, len(x), cfg.batch_size):
-            b = slice(start, start + cfg.batch_size)
-            xb, yb = xs[b], ys[b]
-            loss = F.cross_entropy(net(xb, (drop1[b], drop2[b])), yb)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            total += loss.detach() * len(yb)
+    net = trainer.net.train()
+    logits = torch.empty(len(x), N_ACTIONS)
+    with subnormals_flushed():
+        for _ in range(cfg.epochs):
+            order = torch.randperm(len(x), generator=gen)
+            xs, ys = x[order], y[order]
+            onehot = F.one_hot(ys, N_ACTIONS).float()
+            drop1, drop2 = net.dropout_masks((len(x),), rng)
+            for start in range(0, len(x), cfg.batch_size):
+                b = slice(start, start + cfg.batch_size)
+                q = trainer.forward(xs[b], (drop1[b], drop2[b]), out=logits[b])
+                trainer.step(torch.softmax(q, 1).sub_(onehot[b]).div_(len(q)))
+    loss = float(F.cross_entropy(logits, ys))
     accuracy = float((net.greedy(obs) == labels).mean())
-    return float(total) / len(x), accuracy
+    return loss, accuracy
 
 
 def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = None, user: UserPolicy | None = None,
@@ -179,7 +179,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
     gen = torch.Generator().manual_seed(cfg.seed)  # minibatch order
     drop_rng = np.random.default_rng([cfg.seed, 1])  # dropout masks
     net = QNetwork(QNetConfig(layout.size, N_ACTIONS, cfg.hidden1, cfg.hidden2, cfg.dropout))
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
+    trainer = QNetTrainer(net, cfg.lr)
     env = BatchedFindTaskEnv(cfg.rollouts, cfg.env, inv, user, autoreset=False)
     eval_env = BatchedFindTaskEnv(cfg.eval_rollouts, cfg.env, inv, user, autoreset=False)
     data_obs = np.zeros((0, layout.size), np.float32)
@@ -190,7 +190,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
         seen, labels, stats = _collect(env, net, expert, beta, int(rng.integers(2**31)), rng)
         data_obs = np.concatenate([data_obs, seen])
         data_y = np.concatenate([data_y, labels])
-        loss, accuracy = _fit(net, opt, data_obs, data_y, cfg, gen, drop_rng)
+        loss, accuracy = fit_classifier(trainer, data_obs, data_y, cfg, gen, drop_rng)
         ev = evaluate_policy(QPolicy(net), eval_env, EVAL_SEED_OFFSET + cfg.seed)
         row = {"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
                "dataset_size": len(data_y), **stats, **ev.as_dict("eval_")}

@@ -37,8 +37,10 @@ Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
   episodes are counted in the order they end, and epsilon follows that count.
 Each optimisation draws its K minibatches and their dropout masks at once, computes their TD
 targets in one pass of the (frozen) target network and the margin term's expert labels in one
-table lookup, then runs the K gradient steps; losses stay tensors until a metrics window reads
-them.
+table lookup, then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
+q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, no autograd); the
+K losses are computed at once from the outputs the steps saw and stay tensors until a metrics
+window reads them.
 
 Schedules (`DQNConfig`):
 - paper: every C = 500 finished episodes run K = 500 minibatch updates (batch 128, Adam
@@ -73,7 +75,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from tqdm import tqdm
 
 from corpus_tools.core.config import Inventory, section_from_dict
@@ -89,7 +90,7 @@ from corpus_tools.policy.policies import (
     QPolicy,
     evaluate_policy,
 )
-from corpus_tools.policy.qnet import QNetConfig, QNetwork
+from corpus_tools.policy.qnet import QNetConfig, QNetTrainer, QNetwork, subnormals_flushed
 from corpus_tools.simulator.usermodel import UserPolicy
 
 PRESETS = ("paper", "alternative", "cold")
@@ -273,39 +274,49 @@ def td_targets(target: QNetwork, batch: Batch, cfg: DQNConfig) -> torch.Tensor:
     return batch.rewards + cfg.gamma * (1.0 - batch.dones) * q_next.max(dim=-1).values
 
 
-def td_loss(net: QNetwork, obs: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
-            expert_actions: torch.Tensor | None = None,
-            masks: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
-    """The loss of one minibatch: TD error (squared or Huber) plus the margin term when the expert's
-    actions on its states are given (module docstring); `masks`: the network's dropout masks."""
-    q_all = net(obs, masks)
-    q = q_all.gather(1, actions[:, None]).squeeze(1)
-    loss = F.mse_loss(q, y) if cfg.loss == "mse" else F.smooth_l1_loss(q, y)
+def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
+              expert_actions: torch.Tensor | None = None) -> torch.Tensor:
+    """The loss of each minibatch ([k] from outputs q [k, B, A], actions [k, B], targets y [k, B]):
+    TD error (squared or Huber) plus the margin term when the expert's actions on its states are
+    given (module docstring)."""
+    err = q.gather(-1, actions[..., None]).squeeze(-1) - y
+    loss = (err.square() if cfg.loss == "mse" else torch.where(err.abs() < 1, 0.5 * err.square(), err.abs() - 0.5))
+    loss = loss.mean(-1)
     if expert_actions is not None:
-        margins = torch.full_like(q_all, cfg.margin).scatter_(1, expert_actions[:, None], 0.0)
-        q_expert = q_all.gather(1, expert_actions[:, None]).squeeze(1)
-        loss = loss + cfg.margin_weight * ((q_all + margins).max(dim=1).values - q_expert).mean()
+        margins = torch.full_like(q, cfg.margin).scatter_(-1, expert_actions[..., None], 0.0)
+        q_expert = q.gather(-1, expert_actions[..., None]).squeeze(-1)
+        loss = loss + cfg.margin_weight * ((q + margins).max(dim=-1).values - q_expert).mean(-1)
     return loss
 
 
-def td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
-               rng: np.random.Generator, expert_actions: torch.Tensor | None = None) -> torch.Tensor:
+def td_updates(trainer: QNetTrainer, target: QNetwork, batches: Batch, cfg: DQNConfig, rng: np.random.Generator,
+               expert_actions: torch.Tensor | None = None) -> torch.Tensor:
     """One gradient step per minibatch of `batches` ([k, B]), in order, with the dropout masks of all
-    k drawn from `rng` at once; returns the k losses as a tensor (read by the caller once per
-    metrics window, not per step)."""
+    k drawn from `rng` at once; returns the k losses (`td_losses` of the outputs the steps saw) as a
+    tensor, read by the caller once per metrics window, not per step.
+
+    ∂loss/∂q of one minibatch, written out for `QNetTrainer.step`: on the taken action's column
+    2 (q - y) / B (squared error) or clamp(q - y, -1, 1) / B (Huber); with the margin term, plus
+    margin_weight / B at argmax_a [q + margin (a != a_E)] and minus margin_weight / B at a_E."""
     y = td_targets(target, batches, cfg)
-    drop1, drop2 = net.dropout_masks(tuple(y.shape), rng)
-    losses = torch.empty(len(y))
-    for j in range(len(y)):
-        guide = None if expert_actions is None else expert_actions[j]
-        loss = td_loss(net, batches.obs[j], batches.actions[j], y[j], cfg, guide, (drop1[j], drop2[j]))
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.max_grad_norm:
-            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-        opt.step()
-        losses[j] = loss.detach()
-    return losses
+    k, b = y.shape
+    drop1, drop2 = trainer.net.dropout_masks((k, b), rng)
+    taken = torch.zeros(k, b, N_ACTIONS).scatter_(-1, batches.actions[..., None], (2.0 if cfg.loss == "mse" else 1.0) / b)
+    if expert_actions is not None:
+        margins = torch.full((k, b, N_ACTIONS), cfg.margin).scatter_(-1, expert_actions[..., None], 0.0)
+        to_expert = torch.zeros(k, b, N_ACTIONS).scatter_(-1, expert_actions[..., None], -cfg.margin_weight / b)
+        to_best = torch.full((b, 1), cfg.margin_weight / b)
+    q = torch.empty(k, b, N_ACTIONS)  # every step's outputs, for the losses
+    with subnormals_flushed():
+        for j in range(k):
+            err = trainer.forward(batches.obs[j], (drop1[j], drop2[j]), out=q[j]) - y[j, :, None]
+            if cfg.loss == "huber":
+                err.clamp_(-1.0, 1.0)
+            dq = err.mul_(taken[j])
+            if expert_actions is not None:
+                dq.add_(to_expert[j]).scatter_add_(1, (q[j] + margins[j]).argmax(1, keepdim=True), to_best)
+            trainer.step(dq)
+    return td_losses(q, batches.actions, y, cfg, expert_actions)
 
 
 # --------------------------------------------------------------------------- training loop
@@ -407,7 +418,6 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     net = initial_network(cfg, layout.size, init)
     if net.cfg.obs_dim != layout.size or net.cfg.n_actions != N_ACTIONS:
         raise ValueError("the initial network does not fit this observation / action space")
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
     rng = np.random.default_rng(cfg.seed)  # environment seeds and exploration
     gen = torch.Generator().manual_seed(cfg.seed)  # replay minibatches
     drop_rng = np.random.default_rng([cfg.seed, 1])  # dropout masks
@@ -424,6 +434,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         offset = cfg.value_offset if cfg.value_offset is not None else initial_eval["eval_reward"]
         rescale_outputs(net, cfg.logit_scale, offset)
     target = copy.deepcopy(net).eval()
+    trainer = QNetTrainer(net, cfg.lr, cfg.max_grad_norm)
     records = _Episodes()
     windows: list[dict[str, Any]] = []
     losses: list[torch.Tensor] = []  # of the current window, read when it is logged
@@ -451,7 +462,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
             if margin:
                 labels = expert.act(batches.obs.reshape(-1, layout.size).numpy())
                 guide = torch.from_numpy(labels.reshape(k, cfg.batch_size))
-            losses.append(td_updates(net, target, opt, batches, cfg, drop_rng, guide))
+            losses.append(td_updates(trainer, target, batches, cfg, drop_rng, guide))
             updates += k
 
     def reached(before: int, now: int) -> None:

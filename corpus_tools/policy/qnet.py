@@ -3,7 +3,8 @@
     q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
 
 drop(h) = h * m / (1 - p), m ~ Bernoulli(1 - p), in training; the identity in evaluation. The
-trainers draw the masks of a whole burst of gradient steps at once (`dropout_masks`).
+trainers draw the masks of a whole burst of gradient steps at once (`dropout_masks`) and step
+the network with `QNetTrainer`: its backward pass and Adam written out, without autograd.
 
 Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
 a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
@@ -14,6 +15,9 @@ configured network exactly, or hold NaN/inf values.
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -62,9 +66,11 @@ class QNetwork(nn.Module):
         draws them several times faster than torch's CPU one, which dominated a gradient step."""
         keep = 1.0 - self.cfg.dropout
         scale = np.float32(1.0 / keep)
-        m1, m2 = ((rng.random((*shape, h), dtype=np.float32) < keep) * scale
-                  for h in (self.cfg.hidden1, self.cfg.hidden2))
-        return torch.from_numpy(m1), torch.from_numpy(m2)
+        masks = []
+        for h in (self.cfg.hidden1, self.cfg.hidden2):
+            u = rng.random((*shape, h), dtype=np.float32)
+            masks.append(torch.from_numpy(np.multiply(u < keep, scale, out=u)))  # in place: u becomes the mask
+        return masks[0], masks[1]
 
     @torch.no_grad()
     def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -82,7 +88,8 @@ class QNetwork(nn.Module):
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / ".model.safetensors.tmp"
-        save_file({k: v.detach().contiguous() for k, v in self.state_dict().items()}, str(tmp))
+        # clone: under a QNetTrainer the parameters are views of one shared vector, which safetensors refuses
+        save_file({k: v.detach().clone() for k, v in self.state_dict().items()}, str(tmp))
         tmp.replace(folder / WEIGHTS_FILE)
         meta = {"qnet": asdict(self.cfg), "weights_sha256": sha256_file(folder / WEIGHTS_FILE), **(extra or {})}
         atomic_write_text(json.dumps(meta, indent=2, sort_keys=True), folder / "config.json")
@@ -105,3 +112,94 @@ class QNetwork(nn.Module):
             raise InputError(folder, f"not a Q-network checkpoint ({exc.__class__.__name__}: {exc})") from None
         net.eval()
         return net
+
+
+@contextmanager
+def subnormals_flushed() -> Iterator[None]:
+    """Flush subnormal floats (|x| < 1.2e-38) to zero inside the block, then back to torch's default.
+
+    Adam's first moment of a weight whose gradient stays 0 (a unit dropped or silent on every
+    row) decays by beta1 per step into the subnormal range, where this CPU's arithmetic is tens
+    of times slower: about a fifth of a gradient step's time late in a burst. Flushed, such a
+    moment becomes 0 a few steps earlier; the weight moves by less than its rounding either way."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
+class QNetTrainer:
+    """Adam steps of a `QNetwork` with the backward pass written out instead of autograd.
+
+    Under autograd and torch.optim a gradient step of this small network cost about 2 ms on one
+    core, mostly per-operation dispatch and graph bookkeeping; written out it is about 30 tensor
+    operations. With the dropout masks m1, m2 of the step (`QNetwork.dropout_masks`):
+
+        forward    z1 = x W1ᵀ + b1    h1 = relu(z1) m1    z2 = h1 W2ᵀ + b2    h2 = relu(z2) m2
+                   q = h2 W3ᵀ + b3
+        backward   given dq = ∂L/∂q (the caller's loss), with d_k = ∂h_k/∂z_k = 1[z_k > 0] m_k:
+                   dW3 = dqᵀ h2     db3 = Σ_rows dq     dz2 = (dq W3) d2
+                   dW2 = dz2ᵀ h1    db2 = Σ_rows dz2    dz1 = (dz2 W2) d1
+                   dW1 = dz1ᵀ x     db1 = Σ_rows dz1
+        clipping   g *= min(1, max_grad_norm / (|g| + 1e-6))      (clip_grad_norm_; 0 = off)
+        Adam       t += 1    m = β1 m + (1 - β1) g    v = β2 v + (1 - β2) g²
+                   θ -= lr / (1 - β1^t) · m / (sqrt(v / (1 - β2^t)) + eps)    (torch.optim.Adam)
+
+    θ and g are one flat vector each; the network's parameters become views of θ, so the network
+    (greedy actions, state_dict, save) always holds the current weights.
+    """
+
+    def __init__(self, net: QNetwork, lr: float, max_grad_norm: float = 0.0,
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:
+        self.net, self.lr, self.max_grad_norm, self.betas, self.eps = net, lr, max_grad_norm, betas, eps
+        fc1, _, _, fc2, _, _, out = net.net
+        params = [p for layer in (fc1, fc2, out) for p in (layer.weight, layer.bias)]
+        self.theta = torch.cat([p.detach().reshape(-1) for p in params])
+        self.grad, self.m, self.v = (torch.zeros_like(self.theta) for _ in range(3))
+        self.t = 0
+        self.w1, self.b1, self.w2, self.b2, self.w3, self.b3 = self._views(self.theta, params)
+        self.grads = self._views(self.grad, params)
+        for p, view in zip(params, (self.w1, self.b1, self.w2, self.b2, self.w3, self.b3), strict=True):
+            p.data = view
+        self._saved: tuple[torch.Tensor, ...] = ()
+
+    @staticmethod
+    def _views(flat: torch.Tensor, like: list[torch.Tensor]) -> list[torch.Tensor]:
+        sizes = [p.numel() for p in like]
+        return [v.view_as(p) for v, p in zip(flat.split(sizes), like, strict=True)]
+
+    def forward(self, x: torch.Tensor, masks: tuple[torch.Tensor, torch.Tensor],
+                out: torch.Tensor | None = None) -> torch.Tensor:
+        """q of a training minibatch (written into `out` if given); keeps what `step` needs."""
+        r1 = torch.relu(torch.addmm(self.b1, x, self.w1.t()))
+        h1, d1 = r1 * masks[0], torch.sign(r1).mul_(masks[0])  # sign(relu(z)) = 1[z > 0]
+        r2 = torch.relu(torch.addmm(self.b2, h1, self.w2.t()))
+        h2, d2 = r2 * masks[1], torch.sign(r2).mul_(masks[1])
+        self._saved = (x, h1, d1, h2, d2)
+        return torch.addmm(self.b3, h2, self.w3.t(), out=out)
+
+    def backward(self, dq: torch.Tensor) -> None:
+        """g = ∂L/∂θ of the last `forward`, given dq = ∂L/∂q."""
+        x, h1, d1, h2, d2 = self._saved
+        gw1, gb1, gw2, gb2, gw3, gb3 = self.grads
+        torch.mm(dq.t(), h2, out=gw3)
+        torch.sum(dq, 0, out=gb3)
+        dz2 = torch.mm(dq, self.w3).mul_(d2)
+        torch.mm(dz2.t(), h1, out=gw2)
+        torch.sum(dz2, 0, out=gb2)
+        dz1 = torch.mm(dz2, self.w2).mul_(d1)
+        torch.mm(dz1.t(), x, out=gw1)
+        torch.sum(dz1, 0, out=gb1)
+
+    def step(self, dq: torch.Tensor) -> None:
+        """One gradient step: backward from dq, clipping, Adam."""
+        self.backward(dq)
+        g, (beta1, beta2) = self.grad, self.betas
+        if self.max_grad_norm:
+            g.mul_((self.max_grad_norm / (torch.linalg.vector_norm(g) + 1e-6)).clamp_(max=1.0))
+        self.t += 1
+        self.m.lerp_(g, 1 - beta1)
+        self.v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
+        denom = self.v.sqrt().div_(math.sqrt(1 - beta2 ** self.t)).add_(self.eps)
+        self.theta.addcdiv_(self.m, denom, value=-self.lr / (1 - beta1 ** self.t))

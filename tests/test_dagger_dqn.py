@@ -21,12 +21,18 @@ from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
-from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, fit_classifier, train_dagger
+from corpus_tools.policy.dagger import (
+    HISTORY_COLUMNS,
+    DAggerConfig,
+    fit_classifier,
+    train_dagger,
+)
 from corpus_tools.policy.dqn import (
     WINDOW_COLUMNS,
     Batch,
     DQNConfig,
     ReplayBuffer,
+    burst_targets,
     epsilon_greedy,
     initial_network,
     masks_of,
@@ -44,7 +50,12 @@ from corpus_tools.policy.policies import (
     RandomPolicy,
     evaluate_policy,
 )
-from corpus_tools.policy.qnet import QNetConfig, QNetTrainer, QNetwork, subnormals_flushed
+from corpus_tools.policy.qnet import (
+    QNetConfig,
+    QNetTrainer,
+    QNetwork,
+    subnormals_flushed,
+)
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 TINY_DAGGER = DAggerConfig(episodes=4, rollouts=32, epochs=4, batch_size=64, eval_rollouts=100, init_episode=3)
@@ -138,13 +149,32 @@ def test_replay_buffer_is_a_ring():
     buf = ReplayBuffer(5, 2)
     for start in (0, 3, 6):
         x = np.arange(start, start + 3, dtype=np.float32)
-        buf.add(np.stack([x, x], 1), x.astype(np.int64), x, np.stack([x, x], 1), np.zeros(3), np.ones((3, 9), bool))
+        buf.add(np.stack([x, x], 1), x.astype(np.int64), x, np.stack([x, x], 1), np.zeros(3), np.ones((3, 9), bool),
+                x.astype(np.int64) % 9)
     assert buf.size == 5 and sorted(buf.data.actions.tolist()) == [4, 5, 6, 7, 8]  # the oldest were replaced
-    batch = buf.sample(64, torch.Generator().manual_seed(0), k=3)
+    i = buf.draw(64, torch.Generator().manual_seed(0), k=3)
+    batch = buf.rows(i)
     assert batch.obs.shape == (3, 64, 2) and set(batch.actions.flatten().tolist()) <= {4, 5, 6, 7, 8}
     assert torch.equal(batch.rewards, batch.actions.float()) and torch.equal(batch.obs[..., 0], batch.rewards)
-    again = buf.sample(64, torch.Generator().manual_seed(0), k=3)
-    assert torch.equal(again.actions, batch.actions)  # seeded index draws
+    assert torch.equal(batch.expert_actions, batch.actions % 9)
+    assert torch.equal(buf.draw(64, torch.Generator().manual_seed(0), k=3), i)  # seeded index draws
+    buf.add(np.zeros((1, 2)), np.zeros(1, np.int64), np.zeros(1), np.zeros((1, 2)), np.zeros(1), np.ones((1, 9), bool))
+    assert buf.data.expert_actions[buf.pos - 1] == 0  # no expert: 0
+
+
+def test_burst_targets_equal_the_targets_of_every_draw():
+    torch.manual_seed(0)
+    buf = ReplayBuffer(300, OBSERVATION_LAYOUT.size)
+    rng = np.random.default_rng(0)
+    n, d = 250, OBSERVATION_LAYOUT.size
+    buf.add(rng.random((n, d), dtype=np.float32), rng.integers(0, 9, n), rng.normal(size=n),
+            rng.random((n, d), dtype=np.float32), rng.random(n) < 0.2, rng.random((n, 9)) < 0.6)
+    target = QNetwork(QNetConfig(d, 9)).eval()
+    i = buf.draw(32, torch.Generator().manual_seed(1), k=20)  # 640 draws of 250 rows
+    for masked in (False, True):
+        cfg = DQNConfig(masked=masked)
+        expected = td_targets(target, buf.rows(i), cfg)
+        assert expected.shape == (20, 32) and torch.allclose(burst_targets(target, buf, i, cfg), expected, atol=1e-6)
 
 
 def test_td_updates_move_q_to_the_bellman_target():
@@ -159,22 +189,23 @@ def test_td_updates_move_q_to_the_bellman_target():
     trainer = QNetTrainer(net, cfg.lr)
     s = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
     one = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
-           torch.ones(2, 9, dtype=torch.bool))
+           torch.ones(2, 9, dtype=torch.bool), torch.zeros(2, dtype=torch.int64))
     batches = Batch(*(x.expand(300, *x.shape) for x in one))  # 300 steps on the same minibatch
-    losses = td_updates(trainer, target.eval(), batches, cfg, np.random.default_rng(0))
+    y = td_targets(target.eval(), batches, cfg)
+    losses = td_updates(trainer, batches.obs, batches.actions, y, cfg, np.random.default_rng(0))
     q = net(s).detach()
     assert losses.shape == (300,) and losses[-1] < 1e-3 < losses[0]
     assert q[0, 3].item() == pytest.approx(-1 + 0.5 * 4, abs=0.05)  # bootstraps
     assert q[1, 5].item() == pytest.approx(2.0, abs=0.05)  # terminal: no bootstrap
 
 
-def random_burst(k: int, b: int, obs_dim: int, seed: int) -> tuple[Batch, torch.Tensor]:
-    """k minibatches of b random transitions and random expert labels."""
+def random_burst(k: int, b: int, obs_dim: int, seed: int) -> Batch:
+    """k minibatches of b random transitions with random expert labels."""
     g = torch.Generator().manual_seed(seed)
-    batches = Batch(torch.rand(k, b, obs_dim, generator=g), torch.randint(0, 9, (k, b), generator=g),
-                    torch.randn(k, b, generator=g), torch.rand(k, b, obs_dim, generator=g),
-                    (torch.rand(k, b, generator=g) < 0.2).float(), torch.rand(k, b, 9, generator=g) < 0.7)
-    return batches, torch.randint(0, 9, (k, b), generator=g)
+    return Batch(torch.rand(k, b, obs_dim, generator=g), torch.randint(0, 9, (k, b), generator=g),
+                 torch.randn(k, b, generator=g), torch.rand(k, b, obs_dim, generator=g),
+                 (torch.rand(k, b, generator=g) < 0.2).float(), torch.rand(k, b, 9, generator=g) < 0.7,
+                 torch.randint(0, 9, (k, b), generator=g))
 
 
 def test_trainer_backward_equals_autograd():
@@ -229,11 +260,12 @@ def test_td_updates_equal_the_autograd_loop(loss, max_grad_norm, margin_weight, 
     target = copy.deepcopy(net).eval()
     reference = copy.deepcopy(net)
     rescale_outputs(target, 0.5, -1.0)
-    batches, experts = random_burst(60, 64, OBSERVATION_LAYOUT.size, seed=1)
-    guide = experts if margin_weight else None
+    batches = random_burst(60, 64, OBSERVATION_LAYOUT.size, seed=1)
+    guide = batches.expert_actions if margin_weight else None
     opt = torch.optim.Adam(reference.parameters(), lr=cfg.lr, foreach=False)
     expected = autograd_td_updates(reference, target, opt, batches, cfg, np.random.default_rng(5), guide)
-    losses = td_updates(QNetTrainer(net, cfg.lr, cfg.max_grad_norm), target, batches, cfg,
+    y = td_targets(target, batches, cfg)
+    losses = td_updates(QNetTrainer(net, cfg.lr, cfg.max_grad_norm), batches.obs, batches.actions, y, cfg,
                         np.random.default_rng(5), guide)
     assert losses.shape == (60,) and torch.allclose(losses, expected, atol=1e-6)
     assert not torch.allclose(losses[-1], losses[0])  # the steps moved the network
@@ -242,8 +274,8 @@ def test_td_updates_equal_the_autograd_loop(loss, max_grad_norm, margin_weight, 
     fused = copy.deepcopy(net)  # the fused Adam of the former loop: the same up to rounding
     fused_losses = autograd_td_updates(fused, target, torch.optim.Adam(fused.parameters(), lr=cfg.lr, fused=True),
                                        batches, cfg, np.random.default_rng(6), guide)
-    again = td_updates(QNetTrainer(copy.deepcopy(net), cfg.lr, cfg.max_grad_norm), target, batches, cfg,
-                       np.random.default_rng(6), guide)
+    again = td_updates(QNetTrainer(copy.deepcopy(net), cfg.lr, cfg.max_grad_norm), batches.obs, batches.actions, y,
+                       cfg, np.random.default_rng(6), guide)
     assert torch.allclose(again[:5], fused_losses[:5], atol=1e-5)
 
 
@@ -422,13 +454,13 @@ def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> tupl
             actions = epsilon_greedy(net.greedy(obs), info["action_mask"].astype(bool), cfg.epsilon(episode - 1),
                                      False, rng)
             next_obs, rewards, term, _, info = env.step(actions)
-            buf.add(obs, actions, rewards, next_obs, term, masks_of(next_obs, codec))
+            buf.add(obs, actions, rewards, next_obs, term, masks_of(next_obs, codec), expert.act(obs))
             success[episode - 1] |= term[0]
             obs = next_obs
         if episode % cfg.train_every_episodes == 0 and buf.size >= cfg.learning_starts:
-            batches = buf.sample(cfg.batch_size, gen, cfg.gradient_steps)
-            labels = expert.act(batches.obs.reshape(-1, layout.size).numpy()).reshape(batches.actions.shape)
-            td_updates(trainer, target, batches, cfg, drop_rng, torch.from_numpy(labels))
+            batches = buf.rows(buf.draw(cfg.batch_size, gen, cfg.gradient_steps))
+            td_updates(trainer, batches.obs, batches.actions, td_targets(target, batches, cfg), cfg, drop_rng,
+                       batches.expert_actions)
         if episode % cfg.target_sync_episodes == 0:
             target.load_state_dict(net.state_dict())
     return success, evaluate_policy(QPolicy(net), eval_env, eval_seed).success

@@ -42,7 +42,12 @@ from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
 from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_policy
-from corpus_tools.policy.qnet import QNetConfig, QNetTrainer, QNetwork, subnormals_flushed
+from corpus_tools.policy.qnet import (
+    QNetConfig,
+    QNetTrainer,
+    QNetwork,
+    subnormals_flushed,
+)
 from corpus_tools.simulator.usermodel import UserPolicy
 
 HISTORY_COLUMNS = ("episode", "beta", "loss", "train_accuracy", "dataset_size", "expert_agreement",
@@ -140,8 +145,8 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
     return np.concatenate(seen), np.concatenate(labels), stats
 
 
-def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig, gen: torch.Generator,
-         rng: np.random.Generator) -> tuple[float, float]:
+def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
+                   gen: torch.Generator, rng: np.random.Generator) -> tuple[float, float]:
     """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
     fresh random order each epoch (dropout masks of an epoch drawn at once from `rng`); (last
     epoch's mean loss, accuracy on D). The gradient of a minibatch's mean cross-entropy with

@@ -36,8 +36,9 @@ Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
 - Per-step schedule (alternative): `n_envs` = 100 dialogues stepped together with autoreset;
   episodes are counted in the order they end, and epsilon follows that count.
 Each optimisation draws its K minibatches and their dropout masks at once, computes their TD
-targets in one pass of the (frozen) target network and the margin term's expert labels in one
-table lookup, then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
+targets in one pass of the (frozen) target network over the distinct transitions drawn (the
+corpus expert's action on each state, for the margin term, was stored with the transition by
+the rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
 q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, no autograd); the
 K losses are computed at once from the outputs the steps saw and stay tensors until a metrics
 window reads them.
@@ -90,7 +91,12 @@ from corpus_tools.policy.policies import (
     QPolicy,
     evaluate_policy,
 )
-from corpus_tools.policy.qnet import QNetConfig, QNetTrainer, QNetwork, subnormals_flushed
+from corpus_tools.policy.qnet import (
+    QNetConfig,
+    QNetTrainer,
+    QNetwork,
+    subnormals_flushed,
+)
 from corpus_tools.simulator.usermodel import UserPolicy
 
 PRESETS = ("paper", "alternative", "cold")
@@ -224,7 +230,8 @@ class DQNConfig:
 # --------------------------------------------------------------------------- replay memory
 
 class Batch(NamedTuple):
-    """Transitions (s, a, r, s', done, legal(s')) as tensors; one row each, or [k, B] for k minibatches."""
+    """Transitions (s, a, r, s', done, legal(s'), a_E) as tensors, a_E the corpus expert's action on s
+    (0 in a run without the expert); one row each, or [k, B] for k minibatches."""
 
     obs: torch.Tensor
     actions: torch.Tensor
@@ -232,33 +239,42 @@ class Batch(NamedTuple):
     next_obs: torch.Tensor
     dones: torch.Tensor
     next_mask: torch.Tensor
+    expert_actions: torch.Tensor
 
 
 class ReplayBuffer:
-    """Preallocated torch ring buffers of (s, a, r, s', done, legal(s')); the oldest transitions are
-    replaced first. Minibatches are uniform index draws (with replacement) from a seeded generator."""
+    """Preallocated torch ring buffers of (s, a, r, s', done, legal(s'), a_E); the oldest transitions
+    are replaced first. Minibatches are uniform index draws (with replacement) from a seeded
+    generator. a_E is stored with the transition: the rollouts query the expert on every visited
+    state anyway (for the agreement metric), so the margin term needs no second query."""
 
     def __init__(self, capacity: int, obs_dim: int, n_actions: int = N_ACTIONS) -> None:
         self.capacity = capacity
         self.data = Batch(torch.zeros(capacity, obs_dim), torch.zeros(capacity, dtype=torch.int64),
                           torch.zeros(capacity), torch.zeros(capacity, obs_dim), torch.zeros(capacity),
-                          torch.zeros(capacity, n_actions, dtype=torch.bool))
+                          torch.zeros(capacity, n_actions, dtype=torch.bool), torch.zeros(capacity, dtype=torch.int64))
         self.pos = 0
         self.size = 0
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-            dones: np.ndarray, next_mask: np.ndarray) -> None:
+            dones: np.ndarray, next_mask: np.ndarray, expert_actions: np.ndarray | None = None) -> None:
         """Append transitions given as numpy arrays (one row each)."""
         idx = torch.from_numpy((self.pos + np.arange(len(obs))) % self.capacity)
-        for store, x in zip(self.data, (obs, actions, rewards, next_obs, dones, next_mask), strict=True):
+        if expert_actions is None:
+            expert_actions = np.zeros(len(obs), np.int64)
+        columns = (obs, actions, rewards, next_obs, dones, next_mask, expert_actions)
+        for store, x in zip(self.data, columns, strict=True):
             store[idx] = torch.as_tensor(np.asarray(x), dtype=store.dtype)
         self.pos = int((self.pos + len(obs)) % self.capacity)
         self.size = min(self.size + len(obs), self.capacity)
 
-    def sample(self, batch_size: int, gen: torch.Generator, k: int = 1) -> Batch:
-        """k minibatches stacked on a leading axis [k, batch_size] (drawn at once for a burst of
-        updates on an unchanged buffer)."""
-        i = torch.randint(self.size, (k, batch_size), generator=gen)
+    def draw(self, batch_size: int, gen: torch.Generator, k: int = 1) -> torch.Tensor:
+        """Row indices of k minibatches [k, batch_size] (drawn at once for a burst of updates on an
+        unchanged buffer)."""
+        return torch.randint(self.size, (k, batch_size), generator=gen)
+
+    def rows(self, i: torch.Tensor) -> Batch:
+        """The transitions at indices `i` (any shape)."""
         return Batch(*(x[i] for x in self.data))
 
 
@@ -280,8 +296,10 @@ def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNC
     TD error (squared or Huber) plus the margin term when the expert's actions on its states are
     given (module docstring)."""
     err = q.gather(-1, actions[..., None]).squeeze(-1) - y
-    loss = (err.square() if cfg.loss == "mse" else torch.where(err.abs() < 1, 0.5 * err.square(), err.abs() - 0.5))
-    loss = loss.mean(-1)
+    if cfg.loss == "mse":
+        loss = err.square().mean(-1)
+    else:
+        loss = torch.where(err.abs() < 1, 0.5 * err.square(), err.abs() - 0.5).mean(-1)
     if expert_actions is not None:
         margins = torch.full_like(q, cfg.margin).scatter_(-1, expert_actions[..., None], 0.0)
         q_expert = q.gather(-1, expert_actions[..., None]).squeeze(-1)
@@ -289,19 +307,28 @@ def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNC
     return loss
 
 
-def td_updates(trainer: QNetTrainer, target: QNetwork, batches: Batch, cfg: DQNConfig, rng: np.random.Generator,
-               expert_actions: torch.Tensor | None = None) -> torch.Tensor:
-    """One gradient step per minibatch of `batches` ([k, B]), in order, with the dropout masks of all
-    k drawn from `rng` at once; returns the k losses (`td_losses` of the outputs the steps saw) as a
-    tensor, read by the caller once per metrics window, not per step.
+def burst_targets(target: QNetwork, buf: ReplayBuffer, i: torch.Tensor, cfg: DQNConfig) -> torch.Tensor:
+    """`td_targets` of the transitions at indices `i` ([k, B]), each distinct one computed once: a
+    burst of K = 500 minibatches of 128 draws 64,000 rows from at most 50,000 (`buffer_size`)."""
+    distinct, where = torch.unique(i, return_inverse=True)
+    return td_targets(target, buf.rows(distinct), cfg)[where]
+
+
+def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
+               rng: np.random.Generator, expert_actions: torch.Tensor | None = None) -> torch.Tensor:
+    """One gradient step per minibatch (obs [k, B, obs_dim], actions [k, B], TD targets y [k, B]), in
+    order, with the dropout masks of all k drawn from `rng` at once; returns the k losses
+    (`td_losses` of the outputs the steps saw) as a tensor, read by the caller once per metrics
+    window, not per step.
 
     ∂loss/∂q of one minibatch, written out for `QNetTrainer.step`: on the taken action's column
     2 (q - y) / B (squared error) or clamp(q - y, -1, 1) / B (Huber); with the margin term, plus
     margin_weight / B at argmax_a [q + margin (a != a_E)] and minus margin_weight / B at a_E."""
-    y = td_targets(target, batches, cfg)
     k, b = y.shape
     drop1, drop2 = trainer.net.dropout_masks((k, b), rng)
-    taken = torch.zeros(k, b, N_ACTIONS).scatter_(-1, batches.actions[..., None], (2.0 if cfg.loss == "mse" else 1.0) / b)
+    # the constant factors of ∂loss/∂q of every step, set up at once
+    slope = (2.0 if cfg.loss == "mse" else 1.0) / b
+    taken = torch.zeros(k, b, N_ACTIONS).scatter_(-1, actions[..., None], slope)
     if expert_actions is not None:
         margins = torch.full((k, b, N_ACTIONS), cfg.margin).scatter_(-1, expert_actions[..., None], 0.0)
         to_expert = torch.zeros(k, b, N_ACTIONS).scatter_(-1, expert_actions[..., None], -cfg.margin_weight / b)
@@ -309,14 +336,14 @@ def td_updates(trainer: QNetTrainer, target: QNetwork, batches: Batch, cfg: DQNC
     q = torch.empty(k, b, N_ACTIONS)  # every step's outputs, for the losses
     with subnormals_flushed():
         for j in range(k):
-            err = trainer.forward(batches.obs[j], (drop1[j], drop2[j]), out=q[j]) - y[j, :, None]
+            err = trainer.forward(obs[j], (drop1[j], drop2[j]), out=q[j]) - y[j, :, None]
             if cfg.loss == "huber":
                 err.clamp_(-1.0, 1.0)
             dq = err.mul_(taken[j])
             if expert_actions is not None:
                 dq.add_(to_expert[j]).scatter_add_(1, (q[j] + margins[j]).argmax(1, keepdim=True), to_best)
             trainer.step(dq)
-    return td_losses(q, batches.actions, y, cfg, expert_actions)
+    return td_losses(q, actions, y, cfg, expert_actions)
 
 
 # --------------------------------------------------------------------------- training loop
@@ -440,29 +467,28 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     losses: list[torch.Tensor] = []  # of the current window, read when it is logged
     transitions = updates = 0
 
-    def act(obs: np.ndarray, mask: np.ndarray, epsilon: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Epsilon-greedy actions and whether the greedy action equals the expert's."""
+    def act(obs: np.ndarray, mask: np.ndarray, epsilon: float | np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Epsilon-greedy actions, whether the greedy action equals the expert's, the expert's actions."""
         greedy = net.greedy(obs, mask if cfg.masked else None)
-        agree = greedy == expert.act(obs) if expert is not None else np.zeros(len(obs), bool)
-        return epsilon_greedy(greedy, mask, epsilon, cfg.masked, rng), agree
+        labels = expert.act(obs) if expert is not None else None
+        agree = greedy == labels if labels is not None else np.zeros(len(obs), bool)
+        return epsilon_greedy(greedy, mask, epsilon, cfg.masked, rng), agree, labels
 
     def store(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-              success: np.ndarray) -> None:
+              success: np.ndarray, labels: np.ndarray | None) -> None:
         nonlocal transitions
-        buf.add(obs, actions, rewards, next_obs, success, masks_of(next_obs, codec))
+        buf.add(obs, actions, rewards, next_obs, success, masks_of(next_obs, codec), labels)
         transitions += len(obs)
 
     def update(k: int) -> None:
-        """k gradient steps (none before learning_starts), their minibatches and the expert's labels
-        on them drawn at once."""
+        """k gradient steps (none before learning_starts), their minibatches drawn at once."""
         nonlocal updates
         if buf.size >= max(cfg.learning_starts, cfg.batch_size):
-            batches = buf.sample(cfg.batch_size, gen, k)
-            guide = None
-            if margin:
-                labels = expert.act(batches.obs.reshape(-1, layout.size).numpy())
-                guide = torch.from_numpy(labels.reshape(k, cfg.batch_size))
-            losses.append(td_updates(trainer, target, batches, cfg, drop_rng, guide))
+            i = buf.draw(cfg.batch_size, gen, k)
+            guide = buf.data.expert_actions[i] if margin else None
+            y = burst_targets(target, buf, i, cfg)
+            losses.append(td_updates(trainer, buf.data.obs[i], buf.data.actions[i], y, cfg, drop_rng, guide))
             updates += k
 
     def reached(before: int, now: int) -> None:
@@ -504,13 +530,13 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         while env.active.any():
             rows = np.flatnonzero(env.active)
             mask = info["action_mask"][rows].astype(bool)
-            a, agreed = act(obs[rows], mask, eps[rows])
+            a, agreed, labels = act(obs[rows], mask, eps[rows])
             agree[rows] += agreed
             actions = np.zeros(n, np.int64)
             actions[rows] = a
             obs_rows = obs[rows]
             obs, rewards, term, _, info = env.step(actions)
-            store(obs_rows, a, rewards[rows], obs[rows], term[rows])
+            store(obs_rows, a, rewards[rows], obs[rows], term[rows], labels)
             ret += rewards
             success |= term
             turns[rows] += 1
@@ -528,9 +554,9 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         credit = 0.0
         while len(records) < cfg.episodes:
             before = len(records)
-            a, agreed = act(obs, info["action_mask"].astype(bool), cfg.epsilon(before))
+            a, agreed, labels = act(obs, info["action_mask"].astype(bool), cfg.epsilon(before))
             next_obs, rewards, term, trunc, info = env.step(a)
-            store(obs, a, rewards, info["final_obs"], term)
+            store(obs, a, rewards, info["final_obs"], term, labels)
             ret += rewards
             turns += 1
             illegal += info["illegal"]

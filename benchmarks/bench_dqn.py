@@ -18,8 +18,10 @@ Both run on one pinned core with one torch thread; torch's one-time lazy imports
 optimiser pulls in torch._dynamo, about 2 s) are paid before any timing. SB3 evaluates
 nothing while it learns, so ours is timed twice: as the CLI runs it (greedy evaluation of
 200 dialogues every 500 episodes) and without the periodic evaluation (like for like; the
-ratio uses this one, best of --repeats). Prints a table and the ratio (target: ours >= 20x
-faster).
+ratio uses this one, best of --repeats, run before and after SB3 so that a change of the
+machine's load between them shows). Wall and CPU seconds (the process's own) are both
+printed; on a machine that other work shares, CPU seconds are the steadier figure. Prints a
+table and the ratios (target: ours >= 20x faster).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from corpus_tools.corpus.parse import parse_corpus  # noqa: E402
 from corpus_tools.dialogue.replay import replay_corpus  # noqa: E402
 from corpus_tools.env.find_task import FindTaskEnv  # noqa: E402
 from corpus_tools.policy.dagger import DAggerConfig, train_dagger  # noqa: E402
-from corpus_tools.policy.dqn import DQNConfig, rescale_outputs, train_dqn  # noqa: E402
+from corpus_tools.policy.dqn import DQNConfig, DQNResult, rescale_outputs, train_dqn  # noqa: E402
 from corpus_tools.policy.policies import CorpusExpert  # noqa: E402
 from corpus_tools.policy.qnet import QNetwork  # noqa: E402
 
@@ -69,8 +71,8 @@ def warm_start(init: Path | None) -> tuple[QNetwork, CorpusExpert, float]:
     return net, expert, time.perf_counter() - t0
 
 
-def run_sb3(cfg: DQNConfig, init: QNetwork, value_offset: float, steps: int) -> tuple[float, int, int]:
-    """stable-baselines3 DQN for `steps` env steps, set up like `cfg`; (seconds, episodes, updates)."""
+def run_sb3(cfg: DQNConfig, init: QNetwork, value_offset: float, steps: int) -> tuple[float, float, int, int]:
+    """stable-baselines3 DQN for `steps` env steps, set up like `cfg`; (wall s, CPU s, episodes, updates)."""
     from stable_baselines3 import DQN
 
     env = FindTaskEnv(cfg.env)
@@ -88,10 +90,9 @@ def run_sb3(cfg: DQNConfig, init: QNetwork, value_offset: float, steps: int) -> 
     for q in (model.q_net.q_net, model.q_net_target.q_net):
         for theirs, mine in zip([m for m in q if isinstance(m, torch.nn.Linear)], ours, strict=True):
             theirs.load_state_dict(mine.state_dict())
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps)
-    seconds = time.perf_counter() - t0
-    return seconds, model._episode_num, model._n_updates
+    return time.perf_counter() - t0, time.process_time() - c0, model._episode_num, model._n_updates
 
 
 def main() -> int:
@@ -104,30 +105,42 @@ def main() -> int:
     one_core()
     init, expert, dagger_s = warm_start(args.init)
     cfg = dataclasses.replace(DQNConfig.paper(), episodes=args.episodes)
-    with_eval = train_dqn(cfg, init, expert=expert)
-    runs = [train_dqn(dataclasses.replace(cfg, eval_every=0), init, expert=expert) for _ in range(args.repeats)]
-    ours = min(runs, key=lambda r: r.wall_time_s)
+
+    def ours(config: DQNConfig) -> tuple[DQNResult, float]:
+        """One run of ours and its CPU seconds."""
+        c0 = time.process_time()
+        result = train_dqn(config, init, expert=expert)
+        return result, time.process_time() - c0
+
+    with_eval, with_eval_cpu = ours(cfg)
+    plain = dataclasses.replace(cfg, eval_every=0)
+    runs = [ours(plain)]
+    sb3 = None if args.no_sb3 else run_sb3(cfg, init, runs[0][0].value_offset, runs[0][0].transitions)
+    runs += [ours(plain) for _ in range(args.repeats - 1)]
+    best, best_cpu = min(r[0].wall_time_s for r in runs), min(r[1] for r in runs)
+    first = runs[0][0]
     phases = f"phases of {cfg.train_every_episodes} batched"
     rows = [(f"ours, with evaluation ({phases})", cfg.episodes, with_eval.transitions, with_eval.updates,
-             with_eval.wall_time_s),
-            (f"ours ({phases})", cfg.episodes, ours.transitions, ours.updates, ours.wall_time_s)]
-    if not args.no_sb3:
-        sb3_s, sb3_episodes, updates = run_sb3(cfg, init, ours.value_offset, ours.transitions)
-        rows.append(("stable-baselines3 (FindTaskEnv)", sb3_episodes, ours.transitions, updates, sb3_s))
+             with_eval.wall_time_s, with_eval_cpu),
+            (f"ours ({phases}), best of {len(runs)}", cfg.episodes, first.transitions, first.updates, best, best_cpu)]
+    if sb3 is not None:
+        sb3_s, sb3_cpu, sb3_episodes, updates = sb3
+        rows.append(("stable-baselines3 (FindTaskEnv)", sb3_episodes, first.transitions, updates, sb3_s, sb3_cpu))
     if dagger_s:
         print(f"warm start: DAgger 10 episodes on the fixture corpus in {dagger_s:.1f} s (not counted below)")
-    print(f"{'implementation':<40}{'episodes':>9}{'env steps':>11}{'updates':>9}{'wall s':>9}{'steps/s':>10}")
-    for name, episodes, steps, updates, seconds in rows:
-        print(f"{name:<40}{episodes:>9}{steps:>11}{updates:>9}{seconds:>9.2f}{steps / seconds:>10.0f}")
-    if len(runs) > 1:
-        print("ours without evaluation, every run: " + " ".join(f"{r.wall_time_s:.2f}" for r in runs) + " s")
+    print(f"{'implementation':<44}{'episodes':>9}{'env steps':>11}{'updates':>9}{'wall s':>9}{'CPU s':>9}"
+          f"{'steps/s':>10}")
+    for name, episodes, steps, updates, seconds, cpu in rows:
+        print(f"{name:<44}{episodes:>9}{steps:>11}{updates:>9}{seconds:>9.2f}{cpu:>9.2f}{steps / seconds:>10.0f}")
+    print("ours without evaluation, every run (wall / CPU s; the first before SB3): "
+          + ", ".join(f"{r.wall_time_s:.2f} / {c:.2f}" for r, c in runs))
     last = with_eval.windows[-1]
     print(f"ours: final greedy success {last['eval_success']:.3f}, turns {last['eval_turns']:.2f} "
           f"(initial {with_eval.initial_eval['eval_success']:.3f}, {with_eval.initial_eval['eval_turns']:.2f})")
-    if len(rows) > 2:
-        ratio = rows[2][-1] / rows[1][-1]
-        print(f"ratio sb3 / ours = {ratio:.1f}x (target >= {TARGET_RATIO:.0f}x: "
-              f"{'met' if ratio >= TARGET_RATIO else 'MISSED'})")
+    if sb3 is not None:
+        for what, ratio in (("wall", sb3[0] / best), ("CPU", sb3[1] / best_cpu)):
+            print(f"ratio sb3 / ours ({what}) = {ratio:.1f}x (target >= {TARGET_RATIO:.0f}x: "
+                  f"{'met' if ratio >= TARGET_RATIO else 'MISSED'})")
     return 0
 
 

@@ -334,14 +334,16 @@ def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y
         to_expert = torch.zeros(k, b, N_ACTIONS).scatter_(-1, expert_actions[..., None], -cfg.margin_weight / b)
         to_best = torch.full((b, 1), cfg.margin_weight / b)
     q = torch.empty(k, b, N_ACTIONS)  # every step's outputs, for the losses
+    y_col = y[..., None]
     with subnormals_flushed():
         for j in range(k):
-            err = trainer.forward(obs[j], (drop1[j], drop2[j]), out=q[j]) - y[j, :, None]
+            q_j = trainer.forward(obs[j], (drop1[j], drop2[j]), out=q[j])
+            err = q_j - y_col[j]
             if cfg.loss == "huber":
                 err.clamp_(-1.0, 1.0)
             dq = err.mul_(taken[j])
             if expert_actions is not None:
-                dq.add_(to_expert[j]).scatter_add_(1, (q[j] + margins[j]).argmax(1, keepdim=True), to_best)
+                dq.add_(to_expert[j]).scatter_add_(1, (q_j + margins[j]).argmax(1, keepdim=True), to_best)
             trainer.step(dq)
     return td_losses(q, actions, y, cfg, expert_actions)
 

@@ -74,11 +74,11 @@ class QNetwork(nn.Module):
 
     @torch.no_grad()
     def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-        """argmax_a q(s, a) over a batch, restricted to legal actions when a mask is given."""
-        was_training = self.training
-        self.eval()
-        q = self(torch.as_tensor(obs, dtype=torch.float32)).numpy()
-        self.train(was_training)
+        """argmax_a q(s, a) of the evaluation network (no dropout) over a batch, restricted to legal
+        actions when a mask is given; the layers are applied directly, whatever the module's mode."""
+        fc1, _, _, fc2, _, _, out = self.net
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        q = out(torch.relu(fc2(torch.relu(fc1(x))))).numpy()
         if mask is not None:
             q = np.where(mask.astype(bool), q, -np.inf)
         return q.argmax(axis=-1)
@@ -172,10 +172,12 @@ class QNetTrainer:
     def forward(self, x: torch.Tensor, masks: tuple[torch.Tensor, torch.Tensor],
                 out: torch.Tensor | None = None) -> torch.Tensor:
         """q of a training minibatch (written into `out` if given); keeps what `step` needs."""
-        r1 = torch.relu(torch.addmm(self.b1, x, self.w1.t()))
-        h1, d1 = r1 * masks[0], torch.sign(r1).mul_(masks[0])  # sign(relu(z)) = 1[z > 0]
-        r2 = torch.relu(torch.addmm(self.b2, h1, self.w2.t()))
-        h2, d2 = r2 * masks[1], torch.sign(r2).mul_(masks[1])
+        h1 = torch.addmm(self.b1, x, self.w1.t()).relu_()
+        d1 = torch.sign(h1).mul_(masks[0])  # sign(relu(z)) = 1[z > 0]
+        h1.mul_(masks[0])
+        h2 = torch.addmm(self.b2, h1, self.w2.t()).relu_()
+        d2 = torch.sign(h2).mul_(masks[1])
+        h2.mul_(masks[1])
         self._saved = (x, h1, d1, h2, d2)
         return torch.addmm(self.b3, h2, self.w3.t(), out=out)
 

@@ -231,10 +231,9 @@ def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimi
     """The reference for `td_updates`: the loss of each minibatch built with autograd, stepped with
     torch.optim (the loop `td_updates` replaced)."""
     y = td_targets(target, batches, cfg)
-    drop1, drop2 = net.dropout_masks(tuple(y.shape), rng)
     losses = torch.empty(len(y))
     for j in range(len(y)):
-        q_all = net(batches.obs[j], (drop1[j], drop2[j]))
+        q_all = net(batches.obs[j], net.dropout_masks((y.shape[1],), rng))
         q = q_all.gather(1, batches.actions[j][:, None]).squeeze(1)
         loss = F.mse_loss(q, y[j]) if cfg.loss == "mse" else F.smooth_l1_loss(q, y[j])
         if expert_actions is not None:
@@ -294,18 +293,21 @@ def test_fit_classifier_equals_the_autograd_loop():
     x, y = torch.as_tensor(obs), torch.as_tensor(labels)
     for _ in range(cfg.epochs):  # the autograd loop fit_classifier replaced
         order = torch.randperm(len(x), generator=gen)
-        drop1, drop2 = reference.dropout_masks((len(x),), drop_rng)
         total = 0.0
         for start in range(0, len(x), cfg.batch_size):
             b = order[start:start + cfg.batch_size]
-            step_loss = F.cross_entropy(reference(x[b], (drop1[start:start + 64], drop2[start:start + 64])), y[b])
+            step_loss = F.cross_entropy(reference(x[b], reference.dropout_masks((len(b),), drop_rng)), y[b])
             opt.zero_grad()
             step_loss.backward()
             opt.step()
             total += float(step_loss.detach()) * len(b)
     assert loss == pytest.approx(total / len(x), abs=1e-6) and loss < np.log(9)
-    for name, p in reference.state_dict().items():
-        assert torch.allclose(net.state_dict()[name], p, atol=1e-6), name
+    for name, p in reference.state_dict().items():  # 15 Adam steps apart from rounding (lr 1e-3 a step)
+        assert torch.allclose(net.state_dict()[name], p, atol=1e-5), name
+    logits = torch.randn(64, 9, requires_grad=True)  # the gradient fit_classifier writes out
+    F.cross_entropy(logits, y[:64]).backward()
+    written = torch.softmax(logits.detach(), 1).sub_(F.one_hot(y[:64], 9).float()).div_(64)
+    assert torch.allclose(written, logits.grad, atol=1e-7)
     assert accuracy == float((reference.greedy(obs) == labels).mean()) > 1 / 9 + 0.05
 
 

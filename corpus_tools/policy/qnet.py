@@ -3,8 +3,8 @@
     q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
 
 drop(h) = h * m / (1 - p), m ~ Bernoulli(1 - p), in training; the identity in evaluation. The
-trainers draw the masks of a whole burst of gradient steps at once (`dropout_masks`) and step
-the network with `QNetTrainer`: its backward pass and Adam written out, without autograd.
+trainers draw each gradient step's masks (`dropout_masks`) and step the network with
+`QNetTrainer`: its backward pass and Adam written out, without autograd.
 
 Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
 a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
@@ -54,7 +54,7 @@ class QNetwork(nn.Module):
 
     def forward(self, obs: torch.Tensor, masks: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """q(s, ·); with `masks` (`dropout_masks`) the two dropout layers multiply by them instead of
-        drawing their own (a burst of gradient steps draws all of its masks at once)."""
+        drawing their own: the training-mode network that `QNetTrainer.forward` computes."""
         if masks is None:
             return self.net(obs)
         fc1, _, _, fc2, _, _, out = self.net

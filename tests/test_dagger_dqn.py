@@ -344,6 +344,9 @@ def test_dropout_masks_are_the_training_mode_dropout():
     m1, m2 = net.dropout_masks((200, 8), np.random.default_rng(0))
     assert m1.shape == (200, 8, 32) and m2.shape == (200, 8, 16)
     assert torch.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).float().mean().item() - 0.25) < 0.01
+    assert abs((m2 == 0).float().mean().item() - 0.25) < 0.01 and m1.dtype == torch.float32
+    odd = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 3, 5, 0.0)).dropout_masks((7,), np.random.default_rng(1))
+    assert [m.shape for m in odd] == [(7, 3), (7, 5)] and all(bool((m == 1).all()) for m in odd)  # p = 0: all kept
     x = torch.rand(8, OBSERVATION_LAYOUT.size)
     with torch.no_grad():
         ones = (torch.ones(8, 32), torch.ones(8, 16))

@@ -62,14 +62,18 @@ class QNetwork(nn.Module):
 
     def dropout_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         """Training-mode dropout masks of both hidden layers for inputs of batch shape `shape`:
-        1 / (1 - p) with probability 1 - p, else 0, as nn.Dropout draws them. numpy's generator
-        draws them several times faster than torch's CPU one, which dominated a gradient step."""
+        1 / (1 - p) with probability 1 - p, else 0, as nn.Dropout draws them. A unit is kept when a
+        uniform 32-bit integer u (two from each raw 64-bit output of `rng`'s bit generator) has
+        u < round((1 - p) 2^32); these draws take half the time of numpy's float ones, and numpy's
+        generator is several times faster than torch's CPU one."""
         keep = 1.0 - self.cfg.dropout
+        last_kept = np.uint32(min(max(round(keep * 2**32), 1), 2**32) - 1)  # u <= last_kept: probability keep
         scale = np.float32(1.0 / keep)
         masks = []
         for h in (self.cfg.hidden1, self.cfg.hidden2):
-            u = rng.random((*shape, h), dtype=np.float32)
-            masks.append(torch.from_numpy(np.multiply(u < keep, scale, out=u)))  # in place: u becomes the mask
+            n = math.prod(shape) * h
+            u = rng.bit_generator.random_raw((n + 1) // 2).view(np.uint32)[:n].reshape(*shape, h)
+            masks.append(torch.from_numpy(np.multiply(u <= last_kept, scale, dtype=np.float32)))
         return masks[0], masks[1]
 
     @torch.no_grad()

@@ -231,9 +231,10 @@ def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimi
     """The reference for `td_updates`: the loss of each minibatch built with autograd, stepped with
     torch.optim (the loop `td_updates` replaced)."""
     y = td_targets(target, batches, cfg)
+    drop1, drop2 = net.dropout_masks(tuple(y.shape), rng)
     losses = torch.empty(len(y))
     for j in range(len(y)):
-        q_all = net(batches.obs[j], net.dropout_masks((y.shape[1],), rng))
+        q_all = net(batches.obs[j], (drop1[j], drop2[j]))
         q = q_all.gather(1, batches.actions[j][:, None]).squeeze(1)
         loss = F.mse_loss(q, y[j]) if cfg.loss == "mse" else F.smooth_l1_loss(q, y[j])
         if expert_actions is not None:
@@ -293,10 +294,11 @@ def test_fit_classifier_equals_the_autograd_loop():
     x, y = torch.as_tensor(obs), torch.as_tensor(labels)
     for _ in range(cfg.epochs):  # the autograd loop fit_classifier replaced
         order = torch.randperm(len(x), generator=gen)
+        drop1, drop2 = reference.dropout_masks((len(x),), drop_rng)
         total = 0.0
         for start in range(0, len(x), cfg.batch_size):
-            b = order[start:start + cfg.batch_size]
-            step_loss = F.cross_entropy(reference(x[b], reference.dropout_masks((len(b),), drop_rng)), y[b])
+            b, rows = order[start:start + cfg.batch_size], slice(start, start + cfg.batch_size)
+            step_loss = F.cross_entropy(reference(x[b], (drop1[rows], drop2[rows])), y[b])
             opt.zero_grad()
             step_loss.backward()
             opt.step()
@@ -347,6 +349,14 @@ def test_dropout_masks_are_the_training_mode_dropout():
     assert abs((m2 == 0).float().mean().item() - 0.25) < 0.01 and m1.dtype == torch.float32
     odd = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 3, 5, 0.0)).dropout_masks((7,), np.random.default_rng(1))
     assert [m.shape for m in odd] == [(7, 3), (7, 5)] and all(bool((m == 1).all()) for m in odd)  # p = 0: all kept
+    for p, shape in ((0.1, (50, 3)), (0.25, (8,)), (0.5, (4, 5))):  # numpy's float32 draws' masks, bit for bit
+        small = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 6, 5, p))
+        rng, ref = np.random.default_rng(3), np.random.default_rng(3)
+        for _ in range(2):
+            got = small.dropout_masks(shape, rng)
+            for m, h in zip(got, (6, 5), strict=True):
+                expected = (ref.random((*shape, h), dtype=np.float32) < 1.0 - p) * np.float32(1 / (1 - p))
+                assert np.array_equal(m.numpy(), expected)
     x = torch.rand(8, OBSERVATION_LAYOUT.size)
     with torch.no_grad():
         ones = (torch.ones(8, 32), torch.ones(8, 16))

@@ -148,7 +148,7 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
 def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
                    gen: torch.Generator, rng: np.random.Generator) -> tuple[float, float]:
     """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
-    fresh random order each epoch (each step's dropout masks drawn from `rng`); (last
+    fresh random order each epoch (dropout masks of an epoch drawn at once from `rng`); (last
     epoch's mean loss, accuracy on D). The gradient of a minibatch's mean cross-entropy with
     respect to the logits q is (softmax(q) - onehot(y)) / B; the epoch's loss is computed once, at
     its end, from the logits its steps saw."""
@@ -161,10 +161,10 @@ def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cf
             order = torch.randperm(len(x), generator=gen)
             xs, ys = x[order], y[order]
             onehot = F.one_hot(ys, N_ACTIONS).float()
+            drop1, drop2 = net.dropout_masks((len(x),), rng)
             for start in range(0, len(x), cfg.batch_size):
                 b = slice(start, start + cfg.batch_size)
-                xb = xs[b]
-                q = trainer.forward(xb, net.dropout_masks((len(xb),), rng), out=logits[b])
+                q = trainer.forward(xs[b], (drop1[b], drop2[b]), out=logits[b])
                 trainer.step(torch.softmax(q, 1).sub_(onehot[b]).div_(len(q)))
     loss = float(F.cross_entropy(logits, ys))
     accuracy = float((net.greedy(obs) == labels).mean())

@@ -35,10 +35,10 @@ Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
   e % C == 0, target copy, metrics window, evaluation, checkpoint).
 - Per-step schedule (alternative): `n_envs` = 100 dialogues stepped together with autoreset;
   episodes are counted in the order they end, and epsilon follows that count.
-Each optimisation draws its K minibatches at once, computes their TD
+Each optimisation draws its K minibatches and their dropout masks at once, computes their TD
 targets in one pass of the (frozen) target network over the distinct transitions drawn (the
 corpus expert's action on each state, for the margin term, was stored with the transition by
-the rollout that visited it), then runs the K gradient steps, each with fresh dropout masks (`td_updates`: the loss's gradient with respect to
+the rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
 q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, no autograd); the
 K losses are computed at once from the outputs the steps saw and stay tensors until a metrics
 window reads them.
@@ -317,7 +317,7 @@ def burst_targets(target: QNetwork, buf: ReplayBuffer, i: torch.Tensor, cfg: DQN
 def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
                rng: np.random.Generator, expert_actions: torch.Tensor | None = None) -> torch.Tensor:
     """One gradient step per minibatch (obs [k, B, obs_dim], actions [k, B], TD targets y [k, B]), in
-    order, each with its own dropout masks drawn from `rng`; returns the k losses
+    order, with the dropout masks of all k drawn from `rng` at once; returns the k losses
     (`td_losses` of the outputs the steps saw) as a tensor, read by the caller once per metrics
     window, not per step.
 
@@ -325,6 +325,7 @@ def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y
     2 (q - y) / B (squared error) or clamp(q - y, -1, 1) / B (Huber); with the margin term, plus
     margin_weight / B at argmax_a [q + margin (a != a_E)] and minus margin_weight / B at a_E."""
     k, b = y.shape
+    drop1, drop2 = trainer.net.dropout_masks((k, b), rng)
     # the constant factors of ∂loss/∂q of every step, set up at once
     slope = (2.0 if cfg.loss == "mse" else 1.0) / b
     taken = torch.zeros(k, b, N_ACTIONS).scatter_(-1, actions[..., None], slope)
@@ -336,7 +337,7 @@ def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y
     y_col = y[..., None]
     with subnormals_flushed():
         for j in range(k):
-            q_j = trainer.forward(obs[j], trainer.net.dropout_masks((b,), rng), out=q[j])
+            q_j = trainer.forward(obs[j], (drop1[j], drop2[j]), out=q[j])
             err = q_j - y_col[j]
             if cfg.loss == "huber":
                 err.clamp_(-1.0, 1.0)

@@ -3,8 +3,8 @@
     q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
 
 drop(h) = h * m / (1 - p), m ~ Bernoulli(1 - p), in training; the identity in evaluation. The
-trainers draw each gradient step's masks (`dropout_masks`) and step the network with
-`QNetTrainer`: its backward pass and Adam written out, without autograd.
+trainers draw the masks of a whole burst of gradient steps at once (`dropout_masks`) and step
+the network with `QNetTrainer`: its backward pass and Adam written out, without autograd.
 
 Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
 a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
@@ -62,18 +62,21 @@ class QNetwork(nn.Module):
 
     def dropout_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         """Training-mode dropout masks of both hidden layers for inputs of batch shape `shape`:
-        1 / (1 - p) with probability 1 - p, else 0, as nn.Dropout draws them. A unit is kept when a
-        uniform 32-bit integer u (two from each raw 64-bit output of `rng`'s bit generator) has
-        u < round((1 - p) 2^32); these draws take half the time of numpy's float ones, and numpy's
-        generator is several times faster than torch's CPU one."""
+        1 / (1 - p) where u < 1 - p, else 0, as nn.Dropout draws them, with u = numpy's float32
+        uniform draw (`rng.random(dtype=np.float32)`: the top 24 bits of a 32-bit draw r over 2^24).
+        The comparison is made on r itself, two r from each raw 64-bit output of the bit generator,
+        which gives the same masks in half the time (the same stream too wherever each layer's
+        count of draws is even; an odd count drops its last 32 bits, which `rng.random` would keep
+        for its next draw); numpy's generator is several times faster than torch's CPU one."""
         keep = 1.0 - self.cfg.dropout
-        last_kept = np.uint32(min(max(round(keep * 2**32), 1), 2**32) - 1)  # u <= last_kept: probability keep
+        bound = math.ceil(float(np.float32(keep)) * 2**24) << 8  # u < keep  <=>  r < bound
         scale = np.float32(1.0 / keep)
         masks = []
         for h in (self.cfg.hidden1, self.cfg.hidden2):
             n = math.prod(shape) * h
-            u = rng.bit_generator.random_raw((n + 1) // 2).view(np.uint32)[:n].reshape(*shape, h)
-            masks.append(torch.from_numpy(np.multiply(u <= last_kept, scale, dtype=np.float32)))
+            r = rng.bit_generator.random_raw((n + 1) // 2).view(np.uint32)[:n].reshape(*shape, h)
+            kept = r < np.uint32(bound) if bound < 2**32 else np.ones(r.shape, bool)
+            masks.append(torch.from_numpy(np.multiply(kept, scale, dtype=np.float32)))
         return masks[0], masks[1]
 
     @torch.no_grad()

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+import torch.nn.functional as F
 import yaml
 
 from corpus_tools.cli import main
@@ -20,17 +21,24 @@ from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
-from corpus_tools.policy.dagger import HISTORY_COLUMNS, DAggerConfig, train_dagger
+from corpus_tools.policy.dagger import (
+    HISTORY_COLUMNS,
+    DAggerConfig,
+    fit_classifier,
+    train_dagger,
+)
 from corpus_tools.policy.dqn import (
     WINDOW_COLUMNS,
     Batch,
     DQNConfig,
     ReplayBuffer,
+    burst_targets,
     epsilon_greedy,
     initial_network,
     masks_of,
     rescale_outputs,
     save_run,
+    td_targets,
     td_updates,
     train_dqn,
 )
@@ -42,7 +50,12 @@ from corpus_tools.policy.policies import (
     RandomPolicy,
     evaluate_policy,
 )
-from corpus_tools.policy.qnet import QNetConfig, QNetwork
+from corpus_tools.policy.qnet import (
+    QNetConfig,
+    QNetTrainer,
+    QNetwork,
+    subnormals_flushed,
+)
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 TINY_DAGGER = DAggerConfig(episodes=4, rollouts=32, epochs=4, batch_size=64, eval_rollouts=100, init_episode=3)
@@ -136,13 +149,32 @@ def test_replay_buffer_is_a_ring():
     buf = ReplayBuffer(5, 2)
     for start in (0, 3, 6):
         x = np.arange(start, start + 3, dtype=np.float32)
-        buf.add(np.stack([x, x], 1), x.astype(np.int64), x, np.stack([x, x], 1), np.zeros(3), np.ones((3, 9), bool))
+        buf.add(np.stack([x, x], 1), x.astype(np.int64), x, np.stack([x, x], 1), np.zeros(3), np.ones((3, 9), bool),
+                x.astype(np.int64) % 9)
     assert buf.size == 5 and sorted(buf.data.actions.tolist()) == [4, 5, 6, 7, 8]  # the oldest were replaced
-    batch = buf.sample(64, torch.Generator().manual_seed(0), k=3)
+    i = buf.draw(64, torch.Generator().manual_seed(0), k=3)
+    batch = buf.rows(i)
     assert batch.obs.shape == (3, 64, 2) and set(batch.actions.flatten().tolist()) <= {4, 5, 6, 7, 8}
     assert torch.equal(batch.rewards, batch.actions.float()) and torch.equal(batch.obs[..., 0], batch.rewards)
-    again = buf.sample(64, torch.Generator().manual_seed(0), k=3)
-    assert torch.equal(again.actions, batch.actions)  # seeded index draws
+    assert torch.equal(batch.expert_actions, batch.actions % 9)
+    assert torch.equal(buf.draw(64, torch.Generator().manual_seed(0), k=3), i)  # seeded index draws
+    buf.add(np.zeros((1, 2)), np.zeros(1, np.int64), np.zeros(1), np.zeros((1, 2)), np.zeros(1), np.ones((1, 9), bool))
+    assert buf.data.expert_actions[buf.pos - 1] == 0  # no expert: 0
+
+
+def test_burst_targets_equal_the_targets_of_every_draw():
+    torch.manual_seed(0)
+    buf = ReplayBuffer(300, OBSERVATION_LAYOUT.size)
+    rng = np.random.default_rng(0)
+    n, d = 250, OBSERVATION_LAYOUT.size
+    buf.add(rng.random((n, d), dtype=np.float32), rng.integers(0, 9, n), rng.normal(size=n),
+            rng.random((n, d), dtype=np.float32), rng.random(n) < 0.2, rng.random((n, 9)) < 0.6)
+    target = QNetwork(QNetConfig(d, 9)).eval()
+    i = buf.draw(32, torch.Generator().manual_seed(1), k=20)  # 640 draws of 250 rows
+    for masked in (False, True):
+        cfg = DQNConfig(masked=masked)
+        expected = td_targets(target, buf.rows(i), cfg)
+        assert expected.shape == (20, 32) and torch.allclose(burst_targets(target, buf, i, cfg), expected, atol=1e-6)
 
 
 def test_td_updates_move_q_to_the_bellman_target():
@@ -154,16 +186,158 @@ def test_td_updates_move_q_to_the_bellman_target():
         for p in target.parameters():
             p.zero_()
         target.net[-1].bias.fill_(4.0)  # max_a' q_target(s', a') = 4
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    trainer = QNetTrainer(net, cfg.lr)
     s = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
     one = (s, torch.tensor([3, 5]), torch.tensor([-1.0, 2.0]), s, torch.tensor([0.0, 1.0]),
-           torch.ones(2, 9, dtype=torch.bool))
+           torch.ones(2, 9, dtype=torch.bool), torch.zeros(2, dtype=torch.int64))
     batches = Batch(*(x.expand(300, *x.shape) for x in one))  # 300 steps on the same minibatch
-    losses = td_updates(net, target, opt, batches, cfg, np.random.default_rng(0))
+    y = td_targets(target.eval(), batches, cfg)
+    losses = td_updates(trainer, batches.obs, batches.actions, y, cfg, np.random.default_rng(0))
     q = net(s).detach()
     assert losses.shape == (300,) and losses[-1] < 1e-3 < losses[0]
     assert q[0, 3].item() == pytest.approx(-1 + 0.5 * 4, abs=0.05)  # bootstraps
     assert q[1, 5].item() == pytest.approx(2.0, abs=0.05)  # terminal: no bootstrap
+
+
+def random_burst(k: int, b: int, obs_dim: int, seed: int) -> Batch:
+    """k minibatches of b random transitions with random expert labels."""
+    g = torch.Generator().manual_seed(seed)
+    return Batch(torch.rand(k, b, obs_dim, generator=g), torch.randint(0, 9, (k, b), generator=g),
+                 torch.randn(k, b, generator=g), torch.rand(k, b, obs_dim, generator=g),
+                 (torch.rand(k, b, generator=g) < 0.2).float(), torch.rand(k, b, 9, generator=g) < 0.7,
+                 torch.randint(0, 9, (k, b), generator=g))
+
+
+def test_trainer_backward_equals_autograd():
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 32, 16, 0.25))
+    reference = copy.deepcopy(net)
+    x = torch.randn(40, OBSERVATION_LAYOUT.size)
+    masks = net.dropout_masks((40,), np.random.default_rng(0))
+    dq = torch.randn(40, 9)
+    (reference(x, masks) * dq).sum().backward()  # d/dq of sum(q * dq) = dq
+    trainer = QNetTrainer(net, 1e-3)
+    q = trainer.forward(x, masks)
+    trainer.backward(dq)
+    with torch.no_grad():
+        assert torch.allclose(q, reference(x, masks), atol=1e-6)
+    for g, p in zip(trainer.grads, reference.parameters(), strict=True):
+        assert g.shape == p.shape and torch.allclose(g, p.grad, atol=1e-6)
+    assert trainer.grad.abs().sum() > 0 and (masks[0] == 0).any()
+
+
+def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
+                        rng: np.random.Generator, expert_actions: torch.Tensor | None) -> torch.Tensor:
+    """The reference for `td_updates`: the loss of each minibatch built with autograd, stepped with
+    torch.optim (the loop `td_updates` replaced)."""
+    y = td_targets(target, batches, cfg)
+    drop1, drop2 = net.dropout_masks(tuple(y.shape), rng)
+    losses = torch.empty(len(y))
+    for j in range(len(y)):
+        q_all = net(batches.obs[j], (drop1[j], drop2[j]))
+        q = q_all.gather(1, batches.actions[j][:, None]).squeeze(1)
+        loss = F.mse_loss(q, y[j]) if cfg.loss == "mse" else F.smooth_l1_loss(q, y[j])
+        if expert_actions is not None:
+            a_e = expert_actions[j][:, None]
+            margins = torch.full_like(q_all, cfg.margin).scatter_(1, a_e, 0.0)
+            loss = loss + cfg.margin_weight * ((q_all + margins).max(1).values - q_all.gather(1, a_e).squeeze(1)).mean()
+        opt.zero_grad()
+        loss.backward()
+        if cfg.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+        opt.step()
+        losses[j] = loss.detach()
+    return losses
+
+
+@pytest.mark.parametrize("loss, max_grad_norm, margin_weight, masked",
+                         [("mse", 0.0, 1.0, False), ("huber", 0.5, 0.0, True), ("mse", 0.0, 0.0, False)])
+def test_td_updates_equal_the_autograd_loop(loss, max_grad_norm, margin_weight, masked):
+    """The written-out gradient steps give the autograd loop's losses and weights (torch.optim.Adam)."""
+    cfg = DQNConfig(loss=loss, max_grad_norm=max_grad_norm, margin_weight=margin_weight, masked=masked, lr=1e-3)
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
+    target = copy.deepcopy(net).eval()
+    reference = copy.deepcopy(net)
+    rescale_outputs(target, 0.5, -1.0)
+    batches = random_burst(60, 64, OBSERVATION_LAYOUT.size, seed=1)
+    guide = batches.expert_actions if margin_weight else None
+    opt = torch.optim.Adam(reference.parameters(), lr=cfg.lr, foreach=False)
+    expected = autograd_td_updates(reference, target, opt, batches, cfg, np.random.default_rng(5), guide)
+    y = td_targets(target, batches, cfg)
+    losses = td_updates(QNetTrainer(net, cfg.lr, cfg.max_grad_norm), batches.obs, batches.actions, y, cfg,
+                        np.random.default_rng(5), guide)
+    assert losses.shape == (60,) and torch.allclose(losses, expected, atol=1e-6)
+    assert not torch.allclose(losses[-1], losses[0])  # the steps moved the network
+    for name, p in reference.state_dict().items():
+        assert torch.allclose(net.state_dict()[name], p, atol=1e-6), name
+    fused = copy.deepcopy(net)  # the fused Adam of the former loop: the same up to rounding
+    fused_losses = autograd_td_updates(fused, target, torch.optim.Adam(fused.parameters(), lr=cfg.lr, fused=True),
+                                       batches, cfg, np.random.default_rng(6), guide)
+    again = td_updates(QNetTrainer(copy.deepcopy(net), cfg.lr, cfg.max_grad_norm), batches.obs, batches.actions, y,
+                       cfg, np.random.default_rng(6), guide)
+    assert torch.allclose(again[:5], fused_losses[:5], atol=1e-5)
+
+
+def test_fit_classifier_equals_the_autograd_loop():
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
+    reference = copy.deepcopy(net)
+    rng = np.random.default_rng(0)
+    obs = rng.random((300, OBSERVATION_LAYOUT.size), dtype=np.float32)
+    labels = obs[:, :9].argmax(1)  # learnable labels
+    cfg = DAggerConfig(epochs=3, batch_size=64)
+    loss, accuracy = fit_classifier(QNetTrainer(net, cfg.lr), obs, labels, cfg, torch.Generator().manual_seed(1),
+                                    np.random.default_rng(2))
+    opt = torch.optim.Adam(reference.parameters(), lr=cfg.lr, foreach=False)
+    gen, drop_rng = torch.Generator().manual_seed(1), np.random.default_rng(2)
+    x, y = torch.as_tensor(obs), torch.as_tensor(labels)
+    for _ in range(cfg.epochs):  # the autograd loop fit_classifier replaced
+        order = torch.randperm(len(x), generator=gen)
+        drop1, drop2 = reference.dropout_masks((len(x),), drop_rng)
+        total = 0.0
+        for start in range(0, len(x), cfg.batch_size):
+            b, rows = order[start:start + cfg.batch_size], slice(start, start + cfg.batch_size)
+            step_loss = F.cross_entropy(reference(x[b], (drop1[rows], drop2[rows])), y[b])
+            opt.zero_grad()
+            step_loss.backward()
+            opt.step()
+            total += float(step_loss.detach()) * len(b)
+    assert loss == pytest.approx(total / len(x), abs=1e-6) and loss < np.log(9)
+    for name, p in reference.state_dict().items():  # 15 Adam steps apart from rounding (lr 1e-3 a step)
+        assert torch.allclose(net.state_dict()[name], p, atol=1e-5), name
+    logits = torch.randn(64, 9, requires_grad=True)  # the gradient fit_classifier writes out
+    F.cross_entropy(logits, y[:64]).backward()
+    written = torch.softmax(logits.detach(), 1).sub_(F.one_hot(y[:64], 9).float()).div_(64)
+    assert torch.allclose(written, logits.grad, atol=1e-7)
+    assert accuracy == float((reference.greedy(obs) == labels).mean()) > 1 / 9 + 0.05
+
+
+def test_trainer_clips_like_clip_grad_norm_and_saves_its_weights(tmp_path):
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 16, 8, 0.0))
+    reference = copy.deepcopy(net)
+    x, dq = torch.randn(32, OBSERVATION_LAYOUT.size), 100 * torch.randn(32, 9)
+    masks = net.dropout_masks((32,), np.random.default_rng(0))
+    (reference(x, masks) * dq).sum().backward()
+    total = torch.nn.utils.clip_grad_norm_(reference.parameters(), 0.1)
+    torch.optim.SGD(reference.parameters(), lr=1.0).step()  # one Adam step of lr is sign-like: compare g directly
+    trainer = QNetTrainer(net, 1e-2, max_grad_norm=0.1)
+    trainer.forward(x, masks)
+    trainer.step(dq)
+    assert total > 1 and torch.linalg.vector_norm(trainer.grad) == pytest.approx(0.1, rel=1e-4)
+    assert torch.allclose(trainer.grad, torch.cat([p.grad.reshape(-1) for p in reference.parameters()]), atol=1e-6)
+    net.save(tmp_path / "net")  # the parameters are views of one vector: saved and reloaded all the same
+    loaded = QNetwork.load(tmp_path / "net")
+    assert all(torch.equal(v, net.state_dict()[k]) for k, v in loaded.state_dict().items())
+    assert not torch.equal(loaded.net[0].weight, reference.net[0].weight)  # the step changed the weights
+
+
+def test_subnormals_are_flushed_inside_the_block_only():
+    tiny = torch.tensor([1e-39])  # subnormal in float32
+    with subnormals_flushed():
+        assert (tiny * 1.0).item() == 0.0
+    assert (tiny * 1.0).item() > 0.0
 
 
 def test_dropout_masks_are_the_training_mode_dropout():
@@ -172,6 +346,17 @@ def test_dropout_masks_are_the_training_mode_dropout():
     m1, m2 = net.dropout_masks((200, 8), np.random.default_rng(0))
     assert m1.shape == (200, 8, 32) and m2.shape == (200, 8, 16)
     assert torch.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).float().mean().item() - 0.25) < 0.01
+    assert abs((m2 == 0).float().mean().item() - 0.25) < 0.01 and m1.dtype == torch.float32
+    odd = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 3, 5, 0.0)).dropout_masks((7,), np.random.default_rng(1))
+    assert [m.shape for m in odd] == [(7, 3), (7, 5)] and all(bool((m == 1).all()) for m in odd)  # p = 0: all kept
+    for p, shape in ((0.1, (50, 3)), (0.25, (8,)), (0.5, (4, 5))):  # numpy's float32 draws' masks, bit for bit
+        small = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 6, 5, p))
+        rng, ref = np.random.default_rng(3), np.random.default_rng(3)
+        for _ in range(2):
+            got = small.dropout_masks(shape, rng)
+            for m, h in zip(got, (6, 5), strict=True):
+                expected = (ref.random((*shape, h), dtype=np.float32) < 1.0 - p) * np.float32(1 / (1 - p))
+                assert np.array_equal(m.numpy(), expected)
     x = torch.rand(8, OBSERVATION_LAYOUT.size)
     with torch.no_grad():
         ones = (torch.ones(8, 32), torch.ones(8, 16))
@@ -272,7 +457,7 @@ def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> tupl
     eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
     rescale_outputs(net, cfg.logit_scale, evaluate_policy(QPolicy(net), eval_env, eval_seed).reward)
     target = copy.deepcopy(net).eval()
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=True)
+    trainer = QNetTrainer(net, cfg.lr, cfg.max_grad_norm)
     rng, gen = np.random.default_rng(cfg.seed + 1000), torch.Generator().manual_seed(cfg.seed + 1000)
     drop_rng = np.random.default_rng(cfg.seed + 2000)
     buf = ReplayBuffer(cfg.buffer_size, layout.size)
@@ -284,13 +469,13 @@ def sequential_dqn(cfg: DQNConfig, init: QNetwork, expert: CorpusExpert) -> tupl
             actions = epsilon_greedy(net.greedy(obs), info["action_mask"].astype(bool), cfg.epsilon(episode - 1),
                                      False, rng)
             next_obs, rewards, term, _, info = env.step(actions)
-            buf.add(obs, actions, rewards, next_obs, term, masks_of(next_obs, codec))
+            buf.add(obs, actions, rewards, next_obs, term, masks_of(next_obs, codec), expert.act(obs))
             success[episode - 1] |= term[0]
             obs = next_obs
         if episode % cfg.train_every_episodes == 0 and buf.size >= cfg.learning_starts:
-            batches = buf.sample(cfg.batch_size, gen, cfg.gradient_steps)
-            labels = expert.act(batches.obs.reshape(-1, layout.size).numpy()).reshape(batches.actions.shape)
-            td_updates(net, target, opt, batches, cfg, drop_rng, torch.from_numpy(labels))
+            batches = buf.rows(buf.draw(cfg.batch_size, gen, cfg.gradient_steps))
+            td_updates(trainer, batches.obs, batches.actions, td_targets(target, batches, cfg), cfg, drop_rng,
+                       batches.expert_actions)
         if episode % cfg.target_sync_episodes == 0:
             target.load_state_dict(net.state_dict())
     return success, evaluate_policy(QPolicy(net), eval_env, eval_seed).success

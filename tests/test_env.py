@@ -28,7 +28,6 @@ from corpus_tools.dialogue.features import (
     turn_buckets,
 )
 from corpus_tools.env.find_task import (
-    KEY_BLOCK,
     BatchedFindTaskEnv,
     EnvConfig,
     FindTaskEnv,
@@ -125,7 +124,7 @@ def test_episode_keys_are_the_slot_generators_draws_in_order():
     env = BatchedFindTaskEnv(3, EnvConfig(max_turns=2))
     env.reset(seed=5)
     keys = [env.keys.copy()]
-    for _ in range(KEY_BLOCK + 3):  # two turns per episode: past one key block
+    for _ in range(70):  # two turns per episode, 71 episodes per slot
         env.step(np.full(3, A["acknowledge"]))
         env.step(np.full(3, A["acknowledge"]))
         keys.append(env.keys.copy())

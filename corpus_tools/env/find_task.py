@@ -49,9 +49,10 @@ HEL's action, whether the referent HEL expressed matches ELD's goal, what
 ELD has said so far; never to HEL's hidden hypotheses or belief.
 
 Randomness: each episode has a 64-bit key drawn from its slot's generator
-(gymnasium seeding; KEY_BLOCK keys are drawn at a time, the same keys as one
-by one); all draws inside the episode are a counter-based hash of (key, turn,
-column), so results do not depend on the batch size. Up to EPISODE_BLOCK_MAX_N
+(gymnasium seeding: `np.random.Generator(PCG64(SeedSequence(seed)))`, computed
+for all slots at once by `streams.PCGStreams`, the same keys bit for bit);
+all draws inside the episode are a counter-based hash of (key, turn, column),
+so results do not depend on the batch size. Up to EPISODE_BLOCK_MAX_N
 slots, an episode's draws for every turn are hashed when it starts, above it
 turn by turn (the same numbers either way).
 
@@ -108,6 +109,7 @@ from corpus_tools.dialogue.features import (
     turn_buckets,
 )
 from corpus_tools.env.noise import PerceptionNoise
+from corpus_tools.env.streams import PCGStreams
 from corpus_tools.simulator.usermodel import (
     HeadTable,
     RuleUser,
@@ -130,8 +132,6 @@ N_SCENE_FIXED = 6
 #: ELD's H-O acts that need nothing in its hand: always / once a location is open.
 ELD_HO_ALWAYS = ("open", "close")
 ELD_HO_OPENED = ("take-out",)
-#: Episode keys drawn from a slot's generator at a time (the same keys as drawing them one by one).
-KEY_BLOCK = 64
 #: Up to this many slots the uniforms of a whole episode are hashed when it starts (one call per
 #: episode instead of one per turn); above it per turn (no hashing of turns never played).
 EPISODE_BLOCK_MAX_N = 64
@@ -333,8 +333,9 @@ class BatchedFindTaskEnv:
     perception noise when given (`deaf` silences everything).
 
     Cost: ELD's head distributions come from a `HeadTable` (the user policy evaluated once on
-    every context), episode keys are drawn KEY_BLOCK at a time per slot, and every array
-    operation of a step runs over all running slots at once (no per-episode Python).
+    every context, shared between envs of the same user), the slots' generators are arrays
+    (`PCGStreams`: seeding and key draws for all slots at once), and every array operation
+    of a step runs over all running slots at once (no per-episode Python).
     """
 
     def __init__(self, n: int, config: EnvConfig | None = None, inventory: Inventory | None = None,
@@ -372,19 +373,19 @@ class BatchedFindTaskEnv:
         noisy = perceive is None and self.noise.active
         self._n_u = N_UNIFORMS if self.config.error_rate > 0 else U_INJECT.start if noisy else U_NOISE.start
         self._episode_block = n <= EPISODE_BLOCK_MAX_N
-        self._rngs: list[np.random.Generator] = []
+        self._streams: PCGStreams | None = None
         self._hook_rng = seeding.np_random(None)[0]
         self._alloc()
 
     @property
     def user(self) -> UserPolicy:
-        """ELD's policy; setting it rebuilds the head table."""
+        """ELD's policy; setting it looks its head table up (`HeadTable.shared`)."""
         return self._user
 
     @user.setter
     def user(self, user: UserPolicy) -> None:
         self._user = user
-        self.head_table = HeadTable(user, self.layout, self._ho_feasible)
+        self.head_table = HeadTable.shared(user, self.layout, self._ho_feasible)
 
     def _alloc(self) -> None:
         n, n_l, n_s = self.n, self._n_l, self.config.n_objects
@@ -393,8 +394,6 @@ class BatchedFindTaskEnv:
             return np.zeros(n, np.int64)
 
         self.keys = np.zeros(n, np.uint64)
-        self._key_block = np.zeros((n, KEY_BLOCK), np.uint64)
-        self._key_next = np.full(n, KEY_BLOCK)
         self._u_block = np.zeros((n, self.config.turn_limit + 1, self._n_u) if self._episode_block else (0, 0, 0))
         self.turn, self.goal_type, self.goal_attr, self.goal_loc, self.goal_obj = z(), z(), z(), z(), z()
         self.belief = z()
@@ -423,7 +422,7 @@ class BatchedFindTaskEnv:
             seeds = [None if s is None else int(s) for s in seed]
             if len(seeds) != self.n:
                 raise ValueError(f"need {self.n} seeds, got {len(seeds)}")
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self._streams = PCGStreams(seeds)
         self._hook_rng = seeding.np_random(seeds[0])[0]
         self._alloc()
         self._start(self._rows)
@@ -447,19 +446,10 @@ class BatchedFindTaskEnv:
         info["active"] = self.active.copy()
         return self.obs.copy(), info
 
-    def _next_keys(self, rows: np.ndarray) -> np.ndarray:
-        """The next episode key of each slot in `rows`: its generator's draws, KEY_BLOCK at a time."""
-        empty = rows[self._key_next[rows] >= KEY_BLOCK]
-        for i in empty.tolist():  # once per KEY_BLOCK episodes of a slot
-            self._key_block[i] = self._rngs[i].integers(0, 2**63, size=KEY_BLOCK, dtype=np.int64)
-        self._key_next[empty] = 0
-        keys = self._key_block[rows, self._key_next[rows]]
-        self._key_next[rows] += 1
-        return keys
-
     def _start(self, rows: np.ndarray) -> None:
         """Begin new episodes in `rows`: fresh keys, scenes, beliefs and ELD's opening act."""
-        keys = self._next_keys(rows)
+        assert self._streams is not None
+        keys = self._streams.keys(rows)  # each slot generator's next integers(0, 2**63)
         self.keys[rows] = keys
         sc = sample_scenes(keys, self.inventory, self.config)
         self.goal_type[rows], self.goal_attr[rows] = sc["goal_type"], sc["goal_attr"]
@@ -501,7 +491,7 @@ class BatchedFindTaskEnv:
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        if not self._rngs:
+        if self._streams is None:
             raise RuntimeError("call reset() before step()")
         a_all = np.asarray(actions, dtype=np.int64).reshape(self.n)
         if ((a_all < 0) | (a_all >= N_ACTIONS)).any():

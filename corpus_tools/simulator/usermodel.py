@@ -3,7 +3,9 @@
 The environment asks a `UserPolicy` for head probabilities on every possible
 context vector once (`HeadTable`: the context takes `FeatureLayout.n_contexts`
 values), samples the heads per turn from that table and `realise`s them into a
-clean Intent.
+clean Intent. `HeadTable.shared` keeps recently built tables (read-only) keyed
+by the content of what determines them, so the many environments of an
+evaluation or a training run with the same user build the table once.
 The corpus replay writes the same context vectors and head targets, so a
 behaviour-cloned simulator fit on the replay is a drop-in `UserPolicy`.
 
@@ -23,9 +25,11 @@ location / at the goal object / elsewhere), `ho` (none + the H-O actions).
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -220,13 +224,14 @@ class HeadTable:
     features); a turn then costs one table lookup instead of encoding features and calling
     the model. `ho_feasible` [2, n_ho + 1] bool is what ELD can do with no location open
     (row 0) and with one open (row 1): ELD's H-O head is restricted to it (`restrict_ho`).
-    `sample` gives what `sample_heads` gives on those probabilities.
+    `sample` gives what `sample_heads` gives on those probabilities. The arrays are read-only,
+    so that one table can serve many environments (`shared`).
     """
 
     def __init__(self, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> None:
         self.layout = layout
         probs = user.probs(layout.encode_batch(*layout.contexts()))
-        self.slots = np.asarray(probs["slots"])
+        self.slots = np.array(probs["slots"])
         self.sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
         #: [opened, context, da | point | ho cumulative weights]
         self.cum = np.empty((len(ho_feasible), len(self.slots), self.sizes.sum()))
@@ -236,12 +241,77 @@ class HeadTable:
         self.cum[1:, :, :n_da_point] = self.cum[0, :, :n_da_point]
         for i, feasible in enumerate(ho_feasible):
             np.cumsum(restrict_ho(probs["ho"], feasible[None, :]), axis=1, out=self.cum[i, :, n_da_point:])
+        for array in (self.slots, self.sizes, self.cum):
+            array.flags.writeable = False
+
+    @classmethod
+    def shared(cls, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> HeadTable:
+        """The table of (user, layout, ho_feasible), reused while one of equal content was built
+        recently: the key is the user's class and a digest of its attributes, of the layout's
+        and of ho_feasible (`content_digest`), so a changed model gives a new table. A user
+        whose attributes hold something the digest cannot read (a callable, a torch module)
+        gets a table of its own every time."""
+        parts = (content_digest(user), content_digest(layout), content_digest(np.asarray(ho_feasible)))
+        if any(p is None for p in parts):
+            return cls(user, layout, ho_feasible)
+        key = (type(user), *parts)
+        table = _TABLES.get(key)
+        if table is None:
+            table = _TABLES[key] = cls(user, layout, ho_feasible)
+            if len(_TABLES) > SHARED_TABLES:
+                _TABLES.popitem(last=False)
+        else:
+            _TABLES.move_to_end(key)
+        return table
 
     def sample(self, key: np.ndarray, opened: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Heads for context keys `key` (`FeatureLayout.context_key`), `opened` (int 0/1: a
         location is open) and uniforms u [B, 6] (columns HEAD_UNIFORMS)."""
         categories = inverse_cdf(self.cum[opened, key], u[:, _CATEGORICAL_U], self.sizes)
         return _heads(categories, u[:, 1:4] < self.slots[key])
+
+
+#: How many recently used head tables `HeadTable.shared` keeps (one is about 7 MB).
+SHARED_TABLES = 8
+_TABLES: OrderedDict[tuple[Any, ...], HeadTable] = OrderedDict()
+
+
+def content_digest(obj: object) -> bytes | None:
+    """A digest of an object's content: numbers, strings, numpy arrays, slices, tuples, lists,
+    dicts and (recursively) the attributes of plain objects, with their types; None if it holds
+    anything else (a function, a torch module), whose content cannot be compared this way."""
+    h = hashlib.blake2b(digest_size=20)
+    seen: dict[int, int] = {}  # objects fed so far (shared or cyclic references): their order
+
+    def feed(x: object) -> bool:
+        h.update(type(x).__qualname__.encode() + b"\0")
+        if x is None or isinstance(x, (bool, int, float, complex, str, bytes, slice)):
+            h.update(repr(x).encode() + b"\0")
+            return True
+        if isinstance(x, np.ndarray):
+            if x.dtype.hasobject:
+                return False
+            h.update(f"{x.dtype.str}{x.shape}".encode())
+            h.update(np.ascontiguousarray(x).tobytes())
+            return True
+        if isinstance(x, np.generic):
+            return feed(x.item())
+        if isinstance(x, (tuple, list)):
+            h.update(str(len(x)).encode() + b"\0")
+            return all(feed(v) for v in x)
+        if isinstance(x, dict):
+            h.update(str(len(x)).encode() + b"\0")
+            return all(feed(k) and feed(v) for k, v in sorted(x.items(), key=lambda kv: repr(kv[0])))
+        attrs = getattr(x, "__dict__", None)
+        if attrs is None or type(x).__module__ == "builtins":
+            return False
+        if id(x) in seen:
+            h.update(f"@{seen[id(x)]}".encode())
+            return True
+        seen[id(x)] = len(seen)
+        return feed(attrs)
+
+    return h.digest() if feed(obj) else None
 
 
 def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr: np.ndarray,

@@ -330,7 +330,11 @@ class BatchedFindTaskEnv:
     hand_over / put_back, a type code for verify_type, -1 else), belief (ELD's believed
     location), goal_obj, success, illegal, turn, final_obs; plus action_mask [n, 9] int8 and
     active for the returned observations. `perceive(clean_codes, rng)` replaces the built-in
-    perception noise when given (`deaf` silences everything).
+    perception noise when given (`deaf` silences everything); it gets a generator seeded by
+    the first slot's reset seed. With `groups` (sizes of consecutive slot groups, summing to
+    n) `perceive` is a sequence of hooks, one per group, each called on its group's rows only
+    with a generator seeded by the group's first seed: group g then plays exactly what an env
+    of its own (its seeds, its hook) would, which lets an evaluation step many runs at once.
 
     Cost: ELD's head distributions come from a `HeadTable` (the user policy evaluated once on
     every context, shared between envs of the same user), the slots' generators are arrays
@@ -339,16 +343,25 @@ class BatchedFindTaskEnv:
     """
 
     def __init__(self, n: int, config: EnvConfig | None = None, inventory: Inventory | None = None,
-                 user: UserPolicy | None = None, perceive: BatchPerceiveHook | None = None,
-                 autoreset: bool = True) -> None:
+                 user: UserPolicy | None = None,
+                 perceive: BatchPerceiveHook | Sequence[BatchPerceiveHook] | None = None,
+                 autoreset: bool = True, groups: Sequence[int] | None = None) -> None:
         if n < 1:
             raise ValueError("n must be >= 1")
+        if groups is None:
+            self._hooks: list[BatchPerceiveHook] = [] if perceive is None else [perceive]  # type: ignore[list-item]
+            groups = [n]
+        else:
+            self._hooks = list(perceive or ())  # type: ignore[arg-type]
+            if sum(groups) != n or min(groups) < 1 or len(self._hooks) != len(groups):
+                raise ValueError("groups must be positive sizes summing to n, with one perceive hook each")
+        #: first slot of each group, then n
+        self._group_start = np.concatenate([[0], np.cumsum(groups)]).astype(np.int64)
         self.n = n
         self.config = config or EnvConfig()
         self.inventory = inv = inventory or Inventory()
         self.config.check(inv)
         self.autoreset = autoreset
-        self.perceive = perceive
         self.codec = IntentCodec(inv)
         self.dims = Dims.of(inv)
         self.layout = FeatureLayout(inv)
@@ -370,11 +383,11 @@ class BatchedFindTaskEnv:
         self._loc_bit = 1 << np.arange(self._n_l)
         self._first_closed, self._n_in, self._kth_in = location_tables(self._n_l)
         # uniform columns a turn uses: noise only with built-in noise, error injection only when on
-        noisy = perceive is None and self.noise.active
+        noisy = not self._hooks and self.noise.active
         self._n_u = N_UNIFORMS if self.config.error_rate > 0 else U_INJECT.start if noisy else U_NOISE.start
         self._episode_block = n <= EPISODE_BLOCK_MAX_N
         self._streams: PCGStreams | None = None
-        self._hook_rng = seeding.np_random(None)[0]
+        self._hook_rngs = [seeding.np_random(None)[0] for _ in self._hooks]
         self._alloc()
 
     @property
@@ -423,7 +436,7 @@ class BatchedFindTaskEnv:
             if len(seeds) != self.n:
                 raise ValueError(f"need {self.n} seeds, got {len(seeds)}")
         self._streams = PCGStreams(seeds)
-        self._hook_rng = seeding.np_random(seeds[0])[0]
+        self._hook_rngs = [seeding.np_random(seeds[int(i)])[0] for i in self._group_start[:len(self._hooks)]]
         self._alloc()
         self._start(self._rows)
         return self._returned(np.zeros(self.n, bool), np.zeros(self.n, bool))
@@ -608,7 +621,7 @@ class BatchedFindTaskEnv:
                               u[:, U_ELSEWHERE])
         if respond is not None:
             clean = IntentCodes(*(np.where(respond, x, -1) for x in clean))
-        perceived = self._perceive(clean, u, respond)
+        perceived = self._perceive(rows, clean, u, respond)
         state, hyp, last = self.state[rows], self.hyp[rows], self.last_hel[rows]
         # silence changes nothing (success rows keep their state: the hand-over was the last act)
         given = rules.provided_values(clean, self.dims)
@@ -631,19 +644,34 @@ class BatchedFindTaskEnv:
         self._set_codes(rows, clean, perceived)
         self.obs[rows] = self.obs_layout.encode_batch(self._observed_state(rows), perceived)
 
-    def _perceive(self, clean: IntentCodes, u: np.ndarray, respond: np.ndarray | None) -> IntentCodes:
-        """What HEL perceives of `clean`: the perceive hook (called on the answering rows only),
-        the built-in noise, or the act itself."""
-        if self.perceive is None:
+    def _perceive(self, rows: np.ndarray | slice, clean: IntentCodes, u: np.ndarray,
+                  respond: np.ndarray | None) -> IntentCodes:
+        """What HEL perceives of `clean` (the acts of `rows`): the perceive hooks (called on the
+        answering rows only), the built-in noise, or the act itself."""
+        if not self._hooks:
             return self.noise.corrupt_batch(clean, u[:, U_NOISE]) if self.noise.active else clean
         if respond is None:
-            return self.perceive(clean, self._hook_rng)
+            return self._hear(self._rows[rows], clean)
         out = none_codes(len(respond))
         answering = np.flatnonzero(respond)
         if len(answering):
-            heard = self.perceive(IntentCodes(*(x[answering] for x in clean)), self._hook_rng)
+            heard = self._hear(self._rows[rows][answering], IntentCodes(*(x[answering] for x in clean)))
             for dst, src in zip(out, heard, strict=True):
                 dst[answering] = src
+        return out
+
+    def _hear(self, slots: np.ndarray, clean: IntentCodes) -> IntentCodes:
+        """The hooks' perception of the acts `clean` of `slots` (ascending): each group's hook on
+        its own slots, with its own generator."""
+        if len(self._hooks) == 1:
+            return self._hooks[0](clean, self._hook_rngs[0])
+        cut = np.searchsorted(slots, self._group_start).tolist()
+        out = none_codes(len(slots))
+        for g, (a, b) in enumerate(zip(cut[:-1], cut[1:])):
+            if b > a:
+                heard = self._hooks[g](IntentCodes(*(x[a:b] for x in clean)), self._hook_rngs[g])
+                for dst, src in zip(out, heard, strict=True):
+                    dst[a:b] = src
         return out
 
     # ------------------------------------------------------------------ outputs

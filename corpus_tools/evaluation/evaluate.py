@@ -251,15 +251,27 @@ def summarise(run: RunLog) -> dict[str, float]:
             "perceived_correctly": _ratio(ok.sum(), len(ok))}
 
 
-def perception_errors(clean: IntentCodes, perceived: IntentCodes) -> dict[str, int]:
-    """Counts behind da_error_rate and slot_error_rate: speech acts, those whose DA changed,
-    acts, those whose speech slots (type, attribute, location, object) changed."""
+#: The counts `perception_errors` returns, in order.
+ERROR_COUNTS = ("speech", "da", "acts", "slots")
+
+
+def perception_error_counts(clean: IntentCodes, perceived: IntentCodes, group: np.ndarray,
+                            n_groups: int) -> np.ndarray:
+    """`perception_errors` of the acts of each group (`group`: each act's group index) as an
+    int array [n_groups, 4] (columns ERROR_COUNTS)."""
     slots = np.zeros(len(clean.da), bool)
     for c, p in zip(clean[1:5], perceived[1:5], strict=True):
         slots |= c != p
     speech = clean.da >= 0
-    return {"speech": int(speech.sum()), "da": int((speech & (clean.da != perceived.da)).sum()),
-            "acts": len(clean.da), "slots": int(slots.sum())}
+    flags = (speech, speech & (clean.da != perceived.da), np.ones(len(clean.da), bool), slots)
+    return np.stack([np.bincount(group[f], minlength=n_groups) for f in flags], axis=1)
+
+
+def perception_errors(clean: IntentCodes, perceived: IntentCodes) -> dict[str, int]:
+    """Counts behind da_error_rate and slot_error_rate: speech acts, those whose DA changed,
+    acts, those whose speech slots (type, attribute, location, object) changed."""
+    counts = perception_error_counts(clean, perceived, np.zeros(len(clean.da), np.int64), 1)[0]
+    return dict(zip(ERROR_COUNTS, counts.tolist(), strict=True))
 
 
 def condition_hook(condition: str, perception: NoisyPerception, end_to_end: EndToEndPerception | None):
@@ -273,6 +285,15 @@ def condition_hook(condition: str, perception: NoisyPerception, end_to_end: EndT
     return perception.batch
 
 
+@dataclass(frozen=True)
+class Run:
+    """One run to play: a policy, one episode per reset seed, the policy's generator."""
+
+    policy: Policy
+    seeds: Sequence[int]
+    rng: np.random.Generator
+
+
 def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_config: EnvConfig,
                inventory: Inventory | None = None, user: UserPolicy | None = None,
                rng: np.random.Generator | None = None, condition: str = "clean",
@@ -281,45 +302,74 @@ def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_c
     response against `expert` on the clean input (`info["clean_state"]` with the clean act).
     Perception follows the condition (noise at `env_config`'s rates, silence, or end to end),
     applied through the environment's perceive hook; the error module is switched off."""
+    run = Run(policy, seeds, rng if rng is not None else np.random.default_rng(0))
+    return run_policies([run], expert, env_config, inventory, user, condition, end_to_end, eligible_share)[0]
+
+
+def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfig,
+                 inventory: Inventory | None = None, user: UserPolicy | None = None, condition: str = "clean",
+                 end_to_end: EndToEndPerception | None = None, eligible_share: float = 0.2) -> list[RunLog]:
+    """`run_policy` of several runs under one condition, stepped together: one batched env whose
+    slot groups are the runs (each with its own perception hook, noise generator and tally;
+    `BatchedFindTaskEnv` groups), every policy acting on its own run's rows with its own
+    generator. Each RunLog is the one playing the run alone gives; the per-step cost is paid
+    once for all runs instead of once per run."""
     inv = inventory or Inventory()
     cfg = dataclasses.replace(env_config, error_rate=0.0, state="oracle" if condition == "oracle" else "belief")
-    perception = NoisyPerception.from_config(cfg, inv)  # also with zero rates, so the tally counts the acts
-    env = BatchedFindTaskEnv(len(seeds), dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0),
-                             inv, user, perceive=condition_hook(condition, perception, end_to_end),
-                             autoreset=False)
-    rng = rng if rng is not None else np.random.default_rng(0)
-    layout = env.obs_layout
-    obs, info = env.reset(seed=list(seeds))
+    # also with zero rates, so that the tally counts the acts
+    perceptions = [NoisyPerception.from_config(cfg, inv) for _ in runs]
+    sizes = [len(r.seeds) for r in runs]
+    env = BatchedFindTaskEnv(sum(sizes), dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0),
+                             inv, user, perceive=[condition_hook(condition, p, end_to_end) for p in perceptions],
+                             autoreset=False, groups=sizes)
+    n_runs, layout = len(runs), env.obs_layout
+    group = np.repeat(np.arange(n_runs), sizes)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    obs, info = env.reset(seed=[s for r in runs for s in r.seeds])
     logs: dict[str, list[np.ndarray]] = {"eligible": [], "agree": [], "ok": [], "illegal": [], "actions": [],
-                                         "keys": []}
-    errors = perception_errors(info["clean"], info["perceived"])
+                                         "keys": [], "group": []}
+    errors = perception_error_counts(info["clean"], info["perceived"], group, n_runs)
     success, reward = np.zeros(env.n, bool), np.zeros(env.n)
     while env.active.any():
         rows = np.flatnonzero(env.active)
+        cut = np.searchsorted(rows, starts).tolist()  # run g's rows: rows[cut[g]:cut[g + 1]]
         clean_codes = IntentCodes(*(x[rows] for x in info["clean"]))
         perceived = IntentCodes(*(x[rows] for x in info["perceived"]))
         clean_keys = expert.keys(layout.encode_batch(info["clean_state"][rows], clean_codes))
         actions = np.zeros(env.n, np.int64)
-        actions[rows] = policy.act(obs[rows], info["action_mask"][rows], rng)
+        for g, run in enumerate(runs):
+            mine = rows[cut[g]:cut[g + 1]]
+            if len(mine):
+                actions[mine] = run.policy.act(obs[mine], info["action_mask"][mine], run.rng)
         a = actions[rows]
         logs["eligible"].append(expert.eligible_at(clean_keys, eligible_share)[np.arange(len(rows)), a])
         logs["agree"].append(a == expert.table[clean_keys])
         logs["ok"].append(np.all([c == p for c, p in zip(clean_codes, perceived, strict=True)], axis=0))
         logs["actions"].append(a)
         logs["keys"].append(expert.keys(obs[rows]))
+        logs["group"].append(group[rows])
         obs, r, term, _, info = env.step(actions)
         logs["illegal"].append(info["illegal"][rows])
         reward += r
         success |= term
         responding = rows[~term[rows]]
-        for key, value in perception_errors(IntentCodes(*(x[responding] for x in info["clean"])),
-                                            IntentCodes(*(x[responding] for x in info["perceived"]))).items():
-            errors[key] += value
+        errors += perception_error_counts(IntentCodes(*(x[responding] for x in info["clean"])),
+                                          IntentCodes(*(x[responding] for x in info["perceived"])),
+                                          group[responding], n_runs)
     cat = {k: np.concatenate(v) if v else np.zeros(0, np.int64) for k, v in logs.items()}
-    seen, counts = np.unique(cat["keys"], return_counts=True)
-    return RunLog(cat["eligible"].astype(bool), cat["agree"].astype(bool), cat["ok"].astype(bool),
-                  cat["illegal"].astype(bool), cat["actions"], success, info["turn"].copy(), reward, errors,
-                  dict(zip(seen.tolist(), counts.tolist(), strict=True)), perception.tally)
+    order = np.argsort(cat["group"], kind="stable")  # each run's responses, step by step
+    bounds = np.searchsorted(cat["group"][order], np.arange(n_runs + 1)).tolist()
+    out = []
+    for g in range(n_runs):
+        part = {k: v[order[bounds[g]:bounds[g + 1]]] for k, v in cat.items()}
+        seen, counts = np.unique(part["keys"], return_counts=True)
+        slots = slice(int(starts[g]), int(starts[g + 1]))
+        out.append(RunLog(part["eligible"].astype(bool), part["agree"].astype(bool), part["ok"].astype(bool),
+                          part["illegal"].astype(bool), part["actions"], success[slots].copy(),
+                          info["turn"][slots].copy(), reward[slots].copy(),
+                          dict(zip(ERROR_COUNTS, errors[g].tolist(), strict=True)),
+                          dict(zip(seen.tolist(), counts.tolist(), strict=True)), perceptions[g].tally))
+    return out
 
 
 # --------------------------------------------------------------------------- intervals and the whole evaluation
@@ -392,20 +442,21 @@ def evaluate_policies(policies: dict[str, list[Policy]], expert: CorpusExpert, c
     inv = inventory or Inventory()
     n_runs = len(cfg.seeds)
     conditions = [c for c in CONDITIONS if c != "end-to-end" or end_to_end is not None]
-    jobs = [(name, cond, k) for name in policies for cond in conditions for k in range(n_runs)]
     results = {(name, cond): Result(name, cond, []) for name in policies for cond in conditions}
     seen: dict[int, int] = {}
-    for name, cond, k in tqdm(jobs, desc="evaluate", unit="run", disable=not progress):
-        models = policies[name]
-        model = models[k] if len(models) == n_runs else models[0]
+    for cond in tqdm(conditions, desc="evaluate", unit="condition", disable=not progress):
         ci = list(CONDITIONS).index(cond)
-        run = run_policy(model, expert, episode_seeds(cfg.eval_seed, k, cfg.episodes),
-                         with_noise(cfg.env, CONDITIONS[cond][0]), inv, user,
-                         np.random.default_rng([cfg.eval_seed, k, ci]), cond, end_to_end, cfg.eligible_share)
-        results[(name, cond)].runs.append(summarise(run))
-        if cond == "user-study":
-            for key, count in run.keys.items():
-                seen[key] = seen.get(key, 0) + count
+        jobs = [(name, k) for name in policies for k in range(n_runs)]
+        runs = [Run(policies[name][k] if len(policies[name]) == n_runs else policies[name][0],
+                    episode_seeds(cfg.eval_seed, k, cfg.episodes), np.random.default_rng([cfg.eval_seed, k, ci]))
+                for name, k in jobs]
+        logs = run_policies(runs, expert, with_noise(cfg.env, CONDITIONS[cond][0]), inv, user, cond, end_to_end,
+                            cfg.eligible_share)
+        for (name, _), run in zip(jobs, logs, strict=True):
+            results[(name, cond)].runs.append(summarise(run))
+            if cond == "user-study":
+                for key, count in run.keys.items():
+                    seen[key] = seen.get(key, 0) + count
     return list(results.values()), seen
 
 

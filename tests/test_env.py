@@ -34,9 +34,12 @@ from corpus_tools.env.find_task import (
     action_mask,
     location_tables,
 )
+from corpus_tools.env.noise import NoisyPerception, PerceptionNoise
+from corpus_tools.env.streams import PCGStreams, seed_states
 from corpus_tools.simulator.usermodel import (
     HeadTable,
     RuleUser,
+    content_digest,
     realise_batch,
     restrict_ho,
     sample_heads,
@@ -132,6 +135,70 @@ def test_episode_keys_are_the_slot_generators_draws_in_order():
         rng = np.random.default_rng(5 + slot)
         expected = [int(rng.integers(0, 2**63, dtype=np.int64)) for _ in keys]
         assert [int(k[slot]) for k in keys] == expected
+
+
+SEEDS = [0, 1, 5, 2**32 - 1, 2**32, 2**41 + 12_345, 2**63, 2**64 - 1, 2**64 + 7, 2**100 + 3, 2**127 + 99]
+
+
+def test_array_streams_are_numpys_seed_sequence_and_pcg64():
+    """PCGStreams seeds and draws like np.random.Generator(PCG64(SeedSequence(seed))) (what
+    gymnasium's np_random builds), key after key, for seeds of 1 to 4 words and beyond."""
+    for seeds in (SEEDS, SEEDS + [2**130 + 1]):
+        want = np.stack([np.random.SeedSequence(x).generate_state(4, np.uint64) for x in seeds])
+        assert np.array_equal(seed_states(seeds), want)
+    streams = PCGStreams(SEEDS)
+    gens = [gymnasium.utils.seeding.np_random(x)[0] for x in SEEDS]
+    rows = np.arange(len(SEEDS))
+    for _ in range(70):
+        expected = [int(g.integers(0, 2**63, dtype=np.int64)) for g in gens]
+        assert streams.keys(rows).tolist() == expected
+    streams = PCGStreams([None, None])  # fresh entropy: two different streams
+    first = streams.keys(np.arange(2))
+    assert first[0] != first[1]
+    for bad in (-1, 1.5):
+        with pytest.raises(gymnasium.error.Error):
+            PCGStreams([bad])
+
+
+def test_slot_groups_play_what_separate_envs_play():
+    """Slot groups, each with its own perceive hook: every group's steps (observations,
+    rewards, perceived acts, noise tallies) equal those of an env of its own with its seeds."""
+    rates = {"ssre": 0.2, "wrong_da": 0.2, "wrong_point": 0.3}
+
+    def hook() -> NoisyPerception:
+        return NoisyPerception(PerceptionNoise(INV, **rates))
+
+    seeds = [list(range(10, 17)), list(range(40, 43)), list(range(70, 75))]
+    hooks = [hook() for _ in seeds]
+    alone_hooks = [hook() for _ in seeds]
+    grouped = BatchedFindTaskEnv(15, EnvConfig(max_turns=6), perceive=[h.batch for h in hooks],
+                                 groups=[len(x) for x in seeds], autoreset=False)
+    alone = [BatchedFindTaskEnv(len(x), EnvConfig(max_turns=6), perceive=h.batch, autoreset=False)
+             for x, h in zip(seeds, alone_hooks, strict=True)]
+    out = [grouped.reset(seed=sum(seeds, []))]
+    outs = [[e.reset(seed=x)] for e, x in zip(alone, seeds, strict=True)]
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        a = rng.integers(0, N_ACTIONS, 15)
+        out.append(grouped.step(a))
+        start = 0
+        for e, x, o in zip(alone, seeds, outs, strict=True):
+            o.append(e.step(a[start:start + len(x)]))
+            start += len(x)
+    start = 0
+    for x, o in zip(seeds, outs, strict=True):
+        rows = slice(start, start + len(x))
+        start += len(x)
+        for mine, theirs in zip(out, o, strict=True):
+            assert np.array_equal(mine[0][rows], theirs[0])
+            assert all(np.array_equal(m[rows], t) for m, t in zip(mine[-1]["perceived"], theirs[-1]["perceived"],
+                                                                  strict=True))
+            if len(mine) == 5:
+                assert np.array_equal(mine[1][rows], theirs[1]) and np.array_equal(mine[2][rows], theirs[2])
+    assert [h.tally for h in hooks] == [h.tally for h in alone_hooks]
+    assert hooks[0].tally.speech > 0
+    with pytest.raises(ValueError):
+        BatchedFindTaskEnv(15, perceive=[h.batch for h in hooks], groups=[7, 3, 4])
 
 
 def test_seeded_outcomes_equal_the_previous_implementation():
@@ -377,6 +444,46 @@ def test_head_table_samples_what_the_user_policy_gives():
     for head in ("da", "slots", "point", "ho"):
         assert np.array_equal(want[head], got[head])
     assert not np.isin(got["ho"][opened == 0], [3, 4, 5, 6]).any()
+
+
+def test_shared_head_tables_follow_the_users_content():
+    """HeadTable.shared: one read-only table per (user content, layout, feasibility); an env on
+    a shared table plays what it plays on a table of its own; a changed user gets a new table."""
+    layout = FeatureLayout(INV)
+    feasible = np.array([[True, True, True, False, False, False, False], [True] * 4 + [False] * 3])
+    shared = HeadTable.shared(RuleUser(INV), layout, feasible)
+    assert HeadTable.shared(RuleUser(INV), FeatureLayout(INV), feasible.copy()) is shared
+    own = HeadTable(RuleUser(INV), layout, feasible)
+    assert np.array_equal(shared.cum, own.cum) and np.array_equal(shared.slots, own.slots)
+    with pytest.raises(ValueError):
+        shared.cum[0, 0, 0] = 1.0  # read-only: envs cannot change each other's table
+
+    def trajectory(env: BatchedFindTaskEnv) -> list[np.ndarray]:
+        obs, _ = env.reset(seed=3)
+        out, rng = [obs], np.random.default_rng(1)
+        for _ in range(30):
+            out.append(env.step(rng.integers(0, N_ACTIONS, 20))[0])
+        return out
+
+    cached, fresh = BatchedFindTaskEnv(20, NOISY), BatchedFindTaskEnv(20, NOISY)
+    fresh.head_table = HeadTable(fresh.user, fresh.layout, fresh._ho_feasible)
+    assert cached.head_table is not fresh.head_table
+    assert all(np.array_equal(a, b) for a, b in zip(trajectory(cached), trajectory(fresh), strict=True))
+
+    changed = RuleUser(INV)
+    changed._da[:, :] = changed._da[:, ::-1]  # another model: the table must follow it
+    other = HeadTable.shared(changed, layout, feasible)
+    assert other is not shared and not np.array_equal(other.cum, shared.cum)
+    assert HeadTable.shared(RuleUser(INV), layout, ~feasible | (np.arange(7) == 0)) is not shared
+    assert content_digest(changed) != content_digest(RuleUser(INV))
+
+    class Opaque(RuleUser):  # holds a function: its content cannot be compared, so no sharing
+        def __init__(self) -> None:
+            super().__init__(INV)
+            self.hook = lambda x: x
+
+    assert content_digest(Opaque()) is None
+    assert HeadTable.shared(Opaque(), layout, feasible) is not HeadTable.shared(Opaque(), layout, feasible)
 
 
 def test_location_tables_agree_with_the_sets():

@@ -22,9 +22,11 @@ from corpus_tools.env.noise import NoiseTally, with_noise
 from corpus_tools.evaluation.evaluate import (
     CONDITIONS,
     METRICS,
+    Run,
     RunLog,
     episode_seeds,
     mean_ci,
+    run_policies,
     run_policy,
     summarise,
 )
@@ -84,6 +86,21 @@ def test_runs_are_deterministic_and_episode_seeds_disjoint(expert) -> None:
     assert a == pytest.approx(b, nan_ok=True)
     assert not set(episode_seeds(0, 0, 50)) & set(episode_seeds(0, 1, 50))
     assert not set(episode_seeds(0, 0, 50)) & set(episode_seeds(1, 0, 50))
+
+
+@pytest.mark.parametrize("condition", ["user-study", "deaf", "oracle"])
+def test_runs_stepped_together_log_what_they_log_alone(expert, condition) -> None:
+    """run_policies (one env, a slot group per run) gives every run the RunLog run_policy gives it."""
+    runs = [(RandomPolicy(), episode_seeds(0, 0, 60), 1), (RulePolicy(), episode_seeds(0, 1, 25), 2),
+            (expert, episode_seeds(0, 2, 40), 3), (RandomPolicy(), episode_seeds(0, 1, 25), 4)]
+    together = run_policies([Run(p, s, np.random.default_rng(r)) for p, s, r in runs], expert, NOISY,
+                            condition=condition)
+    for (policy, seeds, r), log in zip(runs, together, strict=True):
+        alone = run_policy(policy, expert, seeds, NOISY, rng=np.random.default_rng(r), condition=condition)
+        for field in ("eligible", "agree", "perceived_ok", "illegal", "actions", "success", "turns", "reward"):
+            assert np.array_equal(getattr(log, field), getattr(alone, field)), field
+        assert (log.errors, log.keys, log.tally) == (alone.errors, alone.keys, alone.tally)
+    assert together[0].tally.speech > 0 and len(together[0].actions) > 60
 
 
 def test_recorded_episodes_are_the_evaluation_episodes(tmp_path: Path, expert) -> None:

@@ -189,10 +189,13 @@ _CATEGORICAL_U = [HEAD_UNIFORMS.index(h) for h in CATEGORICAL_HEADS]
 def inverse_cdf(cum: np.ndarray, u: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """Categories [B, H] drawn by uniforms u [B, H] from H heads whose cumulative (unnormalised)
     weights lie side by side in cum [B, sum(sizes)]: per head, how many of its cumulative
-    weights are <= u * its total, capped at its last category."""
+    weights are <= u * its total, capped at its last category. (The per-head count is a product
+    with the 0/1 column-to-head matrix: exact in float32, and faster than np.add.reduceat.)"""
     ends = np.cumsum(sizes)
-    below = cum <= np.repeat(u * cum[:, ends - 1], sizes, axis=1)
-    return np.minimum(np.add.reduceat(below, ends - sizes, axis=1, dtype=np.int64), sizes - 1)
+    below = (cum <= np.repeat(u * cum[:, ends - 1], sizes, axis=1)).astype(np.float32)
+    heads = np.repeat(np.arange(len(sizes)), sizes)
+    counts = below @ (heads[:, None] == np.arange(len(sizes))[None, :]).astype(np.float32)
+    return np.minimum(counts.astype(np.int64), sizes - 1)
 
 
 def _heads(categories: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:
@@ -243,6 +246,7 @@ class HeadTable:
             np.cumsum(restrict_ho(probs["ho"], feasible[None, :]), axis=1, out=self.cum[i, :, n_da_point:])
         for array in (self.slots, self.sizes, self.cum):
             array.flags.writeable = False
+        self._rows = self.cum.reshape(-1, self.cum.shape[2])  # [opened * n_contexts + context, ...]
 
     @classmethod
     def shared(cls, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> HeadTable:
@@ -267,8 +271,9 @@ class HeadTable:
     def sample(self, key: np.ndarray, opened: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Heads for context keys `key` (`FeatureLayout.context_key`), `opened` (int 0/1: a
         location is open) and uniforms u [B, 6] (columns HEAD_UNIFORMS)."""
-        categories = inverse_cdf(self.cum[opened, key], u[:, _CATEGORICAL_U], self.sizes)
-        return _heads(categories, u[:, 1:4] < self.slots[key])
+        cum = self._rows.take(opened * len(self.slots) + key, axis=0)
+        categories = inverse_cdf(cum, u[:, _CATEGORICAL_U], self.sizes)
+        return _heads(categories, u[:, 1:4] < self.slots.take(key, axis=0))
 
 
 #: How many recently used head tables `HeadTable.shared` keeps (one is about 7 MB).

@@ -175,7 +175,7 @@ def test_slot_groups_play_what_separate_envs_play():
                                  groups=[len(x) for x in seeds], autoreset=False)
     alone = [BatchedFindTaskEnv(len(x), EnvConfig(max_turns=6), perceive=h.batch, autoreset=False)
              for x, h in zip(seeds, alone_hooks, strict=True)]
-    out = [grouped.reset(seed=sum(seeds, []))]
+    out = [grouped.reset(seed=[x for group in seeds for x in group])]
     outs = [[e.reset(seed=x)] for e, x in zip(alone, seeds, strict=True)]
     rng = np.random.default_rng(0)
     for _ in range(6):

@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
+from itertools import pairwise
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -667,7 +668,7 @@ class BatchedFindTaskEnv:
             return self._hooks[0](clean, self._hook_rngs[0])
         cut = np.searchsorted(slots, self._group_start).tolist()
         out = none_codes(len(slots))
-        for g, (a, b) in enumerate(zip(cut[:-1], cut[1:])):
+        for g, (a, b) in enumerate(pairwise(cut)):
             if b > a:
                 heard = self._hooks[g](IntentCodes(*(x[a:b] for x in clean)), self._hook_rngs[g])
                 for dst, src in zip(out, heard, strict=True):

@@ -22,7 +22,10 @@ either). Eligibility is always judged on the belief under clean perception. A `{
 training seed's checkpoint; any other policy plays every run with the same model.
 Each metric is the mean over the runs with a 95 % t-interval (scipy.stats.t), so
 for trained policies the interval covers training and evaluation variance, for
-fixed ones evaluation variance. The error module is off during evaluation.
+fixed ones evaluation variance. The error module is off during evaluation. All runs of a
+condition (every policy, every k) are stepped together in one batched env, a slot group per
+run with its own perception generator and tally (`run_policies`): each run plays and logs what
+it would alone, and the per-step cost is paid once per condition instead of once per run.
 
 Metrics (per run; turn = one ELD act + HEL's response):
 

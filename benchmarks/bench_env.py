@@ -1,7 +1,7 @@
 """Steps per second of the Find-task environments on one core: ours vs a baseline checkout.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_env.py [--baseline DIR] [--simulator DIR]
-        [--steps N] [--batched-steps N] [--repeat 3]
+        [--steps N] [--batched-steps N] [--repeat 3] [--cpu N]
 
 Rows: the gymnasium `FindTaskEnv` (what stable-baselines3 steps), `BatchedFindTaskEnv` at
 n = 1024 and 4096, and gymnasium's `SyncVectorEnv` of `--sync-n` single envs (the generic
@@ -12,7 +12,8 @@ behaviour-cloned ELD. Actions are random legal ones (from info["action_mask"]); 
 envs reset as episodes end, batched ones autoreset; construction and the first reset are
 not timed.
 
-Every figure is measured in a fresh interpreter pinned to one CPU; with `--baseline DIR`
+Every figure is measured in a fresh interpreter pinned to one CPU (`--cpu`, default the first
+allowed); with `--baseline DIR`
 (a checkout of the baseline commit, e.g. `git worktree add --detach ../base d48641b`) the
 same measurement runs on that code too, interleaved with ours, and the table shows the
 ratio. Figures are the best of `--repeat` runs and use the process's CPU time (so that
@@ -35,10 +36,10 @@ NOISY = {"error_rate": 0.25, "ssre": 0.064, "wrong_da": 0.151, "wrong_point": 0.
 TARGET_SINGLE, TARGET_BATCHED = 5_000.0, 1_000_000.0
 
 
-def one_core() -> None:
-    """Pin the process to one CPU so the figures are single-core ones."""
+def one_core(cpu: int | None) -> None:
+    """Pin the process to one CPU (`cpu`, default the first allowed) so the figures are single-core ones."""
     if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0)) if cpu is None else cpu})
 
 
 # --------------------------------------------------------------------------- worker (one measurement)
@@ -84,18 +85,21 @@ def measure(kind: str, setting: str, n: int, steps: int, simulator: str | None) 
 
 def worker(args: argparse.Namespace) -> int:
     sys.path.insert(0, args.code)
-    one_core()
+    one_core(args.cpu)
     print(json.dumps(measure(args.kind, args.setting, args.n, args.steps, args.simulator)))
     return 0
 
 
 # --------------------------------------------------------------------------- driver
 
-def run_worker(code: Path, kind: str, setting: str, n: int, steps: int, simulator: str | None) -> float:
+def run_worker(code: Path, kind: str, setting: str, n: int, steps: int, simulator: str | None,
+               cpu: int | None) -> float:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--code", str(code), "--kind", kind,
            "--setting", setting, "--n", str(n), "--steps", str(steps)]
     if simulator:
         cmd += ["--simulator", simulator]
+    if cpu is not None:
+        cmd += ["--cpu", str(cpu)]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(code)}
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     if out.returncode != 0:
@@ -111,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batched-steps", type=int, default=400_000, help="batched env steps per measurement")
     ap.add_argument("--sync-n", type=int, default=8, help="single envs in the SyncVectorEnv peer")
     ap.add_argument("--repeat", type=int, default=3, help="report the best of this many runs")
+    ap.add_argument("--cpu", type=int, help="the core to pin every measurement to (default: the first allowed)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--code", default=str(ROOT), help=argparse.SUPPRESS)
     ap.add_argument("--kind", help=argparse.SUPPRESS)
@@ -139,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         best = [0.0] * len(codes)
         for _ in range(args.repeat):  # interleaved: ours, baseline, ours, baseline, ...
             for i, code in enumerate(codes):
-                best[i] = max(best[i], run_worker(code, kind, setting, n, steps, sim))
+                best[i] = max(best[i], run_worker(code, kind, setting, n, steps, sim, args.cpu))
         line = f"{label:<26}{setting:<8}{best[0]:>12,.0f}"
         if args.baseline:
             line += f"{best[1]:>12,.0f}{best[0] / best[1]:>7.1f}x"
@@ -149,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             ok &= best[0] >= target
             line += f"{target:>12,.0f}  {'yes' if best[0] >= target else 'NO'}"
         print(line, flush=True)
+    print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0 if ok else 1
 
 

@@ -101,6 +101,10 @@ def test_runs_stepped_together_log_what_they_log_alone(expert, condition) -> Non
             assert np.array_equal(getattr(log, field), getattr(alone, field)), field
         assert (log.errors, log.keys, log.tally) == (alone.errors, alone.keys, alone.tally)
     assert together[0].tally.speech > 0 and len(together[0].actions) > 60
+    lean = run_policies([Run(p, s, np.random.default_rng(r)) for p, s, r in runs], expert, NOISY,
+                        condition=condition, observation_keys=False)
+    assert all(log.keys == {} and np.array_equal(log.actions, full.actions) and log.errors == full.errors
+               for log, full in zip(lean, together, strict=True))
 
 
 def test_recorded_episodes_are_the_evaluation_episodes(tmp_path: Path, expert) -> None:

@@ -216,7 +216,8 @@ def episode_seeds(eval_seed: int, run: int, episodes: int) -> list[int]:
 @dataclass
 class RunLog:
     """What one run recorded: per HEL response (eligible, input perceived correctly, illegal),
-    per episode (success, turns, return) and the noise tally."""
+    per episode (success, turns, return), the noise tally and the observation keys HEL acted on
+    with their counts (`CorpusExpert.keys`; empty where the caller did not ask for them)."""
 
     eligible: np.ndarray
     agree: np.ndarray
@@ -311,12 +312,14 @@ def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_c
 
 def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfig,
                  inventory: Inventory | None = None, user: UserPolicy | None = None, condition: str = "clean",
-                 end_to_end: EndToEndPerception | None = None, eligible_share: float = 0.2) -> list[RunLog]:
+                 end_to_end: EndToEndPerception | None = None, eligible_share: float = 0.2,
+                 observation_keys: bool = True) -> list[RunLog]:
     """`run_policy` of several runs under one condition, stepped together: one batched env whose
     slot groups are the runs (each with its own perception hook, noise generator and tally;
     `BatchedFindTaskEnv` groups), every policy acting on its own run's rows with its own
-    generator. Each RunLog is the one playing the run alone gives; the per-step cost is paid
-    once for all runs instead of once per run."""
+    generator. Each RunLog is the one playing the run alone gives (its `keys` left empty
+    without `observation_keys`); the per-step cost is paid once for all runs instead of once
+    per run."""
     inv = inventory or Inventory()
     cfg = dataclasses.replace(env_config, error_rate=0.0, state="oracle" if condition == "oracle" else "belief")
     # also with zero rates, so that the tally counts the acts
@@ -349,7 +352,8 @@ def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfi
         logs["agree"].append(a == expert.table[clean_keys])
         logs["ok"].append(np.all([c == p for c, p in zip(clean_codes, perceived, strict=True)], axis=0))
         logs["actions"].append(a)
-        logs["keys"].append(expert.keys(obs[rows]))
+        if observation_keys:
+            logs["keys"].append(expert.keys(obs[rows]))
         logs["group"].append(group[rows])
         obs, r, term, _, info = env.step(actions)
         logs["illegal"].append(info["illegal"][rows])
@@ -364,8 +368,8 @@ def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfi
     bounds = np.searchsorted(cat["group"][order], np.arange(n_runs + 1)).tolist()
     out = []
     for g in range(n_runs):
-        part = {k: v[order[bounds[g]:bounds[g + 1]]] for k, v in cat.items()}
-        seen, counts = np.unique(part["keys"], return_counts=True)
+        part = {k: v[order[bounds[g]:bounds[g + 1]]] for k, v in cat.items() if k != "keys" or observation_keys}
+        seen, counts = np.unique(part.get("keys", np.zeros(0, np.int64)), return_counts=True)
         slots = slice(int(starts[g]), int(starts[g + 1]))
         out.append(RunLog(part["eligible"].astype(bool), part["agree"].astype(bool), part["ok"].astype(bool),
                           part["illegal"].astype(bool), part["actions"], success[slots].copy(),
@@ -454,7 +458,7 @@ def evaluate_policies(policies: dict[str, list[Policy]], expert: CorpusExpert, c
                     episode_seeds(cfg.eval_seed, k, cfg.episodes), np.random.default_rng([cfg.eval_seed, k, ci]))
                 for name, k in jobs]
         logs = run_policies(runs, expert, with_noise(cfg.env, CONDITIONS[cond][0]), inv, user, cond, end_to_end,
-                            cfg.eligible_share)
+                            cfg.eligible_share, observation_keys=cond == "user-study")
         for (name, _), run in zip(jobs, logs, strict=True):
             results[(name, cond)].runs.append(summarise(run))
             if cond == "user-study":

@@ -255,27 +255,21 @@ def summarise(run: RunLog) -> dict[str, float]:
             "perceived_correctly": _ratio(ok.sum(), len(ok))}
 
 
-#: The counts `perception_errors` returns, in order.
+#: The counts behind da_error_rate and slot_error_rate (`perception_error_counts`), in order.
 ERROR_COUNTS = ("speech", "da", "acts", "slots")
 
 
 def perception_error_counts(clean: IntentCodes, perceived: IntentCodes, group: np.ndarray,
                             n_groups: int) -> np.ndarray:
-    """`perception_errors` of the acts of each group (`group`: each act's group index) as an
-    int array [n_groups, 4] (columns ERROR_COUNTS)."""
+    """Per group of acts (`group`: each act's group index), int [n_groups, 4] with the columns
+    ERROR_COUNTS: speech acts, those whose DA changed, acts, those whose speech slots (type,
+    attribute, location, object) changed."""
     slots = np.zeros(len(clean.da), bool)
     for c, p in zip(clean[1:5], perceived[1:5], strict=True):
         slots |= c != p
     speech = clean.da >= 0
     flags = (speech, speech & (clean.da != perceived.da), np.ones(len(clean.da), bool), slots)
     return np.stack([np.bincount(group[f], minlength=n_groups) for f in flags], axis=1)
-
-
-def perception_errors(clean: IntentCodes, perceived: IntentCodes) -> dict[str, int]:
-    """Counts behind da_error_rate and slot_error_rate: speech acts, those whose DA changed,
-    acts, those whose speech slots (type, attribute, location, object) changed."""
-    counts = perception_error_counts(clean, perceived, np.zeros(len(clean.da), np.int64), 1)[0]
-    return dict(zip(ERROR_COUNTS, counts.tolist(), strict=True))
 
 
 def condition_hook(condition: str, perception: NoisyPerception, end_to_end: EndToEndPerception | None):

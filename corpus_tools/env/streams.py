@@ -134,9 +134,6 @@ class PCGStreams:
         hi = hi + s[:, 0] + (lo2 < lo).astype(np.uint64)
         self.hi, self.lo = _mul_add(hi, lo2, self.inc_hi, self.inc_lo)
 
-    def __len__(self) -> int:
-        return len(self.hi)
-
     def next64(self, rows: np.ndarray) -> np.ndarray:
         """The next 64-bit output of each stream in `rows` (distinct rows), advancing them."""
         hi, lo = _mul_add(self.hi[rows], self.lo[rows], self.inc_hi[rows], self.inc_lo[rows])

@@ -49,9 +49,10 @@ HEL's action, whether the referent HEL expressed matches ELD's goal, what
 ELD has said so far; never to HEL's hidden hypotheses or belief.
 
 Randomness: each episode has a 64-bit key drawn from its slot's generator
-(gymnasium seeding; KEY_BLOCK keys are drawn at a time, the same keys as one
-by one); all draws inside the episode are a counter-based hash of (key, turn,
-column), so results do not depend on the batch size. Up to EPISODE_BLOCK_MAX_N
+(gymnasium seeding: `np.random.Generator(PCG64(SeedSequence(seed)))`, computed
+for all slots at once by `streams.PCGStreams`, the same keys bit for bit);
+all draws inside the episode are a counter-based hash of (key, turn, column),
+so results do not depend on the batch size. Up to EPISODE_BLOCK_MAX_N
 slots, an episode's draws for every turn are hashed when it starts, above it
 turn by turn (the same numbers either way).
 
@@ -68,6 +69,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 from pathlib import Path
 
 import gymnasium
@@ -108,6 +110,7 @@ from corpus_tools.dialogue.features import (
     turn_buckets,
 )
 from corpus_tools.env.noise import PerceptionNoise
+from corpus_tools.env.streams import PCGStreams
 from corpus_tools.simulator.usermodel import (
     HeadTable,
     RuleUser,
@@ -130,8 +133,6 @@ N_SCENE_FIXED = 6
 #: ELD's H-O acts that need nothing in its hand: always / once a location is open.
 ELD_HO_ALWAYS = ("open", "close")
 ELD_HO_OPENED = ("take-out",)
-#: Episode keys drawn from a slot's generator at a time (the same keys as drawing them one by one).
-KEY_BLOCK = 64
 #: Up to this many slots the uniforms of a whole episode are hashed when it starts (one call per
 #: episode instead of one per turn); above it per turn (no hashing of turns never played).
 EPISODE_BLOCK_MAX_N = 64
@@ -330,24 +331,38 @@ class BatchedFindTaskEnv:
     hand_over / put_back, a type code for verify_type, -1 else), belief (ELD's believed
     location), goal_obj, success, illegal, turn, final_obs; plus action_mask [n, 9] int8 and
     active for the returned observations. `perceive(clean_codes, rng)` replaces the built-in
-    perception noise when given (`deaf` silences everything).
+    perception noise when given (`deaf` silences everything); it gets a generator seeded by
+    the first slot's reset seed. With `groups` (sizes of consecutive slot groups, summing to
+    n) `perceive` is a sequence of hooks, one per group, each called on its group's rows only
+    with a generator seeded by the group's first seed: group g then plays exactly what an env
+    of its own (its seeds, its hook) would, which lets an evaluation step many runs at once.
 
     Cost: ELD's head distributions come from a `HeadTable` (the user policy evaluated once on
-    every context), episode keys are drawn KEY_BLOCK at a time per slot, and every array
-    operation of a step runs over all running slots at once (no per-episode Python).
+    every context, shared between envs of the same user), the slots' generators are arrays
+    (`PCGStreams`: seeding and key draws for all slots at once), and every array operation
+    of a step runs over all running slots at once (no per-episode Python).
     """
 
     def __init__(self, n: int, config: EnvConfig | None = None, inventory: Inventory | None = None,
-                 user: UserPolicy | None = None, perceive: BatchPerceiveHook | None = None,
-                 autoreset: bool = True) -> None:
+                 user: UserPolicy | None = None,
+                 perceive: BatchPerceiveHook | Sequence[BatchPerceiveHook] | None = None,
+                 autoreset: bool = True, groups: Sequence[int] | None = None) -> None:
         if n < 1:
             raise ValueError("n must be >= 1")
+        if groups is None:
+            self._hooks: list[BatchPerceiveHook] = [] if perceive is None else [perceive]  # type: ignore[list-item]
+            groups = [n]
+        else:
+            self._hooks = list(perceive or ())  # type: ignore[arg-type]
+            if sum(groups) != n or min(groups) < 1 or len(self._hooks) != len(groups):
+                raise ValueError("groups must be positive sizes summing to n, with one perceive hook each")
+        #: first slot of each group, then n
+        self._group_start = np.concatenate([[0], np.cumsum(groups)]).astype(np.int64)
         self.n = n
         self.config = config or EnvConfig()
         self.inventory = inv = inventory or Inventory()
         self.config.check(inv)
         self.autoreset = autoreset
-        self.perceive = perceive
         self.codec = IntentCodec(inv)
         self.dims = Dims.of(inv)
         self.layout = FeatureLayout(inv)
@@ -369,22 +384,22 @@ class BatchedFindTaskEnv:
         self._loc_bit = 1 << np.arange(self._n_l)
         self._first_closed, self._n_in, self._kth_in = location_tables(self._n_l)
         # uniform columns a turn uses: noise only with built-in noise, error injection only when on
-        noisy = perceive is None and self.noise.active
+        noisy = not self._hooks and self.noise.active
         self._n_u = N_UNIFORMS if self.config.error_rate > 0 else U_INJECT.start if noisy else U_NOISE.start
         self._episode_block = n <= EPISODE_BLOCK_MAX_N
-        self._rngs: list[np.random.Generator] = []
-        self._hook_rng = seeding.np_random(None)[0]
+        self._streams: PCGStreams | None = None
+        self._hook_rngs = [seeding.np_random(None)[0] for _ in self._hooks]
         self._alloc()
 
     @property
     def user(self) -> UserPolicy:
-        """ELD's policy; setting it rebuilds the head table."""
+        """ELD's policy; setting it looks its head table up (`HeadTable.shared`)."""
         return self._user
 
     @user.setter
     def user(self, user: UserPolicy) -> None:
         self._user = user
-        self.head_table = HeadTable(user, self.layout, self._ho_feasible)
+        self.head_table = HeadTable.shared(user, self.layout, self._ho_feasible)
 
     def _alloc(self) -> None:
         n, n_l, n_s = self.n, self._n_l, self.config.n_objects
@@ -393,8 +408,6 @@ class BatchedFindTaskEnv:
             return np.zeros(n, np.int64)
 
         self.keys = np.zeros(n, np.uint64)
-        self._key_block = np.zeros((n, KEY_BLOCK), np.uint64)
-        self._key_next = np.full(n, KEY_BLOCK)
         self._u_block = np.zeros((n, self.config.turn_limit + 1, self._n_u) if self._episode_block else (0, 0, 0))
         self.turn, self.goal_type, self.goal_attr, self.goal_loc, self.goal_obj = z(), z(), z(), z(), z()
         self.belief = z()
@@ -423,8 +436,8 @@ class BatchedFindTaskEnv:
             seeds = [None if s is None else int(s) for s in seed]
             if len(seeds) != self.n:
                 raise ValueError(f"need {self.n} seeds, got {len(seeds)}")
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
-        self._hook_rng = seeding.np_random(seeds[0])[0]
+        self._streams = PCGStreams(seeds)
+        self._hook_rngs = [seeding.np_random(seeds[int(i)])[0] for i in self._group_start[:len(self._hooks)]]
         self._alloc()
         self._start(self._rows)
         return self._returned(np.zeros(self.n, bool), np.zeros(self.n, bool))
@@ -447,19 +460,10 @@ class BatchedFindTaskEnv:
         info["active"] = self.active.copy()
         return self.obs.copy(), info
 
-    def _next_keys(self, rows: np.ndarray) -> np.ndarray:
-        """The next episode key of each slot in `rows`: its generator's draws, KEY_BLOCK at a time."""
-        empty = rows[self._key_next[rows] >= KEY_BLOCK]
-        for i in empty.tolist():  # once per KEY_BLOCK episodes of a slot
-            self._key_block[i] = self._rngs[i].integers(0, 2**63, size=KEY_BLOCK, dtype=np.int64)
-        self._key_next[empty] = 0
-        keys = self._key_block[rows, self._key_next[rows]]
-        self._key_next[rows] += 1
-        return keys
-
     def _start(self, rows: np.ndarray) -> None:
         """Begin new episodes in `rows`: fresh keys, scenes, beliefs and ELD's opening act."""
-        keys = self._next_keys(rows)
+        assert self._streams is not None
+        keys = self._streams.keys(rows)  # each slot generator's next integers(0, 2**63)
         self.keys[rows] = keys
         sc = sample_scenes(keys, self.inventory, self.config)
         self.goal_type[rows], self.goal_attr[rows] = sc["goal_type"], sc["goal_attr"]
@@ -501,7 +505,7 @@ class BatchedFindTaskEnv:
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        if not self._rngs:
+        if self._streams is None:
             raise RuntimeError("call reset() before step()")
         a_all = np.asarray(actions, dtype=np.int64).reshape(self.n)
         if ((a_all < 0) | (a_all >= N_ACTIONS)).any():
@@ -618,7 +622,7 @@ class BatchedFindTaskEnv:
                               u[:, U_ELSEWHERE])
         if respond is not None:
             clean = IntentCodes(*(np.where(respond, x, -1) for x in clean))
-        perceived = self._perceive(clean, u, respond)
+        perceived = self._perceive(rows, clean, u, respond)
         state, hyp, last = self.state[rows], self.hyp[rows], self.last_hel[rows]
         # silence changes nothing (success rows keep their state: the hand-over was the last act)
         given = rules.provided_values(clean, self.dims)
@@ -641,19 +645,34 @@ class BatchedFindTaskEnv:
         self._set_codes(rows, clean, perceived)
         self.obs[rows] = self.obs_layout.encode_batch(self._observed_state(rows), perceived)
 
-    def _perceive(self, clean: IntentCodes, u: np.ndarray, respond: np.ndarray | None) -> IntentCodes:
-        """What HEL perceives of `clean`: the perceive hook (called on the answering rows only),
-        the built-in noise, or the act itself."""
-        if self.perceive is None:
+    def _perceive(self, rows: np.ndarray | slice, clean: IntentCodes, u: np.ndarray,
+                  respond: np.ndarray | None) -> IntentCodes:
+        """What HEL perceives of `clean` (the acts of `rows`): the perceive hooks (called on the
+        answering rows only), the built-in noise, or the act itself."""
+        if not self._hooks:
             return self.noise.corrupt_batch(clean, u[:, U_NOISE]) if self.noise.active else clean
         if respond is None:
-            return self.perceive(clean, self._hook_rng)
+            return self._hear(self._rows[rows], clean)
         out = none_codes(len(respond))
         answering = np.flatnonzero(respond)
         if len(answering):
-            heard = self.perceive(IntentCodes(*(x[answering] for x in clean)), self._hook_rng)
+            heard = self._hear(self._rows[rows][answering], IntentCodes(*(x[answering] for x in clean)))
             for dst, src in zip(out, heard, strict=True):
                 dst[answering] = src
+        return out
+
+    def _hear(self, slots: np.ndarray, clean: IntentCodes) -> IntentCodes:
+        """The hooks' perception of the acts `clean` of `slots` (ascending): each group's hook on
+        its own slots, with its own generator."""
+        if len(self._hooks) == 1:
+            return self._hooks[0](clean, self._hook_rngs[0])
+        cut = np.searchsorted(slots, self._group_start).tolist()
+        out = none_codes(len(slots))
+        for g, (a, b) in enumerate(pairwise(cut)):
+            if b > a:
+                heard = self._hooks[g](IntentCodes(*(x[a:b] for x in clean)), self._hook_rngs[g])
+                for dst, src in zip(out, heard, strict=True):
+                    dst[a:b] = src
         return out
 
     # ------------------------------------------------------------------ outputs

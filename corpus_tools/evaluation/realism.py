@@ -40,14 +40,13 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 from sklearn.compose import ColumnTransformer
-from sklearn.linear_model import LogisticRegression
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import OneHotEncoder
 
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
 from corpus_tools.corpus.realism import lexical_measures, tokens, utterance_frame
-from corpus_tools.perception.train_da import baseline_features, fit_baseline
+from corpus_tools.perception.train_da import baseline_classifier, baseline_features, fit_baseline
 
 DEICTIC = frozenset({"this", "that", "these", "those", "here", "there"})
 TEST_SHARE = 0.2
@@ -101,7 +100,7 @@ def context_measures(train: pd.DataFrame, test: pd.DataFrame) -> dict[str, float
     acc_alone = float(np.mean(alone.predict(test["text"]) == test["da"].to_numpy()))
     features = ColumnTransformer([("text", baseline_features(), "text"),
                                   ("prev", OneHotEncoder(handle_unknown="ignore"), ["prev_da"])])
-    with_prev = make_pipeline(features, LogisticRegression(C=BASELINE_C, max_iter=3000))
+    with_prev = make_pipeline(features, baseline_classifier(BASELINE_C))
     with_prev.fit(train[["text", "prev_da"]], train["da"])
     acc_prev = float(np.mean(with_prev.predict(test[["text", "prev_da"]]) == test["da"].to_numpy()))
     return {"tfidf_lr_accuracy": acc_alone, "tfidf_lr_prev_da_accuracy": acc_prev,

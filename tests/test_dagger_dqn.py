@@ -54,7 +54,7 @@ from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
-    subnormals_flushed,
+    step_numerics,
 )
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
@@ -217,13 +217,13 @@ def test_trainer_backward_equals_autograd():
     dq = torch.randn(40, 9)
     (reference(x, masks) * dq).sum().backward()  # d/dq of sum(q * dq) = dq
     trainer = QNetTrainer(net, 1e-3)
-    q = trainer.forward(x, masks)
-    trainer.backward(dq)
+    q = trainer.forward(x.numpy(), masks)
+    trainer.backward(dq.numpy())
     with torch.no_grad():
-        assert torch.allclose(q, reference(x, masks), atol=1e-6)
-    for g, p in zip(trainer.grads, reference.parameters(), strict=True):
-        assert g.shape == p.shape and torch.allclose(g, p.grad, atol=1e-6)
-    assert trainer.grad.abs().sum() > 0 and (masks[0] == 0).any()
+        assert np.allclose(q, reference(x, masks).numpy(), rtol=0, atol=1e-6)
+    for g, p in zip(trainer.grads, reference.parameters(), strict=True):  # equal up to float32 rounding
+        assert g.shape == p.shape and np.allclose(g, p.grad.numpy(), rtol=1e-5, atol=1e-6)
+    assert np.abs(trainer.grad).sum() > 0 and (masks[0] == 0).any()
 
 
 def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
@@ -323,21 +323,25 @@ def test_trainer_clips_like_clip_grad_norm_and_saves_its_weights(tmp_path):
     total = torch.nn.utils.clip_grad_norm_(reference.parameters(), 0.1)
     torch.optim.SGD(reference.parameters(), lr=1.0).step()  # one Adam step of lr is sign-like: compare g directly
     trainer = QNetTrainer(net, 1e-2, max_grad_norm=0.1)
-    trainer.forward(x, masks)
-    trainer.step(dq)
-    assert total > 1 and torch.linalg.vector_norm(trainer.grad) == pytest.approx(0.1, rel=1e-4)
-    assert torch.allclose(trainer.grad, torch.cat([p.grad.reshape(-1) for p in reference.parameters()]), atol=1e-6)
+    trainer.forward(x.numpy(), masks)
+    with step_numerics():
+        trainer.step(dq.numpy())
+    assert total > 1 and np.linalg.norm(trainer.grad) == pytest.approx(0.1, rel=1e-4)
+    assert np.allclose(trainer.grad, torch.cat([p.grad.reshape(-1) for p in reference.parameters()]).numpy(), atol=1e-6)
     net.save(tmp_path / "net")  # the parameters are views of one vector: saved and reloaded all the same
     loaded = QNetwork.load(tmp_path / "net")
     assert all(torch.equal(v, net.state_dict()[k]) for k, v in loaded.state_dict().items())
     assert not torch.equal(loaded.net[0].weight, reference.net[0].weight)  # the step changed the weights
 
 
-def test_subnormals_are_flushed_inside_the_block_only():
+def test_step_numerics_flush_subnormals_on_one_blas_thread_inside_the_block_only():
+    from threadpoolctl import threadpool_info
+
     tiny = torch.tensor([1e-39])  # subnormal in float32
-    with subnormals_flushed():
-        assert (tiny * 1.0).item() == 0.0
-    assert (tiny * 1.0).item() > 0.0
+    with step_numerics():
+        assert (tiny * 1.0).item() == 0.0 and (tiny.numpy() * np.float32(1.0))[0] == 0.0  # numpy too
+        assert {d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"} == {1}
+    assert (tiny * 1.0).item() > 0.0 and (tiny.numpy() * np.float32(1.0))[0] > 0.0
 
 
 def test_dropout_masks_are_the_training_mode_dropout():
@@ -345,8 +349,8 @@ def test_dropout_masks_are_the_training_mode_dropout():
     net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 32, 16, 0.25))
     m1, m2 = net.dropout_masks((200, 8), np.random.default_rng(0))
     assert m1.shape == (200, 8, 32) and m2.shape == (200, 8, 16)
-    assert torch.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).float().mean().item() - 0.25) < 0.01
-    assert abs((m2 == 0).float().mean().item() - 0.25) < 0.01 and m1.dtype == torch.float32
+    assert np.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).mean() - 0.25) < 0.01
+    assert abs((m2 == 0).mean() - 0.25) < 0.01 and m1.dtype == m2.dtype == np.float32
     odd = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 3, 5, 0.0)).dropout_masks((7,), np.random.default_rng(1))
     assert [m.shape for m in odd] == [(7, 3), (7, 5)] and all(bool((m == 1).all()) for m in odd)  # p = 0: all kept
     for p, shape in ((0.1, (50, 3)), (0.25, (8,)), (0.5, (4, 5))):  # numpy's float32 draws' masks, bit for bit
@@ -356,14 +360,14 @@ def test_dropout_masks_are_the_training_mode_dropout():
             got = small.dropout_masks(shape, rng)
             for m, h in zip(got, (6, 5), strict=True):
                 expected = (ref.random((*shape, h), dtype=np.float32) < 1.0 - p) * np.float32(1 / (1 - p))
-                assert np.array_equal(m.numpy(), expected)
+                assert np.array_equal(m, expected)
     x = torch.rand(8, OBSERVATION_LAYOUT.size)
     with torch.no_grad():
         ones = (torch.ones(8, 32), torch.ones(8, 16))
         assert torch.allclose(net(x, ones), net.eval()(x))  # all kept, unscaled: the evaluation network
         masked = net(x, (m1[0], m2[0]))
         fc1, _, _, fc2, _, _, out = net.net
-        manual = out(torch.relu(fc2(torch.relu(fc1(x)) * m1[0])) * m2[0])
+        manual = out(torch.relu(fc2(torch.relu(fc1(x)) * torch.from_numpy(m1[0]))) * torch.from_numpy(m2[0]))
     assert torch.equal(masked, manual)
 
 

@@ -46,7 +46,7 @@ from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
-    subnormals_flushed,
+    step_numerics,
 )
 from corpus_tools.simulator.usermodel import UserPolicy
 
@@ -148,25 +148,35 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
 def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
                    gen: torch.Generator, rng: np.random.Generator) -> tuple[float, float]:
     """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
-    fresh random order each epoch (dropout masks of an epoch drawn at once from `rng`); (last
+    fresh random order each epoch (dropout masks: an epoch's `dropout_masks` from `rng`, drawn a
+    minibatch at a time); (last
     epoch's mean loss, accuracy on D). The gradient of a minibatch's mean cross-entropy with
-    respect to the logits q is (softmax(q) - onehot(y)) / B; the epoch's loss is computed once, at
-    its end, from the logits its steps saw."""
-    x = torch.as_tensor(obs)
-    y = torch.as_tensor(labels, dtype=torch.int64)
+    respect to the logits q is (softmax(q) - onehot(y)) / B, written out in numpy for
+    `QNetTrainer.step`; the epoch's loss is computed once, at its end, from the logits its steps
+    saw."""
+    x = np.ascontiguousarray(obs, np.float32)
+    y = np.asarray(labels, np.int64)
     net = trainer.net.train()
-    logits = torch.empty(len(x), N_ACTIONS)
-    with subnormals_flushed():
+    logits = np.empty((len(x), N_ACTIONS), np.float32)
+    grad = np.empty_like(logits)
+    with step_numerics():
         for _ in range(cfg.epochs):
-            order = torch.randperm(len(x), generator=gen)
+            order = torch.randperm(len(x), generator=gen).numpy()
             xs, ys = x[order], y[order]
-            onehot = F.one_hot(ys, N_ACTIONS).float()
-            drop1, drop2 = net.dropout_masks((len(x),), rng)
-            for start in range(0, len(x), cfg.batch_size):
+            onehot = np.zeros_like(logits)
+            np.put_along_axis(onehot, ys[:, None], 1.0, 1)
+            pieces = net.dropout_mask_chunks((len(x),), rng, cfg.batch_size)  # one per minibatch
+            for start, masks in zip(range(0, len(x), cfg.batch_size), pieces, strict=True):
                 b = slice(start, start + cfg.batch_size)
-                q = trainer.forward(xs[b], (drop1[b], drop2[b]), out=logits[b])
-                trainer.step(torch.softmax(q, 1).sub_(onehot[b]).div_(len(q)))
-    loss = float(F.cross_entropy(logits, ys))
+                q = trainer.forward(xs[b], masks, out=logits[b])
+                p = grad[b]  # softmax(q) - onehot, over B
+                np.subtract(q, q.max(1, keepdims=True), out=p)
+                np.exp(p, out=p)
+                p /= p.sum(1, keepdims=True)
+                p -= onehot[b]
+                p /= np.float32(len(q))
+                trainer.step(p)
+    loss = float(F.cross_entropy(torch.from_numpy(logits), torch.from_numpy(ys)))
     accuracy = float((net.greedy(obs) == labels).mean())
     return loss, accuracy
 

@@ -95,11 +95,13 @@ from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
-    subnormals_flushed,
+    step_numerics,
 )
 from corpus_tools.simulator.usermodel import UserPolicy
 
 PRESETS = ("paper", "alternative", "cold")
+#: steps of a burst whose dropout masks are drawn together (`QNetwork.dropout_mask_chunks`): they stay in cache
+MASK_PIECE_STEPS = 16
 WINDOW_COLUMNS = ("episode", "transitions", "updates", "epsilon", "loss", "reward", "success", "turns",
                   "illegal", "expert_agreement", "buffer", "eval_success", "eval_turns", "eval_reward",
                   "eval_illegal")
@@ -321,31 +323,40 @@ def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y
     (`td_losses` of the outputs the steps saw) as a tensor, read by the caller once per metrics
     window, not per step.
 
-    ∂loss/∂q of one minibatch, written out for `QNetTrainer.step`: on the taken action's column
-    2 (q - y) / B (squared error) or clamp(q - y, -1, 1) / B (Huber); with the margin term, plus
-    margin_weight / B at argmax_a [q + margin (a != a_E)] and minus margin_weight / B at a_E."""
+    ∂loss/∂q of one minibatch, written out for `QNetTrainer.step` (numpy, on zero-copy views of the
+    tensors): on the taken action's column 2 (q - y) / B (squared error) or clamp(q - y, -1, 1) / B
+    (Huber); with the margin term, plus margin_weight / B at argmax_a [q + margin (a != a_E)] and
+    minus margin_weight / B at a_E."""
     k, b = y.shape
-    drop1, drop2 = trainer.net.dropout_masks((k, b), rng)
+    pieces = trainer.net.dropout_mask_chunks((k, b), rng, MASK_PIECE_STEPS)
+    step_masks = ((m1, m2) for drop1, drop2 in pieces for m1, m2 in zip(drop1, drop2, strict=True))
+    x, y_col = obs.numpy(), y.numpy()[..., None]
     # the constant factors of ∂loss/∂q of every step, set up at once
     slope = (2.0 if cfg.loss == "mse" else 1.0) / b
-    taken = torch.zeros(k, b, N_ACTIONS).scatter_(-1, actions[..., None], slope)
+    taken = np.zeros((k, b, N_ACTIONS), np.float32)
+    np.put_along_axis(taken, actions.numpy()[..., None], np.float32(slope), -1)
     if expert_actions is not None:
-        margins = torch.full((k, b, N_ACTIONS), cfg.margin).scatter_(-1, expert_actions[..., None], 0.0)
-        to_expert = torch.zeros(k, b, N_ACTIONS).scatter_(-1, expert_actions[..., None], -cfg.margin_weight / b)
-        to_best = torch.full((b, 1), cfg.margin_weight / b)
-    q = torch.empty(k, b, N_ACTIONS)  # every step's outputs, for the losses
-    y_col = y[..., None]
-    with subnormals_flushed():
-        for j in range(k):
-            q_j = trainer.forward(obs[j], (drop1[j], drop2[j]), out=q[j])
-            err = q_j - y_col[j]
+        a_e = expert_actions.numpy()[..., None]
+        margins = np.full((k, b, N_ACTIONS), cfg.margin, np.float32)
+        np.put_along_axis(margins, a_e, 0.0, -1)
+        to_expert = np.zeros((k, b, N_ACTIONS), np.float32)
+        np.put_along_axis(to_expert, a_e, np.float32(-cfg.margin_weight / b), -1)
+        to_best, row_start = np.float32(cfg.margin_weight / b), np.arange(b) * N_ACTIONS
+    q = np.empty((k, b, N_ACTIONS), np.float32)  # every step's outputs, for the losses
+    dq, scored = np.empty((b, N_ACTIONS), np.float32), np.empty((b, N_ACTIONS), np.float32)
+    with step_numerics():
+        for j, masks in enumerate(step_masks):
+            q_j = trainer.forward(x[j], masks, out=q[j])
+            np.subtract(q_j, y_col[j], out=dq)
             if cfg.loss == "huber":
-                err.clamp_(-1.0, 1.0)
-            dq = err.mul_(taken[j])
+                np.clip(dq, -1.0, 1.0, out=dq)
+            dq *= taken[j]
             if expert_actions is not None:
-                dq.add_(to_expert[j]).scatter_add_(1, (q_j + margins[j]).argmax(1, keepdim=True), to_best)
+                dq += to_expert[j]
+                np.add(q_j, margins[j], out=scored)
+                dq.reshape(-1)[row_start + scored.argmax(1)] += to_best
             trainer.step(dq)
-    return td_losses(q, actions, y, cfg, expert_actions)
+    return td_losses(torch.from_numpy(q), actions, y, cfg, expert_actions)
 
 
 # --------------------------------------------------------------------------- training loop

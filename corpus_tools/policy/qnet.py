@@ -4,7 +4,7 @@
 
 drop(h) = h * m / (1 - p), m ~ Bernoulli(1 - p), in training; the identity in evaluation. The
 trainers draw the masks of a whole burst of gradient steps at once (`dropout_masks`) and step
-the network with `QNetTrainer`: its backward pass and Adam written out, without autograd.
+the network with `QNetTrainer`: its backward pass and Adam written out in numpy, without autograd.
 
 Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
 a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
@@ -14,6 +14,7 @@ configured network exactly, or hold NaN/inf values.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Iterator
@@ -25,6 +26,7 @@ import numpy as np
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+from threadpoolctl import ThreadpoolController
 from torch import nn
 
 from corpus_tools.core.errors import InputError
@@ -52,32 +54,78 @@ class QNetwork(nn.Module):
             nn.Linear(cfg.hidden2, cfg.n_actions),
         )
 
-    def forward(self, obs: torch.Tensor, masks: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, masks: tuple[np.ndarray, np.ndarray] | None = None) -> torch.Tensor:
         """q(s, ·); with `masks` (`dropout_masks`) the two dropout layers multiply by them instead of
         drawing their own: the training-mode network that `QNetTrainer.forward` computes."""
         if masks is None:
             return self.net(obs)
         fc1, _, _, fc2, _, _, out = self.net
-        return out(torch.relu(fc2(torch.relu(fc1(obs)) * masks[0])) * masks[1])
+        m1, m2 = (torch.as_tensor(m) for m in masks)
+        return out(torch.relu(fc2(torch.relu(fc1(obs)) * m1)) * m2)
 
-    def dropout_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        """Training-mode dropout masks of both hidden layers for inputs of batch shape `shape`:
-        1 / (1 - p) where u < 1 - p, else 0, as nn.Dropout draws them, with u = numpy's float32
-        uniform draw (`rng.random(dtype=np.float32)`: the top 24 bits of a 32-bit draw r over 2^24).
-        The comparison is made on r itself, two r from each raw 64-bit output of the bit generator,
-        which gives the same masks in half the time (the same stream too wherever each layer's
-        count of draws is even; an odd count drops its last 32 bits, which `rng.random` would keep
-        for its next draw); numpy's generator is several times faster than torch's CPU one."""
-        keep = 1.0 - self.cfg.dropout
-        bound = math.ceil(float(np.float32(keep)) * 2**24) << 8  # u < keep  <=>  r < bound
-        scale = np.float32(1.0 / keep)
+    def dropout_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Training-mode dropout masks of both hidden layers for inputs of batch shape `shape`
+        (float32 arrays [*shape, hidden]): 1 / (1 - p) where u < 1 - p, else 0, as nn.Dropout draws
+        them, with u = numpy's float32 uniform draw (`rng.random(dtype=np.float32)`: the top 24 bits
+        of a 32-bit draw r over 2^24). The comparison is made on r itself, two r from each raw 64-bit
+        output of the bit generator, which gives the same masks in half the time (the same stream
+        too wherever each layer's count of draws is even; an odd count drops its last 32 bits, which
+        `rng.random` would keep for its next draw); numpy's generator is several times faster than
+        torch's CPU one. Layer 1's draws come first, then layer 2's."""
         masks = []
         for h in (self.cfg.hidden1, self.cfg.hidden2):
-            n = math.prod(shape) * h
-            r = rng.bit_generator.random_raw((n + 1) // 2).view(np.uint32)[:n].reshape(*shape, h)
-            kept = r < np.uint32(bound) if bound < 2**32 else np.ones(r.shape, bool)
-            masks.append(torch.from_numpy(np.multiply(kept, scale, dtype=np.float32)))
+            out = np.empty((*shape, h), np.float32)
+            self._draw_masks(rng.bit_generator, out, np.empty(out.shape, bool))
+            masks.append(out)
         return masks[0], masks[1]
+
+    def dropout_mask_chunks(self, shape: tuple[int, ...], rng: np.random.Generator,
+                            rows: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """`dropout_masks(shape, rng)` in pieces of `rows` along the first axis: the same masks, and
+        `rng` left in the same state (at once, on the call). Each piece is drawn into a reused buffer
+        when its turn comes and holds until the next is drawn: a DQN burst's masks (K = 500 steps)
+        are about 50 MB, which, drawn at once, page-fault into fresh memory and stream through it on
+        every burst, while a piece of 25 steps stays in cache. Layer 2's draws follow all of layer
+        1's in the stream, so its pieces come from a copy of the bit generator advanced past those
+        (`advance`, PCG64's jump ahead); where pieces would split a raw output (an odd count of
+        draws), or the bit generator cannot jump, the masks are drawn at once and sliced."""
+        inner, hidden, bits = math.prod(shape[1:]), (self.cfg.hidden1, self.cfg.hidden2), rng.bit_generator
+        if not hasattr(bits, "advance") or any(rows * inner * h % 2 for h in hidden):
+            whole = self.dropout_masks(shape, rng)
+            return ((whole[0][i:i + rows], whole[1][i:i + rows]) for i in range(0, shape[0], rows))
+        raw = [(shape[0] * inner * h + 1) // 2 for h in hidden]  # 64-bit outputs of each layer
+        layers = []
+        for skip in (0, raw[0]):
+            layer = type(bits)()
+            layer.state = bits.state
+            layers.append(layer.advance(skip))
+        state = bits.state
+        bits.advance(raw[0] + raw[1])  # past both layers; advance clears the buffered 32-bit half, keep it
+        bits.state = {**bits.state, "has_uint32": state["has_uint32"], "uinteger": state["uinteger"]}
+        return self._mask_pieces(shape, rows, layers)
+
+    def _mask_pieces(self, shape: tuple[int, ...], rows: int,
+                     layers: list[np.random.BitGenerator]) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """The pieces of `dropout_mask_chunks`, drawn from one bit generator per layer."""
+        buffers = [(np.empty((rows, *shape[1:], h), np.float32), np.empty((rows, *shape[1:], h), bool))
+                   for h in (self.cfg.hidden1, self.cfg.hidden2)]
+        for start in range(0, shape[0], rows):
+            n = min(rows, shape[0] - start)
+            for bits, (out, kept) in zip(layers, buffers, strict=True):
+                self._draw_masks(bits, out[:n], kept[:n])
+            yield buffers[0][0][:n], buffers[1][0][:n]
+
+    def _draw_masks(self, bits: np.random.BitGenerator, out: np.ndarray, kept: np.ndarray) -> None:
+        """Fill `out` with masks from the next (out.size + 1) // 2 raw outputs of `bits` (`kept`: a
+        bool scratch buffer of out's shape)."""
+        keep = 1.0 - self.cfg.dropout
+        bound = math.ceil(float(np.float32(keep)) * 2**24) << 8  # u < keep  <=>  r < bound
+        r = bits.random_raw((out.size + 1) // 2).view(np.uint32)[:out.size].reshape(out.shape)
+        if bound < 2**32:
+            np.less(r, np.uint32(bound), out=kept)
+            np.multiply(kept, np.float32(1.0 / keep), out=out)
+        else:
+            out.fill(1.0)
 
     @torch.no_grad()
     def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -121,41 +169,63 @@ class QNetwork(nn.Module):
         return net
 
 
+@functools.cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
 @contextmanager
-def subnormals_flushed() -> Iterator[None]:
-    """Flush subnormal floats (|x| < 1.2e-38) to zero inside the block, then back to torch's default.
+def step_numerics() -> Iterator[None]:
+    """Gradient steps' numerics inside the block: subnormal floats (|x| < 1.2e-38) flushed to zero
+    and numpy's BLAS on this thread only; torch's defaults again after it.
 
     Adam's first moment of a weight whose gradient stays 0 (a unit dropped or silent on every
     row) decays by beta1 per step into the subnormal range, where this CPU's arithmetic is tens
     of times slower: about a fifth of a gradient step's time late in a burst. Flushed, such a
-    moment becomes 0 a few steps earlier; the weight moves by less than its rounding either way."""
+    moment becomes 0 a few steps earlier; the weight moves by less than its rounding either way.
+    The flag is the calling thread's (torch.set_flush_denormal sets the CPU's control register,
+    which numpy's arithmetic obeys too), so BLAS must not hand a product to a worker thread: one
+    thread also keeps the results independent of the machine's core count."""
     torch.set_flush_denormal(True)
     try:
-        yield
+        with _blas().limit(limits=1, user_api="blas"):
+            yield
     finally:
         torch.set_flush_denormal(False)
 
 
 class QNetTrainer:
-    """Adam steps of a `QNetwork` with the backward pass written out instead of autograd.
+    """Adam steps of a `QNetwork` on numpy float32 arrays, the backward pass written out.
 
     Under autograd and torch.optim a gradient step of this small network cost about 2 ms on one
-    core, mostly per-operation dispatch and graph bookkeeping; written out it is about 30 tensor
-    operations. With the dropout masks m1, m2 of the step (`QNetwork.dropout_masks`):
+    core, mostly per-operation dispatch and graph bookkeeping; written out on torch tensors,
+    about 0.2 ms, of which the 8 matrix products are about half. numpy's per-operation cost is a
+    few times smaller than torch's, so the rest is written with numpy ufuncs into buffers kept
+    per batch size (`out=`, no temporaries). With the dropout masks m1, m2 of the step
+    (`QNetwork.dropout_masks`, 0 or 1 / (1 - p)):
 
-        forward    z1 = x W1ᵀ + b1    h1 = relu(z1) m1    z2 = h1 W2ᵀ + b2    h2 = relu(z2) m2
+        forward    z1 = x W1ᵀ + b1    d1 = 1[z1 > 0] m1    h1 = z1 d1      (= relu(z1) m1)
+                   z2 = h1 W2ᵀ + b2   d2 = 1[z2 > 0] m2    h2 = z2 d2
                    q = h2 W3ᵀ + b3
-        backward   given dq = ∂L/∂q (the caller's loss), with d_k = ∂h_k/∂z_k = 1[z_k > 0] m_k:
-                   dW3 = dqᵀ h2     db3 = Σ_rows dq     dz2 = (dq W3) d2
-                   dW2 = dz2ᵀ h1    db2 = Σ_rows dz2    dz1 = (dz2 W2) d1
-                   dW1 = dz1ᵀ x     db1 = Σ_rows dz1
+        backward   given dq = ∂L/∂q (the caller's loss), with d_k = ∂h_k/∂z_k:
+                   dW3 = dqᵀ h2     db3 = 1ᵀ dq     dz2 = (dq W3) d2
+                   dW2 = dz2ᵀ h1    db2 = 1ᵀ dz2    dz1 = (dz2 W2) d1
+                   dW1 = dz1ᵀ x     db1 = 1ᵀ dz1                         (1ᵀ: sum over rows)
         clipping   g *= min(1, max_grad_norm / (|g| + 1e-6))      (clip_grad_norm_; 0 = off)
         Adam       t += 1    m = β1 m + (1 - β1) g    v = β2 v + (1 - β2) g²
                    θ -= lr / (1 - β1^t) · m / (sqrt(v / (1 - β2^t)) + eps)    (torch.optim.Adam)
 
-    θ and g are one flat vector each; the network's parameters become views of θ, so the network
-    (greedy actions, state_dict, save) always holds the current weights (one trainer per network:
-    a second one would take the parameters over). Measured on one core: about 0.2 ms a step.
+    Adam's constants are folded: the trainer keeps m̃ = m / (1 - β1) and ṽ = v / (1 - β2), so that
+
+        m̃ = β1 m̃ + g    ṽ = β2 ṽ + g²    θ -= m̃ / (sqrt(ṽ) · s / c + eps / c)
+        with c = lr (1 - β1) / (1 - β1^t),  s = sqrt((1 - β2) / (1 - β2^t)),
+
+    the same update in 10 passes over θ instead of 14 (equal up to float32 rounding).
+
+    θ and g are flat float32 vectors (numpy); the network's parameters become torch views of θ
+    (`torch.from_numpy`), so the network (greedy actions, state_dict, save) always holds the
+    current weights (one trainer per network: a second one would take the parameters over).
+    Run the steps inside `step_numerics()`. Measured on one core: about 0.15 ms a step.
     """
 
     def __init__(self, net: QNetwork, lr: float, max_grad_norm: float = 0.0,
@@ -163,53 +233,83 @@ class QNetTrainer:
         self.net, self.lr, self.max_grad_norm, self.betas, self.eps = net, lr, max_grad_norm, betas, eps
         fc1, _, _, fc2, _, _, out = net.net
         params = [p for layer in (fc1, fc2, out) for p in (layer.weight, layer.bias)]
-        self.theta = torch.cat([p.detach().reshape(-1) for p in params])
-        self.grad, self.m, self.v = (torch.zeros_like(self.theta) for _ in range(3))
+        self.theta = np.concatenate([p.detach().numpy().reshape(-1) for p in params]).astype(np.float32)
+        self.grad, self.m, self.v, self._tmp = (np.zeros_like(self.theta) for _ in range(4))
         self.t = 0
         self.w1, self.b1, self.w2, self.b2, self.w3, self.b3 = self._views(self.theta, params)
         self.grads = self._views(self.grad, params)
         for p, view in zip(params, (self.w1, self.b1, self.w2, self.b2, self.w3, self.b3), strict=True):
-            p.data = view
-        self._saved: tuple[torch.Tensor, ...] = ()
+            p.data = torch.from_numpy(view)
+        self._buffers: dict[int, dict[str, np.ndarray]] = {}
+        self._saved: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
 
     @staticmethod
-    def _views(flat: torch.Tensor, like: list[torch.Tensor]) -> list[torch.Tensor]:
-        sizes = [p.numel() for p in like]
-        return [v.view_as(p) for v, p in zip(flat.split(sizes), like, strict=True)]
+    def _views(flat: np.ndarray, like: list[torch.Tensor]) -> list[np.ndarray]:
+        ends = np.cumsum([p.numel() for p in like])
+        return [flat[end - p.numel():end].reshape(p.shape) for end, p in zip(ends, like, strict=True)]
 
-    def forward(self, x: torch.Tensor, masks: tuple[torch.Tensor, torch.Tensor],
-                out: torch.Tensor | None = None) -> torch.Tensor:
-        """q of a training minibatch (written into `out` if given); keeps what `step` needs."""
-        h1 = torch.addmm(self.b1, x, self.w1.t()).relu_()
-        d1 = torch.sign(h1).mul_(masks[0])  # sign(relu(z)) = 1[z > 0]
-        h1.mul_(masks[0])
-        h2 = torch.addmm(self.b2, h1, self.w2.t()).relu_()
-        d2 = torch.sign(h2).mul_(masks[1])
-        h2.mul_(masks[1])
-        self._saved = (x, h1, d1, h2, d2)
-        return torch.addmm(self.b3, h2, self.w3.t(), out=out)
+    def _buffers_for(self, b: int) -> dict[str, np.ndarray]:
+        """Activations and their gradients for minibatches of b rows (made once per b)."""
+        if b not in self._buffers:
+            h1, h2, n_out = len(self.b1), len(self.b2), len(self.b3)
+            shapes = {"h1": h1, "d1": h1, "dz1": h1, "h2": h2, "d2": h2, "dz2": h2, "q": n_out}
+            self._buffers[b] = {k: np.empty((b, n), np.float32) for k, n in shapes.items()}
+            self._buffers[b]["ones"] = np.ones((1, b), np.float32)
+        return self._buffers[b]
 
-    def backward(self, dq: torch.Tensor) -> None:
+    def forward(self, x: np.ndarray, masks: tuple[np.ndarray, np.ndarray],
+                out: np.ndarray | None = None) -> np.ndarray:
+        """q of a training minibatch (float32 [B, obs_dim]), written into `out` if given, else into
+        a buffer that the next forward of the same batch size overwrites; keeps what `step` needs."""
+        buf = self._buffers_for(len(x))
+        h1, d1, h2, d2 = buf["h1"], buf["d1"], buf["h2"], buf["d2"]
+        np.matmul(x, self.w1.T, out=h1)
+        h1 += self.b1  # z1
+        np.greater(h1, 0, out=d1)
+        d1 *= masks[0]
+        h1 *= d1
+        np.matmul(h1, self.w2.T, out=h2)
+        h2 += self.b2  # z2
+        np.greater(h2, 0, out=d2)
+        d2 *= masks[1]
+        h2 *= d2
+        q = np.matmul(h2, self.w3.T, out=buf["q"] if out is None else out)
+        q += self.b3
+        self._saved = (x, buf)
+        return q
+
+    def backward(self, dq: np.ndarray) -> None:
         """g = ∂L/∂θ of the last `forward`, given dq = ∂L/∂q."""
-        x, h1, d1, h2, d2 = self._saved
+        x, buf = self._saved
         gw1, gb1, gw2, gb2, gw3, gb3 = self.grads
-        torch.mm(dq.t(), h2, out=gw3)
-        torch.sum(dq, 0, out=gb3)
-        dz2 = torch.mm(dq, self.w3).mul_(d2)
-        torch.mm(dz2.t(), h1, out=gw2)
-        torch.sum(dz2, 0, out=gb2)
-        dz1 = torch.mm(dz2, self.w2).mul_(d1)
-        torch.mm(dz1.t(), x, out=gw1)
-        torch.sum(dz1, 0, out=gb1)
+        ones, dz1, dz2 = buf["ones"], buf["dz1"], buf["dz2"]
+        np.matmul(dq.T, buf["h2"], out=gw3)
+        np.matmul(ones, dq, out=gb3[None])
+        np.matmul(dq, self.w3, out=dz2)
+        dz2 *= buf["d2"]
+        np.matmul(dz2.T, buf["h1"], out=gw2)
+        np.matmul(ones, dz2, out=gb2[None])
+        np.matmul(dz2, self.w2, out=dz1)
+        dz1 *= buf["d1"]
+        np.matmul(dz1.T, x, out=gw1)
+        np.matmul(ones, dz1, out=gb1[None])
 
-    def step(self, dq: torch.Tensor) -> None:
-        """One gradient step: backward from dq, clipping, Adam."""
+    def step(self, dq: np.ndarray) -> None:
+        """One gradient step: backward from dq, clipping, Adam (folded constants: class docstring)."""
         self.backward(dq)
-        g, (beta1, beta2) = self.grad, self.betas
+        g, m, v, tmp, (beta1, beta2) = self.grad, self.m, self.v, self._tmp, self.betas
         if self.max_grad_norm:
-            g.mul_((self.max_grad_norm / (torch.linalg.vector_norm(g) + 1e-6)).clamp_(max=1.0))
+            g *= min(1.0, self.max_grad_norm / (math.sqrt(float(np.dot(g, g))) + 1e-6))
         self.t += 1
-        self.m.lerp_(g, 1 - beta1)
-        self.v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-        denom = self.v.sqrt().div_(math.sqrt(1 - beta2 ** self.t)).add_(self.eps)
-        self.theta.addcdiv_(self.m, denom, value=-self.lr / (1 - beta1 ** self.t))
+        m *= beta1
+        m += g
+        v *= beta2
+        np.multiply(g, g, out=tmp)
+        v += tmp
+        c = self.lr * (1 - beta1) / (1 - beta1 ** self.t)
+        s = math.sqrt((1 - beta2) / (1 - beta2 ** self.t))
+        np.sqrt(v, out=tmp)
+        tmp *= s / c
+        tmp += self.eps / c
+        np.divide(m, tmp, out=tmp)
+        self.theta -= tmp

@@ -226,6 +226,45 @@ def test_trainer_backward_equals_autograd():
     assert np.abs(trainer.grad).sum() > 0 and (masks[0] == 0).any()
 
 
+def test_trainer_steps_equal_autograd_and_torch_adam_step_by_step():
+    """500 steps, each from the trainer's weights: the written-out gradient equals autograd's to 1e-6
+    of its largest entry, and the folded Adam update equals torch.optim.Adam's (fed the same
+    gradients) to 1e-7. Free-running, the two drift apart after a few hundred steps instead
+    (numpy's sgemm rounds differently from torch's until some unit's pre-activation changes sign
+    in one of them: `test_td_updates_equal_the_autograd_loop`)."""
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
+    reference = copy.deepcopy(net)
+    trainer = QNetTrainer(net, 1e-3)
+    opt = torch.optim.Adam(reference.parameters(), lr=1e-3, foreach=False)
+    g = torch.Generator().manual_seed(3)
+    x, targets = torch.rand(500, 64, OBSERVATION_LAYOUT.size, generator=g), torch.randn(500, 64, 9, generator=g)
+    masks = net.dropout_masks((500, 64), np.random.default_rng(4))
+    worst_grad = worst_step = 0.0
+    with step_numerics():
+        for j in range(500):
+            with torch.no_grad():
+                for mine, p in zip(net.parameters(), reference.parameters(), strict=True):
+                    p.copy_(mine)
+            before = trainer.theta.copy()
+            q = trainer.forward(x[j].numpy(), (masks[0][j], masks[1][j]))
+            dq = (2.0 / q.size) * (q - targets[j].numpy())
+            opt.zero_grad()
+            F.mse_loss(reference(x[j], (masks[0][j], masks[1][j])), targets[j]).backward()
+            trainer.step(dq)
+            expected = torch.cat([p.grad.reshape(-1) for p in reference.parameters()]).numpy()
+            mine = np.concatenate([gr.reshape(-1) for gr in trainer.grads])
+            worst_grad = max(worst_grad, float(np.abs(mine - expected).max() / np.abs(expected).max()))
+            for gr, p in zip(trainer.grads, reference.parameters(), strict=True):
+                p.grad.copy_(torch.from_numpy(gr))  # Adam on the same gradients
+            opt.step()
+            adam = torch.cat([p.detach().reshape(-1) for p in reference.parameters()]).numpy()
+            ours = torch.cat([p.detach().reshape(-1) for p in net.parameters()]).numpy()
+            worst_step = max(worst_step, float(np.abs(ours - adam).max()))
+    assert worst_grad < 1e-6 and worst_step < 1e-7
+    assert np.abs(trainer.theta - before).max() > 1e-4  # the last step still moved the weights
+
+
 def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
                         rng: np.random.Generator, expert_actions: torch.Tensor | None) -> torch.Tensor:
     """The reference for `td_updates`: the loss of each minibatch built with autograd, stepped with
@@ -253,7 +292,11 @@ def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimi
 @pytest.mark.parametrize("loss, max_grad_norm, margin_weight, masked",
                          [("mse", 0.0, 1.0, False), ("huber", 0.5, 0.0, True), ("mse", 0.0, 0.0, False)])
 def test_td_updates_equal_the_autograd_loop(loss, max_grad_norm, margin_weight, masked):
-    """The written-out gradient steps give the autograd loop's losses and weights (torch.optim.Adam)."""
+    """The written-out gradient steps give the autograd loop's losses and weights (torch.optim.Adam) over
+    60 steps, to 1e-6. Not over many more: numpy's sgemm rounds differently from torch's, and once a
+    hidden unit's pre-activation near 0 takes the other sign in one run the two trajectories part
+    (measured on bursts of 500: after 255 and 340 steps in the squared-error cases, never in the
+    Huber one; the losses then stay within 0.4 % and the weights within 0.04 of each other)."""
     cfg = DQNConfig(loss=loss, max_grad_norm=max_grad_norm, margin_weight=margin_weight, masked=masked, lr=1e-3)
     torch.manual_seed(0)
     net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
@@ -361,6 +404,18 @@ def test_dropout_masks_are_the_training_mode_dropout():
             for m, h in zip(got, (6, 5), strict=True):
                 expected = (ref.random((*shape, h), dtype=np.float32) < 1.0 - p) * np.float32(1 / (1 - p))
                 assert np.array_equal(m, expected)
+    for hidden, p, shape, rows in (((128, 64), 0.1, (50, 128), 16), ((6, 5), 0.25, (7, 3), 2), ((6, 5), 0.25, (7, 4), 3),
+                                   ((3, 5), 0.0, (5,), 2), ((128, 64), 0.1, (1000,), 128), ((6, 5), 0.5, (9,), 3)):
+        small = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, *hidden, p))  # in pieces: the same masks, the same rng
+        rng, ref = np.random.default_rng(7), np.random.default_rng(7)
+        rng.random(3, dtype=np.float32), ref.random(3, dtype=np.float32)  # a buffered 32-bit half to keep
+        whole = small.dropout_masks(shape, ref)
+        pieces = [(a.copy(), b.copy()) for a, b in small.dropout_mask_chunks(shape, rng, rows)]
+        assert len(pieces) == -(-shape[0] // rows) and all(len(a) <= rows for a, _ in pieces)
+        for layer in range(2):
+            assert np.array_equal(np.concatenate([piece[layer] for piece in pieces]), whole[layer])
+        assert np.array_equal(rng.random(5, dtype=np.float32), ref.random(5, dtype=np.float32))
+        assert rng.integers(2**62) == ref.integers(2**62)
     x = torch.rand(8, OBSERVATION_LAYOUT.size)
     with torch.no_grad():
         ones = (torch.ones(8, 32), torch.ones(8, 16))

@@ -50,6 +50,8 @@ from corpus_tools.policy.qnet import (
 )
 from corpus_tools.simulator.usermodel import UserPolicy
 
+#: minibatches whose dropout masks are drawn together (`QNetwork.dropout_mask_chunks`): few draws, still in cache
+MASK_PIECE_BATCHES = 8
 HISTORY_COLUMNS = ("episode", "beta", "loss", "train_accuracy", "dataset_size", "expert_agreement",
                    "rollout_success", "rollout_turns", "rollout_reward", "eval_success", "eval_turns",
                    "eval_reward", "eval_illegal")
@@ -165,8 +167,10 @@ def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cf
             xs, ys = x[order], y[order]
             onehot = np.zeros_like(logits)
             np.put_along_axis(onehot, ys[:, None], 1.0, 1)
-            pieces = net.dropout_mask_chunks((len(x),), rng, cfg.batch_size)  # one per minibatch
-            for start, masks in zip(range(0, len(x), cfg.batch_size), pieces, strict=True):
+            pieces = net.dropout_mask_chunks((len(x),), rng, MASK_PIECE_BATCHES * cfg.batch_size)
+            batch_masks = ((m1[i:i + cfg.batch_size], m2[i:i + cfg.batch_size])
+                           for m1, m2 in pieces for i in range(0, len(m1), cfg.batch_size))
+            for start, masks in zip(range(0, len(x), cfg.batch_size), batch_masks, strict=True):
                 b = slice(start, start + cfg.batch_size)
                 q = trainer.forward(xs[b], masks, out=logits[b])
                 p = grad[b]  # softmax(q) - onehot, over B

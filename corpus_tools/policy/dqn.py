@@ -35,11 +35,12 @@ Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
   e % C == 0, target copy, metrics window, evaluation, checkpoint).
 - Per-step schedule (alternative): `n_envs` = 100 dialogues stepped together with autoreset;
   episodes are counted in the order they end, and epsilon follows that count.
-Each optimisation draws its K minibatches and their dropout masks at once, computes their TD
+Each optimisation draws its K minibatches and their dropout masks at once (the masks generated
+MASK_PIECE_STEPS steps at a time, as they are needed: the same draws), computes their TD
 targets in one pass of the (frozen) target network over the distinct transitions drawn (the
 corpus expert's action on each state, for the margin term, was stored with the transition by
 the rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
-q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, no autograd); the
+q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, numpy, no autograd); the
 K losses are computed at once from the outputs the steps saw and stay tensors until a metrics
 window reads them.
 

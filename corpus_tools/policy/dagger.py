@@ -173,8 +173,8 @@ def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cf
             for start, masks in zip(range(0, len(x), cfg.batch_size), batch_masks, strict=True):
                 b = slice(start, start + cfg.batch_size)
                 q = trainer.forward(xs[b], masks, out=logits[b])
-                p = grad[b]  # softmax(q) - onehot, over B
-                np.subtract(q, q.max(1, keepdims=True), out=p)
+                p = grad[b]  # softmax(q) - onehot, over B; the row max by argmax: q.max(1) is slower on 9 columns
+                np.subtract(q, np.take_along_axis(q, q.argmax(1)[:, None], 1), out=p)
                 np.exp(p, out=p)
                 p /= p.sum(1, keepdims=True)
                 p -= onehot[b]

@@ -3,8 +3,9 @@
     q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
 
 drop(h) = h * m / (1 - p), m ~ Bernoulli(1 - p), in training; the identity in evaluation. The
-trainers draw the masks of a whole burst of gradient steps at once (`dropout_masks`) and step
-the network with `QNetTrainer`: its backward pass and Adam written out in numpy, without autograd.
+trainers draw the masks of a whole burst of gradient steps from one generator (`dropout_masks`;
+`dropout_mask_chunks` gives the same masks a few steps at a time) and step the network with
+`QNetTrainer`: its backward pass and Adam written out in numpy, without autograd.
 
 Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
 a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
@@ -198,11 +199,13 @@ class QNetTrainer:
     """Adam steps of a `QNetwork` on numpy float32 arrays, the backward pass written out.
 
     Under autograd and torch.optim a gradient step of this small network cost about 2 ms on one
-    core, mostly per-operation dispatch and graph bookkeeping; written out on torch tensors,
-    about 0.2 ms, of which the 8 matrix products are about half. numpy's per-operation cost is a
-    few times smaller than torch's, so the rest is written with numpy ufuncs into buffers kept
-    per batch size (`out=`, no temporaries). With the dropout masks m1, m2 of the step
-    (`QNetwork.dropout_masks`, 0 or 1 / (1 - p)):
+    core, mostly per-operation dispatch and graph bookkeeping. Written out, the 8 matrix products
+    (about 0.1 ms, near this core's float32 peak) are most of it; the rest is some 25 small
+    operations, plus the callers' loss gradient, where torch's per-operation cost (3-10 µs) is
+    several times numpy's (about 1 µs). So θ, the buffers and the callers' gradients are numpy:
+    ufuncs writing into buffers kept per batch size (`out=`, no temporaries), about 0.16 ms a
+    step on one core. With the dropout masks m1, m2 of the step (`QNetwork.dropout_masks`,
+    0 or 1 / (1 - p)):
 
         forward    z1 = x W1ᵀ + b1    d1 = 1[z1 > 0] m1    h1 = z1 d1      (= relu(z1) m1)
                    z2 = h1 W2ᵀ + b2   d2 = 1[z2 > 0] m2    h2 = z2 d2
@@ -225,7 +228,9 @@ class QNetTrainer:
     θ and g are flat float32 vectors (numpy); the network's parameters become torch views of θ
     (`torch.from_numpy`), so the network (greedy actions, state_dict, save) always holds the
     current weights (one trainer per network: a second one would take the parameters over).
-    Run the steps inside `step_numerics()`. Measured on one core: about 0.15 ms a step.
+    Run the steps inside `step_numerics()`. numpy's BLAS rounds differently from torch's: a step
+    equals autograd + torch.optim.Adam from the same weights to float32 rounding, while two
+    free-running trainings part once some unit's pre-activation near 0 takes the other sign.
     """
 
     def __init__(self, net: QNetwork, lr: float, max_grad_norm: float = 0.0,

@@ -278,7 +278,13 @@ class ReplayBuffer:
 
     def rows(self, i: torch.Tensor) -> Batch:
         """The transitions at indices `i` (any shape)."""
-        return Batch(*(x[i] for x in self.data))
+        return Batch(*(gather(x, i) for x in self.data))
+
+
+def gather(x: torch.Tensor, i: torch.Tensor) -> torch.Tensor:
+    """x[i] for indices i of any shape into the rows of x, by index_select: several times faster than
+    advanced indexing for the 64,000 rows of a burst."""
+    return x.index_select(0, i.reshape(-1)).view(*i.shape, *x.shape[1:])
 
 
 # --------------------------------------------------------------------------- updates
@@ -500,9 +506,10 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         nonlocal updates
         if buf.size >= max(cfg.learning_starts, cfg.batch_size):
             i = buf.draw(cfg.batch_size, gen, k)
-            guide = buf.data.expert_actions[i] if margin else None
+            guide = gather(buf.data.expert_actions, i) if margin else None
             y = burst_targets(target, buf, i, cfg)
-            losses.append(td_updates(trainer, buf.data.obs[i], buf.data.actions[i], y, cfg, drop_rng, guide))
+            losses.append(td_updates(trainer, gather(buf.data.obs, i), gather(buf.data.actions, i), y, cfg, drop_rng,
+                                     guide))
             updates += k
 
     def reached(before: int, now: int) -> None:

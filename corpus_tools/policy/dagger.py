@@ -50,7 +50,7 @@ from corpus_tools.policy.qnet import (
 )
 from corpus_tools.simulator.usermodel import UserPolicy
 
-#: minibatches whose dropout masks are drawn together (`QNetwork.dropout_mask_chunks`): few draws, still in cache
+#: minibatches whose dropout masks are drawn together (`QNetwork.dropout_mask_chunks`): fewer calls, still in cache
 MASK_PIECE_BATCHES = 8
 HISTORY_COLUMNS = ("episode", "beta", "loss", "train_accuracy", "dataset_size", "expert_agreement",
                    "rollout_success", "rollout_turns", "rollout_reward", "eval_success", "eval_turns",
@@ -150,12 +150,11 @@ def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta:
 def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,
                    gen: torch.Generator, rng: np.random.Generator) -> tuple[float, float]:
     """`cfg.epochs` epochs of cross-entropy on (obs, labels), minibatches of `cfg.batch_size` in a
-    fresh random order each epoch (dropout masks: an epoch's `dropout_masks` from `rng`, drawn a
-    minibatch at a time); (last
-    epoch's mean loss, accuracy on D). The gradient of a minibatch's mean cross-entropy with
-    respect to the logits q is (softmax(q) - onehot(y)) / B, written out in numpy for
-    `QNetTrainer.step`; the epoch's loss is computed once, at its end, from the logits its steps
-    saw."""
+    fresh random order each epoch (dropout masks: an epoch's `dropout_masks` from `rng`, drawn
+    MASK_PIECE_BATCHES minibatches at a time); (last epoch's mean loss, accuracy on D). The
+    gradient of a minibatch's mean cross-entropy with respect to the logits q is
+    (softmax(q) - onehot(y)) / B, written out in numpy for `QNetTrainer.step`; the epoch's loss is
+    computed once, at its end, from the logits its steps saw."""
     x = np.ascontiguousarray(obs, np.float32)
     y = np.asarray(labels, np.int64)
     net = trainer.net.train()

@@ -55,7 +55,8 @@ class QNetwork(nn.Module):
             nn.Linear(cfg.hidden2, cfg.n_actions),
         )
 
-    def forward(self, obs: torch.Tensor, masks: tuple[np.ndarray, np.ndarray] | None = None) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor,
+                masks: tuple[np.ndarray | torch.Tensor, np.ndarray | torch.Tensor] | None = None) -> torch.Tensor:
         """q(s, ·); with `masks` (`dropout_masks`) the two dropout layers multiply by them instead of
         drawing their own: the training-mode network that `QNetTrainer.forward` computes."""
         if masks is None:
@@ -86,7 +87,7 @@ class QNetwork(nn.Module):
         `rng` left in the same state (at once, on the call). Each piece is drawn into a reused buffer
         when its turn comes and holds until the next is drawn: a DQN burst's masks (K = 500 steps)
         are about 50 MB, which, drawn at once, page-fault into fresh memory and stream through it on
-        every burst, while a piece of 25 steps stays in cache. Layer 2's draws follow all of layer
+        every burst, while a piece of a few steps stays in cache. Layer 2's draws follow all of layer
         1's in the stream, so its pieces come from a copy of the bit generator advanced past those
         (`advance`, PCG64's jump ahead); where pieces would split a raw output (an odd count of
         draws), or the bit generator cannot jump, the masks are drawn at once and sliced."""
@@ -223,7 +224,7 @@ class QNetTrainer:
         m̃ = β1 m̃ + g    ṽ = β2 ṽ + g²    θ -= m̃ / (sqrt(ṽ) · s / c + eps / c)
         with c = lr (1 - β1) / (1 - β1^t),  s = sqrt((1 - β2) / (1 - β2^t)),
 
-    the same update in 10 passes over θ instead of 14 (equal up to float32 rounding).
+    the same update in 10 passes over θ instead of 13 (equal up to float32 rounding).
 
     θ and g are flat float32 vectors (numpy); the network's parameters become torch views of θ
     (`torch.from_numpy`), so the network (greedy actions, state_dict, save) always holds the

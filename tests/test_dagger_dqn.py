@@ -170,11 +170,25 @@ def test_burst_targets_equal_the_targets_of_every_draw():
     buf.add(rng.random((n, d), dtype=np.float32), rng.integers(0, 9, n), rng.normal(size=n),
             rng.random((n, d), dtype=np.float32), rng.random(n) < 0.2, rng.random((n, 9)) < 0.6)
     target = QNetwork(QNetConfig(d, 9)).eval()
-    i = buf.draw(32, torch.Generator().manual_seed(1), k=20)  # 640 draws of 250 rows
+    gen = torch.Generator().manual_seed(1)
+    i = buf.draw(32, gen, k=20)  # 640 draws of 250 rows
     for masked in (False, True):
         cfg = DQNConfig(masked=masked)
+        buf.forget_next_values()  # another config: other values
         expected = td_targets(target, buf.rows(i), cfg)
         assert expected.shape == (20, 32) and torch.allclose(burst_targets(target, buf, i, cfg), expected, atol=1e-6)
+    assert 0 < int(buf.valued.sum()) <= n
+    for step in range(3):  # the next bursts reuse the values held, new rows and a new target are valued afresh
+        if step == 1:
+            buf.add(rng.random((80, d), dtype=np.float32), rng.integers(0, 9, 80), rng.normal(size=80),
+                    rng.random((80, d), dtype=np.float32), rng.random(80) < 0.2, rng.random((80, 9)) < 0.6)
+            assert not buf.valued[torch.arange(250, 300)].any() and not buf.valued[torch.arange(30)].any()  # the ring
+        if step == 2:
+            rescale_outputs(target, 2.0, 1.0)
+            buf.forget_next_values()
+        i = buf.draw(32, gen, k=20)
+        got = burst_targets(target, buf, i, cfg)
+        assert torch.allclose(got, td_targets(target, buf.rows(i), cfg), atol=1e-6)
 
 
 def test_td_updates_move_q_to_the_bellman_target():

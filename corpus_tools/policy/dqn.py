@@ -37,9 +37,11 @@ Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
   episodes are counted in the order they end, and epsilon follows that count.
 Each optimisation draws its K minibatches and their dropout masks at once (the masks generated
 MASK_PIECE_STEPS steps at a time, as they are needed: the same draws), computes their TD
-targets in one pass of the (frozen) target network over the distinct transitions drawn (the
-corpus expert's action on each state, for the margin term, was stored with the transition by
-the rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
+targets in one pass of the (frozen) target network over the distinct transitions drawn that
+this target has not valued yet (the replay memory keeps each row's max_a' q_target(s', a') until
+the next target copy or until the row is replaced: the same values, computed once; the corpus
+expert's action on each state, for the margin term, was stored with the transition by the
+rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
 q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, numpy, no autograd); the
 K losses are computed at once from the outputs the steps saw and stay tensors until a metrics
 window reads them.
@@ -249,13 +251,20 @@ class ReplayBuffer:
     """Preallocated torch ring buffers of (s, a, r, s', done, legal(s'), a_E); the oldest transitions
     are replaced first. Minibatches are uniform index draws (with replacement) from a seeded
     generator. a_E is stored with the transition: the rollouts query the expert on every visited
-    state anyway (for the agreement metric), so the margin term needs no second query."""
+    state anyway (for the agreement metric), so the margin term needs no second query.
+
+    `next_value` keeps max_a' q_target(s', a') of the rows the current target network has valued
+    (`valued`; `burst_targets` fills it): the target stays the same for several bursts, which
+    draw mostly the same rows. Adding a transition and `forget_next_values` (at each target copy)
+    clear it."""
 
     def __init__(self, capacity: int, obs_dim: int, n_actions: int = N_ACTIONS) -> None:
         self.capacity = capacity
         self.data = Batch(torch.zeros(capacity, obs_dim), torch.zeros(capacity, dtype=torch.int64),
                           torch.zeros(capacity), torch.zeros(capacity, obs_dim), torch.zeros(capacity),
                           torch.zeros(capacity, n_actions, dtype=torch.bool), torch.zeros(capacity, dtype=torch.int64))
+        self.next_value = torch.zeros(capacity)
+        self.valued = torch.zeros(capacity, dtype=torch.bool)
         self.pos = 0
         self.size = 0
 
@@ -268,8 +277,13 @@ class ReplayBuffer:
         columns = (obs, actions, rewards, next_obs, dones, next_mask, expert_actions)
         for store, x in zip(self.data, columns, strict=True):
             store[idx] = torch.as_tensor(np.asarray(x), dtype=store.dtype)
+        self.valued[idx] = False
         self.pos = int((self.pos + len(obs)) % self.capacity)
         self.size = min(self.size + len(obs), self.capacity)
+
+    def forget_next_values(self) -> None:
+        """The target network changed: no row's `next_value` holds any more."""
+        self.valued.zero_()
 
     def draw(self, batch_size: int, gen: torch.Generator, k: int = 1) -> torch.Tensor:
         """Row indices of k minibatches [k, batch_size] (drawn at once for a burst of updates on an
@@ -290,13 +304,18 @@ def gather(x: torch.Tensor, i: torch.Tensor) -> torch.Tensor:
 # --------------------------------------------------------------------------- updates
 
 @torch.no_grad()
+def next_values(target: QNetwork, next_obs: torch.Tensor, next_mask: torch.Tensor, cfg: DQNConfig) -> torch.Tensor:
+    """max_a' q_target(s', a') of every row (a' legal only if `masked`)."""
+    q_next = target(next_obs)
+    if cfg.masked:
+        q_next = q_next.masked_fill(~next_mask, float("-inf"))
+    return q_next.max(dim=-1).values
+
+
 def td_targets(target: QNetwork, batch: Batch, cfg: DQNConfig) -> torch.Tensor:
     """y = r + gamma * (1 - done) * max_a' q_target(s', a') (a' legal only if `masked`) of every
     transition in `batch` at once: the target network is frozen during a burst of updates."""
-    q_next = target(batch.next_obs)
-    if cfg.masked:
-        q_next = q_next.masked_fill(~batch.next_mask, float("-inf"))
-    return batch.rewards + cfg.gamma * (1.0 - batch.dones) * q_next.max(dim=-1).values
+    return batch.rewards + cfg.gamma * (1.0 - batch.dones) * next_values(target, batch.next_obs, batch.next_mask, cfg)
 
 
 def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
@@ -317,10 +336,18 @@ def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNC
 
 
 def burst_targets(target: QNetwork, buf: ReplayBuffer, i: torch.Tensor, cfg: DQNConfig) -> torch.Tensor:
-    """`td_targets` of the transitions at indices `i` ([k, B]), each distinct one computed once: a
-    burst of K = 500 minibatches of 128 draws 64,000 rows from at most 50,000 (`buffer_size`)."""
+    """`td_targets` of the transitions at indices `i` ([k, B]) from `target`, the network whose
+    values the buffer's `next_value` holds: each distinct row's max_a' q_target(s', a') is computed
+    once, and only if the buffer does not hold it yet (a burst of K = 500 minibatches of 128 draws
+    64,000 rows from at most 50,000, `buffer_size`; the next bursts of the same target draw mostly
+    the same rows again)."""
     distinct, where = torch.unique(i, return_inverse=True)
-    return td_targets(target, buf.rows(distinct), cfg)[where]
+    new = distinct[~buf.valued[distinct]]
+    if len(new):
+        buf.next_value[new] = next_values(target, gather(buf.data.next_obs, new), gather(buf.data.next_mask, new), cfg)
+        buf.valued[new] = True
+    rewards, dones = gather(buf.data.rewards, distinct), gather(buf.data.dones, distinct)
+    return (rewards + cfg.gamma * (1.0 - dones) * gather(buf.next_value, distinct))[where]
 
 
 def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
@@ -520,6 +547,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                 update(cfg.gradient_steps)
             if cfg.target_sync_episodes and ep % cfg.target_sync_episodes == 0:
                 target.load_state_dict(net.state_dict())
+                buf.forget_next_values()
             if ep % cfg.log_every == 0 or ep == cfg.episodes:
                 lo = windows[-1]["episode"] if windows else 0
                 loss = float(torch.cat(losses).mean()) if losses else None
@@ -593,6 +621,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                 credit -= int(credit)
             if transitions // cfg.target_sync_steps > (transitions - n) // cfg.target_sync_steps:
                 target.load_state_dict(net.state_dict())
+                buf.forget_next_values()
             reached(before, min(len(records), cfg.episodes))
 
     bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)

@@ -54,7 +54,7 @@ from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
-    subnormals_flushed,
+    step_numerics,
 )
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
@@ -170,11 +170,25 @@ def test_burst_targets_equal_the_targets_of_every_draw():
     buf.add(rng.random((n, d), dtype=np.float32), rng.integers(0, 9, n), rng.normal(size=n),
             rng.random((n, d), dtype=np.float32), rng.random(n) < 0.2, rng.random((n, 9)) < 0.6)
     target = QNetwork(QNetConfig(d, 9)).eval()
-    i = buf.draw(32, torch.Generator().manual_seed(1), k=20)  # 640 draws of 250 rows
+    gen = torch.Generator().manual_seed(1)
+    i = buf.draw(32, gen, k=20)  # 640 draws of 250 rows
     for masked in (False, True):
         cfg = DQNConfig(masked=masked)
+        buf.forget_next_values()  # another config: other values
         expected = td_targets(target, buf.rows(i), cfg)
         assert expected.shape == (20, 32) and torch.allclose(burst_targets(target, buf, i, cfg), expected, atol=1e-6)
+    assert 0 < int(buf.valued.sum()) <= n
+    for step in range(3):  # the next bursts reuse the values held, new rows and a new target are valued afresh
+        if step == 1:
+            buf.add(rng.random((80, d), dtype=np.float32), rng.integers(0, 9, 80), rng.normal(size=80),
+                    rng.random((80, d), dtype=np.float32), rng.random(80) < 0.2, rng.random((80, 9)) < 0.6)
+            assert not buf.valued[torch.arange(250, 300)].any() and not buf.valued[torch.arange(30)].any()  # the ring
+        if step == 2:
+            rescale_outputs(target, 2.0, 1.0)
+            buf.forget_next_values()
+        i = buf.draw(32, gen, k=20)
+        got = burst_targets(target, buf, i, cfg)
+        assert torch.allclose(got, td_targets(target, buf.rows(i), cfg), atol=1e-6)
 
 
 def test_td_updates_move_q_to_the_bellman_target():
@@ -217,13 +231,52 @@ def test_trainer_backward_equals_autograd():
     dq = torch.randn(40, 9)
     (reference(x, masks) * dq).sum().backward()  # d/dq of sum(q * dq) = dq
     trainer = QNetTrainer(net, 1e-3)
-    q = trainer.forward(x, masks)
-    trainer.backward(dq)
+    q = trainer.forward(x.numpy(), masks)
+    trainer.backward(dq.numpy())
     with torch.no_grad():
-        assert torch.allclose(q, reference(x, masks), atol=1e-6)
-    for g, p in zip(trainer.grads, reference.parameters(), strict=True):
-        assert g.shape == p.shape and torch.allclose(g, p.grad, atol=1e-6)
-    assert trainer.grad.abs().sum() > 0 and (masks[0] == 0).any()
+        assert np.allclose(q, reference(x, masks).numpy(), rtol=0, atol=1e-6)
+    for g, p in zip(trainer.grads, reference.parameters(), strict=True):  # equal up to float32 rounding
+        assert g.shape == p.shape and np.allclose(g, p.grad.numpy(), rtol=1e-5, atol=1e-6)
+    assert np.abs(trainer.grad).sum() > 0 and (masks[0] == 0).any()
+
+
+def test_trainer_steps_equal_autograd_and_torch_adam_step_by_step():
+    """500 steps, each from the trainer's weights: the written-out gradient equals autograd's to 1e-6
+    of its largest entry, and the folded Adam update equals torch.optim.Adam's (fed the same
+    gradients) to 1e-7. Free-running, the two drift apart after a few hundred steps instead
+    (numpy's sgemm rounds differently from torch's until some unit's pre-activation changes sign
+    in one of them: `test_td_updates_equal_the_autograd_loop`)."""
+    torch.manual_seed(0)
+    net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
+    reference = copy.deepcopy(net)
+    trainer = QNetTrainer(net, 1e-3)
+    opt = torch.optim.Adam(reference.parameters(), lr=1e-3, foreach=False)
+    g = torch.Generator().manual_seed(3)
+    x, targets = torch.rand(500, 64, OBSERVATION_LAYOUT.size, generator=g), torch.randn(500, 64, 9, generator=g)
+    masks = net.dropout_masks((500, 64), np.random.default_rng(4))
+    worst_grad = worst_step = 0.0
+    with step_numerics():
+        for j in range(500):
+            with torch.no_grad():
+                for mine, p in zip(net.parameters(), reference.parameters(), strict=True):
+                    p.copy_(mine)
+            before = trainer.theta.copy()
+            q = trainer.forward(x[j].numpy(), (masks[0][j], masks[1][j]))
+            dq = (2.0 / q.size) * (q - targets[j].numpy())
+            opt.zero_grad()
+            F.mse_loss(reference(x[j], (masks[0][j], masks[1][j])), targets[j]).backward()
+            trainer.step(dq)
+            expected = torch.cat([p.grad.reshape(-1) for p in reference.parameters()]).numpy()
+            mine = np.concatenate([gr.reshape(-1) for gr in trainer.grads])
+            worst_grad = max(worst_grad, float(np.abs(mine - expected).max() / np.abs(expected).max()))
+            for gr, p in zip(trainer.grads, reference.parameters(), strict=True):
+                p.grad.copy_(torch.from_numpy(gr))  # Adam on the same gradients
+            opt.step()
+            adam = torch.cat([p.detach().reshape(-1) for p in reference.parameters()]).numpy()
+            ours = torch.cat([p.detach().reshape(-1) for p in net.parameters()]).numpy()
+            worst_step = max(worst_step, float(np.abs(ours - adam).max()))
+    assert worst_grad < 1e-6 and worst_step < 1e-7
+    assert np.abs(trainer.theta - before).max() > 1e-4  # the last step still moved the weights
 
 
 def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimizer, batches: Batch, cfg: DQNConfig,
@@ -253,7 +306,11 @@ def autograd_td_updates(net: QNetwork, target: QNetwork, opt: torch.optim.Optimi
 @pytest.mark.parametrize("loss, max_grad_norm, margin_weight, masked",
                          [("mse", 0.0, 1.0, False), ("huber", 0.5, 0.0, True), ("mse", 0.0, 0.0, False)])
 def test_td_updates_equal_the_autograd_loop(loss, max_grad_norm, margin_weight, masked):
-    """The written-out gradient steps give the autograd loop's losses and weights (torch.optim.Adam)."""
+    """The written-out gradient steps give the autograd loop's losses and weights (torch.optim.Adam) over
+    60 steps, to 1e-6. Not over many more: numpy's sgemm rounds differently from torch's, and once a
+    hidden unit's pre-activation near 0 takes the other sign in one run the two trajectories part
+    (measured on bursts of 500: after 255 and 340 steps in the squared-error cases, never in the
+    Huber one; the losses then stay within 0.4 % and the weights within 0.04 of each other)."""
     cfg = DQNConfig(loss=loss, max_grad_norm=max_grad_norm, margin_weight=margin_weight, masked=masked, lr=1e-3)
     torch.manual_seed(0)
     net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9))
@@ -323,21 +380,25 @@ def test_trainer_clips_like_clip_grad_norm_and_saves_its_weights(tmp_path):
     total = torch.nn.utils.clip_grad_norm_(reference.parameters(), 0.1)
     torch.optim.SGD(reference.parameters(), lr=1.0).step()  # one Adam step of lr is sign-like: compare g directly
     trainer = QNetTrainer(net, 1e-2, max_grad_norm=0.1)
-    trainer.forward(x, masks)
-    trainer.step(dq)
-    assert total > 1 and torch.linalg.vector_norm(trainer.grad) == pytest.approx(0.1, rel=1e-4)
-    assert torch.allclose(trainer.grad, torch.cat([p.grad.reshape(-1) for p in reference.parameters()]), atol=1e-6)
+    trainer.forward(x.numpy(), masks)
+    with step_numerics():
+        trainer.step(dq.numpy())
+    assert total > 1 and np.linalg.norm(trainer.grad) == pytest.approx(0.1, rel=1e-4)
+    assert np.allclose(trainer.grad, torch.cat([p.grad.reshape(-1) for p in reference.parameters()]).numpy(), atol=1e-6)
     net.save(tmp_path / "net")  # the parameters are views of one vector: saved and reloaded all the same
     loaded = QNetwork.load(tmp_path / "net")
     assert all(torch.equal(v, net.state_dict()[k]) for k, v in loaded.state_dict().items())
     assert not torch.equal(loaded.net[0].weight, reference.net[0].weight)  # the step changed the weights
 
 
-def test_subnormals_are_flushed_inside_the_block_only():
+def test_step_numerics_flush_subnormals_on_one_blas_thread_inside_the_block_only():
+    from threadpoolctl import threadpool_info
+
     tiny = torch.tensor([1e-39])  # subnormal in float32
-    with subnormals_flushed():
-        assert (tiny * 1.0).item() == 0.0
-    assert (tiny * 1.0).item() > 0.0
+    with step_numerics():
+        assert (tiny * 1.0).item() == 0.0 and (tiny.numpy() * np.float32(1.0))[0] == 0.0  # numpy too
+        assert {d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"} == {1}
+    assert (tiny * 1.0).item() > 0.0 and (tiny.numpy() * np.float32(1.0))[0] > 0.0
 
 
 def test_dropout_masks_are_the_training_mode_dropout():
@@ -345,8 +406,8 @@ def test_dropout_masks_are_the_training_mode_dropout():
     net = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 32, 16, 0.25))
     m1, m2 = net.dropout_masks((200, 8), np.random.default_rng(0))
     assert m1.shape == (200, 8, 32) and m2.shape == (200, 8, 16)
-    assert torch.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).float().mean().item() - 0.25) < 0.01
-    assert abs((m2 == 0).float().mean().item() - 0.25) < 0.01 and m1.dtype == torch.float32
+    assert np.unique(m1).tolist() == pytest.approx([0.0, 1 / 0.75]) and abs((m1 == 0).mean() - 0.25) < 0.01
+    assert abs((m2 == 0).mean() - 0.25) < 0.01 and m1.dtype == m2.dtype == np.float32
     odd = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, 3, 5, 0.0)).dropout_masks((7,), np.random.default_rng(1))
     assert [m.shape for m in odd] == [(7, 3), (7, 5)] and all(bool((m == 1).all()) for m in odd)  # p = 0: all kept
     for p, shape in ((0.1, (50, 3)), (0.25, (8,)), (0.5, (4, 5))):  # numpy's float32 draws' masks, bit for bit
@@ -356,14 +417,26 @@ def test_dropout_masks_are_the_training_mode_dropout():
             got = small.dropout_masks(shape, rng)
             for m, h in zip(got, (6, 5), strict=True):
                 expected = (ref.random((*shape, h), dtype=np.float32) < 1.0 - p) * np.float32(1 / (1 - p))
-                assert np.array_equal(m.numpy(), expected)
+                assert np.array_equal(m, expected)
+    for hidden, p, shape, rows in (((128, 64), 0.1, (50, 128), 16), ((6, 5), 0.25, (7, 3), 2), ((6, 5), 0.25, (7, 4), 3),
+                                   ((3, 5), 0.0, (5,), 2), ((128, 64), 0.1, (1000,), 128), ((6, 5), 0.5, (9,), 3)):
+        small = QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, 9, *hidden, p))  # in pieces: the same masks, the same rng
+        rng, ref = np.random.default_rng(7), np.random.default_rng(7)
+        rng.random(3, dtype=np.float32), ref.random(3, dtype=np.float32)  # a buffered 32-bit half to keep
+        whole = small.dropout_masks(shape, ref)
+        pieces = [(a.copy(), b.copy()) for a, b in small.dropout_mask_chunks(shape, rng, rows)]
+        assert len(pieces) == -(-shape[0] // rows) and all(len(a) <= rows for a, _ in pieces)
+        for layer in range(2):
+            assert np.array_equal(np.concatenate([piece[layer] for piece in pieces]), whole[layer])
+        assert np.array_equal(rng.random(5, dtype=np.float32), ref.random(5, dtype=np.float32))
+        assert rng.integers(2**62) == ref.integers(2**62)
     x = torch.rand(8, OBSERVATION_LAYOUT.size)
     with torch.no_grad():
         ones = (torch.ones(8, 32), torch.ones(8, 16))
         assert torch.allclose(net(x, ones), net.eval()(x))  # all kept, unscaled: the evaluation network
         masked = net(x, (m1[0], m2[0]))
         fc1, _, _, fc2, _, _, out = net.net
-        manual = out(torch.relu(fc2(torch.relu(fc1(x)) * m1[0])) * m2[0])
+        manual = out(torch.relu(fc2(torch.relu(fc1(x)) * torch.from_numpy(m1[0]))) * torch.from_numpy(m2[0]))
     assert torch.equal(masked, manual)
 
 

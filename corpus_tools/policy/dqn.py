@@ -35,11 +35,14 @@ Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
   e % C == 0, target copy, metrics window, evaluation, checkpoint).
 - Per-step schedule (alternative): `n_envs` = 100 dialogues stepped together with autoreset;
   episodes are counted in the order they end, and epsilon follows that count.
-Each optimisation draws its K minibatches and their dropout masks at once, computes their TD
-targets in one pass of the (frozen) target network over the distinct transitions drawn (the
-corpus expert's action on each state, for the margin term, was stored with the transition by
-the rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
-q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, no autograd); the
+Each optimisation draws its K minibatches and their dropout masks at once (the masks generated
+MASK_PIECE_STEPS steps at a time, as they are needed: the same draws), computes their TD
+targets in one pass of the (frozen) target network over the distinct transitions drawn that
+this target has not valued yet (the replay memory keeps each row's max_a' q_target(s', a') until
+the next target copy or until the row is replaced: the same values, computed once; the corpus
+expert's action on each state, for the margin term, was stored with the transition by the
+rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
+q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, numpy, no autograd); the
 K losses are computed at once from the outputs the steps saw and stay tensors until a metrics
 window reads them.
 
@@ -95,11 +98,13 @@ from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
-    subnormals_flushed,
+    step_numerics,
 )
 from corpus_tools.simulator.usermodel import UserPolicy
 
 PRESETS = ("paper", "alternative", "cold")
+#: steps of a burst whose dropout masks are drawn together (`QNetwork.dropout_mask_chunks`): they stay in cache
+MASK_PIECE_STEPS = 16
 WINDOW_COLUMNS = ("episode", "transitions", "updates", "epsilon", "loss", "reward", "success", "turns",
                   "illegal", "expert_agreement", "buffer", "eval_success", "eval_turns", "eval_reward",
                   "eval_illegal")
@@ -246,13 +251,20 @@ class ReplayBuffer:
     """Preallocated torch ring buffers of (s, a, r, s', done, legal(s'), a_E); the oldest transitions
     are replaced first. Minibatches are uniform index draws (with replacement) from a seeded
     generator. a_E is stored with the transition: the rollouts query the expert on every visited
-    state anyway (for the agreement metric), so the margin term needs no second query."""
+    state anyway (for the agreement metric), so the margin term needs no second query.
+
+    `next_value` keeps max_a' q_target(s', a') of the rows the current target network has valued
+    (`valued`; `burst_targets` fills it): the target stays the same for several bursts, which
+    draw mostly the same rows. Adding a transition and `forget_next_values` (at each target copy)
+    clear it."""
 
     def __init__(self, capacity: int, obs_dim: int, n_actions: int = N_ACTIONS) -> None:
         self.capacity = capacity
         self.data = Batch(torch.zeros(capacity, obs_dim), torch.zeros(capacity, dtype=torch.int64),
                           torch.zeros(capacity), torch.zeros(capacity, obs_dim), torch.zeros(capacity),
                           torch.zeros(capacity, n_actions, dtype=torch.bool), torch.zeros(capacity, dtype=torch.int64))
+        self.next_value = torch.zeros(capacity)
+        self.valued = torch.zeros(capacity, dtype=torch.bool)
         self.pos = 0
         self.size = 0
 
@@ -265,8 +277,13 @@ class ReplayBuffer:
         columns = (obs, actions, rewards, next_obs, dones, next_mask, expert_actions)
         for store, x in zip(self.data, columns, strict=True):
             store[idx] = torch.as_tensor(np.asarray(x), dtype=store.dtype)
+        self.valued[idx] = False
         self.pos = int((self.pos + len(obs)) % self.capacity)
         self.size = min(self.size + len(obs), self.capacity)
+
+    def forget_next_values(self) -> None:
+        """The target network changed: no row's `next_value` holds any more."""
+        self.valued.zero_()
 
     def draw(self, batch_size: int, gen: torch.Generator, k: int = 1) -> torch.Tensor:
         """Row indices of k minibatches [k, batch_size] (drawn at once for a burst of updates on an
@@ -275,19 +292,30 @@ class ReplayBuffer:
 
     def rows(self, i: torch.Tensor) -> Batch:
         """The transitions at indices `i` (any shape)."""
-        return Batch(*(x[i] for x in self.data))
+        return Batch(*(gather(x, i) for x in self.data))
+
+
+def gather(x: torch.Tensor, i: torch.Tensor) -> torch.Tensor:
+    """x[i] for indices i of any shape into the rows of x, by index_select: several times faster than
+    advanced indexing for the 64,000 rows of a burst."""
+    return x.index_select(0, i.reshape(-1)).view(*i.shape, *x.shape[1:])
 
 
 # --------------------------------------------------------------------------- updates
 
 @torch.no_grad()
+def next_values(target: QNetwork, next_obs: torch.Tensor, next_mask: torch.Tensor, cfg: DQNConfig) -> torch.Tensor:
+    """max_a' q_target(s', a') of every row (a' legal only if `masked`)."""
+    q_next = target(next_obs)
+    if cfg.masked:
+        q_next = q_next.masked_fill(~next_mask, float("-inf"))
+    return q_next.max(dim=-1).values
+
+
 def td_targets(target: QNetwork, batch: Batch, cfg: DQNConfig) -> torch.Tensor:
     """y = r + gamma * (1 - done) * max_a' q_target(s', a') (a' legal only if `masked`) of every
     transition in `batch` at once: the target network is frozen during a burst of updates."""
-    q_next = target(batch.next_obs)
-    if cfg.masked:
-        q_next = q_next.masked_fill(~batch.next_mask, float("-inf"))
-    return batch.rewards + cfg.gamma * (1.0 - batch.dones) * q_next.max(dim=-1).values
+    return batch.rewards + cfg.gamma * (1.0 - batch.dones) * next_values(target, batch.next_obs, batch.next_mask, cfg)
 
 
 def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
@@ -308,10 +336,18 @@ def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNC
 
 
 def burst_targets(target: QNetwork, buf: ReplayBuffer, i: torch.Tensor, cfg: DQNConfig) -> torch.Tensor:
-    """`td_targets` of the transitions at indices `i` ([k, B]), each distinct one computed once: a
-    burst of K = 500 minibatches of 128 draws 64,000 rows from at most 50,000 (`buffer_size`)."""
+    """`td_targets` of the transitions at indices `i` ([k, B]) from `target`, the network whose
+    values the buffer's `next_value` holds: each distinct row's max_a' q_target(s', a') is computed
+    once, and only if the buffer does not hold it yet (a burst of K = 500 minibatches of 128 draws
+    64,000 rows from at most 50,000, `buffer_size`; the next bursts of the same target draw mostly
+    the same rows again)."""
     distinct, where = torch.unique(i, return_inverse=True)
-    return td_targets(target, buf.rows(distinct), cfg)[where]
+    new = distinct[~buf.valued[distinct]]
+    if len(new):
+        buf.next_value[new] = next_values(target, gather(buf.data.next_obs, new), gather(buf.data.next_mask, new), cfg)
+        buf.valued[new] = True
+    rewards, dones = gather(buf.data.rewards, distinct), gather(buf.data.dones, distinct)
+    return (rewards + cfg.gamma * (1.0 - dones) * gather(buf.next_value, distinct))[where]
 
 
 def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNConfig,
@@ -321,31 +357,40 @@ def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y
     (`td_losses` of the outputs the steps saw) as a tensor, read by the caller once per metrics
     window, not per step.
 
-    ∂loss/∂q of one minibatch, written out for `QNetTrainer.step`: on the taken action's column
-    2 (q - y) / B (squared error) or clamp(q - y, -1, 1) / B (Huber); with the margin term, plus
-    margin_weight / B at argmax_a [q + margin (a != a_E)] and minus margin_weight / B at a_E."""
+    ∂loss/∂q of one minibatch, written out for `QNetTrainer.step` (numpy, on zero-copy views of the
+    tensors): on the taken action's column 2 (q - y) / B (squared error) or clamp(q - y, -1, 1) / B
+    (Huber); with the margin term, plus margin_weight / B at argmax_a [q + margin (a != a_E)] and
+    minus margin_weight / B at a_E."""
     k, b = y.shape
-    drop1, drop2 = trainer.net.dropout_masks((k, b), rng)
+    pieces = trainer.net.dropout_mask_chunks((k, b), rng, MASK_PIECE_STEPS)
+    step_masks = ((m1, m2) for drop1, drop2 in pieces for m1, m2 in zip(drop1, drop2, strict=True))
+    x, y_col = obs.numpy(), y.numpy()[..., None]
     # the constant factors of ∂loss/∂q of every step, set up at once
     slope = (2.0 if cfg.loss == "mse" else 1.0) / b
-    taken = torch.zeros(k, b, N_ACTIONS).scatter_(-1, actions[..., None], slope)
+    taken = np.zeros((k, b, N_ACTIONS), np.float32)
+    np.put_along_axis(taken, actions.numpy()[..., None], np.float32(slope), -1)
     if expert_actions is not None:
-        margins = torch.full((k, b, N_ACTIONS), cfg.margin).scatter_(-1, expert_actions[..., None], 0.0)
-        to_expert = torch.zeros(k, b, N_ACTIONS).scatter_(-1, expert_actions[..., None], -cfg.margin_weight / b)
-        to_best = torch.full((b, 1), cfg.margin_weight / b)
-    q = torch.empty(k, b, N_ACTIONS)  # every step's outputs, for the losses
-    y_col = y[..., None]
-    with subnormals_flushed():
-        for j in range(k):
-            q_j = trainer.forward(obs[j], (drop1[j], drop2[j]), out=q[j])
-            err = q_j - y_col[j]
+        a_e = expert_actions.numpy()[..., None]
+        margins = np.full((k, b, N_ACTIONS), cfg.margin, np.float32)
+        np.put_along_axis(margins, a_e, 0.0, -1)
+        to_expert = np.zeros((k, b, N_ACTIONS), np.float32)
+        np.put_along_axis(to_expert, a_e, np.float32(-cfg.margin_weight / b), -1)
+        to_best, row_start = np.float32(cfg.margin_weight / b), np.arange(b) * N_ACTIONS
+    q = np.empty((k, b, N_ACTIONS), np.float32)  # every step's outputs, for the losses
+    dq, scored = np.empty((b, N_ACTIONS), np.float32), np.empty((b, N_ACTIONS), np.float32)
+    with step_numerics():
+        for j, masks in enumerate(step_masks):
+            q_j = trainer.forward(x[j], masks, out=q[j])
+            np.subtract(q_j, y_col[j], out=dq)
             if cfg.loss == "huber":
-                err.clamp_(-1.0, 1.0)
-            dq = err.mul_(taken[j])
+                np.clip(dq, -1.0, 1.0, out=dq)
+            dq *= taken[j]
             if expert_actions is not None:
-                dq.add_(to_expert[j]).scatter_add_(1, (q_j + margins[j]).argmax(1, keepdim=True), to_best)
+                dq += to_expert[j]
+                np.add(q_j, margins[j], out=scored)
+                dq.reshape(-1)[row_start + scored.argmax(1)] += to_best
             trainer.step(dq)
-    return td_losses(q, actions, y, cfg, expert_actions)
+    return td_losses(torch.from_numpy(q), actions, y, cfg, expert_actions)
 
 
 # --------------------------------------------------------------------------- training loop
@@ -488,9 +533,10 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         nonlocal updates
         if buf.size >= max(cfg.learning_starts, cfg.batch_size):
             i = buf.draw(cfg.batch_size, gen, k)
-            guide = buf.data.expert_actions[i] if margin else None
+            guide = gather(buf.data.expert_actions, i) if margin else None
             y = burst_targets(target, buf, i, cfg)
-            losses.append(td_updates(trainer, buf.data.obs[i], buf.data.actions[i], y, cfg, drop_rng, guide))
+            losses.append(td_updates(trainer, gather(buf.data.obs, i), gather(buf.data.actions, i), y, cfg, drop_rng,
+                                     guide))
             updates += k
 
     def reached(before: int, now: int) -> None:
@@ -501,6 +547,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                 update(cfg.gradient_steps)
             if cfg.target_sync_episodes and ep % cfg.target_sync_episodes == 0:
                 target.load_state_dict(net.state_dict())
+                buf.forget_next_values()
             if ep % cfg.log_every == 0 or ep == cfg.episodes:
                 lo = windows[-1]["episode"] if windows else 0
                 loss = float(torch.cat(losses).mean()) if losses else None
@@ -574,6 +621,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                 credit -= int(credit)
             if transitions // cfg.target_sync_steps > (transitions - n) // cfg.target_sync_steps:
                 target.load_state_dict(net.state_dict())
+                buf.forget_next_values()
             reached(before, min(len(records), cfg.episodes))
 
     bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)

@@ -134,11 +134,12 @@ def initial(b: int) -> tuple[np.ndarray, np.ndarray]:
 
 def provided_values(p: IntentCodes, d: Dims) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(type, attribute, location) codes an act provides, -1 where it provides none."""
-    obj = np.where(p.point >= d.n_loc, p.point - d.n_loc, p.object)
-    has_obj = obj >= 0
-    t = np.where(p.type >= 0, p.type, np.where(has_obj, obj // d.n_attr, -1))
-    a = np.where(p.attribute >= 0, p.attribute, np.where(has_obj, obj % d.n_attr, -1))
-    loc = np.where(p.location >= 0, p.location, np.where(p.point < d.n_loc, p.point, -1))
+    at_object = p.point >= d.n_loc
+    obj = np.where(at_object, p.point - d.n_loc, p.object)
+    obj_t, obj_a = np.divmod(obj, d.n_attr)  # -1 // n = -1: no object gives no type
+    t = np.where(p.type >= 0, p.type, obj_t)
+    a = np.where(p.attribute >= 0, p.attribute, np.where(obj >= 0, obj_a, -1))
+    loc = np.where(p.location >= 0, p.location, np.where(at_object, -1, p.point))
     return t, a, loc
 
 
@@ -148,24 +149,30 @@ def user_update(state: np.ndarray, hyp: np.ndarray, last_hel: np.ndarray, p: Int
     """Belief and hypotheses after the perceived user act `p` (the rule table of the module
     docstring); `last_hel` is HEL's previous action id (anything else, e.g. 9, for none);
     `given` is `provided_values(p, d)` when the caller has it already."""
-    state, hyp = state.copy(), hyp.copy()
     new_t, new_a, new_l = provided_values(p, d) if given is None else given
     gave_t, gave_a, gave_l = new_t >= 0, new_a >= 0, new_l >= 0
     held = hyp[:, H_OBJ]
-    contra = (held >= 0) & ((gave_t & (new_t != held // d.n_attr)) | (gave_a & (new_a != held % d.n_attr)))
-    hyp[:, H_TYPE] = np.where(gave_t, new_t, hyp[:, H_TYPE])
-    hyp[:, H_ATTR] = np.where(gave_a, new_a, hyp[:, H_ATTR])
-    hyp[:, H_LOC] = np.where(gave_l, new_l, hyp[:, H_LOC])
+    holding = held >= 0
+    held_t, held_a = np.divmod(held, d.n_attr)
+    contra = holding & ((gave_t & (new_t != held_t)) | (gave_a & (new_a != held_a)))
+    new_hyp = np.empty_like(hyp)
+    new_hyp[:, H_TYPE] = np.where(gave_t, new_t, hyp[:, H_TYPE])
+    new_hyp[:, H_ATTR] = np.where(gave_a, new_a, hyp[:, H_ATTR])
+    new_hyp[:, H_LOC] = np.where(gave_l, new_l, hyp[:, H_LOC])
+    new_hyp[:, H_OBJ] = held
     yes, no = p.da == d.reply_y, p.da == d.reply_n
     after_vt = last_hel == VERIFY_TYPE
     after_l = (last_hel == VERIFY_LOCATION) | (last_hel == SEARCH_LOCATION)
     after_vo = last_hel == VERIFY_OBJECT
-    s_t = np.where(gave_t | (after_vt & yes), MATCH, np.where(after_vt & no, MISMATCH, state[:, 0]))
-    s_l = np.where(gave_l | (after_l & yes), MATCH, np.where(after_l & no, MISMATCH, state[:, 1]))
-    s_o = np.where(after_vo & yes & ~contra, MATCH, state[:, 2])
-    s_o = np.where(contra | (no & (after_vo | (last_hel == HAND_OVER))), MISMATCH, s_o)
-    state[:, 0], state[:, 1], state[:, 2] = s_t, s_l, np.where(held >= 0, s_o, UNKNOWN)
-    return state, hyp
+    new_state = np.empty_like(state)
+    new_state[:, 0] = np.where(gave_t | (after_vt & yes), MATCH, np.where(after_vt & no, MISMATCH, state[:, 0]))
+    new_state[:, 1] = np.where(gave_l | (after_l & yes), MATCH, np.where(after_l & no, MISMATCH, state[:, 1]))
+    rejected = contra | (no & (after_vo | (last_hel == HAND_OVER)))
+    confirmed = after_vo & yes
+    # O: MISMATCH if rejected, else MATCH if confirmed, else as it was; UNKNOWN with nothing in hand
+    s_o = np.where(rejected, MISMATCH, np.where(confirmed, MATCH, state[:, 2]))
+    new_state[:, 2] = np.where(holding, s_o, UNKNOWN)
+    return new_state, new_hyp
 
 
 def hel_update(state: np.ndarray, hyp: np.ndarray, action: np.ndarray, search_loc: np.ndarray,

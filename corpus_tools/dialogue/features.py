@@ -193,6 +193,26 @@ class ObservationLayout:
         self._da = {t: self.slices["da"].start + i for i, t in enumerate(inv.da_tags)}
         self._ho = {h: self.slices["ho"].start + 1 + i for i, h in enumerate(inv.ho_actions)}
         self._locations = frozenset(inv.locations)
+        self._n_ho = len(inv.ho_actions) + 1
+        self._tables = self._block_tables()
+
+    def _block_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """`encode_batch`'s lookup tables: the observation with only the state and da blocks
+        set, for each (state key O_T * 9 + L * 3 + O, da + 1), and the [slots | point | ho] part
+        for each (slot bits type 4 + attribute 2 + location 1, point class none / location /
+        object, ho + 1); built with `encode_batch_reference`, so both give the same vectors."""
+        s, n_da, n_loc = self.slices, self.n_da, len(self.inventory.locations)
+        key, da = np.unravel_index(np.arange(27 * (n_da + 1)), (27, n_da + 1))
+        state = np.stack([key // 9, key // 3 % 3, key % 3], axis=1)
+        none = np.full(len(key), -1)
+        head = self.encode_batch_reference(state, IntentCodes(da - 1, none, none, none, none, none, none))
+        bits, point, ho = np.unravel_index(np.arange(8 * 3 * self._n_ho), (8, 3, self._n_ho))
+        slot = [np.where(bits & b, 0, -1) for b in (4, 2, 1)]
+        point_code = np.array([-1, 0, n_loc])[point]
+        zero = np.zeros((len(bits), 3), np.int64)
+        none = np.full(len(bits), -1)
+        tail = self.encode_batch_reference(zero, IntentCodes(none, *slot, none, point_code, ho - 1))
+        return head, np.ascontiguousarray(tail[:, s["slots"].start:])
 
     def active(self, state: tuple[int, int, int], intent: Intent) -> list[int]:
         s = self.slices
@@ -219,6 +239,24 @@ class ObservationLayout:
         return out
 
     def encode_batch(self, state: np.ndarray, codes: IntentCodes) -> np.ndarray:
+        """Observations [B, size] of states [B, 3] and perceived acts: two table lookups (the
+        state and da blocks, then the slots, point and ho blocks), the vectors of `encode_batch_reference`."""
+        head, tail = self._tables
+        key = (state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]) * (self.n_da + 1) + codes.da + 1
+        flags = np.empty((6, len(state)), bool)  # slot type, attribute, location; pointing; at an object
+        np.greater_equal(codes.type, 0, out=flags[0])
+        np.greater_equal(codes.attribute, 0, out=flags[1])
+        np.greater_equal(codes.location, 0, out=flags[2])
+        np.greater_equal(codes.point, 0, out=flags[3])
+        np.greater_equal(codes.point, len(self.inventory.locations), out=flags[4])
+        f = flags.view(np.uint8)
+        tail_key = ((f[0] * 4 + f[1] * 2 + f[2]) * 3 + f[3] + f[4]).astype(np.intp) * self._n_ho + codes.ho + 1
+        out = head.take(key, axis=0)
+        out[:, self.size - tail.shape[1]:] = tail.take(tail_key, axis=0)
+        return out
+
+    def encode_batch_reference(self, state: np.ndarray, codes: IntentCodes) -> np.ndarray:
+        """`encode_batch` written out block by block (it builds the lookup tables)."""
         n_loc = len(self.inventory.locations)
         b = len(state)
         rows = np.arange(b)

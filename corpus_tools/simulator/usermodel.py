@@ -189,13 +189,18 @@ _CATEGORICAL_U = [HEAD_UNIFORMS.index(h) for h in CATEGORICAL_HEADS]
 def inverse_cdf(cum: np.ndarray, u: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """Categories [B, H] drawn by uniforms u [B, H] from H heads whose cumulative (unnormalised)
     weights lie side by side in cum [B, sum(sizes)]: per head, how many of its cumulative
-    weights are <= u * its total, capped at its last category. (The per-head count is a product
-    with the 0/1 column-to-head matrix: exact in float32, and faster than np.add.reduceat.)"""
-    ends = np.cumsum(sizes)
-    below = (cum <= np.repeat(u * cum[:, ends - 1], sizes, axis=1)).astype(np.float32)
-    heads = np.repeat(np.arange(len(sizes)), sizes)
-    counts = below @ (heads[:, None] == np.arange(len(sizes))[None, :]).astype(np.float32)
-    return np.minimum(counts.astype(np.int64), sizes - 1)
+    weights are <= u * its total, capped at its last category. (The comparisons run on the
+    transposed block, one head's rows at a time, so that every array operation runs along the
+    batch rather than along a head's few categories; the result is the transpose of [H, B].)"""
+    cum_t = np.ascontiguousarray(cum.T)
+    out = np.empty((len(sizes), len(cum)), np.int64)
+    start = 0
+    for h, k in enumerate(int(x) for x in sizes):
+        below = cum_t[start:start + k] <= u[:, h] * cum_t[start + k - 1]
+        counts = below.view(np.uint8).sum(axis=0, dtype=np.uint8 if k < 256 else np.int64)
+        np.minimum(counts, k - 1, out=out[h])
+        start += k
+    return out.T
 
 
 def _heads(categories: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:

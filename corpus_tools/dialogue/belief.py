@@ -136,9 +136,9 @@ def provided_values(p: IntentCodes, d: Dims) -> tuple[np.ndarray, np.ndarray, np
     """(type, attribute, location) codes an act provides, -1 where it provides none."""
     at_object = p.point >= d.n_loc
     obj = np.where(at_object, p.point - d.n_loc, p.object)
-    obj_t, obj_a = np.divmod(obj, d.n_attr)  # -1 // n = -1: no object gives no type
+    obj_t = obj // d.n_attr  # -1 // n = -1: no object gives no type
     t = np.where(p.type >= 0, p.type, obj_t)
-    a = np.where(p.attribute >= 0, p.attribute, np.where(obj >= 0, obj_a, -1))
+    a = np.where(p.attribute >= 0, p.attribute, np.where(obj >= 0, obj - obj_t * d.n_attr, -1))
     loc = np.where(p.location >= 0, p.location, np.where(at_object, -1, p.point))
     return t, a, loc
 
@@ -153,8 +153,8 @@ def user_update(state: np.ndarray, hyp: np.ndarray, last_hel: np.ndarray, p: Int
     gave_t, gave_a, gave_l = new_t >= 0, new_a >= 0, new_l >= 0
     held = hyp[:, H_OBJ]
     holding = held >= 0
-    held_t, held_a = np.divmod(held, d.n_attr)
-    contra = holding & ((gave_t & (new_t != held_t)) | (gave_a & (new_a != held_a)))
+    held_t = held // d.n_attr
+    contra = holding & ((gave_t & (new_t != held_t)) | (gave_a & (new_a != held - held_t * d.n_attr)))
     new_hyp = np.empty_like(hyp)
     new_hyp[:, H_TYPE] = np.where(gave_t, new_t, hyp[:, H_TYPE])
     new_hyp[:, H_ATTR] = np.where(gave_a, new_a, hyp[:, H_ATTR])

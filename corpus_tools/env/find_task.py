@@ -197,17 +197,17 @@ LEGAL = np.array([[[[legal(a, ot, lo, ob) for ob in range(3)] for lo in range(3)
 #: LEGAL as [action, state key] (`state_keys`).
 LEGAL_BY_KEY = LEGAL.reshape(N_ACTIONS, 27)
 _MASK_TABLE = LEGAL_BY_KEY.T.astype(np.int8).copy()
-_KEY_WEIGHTS = np.array([9, 3, 1])
+_LEGAL_FLAT = LEGAL_BY_KEY.ravel()  # [action * 27 + state key]
 
 
 def state_keys(state: np.ndarray) -> np.ndarray:
     """The key O_T * 9 + L * 3 + O of each state [n, 3] (the column of LEGAL_BY_KEY)."""
-    return state @ _KEY_WEIGHTS
+    return state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]
 
 
 def action_masks(state: np.ndarray) -> np.ndarray:
     """[n, 9] int8: 1 where the action's preconditions hold (`spec.legal`) in states [n, 3]."""
-    return _MASK_TABLE[state_keys(np.asarray(state, np.int64).reshape(-1, 3))]
+    return _MASK_TABLE.take(state_keys(np.asarray(state, np.int64).reshape(-1, 3)), axis=0)
 
 
 def action_mask(state: tuple[int, int, int]) -> np.ndarray:
@@ -290,9 +290,41 @@ def opens_first(actions: np.ndarray, held: np.ndarray, opened: np.ndarray) -> np
 def best_slot(objects: np.ndarray, shown: np.ndarray, hyp_type: np.ndarray, hyp_attr: np.ndarray,
               n_attr: int) -> np.ndarray:
     """The object verify_object takes out, per row: objects [B, S] codes at the location, shown
-    [B, S]; the best type match, then one not shown yet, then the attribute match, then scene order."""
-    score = 4 * (objects // n_attr == hyp_type[:, None]) + 2 * ~shown + (objects % n_attr == hyp_attr[:, None])
-    return np.argmax(score, axis=1)
+    [B, S]; the best type match, then one not shown yet, then the attribute match, then scene order.
+    (Slot by slot, so that each operation runs along the batch: the first slot of top score, as
+    np.argmax over the slots would give.)"""
+    objs = objects.T
+    types = objs // n_attr
+    score = ((types == hyp_type).view(np.uint8) * 4 + (~shown.T).view(np.uint8) * 2
+             + (objs - types * n_attr == hyp_attr).view(np.uint8))
+    best, top = np.zeros(len(objects), np.int64), score[0]
+    for s in range(1, len(score)):
+        best[score[s] > top] = s
+        top = np.maximum(top, score[s])
+    return best
+
+
+def rows_at(a: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """a[rows, cols] of a C-contiguous array a [n, m, ...] (one take of flat indices, which is
+    faster than indexing with two arrays)."""
+    return a.reshape(a.shape[0] * a.shape[1], *a.shape[2:]).take(rows * a.shape[1] + cols, axis=0)
+
+
+def location_bits(opened: np.ndarray) -> np.ndarray:
+    """The set of opened locations of each row of opened [B, n_locations] as bits (bit i = location i)."""
+    bits = opened[:, 0].astype(np.int64)
+    for i in range(1, opened.shape[1]):
+        bits += opened[:, i] * (1 << i)
+    return bits
+
+
+def any_opened(opened: np.ndarray) -> np.ndarray:
+    """Whether each row of opened [B, n_locations] has a location open (column by column: faster
+    than a reduction along the short axis)."""
+    out = opened[:, 0].copy()
+    for i in range(1, opened.shape[1]):
+        out |= opened[:, i]
+    return out
 
 
 PerceiveHook = Callable[[Intent, np.random.Generator], Intent]
@@ -543,21 +575,21 @@ class BatchedFindTaskEnv:
         u = self._turn_uniforms(sel)
         before = self.state[sel].copy()
         seen = self._observed_state(sel)
-        ok = LEGAL_BY_KEY[a, state_keys(seen)]
+        ok = _LEGAL_FLAT.take(a * 27 + state_keys(seen))
         act = np.where(ok, a, ACKNOWLEDGE)  # an illegal action changes nothing: ELD hears "okay"
         hyp = self.hyp[sel]
         h_t, h_a, h_l, held = hyp[:, 0], hyp[:, 1], hyp[:, 2], hyp[:, 3]
         li = np.maximum(h_l, 0)
         opened = self.opened[sel]
-        closed = opens_first(act, held, opened[idx, li])
+        closed = opens_first(act, held, rows_at(opened, idx, li))
         act = np.where(closed, SEARCH_LOCATION, act)
         belief = self.belief[sel]
         goal_l, goal_o = self.goal_loc[sel], self.goal_obj[sel]
 
         # search_location: the location the user gave, else the first unopened one
         srch = act == SEARCH_LOCATION
-        opened_bits = opened @ self._loc_bit
-        first = self._first_closed[opened_bits]
+        opened_bits = location_bits(opened)
+        first = self._first_closed.take(opened_bits)
         first = np.where(first >= 0, first, li)
         x_loc = np.where(((seen[:, 1] == rules.MATCH) | closed) & (h_l >= 0), h_l, first)
 
@@ -566,9 +598,9 @@ class BatchedFindTaskEnv:
         take = (act == VERIFY_OBJECT) & (held < 0)
         x_obj = np.full(len(rows), -1)
         if take.any():
-            objs_at = self.objects[rows, li]
-            slot = best_slot(objs_at, self.shown[rows, li], h_t, h_a, self._n_a)
-            x_obj = np.where(take, objs_at[idx, slot], -1)
+            objs_at = rows_at(self.objects, rows, li)
+            slot = best_slot(objs_at, rows_at(self.shown, rows, li), h_t, h_a, self._n_a)
+            x_obj = np.where(take, rows_at(objs_at, idx, slot), -1)
             self.shown[rows[take], li[take], slot[take]] = True
 
         # HEL looks into a location: ELD's belief reacts to what it (does not) see there
@@ -617,7 +649,7 @@ class BatchedFindTaskEnv:
         c = self.codec
         key = self.layout.context_key(self.last_hel[rows], self.provided[rows], self.prev_da[rows],
                                       self.ref[rows], self._bucket[self.turn[rows]])
-        heads = self.head_table.sample(key, self.opened[rows].any(1).astype(np.intp), u[:, U_HEADS])
+        heads = self.head_table.sample(key, any_opened(self.opened[rows]).astype(np.intp), u[:, U_HEADS])
         clean = realise_batch(heads, self.goal_type[rows], self.goal_attr[rows], self.belief[rows], c,
                               u[:, U_ELSEWHERE])
         if respond is not None:

@@ -652,8 +652,10 @@ class BatchedFindTaskEnv:
         heads = self.head_table.sample(key, any_opened(self.opened[rows]).astype(np.intp), u[:, U_HEADS])
         clean = realise_batch(heads, self.goal_type[rows], self.goal_attr[rows], self.belief[rows], c,
                               u[:, U_ELSEWHERE])
-        if respond is not None:
-            clean = IntentCodes(*(np.where(respond, x, -1) for x in clean))
+        if respond is not None:  # the others are silent (realise_batch's arrays are fresh: set them in place)
+            silent = np.flatnonzero(~respond)
+            for x in clean:
+                x[silent] = -1
         perceived = self._perceive(rows, clean, u, respond)
         state, hyp, last = self.state[rows], self.hyp[rows], self.last_hel[rows]
         # silence changes nothing (success rows keep their state: the hand-over was the last act)
@@ -671,7 +673,7 @@ class BatchedFindTaskEnv:
             self.injected[rows] = False
         self.state[rows], self.hyp[rows] = new_state, new_hyp
         t, a, loc = given
-        self.provided[rows] |= (t >= 0) + 2 * (a >= 0) + 4 * (loc >= 0)
+        self.provided[rows] |= (t >= 0).view(np.uint8) | (a >= 0).view(np.uint8) << 1 | (loc >= 0).view(np.uint8) << 2
         prev_da = np.where(clean.da >= 0, clean.da, c.n_da)
         self.prev_da[rows] = prev_da if respond is None else np.where(respond, prev_da, self.prev_da[rows])
         self._set_codes(rows, clean, perceived)

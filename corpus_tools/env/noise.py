@@ -157,27 +157,37 @@ class PerceptionNoise:
         return np.minimum(idx, self._last[safe])
 
     def corrupt_batch(self, codes: IntentCodes, u: np.ndarray) -> IntentCodes:
-        """Perceived codes for a batch; u [B, N_NOISE_UNIFORMS] (same choices as `corrupt_u`)."""
+        """Perceived codes for a batch; u [B, N_NOISE_UNIFORMS] (same choices as `corrupt_u`).
+        Each kind of corruption is computed on the rows that drew it only (a field no row
+        changes is returned as it came)."""
         c = self.codec
         da, t, a, loc, obj, point, ho = codes
         if not ((u[:, 0] < self.ssre) | (u[:, 8] < self.wrong_da) | (u[:, 10] < self.wrong_point)).any():
             return codes  # no corruption drawn for any act (most turns of a small batch)
         speech = da >= 0
         ssre = speech & (u[:, 0] < self.ssre)
-        t2 = np.where(ssre, self._garble_batch(t, c.n_types, u[:, 2], u[:, 3]), t)
-        a2 = np.where(ssre, self._garble_batch(a, c.n_attrs, u[:, 4], u[:, 5]), a)
-        loc2 = np.where(ssre, self._garble_batch(loc, c.n_locs, u[:, 6], u[:, 7]), loc)
-        rederived = np.where((obj >= 0) & (t2 >= 0) & (a2 >= 0), c.object_code(t2, a2), -1)
-        obj2 = np.where(ssre, rederived, obj)
         wrong_da = speech & ~ssre & (u[:, 8] < self.wrong_da)
-        da2 = np.where(ssre, _other_batch(u[:, 1], c.n_da, da),
-                       np.where(wrong_da, self._confused_batch(da, u[:, 9]), da))
         wrong_point = (point >= 0) & (u[:, 10] < self.wrong_point)
-        is_loc = point < c.n_locs
-        moved = np.where(is_loc, _other_batch(u[:, 11], c.n_locs, point),
-                         c.n_locs + _other_batch(u[:, 11], c.n_objects, point - c.n_locs))
-        point2 = np.where(wrong_point, moved, point)
-        return IntentCodes(da2, t2, a2, loc2, obj2, point2, ho)
+        rows = np.flatnonzero(ssre)
+        if len(rows):
+            da, t, a, loc, obj = (x.copy() for x in (da, t, a, loc, obj))
+            ur = u[rows]
+            t[rows] = t_r = self._garble_batch(t[rows], c.n_types, ur[:, 2], ur[:, 3])
+            a[rows] = a_r = self._garble_batch(a[rows], c.n_attrs, ur[:, 4], ur[:, 5])
+            loc[rows] = self._garble_batch(loc[rows], c.n_locs, ur[:, 6], ur[:, 7])
+            obj[rows] = np.where((obj[rows] >= 0) & (t_r >= 0) & (a_r >= 0), c.object_code(t_r, a_r), -1)
+            da[rows] = _other_batch(ur[:, 1], c.n_da, da[rows])
+        rows = np.flatnonzero(wrong_da)
+        if len(rows):
+            da = da.copy() if da is codes.da else da
+            da[rows] = self._confused_batch(da[rows], u[rows, 9])
+        rows = np.flatnonzero(wrong_point)
+        if len(rows):
+            point = point.copy()
+            p, u_value = point[rows], u[rows, 11]
+            point[rows] = np.where(p < c.n_locs, _other_batch(u_value, c.n_locs, p),
+                                   c.n_locs + _other_batch(u_value, c.n_objects, p - c.n_locs))
+        return IntentCodes(da, t, a, loc, obj, point, ho)
 
     def corrupt_batch_rng(self, codes: IntentCodes, rng: np.random.Generator | None = None
                           ) -> tuple[IntentCodes, IntentCodes]:

@@ -328,19 +328,20 @@ def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr
                   belief: np.ndarray, codec: IntentCodec, u_elsewhere: np.ndarray) -> IntentCodes:
     """Clean intents (codes) from head samples: slot values from ELD's goal and believed location
     `belief`; pointing "elsewhere" takes another location with `u_elsewhere`; speech slots need a
-    DA (silence carries no words)."""
-    da = np.where(heads["da"] < codec.n_da, heads["da"], -1)
-    speech = da >= 0
-    slots = heads["slots"] & speech[:, None]
-    t = np.where(slots[:, 0], goal_type, -1)
-    a = np.where(slots[:, 1], goal_attr, -1)
-    loc = np.where(slots[:, 2], belief, -1)
-    obj = np.where((t >= 0) & (a >= 0), codec.object_code(goal_type, goal_attr), -1)
+    DA (silence carries no words). Every field is a new array (callers may set rows in place)."""
+    speech = heads["da"] < codec.n_da
+    da = np.where(speech, heads["da"], -1)
+    slots = heads["slots"]
+    says_t, says_a = slots[:, 0] & speech, slots[:, 1] & speech
+    t = np.where(says_t, goal_type, -1)
+    a = np.where(says_a, goal_attr, -1)
+    loc = np.where(slots[:, 2] & speech, belief, -1)
+    goal_obj = codec.object_code(goal_type, goal_attr)
+    obj = np.where(says_t & says_a, goal_obj, -1)
     k = (u_elsewhere * (codec.n_locs - 1)).astype(np.int64)
     elsewhere = k + (k >= belief)
     pc = heads["point"]
-    goal_point = codec.n_locs + codec.object_code(goal_type, goal_attr)
-    point = np.where(pc == POINT_BELIEF, belief, np.where(pc == POINT_GOAL, goal_point,
+    point = np.where(pc == POINT_BELIEF, belief, np.where(pc == POINT_GOAL, codec.n_locs + goal_obj,
                                                           np.where(pc == POINT_ELSEWHERE, elsewhere, -1)))
     return IntentCodes(da, t, a, loc, obj, point, heads["ho"] - 1)
 

@@ -240,6 +240,19 @@ def uniforms(keys: np.ndarray, streams: np.ndarray, n_columns: int) -> np.ndarra
     return out.reshape(2 * n_hash, len(keys))[:n_columns].T
 
 
+def stable_argsort_rows(x: np.ndarray) -> np.ndarray:
+    """np.argsort(x, axis=1, kind="stable") of a float array: sorted with the faster default
+    sort, which gives the same order wherever a row has no ties; rows with ties are sorted again
+    stably."""
+    order = np.argsort(x, axis=1)
+    ranked = np.take_along_axis(x, order, axis=1)
+    ties = ranked[:, 1:] == ranked[:, :-1]
+    if ties.any():
+        tied = np.flatnonzero(ties.any(axis=1))
+        order[tied] = np.argsort(x[tied], axis=1, kind="stable")
+    return order
+
+
 def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> dict[str, np.ndarray]:
     """Goal, ELD's belief and the scene for each episode key (codes, shared by both envs).
 
@@ -255,10 +268,10 @@ def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> 
     guess = (u[:, 4] * n_l).astype(np.int64)
     belief = np.where(u[:, 3] < config.p_know, gl, guess)
     goal_o = gt * n_a + ga
-    weight = np.where(np.arange(n_o)[None, :] // n_a == gt[:, None], config.same_type_weight, 1.0)
-    race = -np.log1p(-u[:, N_SCENE_FIXED:]) / weight
+    weight = np.where(np.arange(n_o)[None, :] // n_a == np.arange(n_t)[:, None], config.same_type_weight, 1.0)
+    race = -np.log1p(-u[:, N_SCENE_FIXED:]) / weight.take(gt, axis=0)
     race[np.arange(b), goal_o] = np.inf
-    order = np.argsort(race, axis=1, kind="stable")[:, :n_l * n_s - 1]
+    order = stable_argsort_rows(race)[:, :n_l * n_s - 1]
     goal_slot = gl * n_s + (u[:, 5] * n_s).astype(np.int64)
     flat = np.arange(n_l * n_s)[None, :]
     rank = flat - (flat > goal_slot[:, None])

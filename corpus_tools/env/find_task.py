@@ -245,7 +245,7 @@ def stable_argsort_rows(x: np.ndarray) -> np.ndarray:
     sort, which gives the same order wherever a row has no ties; rows with ties are sorted again
     stably."""
     order = np.argsort(x, axis=1)
-    ranked = np.take_along_axis(x, order, axis=1)
+    ranked = x.ravel().take(order + np.arange(0, x.size, x.shape[1])[:, None])
     ties = ranked[:, 1:] == ranked[:, :-1]
     if ties.any():
         tied = np.flatnonzero(ties.any(axis=1))
@@ -275,7 +275,7 @@ def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> 
     goal_slot = gl * n_s + (u[:, 5] * n_s).astype(np.int64)
     flat = np.arange(n_l * n_s)[None, :]
     rank = flat - (flat > goal_slot[:, None])
-    objects = np.take_along_axis(order, np.minimum(rank, n_l * n_s - 2), axis=1)
+    objects = order.ravel().take(np.minimum(rank, n_l * n_s - 2) + np.arange(0, order.size, order.shape[1])[:, None])
     objects[np.arange(b), goal_slot] = goal_o
     return {"goal_type": gt, "goal_attr": ga, "goal_loc": gl, "goal_obj": goal_o, "belief": belief,
             "objects": objects.reshape(b, n_l, n_s)}

@@ -614,25 +614,26 @@ class BatchedFindTaskEnv:
             objs_at = rows_at(self.objects, rows, li)
             slot = best_slot(objs_at, rows_at(self.shown, rows, li), h_t, h_a, self._n_a)
             x_obj = np.where(take, rows_at(objs_at, idx, slot), -1)
-            self.shown[rows[take], li[take], slot[take]] = True
+            self.shown.ravel()[((rows * self._n_l + li) * self.config.n_objects + slot)[take]] = True
 
         # HEL looks into a location: ELD's belief reacts to what it (does not) see there
         look = srch | take
         if look.any():
             look_loc = np.where(srch, x_loc, li)
-            self.opened[rows[look], look_loc[look]] = True
-            opened_bits |= np.where(look, self._loc_bit[look_loc], 0)
-            untried = ~(opened_bits | self._loc_bit[goal_l]) & self._loc_bit.sum()  # neither opened nor the goal's
-            count = self._n_in[untried]
+            self.opened.ravel()[(rows * self._n_l + look_loc)[look]] = True
+            opened_bits |= np.where(look, self._loc_bit.take(look_loc), 0)
+            untried = ~(opened_bits | self._loc_bit.take(goal_l)) & self._loc_bit.sum()  # neither opened nor the goal's
+            count = self._n_in.take(untried)
             recall = (u[:, U_BELIEF] < self.config.p_recall) | (count == 0)
-            moved = np.where(recall, goal_l, self._kth_in[untried, (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)])
+            choice = (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)
+            moved = np.where(recall, goal_l, self._kth_in.ravel().take(untried * self._n_l + choice))
             belief = np.where(look & (look_loc != goal_l) & (look_loc == belief), moved, belief)
             belief = np.where(look & (look_loc == goal_l), goal_l, belief)
 
         # success, HEL's belief after its own action, the referent it expressed
         success = (act == HAND_OVER) & (held == goal_o)
         refused = (act == HAND_OVER) & ~success
-        kind = REFERENT_KIND[act]
+        kind = REFERENT_KIND.take(act)
         target = np.where(kind == REFERS_TYPE, h_t, np.where(
             kind == REFERS_LOCATION, np.where(srch, x_loc, h_l), np.where(kind == REFERS_OBJECT,
                                                                           np.where(take, x_obj, held), -1)))
@@ -661,7 +662,7 @@ class BatchedFindTaskEnv:
         rows that answer, None = all; the others stay silent and keep what ELD has said)."""
         c = self.codec
         key = self.layout.context_key(self.last_hel[rows], self.provided[rows], self.prev_da[rows],
-                                      self.ref[rows], self._bucket[self.turn[rows]])
+                                      self.ref[rows], self._bucket.take(self.turn[rows]))
         heads = self.head_table.sample(key, any_opened(self.opened[rows]).astype(np.intp), u[:, U_HEADS])
         clean = realise_batch(heads, self.goal_type[rows], self.goal_attr[rows], self.belief[rows], c,
                               u[:, U_ELSEWHERE])

@@ -25,6 +25,7 @@ from corpus_tools.dialogue.features import (
     OBSERVATION_LAYOUT,
     USER_HEADS,
     FeatureLayout,
+    ObservationLayout,
     turn_buckets,
 )
 from corpus_tools.env.find_task import (
@@ -32,7 +33,9 @@ from corpus_tools.env.find_task import (
     EnvConfig,
     FindTaskEnv,
     action_mask,
+    best_slot,
     location_tables,
+    stable_argsort_rows,
 )
 from corpus_tools.env.noise import NoisyPerception, PerceptionNoise
 from corpus_tools.env.streams import PCGStreams, seed_states
@@ -40,6 +43,7 @@ from corpus_tools.simulator.usermodel import (
     HeadTable,
     RuleUser,
     content_digest,
+    inverse_cdf,
     realise_batch,
     restrict_ho,
     sample_heads,
@@ -403,6 +407,55 @@ def test_feature_layout_encodings_agree():
         assert np.array_equal(single, batch[i])
     dec = layout.decode_batch(batch)
     assert np.array_equal(dec["hel_last"], hel) and np.array_equal(dec["provided"], provided)
+
+
+def test_observation_table_lookups_equal_the_block_encoding():
+    """encode_batch (two table lookups) gives encode_batch_reference's and encode's vectors for
+    every kind of act: silence, speech with any slots, pointing at locations and objects, H-O."""
+    layout, codec = ObservationLayout(INV), IntentCodec(INV)
+    rng = np.random.default_rng(5)
+    b = 2000
+    state = rng.integers(0, 3, (b, 3))
+    da = rng.integers(-1, len(INV.da_tags), b)
+    codes = codec.encode_many([Intent()] * b)._replace(
+        da=da, type=np.where(rng.random(b) < 0.5, rng.integers(0, len(INV.types), b), -1),
+        attribute=np.where(rng.random(b) < 0.5, rng.integers(0, len(INV.attributes), b), -1),
+        location=np.where(rng.random(b) < 0.5, rng.integers(0, len(INV.locations), b), -1),
+        point=rng.integers(-1, len(INV.locations) + len(INV.objects), b),
+        ho=rng.integers(-1, len(INV.ho_actions), b))
+    got = layout.encode_batch(state, codes)
+    assert got.dtype == np.float32 and got.shape == (b, layout.size)
+    assert np.array_equal(got, layout.encode_batch_reference(state, codes))
+    for i, intent in enumerate(codec.decode_many(codes)[:300]):
+        assert np.array_equal(got[i], layout.encode(tuple(state[i]), intent))
+
+
+def test_inverse_cdf_counts_the_weights_below_each_threshold():
+    """Per row and head: the number of cumulative weights <= u * the head's total, capped at the
+    last category (ties, zero-weight categories and u near 1 included)."""
+    rng = np.random.default_rng(6)
+    sizes = np.array([13, 4, 7, 1])
+    weights = rng.integers(0, 3, (500, sizes.sum())).astype(float) / 4  # many ties and zeros
+    weights[:, np.cumsum(sizes) - 1] += 0.25  # every head has some mass
+    cum = np.concatenate([np.cumsum(w, axis=1) for w in np.split(weights, np.cumsum(sizes)[:-1], axis=1)], axis=1)
+    u = rng.random((500, len(sizes)))
+    u[:7] = 1 - 2.0 ** -32
+    got = inverse_cdf(cum, u, sizes)
+    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    for i in range(500):
+        for h, (a, k) in enumerate(zip(start, sizes)):
+            row = cum[i, a:a + k]
+            assert got[i, h] == min(int((row <= u[i, h] * row[-1]).sum()), k - 1)
+
+
+def test_stable_row_sort_and_best_slot_match_numpy():
+    rng = np.random.default_rng(7)
+    for x in (rng.random((300, 25)), rng.integers(0, 4, (300, 25)).astype(float)):  # without / with ties
+        assert np.array_equal(stable_argsort_rows(x), np.argsort(x, axis=1, kind="stable"))
+    objects, shown = rng.integers(0, 25, (400, 3)), rng.random((400, 3)) < 0.4
+    hyp_t, hyp_a = rng.integers(-1, 5, 400), rng.integers(-1, 5, 400)
+    score = 4 * (objects // 5 == hyp_t[:, None]) + 2 * ~shown + (objects % 5 == hyp_a[:, None])
+    assert np.array_equal(best_slot(objects, shown, hyp_t, hyp_a, 5), np.argmax(score, axis=1))
 
 
 def test_rule_user_probabilities_and_sampling():

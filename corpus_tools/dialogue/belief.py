@@ -180,18 +180,16 @@ def hel_update(state: np.ndarray, hyp: np.ndarray, action: np.ndarray, search_lo
     """Belief and hypotheses after HEL's own (legal) action: `search_loc` is the location a
     search opens, `take_obj` the object verify_object takes out (-1 when it shows the one in
     hand), `refused` marks hand-overs ELD did not take."""
-    state, hyp = state.copy(), hyp.copy()
     search = action == SEARCH_LOCATION
-    keep_l = (state[:, 1] == MATCH) & (search_loc == hyp[:, H_LOC])
-    state[:, 1] = np.where(search, np.where(keep_l, MATCH, UNKNOWN), state[:, 1])
-    hyp[:, H_LOC] = np.where(search, search_loc, hyp[:, H_LOC])
     take = (action == VERIFY_OBJECT) & (take_obj >= 0)
-    hyp[:, H_OBJ] = np.where(take, take_obj, hyp[:, H_OBJ])
-    state[:, 2] = np.where(take, MATCH, state[:, 2])
     put = action == PUT_BACK
-    hyp[:, H_OBJ] = np.where(put, -1, hyp[:, H_OBJ])
-    state[:, 2] = np.where(put, UNKNOWN, np.where(refused, MISMATCH, state[:, 2]))
-    return state, hyp
+    new_state, new_hyp = state.copy(), hyp.copy()
+    keep_l = (state[:, 1] == MATCH) & (search_loc == hyp[:, H_LOC])
+    new_state[:, 1] = np.where(search, np.where(keep_l, MATCH, UNKNOWN), state[:, 1])
+    new_hyp[:, H_LOC] = np.where(search, search_loc, hyp[:, H_LOC])
+    new_hyp[:, H_OBJ] = np.where(put, -1, np.where(take, take_obj, hyp[:, H_OBJ]))
+    new_state[:, 2] = np.where(put, UNKNOWN, np.where(refused, MISMATCH, np.where(take, MATCH, state[:, 2])))
+    return new_state, new_hyp
 
 
 def inject(before: np.ndarray, after: np.ndarray, rate: float, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

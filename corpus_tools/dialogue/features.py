@@ -242,8 +242,9 @@ class ObservationLayout:
         """Observations [B, size] of states [B, 3] and perceived acts: two table lookups (the
         state and da blocks, then the slots, point and ho blocks), the vectors of `encode_batch_reference`."""
         head, tail = self._tables
+        state = np.asarray(state, np.intp)  # (keys in a wide integer type whatever the input's)
         key = (state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]) * (self.n_da + 1) + codes.da + 1
-        flags = np.empty((6, len(state)), bool)  # slot type, attribute, location; pointing; at an object
+        flags = np.empty((5, len(state)), bool)  # slot type, attribute, location; pointing; at an object
         np.greater_equal(codes.type, 0, out=flags[0])
         np.greater_equal(codes.attribute, 0, out=flags[1])
         np.greater_equal(codes.location, 0, out=flags[2])

@@ -224,20 +224,33 @@ _C_COLUMN = np.uint64(0xD1B54A32D192ED03)
 _MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 
 
+#: `uniforms` hashes this many 64-bit values at a time (about 128 kB: the pieces stay in cache).
+HASH_CHUNK = 16384
+
+
 def uniforms(keys: np.ndarray, streams: np.ndarray, n_columns: int) -> np.ndarray:
     """[len(keys), n_columns] uniforms in [0, 1) with 32-bit resolution: the two halves (high
     first) of a splitmix64 hash of (key, stream, column // 2). Returned as a transposed view of a
-    column-major block, so that each column (one draw for every row) is contiguous."""
-    n_hash = (n_columns + 1) // 2
-    z = (keys.astype(np.uint64)[None, :] + streams.astype(np.uint64)[None, :] * _C_STREAM
-         + np.arange(n_hash, dtype=np.uint64)[:, None] * _C_COLUMN)
-    z = (z ^ (z >> np.uint64(30))) * _MIX1
-    z = (z ^ (z >> np.uint64(27))) * _MIX2
-    z = z ^ (z >> np.uint64(31))
-    out = np.empty((n_hash, 2, len(keys)))
-    out[...] = z.view(np.uint32).reshape(n_hash, len(keys), 2)[:, :, _HIGH_FIRST].transpose(0, 2, 1)
-    out *= 1.0 / 4294967296.0
-    return out.reshape(2 * n_hash, len(keys))[:n_columns].T
+    column-major block, so that each column (one draw for every row) is contiguous. The hash
+    columns are mixed in place, a few at a time (HASH_CHUNK values), which keeps the passes over
+    them in cache."""
+    n_hash, b = (n_columns + 1) // 2, len(keys)
+    base = keys.astype(np.uint64) + streams.astype(np.uint64) * _C_STREAM
+    columns = np.arange(n_hash, dtype=np.uint64)[:, None] * _C_COLUMN
+    out = np.empty((n_hash, 2, b))
+    step = max(1, HASH_CHUNK // max(b, 1))
+    for c in range(0, n_hash, step):
+        z = base + columns[c:c + step]
+        shifted = np.empty_like(z)
+        for shift, mult in ((30, _MIX1), (27, _MIX2), (31, None)):
+            np.right_shift(z, np.uint64(shift), out=shifted)
+            z ^= shifted
+            if mult is not None:
+                z *= mult
+        chunk = out[c:c + step]
+        chunk[...] = z.view(np.uint32).reshape(len(z), b, 2)[:, :, _HIGH_FIRST].transpose(0, 2, 1)
+        chunk *= 1.0 / 4294967296.0
+    return out.reshape(2 * n_hash, b)[:n_columns].T
 
 
 def stable_argsort_rows(x: np.ndarray) -> np.ndarray:

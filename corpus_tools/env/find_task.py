@@ -197,17 +197,17 @@ LEGAL = np.array([[[[legal(a, ot, lo, ob) for ob in range(3)] for lo in range(3)
 #: LEGAL as [action, state key] (`state_keys`).
 LEGAL_BY_KEY = LEGAL.reshape(N_ACTIONS, 27)
 _MASK_TABLE = LEGAL_BY_KEY.T.astype(np.int8).copy()
-_KEY_WEIGHTS = np.array([9, 3, 1])
+_LEGAL_FLAT = LEGAL_BY_KEY.ravel()  # [action * 27 + state key]
 
 
 def state_keys(state: np.ndarray) -> np.ndarray:
     """The key O_T * 9 + L * 3 + O of each state [n, 3] (the column of LEGAL_BY_KEY)."""
-    return state @ _KEY_WEIGHTS
+    return state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]
 
 
 def action_masks(state: np.ndarray) -> np.ndarray:
     """[n, 9] int8: 1 where the action's preconditions hold (`spec.legal`) in states [n, 3]."""
-    return _MASK_TABLE[state_keys(np.asarray(state, np.int64).reshape(-1, 3))]
+    return _MASK_TABLE.take(state_keys(np.asarray(state, np.int64).reshape(-1, 3)), axis=0)
 
 
 def action_mask(state: tuple[int, int, int]) -> np.ndarray:
@@ -224,20 +224,46 @@ _C_COLUMN = np.uint64(0xD1B54A32D192ED03)
 _MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 
 
+#: `uniforms` hashes this many 64-bit values at a time (about 128 kB: the pieces stay in cache).
+HASH_CHUNK = 16384
+
+
 def uniforms(keys: np.ndarray, streams: np.ndarray, n_columns: int) -> np.ndarray:
     """[len(keys), n_columns] uniforms in [0, 1) with 32-bit resolution: the two halves (high
     first) of a splitmix64 hash of (key, stream, column // 2). Returned as a transposed view of a
-    column-major block, so that each column (one draw for every row) is contiguous."""
-    n_hash = (n_columns + 1) // 2
-    z = (keys.astype(np.uint64)[None, :] + streams.astype(np.uint64)[None, :] * _C_STREAM
-         + np.arange(n_hash, dtype=np.uint64)[:, None] * _C_COLUMN)
-    z = (z ^ (z >> np.uint64(30))) * _MIX1
-    z = (z ^ (z >> np.uint64(27))) * _MIX2
-    z = z ^ (z >> np.uint64(31))
-    out = np.empty((n_hash, 2, len(keys)))
-    out[...] = z.view(np.uint32).reshape(n_hash, len(keys), 2)[:, :, _HIGH_FIRST].transpose(0, 2, 1)
-    out *= 1.0 / 4294967296.0
-    return out.reshape(2 * n_hash, len(keys))[:n_columns].T
+    column-major block, so that each column (one draw for every row) is contiguous. The hash
+    columns are mixed in place, a few at a time (HASH_CHUNK values), which keeps the passes over
+    them in cache."""
+    n_hash, b = (n_columns + 1) // 2, len(keys)
+    base = keys.astype(np.uint64) + streams.astype(np.uint64) * _C_STREAM
+    columns = np.arange(n_hash, dtype=np.uint64)[:, None] * _C_COLUMN
+    out = np.empty((n_hash, 2, b))
+    step = max(1, HASH_CHUNK // max(b, 1))
+    for c in range(0, n_hash, step):
+        z = base + columns[c:c + step]
+        shifted = np.empty_like(z)
+        for shift, mult in ((30, _MIX1), (27, _MIX2), (31, None)):
+            np.right_shift(z, np.uint64(shift), out=shifted)
+            z ^= shifted
+            if mult is not None:
+                z *= mult
+        chunk = out[c:c + step]
+        chunk[...] = z.view(np.uint32).reshape(len(z), b, 2)[:, :, _HIGH_FIRST].transpose(0, 2, 1)
+        chunk *= 1.0 / 4294967296.0
+    return out.reshape(2 * n_hash, b)[:n_columns].T
+
+
+def stable_argsort_rows(x: np.ndarray) -> np.ndarray:
+    """np.argsort(x, axis=1, kind="stable") of a float array: sorted with the faster default
+    sort, which gives the same order wherever a row has no ties; rows with ties are sorted again
+    stably."""
+    order = np.argsort(x, axis=1)
+    ranked = x.ravel().take(order + np.arange(0, x.size, x.shape[1])[:, None])
+    ties = ranked[:, 1:] == ranked[:, :-1]
+    if ties.any():
+        tied = np.flatnonzero(ties.any(axis=1))
+        order[tied] = np.argsort(x[tied], axis=1, kind="stable")
+    return order
 
 
 def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> dict[str, np.ndarray]:
@@ -255,14 +281,14 @@ def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> 
     guess = (u[:, 4] * n_l).astype(np.int64)
     belief = np.where(u[:, 3] < config.p_know, gl, guess)
     goal_o = gt * n_a + ga
-    weight = np.where(np.arange(n_o)[None, :] // n_a == gt[:, None], config.same_type_weight, 1.0)
-    race = -np.log1p(-u[:, N_SCENE_FIXED:]) / weight
+    weight = np.where(np.arange(n_o)[None, :] // n_a == np.arange(n_t)[:, None], config.same_type_weight, 1.0)
+    race = -np.log1p(-u[:, N_SCENE_FIXED:]) / weight.take(gt, axis=0)
     race[np.arange(b), goal_o] = np.inf
-    order = np.argsort(race, axis=1, kind="stable")[:, :n_l * n_s - 1]
+    order = stable_argsort_rows(race)[:, :n_l * n_s - 1]
     goal_slot = gl * n_s + (u[:, 5] * n_s).astype(np.int64)
     flat = np.arange(n_l * n_s)[None, :]
     rank = flat - (flat > goal_slot[:, None])
-    objects = np.take_along_axis(order, np.minimum(rank, n_l * n_s - 2), axis=1)
+    objects = order.ravel().take(np.minimum(rank, n_l * n_s - 2) + np.arange(0, order.size, order.shape[1])[:, None])
     objects[np.arange(b), goal_slot] = goal_o
     return {"goal_type": gt, "goal_attr": ga, "goal_loc": gl, "goal_obj": goal_o, "belief": belief,
             "objects": objects.reshape(b, n_l, n_s)}
@@ -290,9 +316,41 @@ def opens_first(actions: np.ndarray, held: np.ndarray, opened: np.ndarray) -> np
 def best_slot(objects: np.ndarray, shown: np.ndarray, hyp_type: np.ndarray, hyp_attr: np.ndarray,
               n_attr: int) -> np.ndarray:
     """The object verify_object takes out, per row: objects [B, S] codes at the location, shown
-    [B, S]; the best type match, then one not shown yet, then the attribute match, then scene order."""
-    score = 4 * (objects // n_attr == hyp_type[:, None]) + 2 * ~shown + (objects % n_attr == hyp_attr[:, None])
-    return np.argmax(score, axis=1)
+    [B, S]; the best type match, then one not shown yet, then the attribute match, then scene order.
+    (Slot by slot, so that each operation runs along the batch: the first slot of top score, as
+    np.argmax over the slots would give.)"""
+    objs = objects.T
+    types = objs // n_attr
+    score = ((types == hyp_type).view(np.uint8) * 4 + (~shown.T).view(np.uint8) * 2
+             + (objs - types * n_attr == hyp_attr).view(np.uint8))
+    best, top = np.zeros(len(objects), np.int64), score[0]
+    for s in range(1, len(score)):
+        best[score[s] > top] = s
+        top = np.maximum(top, score[s])
+    return best
+
+
+def rows_at(a: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """a[rows, cols] of a C-contiguous array a [n, m, ...] (one take of flat indices, which is
+    faster than indexing with two arrays)."""
+    return a.reshape(a.shape[0] * a.shape[1], *a.shape[2:]).take(rows * a.shape[1] + cols, axis=0)
+
+
+def location_bits(opened: np.ndarray) -> np.ndarray:
+    """The set of opened locations of each row of opened [B, n_locations] as bits (bit i = location i)."""
+    bits = opened[:, 0].astype(np.int64)
+    for i in range(1, opened.shape[1]):
+        bits += opened[:, i] * (1 << i)
+    return bits
+
+
+def any_opened(opened: np.ndarray) -> np.ndarray:
+    """Whether each row of opened [B, n_locations] has a location open (column by column: faster
+    than a reduction along the short axis)."""
+    out = opened[:, 0].copy()
+    for i in range(1, opened.shape[1]):
+        out |= opened[:, i]
+    return out
 
 
 PerceiveHook = Callable[[Intent, np.random.Generator], Intent]
@@ -543,21 +601,21 @@ class BatchedFindTaskEnv:
         u = self._turn_uniforms(sel)
         before = self.state[sel].copy()
         seen = self._observed_state(sel)
-        ok = LEGAL_BY_KEY[a, state_keys(seen)]
+        ok = _LEGAL_FLAT.take(a * 27 + state_keys(seen))
         act = np.where(ok, a, ACKNOWLEDGE)  # an illegal action changes nothing: ELD hears "okay"
         hyp = self.hyp[sel]
         h_t, h_a, h_l, held = hyp[:, 0], hyp[:, 1], hyp[:, 2], hyp[:, 3]
         li = np.maximum(h_l, 0)
         opened = self.opened[sel]
-        closed = opens_first(act, held, opened[idx, li])
+        closed = opens_first(act, held, rows_at(opened, idx, li))
         act = np.where(closed, SEARCH_LOCATION, act)
         belief = self.belief[sel]
         goal_l, goal_o = self.goal_loc[sel], self.goal_obj[sel]
 
         # search_location: the location the user gave, else the first unopened one
         srch = act == SEARCH_LOCATION
-        opened_bits = opened @ self._loc_bit
-        first = self._first_closed[opened_bits]
+        opened_bits = location_bits(opened)
+        first = self._first_closed.take(opened_bits)
         first = np.where(first >= 0, first, li)
         x_loc = np.where(((seen[:, 1] == rules.MATCH) | closed) & (h_l >= 0), h_l, first)
 
@@ -566,28 +624,29 @@ class BatchedFindTaskEnv:
         take = (act == VERIFY_OBJECT) & (held < 0)
         x_obj = np.full(len(rows), -1)
         if take.any():
-            objs_at = self.objects[rows, li]
-            slot = best_slot(objs_at, self.shown[rows, li], h_t, h_a, self._n_a)
-            x_obj = np.where(take, objs_at[idx, slot], -1)
-            self.shown[rows[take], li[take], slot[take]] = True
+            objs_at = rows_at(self.objects, rows, li)
+            slot = best_slot(objs_at, rows_at(self.shown, rows, li), h_t, h_a, self._n_a)
+            x_obj = np.where(take, rows_at(objs_at, idx, slot), -1)
+            self.shown.ravel()[((rows * self._n_l + li) * self.config.n_objects + slot)[take]] = True
 
         # HEL looks into a location: ELD's belief reacts to what it (does not) see there
         look = srch | take
         if look.any():
             look_loc = np.where(srch, x_loc, li)
-            self.opened[rows[look], look_loc[look]] = True
-            opened_bits |= np.where(look, self._loc_bit[look_loc], 0)
-            untried = ~(opened_bits | self._loc_bit[goal_l]) & self._loc_bit.sum()  # neither opened nor the goal's
-            count = self._n_in[untried]
+            self.opened.ravel()[(rows * self._n_l + look_loc)[look]] = True
+            opened_bits |= np.where(look, self._loc_bit.take(look_loc), 0)
+            untried = ~(opened_bits | self._loc_bit.take(goal_l)) & self._loc_bit.sum()  # neither opened nor the goal's
+            count = self._n_in.take(untried)
             recall = (u[:, U_BELIEF] < self.config.p_recall) | (count == 0)
-            moved = np.where(recall, goal_l, self._kth_in[untried, (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)])
+            choice = (u[:, U_BELIEF_CHOICE] * count).astype(np.int64)
+            moved = np.where(recall, goal_l, self._kth_in.ravel().take(untried * self._n_l + choice))
             belief = np.where(look & (look_loc != goal_l) & (look_loc == belief), moved, belief)
             belief = np.where(look & (look_loc == goal_l), goal_l, belief)
 
         # success, HEL's belief after its own action, the referent it expressed
         success = (act == HAND_OVER) & (held == goal_o)
         refused = (act == HAND_OVER) & ~success
-        kind = REFERENT_KIND[act]
+        kind = REFERENT_KIND.take(act)
         target = np.where(kind == REFERS_TYPE, h_t, np.where(
             kind == REFERS_LOCATION, np.where(srch, x_loc, h_l), np.where(kind == REFERS_OBJECT,
                                                                           np.where(take, x_obj, held), -1)))
@@ -616,12 +675,14 @@ class BatchedFindTaskEnv:
         rows that answer, None = all; the others stay silent and keep what ELD has said)."""
         c = self.codec
         key = self.layout.context_key(self.last_hel[rows], self.provided[rows], self.prev_da[rows],
-                                      self.ref[rows], self._bucket[self.turn[rows]])
-        heads = self.head_table.sample(key, self.opened[rows].any(1).astype(np.intp), u[:, U_HEADS])
+                                      self.ref[rows], self._bucket.take(self.turn[rows]))
+        heads = self.head_table.sample(key, any_opened(self.opened[rows]).astype(np.intp), u[:, U_HEADS])
         clean = realise_batch(heads, self.goal_type[rows], self.goal_attr[rows], self.belief[rows], c,
                               u[:, U_ELSEWHERE])
-        if respond is not None:
-            clean = IntentCodes(*(np.where(respond, x, -1) for x in clean))
+        if respond is not None:  # the others are silent (realise_batch's arrays are fresh: set them in place)
+            silent = np.flatnonzero(~respond)
+            for x in clean:
+                x[silent] = -1
         perceived = self._perceive(rows, clean, u, respond)
         state, hyp, last = self.state[rows], self.hyp[rows], self.last_hel[rows]
         # silence changes nothing (success rows keep their state: the hand-over was the last act)
@@ -639,7 +700,7 @@ class BatchedFindTaskEnv:
             self.injected[rows] = False
         self.state[rows], self.hyp[rows] = new_state, new_hyp
         t, a, loc = given
-        self.provided[rows] |= (t >= 0) + 2 * (a >= 0) + 4 * (loc >= 0)
+        self.provided[rows] |= (t >= 0).view(np.uint8) | (a >= 0).view(np.uint8) << 1 | (loc >= 0).view(np.uint8) << 2
         prev_da = np.where(clean.da >= 0, clean.da, c.n_da)
         self.prev_da[rows] = prev_da if respond is None else np.where(respond, prev_da, self.prev_da[rows])
         self._set_codes(rows, clean, perceived)

@@ -19,8 +19,8 @@ models and the baseline on every utterance of another parsed corpus, e.g. the
 held-out style (`corpus-tools synth --preset ood --seed 777`), with its own
 previous turns as contexts. One torch thread.
 
-Every model is trained with `CONTEXT_SETTINGS` (a 500-piece vocabulary) on top
-of `DATrainConfig`; the context models give the previous turn ALBERT's second
+Every model is trained with `CONTEXT_SETTINGS` (a 500-piece vocabulary, 15 epochs) on
+top of `DATrainConfig`; the context models give the previous turn ALBERT's second
 token type (`DATrainConfig.segment_ids`). `--set FIELD=VALUE` overrides any
 field, e.g. `--set vocab_size=2000 --set segment_ids=false` for the earlier
 settings.
@@ -52,8 +52,9 @@ CONTEXT_ACT = {**CONTEXT, "label_col": "da"}
 MODELS = {"utterance_only": None, "context": CONTEXT, "context_act": CONTEXT_ACT}
 #: DATrainConfig fields every model here is trained with (`--set` overrides them): the
 #: context-aware classifier's vocabulary, chosen on a held-out-style development corpus
-#: (`synth --preset ood --seed 778`), never on the OOD set scored here.
-CONTEXT_SETTINGS = {"vocab_size": "500"}
+#: (`synth --preset ood --seed 778`), never on the OOD set scored here, and the 15-epoch
+#: budget its figures were measured with (train-da's default is 12).
+CONTEXT_SETTINGS = {"vocab_size": "500", "epochs": "15"}
 ASR_CSV = REPO / "tests" / "data" / "asr_like_utterances.csv"
 
 
@@ -65,7 +66,7 @@ def _utterances(tables: Path) -> pd.DataFrame:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tables", required=True, type=Path, help="folder written by corpus-tools parse")
-    parser.add_argument("--epochs", type=int, default=None, help="train-da epochs (default: DATrainConfig)")
+    parser.add_argument("--epochs", type=int, default=None, help="train-da epochs (default: CONTEXT_SETTINGS's 15)")
     parser.add_argument("--models", nargs="+", choices=sorted(MODELS), default=list(MODELS),
                         help="which classifiers to train (default: all three)")
     parser.add_argument("--ood", type=Path, default=None, help="a parsed out-of-distribution corpus to score on")
@@ -76,10 +77,9 @@ def main() -> int:
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     moves = _utterances(args.tables)
-    cfg = DATrainConfig() if args.epochs is None else dataclasses.replace(DATrainConfig(), epochs=args.epochs)
-    if args.seed is not None:
-        cfg = dataclasses.replace(cfg, seed=args.seed)
-    overrides = {**CONTEXT_SETTINGS, **dict(item.split("=", 1) for item in args.set)}
+    cfg = DATrainConfig() if args.seed is None else dataclasses.replace(DATrainConfig(), seed=args.seed)
+    overrides = {**CONTEXT_SETTINGS, **({} if args.epochs is None else {"epochs": str(args.epochs)}),
+                 **dict(item.split("=", 1) for item in args.set)}
     cfg = DATrainConfig.from_dict({**dataclasses.asdict(cfg), **{k: yaml.safe_load(v) for k, v in overrides.items()}})
     tables = {name: prepare_table(moves, args.tables, label_col="da", seed=cfg.seed, context=ctx or CONTEXT)
               for name, ctx in MODELS.items() if name in args.models}

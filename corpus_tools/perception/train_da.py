@@ -133,9 +133,9 @@ class DATrainConfig:
     max_steps, epochs: the step budget, `min(max_steps, epochs * batches per epoch)`: at most
         max_steps optimizer steps and at most `epochs` passes over the training rows (small
         tables stop at the epochs, large ones at the steps). 12 epochs (3,300 steps on the paper
-        corpus's augmented table) keep train-da under a minute on one core (about 50 s); 15 took
-        about 64 s, for test accuracy 75.1 / 76.4 / 75.6 % on seeds 0 / 1 / 2 against 75.3 /
-        74.5 / 75.7 % at 12 (benchmarks/README.md).
+        corpus's augmented table) take 54-61 s on one core, about a minute; 15 took about 64 s,
+        for test accuracy 75.1 / 76.4 / 75.6 % on seeds 0 / 1 / 2 against 75.3 / 74.5 / 75.7 %
+        at 12 (benchmarks/README.md).
     batch_size, lr, weight_decay, warmup_ratio, max_grad_norm: the AdamW loop with a linear
         warm-up (warmup_ratio of the budget) then linear decay to zero at the end of the budget;
         lr 2e-3 suits `tiny`, use about 3e-5 for a pretrained backbone.

@@ -127,6 +127,11 @@ class Dims(NamedTuple):
                    tags.index("reply-n") if "reply-n" in tags else -2)
 
 
+def state_keys(state: np.ndarray) -> np.ndarray:
+    """The key O_T * 9 + L * 3 + O in [0, 27) of each belief state [n, 3] (tables indexed by state)."""
+    return state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]
+
+
 def initial(b: int) -> tuple[np.ndarray, np.ndarray]:
     """(state [b, 3] all UNKNOWN, hypotheses [b, 4] all none)."""
     return np.zeros((b, 3), np.int64), np.full((b, 4), -1, np.int64)

@@ -36,7 +36,7 @@ from corpus_tools.core.spec import (
     IntentCodes,
     Var,
 )
-from corpus_tools.dialogue.belief import REF_NAMES, Goal
+from corpus_tools.dialogue.belief import REF_NAMES, Goal, state_keys
 
 SLOT_NAMES = ("type", "attribute", "location")
 
@@ -243,7 +243,7 @@ class ObservationLayout:
         state and da blocks, then the slots, point and ho blocks), the vectors of `encode_batch_reference`."""
         head, tail = self._tables
         state = np.asarray(state, np.intp)  # (keys in a wide integer type whatever the input's)
-        key = (state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]) * (self.n_da + 1) + codes.da + 1
+        key = state_keys(state) * (self.n_da + 1) + codes.da + 1
         flags = np.empty((5, len(state)), bool)  # slot type, attribute, location; pointing; at an object
         np.greater_equal(codes.type, 0, out=flags[0])
         np.greater_equal(codes.attribute, 0, out=flags[1])

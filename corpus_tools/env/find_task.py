@@ -102,6 +102,7 @@ from corpus_tools.dialogue.belief import (
     Goal,
     Hypotheses,
     Scene,
+    state_keys,
 )
 from corpus_tools.dialogue.features import (
     HEL_NONE,
@@ -198,11 +199,6 @@ LEGAL = np.array([[[[legal(a, ot, lo, ob) for ob in range(3)] for lo in range(3)
 LEGAL_BY_KEY = LEGAL.reshape(N_ACTIONS, 27)
 _MASK_TABLE = LEGAL_BY_KEY.T.astype(np.int8).copy()
 _LEGAL_FLAT = LEGAL_BY_KEY.ravel()  # [action * 27 + state key]
-
-
-def state_keys(state: np.ndarray) -> np.ndarray:
-    """The key O_T * 9 + L * 3 + O of each state [n, 3] (the column of LEGAL_BY_KEY)."""
-    return state[:, 0] * 9 + state[:, 1] * 3 + state[:, 2]
 
 
 def action_masks(state: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ import pandas as pd
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, N_ACTIONS, Var
 from corpus_tools.core.tables import atomic_write_text
+from corpus_tools.dialogue.belief import state_keys
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv
 from corpus_tools.policy.history import resolve_init
@@ -69,7 +70,7 @@ class ObsFields:
 
     @property
     def state_index(self) -> np.ndarray:
-        return self.state[:, 0] * 9 + self.state[:, 1] * 3 + self.state[:, 2]
+        return state_keys(self.state)
 
 
 class ObsCodec:
@@ -131,7 +132,7 @@ class ObsCodec:
             da = self.da_tags.index(rec["da"]) if rec["da"] != "none" else len(self.da_tags)
             bits = sum(1 << ("type", "attribute", "location").index(s) for s in rec["slots"])
             ho = self.ho_actions.index(rec["ho"]) + 1 if rec["ho"] != "none" else 0
-            return st[0] * 9 + st[1] * 3 + st[2], da, bits, POINT_CLASSES.index(rec["point"]), ho
+            return int(state_keys(np.array([st]))[0]), da, bits, POINT_CLASSES.index(rec["point"]), ho
         except (KeyError, ValueError, TypeError, IndexError) as exc:
             raise InputError(source, f"bad expert key {rec!r} ({exc.__class__.__name__})") from None
 

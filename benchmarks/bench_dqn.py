@@ -33,6 +33,8 @@ import sys
 import time
 from pathlib import Path
 
+from pinning import pin_to_one_core
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -53,8 +55,7 @@ TARGET_RATIO = 20.0
 
 def one_core() -> None:
     """Pin the process to one CPU so the figures are single-core ones; pay torch's lazy imports."""
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    pin_to_one_core()
     torch.set_num_threads(1)
     torch.optim.Adam([torch.zeros(1, requires_grad=True)], fused=True)
 

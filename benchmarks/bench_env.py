@@ -31,15 +31,11 @@ import sys
 import time
 from pathlib import Path
 
+from pinning import pin_to_one_core
+
 ROOT = Path(__file__).resolve().parents[1]
 NOISY = {"error_rate": 0.25, "ssre": 0.064, "wrong_da": 0.151, "wrong_point": 0.136}
 TARGET_SINGLE, TARGET_BATCHED = 5_000.0, 1_000_000.0
-
-
-def one_core(cpu: int | None) -> None:
-    """Pin the process to one CPU (`cpu`, default the first allowed) so the figures are single-core ones."""
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0)) if cpu is None else cpu})
 
 
 # --------------------------------------------------------------------------- worker (one measurement)
@@ -85,7 +81,7 @@ def measure(kind: str, setting: str, n: int, steps: int, simulator: str | None) 
 
 def worker(args: argparse.Namespace) -> int:
     sys.path.insert(0, args.code)
-    one_core(args.cpu)
+    pin_to_one_core(args.cpu)
     print(json.dumps(measure(args.kind, args.setting, args.n, args.steps, args.simulator)))
     return 0
 

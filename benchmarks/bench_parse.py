@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Callable
+
+from pinning import pin_to_one_core
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -32,12 +33,6 @@ from corpus_tools.core.config import CorpusConfig  # noqa: E402
 from corpus_tools.corpus.parse import parse_corpus_summary  # noqa: E402
 
 TARGET_S = 5.0
-
-
-def one_core() -> None:
-    """Pin the process to one CPU so the figure is a single-core one."""
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
 
 def build_corpus(out: Path, sessions: int = 80, tasks_per_session: int = 16) -> str:
@@ -96,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="timed runs; the best is reported")
     ap.add_argument("--compare", action="store_true", help="also time pympi-ling on the same files")
     args = ap.parse_args(argv)
-    one_core()
+    pin_to_one_core()
     with tempfile.TemporaryDirectory(prefix="bench-parse-") as tmp:
         raw, source = args.raw, f"--raw {args.raw}"
         if raw is None:

@@ -38,6 +38,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pinning import pin_to_one_core
+
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_RATIO = 10.0
 
@@ -45,7 +47,7 @@ TARGET_RATIO = 10.0
 def child(task: str, folder: Path, episodes: int, fixture: Path, cpu: int | None = None) -> dict:
     """One measurement in this process (the tree on PYTHONPATH) on the corpus at `fixture`, pinned
     to `cpu` (default the first allowed); returns CPU seconds and a digest."""
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0)) if cpu is None else cpu})
+    pin_to_one_core(cpu)
     import numpy as np
     import torch
 

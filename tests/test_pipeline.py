@@ -83,6 +83,17 @@ def test_dry_run_default_config(workflow: Path) -> None:
     assert not (workflow / "data" / "processed").exists()  # a dry-run writes no outputs
 
 
+def test_command_line_seeds(workflow: Path) -> None:
+    """`--config seeds=[...]` (Snakemake hands nested command-line values over as strings) runs one
+    training job per seed; a seed that is not a whole number is still refused by the schema."""
+    result = snakemake(workflow, "-n", "--config", "seeds=[0,1,2,3]")
+    assert_dry_run_ok(result)
+    jobs = scheduled_jobs(result.stdout + result.stderr)
+    assert len(jobs["dagger"]) == len(jobs["dqn_cold"]) == 4
+    bad = snakemake(workflow, "-n", "--config", "seeds=[0,x]")
+    assert bad.returncode != 0 and "'x' is not of type 'integer'" in bad.stdout + bad.stderr
+
+
 def test_dry_run_paper_config(workflow: Path) -> None:
     assert_dry_run_ok(snakemake(workflow, "-n", "--configfile", "pipelines/config/paper.yaml"), {"synth"})
 

@@ -158,8 +158,9 @@ class PerceptionNoise:
 
     def corrupt_batch(self, codes: IntentCodes, u: np.ndarray) -> IntentCodes:
         """Perceived codes for a batch; u [B, N_NOISE_UNIFORMS] (same choices as `corrupt_u`).
-        Each kind of corruption is computed on the rows that drew it only (a field no row
-        changes is returned as it came)."""
+        Each kind of corruption is computed on the rows that drew it only, and a field no row
+        changes is returned as it came: the very array of `codes`, so a caller that edits the
+        perceived codes in place must copy them first (the env writes both into its own buffers)."""
         c = self.codec
         da, t, a, loc, obj, point, ho = codes
         if not ((u[:, 0] < self.ssre) | (u[:, 8] < self.wrong_da) | (u[:, 10] < self.wrong_point)).any():
@@ -191,7 +192,8 @@ class PerceptionNoise:
 
     def corrupt_batch_rng(self, codes: IntentCodes, rng: np.random.Generator | None = None
                           ) -> tuple[IntentCodes, IntentCodes]:
-        """(clean, perceived) for a batch, uniforms drawn from `rng` (or the component's own)."""
+        """(clean, perceived) for a batch, uniforms drawn from `rng` (or the component's own); the
+        two share the arrays of the fields that no row changed (`corrupt_batch`)."""
         u = (rng or self.rng).random((len(codes.da), N_NOISE_UNIFORMS))
         return codes, self.corrupt_batch(codes, u)
 

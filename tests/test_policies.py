@@ -26,6 +26,7 @@ from corpus_tools.policy.policies import (
     RandomPolicy,
     RulePolicy,
     evaluate_policy,
+    evaluate_together,
     load_policy,
 )
 from corpus_tools.policy.qnet import QNetConfig, QNetwork
@@ -109,6 +110,21 @@ def test_rule_policy_succeeds_much_more_than_random():
     rand = evaluate_policy(RandomPolicy(), env, seed=11)
     assert rule.success >= 0.9 and rule.illegal == 0.0
     assert rule.success - rand.success > 0.4 and rule.turns < rand.turns and rule.reward > rand.reward
+
+
+def test_evaluate_together_equals_one_evaluation_per_policy(fixture_replay):
+    """Four policies in one env of 4 x 60 slots meet the dialogues, and get the statistics, that
+    60-slot evaluations of each give them (user-study noise, the error module on)."""
+    env_cfg = EnvConfig(error_rate=0.25, ssre=0.064, wrong_da=0.151, wrong_point=0.136)
+    torch.manual_seed(3)
+    policies = [RulePolicy(), RandomPolicy(), QPolicy(QNetwork(QNetConfig(OBSERVATION_LAYOUT.size, N_ACTIONS))),
+                CorpusExpert.fit(fixture_replay)]
+    alone = [evaluate_policy(p, BatchedFindTaskEnv(60, env_cfg, autoreset=False), seed=21) for p in policies]
+    together = evaluate_together(policies, BatchedFindTaskEnv(4 * 60, env_cfg, autoreset=False), seed=21)
+    assert together == alone
+    assert len({s.success for s in alone}) > 1  # the policies differ, so blocks were not mixed up
+    with pytest.raises(ValueError, match="equal blocks"):
+        evaluate_together(policies, BatchedFindTaskEnv(90, env_cfg, autoreset=False), seed=0)
 
 
 def test_evaluate_policy_needs_finite_episodes():

@@ -24,6 +24,7 @@ from corpus_tools.dialogue.belief import REF_MATCH, REF_MISMATCH
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, FindTaskEnv
+from corpus_tools.policy.policies import RandomPolicy, RulePolicy, evaluate_policy, evaluate_together
 from corpus_tools.simulator.bc_user import (
     OUTPUT_FILES,
     BCUser,
@@ -200,6 +201,14 @@ def test_batched_env_with_bc_user_equals_single(small_fit):
             if term or trunc:
                 obs, info = env.reset()
             assert np.array_equal(obs, b_obs[i])
+
+
+def test_evaluate_together_with_bc_user_equals_separate_evaluations(small_fit):
+    """The BC user's samples of a slot do not depend on which other slots share the batch."""
+    user = BCUser.load(small_fit[0])
+    policies = [RulePolicy(), RandomPolicy()]
+    alone = [evaluate_policy(p, BatchedFindTaskEnv(40, user=user, autoreset=False), seed=9) for p in policies]
+    assert evaluate_together(policies, BatchedFindTaskEnv(80, user=user, autoreset=False), seed=9) == alone
 
 
 # --------------------------------------------------------------------------- misunderstandings

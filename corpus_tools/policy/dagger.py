@@ -10,7 +10,8 @@ One DAgger *episode* (the seed's term; an iteration of the algorithm) =
   3. train the network on D for `epochs` epochs (cross-entropy of its outputs as logits,
      Adam, minibatches), continuing from the previous episode's weights;
   4. save the network as checkpoint `ckpt_XX` (XX = episode, from 01) and evaluate it greedily
-     on a fixed set of `eval_rollouts` dialogues.
+     on a fixed set of `eval_rollouts` dialogues (the evaluations of all episodes run together
+     after the last one: they do not feed back into training).
 
 beta_i = beta0 * beta_decay ** (i - 1): by default 0 from episode 1 on, the seed's wording
 ("expert actions recorded, not executed"): the agent always drives, starting from its random
@@ -26,7 +27,6 @@ training accuracy on D, and the same statistics for the checkpoint's greedy eval
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,11 +41,12 @@ from corpus_tools.core.spec import N_ACTIONS, RewardConfig
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
-from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_policy
+from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_together
 from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
+    snapshot,
     step_numerics,
 )
 from corpus_tools.simulator.usermodel import UserPolicy
@@ -185,10 +186,11 @@ def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cf
 
 
 def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = None, user: UserPolicy | None = None,
-                 inventory: Inventory | None = None, progress: bool = False,
-                 on_episode: Callable[[dict[str, float]], None] | None = None) -> DAggerResult:
+                 inventory: Inventory | None = None, progress: bool = False) -> DAggerResult:
     """Run DAgger (one torch thread); with `out`, write `ckpt_XX` folders and metrics.json /
-    metrics.csv into it. `on_episode` receives each episode's metrics row."""
+    metrics.csv into it. The checkpoints' greedy evaluations (step 4) run together after the
+    last episode (`evaluate_together`): the same dialogues and statistics as one evaluation per
+    episode, with one environment step for all of them."""
     inv = inventory or Inventory()
     layout = ObservationLayout(inv)
     torch.set_num_threads(1)
@@ -199,30 +201,27 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
     net = QNetwork(QNetConfig(layout.size, N_ACTIONS, cfg.hidden1, cfg.hidden2, cfg.dropout))
     trainer = QNetTrainer(net, cfg.lr)
     env = BatchedFindTaskEnv(cfg.rollouts, cfg.env, inv, user, autoreset=False)
-    eval_env = BatchedFindTaskEnv(cfg.eval_rollouts, cfg.env, inv, user, autoreset=False)
     data_obs = np.zeros((0, layout.size), np.float32)
     data_y = np.zeros(0, np.int64)
     history: list[dict[str, float]] = []
+    snapshots: list[QNetwork] = []
     for episode in tqdm(range(1, cfg.episodes + 1), desc="dagger", unit="episode", disable=not progress):
         beta = cfg.beta(episode)
         seen, labels, stats = _collect(env, net, expert, beta, int(rng.integers(2**31)), rng)
         data_obs = np.concatenate([data_obs, seen])
         data_y = np.concatenate([data_y, labels])
         loss, accuracy = fit_classifier(trainer, data_obs, data_y, cfg, gen, drop_rng)
-        ev = evaluate_policy(QPolicy(net), eval_env, EVAL_SEED_OFFSET + cfg.seed)
-        row = {"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
-               "dataset_size": len(data_y), **stats, **ev.as_dict("eval_")}
-        history.append(row)
+        snapshots.append(snapshot(net))
+        history.append({"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
+                        "dataset_size": len(data_y), **stats})
         if out is not None:
             net.save(out / ckpt_name(episode), extra={"policy": {"masked": False},
                                                        "dagger": {"episode": episode, "seed": cfg.seed}})
-        if on_episode is not None:
-            on_episode(row)
+    eval_env = BatchedFindTaskEnv(cfg.eval_rollouts * len(snapshots), cfg.env, inv, user, autoreset=False)
+    evals = evaluate_together([QPolicy(s) for s in snapshots], eval_env, EVAL_SEED_OFFSET + cfg.seed)
+    for row, ev in zip(history, evals, strict=True):
+        row.update(ev.as_dict("eval_"))
     net.eval()
     if out is not None:
         write_history(history, out, {"algo": "dagger", "config": dataclasses.asdict(cfg)})
     return DAggerResult(net, history, data_obs, data_y)
-
-
-
-

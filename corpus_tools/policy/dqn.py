@@ -93,11 +93,13 @@ from corpus_tools.policy.policies import (
     ObsCodec,
     QPolicy,
     evaluate_policy,
+    evaluate_together,
 )
 from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
+    snapshot,
     step_numerics,
 )
 from corpus_tools.simulator.usermodel import UserPolicy
@@ -130,7 +132,8 @@ class DQNConfig:
     term towards the corpus expert's action (0 weight = off). hidden1, hidden2, dropout: the network for a
     random init (a checkpoint brings its own). log_every: episodes per metrics window;
     eval_every: greedy evaluation on eval_episodes fixed dialogues (a multiple of log_every;
-    the last window is always evaluated); checkpoint_every: episodes between checkpoints
+    the last window is always evaluated; the windows' networks are kept and evaluated together
+    after the last episode, `evaluate_together`); checkpoint_every: episodes between checkpoints
     (0 = the final one only).
     """
 
@@ -499,10 +502,8 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, inv, user, autoreset=False)
     eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
 
-    def evaluate() -> dict[str, float]:
-        return evaluate_policy(QPolicy(net, masked=cfg.masked), eval_env, eval_seed).as_dict("eval_")
-
-    initial_eval = evaluate()
+    initial_eval = evaluate_policy(QPolicy(net, masked=cfg.masked), eval_env, eval_seed).as_dict("eval_")
+    evaluated: list[tuple[dict[str, Any], QNetwork]] = []  # (window row, its network), evaluated at the end
     offset = None
     if cfg.init == "checkpoint":
         offset = cfg.value_offset if cfg.value_offset is not None else initial_eval["eval_reward"]
@@ -555,8 +556,9 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                 row = {"episode": ep, "transitions": transitions, "updates": updates,
                        "epsilon": float(cfg.epsilon(ep)), "loss": loss,
                        **records.window(lo, ep, expert is not None), "buffer": buf.size}
-                is_eval = ep == cfg.episodes or (cfg.eval_every and ep % cfg.eval_every == 0)
-                row.update(evaluate() if is_eval else dict.fromkeys(WINDOW_COLUMNS[-4:]))
+                row.update(dict.fromkeys(WINDOW_COLUMNS[-4:]))
+                if ep == cfg.episodes or (cfg.eval_every and ep % cfg.eval_every == 0):
+                    evaluated.append((row, snapshot(net)))
                 windows.append(row)
                 bar.set_postfix(success=f"{row['success']:.2f}", reward=f"{row['reward']:.1f}")
             if checkpoint is not None and ((cfg.checkpoint_every and ep % cfg.checkpoint_every == 0)
@@ -633,6 +635,10 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     else:
         stepped()
     bar.close()
+    together = BatchedFindTaskEnv(cfg.eval_episodes * len(evaluated), cfg.env, inv, user, autoreset=False)
+    evals = evaluate_together([QPolicy(s, masked=cfg.masked) for _, s in evaluated], together, eval_seed)
+    for (row, _), ev in zip(evaluated, evals, strict=True):
+        row.update(ev.as_dict("eval_"))
     net.eval()
     return DQNResult(net, windows, records.arrays(cfg.episodes), initial_eval, offset, time.perf_counter() - start,
                      transitions, updates)

@@ -18,6 +18,7 @@ Every policy has `name` and `act(obs [B, obs_dim], mask [B, n_actions], rng) -> 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -414,20 +415,44 @@ def evaluate_policy(policy: Policy, env: BatchedFindTaskEnv, seed: int,
                     rng: np.random.Generator | None = None) -> RolloutStats:
     """Run one dialogue per slot of `env` (built with autoreset=False), slot i seeded with
     seed + i, until all have ended; the training curves' greedy evaluation."""
+    return evaluate_together([policy], env, seed, rng)[0]
+
+
+def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed: int,
+                      rng: np.random.Generator | None = None) -> list[RolloutStats]:
+    """`evaluate_policy` of each policy on k = env.n / len(policies) dialogues, all in one env:
+    policy j plays the slots j·k .. j·k + k - 1, slot j·k + i seeded with seed + i, so every policy
+    meets the dialogues that `evaluate_policy(policy, env of k slots, seed)` gives it, with the
+    same statistics: a slot's dialogue depends on its seed and its actions only. Each policy acts
+    on its own block of k rows, with its own generator (`rng` for a single policy, else
+    default_rng(seed)), while that block has a dialogue running. One env step for all policies
+    instead of one per policy: how the training loops evaluate their checkpoints at the end."""
     if env.autoreset:
-        raise ValueError("evaluate_policy needs an environment built with autoreset=False")
-    rng = rng if rng is not None else np.random.default_rng(seed)
-    obs, info = env.reset(seed=seed)
-    n = env.n
-    ret, turns = np.zeros(n), np.zeros(n)
-    success = np.zeros(n, bool)
-    illegal = steps = 0
+        raise ValueError("evaluate_together needs an environment built with autoreset=False")
+    m = len(policies)
+    if not m:
+        raise ValueError("evaluate_together needs at least one policy")
+    k, rest = divmod(env.n, m)
+    if rest or not k:
+        raise ValueError(f"{env.n} environment slots do not split into {m} equal blocks")
+    rngs = [rng] if m == 1 and rng is not None else [np.random.default_rng(seed) for _ in range(m)]
+    blocks = [slice(j * k, (j + 1) * k) for j in range(m)]
+    obs, info = env.reset(seed=[seed + i for i in range(k)] * m)
+    ret, turns = np.zeros(env.n), np.zeros(env.n)
+    success = np.zeros(env.n, bool)
+    illegal, steps = np.zeros(m, np.int64), np.zeros(m, np.int64)
     while env.active.any():
         active = env.active.copy()
-        obs, r, term, _, info = env.step(policy.act(obs, info["action_mask"], rng))
-        ret += r
+        actions = np.zeros(env.n, np.int64)  # a finished block's slots ignore theirs
+        running = active.reshape(m, k).any(axis=1)
+        for policy, b, r, on in zip(policies, blocks, rngs, running, strict=True):
+            if on:
+                actions[b] = policy.act(obs[b], info["action_mask"][b], r)
+        obs, reward, term, _, info = env.step(actions)
+        ret += reward
         turns += active
         success |= term
-        illegal += int((info["illegal"] & active).sum())
-        steps += int(active.sum())
-    return RolloutStats(n, float(success.mean()), float(turns.mean()), float(ret.mean()), illegal / max(steps, 1))
+        illegal += (info["illegal"] & active).reshape(m, k).sum(axis=1)
+        steps += active.reshape(m, k).sum(axis=1)
+    return [RolloutStats(k, float(success[b].mean()), float(turns[b].mean()), float(ret[b].mean()),
+                         int(illegal[j]) / max(int(steps[j]), 1)) for j, b in enumerate(blocks)]

@@ -415,17 +415,17 @@ def evaluate_policy(policy: Policy, env: BatchedFindTaskEnv, seed: int,
                     rng: np.random.Generator | None = None) -> RolloutStats:
     """Run one dialogue per slot of `env` (built with autoreset=False), slot i seeded with
     seed + i, until all have ended; the training curves' greedy evaluation."""
-    return evaluate_together([policy], env, seed, rng)[0]
+    return evaluate_together([policy], env, seed, None if rng is None else [rng])[0]
 
 
 def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed: int,
-                      rng: np.random.Generator | None = None) -> list[RolloutStats]:
+                      rngs: Sequence[np.random.Generator] | None = None) -> list[RolloutStats]:
     """`evaluate_policy` of each policy on k = env.n / len(policies) dialogues, all in one env:
     policy j plays the slots j·k .. j·k + k - 1, slot j·k + i seeded with seed + i, so every policy
     meets the dialogues that `evaluate_policy(policy, env of k slots, seed)` gives it, with the
     same statistics: a slot's dialogue depends on its seed and its actions only. Each policy acts
-    on its own block of k rows, with its own generator (`rng` for a single policy, else
-    default_rng(seed)), while that block has a dialogue running. One env step for all policies
+    on its own block of k rows, with its own generator (`rngs`, one per policy; default
+    default_rng(seed) each), while that block has a dialogue running. One env step for all policies
     instead of one per policy: how the training loops evaluate their checkpoints at the end."""
     if env.autoreset:
         raise ValueError("evaluate_together needs an environment built with autoreset=False")
@@ -435,7 +435,9 @@ def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed:
     k, rest = divmod(env.n, m)
     if rest or not k:
         raise ValueError(f"{env.n} environment slots do not split into {m} equal blocks")
-    rngs = [rng] if m == 1 and rng is not None else [np.random.default_rng(seed) for _ in range(m)]
+    rngs = list(rngs) if rngs is not None else [np.random.default_rng(seed) for _ in range(m)]
+    if len(rngs) != m:
+        raise ValueError(f"{len(rngs)} generators for {m} policies")
     blocks = [slice(j * k, (j + 1) * k) for j in range(m)]
     obs, info = env.reset(seed=[seed + i for i in range(k)] * m)
     ret, turns = np.zeros(env.n), np.zeros(env.n)

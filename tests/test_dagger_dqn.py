@@ -113,6 +113,18 @@ def test_dagger_history_checkpoints_and_metrics(dagger_run):
     assert len(csv) == 4 and tuple(csv.columns) == HISTORY_COLUMNS
 
 
+def test_dagger_history_evaluations_are_those_of_the_saved_checkpoints(dagger_run):
+    """The evaluations run together after training: each row's eval_* figures are what its own
+    checkpoint, loaded from disk, scores when evaluated alone on the evaluation dialogues."""
+    out, result = dagger_run
+    cfg = TINY_DAGGER
+    env = BatchedFindTaskEnv(cfg.eval_rollouts, cfg.env, autoreset=False)
+    for row in result.history:
+        alone = evaluate_policy(QPolicy.load(out / ckpt_name(row["episode"])), env, EVAL_SEED_OFFSET + cfg.seed)
+        assert {k: row[k] for k in alone.as_dict("eval_")} == alone.as_dict("eval_"), row["episode"]
+    assert len({(r["eval_success"], r["eval_turns"]) for r in result.history}) > 1  # the checkpoints differ
+
+
 def test_checkpoint_reloads_with_identical_greedy_actions(dagger_run):
     out, result = dagger_run
     env = BatchedFindTaskEnv(64, EnvConfig(error_rate=0.25), autoreset=False)

@@ -25,6 +25,7 @@ from corpus_tools.policy.policies import (
     QPolicy,
     RandomPolicy,
     RulePolicy,
+    evaluate_in_groups,
     evaluate_policy,
     evaluate_together,
     load_policy,
@@ -125,6 +126,16 @@ def test_evaluate_together_equals_one_evaluation_per_policy(fixture_replay):
     assert len({s.success for s in alone}) > 1  # the policies differ, so blocks were not mixed up
     with pytest.raises(ValueError, match="equal blocks"):
         evaluate_together(policies, BatchedFindTaskEnv(90, env_cfg, autoreset=False), seed=0)
+
+
+def test_evaluate_in_groups_gives_the_same_statistics_however_policies_are_grouped(monkeypatch):
+    import corpus_tools.policy.policies as policies_module
+
+    policies = [RulePolicy(), RandomPolicy(), RulePolicy(), RandomPolicy(), RandomPolicy()]
+    one_env = evaluate_in_groups(policies, 40, ENV, None, None, seed=4)
+    monkeypatch.setattr(policies_module, "MAX_EVAL_SLOTS", 80)  # two policies to an env: 3 envs
+    assert evaluate_in_groups(policies, 40, ENV, None, None, seed=4) == one_env
+    assert one_env[0] == one_env[2] and one_env[1] == one_env[3] == one_env[4]  # same seeds, same dialogues
 
 
 def test_evaluate_policy_needs_finite_episodes():

@@ -41,7 +41,7 @@ from corpus_tools.core.spec import N_ACTIONS, RewardConfig
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
-from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_together
+from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_in_groups
 from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
@@ -189,7 +189,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
                  inventory: Inventory | None = None, progress: bool = False) -> DAggerResult:
     """Run DAgger (one torch thread); with `out`, write `ckpt_XX` folders and metrics.json /
     metrics.csv into it. The checkpoints' greedy evaluations (step 4) run together after the
-    last episode (`evaluate_together`): the same dialogues and statistics as one evaluation per
+    last episode (`evaluate_in_groups`): the same dialogues and statistics as one evaluation per
     episode, with one environment step for all of them."""
     inv = inventory or Inventory()
     layout = ObservationLayout(inv)
@@ -217,8 +217,8 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
         if out is not None:
             net.save(out / ckpt_name(episode), extra={"policy": {"masked": False},
                                                        "dagger": {"episode": episode, "seed": cfg.seed}})
-    eval_env = BatchedFindTaskEnv(cfg.eval_rollouts * len(snapshots), cfg.env, inv, user, autoreset=False)
-    evals = evaluate_together([QPolicy(s) for s in snapshots], eval_env, EVAL_SEED_OFFSET + cfg.seed)
+    evals = evaluate_in_groups([QPolicy(s) for s in snapshots], cfg.eval_rollouts, cfg.env, inv, user,
+                               EVAL_SEED_OFFSET + cfg.seed)
     for row, ev in zip(history, evals, strict=True):
         row.update(ev.as_dict("eval_"))
     net.eval()

@@ -92,8 +92,8 @@ from corpus_tools.policy.policies import (
     CorpusExpert,
     ObsCodec,
     QPolicy,
+    evaluate_in_groups,
     evaluate_policy,
-    evaluate_together,
 )
 from corpus_tools.policy.qnet import (
     QNetConfig,
@@ -133,7 +133,7 @@ class DQNConfig:
     random init (a checkpoint brings its own). log_every: episodes per metrics window;
     eval_every: greedy evaluation on eval_episodes fixed dialogues (a multiple of log_every;
     the last window is always evaluated; the windows' networks are kept and evaluated together
-    after the last episode, `evaluate_together`); checkpoint_every: episodes between checkpoints
+    after the last episode, `evaluate_in_groups`); checkpoint_every: episodes between checkpoints
     (0 = the final one only).
     """
 
@@ -635,8 +635,8 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
     else:
         stepped()
     bar.close()
-    together = BatchedFindTaskEnv(cfg.eval_episodes * len(evaluated), cfg.env, inv, user, autoreset=False)
-    evals = evaluate_together([QPolicy(s, masked=cfg.masked) for _, s in evaluated], together, eval_seed)
+    evals = evaluate_in_groups([QPolicy(s, masked=cfg.masked) for _, s in evaluated], cfg.eval_episodes, cfg.env,
+                               inv, user, eval_seed)
     for (row, _), ev in zip(evaluated, evals, strict=True):
         row.update(ev.as_dict("eval_"))
     net.eval()

@@ -26,14 +26,16 @@ from typing import Any, Protocol
 import numpy as np
 import pandas as pd
 
+from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, N_ACTIONS, Var
 from corpus_tools.core.tables import atomic_write_text
 from corpus_tools.dialogue.belief import state_keys
 from corpus_tools.dialogue.features import ObservationLayout
-from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv
+from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv, EnvConfig
 from corpus_tools.policy.history import resolve_init
 from corpus_tools.policy.qnet import QNetwork
+from corpus_tools.simulator.usermodel import UserPolicy
 
 A = ACTION_ID
 POINT_CLASSES = ("none", "location", "object")
@@ -458,3 +460,21 @@ def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed:
         steps += active.reshape(m, k).sum(axis=1)
     return [RolloutStats(k, float(success[b].mean()), float(turns[b].mean()), float(ret[b].mean()),
                          int(illegal[j]) / max(int(steps[j]), 1)) for j, b in enumerate(blocks)]
+
+
+#: the most slots one env of `evaluate_in_groups` holds (about 2.5 KB of env state each)
+MAX_EVAL_SLOTS = 16_384
+
+
+def evaluate_in_groups(policies: Sequence[Policy], episodes: int, config: EnvConfig, inventory: Inventory | None,
+                       user: UserPolicy | None, seed: int) -> list[RolloutStats]:
+    """`evaluate_together` of `policies` on `episodes` dialogues each (seeds seed .. seed +
+    episodes - 1), as many policies to an env as MAX_EVAL_SLOTS allows (at least one): the same
+    statistics however they are grouped, with memory bounded for long runs."""
+    per_env = max(1, MAX_EVAL_SLOTS // episodes)
+    stats: list[RolloutStats] = []
+    for start in range(0, len(policies), per_env):
+        group = policies[start:start + per_env]
+        env = BatchedFindTaskEnv(episodes * len(group), config, inventory, user, autoreset=False)
+        stats += evaluate_together(group, env, seed)
+    return stats

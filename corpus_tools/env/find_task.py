@@ -249,12 +249,17 @@ def uniforms(keys: np.ndarray, streams: np.ndarray, n_columns: int) -> np.ndarra
     return out.reshape(2 * n_hash, b)[:n_columns].T
 
 
+def take_in_rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """np.take_along_axis(a, idx, axis=1) of a 2-D array, as one take of flat indices (faster)."""
+    return a.ravel().take(idx + np.arange(0, a.size, a.shape[1])[:, None])
+
+
 def stable_argsort_rows(x: np.ndarray) -> np.ndarray:
     """np.argsort(x, axis=1, kind="stable") of a float array: sorted with the faster default
     sort, which gives the same order wherever a row has no ties; rows with ties are sorted again
     stably."""
     order = np.argsort(x, axis=1)
-    ranked = x.ravel().take(order + np.arange(0, x.size, x.shape[1])[:, None])
+    ranked = take_in_rows(x, order)
     ties = ranked[:, 1:] == ranked[:, :-1]
     if ties.any():
         tied = np.flatnonzero(ties.any(axis=1))
@@ -284,7 +289,7 @@ def sample_scenes(keys: np.ndarray, inventory: Inventory, config: EnvConfig) -> 
     goal_slot = gl * n_s + (u[:, 5] * n_s).astype(np.int64)
     flat = np.arange(n_l * n_s)[None, :]
     rank = flat - (flat > goal_slot[:, None])
-    objects = order.ravel().take(np.minimum(rank, n_l * n_s - 2) + np.arange(0, order.size, order.shape[1])[:, None])
+    objects = take_in_rows(order, np.minimum(rank, n_l * n_s - 2))
     objects[np.arange(b), goal_slot] = goal_o
     return {"goal_type": gt, "goal_attr": ga, "goal_loc": gl, "goal_obj": goal_o, "belief": belief,
             "objects": objects.reshape(b, n_l, n_s)}

@@ -26,6 +26,7 @@ training accuracy on D, and the same statistics for the checkpoint's greedy eval
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,7 +47,6 @@ from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
-    snapshot,
     step_numerics,
 )
 from corpus_tools.simulator.usermodel import UserPolicy
@@ -211,7 +211,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
         data_obs = np.concatenate([data_obs, seen])
         data_y = np.concatenate([data_y, labels])
         loss, accuracy = fit_classifier(trainer, data_obs, data_y, cfg, gen, drop_rng)
-        snapshots.append(snapshot(net))
+        snapshots.append(copy.deepcopy(net).eval())  # its weights now; evaluated at the end
         history.append({"episode": episode, "beta": beta, "loss": loss, "train_accuracy": accuracy,
                         "dataset_size": len(data_y), **stats})
         if out is not None:

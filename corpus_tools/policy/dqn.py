@@ -99,7 +99,6 @@ from corpus_tools.policy.qnet import (
     QNetConfig,
     QNetTrainer,
     QNetwork,
-    snapshot,
     step_numerics,
 )
 from corpus_tools.simulator.usermodel import UserPolicy
@@ -529,6 +528,11 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
         buf.add(obs, actions, rewards, next_obs, success, masks_of(next_obs, codec), labels)
         transitions += len(obs)
 
+    def copy_target() -> None:
+        """target <- net; the buffer's kept next-state values were the old target's."""
+        target.load_state_dict(net.state_dict())
+        buf.forget_next_values()
+
     def update(k: int) -> None:
         """k gradient steps (none before learning_starts), their minibatches drawn at once."""
         nonlocal updates
@@ -547,8 +551,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
             if cfg.train_every_episodes and ep % cfg.train_every_episodes == 0:
                 update(cfg.gradient_steps)
             if cfg.target_sync_episodes and ep % cfg.target_sync_episodes == 0:
-                target.load_state_dict(net.state_dict())
-                buf.forget_next_values()
+                copy_target()
             if ep % cfg.log_every == 0 or ep == cfg.episodes:
                 lo = windows[-1]["episode"] if windows else 0
                 loss = float(torch.cat(losses).mean()) if losses else None
@@ -558,7 +561,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                        **records.window(lo, ep, expert is not None), "buffer": buf.size}
                 row.update(dict.fromkeys(WINDOW_COLUMNS[-4:]))
                 if ep == cfg.episodes or (cfg.eval_every and ep % cfg.eval_every == 0):
-                    evaluated.append((row, snapshot(net)))
+                    evaluated.append((row, copy.deepcopy(net).eval()))
                 windows.append(row)
                 bar.set_postfix(success=f"{row['success']:.2f}", reward=f"{row['reward']:.1f}")
             if checkpoint is not None and ((cfg.checkpoint_every and ep % cfg.checkpoint_every == 0)
@@ -622,8 +625,7 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
                 update(int(credit))
                 credit -= int(credit)
             if transitions // cfg.target_sync_steps > (transitions - n) // cfg.target_sync_steps:
-                target.load_state_dict(net.state_dict())
-                buf.forget_next_values()
+                copy_target()
             reached(before, min(len(records), cfg.episodes))
 
     bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)

@@ -171,14 +171,6 @@ class QNetwork(nn.Module):
         return net
 
 
-def snapshot(net: QNetwork) -> QNetwork:
-    """A copy of `net`'s current weights in eval mode, for evaluating it later (under a
-    `QNetTrainer` the network's own parameters change with every step)."""
-    copy = QNetwork(net.cfg)
-    copy.load_state_dict(net.state_dict())
-    return copy.eval()
-
-
 @functools.cache
 def _blas() -> ThreadpoolController:
     return ThreadpoolController()

@@ -19,6 +19,7 @@ from corpus_tools.corpus.parse import TABLES, parse_corpus
 
 DATA = Path(__file__).parent / "data" / "anvil"
 LINKED_CONFIG = DATA / "linked" / "anvil.yaml"
+ANNOTATOR_CONFIG = DATA / "annotator" / "anvil.yaml"
 SOURCE_COLUMNS = ["source_file", "source_sha256"]
 
 
@@ -107,6 +108,49 @@ def test_a_folder_may_mix_eaf_and_anvil(tmp_path: Path) -> None:
         parse_corpus(raw, CorpusConfig())
 
 
+def test_annotator_layout_comments_absent_optional_tracks_and_a_two_attribute_ho(tmp_path: Path) -> None:
+    """A hand-written file as annotators write Anvil: <comment> children on elements, the elder
+    without an H-O track and the helper without a pointing track, H-O as Action + Target."""
+    b = EafBuilder()
+    b.task(0, 8_000, "find green-bottle at cabinet")
+    b.utt("ELD", 400, 1_600, "could you get me the green bottle", "instruct", "type=bottle color=green")
+    b.point("ELD", 900, 1_400, "cabinet")
+    b.utt("ELD", 6_200, 6_900, "yes thanks", "reply-y")
+    b.utt("HEL", 2_000, 2_800, "in the cabinet", "check", "location=cabinet")
+    b.ho("HEL", 3_100, 3_900, "open cabinet")
+    b.ho("HEL", 4_200, 5_000, "take-out green-bottle")
+    b.ho("HEL", 5_300, 6_000, "hand-over green-bottle")
+    got = parse_corpus(DATA / "annotator", CorpusConfig(), load_anvil_mapping(ANNOTATOR_CONFIG))
+    assert_same_tables(got, eaf_tables(b, "session_c", tmp_path))
+    moves = got["moves"]
+    assert moves["ho_action"].dropna().tolist() == ["open", "take-out", "hand-over"]
+    assert moves["ho_target"].dropna().tolist() == ["cabinet", "green-bottle", "green-bottle"]
+
+
+ANNOTATOR = (DATA / "annotator" / "session_c.anvil").read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("old, new, expected", [
+    ('<attribute name="Target">green-bottle</attribute>\n        <comment>', '<comment>',
+     ("track Helper.HO, element 1", "'Target'", "missing")),
+    ('<track name="Helper.words"', '<track name="Helper.speech"', ("missing mapped track 'Helper.words'",)),
+    ("<comment>relieved</comment>", "<remark>relieved</remark>", ("track Elder.words, element 1", "<remark>")),
+])
+def test_malformed_annotator_anvil_is_one_line(old: str, new: str, expected: tuple[str, ...], tmp_path: Path,
+                                               capsys) -> None:
+    """A template attribute missing from an element, a required track absent, an unknown child."""
+    assert old in ANNOTATOR
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    (raw / "session_c.anvil").write_text(ANNOTATOR.replace(old, new, 1), encoding="utf-8")
+    rc = main(["parse", str(raw), "--out", str(tmp_path / "out"), "--config", str(ANNOTATOR_CONFIG)])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    for part in ("session_c.anvil", *expected):
+        assert part in err, (part, err)
+    assert not (tmp_path / "out").exists()
+
+
 LINKED = (DATA / "linked" / "session_b.anvil").read_text(encoding="utf-8")
 
 #: name -> (old, new, strings the error line must hold)
@@ -121,8 +165,8 @@ MALFORMED = {
                     ("track HEL.acts, element 0", "Boolean")),
     "bad Number": ("<attribute name=\"strength\">0.75</attribute>", "<attribute name=\"strength\">strong</attribute>",
                    ("track HEL.gesture, element 0", "Number")),
-    "missing mapped track": ('<track name="HEL.handling" type="primary">', '<track name="HEL.hands" type="primary">',
-                             ("HEL.handling", "missing mapped track")),
+    "missing mapped track": ('<track name="HEL.acts" type="singleton"', '<track name="HEL.dialogue-acts" type="singleton"',
+                             ("HEL.acts", "missing mapped track")),
     "non-numeric time": ('<el index="2" time="5.0" />', '<el index="2" time="five" />',
                          ("track ELD.beats, element 2", "'five'")),
     "subdivision outside its parent": ('<el index="0" ref="0" start="2.0" end="2.8">',
@@ -177,6 +221,8 @@ def test_unsafe_or_mislabelled_anvil_is_refused(text: bytes, expected: str, tmp_
     ("anvil:\n  ref: {track: '{speaker}.speech', attribute: da}\n", "both read attribute 'da'"),
     ("anvil:\n  point: {track: '{speaker}.speech', attribute: target}\n", "a track of its own"),
     ("anvil:\n  gesture: {track: g, attribute: x}\n", "unknown key(s) in the anvil section"),
+    ("anvil:\n  ho: {track: '{speaker}.HO', attribute: '{Action} {Target'}\n", "must name each attribute as {Name}"),
+    ("anvil:\n  ref: {track: '{speaker}.speech', attribute: '{da} {Target}'}\n", "both read attribute 'da'"),
 ])
 def test_bad_anvil_mapping_is_one_error_line(section: str, expected: str, tmp_path: Path, capsys) -> None:
     cfg = tmp_path / "c.yaml"

@@ -29,7 +29,9 @@ Errors are `InputError`s naming the file, the track and the element index.
 
 from __future__ import annotations
 
+import logging
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,20 +40,56 @@ from xml.etree.ElementTree import Element
 from corpus_tools.core.config import SPEAKERS, TierNames, load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
 
+log = logging.getLogger(__name__)
+
 TRACK_TYPES = ("primary", "primarypoint", "singleton", "span", "subdivision")
 ALIGNED_LAYERS = ("utt", "point", "ho", "task")
 REFERENCE_LAYERS = ("da", "ref")
 REQUIRED_LAYERS = ("utt", "da", "task")
+#: layers whose track a speaker may lack (only the helper handles objects, only the elder points)
+OPTIONAL_LAYERS = ("ref", "point", "ho")
 BASIC_VALUE_TYPES = ("String", "Number", "Boolean")
 BOOLEANS = ("true", "false")
 
 
+_FIELD = re.compile(r"\{([^{}]+)\}")
+
+
 @dataclass(frozen=True)
 class LayerTrack:
-    """Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute."""
+    """Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute.
+
+    `attribute` is one attribute name, or a template naming several attributes of one element in
+    braces, e.g. `"{Action} {Target}"` for an H-O value split over two attributes.
+    """
 
     track: str | None
     attribute: str
+
+    def __post_init__(self) -> None:
+        rest = _FIELD.sub("", self.attribute)
+        if "{" in rest or "}" in rest:
+            raise ValueError(f"attribute template {self.attribute!r} must name each attribute as {{Name}}")
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The attribute names the value is made of (one for a plain name)."""
+        names = tuple(_FIELD.findall(self.attribute))
+        return names if names else (self.attribute,)
+
+    def value(self, attrs: dict[str, str]) -> str | None:
+        """The element's value of this layer; None where the element has none of the attributes.
+        A template with only some of its attributes present is an error (ValueError names them)."""
+        names = self.fields
+        present = [n for n in names if n in attrs]
+        if not present:
+            return None
+        if len(present) < len(names):
+            missing = ", ".join(repr(n) for n in names if n not in attrs)
+            raise ValueError(f"attribute {missing} of the template {self.attribute!r} is missing")
+        if names == (self.attribute,):
+            return attrs[self.attribute]
+        return _FIELD.sub(lambda m: attrs[m.group(1)], self.attribute)
 
 
 @dataclass(frozen=True)
@@ -84,10 +122,12 @@ class AnvilMapping:
         where: dict[tuple[str, str], str] = {}
         for kind, sp in self.roles(ALIGNED_LAYERS + REFERENCE_LAYERS):
             name = self.track(kind, sp)
-            key = (name, getattr(self, kind).attribute)
-            if name is not None and key in where:
-                raise ValueError(f"{kind}/{sp} and {where[key]} both read attribute {key[1]!r} of track {name!r}")
-            where[key] = f"{kind}/{sp}"
+            for attribute in getattr(self, kind).fields:
+                key = (name, attribute)
+                if name is not None and key in where:
+                    raise ValueError(f"{kind}/{sp} and {where[key]} both read attribute {attribute!r} of track "
+                                     f"{name!r}")
+                where[key] = f"{kind}/{sp}"
 
     @staticmethod
     def roles(kinds: tuple[str, ...]) -> list[tuple[str, str | None]]:
@@ -108,7 +148,8 @@ class AnvilMapping:
         names = {}
         for kind in ALIGNED_LAYERS + REFERENCE_LAYERS:
             layer = getattr(self, kind)
-            names[kind] = (f"{layer.track}:{layer.attribute}" if layer.track is not None
+            attribute = layer.attribute.replace("{", "{{").replace("}", "}}")  # TierNames formats {speaker}
+            names[kind] = (f"{layer.track}:{attribute}" if layer.track is not None
                            else f"{{speaker}}:no-{kind}-track")
         return TierNames(**names, speaker_labels=dict(self.speaker_labels))
 
@@ -323,6 +364,8 @@ def _read_track(path: Path, elem: Element) -> _Track:
             raise InputError(path, f"track {name}, element {index}: index used twice")
         attrs: dict[str, str] = {}
         for a in el:
+            if a.tag == "comment":  # an annotator's note on the element: not a value of any layer
+                continue
             if a.tag != "attribute" or not a.get("name"):
                 raise InputError(path, f"track {name}, element {index}: expected <attribute name=...>, "
                                        f"found <{a.tag}>")
@@ -394,6 +437,9 @@ def read_anvil(path: Path, root: Element, mapping: AnvilMapping,
         if name is None:
             continue
         track = tracks.get(name)
+        if track is None and kind in OPTIONAL_LAYERS:
+            log.debug("%s: no track %r, so %s has no %s layer (as an absent ELAN tier)", path.name, name, sp, kind)
+            continue
         if track is None:
             raise InputError(path, f"missing mapped track {name!r} (layer {kind}{f' of {sp}' if sp else ''})")
         layers.append(_layer(reader, mapping, names, kind, sp, track))
@@ -408,8 +454,15 @@ def _element_id(track: str, index: int) -> str:
 def _layer(reader: _Reader, mapping: AnvilMapping, names: TierNames, kind: str, sp: str | None,
            track: _Track) -> LayerTier:
     """One layer's annotations from its track (module docstring)."""
-    attribute = getattr(mapping, kind).attribute
+    layer = getattr(mapping, kind)
     tier = LayerTier(names.name(kind, sp))
+
+    def value(el: _El) -> str | None:
+        try:
+            return layer.value(el.attrs)
+        except ValueError as exc:
+            raise reader.fail(track.name, el.index, str(exc)) from None
+
     if kind in ALIGNED_LAYERS:
         if track.type == "primarypoint" or (track.type == "singleton"
                                             and reader.tracks[track.ref].type == "primarypoint"):
@@ -417,20 +470,20 @@ def _layer(reader: _Reader, mapping: AnvilMapping, names: TierNames, kind: str, 
                                                 "needs start and end (use a span track over it)")
         with_da = kind == "utt" and mapping.track("da", sp) == track.name
         for el in sorted(track.els.values(), key=lambda e: e.index):
-            value = el.attrs.get(attribute)
-            if value is None and with_da and mapping.da.attribute in el.attrs:
-                value = ""  # a DA on an utterance without text: parse names it
-            if value is not None:
-                tier.aligned.append((_element_id(track.name, el.index), el.start, el.end, value))
+            text = value(el)
+            if text is None and with_da and mapping.da.value(el.attrs) is not None:
+                text = ""  # a DA on an utterance without text: parse names it
+            if text is not None:
+                tier.aligned.append((_element_id(track.name, el.index), el.start, el.end, text))
         return tier
     utt_track = mapping.track("utt", sp)
     tier.parent = names.name("utt", sp)
-    if track.name == utt_track:
-        tier.refs = [(_element_id(track.name, el.index), _element_id(track.name, el.index), el.attrs[attribute])
-                     for el in sorted(track.els.values(), key=lambda e: e.index) if attribute in el.attrs]
-    elif track.type == "singleton" and track.ref == utt_track:
-        tier.refs = [(_element_id(track.name, el.index), _element_id(utt_track, el.parent), el.attrs[attribute])
-                     for el in sorted(track.els.values(), key=lambda e: e.index) if attribute in el.attrs]
+    if track.name == utt_track or (track.type == "singleton" and track.ref == utt_track):
+        for el in sorted(track.els.values(), key=lambda e: e.index):
+            text = value(el)
+            parent = el.index if track.name == utt_track else el.parent
+            if text is not None:
+                tier.refs.append((_element_id(track.name, el.index), _element_id(utt_track, parent), text))
     else:
         raise reader.fail(track.name, None, f"the {kind} layer must be an attribute of the utterance track "
                                             f"{utt_track!r} or of a singleton track referencing it")

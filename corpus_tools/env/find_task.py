@@ -772,11 +772,12 @@ class FindTaskEnv(gymnasium.Env):
     def __init__(self, config: EnvConfig | None = None, inventory: Inventory | None = None,
                  user: UserPolicy | None = None, perceive: PerceiveHook | None = None,
                  simulator: str | Path | None = None) -> None:
-        inv = inventory or Inventory()
         if simulator is not None:
             if user is not None:
                 raise ValueError("give either user or simulator")
-            user = load_user(Path(simulator), inv)[0]
+            bc_user = load_user(Path(simulator), inventory)[0]
+            inventory, user = inventory or bc_user.inventory, bc_user  # without one: the inventory it was fit on
+        inv = inventory or Inventory()
         self.perceive = perceive
         self.batch = BatchedFindTaskEnv(1, config, inv, user, self._batch_hook if perceive else None,
                                         autoreset=False)
@@ -817,6 +818,11 @@ class FindTaskEnv(gymnasium.Env):
         rew, success, truncated, illegal = self.batch._advance(np.array([a]))  # no batch info dict to build
         ok = bool(success[0])
         return self.batch.obs[0].copy(), float(rew[0]), ok, bool(truncated[0]), self._single_info(ok, bool(illegal[0]))
+
+    def action_masks(self) -> np.ndarray:
+        """bool [9]: the actions whose preconditions hold now (what sb3-contrib's MaskablePPO asks for)."""
+        state = self.batch.true_state(slice(None))[0] if self.config.state == "oracle" else self.batch.state[0]
+        return action_masks(state[None, :])[0].astype(bool)
 
     def _single_info(self, success: bool, illegal: bool) -> dict:
         """The info dict, read from the batch of one's current arrays."""

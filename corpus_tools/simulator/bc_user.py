@@ -133,6 +133,18 @@ def inventory_hash(inventory: Inventory) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
+def inventory_differences(a: Inventory, b: Inventory) -> list[str]:
+    """The fields in which two inventories differ in meaning (a synonym list left empty, as a YAML
+    file leaves it out, is the same as no entry)."""
+    def meaning(inv: Inventory) -> dict[str, Any]:
+        data = dataclasses.asdict(inv)
+        data["synonyms"] = {k: tuple(v) for k, v in sorted(inv.synonyms.items()) if v}
+        return data
+
+    ma, mb = meaning(a), meaning(b)
+    return [k for k in ma if ma[k] != mb[k]]
+
+
 def inventory_from_dict(data: dict[str, Any]) -> Inventory:
     """The Inventory stored in a config.json (lists back to tuples)."""
     return Inventory(**{k: ({s: tuple(v) for s, v in val.items()} if k == "synonyms" else tuple(val))
@@ -221,10 +233,12 @@ class BCUser:
             raise InputError(cfg_path, f"not valid JSON (line {exc.lineno})") from None
         if cfg.get("format") != FORMAT or "inventory" not in cfg:
             raise InputError(cfg_path, f"not a fit-simulator config of format {FORMAT}")
-        stored = inventory_from_dict(cfg["inventory"])
-        inv = inventory or stored
-        if inventory_hash(inv) != cfg["inventory_hash"]:
-            raise InputError(folder, "the simulator was fit on another inventory (inventory hash differs)")
+        inv = inventory_from_dict(cfg["inventory"])
+        if inventory_hash(inv) != cfg.get("inventory_hash"):
+            raise InputError(cfg_path, "the stored inventory does not match its inventory_hash (edited or damaged)")
+        differs = inventory_differences(inventory, inv) if inventory is not None else []
+        if differs:
+            raise InputError(folder, f"the simulator was fit on another inventory (differs in {', '.join(differs)})")
         layout = FeatureLayout(inv)
         if list(layout.names) != cfg["features"]:
             raise InputError(cfg_path, "feature layout differs from this version's FeatureLayout")

@@ -346,10 +346,11 @@ def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr
     return IntentCodes(da, t, a, loc, obj, point, heads["ho"] - 1)
 
 
-def load_user(simulator: Path | None, inventory: Inventory) -> tuple[UserPolicy, str]:
-    """The behaviour-cloned simulator in `simulator`, else the rule-based ELD; and its name."""
+def load_user(simulator: Path | None, inventory: Inventory | None) -> tuple[UserPolicy, str]:
+    """The behaviour-cloned simulator in `simulator` (checked to fit `inventory`; None: the one it
+    was fit on), else the rule-based ELD; and its name."""
     if simulator is None:
-        return RuleUser(inventory), "rule"
+        return RuleUser(inventory or Inventory()), "rule"
     if not simulator.is_dir():
         raise InputError(simulator, "simulator folder not found")
     try:

@@ -58,7 +58,7 @@ from tqdm import tqdm
 from corpus_tools import __version__
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import HEL_ACTIONS, STATE_VARS, Intent, Var
-from corpus_tools.core.tables import check_output_dir, staged_dir, umask_mode
+from corpus_tools.core.tables import check_output_dir, fsync_dir, staged_dir, umask_mode
 
 #: The stage name `corpus_sessions_to_mcap` marks its output folder with (`record --corpus`).
 CORPUS_STAGE = "record"
@@ -236,6 +236,7 @@ class TrajectoryWriter:
             os.fsync(self._fh.fileno())
             os.chmod(self._tmp, umask_mode())
             os.replace(self._tmp, self.path)  # before close: the lock covers the temporary until it is gone
+            fsync_dir(self.path.parent)
             self._fh.close()
         except BaseException:
             self._discard()

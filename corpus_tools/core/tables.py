@@ -117,6 +117,15 @@ def _fsync_file(path: str | Path) -> None:
         os.fsync(fh.fileno())
 
 
+def fsync_dir(path: str | Path) -> None:
+    """fsync a folder, so that a rename inside it survives a power cut once it is reported done."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _atomic_file(path: Path, write: Callable[[str], None]) -> None:
     """`write(tmp)` fills a temporary file beside `path`; it is fsynced, given the umask's mode and
     renamed onto `path`. An OS error is an InputError and nothing is left behind."""
@@ -131,6 +140,7 @@ def _atomic_file(path: Path, write: Callable[[str], None]) -> None:
         _fsync_file(tmp)
         os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
+        fsync_dir(path.parent)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
         raise _os_error(path, exc) from None
@@ -347,11 +357,7 @@ def _finish(tmp: Path, stage: str) -> None:
             os.chmod(path, file_mode)
             _fsync_file(path)
     for path in [*(p for p in tmp.rglob("*") if p.is_dir()), tmp]:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        fsync_dir(path)
 
 
 @contextlib.contextmanager
@@ -379,10 +385,17 @@ def staged_dir(out: str | Path, stage: str) -> Iterator[Path]:
             if out.exists():
                 old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
                 os.replace(out, old / out.name)
-                os.replace(tmp, out)
+                try:
+                    os.replace(tmp, out)
+                except OSError:
+                    os.replace(old / out.name, out)  # the previous output back where it was
+                    old.rmdir()
+                    raise
+                fsync_dir(out.parent)
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.replace(tmp, out)
+                fsync_dir(out.parent)
         except OSError as exc:
             raise _os_error(out, exc) from None
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from corpus_tools.core.mcap_io import read_mcap
+from corpus_tools.core.mcap_io import read_mcap, read_metadata
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
@@ -63,7 +63,9 @@ def test_end_to_end_outputs(workflow: Path) -> None:
     assert (results / "fidelity" / "fidelity.png").stat().st_size > 0
     recorded = read_mcap(proc / "mcap" / "expert_simulated.mcap")
     assert {"/eld/utterance", "/hel/action", "/im/state", "/episode"} <= set(recorded["topic"])
-    assert list((proc / "mcap" / "corpus_sessions").glob("*.mcap"))
+    sessions = sorted((proc / "mcap" / "corpus_sessions").glob("*.mcap"))
+    assert sessions
+    assert {read_metadata(p)["corpus"] for p in sessions} == {"fixture"}  # the corpus's name, not "tables"
 
 
 def test_timings_cover_every_job(workflow: Path) -> None:

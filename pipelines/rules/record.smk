@@ -38,6 +38,7 @@ rule record_corpus:
         directory(f"{MCAP_DIR}/corpus_sessions"),
     params:
         tables=lambda w, input: os.path.dirname(input.tables[0]),
+        corpus=CORPUS,
     log:
         f"{LOGS}/record_corpus.log",
     benchmark:
@@ -49,7 +50,7 @@ rule record_corpus:
         mem_mb=2000,
         runtime=10,
     shell:
-        "corpus-tools record --corpus {params.tables} --out {output} > {log} 2>&1"
+        "corpus-tools record --corpus {params.tables} --corpus-name {params.corpus} --out {output} > {log} 2>&1"
 
 
 ALL_TARGETS += [f"{MCAP_DIR}/expert_simulated.mcap", f"{MCAP_DIR}/corpus_sessions"]

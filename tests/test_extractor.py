@@ -7,11 +7,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 from nltk.stem import SnowballStemmer
 
 import corpus_tools.perception.extractor as extractor_module
 from corpus_tools.cli import main
+from corpus_tools.corpus.split import session_splits
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.tables import SCHEMAS, write_df
 from corpus_tools.perception.extractor import (
@@ -257,7 +259,11 @@ def test_cli_writes_lexicon_metrics_and_extractions(tmp_path: Path) -> None:
     assert metrics["test"]["slots"]["type"]["f1"] > metrics["baseline_inventory_lexicon_test"]["slots"]["type"]["f1"]
     assert [w["phrase"] for w in metrics["learned_words"]] == ["beaker"]
     assert "beaker" in {e.phrase for e in Lexicon.load(out / "lexicon.json").learned}
-    assert set(pd.read_parquet(out / "extractions.parquet")["split"]) == {"train", "test"}
+    extractions = pd.read_parquet(out / "extractions.parquet")
+    default_split = session_splits([f"s{i}" for i in range(5)])  # what extract uses without --splits
+    want = extractions["session_id"].map(dict(zip(default_split["session_id"], default_split["split"])))
+    assert extractions["split"].tolist() == want.tolist() and set(want) == {"train", "val", "test"}
+    assert pq.read_schema(out / "extractions.parquet").metadata[b"corpus_tools.schema_version"]
     first = (out / "extractor_metrics.json").read_bytes()
     assert main(args) == 0  # rerun replaces the folder, same bytes
     assert (out / "extractor_metrics.json").read_bytes() == first

@@ -289,3 +289,16 @@ def test_protocols_keep_held_out_sessions_out_of_training() -> None:
     assert not random_rows["session_id"].isin(test_sessions).any()
     assert set(random_rows["split"]) == {"train", "val", "test"}
     assert len(random_rows) == (~df["session_id"].isin(test_sessions)).sum()
+
+
+def test_source_row_reads_back_as_one_dtype_in_every_table(tmp_path) -> None:
+    """parse writes source_row all null, augment fills it: pandas reads both as Int64 (not float64)."""
+    from corpus_tools.core.tables import write_df
+
+    base = {"text": ["a", "b"], "label": ["ready", "check"], "session_id": ["s1", "s1"], "task_id": [0, 0],
+            "speaker": ["ELD", "HEL"], "split": ["train", "test"], "augmented": [False, True]}
+    dtypes = set()
+    for i, rows in enumerate(([None, None], [None, 0])):
+        write_df(pd.DataFrame({**base, "source_row": rows}), "da_examples", tmp_path / f"t{i}.parquet")
+        dtypes.add(str(pd.read_parquet(tmp_path / f"t{i}.parquet")["source_row"].dtype))
+    assert dtypes == {"Int64"}

@@ -59,6 +59,14 @@ SCHEMAS: dict[str, pa.Schema] = {
     ]),
     "session_split": pa.schema([("session_id", _s), ("split", _s)]),
 }
+#: the extractor's output: the moves with its predictions, alone (pred_*) and in context (ctx_*)
+SCHEMAS["extractions"] = pa.schema([
+    *SCHEMAS["moves"],
+    *((f"{mode}_{slot}", _s) for mode in ("pred", "ctx") for slot in ("type", "attribute", "location", "object")),
+    ("split", _s),
+])
+#: integer columns that may hold nulls: pandas' nullable dtype in every table, so they read back alike
+NULLABLE_INTS = {"source_row": "Int64"}
 
 
 def to_table(df: pd.DataFrame, name: str) -> pa.Table:
@@ -67,7 +75,8 @@ def to_table(df: pd.DataFrame, name: str) -> pa.Table:
     missing = [f.name for f in schema if f.name not in df.columns]
     if missing:
         raise ValueError(f"table {name} lacks columns {missing}")
-    return pa.Table.from_pandas(df[[f.name for f in schema]], schema=schema, preserve_index=False)
+    df = df[[f.name for f in schema]].astype({c: t for c, t in NULLABLE_INTS.items() if c in df.columns})
+    return pa.Table.from_pandas(df, schema=schema, preserve_index=False)
 
 
 def _umask() -> int:

@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import pyarrow as pa
 from nltk.stem import SnowballStemmer, WordNetLemmatizer
 from nltk.tokenize import TreebankWordTokenizer
 from sklearn.feature_extraction.text import ENGLISH_STOP_WORDS
@@ -49,6 +48,7 @@ from corpus_tools.core.tables import (
     check_output_dir,
     read_df,
     staged_dir,
+    to_table,
 )
 from corpus_tools.corpus.split import (
     add_splits_argument,
@@ -695,16 +695,18 @@ def evaluate(df: pd.DataFrame, gold: str = "ref", pred: str = "pred") -> dict[st
 # ---------------------------------------------------------------- the `extract` stage
 
 
-def split_sessions(moves: pd.DataFrame, splits: Path | None, source: str) -> tuple[set[str], set[str]]:
-    """(fit, test) session ids from the corpus's session split: the lexicon is learned on the
-    train and val sessions, scored on the held-out test sessions (`corpus.split`)."""
+def split_sessions(moves: pd.DataFrame, splits: Path | None, source: str) -> tuple[set[str], set[str], pd.Series]:
+    """(fit, test) session ids from the corpus's session split, and each move's split label
+    (train / val / test, as the split table says): the lexicon is learned on the train and val
+    sessions, scored on the held-out test sessions (`corpus.split`)."""
     sessions = moves["session_id"].astype(str)
     split = load_or_make_split(splits, sessions.unique().tolist(), splits or source)
     test = sessions_of(split, "test") & set(sessions)
     fit = set(sessions) - test
     if not fit or not test:
         raise InputError(splits or source, "the split leaves no training or no test session")
-    return fit, test
+    labels = sessions.map(dict(zip(split["session_id"].astype(str), split["split"].astype(str), strict=True)))
+    return fit, test, labels
 
 
 def read_moves(path: Path) -> pd.DataFrame:
@@ -730,15 +732,16 @@ def intent_metrics(scored: pd.DataFrame) -> dict[str, Any]:
 
 
 def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig) -> dict[str, Any]:
-    """Held-out scores over the configured speakers, plus train/by-speaker views and the baseline."""
-    def part(df: pd.DataFrame, split: str) -> pd.DataFrame:
-        return df[(df["split"] == split) & df["speaker"].isin(cfg.speakers)]
+    """Held-out scores over the configured speakers, plus the fit sessions' (train + val) and
+    by-speaker views and the baseline."""
+    def part(df: pd.DataFrame, *splits: str) -> pd.DataFrame:
+        return df[df["split"].isin(splits) & df["speaker"].isin(cfg.speakers)]
 
     test = part(scored, "test")
     return {
         "test": evaluate(test),
         "test_intent": intent_metrics(test),
-        "train": evaluate(part(scored, "train")),
+        "train": evaluate(part(scored, "train", "val")),
         "test_by_speaker": {sp: evaluate(g) for sp, g in scored[scored["split"] == "test"].groupby("speaker")},
         "baseline_inventory_lexicon_test": evaluate(part(baseline, "test")),
         "test_moves_with_text": int(test["text"].map(_clean).notna().sum()),
@@ -765,10 +768,9 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, STAGE)
     moves = with_intent_gold(read_moves(args.moves))
     ood = with_intent_gold(read_moves(args.ood)) if args.ood else None
-    train_ids, test_ids = split_sessions(moves, args.splits, str(args.moves))
-    split = moves["session_id"].astype(str).map(lambda s: "test" if s in test_ids else "train")
+    train_ids, test_ids, split = split_sessions(moves, args.splits, str(args.moves))
     base_lexicon = Lexicon.from_inventory(inventory, cfg)
-    lexicon = base_lexicon.extend_from_moves(moves[split == "train"], cfg)
+    lexicon = base_lexicon.extend_from_moves(moves[split != "test"], cfg)
     extractor = ActionExtractor(lexicon)
     scored = extract_moves_in_context(extract_moves(moves, extractor, progress=True), extractor).assign(split=split)
     baseline = extract_moves(moves, ActionExtractor(base_lexicon)).assign(split=split)
@@ -788,7 +790,7 @@ def run(args: argparse.Namespace) -> int:
         lexicon.save(tmp / "lexicon.json")
         atomic_write_text(json.dumps(metrics, indent=1) + "\n", tmp / "extractor_metrics.json")
         if not args.no_extractions:
-            atomic_write_table(pa.Table.from_pandas(scored, preserve_index=False), tmp / "extractions.parquet")
+            atomic_write_table(to_table(scored, "extractions"), tmp / "extractions.parquet")
     f1 = {s: round(metrics["test"]["slots"][s]["f1"], 4) for s in SLOTS}
     intent = {k: round(v["micro"]["f1"], 4) for k, v in metrics["test_intent"].items()}
     log.info("extract: %d moves (%d test sessions), lexicon %d entries (%d learned); test slot F1 %s; "

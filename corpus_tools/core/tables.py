@@ -59,12 +59,6 @@ SCHEMAS: dict[str, pa.Schema] = {
     ]),
     "session_split": pa.schema([("session_id", _s), ("split", _s)]),
 }
-#: the extractor's output: the moves with its predictions, alone (pred_*) and in context (ctx_*)
-SCHEMAS["extractions"] = pa.schema([
-    *SCHEMAS["moves"],
-    *((f"{mode}_{slot}", _s) for mode in ("pred", "ctx") for slot in ("type", "attribute", "location", "object")),
-    ("split", _s),
-])
 #: integer columns that may hold nulls: pandas' nullable dtype in every table, so they read back alike
 NULLABLE_INTS = {"source_row": "Int64"}
 
@@ -77,6 +71,13 @@ def to_table(df: pd.DataFrame, name: str) -> pa.Table:
         raise ValueError(f"table {name} lacks columns {missing}")
     df = df[[f.name for f in schema]].astype({c: t for c, t in NULLABLE_INTS.items() if c in df.columns})
     return pa.Table.from_pandas(df, schema=schema, preserve_index=False)
+
+
+def versioned_table(df: pd.DataFrame) -> pa.Table:
+    """A table of columns the caller's input decides (e.g. the extractor's moves plus predictions),
+    with the schema-version metadata every table carries."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    return table.replace_schema_metadata({**(table.schema.metadata or {}), SCHEMA_KEY: SCHEMA_VERSION.encode()})
 
 
 def _umask() -> int:

@@ -48,7 +48,7 @@ from corpus_tools.core.tables import (
     check_output_dir,
     read_df,
     staged_dir,
-    to_table,
+    versioned_table,
 )
 from corpus_tools.corpus.split import (
     add_splits_argument,
@@ -790,7 +790,7 @@ def run(args: argparse.Namespace) -> int:
         lexicon.save(tmp / "lexicon.json")
         atomic_write_text(json.dumps(metrics, indent=1) + "\n", tmp / "extractor_metrics.json")
         if not args.no_extractions:
-            atomic_write_table(to_table(scored, "extractions"), tmp / "extractions.parquet")
+            atomic_write_table(versioned_table(scored), tmp / "extractions.parquet")
     f1 = {s: round(metrics["test"]["slots"][s]["f1"], 4) for s in SLOTS}
     intent = {k: round(v["micro"]["f1"], 4) for k, v in metrics["test_intent"].items()}
     log.info("extract: %d moves (%d test sessions), lexicon %d entries (%d learned); test slot F1 %s; "

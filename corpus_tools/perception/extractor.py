@@ -55,6 +55,7 @@ from corpus_tools.corpus.split import (
     load_or_make_split,
     sessions_of,
 )
+from corpus_tools.perception.wordnet_offline import wordnet_available
 
 log = logging.getLogger(__name__)
 
@@ -157,12 +158,9 @@ def tokenize(text: str) -> list[str]:
 @functools.cache
 def _lemmatizer() -> tuple[str, Callable[[str], str]]:
     """WordNet's noun lemmatiser when its data is installed, else the Snowball stemmer."""
-    try:
-        from nltk.corpus import wordnet
-
-        wordnet.ensure_loaded()
+    if wordnet_available():
         name, fn = "wordnet", WordNetLemmatizer().lemmatize
-    except LookupError:
+    else:
         name, fn = "snowball", SnowballStemmer("english").stem
     log.info("extractor lemmatisation: %s", name)
     return name, fn

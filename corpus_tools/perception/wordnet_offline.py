@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 from collections import defaultdict
+from typing import Any
 
 #: WordNet part of speech -> the Penn Treebank tag nlpaug maps back to it
 _PENN = {"n": "NN", "v": "VB", "a": "JJ", "s": "JJ", "r": "RB"}
@@ -20,11 +21,36 @@ NO_SYNSET_TAG = "DT"
 
 
 @functools.cache
+def load_wordnet() -> Any:
+    """NLTK's WordNet (`nltk.corpus.wordnet`, the object nlpaug and the lemmatiser use), loaded
+    once and without the multilingual sense map.
+
+    NLTK's reader builds `map30` when it loads: it reads `index.sense` twice to map WordNet 3.0
+    onto itself (its version check compares a version number with a corpus name, so it never
+    matches), about 60 % of the load. Only the multilingual (OMW) functions use that map, and
+    nothing here does, so the lazy loader is pointed at a reader class that skips it before it
+    loads (a private attribute of NLTK's `LazyCorpusLoader`; nltk is pinned to 3.10).
+    LookupError or OSError where the database is not installed.
+    """
+    from nltk.corpus import wordnet
+    from nltk.corpus.reader.wordnet import WordNetCorpusReader
+    from nltk.corpus.util import LazyCorpusLoader
+
+    class MonolingualWordNet(WordNetCorpusReader):
+        def map_wn(self, version: str = "wordnet") -> None:
+            return None
+
+    if isinstance(wordnet, LazyCorpusLoader):
+        wordnet._LazyCorpusLoader__reader_cls = MonolingualWordNet
+    wordnet.ensure_loaded()
+    return wordnet
+
+
+@functools.cache
 def wordnet_available() -> bool:
     """True if NLTK can read the WordNet database offline."""
     try:
-        from nltk.corpus import wordnet
-        wordnet.ensure_loaded()
+        load_wordnet()
     except (LookupError, OSError):
         return False
     return True
@@ -32,8 +58,7 @@ def wordnet_available() -> bool:
 
 @functools.lru_cache(maxsize=65536)
 def _word_tag(word: str) -> str:
-    from nltk.corpus import wordnet
-
+    wordnet = load_wordnet()
     scores: dict[str, int] = defaultdict(int)
     order: list[str] = []
     for synset in wordnet.synsets(word.lower()):

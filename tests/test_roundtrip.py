@@ -18,7 +18,7 @@ import pytest
 from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, Inventory, TierNames
 from corpus_tools.core.tables import read_df
-from corpus_tools.corpus import synth
+from corpus_tools.corpus import reftier, synth
 from corpus_tools.corpus.parse import parse_corpus
 
 REPO = Path(__file__).resolve().parents[1]
@@ -84,7 +84,7 @@ def test_every_move_matches_in_order(case: tuple[list[synth.Session], dict[str, 
     cols = ["session_id", "task_id", "move_idx", "speaker", "start_s", "end_s", "text", "da", "point_target",
             "ho_action", "ho_target", "ref_type", "ref_attribute", "ref_location", "ref_object"]
     expected = [(s.session_id, t.task_id, i, m.speaker, m.start_ms / 1000, m.end_ms / 1000, m.text, m.da, m.point,
-                 m.ho_action, m.ho_target, *(m.refs.get(k) for k in synth.REF_KEYS))
+                 m.ho_action, m.ho_target, *(m.refs.get(k) for k in reftier.REF_KEYS))
                 for s in truth for t in s.tasks for i, m in enumerate(t.moves)]
     assert len(expected) > 250
     assert _rows(tables["moves"], cols) == expected
@@ -122,7 +122,7 @@ def test_pympi_reads_what_the_parser_reads(fixture_case: tuple[list[synth.Sessio
             refs = [(text, {k: v for k, flag, v in kvs if flag == "="}) for text, kvs in tokens]
             intents = [(text, {k: v for k, _, v in kvs}) for text, kvs in tokens]
             for level, got in (("ref", refs), ("intent", intents)):
-                parsed = [(text, {k: v for k, v in zip(synth.REF_KEYS, slots) if v is not None})
+                parsed = [(text, {k: v for k, v in zip(reftier.REF_KEYS, slots) if v is not None})
                           for text, *slots in _rows(said, ["text", f"{level}_type", f"{level}_attribute",
                                                            f"{level}_location", f"{level}_object"]) if any(slots)]
                 assert [r for r in got if r[1]] == parsed

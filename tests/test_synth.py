@@ -15,7 +15,8 @@ import pytest
 from corpus_tools.cli import main
 from corpus_tools.core.config import Inventory, TierNames
 from corpus_tools.core.spec import ACTION_ID
-from corpus_tools.corpus import synth
+from corpus_tools.corpus import reftier, synth
+from corpus_tools.corpus.synth import cli as synth_cli
 from corpus_tools.corpus.eaf_writer import (
     AlignedAnnotation,
     EafDocument,
@@ -159,7 +160,7 @@ def test_ref_values_use_the_convention_keys(fixture_truth: list[synth.Session]) 
 ])
 def test_intent_level_examples(text: str, meant: dict[str, str], anaphor: dict[str, str],
                                explicit: dict[str, str], expected: dict[str, str]) -> None:
-    got = synth.intended_referents(text, meant, anaphor, explicit, INV)
+    got = reftier.intended_referents(text, meant, anaphor, explicit, INV)
     obj = {"object": f"{expected['color']}-{expected['type']}"} if {"type", "color"} <= set(expected) else {}
     assert got == {**expected, **obj}
 
@@ -202,7 +203,7 @@ def test_hel_confirms_a_confusable_word_after_a_failed_search(paper_truth: list[
 ])
 def test_annotation_rule_examples(text: str, meant: dict[str, str], point: str | None, ho: str | None,
                                   expected: str) -> None:
-    refs = synth.annotate_referents(text, meant, point, ho, INV)
+    refs = reftier.annotate_referents(text, meant, point, ho, INV)
     assert " ".join(f"{k}={v}" for k, v in refs.items()) == expected
 
 
@@ -223,7 +224,7 @@ def test_every_gold_referent_is_named_or_shown_by_a_gesture(paper_truth: list[sy
     n_bare_deixis = 0
     for m in _utterances(paper_truth):
         words = re.findall(r"[a-z]+", m.text_clean.lower())
-        deictic = bool(synth.DEICTIC_WORDS & set(words))
+        deictic = bool(reftier.DEICTIC_WORDS & set(words))
         shown = _shown_by(m.point) if m.point else _shown_by(m.ho_target) if deictic else {}
         if not shown.items() <= m.refs.items():   # only where the words name another value (imprecise pointing)
             assert any(m.refs.get(k) not in (None, v) for k, v in shown.items()), (m.text, m.point, m.refs)
@@ -475,7 +476,7 @@ def test_failure_while_rendering_leaves_nothing(tmp_path: Path, monkeypatch: pyt
             raise RuntimeError("disk on fire")
         return render_eaf(doc)
 
-    monkeypatch.setattr(synth, "render_eaf", flaky)
+    monkeypatch.setattr(synth_cli, "render_eaf", flaky)
     with pytest.raises(RuntimeError):
         main(["synth", "--sessions", "3", "--out", str(tmp_path / "out")])
     assert list(tmp_path.iterdir()) == []

@@ -13,7 +13,7 @@ temporary folder beside DIR, which then replaces DIR in one rename
 `parse` output.
 
 Input files: the regular files of RAW_DIR whose name ends in `.eaf` (any case),
-at most MAX_EAF_BYTES each; hidden entries, subfolders and other files are
+at most `eaf_reader.MAX_EAF_BYTES` each; hidden entries, subfolders and other files are
 skipped and logged; a FIFO, device or other non-regular `.eaf` entry, and two
 files with the same bytes (the same session under two names would leak across
 the train/test split), are refused.
@@ -58,31 +58,18 @@ values outside the inventory or with malformed syntax.
 from __future__ import annotations
 
 import argparse
-import codecs
 import dataclasses
-import gc
 import hashlib
 import json
 import logging
-import os
-import re
-import stat
 from bisect import bisect_left, bisect_right
 from collections import Counter
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, NamedTuple
-from xml.etree.ElementTree import Element, ParseError, fromstring
+from typing import Any, Callable, NamedTuple
 
-import defusedxml.ElementTree as defused_et
 import pandas as pd
 import pyarrow as pa
-from defusedxml import (
-    DefusedXmlException,
-    EntitiesForbidden,
-    ExternalReferenceForbidden,
-)
 from tqdm import tqdm
 
 from corpus_tools.core.config import (
@@ -101,26 +88,32 @@ from corpus_tools.core.tables import (
     write_df,
 )
 from corpus_tools.corpus.anvil import (
-    AnvilLayers,
     AnvilMapping,
     load_anvil_mapping,
     read_anvil,
 )
+from corpus_tools.corpus.eaf_reader import (
+    ANVIL_WRITES,
+    RawDocument,
+    anvil_document,
+    decode,
+    load_anvil_xml,
+    no_gc,
+    parse_eaf_xml,
+    read_document,
+    read_regular,
+    safe_xml,
+)
+from corpus_tools.corpus.reftier import REF_KEYS, split_ref
 
 log = logging.getLogger(__name__)
 
 TABLES = ("sessions", "tasks", "moves", "da_examples")
 SUFFIXES = (".eaf", ".anvil")
-#: Largest annotation file read (ELAN / Anvil files of hour-long sessions are a few MB).
-MAX_EAF_BYTES = 256 * 1024 * 1024
-REF_KEYS = ("type", "color", "location", "object")
-#: `key=value`: stated explicitly in the move; `key~value`: meant, resolved from the context.
-REF_EXPLICIT, REF_INFERRED = "=", "~"
 HAND_OVER = "hand-over"
 _ALIGNED_KINDS = ("utt", "point", "ho")
 _REFERENCE_KINDS = ("da", "ref")
 _RANK = {"utt": 0, "point": 1, "ho": 2}  # order of one speaker's moves with equal start and end
-_DECLARATION = re.compile(rb"""^<\?xml[^>]*?encoding\s*=\s*["']([A-Za-z0-9._:-]+)["']""")
 
 # --- parsed annotation shapes (times in integer milliseconds) ---------------------------------------
 
@@ -181,169 +174,6 @@ class Move(NamedTuple):
 
 class _Bad(Exception):
     """A value outside the convention; the caller adds the file, tier and annotation id."""
-
-
-# --- reading the XML ------------------------------------------------------------------------------
-
-def _encoding(data: bytes) -> str:
-    """The encoding the bytes claim: a BOM, the XML declaration, else UTF-8 (the XML default)."""
-    if data.startswith(codecs.BOM_UTF8):
-        return "utf-8-sig"
-    if data[:2] in (codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE):
-        return "utf-16"
-    if data.startswith(b"<\x00?\x00"):
-        return "utf-16-le"
-    if data.startswith(b"\x00<\x00?"):
-        return "utf-16-be"
-    match = _DECLARATION.match(data)
-    return match.group(1).decode("ascii").lower() if match else "utf-8"
-
-
-def _decode(path: Path, data: bytes, writes: str = "ELAN writes UTF-8") -> str:
-    """Decode strictly with the declared encoding, so mislabelled bytes fail with a clear reason."""
-    if not data.strip():
-        raise InputError(path, "empty file")
-    enc = _encoding(data)
-    try:
-        return data.decode(enc)
-    except LookupError:
-        raise InputError(path, f"unknown encoding {enc!r} in the XML declaration") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(path, f"bytes are not valid {enc} text (byte {exc.start}: {exc.reason}); "
-                               f"{writes}") from None
-    except UnicodeError as exc:  # codecs such as punycode raise the base class
-        raise InputError(path, f"bytes are not valid {enc} text ({exc}); {writes}") from None
-
-
-@contextmanager
-def _no_gc() -> Iterator[None]:
-    """Pause the cyclic garbage collector while one file's element tree lives: its tens of
-    thousands of Elements hold no cycles, yet each batch of allocations would start a collection
-    walking them. Freed (by reference counting) before the collector runs again, they are never
-    walked at all."""
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-
-
-def _safe_xml(path: Path, text: str) -> Element:
-    """Parse XML that declares no entities and references nothing outside itself.
-
-    Entities can only be declared in a document type declaration, so a text without the
-    string `<!DOCTYPE` (the usual annotation file) goes straight to the C parser of
-    `xml.etree.ElementTree`: any entity reference other than the five predefined ones is then
-    an "undefined entity" error, and nothing is fetched. A text containing it (even in a
-    comment) is parsed by defusedxml, which refuses entity declarations and external
-    references with their names.
-    """
-    try:
-        if "<!DOCTYPE" not in text:
-            return fromstring(text)
-        return defused_et.fromstring(text, forbid_dtd=False, forbid_entities=True, forbid_external=True)
-    except EntitiesForbidden as exc:
-        if exc.sysid or exc.pubid:
-            reason = f"external entity {exc.name!r} ({exc.sysid or exc.pubid}) refused"
-        else:
-            reason = f"entity declaration {exc.name!r} refused (entity expansion is not allowed)"
-        raise InputError(path, reason) from None
-    except ExternalReferenceForbidden as exc:
-        raise InputError(path, f"external reference {exc.sysid or exc.pubid!r} refused") from None
-    except DefusedXmlException as exc:
-        raise InputError(path, f"refused XML construct ({exc})") from None
-    except ParseError as exc:
-        raise InputError(path, f"malformed XML ({exc})") from None
-
-
-def _parse_xml(path: Path, text: str) -> Element:
-    root = _safe_xml(path, text)
-    if root.tag != "ANNOTATION_DOCUMENT":
-        raise InputError(path, f"root element is <{root.tag}>, not an ELAN ANNOTATION_DOCUMENT")
-    return root
-
-
-@dataclass
-class _Tier:
-    """One TIER element, kept raw until the tier's role is known."""
-
-    name: str
-    parent: str | None
-    aligned: list[tuple[str, str | None, str | None, str]] = field(default_factory=list)  # id, ts1, ts2, value
-    refs: list[tuple[str, str | None, str]] = field(default_factory=list)  # id, parent id, value
-
-
-@dataclass
-class _Document:
-    slots: dict[str, int | None]
-    tiers: dict[str, _Tier]
-    tier_of: dict[str, str]  # annotation id -> tier name
-
-
-def _read_document(path: Path, root: Element) -> _Document:
-    """One pass over the element tree: time slots, tiers and annotation ids (checked unique)."""
-    slots: dict[str, int | None] = {}
-    tiers: dict[str, _Tier] = {}
-    tier_of: dict[str, str] = {}
-    for child in root:
-        tag = child.tag
-        if tag == "TIER":
-            tier = _read_tier(path, child, tier_of)
-            if tier.name in tiers:
-                raise InputError(path, f"tier {tier.name!r} appears twice")
-            tiers[tier.name] = tier
-        elif tag == "TIME_ORDER":
-            _read_slots(path, child, slots)
-        elif tag == "HEADER":
-            units = child.get("TIME_UNITS")
-            if units is not None and units != "milliseconds":
-                raise InputError(path, f"HEADER TIME_UNITS is {units!r}; only milliseconds are supported")
-    return _Document(slots, tiers, tier_of)
-
-
-def _read_slots(path: Path, order: Element, slots: dict[str, int | None]) -> None:
-    for ts in order:
-        sid = ts.get("TIME_SLOT_ID")
-        if sid is None:
-            raise InputError(path, "a TIME_SLOT has no TIME_SLOT_ID")
-        if sid in slots:
-            raise InputError(path, f"time slot {sid!r} defined twice")
-        value = ts.get("TIME_VALUE")
-        if value is not None and not (value.isascii() and value.isdecimal() and len(value) <= 15):
-            raise InputError(path, f"time slot {sid!r}: TIME_VALUE {value[:20]!r} is not a non-negative "
-                                   "integer of at most 15 digits (milliseconds)")
-        slots[sid] = None if value is None else int(value)
-
-
-def _read_tier(path: Path, elem: Element, tier_of: dict[str, str]) -> _Tier:
-    name = elem.get("TIER_ID")
-    if name is None:
-        raise InputError(path, "a TIER has no TIER_ID")
-    tier = _Tier(name, elem.get("PARENT_REF"))
-    aligned, refs = tier.aligned, tier.refs
-    for ann in elem:
-        if ann.tag != "ANNOTATION" or len(ann) != 1:
-            raise InputError(path, f"tier {name}: expected ANNOTATION elements with one child, found <{ann.tag}>")
-        a = ann[0]
-        aid = a.get("ANNOTATION_ID")
-        if aid is None:
-            raise InputError(path, f"tier {name}: an annotation has no ANNOTATION_ID")
-        if aid in tier_of:
-            raise InputError(path, f"tier {name}, annotation {aid}: duplicate annotation id "
-                                   f"(also on tier {tier_of[aid]})")
-        tier_of[aid] = name
-        if len(a) != 1 or a[0].tag != "ANNOTATION_VALUE":
-            raise InputError(path, f"tier {name}, annotation {aid}: no ANNOTATION_VALUE")
-        value = (a[0].text or "").strip()
-        if a.tag == "ALIGNABLE_ANNOTATION":
-            aligned.append((aid, a.get("TIME_SLOT_REF1"), a.get("TIME_SLOT_REF2"), value))
-        elif a.tag == "REF_ANNOTATION":
-            refs.append((aid, a.get("ANNOTATION_REF"), value))
-        else:
-            raise InputError(path, f"tier {name}, annotation {aid}: unknown annotation element <{a.tag}>")
-    return tier
 
 
 # --- value syntax -------------------------------------------------------------------------------
@@ -409,17 +239,10 @@ class _Values:
         return hit
 
     def _parse_ref(self, value: str) -> Referent:
-        given: dict[str, tuple[str, bool]] = {}   # key -> (value, stated explicitly)
-        for token in value.split():
-            cut = min((i for i in (token.find(REF_EXPLICIT), token.find(REF_INFERRED)) if i >= 0), default=-1)
-            key, sep, val = (token[:cut], token[cut], token[cut + 1:]) if cut >= 0 else (token, "", "")
-            if not sep or not key or not val or REF_EXPLICIT in val or REF_INFERRED in val:
-                raise _Bad(f"malformed referent {token!r} in {value!r} (expected key=value or key~value)")
-            if key not in REF_KEYS:
-                raise _Bad(f"unknown referent key {key!r} (expected one of {', '.join(REF_KEYS)})")
-            if key in given:
-                raise _Bad(f"referent key {key!r} given twice")
-            given[key] = (val, sep == REF_EXPLICIT)
+        try:
+            given = split_ref(value)   # key -> (value, stated explicitly)
+        except ValueError as exc:
+            raise _Bad(str(exc)) from None
         explicit = self._referent({k: v for k, (v, stated) in given.items() if stated}, value)
         intent = self._referent({k: v for k, (v, _) in given.items()}, value)
         stated = {k for k, (_, explicitly) in given.items() if explicitly}
@@ -493,7 +316,7 @@ class ParsedSession:
 class _FileParser:
     """Validates one document and groups its annotations into tasks and moves."""
 
-    def __init__(self, path: Path, cfg: CorpusConfig, values: _Values, doc: _Document) -> None:
+    def __init__(self, path: Path, cfg: CorpusConfig, values: _Values, doc: RawDocument) -> None:
         self.path = path
         self.cfg = cfg
         self.values = values
@@ -738,61 +561,17 @@ def _assemble(path: Path, speakers: dict[str, _Speaker], tasks: list[Aligned], d
     return ParsedSession(sid, {"sessions": se, "tasks": tk, "moves": mv, "da_examples": da}, stats)
 
 
-def _read_regular(path: Path) -> bytes:
-    """The bytes of a regular file of at most MAX_EAF_BYTES; a FIFO or device is refused without
-    blocking (opened non-blocking and checked with fstat)."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as exc:
-        raise InputError(path, f"cannot read file ({exc.strerror or exc.__class__.__name__})") from None
-    with os.fdopen(fd, "rb") as fh:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise InputError(path, "not a regular file (a FIFO, device or folder); refusing to read it")
-        if info.st_size > MAX_EAF_BYTES:
-            raise InputError(path, f"file of {info.st_size} bytes exceeds the limit of {MAX_EAF_BYTES}")
-        try:
-            data = fh.read(MAX_EAF_BYTES + 1)
-        except OSError as exc:
-            raise InputError(path, f"cannot read file ({exc.strerror or exc.__class__.__name__})") from None
-    if len(data) > MAX_EAF_BYTES:
-        raise InputError(path, f"file exceeds the limit of {MAX_EAF_BYTES} bytes")
-    return data
-
-
-_ANVIL_WRITES = "Anvil writes UTF-8 or ISO-8859-1"
-
-
-def _load_anvil_xml(path: Path) -> Element:
-    """An Anvil specification file, decoded and parsed like the annotation itself."""
-    return _safe_xml(path, _decode(path, _read_regular(path), _ANVIL_WRITES))
-
-
-def _anvil_document(layers: AnvilLayers) -> _Document:
-    """The tiers `read_anvil` returns as a _Document: one time slot per element boundary."""
-    slots: dict[str, int | None] = {f"t{i}": ms for i, ms in enumerate(layers.times_ms)}
-    tiers: dict[str, _Tier] = {}
-    tier_of: dict[str, str] = {}
-    for layer in layers.tiers:
-        tier = tiers[layer.name] = _Tier(layer.name, layer.parent, refs=list(layer.refs))
-        for aid, start, end, value in layer.aligned:
-            slots[f"{aid}<"], slots[f"{aid}>"] = start, end
-            tier.aligned.append((aid, f"{aid}<", f"{aid}>", value))
-            tier_of[aid] = layer.name
-    return _Document(slots, tiers, tier_of)
-
-
 def _parse_path(path: Path, cfg: CorpusConfig, values: _Values, anvil: AnvilMapping) -> ParsedSession:
     if not path.stem or path.stem.startswith("."):
         raise InputError(path, "file name gives an empty or hidden session id")
-    data = _read_regular(path)
+    data = read_regular(path)
     if path.suffix.lower() == ".anvil":
-        with _no_gc():
-            layers = read_anvil(path, _safe_xml(path, _decode(path, data, _ANVIL_WRITES)), anvil, _load_anvil_xml)
+        with no_gc():
+            layers = read_anvil(path, safe_xml(path, decode(path, data, ANVIL_WRITES)), anvil, load_anvil_xml)
         cfg = dataclasses.replace(cfg, tiers=layers.tier_names)
-        return _FileParser(path, cfg, values, _anvil_document(layers)).session(data)
-    with _no_gc():
-        doc = _read_document(path, _parse_xml(path, _decode(path, data)))
+        return _FileParser(path, cfg, values, anvil_document(layers)).session(data)
+    with no_gc():
+        doc = read_document(path, parse_eaf_xml(path, decode(path, data)))
     return _FileParser(path, cfg, values, doc).session(data)
 
 

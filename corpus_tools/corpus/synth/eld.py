@@ -26,6 +26,8 @@ class EldTurns(TurnTaker):
     """ELD's side of one task: `opening`, then `step` after each HEL move; `give_up` ends the task."""
 
     def opening(self) -> None:
+        """ELD's request (after an optional "okay"): the goal, the place, both or neither, with the
+        hedges, reasons, narrative and false start of her idiolect; HEL hears it."""
         t, cfg = self.t, self.cfg
         if t.chance(cfg.p_eld_ready):
             self.s.say(ELD, t.pick(bank.ELD_READY), "ready")
@@ -88,6 +90,7 @@ class EldTurns(TurnTaker):
         return text, effort
 
     def step(self) -> None:
+        """ELD's reaction to the HEL act she faces (`pending`), after a "pardon?" if she missed its question."""
         handler = {
             "ask_object": self._answer_object, "ask_attr": self._answer_attr,
             "ask_location": self._answer_location, "verify_type": self._answer_verify_type,

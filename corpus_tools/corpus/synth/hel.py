@@ -23,6 +23,8 @@ class HelTurns(TurnTaker):
     """HEL's side of one task; `step` plays HEL's next move (and what it sets off)."""
 
     def step(self) -> None:
+        """HEL's next move: repair what it missed, else act on the shown object, the open place, or
+        what it still lacks (object, place), checking unverified hypotheses first."""
         h, t = self.h, self.t
         last = self.s.last()
         if (self.s.pending in ("request", "answer") and last is not None and last.speaker == ELD and last.refs

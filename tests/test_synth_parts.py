@@ -133,13 +133,19 @@ def test_split_ref_refuses_bad_syntax(value: str, reason: str) -> None:
 # ----------------------------------------------------------------------------- the turn-takers
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_hel_shows_the_matching_object_and_hands_it_over_when_eld_accepts(seed: int) -> None:
+def _shown(seed: int, colour: str) -> tuple[TaskState, HelTurns, EldTurns]:
+    """HEL, taking the goal for the `colour` cup, has the drawer open: its step shows that cup."""
     s = _state(seed)
-    s.h.type_hyp, s.h.attr_hyp, s.h.open_loc, s.h.loc_hyp, s.pending = "cup", "red", "drawer", "drawer", "opened"
+    s.h.type_hyp, s.h.attr_hyp, s.h.open_loc, s.h.loc_hyp, s.pending = "cup", colour, "drawer", "drawer", "opened"
     hel, eld = HelTurns(s), EldTurns(s)
     hel.step()
-    assert s.pending == "showing" and s.h.obj == "red-cup"
+    assert s.pending == "showing" and s.h.obj == f"{colour}-cup"
+    return s, hel, eld
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hel_shows_the_matching_object_and_hands_it_over_when_eld_accepts(seed: int) -> None:
+    s, hel, eld = _shown(seed, "red")
     assert all(a.speaker == "HEL" for a in s.acts)
     assert s.acts[-1].ho in (("show", "red-cup"), ("take-out", "red-cup"))
     eld.step()
@@ -152,11 +158,7 @@ def test_hel_shows_the_matching_object_and_hands_it_over_when_eld_accepts(seed: 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_eld_rejects_a_wrong_colour_and_hel_puts_it_back(seed: int) -> None:
-    s = _state(seed)
-    s.h.type_hyp, s.h.attr_hyp, s.h.open_loc, s.h.loc_hyp, s.pending = "cup", "blue", "drawer", "drawer", "opened"
-    hel, eld = HelTurns(s), EldTurns(s)
-    hel.step()
-    assert s.h.obj == "blue-cup"
+    s, hel, eld = _shown(seed, "blue")
     eld.step()
     assert s.verdict == "no" and s.misunderstanding and not s.done
     assert any(a.speaker == "ELD" and a.da in ("reply-n", "clarify") for a in s.acts)

@@ -170,7 +170,7 @@ SUBLOC_AFTER: Words = _BOOK.banks["SUBLOC_AFTER"]
 LOC_PREP_CONTAINER: Words = _BOOK.banks["LOC_PREP_CONTAINER"]
 LOC_PREP_SURFACE: Words = _BOOK.banks["LOC_PREP_SURFACE"]
 LANDMARK_PREP: Words = _BOOK.banks["LANDMARK_PREP"]
-#: Safe word-for-word variants (`Talk.paraphrase`); scene words are never varied.
+#: Safe word-for-word variants (`Talk.finish`); scene words are never varied.
 LEXICON: dict[str, Words] = _BOOK.lexicons["LEXICON"]
 #: Adverbs a speaker slips in after a pronoun or copula ("could you just", "it's probably").
 ADVERB_AFTER: dict[str, Words] = _BOOK.lexicons["ADVERB_AFTER"]

@@ -719,7 +719,7 @@ banks:
     ["next to", "behind", "beside", "in front of", "near", "under", "by"]
 
 lexicons:
-  # Safe word-for-word variants (`Talk.paraphrase`); scene words are never varied.
+  # Safe word-for-word variants (`Talk.finish`); scene words are never varied.
   LEXICON:
     "get": ["fetch", "grab", "bring"]
     "think": ["reckon", "guess", "believe", "suppose"]

@@ -16,7 +16,6 @@ from corpus_tools.cli import main
 from corpus_tools.core.config import Inventory, TierNames
 from corpus_tools.core.spec import ACTION_ID
 from corpus_tools.corpus import reftier, synth
-from corpus_tools.corpus.synth import cli as synth_cli
 from corpus_tools.corpus.eaf_writer import (
     AlignedAnnotation,
     EafDocument,
@@ -25,6 +24,7 @@ from corpus_tools.corpus.eaf_writer import (
     Tier,
     render_eaf,
 )
+from corpus_tools.corpus.synth import cli as synth_cli
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE = REPO / "data" / "raw" / "fixture"

@@ -1,33 +1,10 @@
 """MCAP trajectories: JSON messages with JSON-Schema schemas, zstd chunks, nanosecond log times.
 
-One MCAP file holds one recorded run (many episodes) or one corpus session.
-Topics and their schemas live in `TOPIC_SCHEMAS`; `/eld/utterance` and
-`/hel/utterance` use Foxglove's `foxglove.Log`, so a viewer's Log panel shows
-the dialogue while the other topics carry intents, IM state and reward.
-
-Writing goes through `TrajectoryWriter` (a context manager) or the
-`EpisodeLogger` built on it. The file is written under a temporary name in the
-target folder and renamed into place when the writer closes. If the `with`
-block raises (KeyboardInterrupt included), the writer still writes the
-summary and footer and renames the file into place, with status metadata
-`complete=false` and the exception's name in `end_reason`. We keep it because a
-long recording stopped by hand still holds every finished episode, and the
-file is a valid, indexed MCAP rather than a half-written one; readers can
-check `read_metadata(path)["complete"]`. If finishing the file fails itself
-(for example a full disk), the temporary file is removed and nothing is left.
-A writer holds a lock on its temporary file; one killed outright (SIGKILL)
-leaves it behind, and the next writer of the same target removes every such
-temporary whose lock is free.
-
-File-level metadata is two records: `corpus_tools` at the start (corpus,
-config_hash, seed, package_version and any given keys) and
-`corpus_tools.status` at the end (complete, end_reason, messages).
-Chunks carry CRCs, and so do the data section and the summary section.
-
-Reading: `read_mcap` returns a DataFrame (with CRC validation on, the default,
-the data-section and summary CRCs are checked before any record is read, and
-the chunk CRCs as chunks are read; every message decoded against its schema), `iter_messages_recover` salvages the complete
-chunks of a truncated file, and `read_metadata` merges the metadata records.
+One file holds one recorded run (many episodes) or one corpus session (topics: `TOPIC_SCHEMAS`,
+docs/DATA_DICTIONARY.md). `TrajectoryWriter` and the `EpisodeLogger` built on it publish the file
+by rename and leave a valid, indexed MCAP even when the recording is interrupted
+(`complete=false`); `read_mcap`, `iter_messages_recover` and `read_metadata` read it back with
+CRC checks. Writer and reader contracts: docs/ARCHITECTURE.md, "MCAP trajectories".
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """The interaction manager's vocabulary: state values, HEL actions, intents and reward.
 
-docs/ARCHITECTURE.md ("The interaction manager") fixes these: the IM state is three variables O_T, L, O, each
-UNKNOWN / MATCH / MISMATCH (HEL's hypothesis is missing / agrees with ELD's
-state / differs from it); HEL acts with (dialogue act, physical action) pairs;
-the reward is the paper's, with preconditions enforced by a penalty.
+docs/ARCHITECTURE.md ("The interaction manager") fixes these: the IM state is three variables
+O_T, L, O, each UNKNOWN / MATCH / MISMATCH (HEL has no evidence / the user provided or confirmed
+the value HEL holds / the user rejected or corrected it); HEL acts with (dialogue act, physical
+action) pairs; the reward is the paper's, with preconditions enforced by a penalty.
 """
 
 from __future__ import annotations

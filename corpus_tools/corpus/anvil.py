@@ -1,30 +1,10 @@
 """Read Anvil annotation files (`.anvil`) into the layers `parse` validates.
 
-An Anvil file (root `<annotation>`) holds `<track name= type= [ref=]>` elements in its
-`<body>`, each with `<el index=...>` elements carrying `<attribute name=...>value</attribute>`
-children. The track types (docs/ANNOTATION.md, "Anvil files"):
-
-- `primary`: `start`/`end` in seconds;
-- `primarypoint`: one `time` in seconds (no duration: usable as an anchor of `span` and
-  `singleton` tracks, not as a layer of its own);
-- `singleton`: `ref` = index of one element of the referenced track, whose time it takes;
-- `span`: `start`/`end` = indices of the first and last referenced element; it runs from the
-  first one's start to the last one's end;
-- `subdivision`: a child of one element of the referenced track: `ref` = the parent's index,
-  `start`/`end` in seconds inside the parent's span.
-
-`AnvilMapping` (config section `anvil:`) names, per layer and speaker, the track and the
-attribute holding the value, the way `tiers:` names ELAN tiers. The time-aligned layers
-(utterance, pointing, H-O, task) each have a track of their own; the DA and referent of an
-utterance are attributes of the utterance element itself or of a `singleton` track on the
-utterance track. `read_anvil` resolves every element's time and returns the layers as tiers
-of time-aligned and reference annotations, the shape `parse` builds from EAF, so both formats
-go through the same checks and give the same tables.
-
-The specification file named in `<head><specification src=...>` (a path relative to the
-annotation file) is read when it exists: it declares each track's type and its attributes'
-value types (String, Number, Boolean, or a ValueSet) and every value is checked against it.
-Errors are `InputError`s naming the file, the track and the element index.
+`read_anvil` resolves every element's time over the five track types and returns the layers in
+the shape `parse` builds from EAF, so both formats go through the same checks and give the same
+tables; `AnvilMapping` (config section `anvil:`) names each layer's track and attribute, the way
+`tiers:` names ELAN tiers. Track types, specification files and what is refused:
+docs/ANNOTATION.md, "Anvil files"; design: docs/ARCHITECTURE.md, "Parsing".
 """
 
 from __future__ import annotations

@@ -1,12 +1,7 @@
 """Write an `EafDocument` as an Anvil annotation file, laid out by an `AnvilMapping`.
 
-The inverse of `corpus_tools.corpus.anvil` for the corpus layers: each time-aligned layer
-(utterance, pointing, H-O, task) becomes a `primary` track (start/end in seconds, three
-decimals, so milliseconds come back exactly); a DA or referent layer becomes an attribute
-of the utterance elements when the mapping puts it on the utterance track, else a
-`singleton` track referencing the utterance track (layers mapped to the same singleton
-track share its elements). Layers whose track the mapping leaves out are not written.
-Output depends only on the document, so the same document always gives the same bytes.
+The inverse of `corpus_tools.corpus.anvil` for the corpus layers (the layout:
+docs/ARCHITECTURE.md, "corpus"); the same document always gives the same bytes.
 """
 
 from __future__ import annotations

@@ -1,13 +1,8 @@
 """Write ELAN EAF 3.0 files, laid out the way ELAN itself saves them.
 
-An `EafDocument` is a format-neutral description of one annotation file:
-time-aligned tiers hold (start, end, value) annotations, reference tiers hold
-(parent index, value) annotations pointing into their parent tier. `render_eaf`
-turns it into bytes with ELAN's conventions (alphabetical attributes, 4-space
-indentation, time slots `ts1..` numbered in time order, annotation ids `a1..`
-in document order, the four standard constraint stereotypes), so ELAN, pympi
-and the project's own parser read it. Output depends only on the document, so
-the same document always gives the same bytes.
+An `EafDocument` is a format-neutral description of one annotation file (time-aligned and
+reference tiers); `render_eaf` turns it into bytes that ELAN, pympi and the project's own parser
+read, and the same document always into the same bytes (conventions: docs/ARCHITECTURE.md, "corpus").
 """
 
 from __future__ import annotations

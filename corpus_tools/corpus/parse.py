@@ -1,58 +1,11 @@
 """Parse ELAN .eaf (and Anvil .anvil) Find-task annotations into the sessions/tasks/moves/da_examples tables.
 
-Every `*.eaf` and `*.anvil` in RAW_DIR (sorted by name; a folder may mix both) is
-read with the C XML parser, or defusedxml when it has a DOCTYPE (entity declarations and external
-references are refused) and checked against the
-annotation convention: tiers `{speaker}-utt`, `-da`, `-ref`, `-point`, `-ho`
-for ELD and HEL plus `task` (names mappable with the `tiers:` section of
---config). Anything that cannot be trusted stops the run with one line naming
-the file, the tier and the annotation id or time, and nothing is written. The
-four tables (and `--report`, when it names a file inside DIR) are written to a
-temporary folder beside DIR, which then replaces DIR in one rename
-(`corpus_tools.core.tables.staged_dir`): DIR must be new, empty, or an earlier
-`parse` output.
-
-Input files: the regular files of RAW_DIR whose name ends in `.eaf` (any case),
-at most MAX_EAF_BYTES each; hidden entries, subfolders and other files are
-skipped and logged; a FIFO, device or other non-regular `.eaf` entry, and two
-files with the same bytes (the same session under two names would leak across
-the train/test split), are refused.
-
-Anvil files are read by `corpus_tools.corpus.anvil` with the track and attribute names
-of the `anvil:` section of --config; their layers then go through the same checks and
-grouping as ELAN tiers (docs/ANNOTATION.md, "Anvil files").
-
-Move grouping:
-- A move is an utterance plus the pointing and H-O annotations of the same
-  speaker that overlap it (positive overlap; touching is not overlap); its span
-  is the union of its parts.
-- A gesture or action overlapping several utterances of its speaker attaches to
-  the one it overlaps most (ties: the earlier utterance). If several pointing
-  (or several H-O) annotations attach to one utterance, the one with the
-  largest overlap stays (ties: the earlier one); the others become moves of
-  their own, as does any gesture or action that overlaps no utterance.
-- Moves are ordered by start, then speaker, then end (then utterance before
-  pointing before H-O), and belong to the task whose span [start, end) holds
-  their start; moves outside every task are dropped from `moves` (counted in
-  the summary), but their DA-labelled utterances still go to `da_examples`
-  with a null task_id.
-- A task succeeds iff a HEL `hand-over <target object>` starts inside its span.
-- Referents: `ref_type`, `ref_attribute`, `ref_location` are the keys the
-  annotation states explicitly (`key=value`); `ref_object` is `object=` or, with both
-  type and color, `<color>-<type>`. An `object=` that contradicts `type=` or `color=` is
-  an error. `intent_*` are the intent level: the explicit keys plus those resolved from
-  the context (`key~value`, docs/ANNOTATION.md); a value without `~` is explicit, so a
-  corpus annotated without the flag gives `intent_*` equal to `ref_*`.
-
-Refused: malformed, truncated or unsafe XML; bytes not in the declared
-encoding; an empty file or another root than ANNOTATION_DOCUMENT; TIME_UNITS
-other than milliseconds; a missing required tier (utt and da of both speakers,
-task); dangling references, references whose tier or parent tier is not the
-speaker's utterance tier, two DA (or referent) annotations on one utterance, a
-DA on an utterance without text; missing or unknown time slots, slots without
-TIME_VALUE, end <= start, overlapping annotations on one tier (ELAN cannot
-represent them; for `task` this is overlapping task spans); duplicate ids;
-values outside the inventory or with malformed syntax.
+Every `*.eaf` and `*.anvil` in RAW_DIR is checked against the annotation convention
+(docs/ANNOTATION.md; tier and track names mappable with the `tiers:` and `anvil:` sections of
+--config). Anything that cannot be trusted stops the run with one line naming the file, the tier
+and the annotation id or time, and nothing is written; the tables are published as one folder
+(DIR must be new, empty, or an earlier `parse` output). How moves are grouped and referents read:
+docs/ARCHITECTURE.md, "Parsing".
 """
 
 from __future__ import annotations

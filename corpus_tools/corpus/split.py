@@ -1,23 +1,10 @@
 """The corpus's one held-out split: sessions to train/val/test, and `da_examples` rows accordingly.
 
-Every stage that holds data out reads the same session split
-(`session_split.parquet`: session_id, split), so a held-out figure is
-honest: the sessions marked `test` never fit the DA classifier, the action
-extractor's lexicon or the user simulator, and they alone supply the
-end-to-end utterance pool and the fidelity comparison. `session_splits` is
-the one function that makes it (a seeded permutation of the sorted session
-ids); stages run without a split file call it with the defaults, so they
-agree with the pipeline's `split` stage on the same corpus.
-
-The DA rows follow one of two protocols. `session` (the default): a row
-takes its session's split. `random` (the paper's, 80/10/10 of rows): rows of
-the held-out `test` sessions are left out, the rest are split row by row,
-stratified by label, so the paper's protocol can be reproduced without
-letting held-out sessions reach perception. Rows are split with scikit-learn's
-stratified `train_test_split` (labels rarer than `MIN_STRATUM` rows are pooled
-into one stratum so rare tags cannot break stratification). The stage writes
-`OUT/split.parquet` (the rows with `split` filled) and
-`OUT/session_split.parquet`.
+Every stage that holds data out reads the same session split (`session_split.parquet`), made by
+`session_splits` alone, so a held-out figure is honest. The DA rows follow the `session` protocol
+(default: a row takes its session's split) or the paper's `random` one (80/10/10 of rows,
+stratified by label, the `test` sessions left out). The stage writes `OUT/split.parquet` and
+`OUT/session_split.parquet`; docs/ARCHITECTURE.md, "The one held-out split".
 """
 
 from __future__ import annotations

@@ -1,51 +1,10 @@
 """HEL's belief state (O_T, L, O): the one implementation of the IM update rules.
 
-A deployed robot never knows the user's goal, so the IM state is HEL's
-*belief*, computed only from what HEL perceived (the perceived user act: DA,
-slots, pointing, H-O) and what HEL itself did. Each variable is
-
-    UNKNOWN   HEL has no evidence about it (no hypothesis yet, or a fresh one of
-              HEL's own making: opening a location does not tell HEL it is right);
-    MATCH     the user provided or confirmed the value HEL holds
-              (for O: HEL holds an object the user has not rejected);
-    MISMATCH  the user rejected or corrected it.
-
-Beside the three variables HEL keeps its hypotheses (type, attribute,
-location, the object in hand) as integer codes (-1 = none): they say *which*
-value HEL believes, the variables how sure it is.
-
-The rule table (perceived user act x HEL's last action -> new values), applied
-in this order; `provided` means a speech slot, an object slot, or pointing
-(pointing at an object gives type and attribute, at a location the location;
-speech wins over pointing, pointing over an object slot):
-
-| perceived act | HEL's last action | effect |
-|---|---|---|
-| provides a type / attribute / location | any | that hypothesis := the value; O_T / L := MATCH |
-| provides a type or attribute that differs from the object in hand | any | O := MISMATCH |
-| reply-y, no type provided | verify_type | O_T := MATCH |
-| reply-n, no type provided | verify_type | O_T := MISMATCH |
-| reply-y, no location provided | verify_location, search_location | L := MATCH |
-| reply-n, no location provided | verify_location, search_location | L := MISMATCH |
-| reply-y | verify_object | O := MATCH |
-| reply-n | verify_object, hand_over | O := MISMATCH |
-
-HEL's own actions (`hel_update`): search_location X sets the location
-hypothesis to X (L stays MATCH only if X is the location the user gave; else
-UNKNOWN: HEL's own search does not provide L); verify_object takes out the
-chosen object (O := MATCH: in hand, not rejected) or shows the one in hand
-again; put_back empties the hand (O := UNKNOWN); a hand-over that ELD refuses
-(the episode goes on) leaves the object in hand with O := MISMATCH.
-
-The error module (`inject`) turns a variable that this turn made MATCH into
-MISMATCH with a configured probability (the paper's 25 % in training).
-
-`true_state` is the oracle comparison of the hypotheses with ELD's goal and
-ELD's believed location (same encoding); it is for the simulator, success and
-metrics, and for the `state: oracle` ablation, never for a deployed policy.
-
-Every function works on batches of numpy arrays; `BeliefTracker` is the
-batch-of-one view the corpus replay and `chat` use.
+A deployed robot never knows the user's goal, so the IM state is HEL's *belief*, computed only
+from what HEL perceived and what it did. The rule table, HEL's own actions (`hel_update`), the
+error module (`inject`) and the oracle comparison (`true_state`, never for a deployed policy):
+docs/ARCHITECTURE.md, "The interaction manager". Every function works on batches of numpy
+arrays; `BeliefTracker` is the batch-of-one view the corpus replay and `chat` use.
 """
 
 from __future__ import annotations

@@ -1,27 +1,10 @@
 """Fixed vector encodings shared by the corpus replay, the simulator and the env.
 
-`FeatureLayout` is ELD's context (what the user model conditions on),
-`ObservationLayout` is HEL's observation (what the policy sees). Both are
-built from named one-hot blocks (`block_slices`). Context features
-(`FeatureLayout`, default inventory: 35 floats, one-hot blocks): only what ELD
-can know: what HEL said and did, and what ELD itself said. HEL's hidden
-hypotheses and belief state are not in it, so the simulated user never reads
-HEL's mind (it sees a wrong hypothesis only once HEL expresses it: `ref`).
-
-    [0:10)   hel_last   HEL's last action id 0..8 (an illegal action counts as acknowledge), 9 = none (start)
-    [10:13)  provided   ELD has already given: type, attribute, location (speech or pointing)
-    [13:26)  prev_da    ELD's previous dialogue act: the 12 inventory tags, 12 = none (silence / start)
-    [26:29)  ref        the referent HEL last expressed (a verified type or location, an opened
-                        location, a shown or handed-over object) vs ELD's goal: none, match, mismatch
-    [29:35)  turn       turn index bucket: 0, 1, 2, 3-4, 5-7, 8+
-
-Observation (`ObservationLayout`, default inventory: 35 floats):
-
-    [0:9)    state     O_T, L, O, each (unknown, match, mismatch)
-    [9:22)   da        perceived DA: the 12 inventory tags, 21 = none (silence)
-    [22:25)  slots     perceived speech slots present: type, attribute, location
-    [25:28)  point     pointing present, at a location, at an object
-    [28:35)  ho        ELD's H-O action: none, then the inventory's H-O actions
+`FeatureLayout` is ELD's context (what the user model conditions on: only what ELD can know),
+`ObservationLayout` is HEL's observation (what the policy sees); both are named one-hot blocks
+(`block_slices`). Block sizes in order, default inventory: context hel_last 10, provided 3,
+prev_da 13, ref 3, turn 6 (35 floats); observation state 9, da 13, slots 3, point 3, ho 7 (35).
+Offsets and meanings: docs/ARCHITECTURE.md, "Encodings".
 """
 
 from __future__ import annotations

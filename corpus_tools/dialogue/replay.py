@@ -1,35 +1,9 @@
 """Corpus replay: the moves table -> one row per turn (ELD act + HEL's response).
 
-What the user simulator is fit on (ELD's context -> ELD's next act) and what the
-corpus-derived expert counts (IM state + ELD act -> HEL's action). The rules
-are the shared ones (team semantics):
-
-- a HEL move maps to an action id: ho show / take-out -> verify_object, open
-  -> search_location, hand-over -> hand_over, put-back -> put_back (a close
-  right after it is part of it); pointing at a location with check / query-yn /
-  align -> verify_location; check / query-yn with a type or attribute referent
-  and no pointing -> verify_type; query-w with "where" -> ask_location, other
-  query-w -> ask_object; anything else (a close alone too) -> acknowledge.
-  Consecutive HEL moves with the same action collapse into one.
-- consecutive ELD moves merge into one act: the first DA that is not a mere
-  acknowledge / ready (else the first DA), the last value of each slot,
-  pointing target and H-O action.
-- a turn is an ELD act and HEL's next action; HEL acting twice in a row puts a
-  silent ELD act ("none") between; an ELD act left without HEL response at the
-  end of a task gives a row with hel_action = -1. The replay stops at the
-  turn whose hand-over succeeds (the environment ends the episode there too).
-- ELD's believed location is its latest stated (said or pointed-at) location,
-  else the task's target location.
-- HEL's belief follows the environment's rules (`belief.BeliefTracker`):
-  ELD's annotated act is what a perfect perception would deliver, so the
-  corpus expert is keyed on the same belief states the policies see. A
-  hand-over that does not end the task counts as refused.
-
-Row columns: `REPLAY_COLUMNS`. `features` is the usermodel context *before*
-ELD's act (what ELD knows: HEL's last action and expressed referent, what
-ELD said); `y_*` are the head targets of that act; O_T / L / O and `obs` are
-HEL's belief and the environment observation *after* it (what HEL decided
-on); `true_O_T` / `true_L` / `true_O` the oracle comparison with the goal.
+What the user simulator is fit on (ELD's context -> ELD's next act) and what the corpus-derived
+expert counts (IM state + ELD act -> HEL's action), with HEL's belief from the shared rules
+(`belief.BeliefTracker`). How HEL moves map to actions, how ELD moves merge into acts, and what a
+row (`REPLAY_COLUMNS`) holds before and after ELD's act: docs/ARCHITECTURE.md, "Corpus replay".
 """
 
 from __future__ import annotations

@@ -1,67 +1,11 @@
 """The Find-task environment: HEL (the agent) helps a simulated ELD find an object.
 
-`BatchedFindTaskEnv` steps n episodes at once in numpy; `FindTaskEnv` is the
-`gymnasium.Env` (id ``corpus_tools/FindTask-v0``) and is a batch of one, so the
-rules exist once (`dialogue.belief`, `spec.legal`, `spec.reward`).
-
-One step = one turn: HEL acts (action id = `spec.HEL_ACTIONS`), then ELD
-responds, the response passes perception (noise, or a `perceive` hook) and
-HEL's belief integrates it (`dialogue.belief`, with the error module in
-training). Reset plays ELD's opening act. The observation is what HEL can
-know: its belief state (O_T, L, O one-hot, after the latest user act) plus the
-perceived user act, never a function of the hidden goal:
-
-    [0:9)    state     O_T, L, O, each (unknown, match, mismatch): HEL's belief
-    [9:22)   da        perceived DA: the 12 inventory tags, 21 = none (silence)
-    [22:25)  slots     perceived speech slots present: type, attribute, location
-    [25:28)  point     pointing present, at a location, at an object
-    [28:35)  ho        ELD's H-O action: none, then the inventory's H-O actions
-
-(offsets for the default inventory; `dialogue.features.ObservationLayout`).
-With `EnvConfig(state="oracle")` (the ablation) the state block is instead the
-comparison of HEL's hypotheses with the goal (`belief.true_state`), which a
-deployed robot cannot compute. `info["true_state"]` always carries it.
-
-Reward: `spec.reward` (an illegal action costs -Z, changes nothing, counts as
-a turn, and ELD responds as to an acknowledgement). `terminated` on success
-(handing over the goal object), `truncated` at `max_turns` turns. A wrong
-hand-over is refused: the turn is spent, HEL still holds the object and its
-belief says O MISMATCH; ELD reacts to it like to any wrong referent.
-
-The world: per episode a goal object at its location, `n_objects` objects
-per location (distractors drawn without replacement, goal-type objects
-weighted up). ELD knows the location with probability `p_know`, else
-guesses uniformly (possibly right). When HEL opens (or takes an object out
-of) the location ELD believes in and the goal is not there, ELD's belief
-moves to the true location with probability `p_recall`, else to an untried
-location; when HEL opens the goal's location ELD sees the object and believes
-it is there. HEL's targets: search_location opens the location the user gave
-(L MATCH), else the first unopened one; verify_object shows the object in
-hand again, or takes out the best match at the hypothesised location (type
-match, then not yet shown, then attribute match, then scene order). Nothing
-comes out of a closed location: verify_object at a location HEL has not opened
-only opens it (ELD sees a search), as corpus helpers open before they take out. ELD's own
-H-O acts are limited to what it can do: open and close always, take-out once
-a location is open, nothing that needs an object in its hand.
-
-The simulated user reacts only to what HEL said and did (`FeatureLayout`):
-HEL's action, whether the referent HEL expressed matches ELD's goal, what
-ELD has said so far; never to HEL's hidden hypotheses or belief.
-
-Randomness: each episode has a 64-bit key drawn from its slot's generator
-(gymnasium seeding: `np.random.Generator(PCG64(SeedSequence(seed)))`, computed
-for all slots at once by `streams.PCGStreams`, the same keys bit for bit);
-all draws inside the episode are a counter-based hash of (key, turn, column),
-so results do not depend on the batch size. Up to EPISODE_BLOCK_MAX_N
-slots, an episode's draws for every turn are hashed when it starts, above it
-turn by turn (the same numbers either way).
-
-Cost: ELD's head distributions come from a `usermodel.HeadTable` (the user
-policy evaluated once on every context vector), every step is a fixed number
-of array operations over all running slots (no per-episode Python), and work
-no slot needs in a turn (taking an object out, ELD's belief moving, noise or
-error flips nobody drew) is skipped, which is what makes a batch of one fast.
-`FindTaskEnv` steps its batch without building the batch's info dict.
+`BatchedFindTaskEnv` steps n episodes at once in numpy; `FindTaskEnv` is the `gymnasium.Env` (id
+``corpus_tools/FindTask-v0``) and is a batch of one, so the rules exist once (`dialogue.belief`,
+`spec.legal`, `spec.reward`). One step is one turn: HEL acts, ELD responds, the response passes
+perception and HEL's belief integrates it. The observation never depends on the hidden goal, and
+results do not depend on the batch size. The world, HEL's targets and the randomness:
+docs/ARCHITECTURE.md, "env".
 """
 
 from __future__ import annotations

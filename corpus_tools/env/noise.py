@@ -1,17 +1,10 @@
 """Perception noise on ELD's acts, and the perception conditions the evaluation reports.
 
-(The error module, MATCH -> MISMATCH in HEL's belief, is `dialogue.belief.inject`.)
-
-- `PerceptionNoise` (the user study's error rates): serious speech-recognition
-  errors (SSRE: the DA becomes another tag and each speech slot is dropped or
-  garbled), wrong DAs (another tag, uniformly or from a confusion matrix), and
-  wrong pointing (another location or object). Pointing is not speech, so SSRE
-  leaves it alone; a wrong DA is drawn only where no SSRE happened, so its rate
-  is the rate among otherwise correctly heard utterances.
-
-`PerceptionNoise` returns the corrupted act (records keep the clean one beside
-it); it has a single-value form (uniforms passed in) and a batched numpy form
-that makes the same choice for the same uniforms.
+`PerceptionNoise` applies the user study's error rates (serious speech-recognition errors, wrong
+DAs, wrong pointing), in a single-value and a batched form that choose alike for the same
+uniforms; `NoisyPerception` is it as the env's perceive hook, `NoiseTally` counts what was
+injected. The error module (MATCH -> MISMATCH in HEL's belief) is `dialogue.belief.inject`.
+Details: docs/ARCHITECTURE.md, "env".
 """
 
 from __future__ import annotations

@@ -1,20 +1,9 @@
 """Per-slot random streams for many seeds at once: numpy's `PCG64(SeedSequence(seed))` in arrays.
 
-The batched environment seeds every slot the way gymnasium does (`seeding.np_random(seed)`:
-a `np.random.Generator` on `PCG64(SeedSequence(seed))`) and draws the slot's episode keys
-with `generator.integers(0, 2**63, dtype=np.int64)`. Building one Generator object per
-episode costs far more than the episode's scene, so `PCGStreams` computes the same seeding
-(SeedSequence's hash mixing and PCG64's initialisation) and the same draws for a whole batch
-of seeds in numpy: the keys are bit for bit those of the generators (tests/test_env.py checks
-them against numpy).
-
-The arithmetic, from numpy's `bit_generator.pyx` (SeedSequence) and `pcg64.h` (PCG64):
-
-    pool      = mix_entropy(seed as little-endian 32-bit words, pool_size = 4)
-    s0..s3    = generate_state(4, uint64) of the pool
-    inc       = ((s2 << 64 | s3) << 1) | 1;  state = ((0 * M + inc) + (s0 << 64 | s1)) * M + inc
-    next64    = step (state = state * M + inc mod 2**128), then XSL-RR: rotr64(hi ^ lo, hi >> 58)
-    key       = next64 >> 1   (Lemire's bounded draw of [0, 2**63): never rejects, keeps the high bits)
+`PCGStreams` computes gymnasium's seeding (`seeding.np_random(seed)`) and the slots' episode keys
+(`generator.integers(0, 2**63, dtype=np.int64)`) for a whole batch of seeds without building one
+Generator per slot, bit for bit those of the generators (tests/test_env.py checks them against
+numpy). The arithmetic: docs/ARCHITECTURE.md, "env".
 """
 
 from __future__ import annotations

@@ -1,34 +1,11 @@
 """Play ELD by typing; a trained policy answers as HEL.
 
-    corpus-tools chat --policy SPEC --da-model DIR --extractor DIR [--goal red-cup@drawer]
-                      [--seed S] [--max-turns M] [--objects N] [--config YAML]
-
-HEL never knows ELD's goal: its state is its belief, updated only from what it perceives
-and does (`dialogue.belief`), exactly as in the environment. The scene holds `--objects`
-objects per location, drawn with the seed and printed first, so the person at the keyboard
-can pick what ELD wants. `--goal red-cup@drawer` (also `red cup in the drawer`) is optional:
-it places that object there and only scores the outcome (a wrong hand-over is then
-refused and the dialogue goes on); without it the session ends at the first hand-over.
-
-Then every input line is one ELD act, answered by one HEL action:
-
-- words are classified by the trained DA classifier (`--da-model`, a train-da folder) and
-  read by the action extractor (`--extractor`, an extract folder with lexicon.json, or the
-  lexicon file itself);
-- a gesture is written inline as `@<target>`: `@drawer` points at a location, `@red-cup`
-  at an object; the extractor fuses it with the words ("that one @red-cup");
-- an empty line is silence (HEL acts again); `quit` or `exit` ends; so do end of input,
-  success (HEL hands over the goal object) and the turn limit.
-
-HEL's belief applies the shared update rules (`belief.BeliefTracker`); HEL's physical
-actions follow the environment: search_location opens the location ELD gave (the first
-unopened one when L is not MATCH), verify_object takes out and shows the best match
-there (type match, then not yet shown, then attribute match, then scene order) once the
-location is open (at a closed one it only opens it), put_back puts the object in hand
-back, hand_over hands it over. An action whose preconditions fail
-is reported and HEL only acknowledges (as in the environment). After each turn the
-console prints what was perceived, HEL's utterance (`hel_text`) and physical action, and
-the state (O_T, L, O). Input is read line by line, so piped input works.
+Every input line is one ELD act: its words go through the trained DA classifier (--da-model) and
+action extractor (--extractor), a gesture is written inline as `@<target>` ("that one @red-cup",
+"@drawer"), an empty line is silence, `quit` or `exit` ends. HEL never knows ELD's goal: it acts
+on its belief, as in the environment; --goal red-cup@drawer only places that object and scores
+the outcome. After each turn the console prints what was perceived, HEL's reply and its belief
+(docs/ARCHITECTURE.md, "chat").
 """
 
 from __future__ import annotations

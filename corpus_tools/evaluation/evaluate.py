@@ -1,72 +1,10 @@
 """Evaluate HEL policies with the columns of the seed's Tables I and II.
 
-    corpus-tools evaluate --policy NAME=SPEC [--policy ...] --expert EXPERT_JSON --out DIR
-                          [--simulator MODEL_DIR] [--episodes N] [--seeds 0 1 2] [--eval-seed S]
-                          [--record-episodes K] [--curves NAME=DIR ...] [--corpus NAME] [--config YAML]
-
-SPEC is a `policies.load_policy` spec (random | rule | expert:PATH | qnet:PATH). A
-trained policy is named once with `{seed}` in its path
-(`dqn_warm=qnet:models/x/dqn_s{seed}/final`) and loaded once per training seed.
-
-Protocol. Every policy plays the same episodes: run k (k = 0 .. len(seeds) - 1)
-resets the batched environment's slots with the seeds `episode_seeds(eval_seed, k,
-episodes)`, once per perception condition: clean, the user-study perception noise
-(`noise.NOISE_PRESETS`), deaf (perception returns silence to the policy and to HEL's
-belief: a policy that listens must lose success there) and, with --da-model /
---extractor / --tables, end to end (ELD's intent realised as an utterance of the
-held-out test sessions and perceived by the pipeline's own trained DA classifier and
-action extractor); and the oracle ablation (the user-study noise, but the observation's state
-block is the comparison with the hidden goal that the paper's literal reading gives: what a
-deployed robot cannot compute; the policies were trained on the belief, the rule policy reads
-either). Eligibility is always judged on the belief under clean perception. A `{seed}` policy plays run k with its k-th
-training seed's checkpoint; any other policy plays every run with the same model.
-Each metric is the mean over the runs with a 95 % t-interval (scipy.stats.t), so
-for trained policies the interval covers training and evaluation variance, for
-fixed ones evaluation variance. The error module is off during evaluation. All runs of a
-condition (every policy, every k) are stepped together in one batched env, a slot group per
-run with its own perception generator and tally (`run_policies`): each run plays and logs what
-it would alone, and the per-step cost is paid once per condition instead of once per run.
-
-Metrics (per run; turn = one ELD act + HEL's response):
-
-- turns: mean turns per episode (failed episodes count their M turns); moves = 2 x
-  turns, as the seed counts (6.3 turns = 12.6 moves: one ELD and one HEL move per turn);
-- success: share of episodes ending with the goal object handed over within M turns;
-- reward: mean episode return; illegal_rate: share of HEL actions whose preconditions fail;
-- system_accuracy: share of HEL responses that are *eligible* on the clean input (the belief
-  HEL would hold had ELD's act been perceived correctly, the environment's
-  `info["clean_state"]`, with the clean act): an action corpus helpers took in that belief
-  state and perceived act with at least `eligible_share` of the key's counts
-  (`CorpusExpert.eligible`, with the expert's back-off; the expert's own action always is);
-- agreement: the strict reading, share of responses equal to the expert's action;
-- verify_rate: share of HEL actions that verify (verify_type or verify_location);
-- im_accuracy: eligible share among the turns whose input (ELD's act) was perceived
-  correctly; im_share_non_eligible: non-eligible responses to correctly perceived inputs
-  / all non-eligible responses (the seed's "IM contribution to non-eligible responses");
-- ssre_rate, wrong_da_rate, wrong_point_rate: the noise actually injected
-  (`noise.NoiseTally`: per speech act, per speech act without SSRE, per pointing act);
-  da_error_rate, slot_error_rate: measured on the codes in every condition (speech acts
-  whose perceived DA differs; acts whose perceived speech slots differ), which is what
-  the end-to-end condition reports for the trained perception;
-  perceived_correctly: share of ELD acts perceived without any change.
-
-Outputs in DIR (built beside it and renamed into place): results.csv, results.json,
-results.md (Markdown tables per perception condition), results.png (success, turns and
-system accuracy per policy with the intervals), policy_table.md (for the belief states and
-perceived acts seen under the user-study noise, most frequent first: each policy's greedy
-action beside the expert's and the eligible set), mcap/<policy>.mcap (K recorded episodes
-per policy under the user-study noise, the first episodes of run 0, through
-`record.record_episodes`; a `{seed}` policy's first training seed), and for each
-`--curves NAME=DIR` (a DAgger / DQN output folder with metrics.csv; `{seed}` allowed)
-curves_<NAME>.png (loss [+ reward] and success + turns per episode; mean and range over the
-training seeds) and, for two or more non-DAgger curves, warm_vs_cold.png (success per episode). Every number comes from
-simulated dialogues (synthetic data), never from the seed's user study.
-
-With `--as-study N_SUBJECTS`, trials.csv also holds a simulated user study for `corpus-tools
-study`: N_SUBJECTS subjects play `--study-trials` trials each with `--study-policy` (default:
-the last --policy) under the user-study noise, every trial an episode with its own reset seed
-(so its own user-model and perception-noise draws), after every evaluation episode's seed
-(`study.simulate_subjects`; columns in docs/DATA_DICTIONARY.md, "User-study tables").
+Every policy plays the same seeded episodes under each perception condition (clean, user-study
+noise, deaf, end to end with --da-model / --extractor / --tables, and the oracle ablation); each
+metric is the mean over the runs with a 95 % t-interval. SPEC is a `policies.load_policy` spec
+(random | rule | expert:PATH | qnet:PATH); `{seed}` in its path (`dqn_warm=qnet:models/x/dqn_s{seed}/final`)
+loads one checkpoint per training seed. Protocol, metrics and outputs: docs/ARCHITECTURE.md, "evaluate".
 """
 
 from __future__ import annotations

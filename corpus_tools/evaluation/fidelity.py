@@ -1,25 +1,9 @@
 """How corpus-like are simulated dialogues? Simulated ELD vs held-out corpus dialogues.
 
-Dialogues are simulated in the environment (`BatchedFindTaskEnv`, clean
-perception, episode i seeded with seed + i) between a user model and the
-corpus-derived HEL (`policies.CorpusExpert`, fit on the replay of the
-simulator's training sessions), once with the behaviour-cloned simulator and
-once with the hand-written `RuleUser` as a reference. They are compared with
-the replay of the held-out sessions the simulator was scored on:
-
-- ELD dialogue-act distributions: unigram (incl. "none" = silence) and bigram
-  (previous ELD act -> act within a task, "<s>" at the start), as
-  Jensen-Shannon distances (base 2, so in [0, 1]);
-- dialogue length (turns = HEL actions per task): means and the JS distance of
-  the histograms over 0..M turns plus one bin for corpus tasks longer than the
-  environment's limit M;
-- success rate (corpus: the task's annotated success; environment: the goal
-  object handed over within M turns).
-
-Output folder (temporary folder renamed into place): `fidelity.json` and
-`fidelity.png` (DA unigram bars and length histograms, corpus vs simulated).
-
-CLI: `corpus-tools fidelity --tables DIR --simulator MODEL_DIR --out DIR [--episodes N] [--seed S]`.
+The behaviour-cloned simulator (and the hand-written `RuleUser` as a reference) plays against the
+corpus-derived HEL in the environment; ELD's dialogue-act unigrams and bigrams, dialogue lengths
+and success are compared with the held-out sessions (Jensen-Shannon distances). Writes
+`fidelity.json` and `fidelity.png`; details: docs/ARCHITECTURE.md, "fidelity".
 """
 
 from __future__ import annotations

@@ -1,15 +1,9 @@
 """Summarise a Parquet table or an MCAP trajectory file.
 
-    corpus-tools info PATH [--json]
-    corpus-tools info --realism TABLES_DIR [--json] [--config YAML]
-
-Parquet: rows, columns with Arrow types and null counts, the schema-version
-metadata, which processed table it matches, and value counts of string
-columns with at most 30 distinct values. MCAP: metadata, topics with schema
-and message counts, time span, episodes and the success rate of the
-/episode end events. The format is recognised by the file's magic bytes.
-`--realism` reports how much a parsed corpus reads like people
-(`corpus_tools.evaluation.realism`).
+Parquet: rows, column types and null counts, the schema metadata, which processed table it
+matches, value counts of small string columns. MCAP: metadata, topics and message counts, time
+span, episodes and their success rate. The format is recognised by the file's magic bytes.
+`--realism` reports how much a parsed corpus reads like people (`corpus_tools.evaluation.realism`).
 """
 
 from __future__ import annotations

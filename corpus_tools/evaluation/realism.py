@@ -1,35 +1,9 @@
 """How much a parsed corpus reads like people: lexical variety, overlap between splits, context dependence.
 
-    corpus-tools info --realism TABLES_DIR [--json] [--config YAML]
-
-Computed on the `moves` table (the `text`/`da` of every utterance, in the
-order of the dialogue) of a `corpus-tools parse` output folder. The sessions
-are split 80/20 (seeded permutation of the session ids), as the perception
-stages split them. The measures (docs/DATA_DICTIONARY.md, section "Realism
-report", gives their definitions and the reference values of a real
-task-oriented corpus):
-
-- `word_types`: distinct lower-cased word tokens over all utterances;
-- `distinct_strings_per_utterance`: distinct normalised utterance strings / utterances;
-- `share_over_10_words`: utterances with more than 10 word tokens;
-- `content_da_top10_share`: for each content act (instruct, explain, check,
-  query-yn, query-w, clarify, reply-w), the share of its utterances that are
-  one of its 10 most frequent strings, averaged over the acts present;
-- `test_verbatim_in_train`: test utterances whose normalised string occurs in training;
-- `test_4grams_in_train`: word 4-gram occurrences of the test utterances
-  whose 4-gram occurs in training (`test_4gram_types_in_train` counts distinct 4-grams);
-- `tfidf_lr_accuracy`: the project's TF-IDF + logistic-regression baseline
-  (`corpus_tools.perception.train_da.fit_baseline`) on the utterance alone;
-- `tfidf_lr_prev_da_accuracy` / `prev_da_gain`: the same features plus a
-  one-hot of the previous utterance's (gold) act in the same session;
-- `bow_gesture_ref_reproduction`: of the utterances with a referent
-  annotation, the share whose (type, colour, location) a bag-of-words rule
-  plus the move's own gesture reproduces exactly: each slot takes the last
-  inventory word or synonym the words name, and a slot the words leave open
-  takes the move's pointing target, or its H-O target when a deictic word
-  (this, that, here, there, ...) is spoken. The gold is the intent level
-  (`intent_*`: what the speaker meant, resolved in context) when the table has
-  it, else the move level (`ref_*`); `bow_gesture_ref_gold` says which.
+Computed on the `moves` table of a `corpus-tools parse` output folder (`corpus-tools info
+--realism TABLES_DIR`), its sessions split 80/20 by a seeded permutation of their ids; the TF-IDF
+measures use `corpus_tools.perception.train_da.fit_baseline`. The measures, their definitions and
+reference values: docs/DATA_DICTIONARY.md, "Realism report".
 """
 
 from __future__ import annotations

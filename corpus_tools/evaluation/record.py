@@ -1,39 +1,9 @@
 """Record interaction episodes, or parsed corpus sessions, as MCAP trajectories (topics: docs/DATA_DICTIONARY.md).
 
-Two modes of `corpus-tools record`:
-
-    corpus-tools record --policy SPEC --out FILE.mcap --episodes N --seed S
-                        [--simulator MODEL_DIR] [--noise user-study|none] [--tables DIR]
-                        [--corpus-name NAME] [--max-turns M] [--config YAML]
-    corpus-tools record --corpus TABLES_DIR --out DIR [--corpus-name NAME]
-
-The first runs N episodes of `FindTaskEnv` (episode i reset with seed S + i)
-with the policy playing HEL against the rule user or a behaviour-cloned
-simulator, and logs every turn with `mcap_io.EpisodeLogger`:
-
-- `/eld/utterance`: ELD's words for the simulator's *clean* intent: a corpus
-  utterance from `corpus_tools.perception.end_to_end.UtterancePool` when `--tables` names the
-  processed tables, else a short template sentence (`template_utterance`);
-  silence gives no utterance.
-- `/eld/intent` (clean), `/eld/perceived` (after perception noise, with the
-  noise kinds applied: ssre / wrong_da / wrong_pointing),
-- `/hel/action` (id, name, DA, physical action, target), `/hel/utterance`
-  (`hel_text.hel_utterance`), `/im/state`, `/reward`, `/episode`.
-
-`/im/state` is HEL's belief it decided on (after integrating ELD's perceived
-act); its `clean` value is the belief HEL would hold had that act been
-perceived correctly (the environment's `info["clean_state"]`), so `injected`
-names the variables that perception noise changed in this turn; `true` is
-the oracle comparison with the hidden goal (`info["true_state"]`), for
-analysis only. Perception noise is applied here
-(`NoisyPerception`, the env's perceive hook) so that the kinds injected are
-known exactly; its rates are `EnvConfig`'s ssre / wrong_da / wrong_point.
-
-File metadata: corpus, config_hash (sha256 of the canonical JSON of the
-command's settings), seed and package version (added by the writer).
-
-The second mode writes one MCAP per parsed corpus session with the real
-timing (`mcap_io.corpus_sessions_to_mcap`).
+With --policy: N episodes of `FindTaskEnv` (episode i reset with seed S + i), the policy playing
+HEL against the rule user or a behaviour-cloned simulator, every turn logged with HEL's belief,
+the belief under clean perception and the noise injected. With --corpus: one MCAP per parsed
+corpus session, with the real timing. Details: docs/ARCHITECTURE.md, "record".
 """
 
 from __future__ import annotations

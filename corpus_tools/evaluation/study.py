@@ -1,40 +1,10 @@
 """Analyse a user study like the seed's: learning effect, baseline comparison, component errors, questionnaire.
 
-    corpus-tools study TRIALS --out DIR [--questionnaire TABLE] [--baseline TABLE]
-                       [--baseline-aggregate METRIC=MEAN:N[:HALF_WIDTH] ...] [--baseline-name NAME]
-                       [--first-trials K] [--config YAML]
-
 TRIALS is a CSV or Parquet table with one row per trial (columns in docs/DATA_DICTIONARY.md,
-"User-study tables"): subject, trial, turns, success, inputs, non_eligible and, for the
-component error analysis, speech_acts, ssre, wrong_da, pointing_acts, wrong_point,
-perceived_ok, im_non_eligible. The per-subject metrics are turns (mean per trial), success
-(share of trials) and system_accuracy (eligible share of the subject's HEL responses).
-
-- Learning effect: each subject's first K trials (default 3, the seed's) against the rest,
-  per metric. The paired differences (rest - first: negative turns = fewer turns later) are
-  tested for normality with Shapiro–Wilk; if normality
-  is not rejected at `alpha`, a paired t-test (effect size Cohen's d_z), else the Wilcoxon
-  signed-rank test (effect size: matched-pairs rank-biserial correlation). Subjects with K or
-  fewer trials are left out (listed in the report).
-- Baseline comparison (e.g. the HBATN system): Mann–Whitney U (two-sided) of the per-subject
-  values against the baseline's, with the rank-biserial correlation. The baseline is a table of
-  per-subject values (subject + metric columns), or, when only aggregates were published, a
-  mean and n per metric: then the baseline's n values are *assumed* uniformly distributed,
-  taken as the quantiles (i + 0.5) / n of the uniform distribution on [mean - w, mean + w]
-  (w = HALF_WIDTH, by default half the range of this study's per-subject values). The seed
-  made this assumption implicitly; the report states it.
-- Component errors (the seed's Table II), pooled over all trials: SSRE rate per speech act,
-  wrong-DA rate per speech act without SSRE, wrong-pointing rate per pointing act, system
-  accuracy, IM accuracy (eligible share of correctly perceived inputs) and the IM's
-  contribution to non-eligible responses (non-eligible responses to correctly perceived
-  inputs / all non-eligible responses).
-- Questionnaire (subject, item, construct, score): Cronbach's alpha per construct over the
-  subjects who answered every item of it, with Feldt's confidence interval (scipy.stats.f),
-  and item means.
-
-Outputs in DIR (built beside it and renamed into place): study.md, study.json, learning.png
-(box plots of the per-subject first-K and later values), baseline.png and questionnaire.png
-when those inputs are given. All statistics come from scipy.stats.
+"User-study tables"). Shapiro–Wilk then a paired t-test or Wilcoxon for the learning effect;
+Mann–Whitney U against a baseline (its per-subject values, or published aggregates *assumed*
+uniformly distributed, as the report states); the seed's Table II error rates; Cronbach's alpha
+with Feldt's interval. All statistics come from scipy.stats; docs/ARCHITECTURE.md, "study".
 """
 
 from __future__ import annotations

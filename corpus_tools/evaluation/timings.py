@@ -1,18 +1,8 @@
 """Where a rebuild spends its time: Snakemake's `benchmark:` files as one table and one bar plot.
 
-Every rule of the workflow writes `logs/<corpus>/benchmarks/<job>.tsv` (Snakemake's format: a
-header line, then one line per measured run with wall seconds `s`, peak resident memory
-`max_rss` in MB and `cpu_time` in seconds; `NA` where a run was too short to sample). This
-stage reads every such file of FOLDER and writes into --out:
-
-- `timings.csv`: one row per job (the file name without `.tsv`), its rule (the job name
-  without the seed / preset / stage suffix the workflow gives it), seconds, CPU seconds and
-  peak memory, slowest first;
-- `timings.md`: the same table, with per-rule sums and the sum over all jobs (with `-j2` the
-  wall time of the run is lower: two jobs run at a time);
-- `timings.png`: seconds per rule as a horizontal bar chart.
-
-The figures are measurements of one run on one machine, not a deterministic output.
+Reads every `<job>.tsv` of FOLDER (what each workflow rule writes to `logs/<corpus>/benchmarks/`)
+and writes `timings.csv`, `timings.md` (with per-rule sums) and `timings.png` into --out. The
+figures are measurements of one run on one machine, not a deterministic output.
 """
 
 from __future__ import annotations

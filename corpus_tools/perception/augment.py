@@ -1,33 +1,10 @@
 """Augment the training split of `da_examples` with nlpaug (val/test rows are never touched).
 
-Each training row gets `copies` augmented copies. A copy passes through the
-augmenters below in a fixed order, each applied with its own probability:
-
-- `synonym`: WordNet synonyms (nlpaug SynonymAug, POS tags derived from
-  WordNet itself); skipped with a log line when WordNet is not installed
-  (scripts/install_wordnet.sh installs it offline);
-- `homophone`: speech-recognition confusions, common words with an identical
-  pronunciation in the CMU pronouncing dictionary (nlpaug ReservedAug over
-  homophone groups of the training vocabulary: no -> know, there -> their);
-- `swap`, `delete`: random word order / dropped words (nlpaug RandomWordAug);
-- `spelling`: common misspellings (nlpaug SpellingAug, bundled dictionary);
-- `keyboard`: typing slips of neighbouring keys (nlpaug KeyboardAug);
-- `filler`: filled pauses of spontaneous speech ("uh", "um", "er", "hmm")
-  inserted between words;
-- `repeat`: restarts, a word or two said twice ("i need i need the cup");
-- `asr`: lower-casing and stripping punctuation, as ASR output comes.
-
-`filler`, `repeat` and `asr` imitate speech-recogniser output of spontaneous
-speech; a classifier trained with `train-da`'s normaliser removes some of this
-again (fillers, single-word repeats, punctuation), the two-word restarts and
-the hesitations it keeps ("hmm") remain.
-
-Copies that come out unchanged, duplicate another copy of the same row, or equal
-a val/test text are dropped, so nothing of the held-out splits reaches
-training. Augmented rows have `augmented=True`, `source_row` = position of their
-source row in the input table, and the source's label, session and split.
-Everything is seeded per (seed, row, copy): the same input, config and seed give
-the same table.
+Each training row gets `copies` copies, each passed through the augmenters in a fixed order with
+their own probabilities: synonym, homophone, swap, delete, spelling, keyboard, and the speech-like
+filler, repeat and asr. Copies that come out unchanged, repeat another or equal a val/test text
+are dropped; every draw is seeded per (seed, row, copy), so the same input, config and seed give
+the same table. The augmenters: docs/ARCHITECTURE.md, "Text normalisation and augmentation".
 """
 
 from __future__ import annotations

@@ -1,31 +1,10 @@
 """Classify utterances with a DA classifier folder written by `train-da`.
 
-`DAClassifier.load(folder)` loads only a complete `train-da` folder: every
-file's sha256 as recorded when it was published (`tables.verify_dir`), the
-weights from safetensors (no pickle, never the network) with exactly the keys
-and shapes the config's model has and finite values, a label map that is a
-bijection onto the classifier's outputs, and the normaliser if the model was
-trained on normalised text; anything else is one InputError. It then classifies
-texts in batches. A folder trained on normalised text holds the
-normaliser's settings (`textnorm.json`, see `corpus_tools.perception.textnorm`): every text
-is normalised the same way before it is classified, so raw transcripts can be
-passed as they come. Results are cached per distinct string (LRU), since
-callers such as the user simulator classify a finite pool of utterances many
-times.
-
-A folder trained with context (`train-da --dialogue-col --order-col`, see
-`context_strings`) holds `context.json` and classifies an utterance together
-with its previous turn, passed as a second input segment: `predict(texts,
-contexts)`, and `predict-da --input` derives the contexts from the same
-columns of the input table.
-
-CLI: `corpus-tools predict-da MODEL_DIR [TEXT ...] [--input FILE --text-col text --out FILE]`
-prints `label<TAB>text` lines, or writes the input table with `pred_label` and
-`pred_prob` columns to `--out` (Parquet or CSV by suffix). Printed text is made
-terminal-safe (`terminal_safe`: control characters, escape sequences, NUL and
-bidirectional overrides are shown escaped). An empty command-line text is
-refused; an empty or missing text in `--input` gets no label (null `pred_label`,
-NaN `pred_prob`, counted in a warning) rather than a guess.
+`DAClassifier.load` accepts only a complete, checksummed `train-da` folder (safetensors weights
+that fit the configured model, a bijective label map, its normaliser), else one InputError; texts
+are normalised as in training and, for a context-trained folder, read with their previous turn.
+`predict-da` prints `label<TAB>text` lines (terminal-safe) or writes the --input table with
+`pred_label` and `pred_prob` to --out. Details: docs/ARCHITECTURE.md, "The DA classifier".
 """
 
 from __future__ import annotations

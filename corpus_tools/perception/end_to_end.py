@@ -1,28 +1,10 @@
 """End-to-end perception: the simulator's clean intent -> a corpus utterance -> trained perception.
 
-`UtterancePool.from_moves` turns ELD's corpus utterances into templates
-indexed by (dialogue act, slots provided): the words naming the gold referents
-(`ref_*` columns; the inventory word, a synonym or a plural) become
-placeholders, so another goal's values can be put in. A gold slot that the
-words leave to a pointing gesture ("that one", "over there") is kept as a
-deictic slot: such a template is used only when the intent points at that
-very value. Utterances whose gold slot words cannot be found are left out.
-
-`UtterancePool.realise_text(intent, rng)` picks a template of the intent's DA
-and slot pattern (back-off: the same DA with the largest subsets of the
-slots, so a slot may go unsaid, never one invented; no template of the DA at
-all: the slot values alone) and fills in the intent's values, keeping each
-placeholder's surface kind (a synonym stays a synonym when the new value has
-one).
-
-`EndToEndPerception(pool, da_model_dir, extractor_dir)` is the environment's
-`perceive` hook: it realises the text, classifies it with the trained DA
-classifier (`predict.DAClassifier`) and reads the slots with the action
-extractor (`extractor.ActionExtractor`, fusing the intent's pointing), so the
-interaction manager sees realistic perception errors. The pool is finite, so
-results are cached per distinct string; `perceive_batch` (the batched
-environment's hook) classifies a batch's new strings in one call. Pointing and
-H-O actions pass through unchanged (their noise is `noise.PerceptionNoise`'s).
+`UtterancePool` turns ELD's corpus utterances into templates keyed by (dialogue act, slots
+provided) and realises an intent as one of them with the intent's values; `EndToEndPerception`,
+the environment's `perceive` hook, classifies that text with the trained `DAClassifier` and reads
+it with the `ActionExtractor`, so the interaction manager sees realistic perception errors.
+Templates, back-off and caching: docs/ARCHITECTURE.md, "End-to-end perception".
 """
 
 from __future__ import annotations

@@ -1,19 +1,11 @@
 """Action extractor: the type, attribute, location and object a move refers to.
 
-NLTK tokenisation and lemmatisation, a lexicon built from the scene inventory
-(synonyms and plural forms included) and extended from the training corpus's
-gold referents, and fusion with the pointing gesture of the same move: a
-deictic word ("that one", "over there") is resolved by what the speaker points
-at (docs/ARCHITECTURE.md, "perception"). The `extract` stage builds the lexicon on training sessions,
-runs the extractor over the moves table and scores per-slot precision, recall
-and F1 against the gold `ref_*` columns on held-out sessions.
-
-Two modes: the move-level extractor reads one move alone (scored against the
-explicit `ref_*`); the context mode (`ContextResolver`) also resolves what the
-move leaves to the dialogue so far ("it", "that one", "the other one", "the red
-one", "not there"): the latest object or place the previous moves of the task
-mentioned, showed, pointed at or opened, as perceived (never the task's target),
-scored against the intent-level `intent_*` (docs/ANNOTATION.md).
+NLTK tokenisation and lemmatisation, a lexicon from the scene inventory extended from the training
+sessions' gold referents, and fusion with the move's pointing. The move-level extractor is scored
+against `ref_*`; the context mode (`ContextResolver`) also resolves what the move leaves to the
+dialogue so far and is scored against `intent_*`. The `extract` stage builds the lexicon, runs the
+extractor over the moves table and scores it on the held-out sessions (docs/ARCHITECTURE.md,
+"The action extractor").
 """
 
 from __future__ import annotations

@@ -1,28 +1,11 @@
 """Text normalisation shared by DA training and prediction, so both see ASR-like text.
 
-Real transcripts come from a speech recogniser: lower-case, no punctuation, no
-cut-off word fragments, and fillers and backchannels spelt in many ways. A
-classifier trained on punctuated transcripts learns cues ("?" marks a check)
-that such input never carries. `normalise` maps both the training texts and
-the texts to classify onto one ASR-like form, in this order:
-
-1. lower-case;
-2. unify backchannel spellings ("uh-huh", "uh huh", "mm-hmm", "mhmm") to "mhm"
-   (before step 5, which would otherwise delete the "uh" of "uh huh");
-3. drop word fragments of self-repairs ("the green- the blue ball"): a
-   recogniser outputs words, not cut-offs;
-4. drop punctuation, apostrophes included ("that's" -> "thats", as ASR output
-   and hand transcripts often write it), and turn hyphens into spaces;
-5. drop filled pauses ("uh", "um", "er", "erm"): recognisers transcribe them
-   inconsistently and they carry no dialogue act;
-6. map spelling variants to one form ("ok" -> "okay", "colour" -> "color");
-7. collapse immediate word repetitions ("the the", "mean mean"), which the
-   removal of fillers and fragments also leaves behind.
-
-The settings live in `TextNormConfig`; `train-da` stores them as
-`{"corpus_tools_normalise": {...}}` in `textnorm.json` of the model folder and
-`predict.DAClassifier.load` reads them back, so prediction applies exactly the
-normalisation the model was trained with.
+`normalise` maps the training texts and the texts to classify onto one recogniser-like form
+(lower-case, one backchannel spelling, no fragments, punctuation or filled pauses, one spelling
+variant, no immediate repetitions), so a classifier never learns cues such as "?" that speech
+recogniser output lacks. `train-da` stores the `TextNormConfig` in the model folder's
+`textnorm.json` and `DAClassifier.load` reads it back. The steps, in order: docs/ARCHITECTURE.md,
+"Text normalisation and augmentation".
 """
 
 from __future__ import annotations

@@ -1,51 +1,11 @@
 """Train the ALBERT dialogue-act classifier on any (text, label) table.
 
-Input: a Parquet or CSV table with a text and a label column. With a split
-column (train/val/test) that split is used; without one (or with it empty) an
-80/10/10 split stratified by label is made here. With `--dialogue-col` and
-`--order-col` (and optionally `--speaker-col`) the classifier is context-aware:
-each utterance is read together with the previous turn of its dialogue as a
-second input segment ("other <previous text>", see
-`corpus_tools.perception.classifier.context_strings`), a split made here keeps
-every dialogue on one side, and the folder records the columns in
-`context.json`; without them the model reads the utterance alone (the paper's
-protocol). Refused (`prepare_table`):
-non-text values, more than MAX_MISSING_SHARE rows without a text or label (fewer
-are dropped with a warning), labels differing only in case or surrounding
-spaces, labels absent from the training split, more than MAX_LABELS labels, or
-fewer than two labels with two training rows. The default `tiny` backbone is
-a randomly initialised `AlbertForSequenceClassification` sized for a CPU, with
-a SentencePiece unigram tokenizer trained on the training texts only; a local
-folder holding a pretrained ALBERT (and its tokenizer) may be named instead.
-The model hub is never contacted: a name that is not a local folder or cached
-model is an input error.
-
-Texts are normalised to an ASR-like form first (`corpus_tools.perception.textnorm`:
-lower-case, no punctuation, fragments, fillers or immediate repetitions), the
-same for training, validation, test and the baseline; the settings are saved in
-the model folder (`textnorm.json`) and `predict` applies them to every text it
-classifies, so the model is usable on speech-recogniser output and never
-learns cues (such as "?") that such output lacks. `normalise: false` trains
-on the texts as they are.
-
-Training: every split is tokenised once; batches are drawn from shuffled
-windows of rows sorted by length and padded to their own longest row (little
-padding: utterances are short); AdamW (torch's fused kernel: one call a step)
-with a linear warm-up and decay over a step budget (`max_steps`, at most
-`epochs` passes over the rows); validation macro-F1 (then accuracy) every
-`eval_every` steps on the tokenised validation split, early stopping after
-`patience` validations without progress, and the best weights (kept in
-memory) are restored; one torch thread by default; seeded (same table, config
-and seed: byte-identical folder).
-
-Output folder (`tables.staged_dir`: built beside the target, renamed into
-place; `--out` must be new, empty or an earlier train-da folder):
-the model and tokenizer (`save_pretrained`, safetensors, label2id/id2label in
-config.json), `textnorm.json` (when normalising), `metrics.json` (test accuracy, macro-F1, per-class P/R/F1,
-confusion matrix, sizes, steps and epochs run and of the best validation, validation
-history, wall time, baseline), `baseline.json`
-(TF-IDF word 1-2-grams + char 2-5-grams with logistic regression, same split)
-and `confusion_matrix.png`.
+Input: a Parquet or CSV table with a text and a label column and optionally a split column
+(without one, an 80/10/10 split stratified by label); --dialogue-col and --order-col make the
+classifier read each utterance with its previous turn. Texts are normalised to an ASR-like form.
+The default `tiny` backbone is trained from scratch for a CPU, a local pretrained ALBERT may be
+named instead, and the model hub is never contacted. Same table, config and seed: byte-identical
+folder. Refusals, training and outputs: docs/ARCHITECTURE.md, "The DA classifier".
 """
 
 from __future__ import annotations

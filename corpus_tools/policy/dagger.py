@@ -1,27 +1,10 @@
 """DAgger warm-up of the HEL network (Ross et al. 2011, as in the seed).
 
-One DAgger *episode* (the seed's term; an iteration of the algorithm) =
-
-  1. collect `rollouts` dialogues in the environment (at most `env.max_turns` = 25 turns each)
-     with the error module on (HEL's belief: MATCH -> MISMATCH in 25 % of the applicable updates). At each
-     turn the executed action is the expert's with probability beta_i, else the agent's
-     (greedy network); the expert's action on the visited observation is *recorded* either way;
-  2. aggregate: D <- D + {(obs, expert action)} of those turns;
-  3. train the network on D for `epochs` epochs (cross-entropy of its outputs as logits,
-     Adam, minibatches), continuing from the previous episode's weights;
-  4. save the network as checkpoint `ckpt_XX` (XX = episode, from 01) and evaluate it greedily
-     on a fixed set of `eval_rollouts` dialogues (the evaluations of all episodes run together
-     after the last one: they do not feed back into training).
-
-beta_i = beta0 * beta_decay ** (i - 1): by default 0 from episode 1 on, the seed's wording
-("expert actions recorded, not executed"): the agent always drives, starting from its random
-initial weights; beta0 = 1 gives the classic DAgger start (the expert drives episode 1). The
-seed runs 25 episodes and starts DQN from the policy after episode 10.
-
-Per-episode metrics (`HISTORY_COLUMNS`): loss (mean cross-entropy of the episode's last
-epoch), rollout success / turns / reward of the dialogues collected, expert agreement (share
-of the collected turns where the agent's greedy action equals the expert's), dataset size,
-training accuracy on D, and the same statistics for the checkpoint's greedy evaluation.
+One DAgger *episode* (the seed's term; an iteration of the algorithm) collects `rollouts`
+dialogues with the error module on, records the expert's action on every visited observation,
+aggregates them into D, retrains the network on D and saves checkpoint `ckpt_XX`, whose greedy
+evaluations run together after the last episode. By default the agent always drives (beta0 = 0,
+the seed's "expert actions recorded, not executed"). Details: docs/ARCHITECTURE.md, "DAgger".
 """
 
 from __future__ import annotations

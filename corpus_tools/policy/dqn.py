@@ -1,70 +1,10 @@
 """DQN for the HEL interaction manager (Mnih et al. 2013), one readable file in CleanRL's manner.
 
-    y      = r + gamma * (1 - done) * max_a' q_target(s', a')      (a' over legal actions if `masked`)
-    loss   = mean( L(q(s, a) - y) )      L = squared error (paper preset) or Huber (alternative)
-           + margin_weight * mean( max_a [q(s, a) + margin * (a != a_E)] - q(s, a_E) )
-             (optional: the large-margin term of DQfD, Hester et al. 2018, with a_E the corpus
-              expert's action on the replayed state s; 0 in the paper's wording)
-    acting = epsilon-greedy on q(s, .); epsilon falls linearly from eps_start to eps_end over
-             the first eps_decay_episodes episodes (episode e: epsilon(e)), then stays at eps_end
-
-The policy and target networks start from a checkpoint (the DAgger policy after episode
-10, `dagger.py`) or from random weights (the cold-start ablation). A DAgger network's
-outputs are cross-entropy logits (about +10 for the expert's action, -10 for others), not
-returns (about -4 here): bootstrapping from them makes every non-terminal action look
-better than succeeding (-1 + 0.9 * 10 > +2). So a checkpoint's output layer is first
-rescaled, q0 = logit_scale * logits + value_offset, which keeps its greedy policy
-(logit_scale > 0) and puts its outputs on the scale of returns (value_offset default: the
-warm-start policy's mean return on the initial evaluation); logit_scale = 1 and
-value_offset = 0 give the raw initialisation.
-
-Transitions (s, a, r, s', done) go to a replay memory of preallocated torch ring buffers;
-minibatches are index draws from a seeded torch generator. `done` is True only on success
-(termination); a dialogue cut at M turns is a time limit, so its last transition bootstraps
-from s' (its reward already holds the -2r penalty). The reward and preconditions are the
-environment's (the paper's: -r per turn, +2r success, -2r at M turns, -Z for an illegal action).
-
-Rollouts run on `BatchedFindTaskEnv`; an *episode* is one dialogue.
-- Per-episode schedules (paper, cold): the policy changes only at an optimisation every C
-  episodes, so the C episodes of a phase (or what remains of `episodes`) are played together
-  in one batched environment without autoreset, each to its end. Episode e (0-based, counted
-  over the whole run: e = the number of episodes of earlier phases plus its slot in the
-  phase) explores with epsilon(e), i.e. with the rate the sequential loop gives an episode that
-  starts after e finished ones. Its transitions enter the replay memory turn by turn, all
-  slots of a turn together; then the phase's episode events run in order (optimisation at
-  e % C == 0, target copy, metrics window, evaluation, checkpoint).
-- Per-step schedule (alternative): `n_envs` = 100 dialogues stepped together with autoreset;
-  episodes are counted in the order they end, and epsilon follows that count.
-Each optimisation draws its K minibatches and their dropout masks at once (the masks generated
-MASK_PIECE_STEPS steps at a time, as they are needed: the same draws), computes their TD
-targets in one pass of the (frozen) target network over the distinct transitions drawn that
-this target has not valued yet (the replay memory keeps each row's max_a' q_target(s', a') until
-the next target copy or until the row is replaced: the same values, computed once; the corpus
-expert's action on each state, for the margin term, was stored with the transition by the
-rollout that visited it), then runs the K gradient steps (`td_updates`: the loss's gradient with respect to
-q written out, the network's backward pass and Adam in `qnet.QNetTrainer`, numpy, no autograd); the
-K losses are computed at once from the outputs the steps saw and stay tensors until a metrics
-window reads them.
-
-Schedules (`DQNConfig`):
-- paper: every C = 500 finished episodes run K = 500 minibatch updates (batch 128, Adam
-  1e-3, squared TD error plus the margin term with weight 1, gamma 0.9, no clipping); copy the policy network into the target
-  network every mC = 2000 episodes; 6,000 episodes; epsilon 0.3 -> 0.02 over the first
-  3,000; unmasked argmax. Replay capacity 50,000 transitions: at 8 to 12 turns per training
-  dialogue it fills between episodes 4,000 and 6,000 and then replaces the oldest
-  transitions, about where the seed saw the degradation. With a target frozen for mC
-  episodes, each block of 2,000 episodes is one Bellman backup: three in 6,000 episodes.
-- alternative (ours): one update every 4 transitions, Huber loss, target copy every 1,000
-  transitions, masked argmax (acting and target), Adam 5e-4 with gradient clipping at 10.
-- cold: the paper preset from random weights, 10,000 episodes.
-
-Why a margin (`margin_weight`, `margin`): a warm start knows the value of the expert's action
-only. The first optimisation phase pulls the visited (s, a_E) values down to the real returns
-while the values of actions the expert never takes stay where the rescaling put them, so the
-argmax flips to untried actions and the warm start is lost (measured: greedy success 0.0-0.07
-after the first phase on the paper corpus, all seeds). DQfD's large-margin term keeps q(s, a_E)
-at least `margin` above the other actions unless the TD error argues otherwise. It needs the
-expert (`train_dqn(expert=...)`), which DAgger queried on the same states.
+TD targets from a frozen target network, squared-error or Huber loss, and optionally DQfD's
+large-margin term towards the corpus expert (the `paper` preset uses it: without it the warm start
+collapses in the first optimisation phase); epsilon-greedy rollouts on `BatchedFindTaskEnv`. A
+DAgger checkpoint's logits are first rescaled to the scale of returns. Presets paper, alternative
+and cold (`DQNConfig`); the equations, schedules and why: docs/ARCHITECTURE.md, "DQN".
 """
 
 from __future__ import annotations

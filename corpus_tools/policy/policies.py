@@ -1,18 +1,10 @@
 """HEL policies over environment observations: random, hand-written rules, corpus expert, Q-network.
 
-Every policy has `name` and `act(obs [B, obs_dim], mask [B, n_actions], rng) -> [B] int`.
-`obs` is `env.ObservationLayout`'s encoding (IM state O_T, L, O + the perceived user act);
-`mask` is the environment's `action_mask` (1 where the action's preconditions hold).
-
-- `RandomPolicy`: the seed's random baseline, uniform over *all* HEL actions (illegal ones
-  included: the environment charges them -Z). `masked=True` draws among legal ones instead.
-- `RulePolicy`: a hand-written stand-in for the HBATN baseline; it reads the state and the
-  user act from the observation (rules in its docstring).
-- `CorpusExpert`: HEL's most frequent corpus action for the same (state, user act) key, with
-  back-off full key -> (state, DA) -> (state) -> RulePolicy; what DAgger imitates.
-- `QPolicy`: greedy over a `qnet.QNetwork`'s outputs, masked or not (`masked`).
-
-`load_policy("random" | "rule" | "expert:PATH" | "qnet:PATH")` builds one from a short spec.
+Every policy has `name` and `act(obs [B, obs_dim], mask [B, n_actions], rng) -> [B] int`, `obs`
+being `dialogue.features.ObservationLayout`'s encoding and `mask` the environment's `action_mask`.
+`load_policy("random" | "rule" | "expert:PATH" | "qnet:PATH")` builds one from a short spec;
+`evaluate_together` plays the greedy evaluations of many networks in one env. The policies:
+docs/ARCHITECTURE.md, "policy".
 """
 
 from __future__ import annotations

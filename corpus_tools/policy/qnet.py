@@ -1,16 +1,10 @@
 """The HEL Q-network of the seed: two fully connected layers, dropout 0.1, an output layer (ReLU hidden).
 
-    q(s, ·) = W3 · drop(relu(W2 · drop(relu(W1 · s + b1)) + b2)) + b3
-
-drop(h) = h * m / (1 - p), m ~ Bernoulli(1 - p), in training; the identity in evaluation. The
-trainers draw the masks of a whole burst of gradient steps from one generator (`dropout_masks`;
-`dropout_mask_chunks` gives the same masks a few steps at a time) and step the network with
-`QNetTrainer`: its backward pass and Adam written out in numpy, without autograd.
-
-Used as a classifier over HEL actions by DAgger (cross-entropy on expert labels) and as
-a Q-function by DQN. Saved as safetensors + JSON config (no pickle); the config records the
-sha256 of the weights, and `load` refuses a folder whose weights differ from it, do not fit the
-configured network exactly, or hold NaN/inf values.
+Used as a classifier over HEL actions by DAgger and as a Q-function by DQN. `QNetTrainer` steps it
+with its backward pass and Adam written out in numpy (no autograd), on dropout masks drawn for a
+burst of steps at once (`dropout_masks`, `dropout_mask_chunks`). Saved as safetensors + JSON
+config recording the weights' sha256; `load` refuses a folder that does not match it exactly or
+holds NaN/inf values. Details: docs/ARCHITECTURE.md, "policy".
 """
 
 from __future__ import annotations

@@ -1,24 +1,11 @@
 """Train the HEL interaction manager: DAgger warm-up from the corpus expert, or DQN.
 
-    corpus-tools train-policy --algo dagger --tables DIR --out DIR [--simulator MODEL_DIR]
-    corpus-tools train-policy --algo dqn --init DAGGER_OUT_OR_CKPT --out DIR [--preset paper|alternative]
-    corpus-tools train-policy --algo dqn --preset cold --out DIR
-
-dagger: replays the tables (moves, tasks) into the corpus expert (saved as expert.json),
-runs DAgger (`dagger.DAggerConfig`) against the user simulator (the behaviour-cloned one
-from --simulator, else the rule-based ELD) and writes ckpt_01 .. ckpt_25, metrics.json /
-metrics.csv and the training curves (loss.png, success_turns.png).
-
-dqn: starts from --init (a checkpoint folder, or a DAgger output folder: its checkpoint of
-the `init_episode` that DAgger run was configured with, 10 by default) or from random weights (--preset cold), trains
-with `dqn.DQNConfig` and writes ckpt_XXXXX every checkpoint_every episodes, final/ (the
-last network), metrics.json / metrics.csv (windows), episodes.csv and the curves
-(loss_reward.png, success_turns.png). With --tables the windows also report agreement
-with the corpus expert.
-
---config YAML: `inventory:` plus a `dagger:` or `dqn:` section (keys of the dataclass,
-`env:` a nested mapping of env.EnvConfig); --seed / --episodes override it. Outputs are
-built in a temporary folder next to --out and moved into place at the end.
+dagger: replays --tables into the corpus expert and runs DAgger against the user simulator
+(--simulator, else the rule-based ELD). dqn: starts from --init (a checkpoint folder, or a DAgger
+output folder's checkpoint of its `init_episode`) or from random weights (--preset cold).
+--config YAML: `inventory:` plus a `dagger:` or `dqn:` section; --seed / --episodes override it.
+Outputs are built beside --out and moved into place; what each writes: docs/ARCHITECTURE.md,
+"train-policy".
 """
 
 from __future__ import annotations

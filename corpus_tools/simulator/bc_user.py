@@ -1,29 +1,10 @@
 """Fit the behaviour-cloned ELD user simulator: ELD's context -> ELD's next multimodal act.
 
-The corpus replay (`replay.replay_corpus`) gives one row per turn: ELD's
-context as `usermodel.FeatureLayout` features and the head targets of ELD's
-act (DA incl. silence, the three slots ELD provides, pointing class, H-O
-action). Sessions are split (seeded): 20 % held out for the reported metrics,
-and a validation part of the training sessions for early stopping on its
-log-likelihood, so the held-out numbers are not selected on. The training
-rows get synthetic misunderstandings (`misunderstand.synthesize`).
-
-The model is a small MLP (shared ReLU trunk, one linear output layer holding
-the logits of every head), trained with Adam on one torch thread, seeded.
-`BCUser` runs it in numpy (no torch at inference), so the environment stays
-fast; it implements the `usermodel.UserPolicy` protocol.
-
-Output folder (built in a temporary folder beside it, then renamed into place):
-
-    model.safetensors  trunk and output weights (float32)
-    config.json        feature layout, heads, hidden sizes, inventory (+ hash), split, config
-    metrics.json       held-out accuracy and mean log-likelihood per head for the model, a
-                       majority baseline and a bigram baseline (conditional on HEL's previous
-                       act only; both counted on the real training + validation rows, smoothed),
-                       counts, the augmentation's counts, training history
-
-CLI: `corpus-tools fit-simulator --tables DIR --out MODEL_DIR [--config YAML] [--seed S]
-[--epochs N] [--misunderstanding-ratio R]` (YAML section `simulator:` = SimulatorConfig).
+A small MLP fit on the corpus replay's turns, split by the corpus's session split (train fits, val
+stops early, test gives the reported metrics), with synthetic misunderstandings added to the
+training rows. `BCUser` runs it in numpy (no torch at inference) and implements
+`usermodel.UserPolicy`. The folder holds `model.safetensors`, `config.json` and `metrics.json`
+(held-out metrics beside majority and bigram baselines); docs/ARCHITECTURE.md, "simulator".
 """
 
 from __future__ import annotations

@@ -1,22 +1,9 @@
 """Synthetic misunderstandings: counterfactual training rows for the user simulator.
 
-A corpus holds few turns where HEL refers to the wrong thing, so a simulator
-cloned from it hardly knows how ELD reacts when HEL verifies, opens or shows
-something that is not ELD's. The augmentation is data-driven:
-
-1. take the corpus contexts where HEL's last action referred to something that
-   *matched* ELD's side (a verified type, a verified or opened location, a
-   shown or handed-over object: `ref = match`);
-2. flip them to a misunderstanding: the referent feature becomes `mismatch`
-   (the user's context holds only what HEL expressed, so nothing else changes);
-3. draw ELD's reaction from the corpus's own reactions to *real* mismatches
-   after the same HEL action: the head targets (DA, slots, pointing, H-O) of a
-   uniformly drawn real mismatch row, so their joint distribution is the
-   empirical one.
-
-Only HEL actions that have both matching contexts and real mismatch reactions
-take part. The number of rows added is `round(ratio * eligible contexts)`,
-the contexts drawn without replacement (with replacement when ratio > 1).
+A corpus holds few turns where HEL refers to the wrong thing, so a simulator cloned from it hardly
+knows how ELD reacts to one. `synthesize` flips corpus contexts where HEL's referent matched ELD's
+side to a mismatch and gives each the reaction of a real mismatch row after the same HEL action,
+drawn from the corpus (docs/ARCHITECTURE.md, "simulator").
 """
 
 from __future__ import annotations

@@ -1,26 +1,11 @@
 """The user-model interface: ELD's context as a feature vector, ELD's act as four output heads.
 
-The environment asks a `UserPolicy` for head probabilities on every possible
-context vector once (`HeadTable`: the context takes `FeatureLayout.n_contexts`
-values), samples the heads per turn from that table and `realise`s them into a
-clean Intent. `HeadTable.shared` keeps recently built tables (read-only) keyed
-by the content of what determines them, so the many environments of an
-evaluation or a training run with the same user build the table once.
-The corpus replay writes the same context vectors and head targets, so a
-behaviour-cloned simulator fit on the replay is a drop-in `UserPolicy`.
-
-Context features (`FeatureLayout`, default inventory: 44 floats, one-hot blocks):
-
-    [0:10)   hel_last   HEL's last action id 0..8 (an illegal action counts as acknowledge), 9 = none (start)
-    [10:19)  state      IM state from ELD's side: O_T, L, O, each (unknown, match, mismatch)
-    [19:22)  provided   ELD has already given: type, attribute, location (speech or pointing)
-    [22:35)  prev_da    ELD's previous dialogue act: the 12 inventory tags, 12 = none (silence / start)
-    [35:38)  ref        HEL's last referent (type / location / object) vs ELD's goal: none, match, mismatch
-    [38:44)  turn       turn index bucket: 0, 1, 2, 3-4, 5-7, 8+
-
-Heads (`USER_HEADS`): `da` (tags + none = silence), `slots` (three Bernoullis:
-provides type / attribute / location), `point` (none / at ELD's believed
-location / at the goal object / elsewhere), `ho` (none + the H-O actions).
+The environment asks a `UserPolicy` for head probabilities on every possible context once
+(`HeadTable`, shared read-only by environments with the same user), samples the heads per turn
+and realises them into a clean intent. The corpus replay writes the same context vectors
+(`dialogue.features.FeatureLayout`) and head targets (`USER_HEADS`), so a behaviour-cloned
+simulator is a drop-in `UserPolicy`; `RuleUser` is the hand-written one. docs/ARCHITECTURE.md,
+"simulator".
 """
 
 from __future__ import annotations

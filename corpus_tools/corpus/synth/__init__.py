@@ -1,39 +1,16 @@
-"""Generate a synthetic Find-task corpus (ELD asks HEL for an object) as ELAN .eaf files.
+"""Generate a synthetic Find-task corpus (ELD asks HEL for an object) as ELAN .eaf or Anvil files.
 
-The real corpus is not public, so this stage writes annotation files in the
-project's raw convention (tiers `{speaker}-utt/-da/-ref/-point/-ho` and
-`task`) from a seeded generative model of the interaction. It is a model of
-people, not of templates: ELD may know where the object is or only guess
-(wrong guesses get corrected after HEL looks), either side may take the
-initiative, HEL mishears or guesses a colour and gets corrected (after a
-failed search for a misheard word it asks to confirm a confusable one), words vary
-(synonyms, fillers, false starts, repairs, ellipsis, deixis with pointing),
-and the same words carry different dialogue acts in different contexts, with
-a configurable rate of annotation noise. The wording is realised from a small
-grammar (`expand`: alternatives and optional parts) with a long tail: each
-session's speakers have an `Idiolect` (verbosity, fillers, discourse markers,
-preferred phrasings, how they address each other), ELD adds reasons,
-narratives and off-task remarks, both sides repair what they did not hear,
-descriptors and sub-locations outside the inventory appear ("the big tea mug",
-"the top drawer"), and disfluency clusters where ELD searches her memory or
-corrects. The acts of ambiguous forms follow the context (docs/ANNOTATION.md,
-"Spoken-interaction conventions"), and annotation noise is higher for short and
-long turns. The `{speaker}-utt` tier holds recogniser-like output (`recognise`:
-confusable words substituted at `p_asr_error`), the clean transcript is kept in
-`{speaker}-utt-clean`. The `{speaker}-ref` tier follows the annotation rule of
-`corpus_tools.corpus.reftier` (explicit referents `key=value`, those resolved from the
-context `key~value`). Each session draws from numpy Generators seeded from (seed,
-session index), so the same seed and configuration give byte-identical files. Besides
-the files the stage writes `synth_report.json` with the corpus statistics the design
-calibrates against; `generate_corpus` returns the ground truth in memory for tests.
+The real corpus is not public, so this stage writes annotation files in the project's raw
+convention from a seeded generative model of the interaction (a model of people, not of templates;
+docs/ARCHITECTURE.md, "The synthetic generator"). Same seed and configuration, byte-identical files.
 
     corpus-tools synth --out DIR [--sessions N --seed S | --preset fixture|paper|ood] [--config YAML]
 
-The package: `config` (SynthConfig, presets), `truth` (Session, Task, Move), `bank` (the phrase
-banks of corpus_tools/data/synth/phrases.yaml), `talk` (realisation), `task_state`, `eld`, `hel`
-(one task: the shared state and the two speakers' turns), `timing`, `noise` (annotation noise and
-recognition), `generate` (sessions and the corpus), `layout` (tiers), `report`, `cli` (this stage).
-Names are imported from their module on first use, so importing `config` alone stays light.
+Modules: `config` (SynthConfig, presets), `truth` (Session, Task, Move), `bank` (the phrase banks of
+corpus_tools/data/synth/phrases.yaml), `talk` (realisation), `task_state`, `eld`, `hel` (one task:
+the shared state and the two speakers' turns), `timing`, `noise` (annotation noise and recognition),
+`generate`, `layout` (tiers), `report`, `cli` (this stage). Names are imported on first use, so
+importing `config` alone stays light.
 """
 
 from __future__ import annotations

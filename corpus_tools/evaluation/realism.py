@@ -44,7 +44,7 @@ def load_utterances(tables_dir: str | Path) -> pd.DataFrame:
 
 
 def split_sessions(session_ids: pd.Series, test_share: float = TEST_SHARE, seed: int = SPLIT_SEED) -> set[str]:
-    """The test sessions: a seeded permutation of the sorted ids, the last `test_share` of it."""
+    """The test sessions: a seeded permutation of the sorted ids, its first `test_share`."""
     ids = sorted(set(session_ids))
     order = np.random.default_rng(seed).permutation(len(ids))
     n_test = max(1, round(test_share * len(ids))) if len(ids) > 1 else 0

@@ -17,7 +17,7 @@ from scipy import stats
 from corpus_tools.cli import main
 from corpus_tools.core.tables import MARKER
 from corpus_tools.env.noise import NoiseTally
-from corpus_tools.evaluation.evaluate import RunLog
+from corpus_tools.evaluation.runlog import RunLog
 from corpus_tools.evaluation.study import (
     StudyConfig,
     analyse,

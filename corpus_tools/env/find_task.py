@@ -752,6 +752,35 @@ class BatchedFindTaskEnv:
                 "success": success.copy(), "illegal": illegal.copy(), "turn": self.turn.copy()}
 
 
+# --------------------------------------------------------------------------- names of codes
+
+class CodeNames:
+    """The names behind a batched env's codes, as `FindTaskEnv`'s info and the MCAP records show
+    them (the inventory's tables looked up once)."""
+
+    def __init__(self, inventory: Inventory) -> None:
+        self.inventory = inventory
+        self.objects = inventory.objects
+        self._referents = [rules.referent_values(a, inventory) for a in range(N_ACTIONS + 1)]
+
+    def hypotheses(self, codes: Sequence[int]) -> Hypotheses:
+        """HEL's hypotheses (type, attribute, location, object in hand; -1 = none) as names."""
+        inv = self.inventory
+        t, a, loc, obj = codes
+        return Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
+                          inv.locations[loc] if loc >= 0 else None, self.objects[obj] if obj >= 0 else None)
+
+    def target(self, action: int, target: int) -> str | None:
+        """The referent of HEL's action (`info["hel_target"]`; -1 = none) as a name."""
+        return None if target < 0 else self._referents[action][target]
+
+    def goal(self, env: BatchedFindTaskEnv, row: int) -> Goal:
+        """The goal of slot `row`'s episode."""
+        inv = self.inventory
+        return Goal(self.objects[int(env.goal_obj[row])], inv.types[int(env.goal_type[row])],
+                    inv.attributes[int(env.goal_attr[row])], inv.locations[int(env.goal_loc[row])])
+
+
 # --------------------------------------------------------------------------- single environment
 
 class FindTaskEnv(gymnasium.Env):
@@ -787,8 +816,7 @@ class FindTaskEnv(gymnasium.Env):
         self._seeded = False
         self.goal: Goal | None = None
         self.scene: Scene | None = None
-        self._objects = inv.objects
-        self._referents = [rules.referent_values(a, inv) for a in range(N_ACTIONS + 1)]
+        self._names = CodeNames(inv)
 
     def _batch_hook(self, codes: IntentCodes, rng: np.random.Generator) -> IntentCodes:
         assert self.perceive is not None
@@ -801,11 +829,9 @@ class FindTaskEnv(gymnasium.Env):
             self._seeded = True
         else:
             obs, _ = self.batch.restart(np.array([0]))
-        b, inv = self.batch, self.inventory
-        objs = self._objects
+        b, inv, objs = self.batch, self.inventory, self._names.objects
         self.scene = Scene(tuple(inv.locations), tuple(tuple(objs[c] for c in row) for row in b.objects[0]))
-        self.goal = Goal(objs[int(b.goal_obj[0])], inv.types[int(b.goal_type[0])],
-                         inv.attributes[int(b.goal_attr[0])], inv.locations[int(b.goal_loc[0])])
+        self.goal = self._names.goal(b, 0)
         return obs[0], self._single_info(False, False)
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -820,21 +846,18 @@ class FindTaskEnv(gymnasium.Env):
 
     def _single_info(self, success: bool, illegal: bool) -> dict:
         """The info dict, read from the batch of one's current arrays."""
-        b, inv, c, objs = self.batch, self.inventory, self.codec, self._objects
+        b, inv, c = self.batch, self.inventory, self.codec
         true = b.true_state(slice(None))[0]
         state = true if self.config.state == "oracle" else b.state[0]
-        t, a, loc, obj = b.hyp[0].tolist()
-        hyp = Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
-                         inv.locations[loc] if loc >= 0 else None, objs[obj] if obj >= 0 else None)
         last = int(b.last_hel[0])
-        tgt = int(b.hel_target[0])
         return {"action_mask": action_masks(state[None, :])[0],
                 "clean_intent": c.decode([x[0] for x in b._clean]),
                 "perceived_intent": c.decode([x[0] for x in b._perceived]),
                 "state": tuple(state.tolist()), "true_state": tuple(true.tolist()),
-                "clean_state": tuple(b.clean_state[0].tolist()), "hypotheses": hyp,
+                "clean_state": tuple(b.clean_state[0].tolist()),
+                "hypotheses": self._names.hypotheses(b.hyp[0].tolist()),
                 "goal": self.goal, "believed_location": inv.locations[int(b.belief[0])],
                 "scene": self.scene, "turn": int(b.turn[0]), "success": success,
                 "illegal": illegal, "hel_action": last,
-                "hel_target": None if tgt < 0 else self._referents[last][tgt],
+                "hel_target": self._names.target(last, int(b.hel_target[0])),
                 "injected": tuple(v for v, f in zip(("O_T", "L", "O"), b.injected[0].tolist(), strict=True) if f)}

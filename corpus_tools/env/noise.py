@@ -212,6 +212,14 @@ NOISE_PRESETS: dict[str, tuple[float, float, float]] = {
 NOISE_KINDS = ("ssre", "wrong_da", "wrong_pointing")
 
 
+def injected_kinds(flags: Sequence[np.ndarray] | None, row: int) -> tuple[str, ...]:
+    """The NOISE_KINDS whose flags (`NoisyPerception.last_flags`: ssre, wrong_da, wrong_point) are
+    set in `row`; () for no flags (no act was perceived)."""
+    if flags is None:
+        return ()
+    return tuple(k for k, f in zip(NOISE_KINDS, flags, strict=True) if f[row])
+
+
 _U_SSRE, _U_WRONG_DA, _U_WRONG_POINT = (NOISE_UNIFORMS.index(k) for k in ("ssre", "wrong_da", "wrong_point"))
 
 
@@ -293,5 +301,5 @@ class NoisyPerception:
         u = rng.random((1, N_NOISE_UNIFORMS))
         codes = self.codec.encode(clean)
         flags = self._flags(np.array([codes[0]]), np.array([codes[5]]), u)
-        self.last_kinds = tuple(k for k, f in zip(NOISE_KINDS, flags, strict=True) if f[0])
+        self.last_kinds = injected_kinds(flags, 0)
         return self.noise.corrupt_u(clean, u[0].tolist())

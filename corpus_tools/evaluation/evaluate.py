@@ -110,13 +110,14 @@ from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
 from corpus_tools.env.noise import (
     NOISE_PRESETS,
-    NoiseTally,
     NoisyPerception,
     with_noise,
 )
+from corpus_tools.env.rollout import rollout
 from corpus_tools.evaluation.record import record_episodes
+from corpus_tools.evaluation.runlog import RunLog, RunLogger
 from corpus_tools.evaluation.study import simulate_subjects
-from corpus_tools.policy.policies import CorpusExpert, ObsCodec, ObsFields
+from corpus_tools.policy.policies import CorpusExpert, ObsCodec, ObsFields, group_actor
 from corpus_tools.simulator.usermodel import UserPolicy, load_user
 
 if TYPE_CHECKING:
@@ -213,25 +214,6 @@ def episode_seeds(eval_seed: int, run: int, episodes: int) -> list[int]:
 
 # --------------------------------------------------------------------------- one run
 
-@dataclass
-class RunLog:
-    """What one run recorded: per HEL response (eligible, input perceived correctly, illegal),
-    per episode (success, turns, return), the noise tally and the observation keys HEL acted on
-    with their counts (`CorpusExpert.keys`; empty where the caller did not ask for them)."""
-
-    eligible: np.ndarray
-    agree: np.ndarray
-    perceived_ok: np.ndarray
-    illegal: np.ndarray
-    actions: np.ndarray
-    success: np.ndarray
-    turns: np.ndarray
-    reward: np.ndarray
-    errors: dict[str, int]
-    keys: dict[int, int]
-    tally: NoiseTally = field(default_factory=NoiseTally)
-
-
 def _ratio(num: float, den: float) -> float:
     return float(num / den) if den else float("nan")
 
@@ -253,23 +235,6 @@ def summarise(run: RunLog) -> dict[str, float]:
             "illegal_rate": _ratio(run.illegal.sum(), len(run.illegal)),
             "reward": float(np.mean(run.reward)),
             "perceived_correctly": _ratio(ok.sum(), len(ok))}
-
-
-#: The counts behind da_error_rate and slot_error_rate (`perception_error_counts`), in order.
-ERROR_COUNTS = ("speech", "da", "acts", "slots")
-
-
-def perception_error_counts(clean: IntentCodes, perceived: IntentCodes, group: np.ndarray,
-                            n_groups: int) -> np.ndarray:
-    """Per group of acts (`group`: each act's group index), int [n_groups, 4] with the columns
-    ERROR_COUNTS: speech acts, those whose DA changed, acts, those whose speech slots (type,
-    attribute, location, object) changed."""
-    slots = np.zeros(len(clean.da), bool)
-    for c, p in zip(clean[1:5], perceived[1:5], strict=True):
-        slots |= c != p
-    speech = clean.da >= 0
-    flags = (speech, speech & (clean.da != perceived.da), np.ones(len(clean.da), bool), slots)
-    return np.stack([np.bincount(group[f], minlength=n_groups) for f in flags], axis=1)
 
 
 def condition_hook(condition: str, perception: NoisyPerception, end_to_end: EndToEndPerception | None):
@@ -322,55 +287,11 @@ def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfi
     env = BatchedFindTaskEnv(sum(sizes), dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0),
                              inv, user, perceive=[condition_hook(condition, p, end_to_end) for p in perceptions],
                              autoreset=False, groups=sizes)
-    n_runs, layout = len(runs), env.obs_layout
-    group = np.repeat(np.arange(n_runs), sizes)
-    starts = np.concatenate([[0], np.cumsum(sizes)])
-    obs, info = env.reset(seed=[s for r in runs for s in r.seeds])
-    logs: dict[str, list[np.ndarray]] = {"eligible": [], "agree": [], "ok": [], "illegal": [], "actions": [],
-                                         "keys": [], "group": []}
-    errors = perception_error_counts(info["clean"], info["perceived"], group, n_runs)
-    success, reward = np.zeros(env.n, bool), np.zeros(env.n)
-    while env.active.any():
-        rows = np.flatnonzero(env.active)
-        cut = np.searchsorted(rows, starts).tolist()  # run g's rows: rows[cut[g]:cut[g + 1]]
-        clean_codes = IntentCodes(*(x[rows] for x in info["clean"]))
-        perceived = IntentCodes(*(x[rows] for x in info["perceived"]))
-        clean_keys = expert.keys(layout.encode_batch(info["clean_state"][rows], clean_codes))
-        actions = np.zeros(env.n, np.int64)
-        for g, run in enumerate(runs):
-            mine = rows[cut[g]:cut[g + 1]]
-            if len(mine):
-                actions[mine] = run.policy.act(obs[mine], info["action_mask"][mine], run.rng)
-        a = actions[rows]
-        logs["eligible"].append(expert.eligible_at(clean_keys, eligible_share)[np.arange(len(rows)), a])
-        logs["agree"].append(a == expert.table[clean_keys])
-        logs["ok"].append(np.all([c == p for c, p in zip(clean_codes, perceived, strict=True)], axis=0))
-        logs["actions"].append(a)
-        if observation_keys:
-            logs["keys"].append(expert.keys(obs[rows]))
-        logs["group"].append(group[rows])
-        obs, r, term, _, info = env.step(actions)
-        logs["illegal"].append(info["illegal"][rows])
-        reward += r
-        success |= term
-        responding = rows[~term[rows]]
-        errors += perception_error_counts(IntentCodes(*(x[responding] for x in info["clean"])),
-                                          IntentCodes(*(x[responding] for x in info["perceived"])),
-                                          group[responding], n_runs)
-    cat = {k: np.concatenate(v) if v else np.zeros(0, np.int64) for k, v in logs.items()}
-    order = np.argsort(cat["group"], kind="stable")  # each run's responses, step by step
-    bounds = np.searchsorted(cat["group"][order], np.arange(n_runs + 1)).tolist()
-    out = []
-    for g in range(n_runs):
-        part = {k: v[order[bounds[g]:bounds[g + 1]]] for k, v in cat.items() if k != "keys" or observation_keys}
-        seen, counts = np.unique(part.get("keys", np.zeros(0, np.int64)), return_counts=True)
-        slots = slice(int(starts[g]), int(starts[g + 1]))
-        out.append(RunLog(part["eligible"].astype(bool), part["agree"].astype(bool), part["ok"].astype(bool),
-                          part["illegal"].astype(bool), part["actions"], success[slots].copy(),
-                          info["turn"][slots].copy(), reward[slots].copy(),
-                          dict(zip(ERROR_COUNTS, errors[g].tolist(), strict=True)),
-                          dict(zip(seen.tolist(), counts.tolist(), strict=True)), perceptions[g].tally))
-    return out
+    bounds = np.concatenate([[0], np.cumsum(sizes)]).tolist()
+    logger = RunLogger(expert, bounds, env.obs_layout, eligible_share, observation_keys)
+    rollout(env, group_actor([r.policy for r in runs], [r.rng for r in runs], bounds), [logger],
+            seed=[s for r in runs for s in r.seeds])
+    return logger.run_logs([p.tally for p in perceptions])
 
 
 # --------------------------------------------------------------------------- intervals and the whole evaluation

@@ -60,7 +60,8 @@ from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.features import FeatureLayout, ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
-from corpus_tools.policy.policies import CorpusExpert, Policy
+from corpus_tools.env.rollout import EpisodeTally, Observer, Step, rollout
+from corpus_tools.policy.policies import CorpusExpert, Policy, group_actor
 from corpus_tools.simulator.bc_user import BCUser
 from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
 
@@ -168,48 +169,55 @@ class Simulated:
     transcripts: list[list[str]]
 
 
+class _Notes(Observer):
+    """What `simulate` keeps of each step: ELD's act codes per dialogue, the codes `coherence`
+    reads, and the first dialogues as text."""
+
+    def __init__(self, env: BatchedFindTaskEnv, n_transcripts: int) -> None:
+        self.env, self.n_da = env, len(env.inventory.da_tags)
+        self.acts: list[list[int]] = [[] for _ in range(env.n)]
+        self.transcripts: list[list[str]] = [[] for _ in range(min(n_transcripts, env.n))]
+        self.seen: dict[str, list[np.ndarray]] = {"hel": [], "da": [], "ho": [], "opened": []}
+        self.tally = EpisodeTally(env.n)
+
+    def note(self, rows: np.ndarray, clean: IntentCodes) -> None:
+        """ELD's acts `clean` of `rows` (what the env's slots hold now)."""
+        env, inventory = self.env, self.env.inventory
+        for i, d in zip(rows.tolist(), clean.da[rows].tolist()):
+            self.acts[i].append(d if d >= 0 else self.n_da)
+        for key, value in (("hel", env.last_hel[rows]), ("da", clean.da[rows]), ("ho", clean.ho[rows]),
+                           ("opened", env.opened[rows].any(1))):
+            self.seen[key].append(value.copy())
+        for i in rows[rows < len(self.transcripts)].tolist():
+            intent = env.codec.decode(tuple(int(c[i]) for c in clean))
+            self.transcripts[i].append(f"ELD: {template_utterance(intent, inventory) or '(silence)'}"
+                                       + (f"  [points at {intent.point_target}]" if intent.point_target else "")
+                                       + (f"  [{intent.ho_action}]" if intent.ho_action else ""))
+
+    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        self.note(np.arange(self.env.n), info["clean"])
+
+    def on_step(self, step: Step) -> None:
+        for i in step.rows[step.rows < len(self.transcripts)].tolist():
+            self.transcripts[i].append(f"HEL: {ACTION_NAMES[int(step.actions[i])]}")
+        self.tally.on_step(step)
+        self.note(step.rows[~step.terminated[step.rows]], step.next_info["clean"])
+
+
 def simulate(user: UserPolicy, policy: Policy, episodes: int, seed: int, inventory: Inventory,
              config: EnvConfig, n_transcripts: int = 3) -> Simulated:
     """`episodes` dialogues of `user` with `policy` (slot i seeded seed + i): ELD act codes
     (n_da = silence), turns and success per dialogue, the coherence of ELD's acts and the
     first `n_transcripts` dialogues as text (ELD's words from `record.template_utterance`)."""
     env = BatchedFindTaskEnv(episodes, config, inventory, user=user, autoreset=False)
-    n_da = len(inventory.da_tags)
-    codec = env.codec
-    obs, info = env.reset(seed=seed)
-    acts = [[] for _ in range(episodes)]
-    transcripts: list[list[str]] = [[] for _ in range(min(n_transcripts, episodes))]
-    turns = np.zeros(episodes, np.int64)
-    success = np.zeros(episodes, bool)
-    seen: dict[str, list[np.ndarray]] = {"hel": [], "da": [], "ho": [], "opened": []}
-
-    def note(rows: np.ndarray, clean: IntentCodes) -> None:
-        for i, d in zip(rows.tolist(), clean.da[rows].tolist()):
-            acts[i].append(d if d >= 0 else n_da)
-        for key, value in (("hel", env.last_hel[rows]), ("da", clean.da[rows]), ("ho", clean.ho[rows]),
-                           ("opened", env.opened[rows].any(1))):
-            seen[key].append(value.copy())
-        for i in rows[rows < len(transcripts)].tolist():
-            intent = codec.decode(tuple(int(c[i]) for c in clean))
-            transcripts[i].append(f"ELD: {template_utterance(intent, inventory) or '(silence)'}"
-                                  + (f"  [points at {intent.point_target}]" if intent.point_target else "")
-                                  + (f"  [{intent.ho_action}]" if intent.ho_action else ""))
-
-    note(np.arange(episodes), info["clean"])
-    rng = np.random.default_rng(seed)
-    while env.active.any():
-        active = env.active.copy()
-        actions = policy.act(obs, info["action_mask"], rng)
-        for i in np.flatnonzero(active[:len(transcripts)]).tolist():
-            transcripts[i].append(f"HEL: {ACTION_NAMES[int(actions[i])]}")
-        obs, _, term, _, info = env.step(actions)
-        turns += active
-        success |= term
-        note(np.flatnonzero(active & ~term), info["clean"])
+    notes = _Notes(env, n_transcripts)
+    actor = group_actor([policy], [np.random.default_rng(seed)], [0, episodes], whole_groups=True)
+    rollout(env, actor, [notes], seed=seed)
+    transcripts, success = notes.transcripts, notes.tally.success
     for i, ok in enumerate(success[:len(transcripts)].tolist()):
         transcripts[i].append("(success)" if ok else "(no success)")
-    cat = {k: np.concatenate(v) for k, v in seen.items()}
-    return Simulated(acts, turns.tolist(), success.tolist(),
+    cat = {k: np.concatenate(v) for k, v in notes.seen.items()}
+    return Simulated(notes.acts, notes.tally.turns.tolist(), success.tolist(),
                      coherence(cat["hel"], cat["da"], cat["ho"], cat["opened"], inventory), transcripts)
 
 

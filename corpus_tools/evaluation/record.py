@@ -71,8 +71,9 @@ from corpus_tools.corpus.split import (
 )
 from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
-from corpus_tools.env.find_task import EnvConfig, FindTaskEnv
-from corpus_tools.env.noise import NOISE_PRESETS, NoisyPerception, with_noise
+from corpus_tools.env.find_task import BatchedFindTaskEnv, CodeNames, EnvConfig
+from corpus_tools.env.noise import NOISE_PRESETS, NoisyPerception, injected_kinds, with_noise
+from corpus_tools.env.rollout import Observer, Step, rollout
 from corpus_tools.simulator.usermodel import UserPolicy, load_user
 
 if TYPE_CHECKING:
@@ -136,28 +137,32 @@ class RecordSummary:
 
 
 
-def _state_message(info: dict[str, Any]) -> dict[str, Any]:
-    def named(state: tuple[int, ...]) -> dict[str, Var]:
-        return {v: Var(x) for v, x in zip(STATE_VARS, state, strict=True)}
+def _state_message(info: dict[str, Any], row: int) -> dict[str, Any]:
+    """/im/state of slot `row` from a batched env's info: the belief HEL decided on, the clean one, the oracle."""
+    def named(key: str) -> dict[str, Var]:
+        return {v: Var(x) for v, x in zip(STATE_VARS, info[key][row].tolist(), strict=True)}
 
-    return {**named(info["state"]), "clean": named(info["clean_state"]), "true": named(info["true_state"])}
+    return {**named("state"), "clean": named("clean_state"), "true": named("true_state")}
 
 
 def record_episodes(policy: Policy, out: str | Path, *, episodes: int, seed: int, corpus: str,
                     env_config: EnvConfig | None = None, inventory: Inventory | None = None,
                     user: UserPolicy | None = None, realise: Realiser | None = None,
                     metadata: Mapping[str, Any] | None = None, progress: bool = False) -> RecordSummary:
-    """Run `episodes` FindTaskEnv episodes (episode i reset with seed + i) with `policy` as HEL and
-    write them to the MCAP file `out`. Perception noise follows `env_config`'s rates (applied
-    through `NoisyPerception`); `metadata` adds file-level keys (config_hash defaults to a
-    hash of the settings)."""
+    """Run `episodes` episodes (episode i reset with seed + i) with `policy` as HEL and write them to
+    the MCAP file `out`: one `rollout` per episode on a batched env of one slot (the env
+    `FindTaskEnv` steps), reset with the episode's seed, which also seeds its perception.
+    Perception noise follows `env_config`'s rates (applied through `NoisyPerception`); `metadata`
+    adds file-level keys (config_hash defaults to a hash of the settings)."""
+    from corpus_tools.policy.policies import group_actor  # the policy layer (torch) only when recording episodes
+
     inv = inventory or Inventory()
     cfg = env_config or EnvConfig()
     perception = NoisyPerception.from_config(cfg, inv)
-    env = FindTaskEnv(dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0), inv, user,
-                      perceive=perception.single if perception.noise.active else None)
+    env = BatchedFindTaskEnv(1, dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0), inv, user,
+                             perceive=perception.batch if perception.noise.active else None, autoreset=False)
     realise = realise or (lambda intent, _rng: template_utterance(intent, inv))
-    rng = np.random.default_rng(seed)
+    actor = group_actor([policy], [np.random.default_rng(seed)], [0, 1], whole_groups=True)
     text_rng = np.random.default_rng([seed, 1])
     meta = {"corpus": corpus, "seed": seed, "episodes": episodes, "policy": getattr(policy, "name", "policy"),
             "config_hash": config_hash({"seed": seed, "episodes": episodes, "env": dataclasses.asdict(cfg),
@@ -165,11 +170,12 @@ def record_episodes(policy: Policy, out: str | Path, *, episodes: int, seed: int
             **(metadata or {})}
     successes = turns = 0
     with _interrupt_between_episodes() as interrupted, TrajectoryWriter(out, meta) as writer:
-        logger = EpisodeLogger(writer)
+        recorder = _Recorder(env, EpisodeLogger(writer), perception, realise, text_rng)
         for i in tqdm(range(episodes), desc="record", unit="episode", disable=not progress):
-            success, n = _record_one(env, policy, logger, perception, realise, i, seed + i, rng, text_rng)
-            successes += success
-            turns += n
+            recorder.episode, recorder.seed = i, seed + i
+            rollout(env, actor, [recorder], seed=[seed + i])
+            successes += recorder.success
+            turns += recorder.turns
             if interrupted.is_set():
                 raise KeyboardInterrupt
         n_messages = writer.n_messages
@@ -192,31 +198,43 @@ def _interrupt_between_episodes() -> Iterator[threading.Event]:
             signal.signal(sig, handler)
 
 
-def _record_one(env: FindTaskEnv, policy: Policy, logger: EpisodeLogger, perception: NoisyPerception,
-                realise: Realiser, index: int, seed: int, rng: np.random.Generator,
-                text_rng: np.random.Generator) -> tuple[bool, int]:
-    """Play and log one episode; (success, turns). Turn k logs ELD's act k (from the reset or the
-    previous step's info), HEL's action on it and the step's reward."""
-    inv = env.inventory
-    perception.last_kinds = ()
-    obs, info = env.reset(seed=seed)
-    goal = info["goal"]
-    logger.begin_episode(index, seed, goal._asdict())
-    kinds = perception.last_kinds
-    while True:
-        action = int(policy.act(obs[None], info["action_mask"][None], rng)[0])
-        perception.last_kinds = ()
-        obs, reward, terminated, truncated, nxt = env.step(action)
-        target = nxt["hel_target"]
-        slots = hel_slots(action, info["hypotheses"], target, inv)
-        logger.step(None, realise(info["clean_intent"], text_rng), info["clean_intent"].to_dict(),
-                    {**info["perceived_intent"].to_dict(), "noise": list(kinds)},
-                    {"id": action, "target": target}, hel_utterance(action, text_rng, **slots),
-                    _state_message(info), reward, nxt["illegal"])
-        if terminated or truncated:
-            logger.end_episode(None, success=bool(terminated))
-            return bool(terminated), int(nxt["turn"])
-        kinds, info = perception.last_kinds, nxt
+class _Recorder(Observer):
+    """Logs the episode of a batched env's one slot (`rollout` observer): turn k logs ELD's act k
+    (from the reset or the previous step's info), HEL's action on it and the step's reward."""
+
+    def __init__(self, env: BatchedFindTaskEnv, logger: EpisodeLogger, perception: NoisyPerception,
+                 realise: Realiser, text_rng: np.random.Generator) -> None:
+        self.env, self.logger, self.perception = env, logger, perception
+        self.realise, self.text_rng = realise, text_rng
+        self.names = CodeNames(env.inventory)
+        self.episode, self.seed, self.success, self.turns = 0, 0, False, 0
+        self.kinds: tuple[str, ...] = ()
+
+    def _take_kinds(self) -> tuple[str, ...]:
+        """The noise kinds of the act just perceived (none if nothing was), cleared for the next."""
+        kinds = injected_kinds(self.perception.last_flags, 0)
+        self.perception.last_flags = None
+        return kinds
+
+    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        self.logger.begin_episode(self.episode, self.seed, self.names.goal(self.env, 0)._asdict())
+        self.kinds = self._take_kinds()
+
+    def on_step(self, step: Step) -> None:
+        info, nxt, codec = step.info, step.next_info, self.env.codec
+        action = int(step.actions[0])
+        target = self.names.target(int(nxt["hel_action"][0]), int(nxt["hel_target"][0]))
+        slots = hel_slots(action, self.names.hypotheses(info["hypotheses"][0].tolist()), target, self.env.inventory)
+        clean = codec.decode([x[0] for x in info["clean"]])
+        perceived = codec.decode([x[0] for x in info["perceived"]])
+        self.logger.step(None, self.realise(clean, self.text_rng), clean.to_dict(),
+                         {**perceived.to_dict(), "noise": list(self.kinds)},
+                         {"id": action, "target": target}, hel_utterance(action, self.text_rng, **slots),
+                         _state_message(info, 0), float(step.reward[0]), bool(nxt["illegal"][0]))
+        if step.terminated[0] or step.truncated[0]:
+            self.logger.end_episode(None, success=bool(step.terminated[0]))
+            self.success, self.turns = bool(step.terminated[0]), int(nxt["turn"][0])
+        self.kinds = self._take_kinds()
 
 
 # --------------------------------------------------------------------------- corpus sessions

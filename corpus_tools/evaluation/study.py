@@ -46,7 +46,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -61,9 +61,7 @@ from corpus_tools.core.tables import (
     check_output_dir,
     staged_dir,
 )
-
-if TYPE_CHECKING:
-    from corpus_tools.evaluation.evaluate import RunLog
+from corpus_tools.evaluation.runlog import RunLog
 
 log = logging.getLogger(__name__)
 

@@ -41,6 +41,7 @@ from corpus_tools.core.config import Inventory, section_from_dict
 from corpus_tools.core.spec import N_ACTIONS, RewardConfig
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
+from corpus_tools.env.rollout import EpisodeTally, Observer, Step, rollout
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
 from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_in_groups
 from corpus_tools.policy.qnet import (
@@ -121,31 +122,39 @@ class DAggerResult:
 
 
 
+class _Collector(Observer):
+    """One DAgger iteration's rollouts (`rollout` actor and observer): the executed action is the
+    expert's with probability beta (one draw per slot and turn, every slot), else the agent's
+    greedy one; the running slots' observations are kept with the expert's labels."""
+
+    def __init__(self, net: QNetwork, expert: CorpusExpert, beta: float, rng: np.random.Generator, n: int) -> None:
+        self.net, self.expert, self.beta, self.rng = net, expert, beta, rng
+        self.tally = EpisodeTally(n)
+        self.seen: list[np.ndarray] = []
+        self.labels: list[np.ndarray] = []
+        self.agree = self.steps = 0
+
+    def act(self, obs: np.ndarray, info: dict[str, Any], rows: np.ndarray) -> np.ndarray:
+        self.expert_a, self.agent_a = self.expert.act(obs), self.net.greedy(obs)
+        return np.where(self.rng.random(len(obs)) < self.beta, self.expert_a, self.agent_a)
+
+    def on_step(self, step: Step) -> None:
+        rows = step.rows
+        self.seen.append(step.obs[rows])
+        self.labels.append(self.expert_a[rows])
+        self.agree += int((self.agent_a == self.expert_a)[rows].sum())
+        self.steps += len(rows)
+        self.tally.on_step(step)
+
+
 def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta: float, seed: int,
              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """One batch of rollouts: visited observations, the expert's labels, rollout statistics."""
-    obs, _ = env.reset(seed=seed)
-    n = env.n
-    seen, labels = [], []
-    agree = steps = 0
-    ret, turns = np.zeros(n), np.zeros(n)
-    success = np.zeros(n, bool)
-    while env.active.any():
-        active = env.active.copy()
-        expert_a = expert.act(obs)
-        agent_a = net.greedy(obs)
-        executed = np.where(rng.random(n) < beta, expert_a, agent_a)
-        seen.append(obs[active])
-        labels.append(expert_a[active])
-        agree += int((agent_a == expert_a)[active].sum())
-        steps += int(active.sum())
-        obs, r, term, _, _ = env.step(executed)
-        ret += r
-        turns += active
-        success |= term
-    stats = {"expert_agreement": agree / steps, "rollout_success": float(success.mean()),
-             "rollout_turns": float(turns.mean()), "rollout_reward": float(ret.mean())}
-    return np.concatenate(seen), np.concatenate(labels), stats
+    c = _Collector(net, expert, beta, rng, env.n)
+    rollout(env, c.act, [c], seed=seed)
+    stats = {"expert_agreement": c.agree / c.steps, "rollout_success": float(c.tally.success.mean()),
+             "rollout_turns": float(c.tally.turns.mean()), "rollout_reward": float(c.tally.reward.mean())}
+    return np.concatenate(c.seen), np.concatenate(c.labels), stats
 
 
 def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,

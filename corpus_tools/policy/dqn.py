@@ -86,6 +86,7 @@ from corpus_tools.core.spec import N_ACTIONS
 from corpus_tools.core.tables import write_csv
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
+from corpus_tools.env.rollout import EpisodeTally, Observer, Step, rollout
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, write_history
 from corpus_tools.policy.policies import (
     LEGAL_BY_STATE,
@@ -477,173 +478,231 @@ def epsilon_greedy(greedy: np.ndarray, mask: np.ndarray, epsilon: float | np.nda
     return np.where(rng.random(n) < epsilon, random_a, greedy)
 
 
+class DQNRun:
+    """One training run, CleanRL's loop in named steps: `collect_phase` / `collect_stepped` play
+    dialogues (the rollout engine) epsilon-greedily and `store` their transitions, `optimise`
+    runs a burst of TD updates, `copy_target` syncs the target network, `episodes_ended` fires
+    the per-episode events in order, `train` is the whole run (the greedy evaluations of the
+    kept windows' networks run together after the last episode)."""
+
+    def __init__(self, cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | None = None,
+                 inventory: Inventory | None = None, expert: CorpusExpert | None = None,
+                 checkpoint: Callable[[int, QNetwork], None] | None = None) -> None:
+        self.start = time.perf_counter()
+        self.margin = cfg.margin_weight > 0
+        if self.margin and expert is None:
+            raise ValueError("margin_weight > 0 needs the corpus expert")
+        self.cfg, self.user, self.expert, self.checkpoint = cfg, user, expert, checkpoint
+        self.inv = inventory or Inventory()
+        layout = ObservationLayout(self.inv)
+        self.codec = ObsCodec(layout)
+        torch.set_num_threads(1)
+        self.net = net = initial_network(cfg, layout.size, init)
+        if net.cfg.obs_dim != layout.size or net.cfg.n_actions != N_ACTIONS:
+            raise ValueError("the initial network does not fit this observation / action space")
+        self.rng = np.random.default_rng(cfg.seed)  # environment seeds and exploration
+        self.gen = torch.Generator().manual_seed(cfg.seed)  # replay minibatches
+        self.drop_rng = np.random.default_rng([cfg.seed, 1])  # dropout masks
+        self.buf = ReplayBuffer(cfg.buffer_size, layout.size)
+        self.eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
+        eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, self.inv, user, autoreset=False)
+        self.initial_eval = evaluate_policy(QPolicy(net, masked=cfg.masked), eval_env, self.eval_seed).as_dict("eval_")
+        self.offset: float | None = None
+        if cfg.init == "checkpoint":  # q0 = logit_scale * logits + value_offset (module docstring)
+            self.offset = cfg.value_offset if cfg.value_offset is not None else self.initial_eval["eval_reward"]
+            rescale_outputs(net, cfg.logit_scale, self.offset)
+        self.target = copy.deepcopy(net).eval()
+        self.trainer = QNetTrainer(net, cfg.lr, cfg.max_grad_norm)
+        self.records = _Episodes()
+        self.windows: list[dict[str, Any]] = []
+        self.evaluated: list[tuple[dict[str, Any], QNetwork]] = []  # (window row, its network), evaluated at the end
+        self.losses: list[torch.Tensor] = []  # of the current window, read when it is logged
+        self.transitions = self.updates = 0
+        self.envs: dict[int, BatchedFindTaskEnv] = {}  # the phases' envs by size
+        self.bar: Any = None
+
+    # ------------------------------------------------------------------ acting and memory
+    def act(self, obs: np.ndarray, mask: np.ndarray, epsilon: float | np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """a = argmax_a q(s, a) (legal a only if `masked`), replaced by a uniform action with
+        probability epsilon; also whether the greedy action equals the expert's, and the expert's."""
+        greedy = self.net.greedy(obs, mask if self.cfg.masked else None)
+        labels = self.expert.act(obs) if self.expert is not None else None
+        agree = greedy == labels if labels is not None else np.zeros(len(obs), bool)
+        return epsilon_greedy(greedy, mask, epsilon, self.cfg.masked, self.rng), agree, labels
+
+    def store(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
+              success: np.ndarray, labels: np.ndarray | None) -> None:
+        """(s, a, r, s', done = success, legal(s'), a_E) into the replay memory."""
+        self.buf.add(obs, actions, rewards, next_obs, success, masks_of(next_obs, self.codec), labels)
+        self.transitions += len(obs)
+
+    # ------------------------------------------------------------------ learning
+    def optimise(self, k: int) -> None:
+        """k gradient steps (none before learning_starts) on minibatches drawn at once: TD targets
+        y = r + gamma * (1 - done) * max_a' q_target(s', a') (`burst_targets`), loss
+        L(q(s, a) - y) [+ the margin term towards a_E] (`td_updates`)."""
+        cfg, buf = self.cfg, self.buf
+        if buf.size < max(cfg.learning_starts, cfg.batch_size):
+            return
+        i = buf.draw(cfg.batch_size, self.gen, k)
+        guide = gather(buf.data.expert_actions, i) if self.margin else None
+        y = burst_targets(self.target, buf, i, cfg)
+        self.losses.append(td_updates(self.trainer, gather(buf.data.obs, i), gather(buf.data.actions, i), y, cfg,
+                                      self.drop_rng, guide))
+        self.updates += k
+
+    def copy_target(self) -> None:
+        """target <- net; the buffer's kept next-state values were the old target's."""
+        self.target.load_state_dict(self.net.state_dict())
+        self.buf.forget_next_values()
+
+    def episodes_ended(self, before: int, now: int) -> None:
+        """The episode-count events of episodes before+1 .. now, in order: optimisation, target copy,
+        metrics window (+ evaluation), checkpoint."""
+        cfg = self.cfg
+        for ep in range(before + 1, now + 1):
+            if cfg.train_every_episodes and ep % cfg.train_every_episodes == 0:
+                self.optimise(cfg.gradient_steps)
+            if cfg.target_sync_episodes and ep % cfg.target_sync_episodes == 0:
+                self.copy_target()
+            if ep % cfg.log_every == 0 or ep == cfg.episodes:
+                self.log_window(ep)
+            if self.checkpoint is not None and ((cfg.checkpoint_every and ep % cfg.checkpoint_every == 0)
+                                                or ep == cfg.episodes):
+                self.checkpoint(ep, self.net)
+        self.bar.update(now - before)
+
+    def log_window(self, ep: int) -> None:
+        """The metrics window ending at episode `ep`; its network is kept for the deferred evaluation
+        on evaluation episodes (and the last one)."""
+        cfg = self.cfg
+        lo = self.windows[-1]["episode"] if self.windows else 0
+        loss = float(torch.cat(self.losses).mean()) if self.losses else None
+        self.losses.clear()
+        row = {"episode": ep, "transitions": self.transitions, "updates": self.updates,
+               "epsilon": float(cfg.epsilon(ep)), "loss": loss,
+               **self.records.window(lo, ep, self.expert is not None), "buffer": self.buf.size}
+        row.update(dict.fromkeys(WINDOW_COLUMNS[-4:]))
+        if ep == cfg.episodes or (cfg.eval_every and ep % cfg.eval_every == 0):
+            self.evaluated.append((row, copy.deepcopy(self.net).eval()))
+        self.windows.append(row)
+        self.bar.set_postfix(success=f"{row['success']:.2f}", reward=f"{row['reward']:.1f}")
+
+    # ------------------------------------------------------------------ collecting
+    def collect_phase(self, first: int, n: int) -> None:
+        """Episodes first .. first + n - 1 played together to the end (the policy is fixed until
+        the next optimisation); episode e explores with epsilon(e)."""
+        if n not in self.envs:
+            self.envs[n] = BatchedFindTaskEnv(n, self.cfg.env, self.inv, self.user, autoreset=False)
+        phase = _Phase(self, self.cfg.epsilon(first + np.arange(n)), n)
+        rollout(self.envs[n], phase.act, [phase], seed=int(self.rng.integers(2**31)))
+        t = phase.tally
+        self.records.add(np.arange(n), reward=t.reward, success=t.success, turns=t.turns, illegal=t.illegal,
+                         agree=phase.agree)
+
+    def collect_stepped(self) -> None:
+        """The per-step schedule: n_envs dialogues with autoreset until `episodes` have ended, one
+        update per train_every_steps transitions, a target copy every target_sync_steps; episodes
+        counted in the order they end."""
+        cfg = self.cfg
+        env = BatchedFindTaskEnv(cfg.n_envs, cfg.env, self.inv, self.user, autoreset=True)
+        stepped = _Stepped(self, cfg.n_envs)
+        rollout(env, stepped.act, [stepped], seed=int(self.rng.integers(2**31)),
+                until=lambda: len(self.records) >= cfg.episodes)
+
+    # ------------------------------------------------------------------ the run
+    def train(self, progress: bool = False) -> DQNResult:
+        """Collect and learn until `episodes` dialogues have ended, then evaluate the kept networks."""
+        cfg = self.cfg
+        self.bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)
+        if cfg.train_every_episodes:
+            while len(self.records) < cfg.episodes:
+                before = len(self.records)
+                self.collect_phase(before, min(cfg.train_every_episodes, cfg.episodes - before))
+                self.episodes_ended(before, len(self.records))
+        else:
+            self.collect_stepped()
+        self.bar.close()
+        evals = evaluate_in_groups([QPolicy(s, masked=cfg.masked) for _, s in self.evaluated], cfg.eval_episodes,
+                                   cfg.env, self.inv, self.user, self.eval_seed)
+        for (row, _), ev in zip(self.evaluated, evals, strict=True):
+            row.update(ev.as_dict("eval_"))
+        self.net.eval()
+        return DQNResult(self.net, self.windows, self.records.arrays(cfg.episodes), self.initial_eval, self.offset,
+                         time.perf_counter() - self.start, self.transitions, self.updates)
+
+
+class _Phase(Observer):
+    """One optimisation phase's dialogues (`rollout` actor and observer, no autoreset): the running
+    slots act with their episodes' epsilon, their transitions enter the replay memory turn by turn."""
+
+    def __init__(self, run: DQNRun, epsilon: np.ndarray, n: int) -> None:
+        self.run, self.epsilon = run, epsilon
+        self.tally = EpisodeTally(n)
+        self.agree = np.zeros(n, np.int64)
+
+    def act(self, obs: np.ndarray, info: dict[str, Any], rows: np.ndarray) -> np.ndarray:
+        a, agreed, self.labels = self.run.act(obs[rows], info["action_mask"][rows].astype(bool), self.epsilon[rows])
+        self.agree[rows] += agreed
+        actions = np.zeros(len(obs), np.int64)
+        actions[rows] = a
+        return actions
+
+    def on_step(self, step: Step) -> None:
+        rows = step.rows
+        self.run.store(step.obs[rows], step.actions[rows], step.reward[rows], step.next_obs[rows],
+                       step.terminated[rows], self.labels)
+        self.tally.on_step(step)
+
+
+class _Stepped(Observer):
+    """The per-step schedule's dialogues (`rollout` actor and observer, autoreset): every slot acts
+    with the epsilon of the episodes ended so far; after each step the transitions are stored (s' =
+    the step's own last observation), ended episodes recorded, and updates, target copies and the
+    episode events run."""
+
+    def __init__(self, run: DQNRun, n: int) -> None:
+        self.run = run
+        self.ret = np.zeros(n)
+        self.turns, self.illegal, self.agree = (np.zeros(n, np.int64) for _ in range(3))
+        self.credit = 0.0
+
+    def act(self, obs: np.ndarray, info: dict[str, Any], rows: np.ndarray) -> np.ndarray:
+        self.before = len(self.run.records)
+        a, self.agreed, self.labels = self.run.act(obs, info["action_mask"].astype(bool),
+                                                   self.run.cfg.epsilon(self.before))
+        return a
+
+    def on_step(self, step: Step) -> None:
+        run, cfg, n = self.run, self.run.cfg, len(step.actions)
+        run.store(step.obs, step.actions, step.reward, step.next_info["final_obs"], step.terminated, self.labels)
+        self.ret += step.reward
+        self.turns += 1
+        self.illegal += step.next_info["illegal"]
+        self.agree += self.agreed
+        done = np.flatnonzero(step.terminated | step.truncated)
+        run.records.add(done, reward=self.ret, success=step.terminated, turns=self.turns, illegal=self.illegal,
+                        agree=self.agree)
+        for x in (self.ret, self.turns, self.illegal, self.agree):
+            x[done] = 0
+        self.credit += n / cfg.train_every_steps
+        if self.credit >= 1:
+            run.optimise(int(self.credit))
+            self.credit -= int(self.credit)
+        if run.transitions // cfg.target_sync_steps > (run.transitions - n) // cfg.target_sync_steps:
+            run.copy_target()
+        run.episodes_ended(self.before, min(len(run.records), cfg.episodes))
+
+
 def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | None = None,
               inventory: Inventory | None = None, expert: CorpusExpert | None = None,
               checkpoint: Callable[[int, QNetwork], None] | None = None, progress: bool = False) -> DQNResult:
-    """Train; `checkpoint(episode, net)` is called every `checkpoint_every` episodes and at the end.
-    With `expert`, each window reports how often the greedy action equals the corpus expert's, and
-    a `margin_weight` > 0 adds the large-margin term towards its actions (module docstring)."""
-    start = time.perf_counter()
-    margin = cfg.margin_weight > 0
-    if margin and expert is None:
-        raise ValueError("margin_weight > 0 needs the corpus expert")
-    inv = inventory or Inventory()
-    layout = ObservationLayout(inv)
-    codec = ObsCodec(layout)
-    torch.set_num_threads(1)
-    net = initial_network(cfg, layout.size, init)
-    if net.cfg.obs_dim != layout.size or net.cfg.n_actions != N_ACTIONS:
-        raise ValueError("the initial network does not fit this observation / action space")
-    rng = np.random.default_rng(cfg.seed)  # environment seeds and exploration
-    gen = torch.Generator().manual_seed(cfg.seed)  # replay minibatches
-    drop_rng = np.random.default_rng([cfg.seed, 1])  # dropout masks
-    buf = ReplayBuffer(cfg.buffer_size, layout.size)
-    eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, inv, user, autoreset=False)
-    eval_seed = EVAL_SEED_OFFSET + 7919 * cfg.seed + 1
-
-    initial_eval = evaluate_policy(QPolicy(net, masked=cfg.masked), eval_env, eval_seed).as_dict("eval_")
-    evaluated: list[tuple[dict[str, Any], QNetwork]] = []  # (window row, its network), evaluated at the end
-    offset = None
-    if cfg.init == "checkpoint":
-        offset = cfg.value_offset if cfg.value_offset is not None else initial_eval["eval_reward"]
-        rescale_outputs(net, cfg.logit_scale, offset)
-    target = copy.deepcopy(net).eval()
-    trainer = QNetTrainer(net, cfg.lr, cfg.max_grad_norm)
-    records = _Episodes()
-    windows: list[dict[str, Any]] = []
-    losses: list[torch.Tensor] = []  # of the current window, read when it is logged
-    transitions = updates = 0
-
-    def act(obs: np.ndarray, mask: np.ndarray, epsilon: float | np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Epsilon-greedy actions, whether the greedy action equals the expert's, the expert's actions."""
-        greedy = net.greedy(obs, mask if cfg.masked else None)
-        labels = expert.act(obs) if expert is not None else None
-        agree = greedy == labels if labels is not None else np.zeros(len(obs), bool)
-        return epsilon_greedy(greedy, mask, epsilon, cfg.masked, rng), agree, labels
-
-    def store(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-              success: np.ndarray, labels: np.ndarray | None) -> None:
-        nonlocal transitions
-        buf.add(obs, actions, rewards, next_obs, success, masks_of(next_obs, codec), labels)
-        transitions += len(obs)
-
-    def copy_target() -> None:
-        """target <- net; the buffer's kept next-state values were the old target's."""
-        target.load_state_dict(net.state_dict())
-        buf.forget_next_values()
-
-    def update(k: int) -> None:
-        """k gradient steps (none before learning_starts), their minibatches drawn at once."""
-        nonlocal updates
-        if buf.size >= max(cfg.learning_starts, cfg.batch_size):
-            i = buf.draw(cfg.batch_size, gen, k)
-            guide = gather(buf.data.expert_actions, i) if margin else None
-            y = burst_targets(target, buf, i, cfg)
-            losses.append(td_updates(trainer, gather(buf.data.obs, i), gather(buf.data.actions, i), y, cfg, drop_rng,
-                                     guide))
-            updates += k
-
-    def reached(before: int, now: int) -> None:
-        """The episode-count events of episodes before+1 .. now, in order: optimisation, target copy,
-        metrics window (+ evaluation), checkpoint."""
-        for ep in range(before + 1, now + 1):
-            if cfg.train_every_episodes and ep % cfg.train_every_episodes == 0:
-                update(cfg.gradient_steps)
-            if cfg.target_sync_episodes and ep % cfg.target_sync_episodes == 0:
-                copy_target()
-            if ep % cfg.log_every == 0 or ep == cfg.episodes:
-                lo = windows[-1]["episode"] if windows else 0
-                loss = float(torch.cat(losses).mean()) if losses else None
-                losses.clear()
-                row = {"episode": ep, "transitions": transitions, "updates": updates,
-                       "epsilon": float(cfg.epsilon(ep)), "loss": loss,
-                       **records.window(lo, ep, expert is not None), "buffer": buf.size}
-                row.update(dict.fromkeys(WINDOW_COLUMNS[-4:]))
-                if ep == cfg.episodes or (cfg.eval_every and ep % cfg.eval_every == 0):
-                    evaluated.append((row, copy.deepcopy(net).eval()))
-                windows.append(row)
-                bar.set_postfix(success=f"{row['success']:.2f}", reward=f"{row['reward']:.1f}")
-            if checkpoint is not None and ((cfg.checkpoint_every and ep % cfg.checkpoint_every == 0)
-                                           or ep == cfg.episodes):
-                checkpoint(ep, net)
-        bar.update(now - before)
-
-    envs: dict[int, BatchedFindTaskEnv] = {}
-
-    def phase(first: int, n: int) -> None:
-        """Episodes first .. first + n - 1 played together to the end (the policy is fixed until
-        the next optimisation); episode e explores with epsilon(e)."""
-        if n not in envs:
-            envs[n] = BatchedFindTaskEnv(n, cfg.env, inv, user, autoreset=False)
-        env = envs[n]
-        eps = cfg.epsilon(first + np.arange(n))
-        obs, info = env.reset(seed=int(rng.integers(2**31)))
-        ret, success = np.zeros(n), np.zeros(n, bool)
-        turns, illegal, agree = (np.zeros(n, np.int64) for _ in range(3))
-        while env.active.any():
-            rows = np.flatnonzero(env.active)
-            mask = info["action_mask"][rows].astype(bool)
-            a, agreed, labels = act(obs[rows], mask, eps[rows])
-            agree[rows] += agreed
-            actions = np.zeros(n, np.int64)
-            actions[rows] = a
-            obs_rows = obs[rows]
-            obs, rewards, term, _, info = env.step(actions)
-            store(obs_rows, a, rewards[rows], obs[rows], term[rows], labels)
-            ret += rewards
-            success |= term
-            turns[rows] += 1
-            illegal[rows] += info["illegal"][rows]
-        records.add(np.arange(n), reward=ret, success=success, turns=turns, illegal=illegal, agree=agree)
-
-    def stepped() -> None:
-        """The per-step schedule: n_envs dialogues with autoreset, one update per train_every_steps
-        transitions, a target copy every target_sync_steps; episodes counted in the order they end."""
-        n = cfg.n_envs
-        env = BatchedFindTaskEnv(n, cfg.env, inv, user, autoreset=True)
-        obs, info = env.reset(seed=int(rng.integers(2**31)))
-        ret = np.zeros(n)
-        turns, illegal, agree = (np.zeros(n, np.int64) for _ in range(3))
-        credit = 0.0
-        while len(records) < cfg.episodes:
-            before = len(records)
-            a, agreed, labels = act(obs, info["action_mask"].astype(bool), cfg.epsilon(before))
-            next_obs, rewards, term, trunc, info = env.step(a)
-            store(obs, a, rewards, info["final_obs"], term, labels)
-            ret += rewards
-            turns += 1
-            illegal += info["illegal"]
-            agree += agreed
-            done = np.flatnonzero(term | trunc)
-            records.add(done, reward=ret, success=term, turns=turns, illegal=illegal, agree=agree)
-            for x in (ret, turns, illegal, agree):
-                x[done] = 0
-            obs = next_obs
-            credit += n / cfg.train_every_steps
-            if credit >= 1:
-                update(int(credit))
-                credit -= int(credit)
-            if transitions // cfg.target_sync_steps > (transitions - n) // cfg.target_sync_steps:
-                copy_target()
-            reached(before, min(len(records), cfg.episodes))
-
-    bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)
-    if cfg.train_every_episodes:
-        while len(records) < cfg.episodes:
-            before = len(records)
-            phase(before, min(cfg.train_every_episodes, cfg.episodes - before))
-            reached(before, len(records))
-    else:
-        stepped()
-    bar.close()
-    evals = evaluate_in_groups([QPolicy(s, masked=cfg.masked) for _, s in evaluated], cfg.eval_episodes, cfg.env,
-                               inv, user, eval_seed)
-    for (row, _), ev in zip(evaluated, evals, strict=True):
-        row.update(ev.as_dict("eval_"))
-    net.eval()
-    return DQNResult(net, windows, records.arrays(cfg.episodes), initial_eval, offset, time.perf_counter() - start,
-                     transitions, updates)
+    """Train (`DQNRun`); `checkpoint(episode, net)` is called every `checkpoint_every` episodes and at
+    the end. With `expert`, each window reports how often the greedy action equals the corpus
+    expert's, and a `margin_weight` > 0 adds the large-margin term towards its actions (module
+    docstring)."""
+    return DQNRun(cfg, init, user, inventory, expert, checkpoint).train(progress)
 
 
 def save_run(result: DQNResult, cfg: DQNConfig, out: Path, meta: dict[str, Any] | None = None) -> None:

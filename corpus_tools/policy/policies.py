@@ -33,6 +33,7 @@ from corpus_tools.core.tables import atomic_write_text
 from corpus_tools.dialogue.belief import state_keys
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv, EnvConfig
+from corpus_tools.env.rollout import Actor, EpisodeTally, rollout
 from corpus_tools.policy.history import resolve_init
 from corpus_tools.policy.qnet import QNetwork
 from corpus_tools.simulator.usermodel import UserPolicy
@@ -420,6 +421,27 @@ def evaluate_policy(policy: Policy, env: BatchedFindTaskEnv, seed: int,
     return evaluate_together([policy], env, seed, None if rng is None else [rng])[0]
 
 
+def group_actor(policies: Sequence[Policy], rngs: Sequence[np.random.Generator], bounds: Sequence[int],
+                whole_groups: bool = False) -> Actor:
+    """A `rollout` actor for consecutive slot groups: policy g acts with its generator rngs[g] for
+    the slots bounds[g] .. bounds[g + 1] - 1, on its running slots only, or with `whole_groups` on
+    all of its group's slots (finished ones included) while any of them runs; not at all once its
+    group has ended. Which rows a policy sees decides what its generator draws, so each caller
+    keeps the choice it was written with."""
+    edges = np.asarray(bounds, np.int64)
+
+    def act(obs: np.ndarray, info: dict[str, Any], rows: np.ndarray) -> np.ndarray:
+        actions = np.zeros(len(obs), np.int64)
+        cut = np.searchsorted(rows, edges).tolist()  # group g's running rows: rows[cut[g]:cut[g + 1]]
+        for g, (policy, rng) in enumerate(zip(policies, rngs, strict=True)):
+            if cut[g + 1] > cut[g]:
+                sel = slice(int(edges[g]), int(edges[g + 1])) if whole_groups else rows[cut[g]:cut[g + 1]]
+                actions[sel] = policy.act(obs[sel], info["action_mask"][sel], rng)
+        return actions
+
+    return act
+
+
 def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed: int,
                       rngs: Sequence[np.random.Generator] | None = None) -> list[RolloutStats]:
     """`evaluate_policy` of each policy on k = env.n / len(policies) dialogues, all in one env:
@@ -440,26 +462,14 @@ def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed:
     rngs = list(rngs) if rngs is not None else [np.random.default_rng(seed) for _ in range(m)]
     if len(rngs) != m:
         raise ValueError(f"{len(rngs)} generators for {m} policies")
+    tally = EpisodeTally(env.n)
+    rollout(env, group_actor(policies, rngs, range(0, env.n + 1, k), whole_groups=True), [tally],
+            seed=[seed + i for i in range(k)] * m)
+    illegal, steps = tally.illegal.reshape(m, k).sum(axis=1), tally.turns.reshape(m, k).sum(axis=1)
     blocks = [slice(j * k, (j + 1) * k) for j in range(m)]
-    obs, info = env.reset(seed=[seed + i for i in range(k)] * m)
-    ret, turns = np.zeros(env.n), np.zeros(env.n)
-    success = np.zeros(env.n, bool)
-    illegal, steps = np.zeros(m, np.int64), np.zeros(m, np.int64)
-    while env.active.any():
-        active = env.active.copy()
-        actions = np.zeros(env.n, np.int64)  # a finished block's slots ignore theirs
-        running = active.reshape(m, k).any(axis=1)
-        for policy, b, r, on in zip(policies, blocks, rngs, running, strict=True):
-            if on:
-                actions[b] = policy.act(obs[b], info["action_mask"][b], r)
-        obs, reward, term, _, info = env.step(actions)
-        ret += reward
-        turns += active
-        success |= term
-        illegal += (info["illegal"] & active).reshape(m, k).sum(axis=1)
-        steps += active.reshape(m, k).sum(axis=1)
-    return [RolloutStats(k, float(success[b].mean()), float(turns[b].mean()), float(ret[b].mean()),
-                         int(illegal[j]) / max(int(steps[j]), 1)) for j, b in enumerate(blocks)]
+    return [RolloutStats(k, float(tally.success[b].mean()), float(tally.turns[b].mean()),
+                         float(tally.reward[b].mean()), int(illegal[j]) / max(int(steps[j]), 1))
+            for j, b in enumerate(blocks)]
 
 
 #: the most slots one env of `evaluate_in_groups` holds (about 2.5 KB of env state each)

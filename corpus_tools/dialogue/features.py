@@ -1,7 +1,8 @@
 """Fixed vector encodings shared by the corpus replay, the simulator and the env.
 
 `FeatureLayout` is ELD's context (what the user model conditions on: only what ELD can know),
-`ObservationLayout` is HEL's observation (what the policy sees); both are named one-hot blocks
+`ObservationLayout` is HEL's observation (what the policy sees; `ObsCodec` decodes it into the
+integer key codes the rule and expert policies key on); both are named one-hot blocks
 (`block_slices`). Block sizes in order, default inventory: context hel_last 10, provided 3,
 prev_da 13, ref 3, turn 6 (35 floats); observation state 9, da 13, slots 3, point 3, ho 7 (35).
 Offsets and meanings: docs/ARCHITECTURE.md, "Encodings".
@@ -9,9 +10,13 @@ Offsets and meanings: docs/ARCHITECTURE.md, "Encodings".
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
 from corpus_tools.core.config import Inventory
+from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import (
     ACTION_NAMES,
     N_ACTIONS,
@@ -258,3 +263,93 @@ class ObservationLayout:
 
 
 OBSERVATION_LAYOUT = ObservationLayout()
+
+
+# --------------------------------------------------------------------------- decoding observations
+
+#: pointing classes of a decoded observation: none, at a location, at an object
+POINT_CLASSES = ("none", "location", "object")
+
+
+@dataclass(frozen=True)
+class ObsFields:
+    """An observation batch decoded into codes (what the rule and expert policies key on).
+
+    state [B, 3] Var codes; da 0..n_da (n_da = none / silence); slots [B, 3] bool (type,
+    attribute, location spoken); point 0 none / 1 at a location / 2 at an object; ho 0 none,
+    else 1 + index into inventory.ho_actions.
+    """
+
+    state: np.ndarray
+    da: np.ndarray
+    slots: np.ndarray
+    point: np.ndarray
+    ho: np.ndarray
+
+    @property
+    def state_index(self) -> np.ndarray:
+        return state_keys(self.state)
+
+
+class ObsCodec:
+    """Observation <-> integer key codes for one `ObservationLayout`.
+
+    The observation space is finite: 27 states x (n_da + 1) DAs x 8 slot patterns x 3
+    pointing classes x (n_ho + 1) H-O actions (58,968 keys for the default inventory), so
+    a policy on it can be a lookup table.
+    """
+
+    def __init__(self, layout: ObservationLayout) -> None:
+        self.layout = layout
+        self.da_tags = tuple(layout.inventory.da_tags)
+        self.ho_actions = tuple(layout.inventory.ho_actions)
+        self.n_da = len(self.da_tags) + 1
+        self.n_ho = len(self.ho_actions) + 1
+        self.dims = (27, self.n_da, 8, 3, self.n_ho)
+        self.size = int(np.prod(self.dims))
+
+    def fields(self, obs: np.ndarray) -> ObsFields:
+        s = self.layout.slices
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.layout.size)
+        p = obs[:, s["point"]] > 0.5
+        return ObsFields(state=obs[:, s["state"]].reshape(-1, 3, 3).argmax(2),
+                         da=obs[:, s["da"]].argmax(1), slots=obs[:, s["slots"]] > 0.5,
+                         point=np.where(p[:, 0], np.where(p[:, 1], 1, 2), 0), ho=obs[:, s["ho"]].argmax(1))
+
+    def key(self, f: ObsFields) -> np.ndarray:
+        """Full key code of each row."""
+        slot_bits = f.slots[:, 0] + 2 * f.slots[:, 1] + 4 * f.slots[:, 2]
+        return np.ravel_multi_index((f.state_index, f.da, slot_bits.astype(np.int64), f.point, f.ho), self.dims)
+
+    def all_fields(self) -> ObsFields:
+        """The fields of every key code 0..size-1 (in code order)."""
+        st, da, bits, point, ho = np.unravel_index(np.arange(self.size), self.dims)
+        state = np.stack([st // 9, (st // 3) % 3, st % 3], axis=1)
+        slots = np.stack([(bits >> i) & 1 for i in range(3)], axis=1).astype(bool)
+        return ObsFields(state, da, slots, point, ho)
+
+    def describe(self, state_index: int, da: int | None = None, bits: int | None = None,
+                 point: int | None = None, ho: int | None = None) -> dict[str, Any]:
+        """A key (or its first parts) as a readable record (what expert.json stores)."""
+        rec: dict[str, Any] = {"state": [Var(v).name for v in (state_index // 9, state_index // 3 % 3,
+                                                                state_index % 3)]}
+        if da is not None:
+            rec["da"] = self.da_tags[da] if da < len(self.da_tags) else "none"
+        if bits is not None:
+            rec["slots"] = [name for i, name in enumerate(("type", "attribute", "location")) if bits >> i & 1]
+        if point is not None:
+            rec["point"] = POINT_CLASSES[point]
+        if ho is not None:
+            rec["ho"] = self.ho_actions[ho - 1] if ho > 0 else "none"
+        return rec
+
+    def parse(self, rec: dict[str, Any], source: object) -> tuple[int, int, int, int, int]:
+        """(state index, da, slot bits, point, ho) of a `describe` record."""
+        try:
+            st = [Var[v].value for v in rec["state"]]
+            da = self.da_tags.index(rec["da"]) if rec["da"] != "none" else len(self.da_tags)
+            bits = sum(1 << ("type", "attribute", "location").index(s) for s in rec["slots"])
+            ho = self.ho_actions.index(rec["ho"]) + 1 if rec["ho"] != "none" else 0
+            return int(state_keys(np.array([st]))[0]), da, bits, POINT_CLASSES.index(rec["point"]), ho
+        except (KeyError, ValueError, TypeError, IndexError) as exc:
+            raise InputError(source, f"bad expert key {rec!r} ({exc.__class__.__name__})") from None

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from itertools import pairwise
 from pathlib import Path
 
@@ -28,7 +27,6 @@ from corpus_tools.core.spec import (
     Intent,
     IntentCodec,
     IntentCodes,
-    RewardConfig,
     legal,
     reward,
 )
@@ -54,17 +52,17 @@ from corpus_tools.dialogue.features import (
     ObservationLayout,
     turn_buckets,
 )
+from corpus_tools.env.config import EnvConfig
 from corpus_tools.env.noise import PerceptionNoise
 from corpus_tools.env.streams import PCGStreams
+from corpus_tools.simulator.load import load_user
 from corpus_tools.simulator.usermodel import (
     HeadTable,
     RuleUser,
     UserPolicy,
-    load_user,
     realise_batch,
 )
 
-STATE_MODES = ("belief", "oracle")
 
 # Uniform columns per turn (stream = turn index after HEL's action + 1; the opening act uses stream 1).
 U_BELIEF, U_BELIEF_CHOICE = 0, 1
@@ -87,53 +85,6 @@ REFERENT_KIND = np.full(N_ACTIONS, REFERS_NONE)
 REFERENT_KIND[VERIFY_TYPE] = REFERS_TYPE
 REFERENT_KIND[[VERIFY_LOCATION, SEARCH_LOCATION]] = REFERS_LOCATION
 REFERENT_KIND[[VERIFY_OBJECT, HAND_OVER, PUT_BACK]] = REFERS_OBJECT
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Environment hyperparameters. Rates of 0 switch a component off.
-
-    reward: the paper's reward (r, Z, M). max_turns: episode limit (default M).
-    p_know: ELD knows where the goal is (else guesses). p_recall: after HEL shows ELD's
-    guessed location is wrong, ELD names the true location (else another untried one).
-    n_objects: objects per location (>= 2). same_type_weight: sampling weight of goal-type
-    distractors relative to others. error_rate: the error module, MATCH -> MISMATCH in that
-    share of the variables a turn makes MATCH (0.25 in the paper's training).
-    ssre / wrong_da / wrong_point: perception noise (the user study had 0.064 / 0.151 /
-    0.136). state: "belief" (HEL's belief, the default) or "oracle" (the ablation that
-    compares HEL's hypotheses with the hidden goal).
-    """
-
-    reward: RewardConfig = field(default_factory=RewardConfig)
-    max_turns: int | None = None
-    p_know: float = 0.7
-    p_recall: float = 0.5
-    n_objects: int = 3
-    same_type_weight: float = 3.0
-    error_rate: float = 0.0
-    ssre: float = 0.0
-    wrong_da: float = 0.0
-    wrong_point: float = 0.0
-    state: str = "belief"
-
-    def __post_init__(self) -> None:
-        if self.state not in STATE_MODES:
-            raise ValueError(f"state must be one of {STATE_MODES}")
-
-    @property
-    def turn_limit(self) -> int:
-        return self.max_turns if self.max_turns is not None else self.reward.max_turns
-
-    def check(self, inventory: Inventory) -> None:
-        """Raise ValueError for settings the scene cannot satisfy."""
-        n_loc, n_obj = len(inventory.locations), len(inventory.objects)
-        if not 2 <= self.n_objects <= n_obj // n_loc:
-            raise ValueError(f"n_objects must lie in [2, {n_obj // n_loc}] for this inventory")
-        if self.turn_limit < 1:
-            raise ValueError("max_turns must be >= 1")
-        for name in ("p_know", "p_recall", "error_rate", "ssre", "wrong_da", "wrong_point"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must lie in [0, 1]")
 
 
 #: legal(action, O_T, L, O) as a lookup table [action, o_t, l, o].

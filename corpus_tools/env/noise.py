@@ -21,7 +21,7 @@ from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import Intent, IntentCodec, IntentCodes, other_index
 
 if TYPE_CHECKING:
-    from corpus_tools.env.find_task import EnvConfig
+    from corpus_tools.env.config import EnvConfig
 
 T = TypeVar("T")
 

@@ -44,7 +44,7 @@ from corpus_tools.core.tables import (
 from corpus_tools.corpus.split import (
     add_splits_argument,
 )
-from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.dialogue.features import ObsCodec, ObservationLayout, ObsFields
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
 from corpus_tools.env.noise import (
     NOISE_PRESETS,
@@ -55,8 +55,9 @@ from corpus_tools.env.rollout import rollout
 from corpus_tools.evaluation.record import record_episodes
 from corpus_tools.evaluation.runlog import RunLog, RunLogger
 from corpus_tools.evaluation.study import simulate_subjects
-from corpus_tools.policy.policies import CorpusExpert, ObsCodec, ObsFields, group_actor
-from corpus_tools.simulator.usermodel import UserPolicy, load_user
+from corpus_tools.policy.policies import CorpusExpert, group_actor
+from corpus_tools.simulator.load import load_user
+from corpus_tools.simulator.usermodel import UserPolicy
 
 if TYPE_CHECKING:
     from corpus_tools.perception.end_to_end import EndToEndPerception

@@ -44,7 +44,8 @@ from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
 from corpus_tools.env.find_task import BatchedFindTaskEnv, CodeNames, EnvConfig
 from corpus_tools.env.noise import NOISE_PRESETS, NoisyPerception, injected_kinds, with_noise
 from corpus_tools.env.rollout import Observer, Step, rollout
-from corpus_tools.simulator.usermodel import UserPolicy, load_user
+from corpus_tools.simulator.load import load_user
+from corpus_tools.simulator.usermodel import UserPolicy
 
 if TYPE_CHECKING:
     from corpus_tools.policy.policies import Policy

@@ -37,7 +37,7 @@ from corpus_tools.policy.dqn import PRESETS, DQNConfig, save_run, train_dqn
 from corpus_tools.policy.history import resolve_init
 from corpus_tools.policy.policies import CorpusExpert
 from corpus_tools.policy.qnet import QNetwork
-from corpus_tools.simulator.usermodel import load_user
+from corpus_tools.simulator.load import load_user
 
 log = logging.getLogger(__name__)
 

@@ -13,13 +13,11 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from corpus_tools.core.config import Inventory
-from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import (
     ACTION_NAMES,
     N_ACTIONS,
@@ -329,17 +327,3 @@ def realise_batch(heads: dict[str, np.ndarray], goal_type: np.ndarray, goal_attr
     point = np.where(pc == POINT_BELIEF, belief, np.where(pc == POINT_GOAL, codec.n_locs + goal_obj,
                                                           np.where(pc == POINT_ELSEWHERE, elsewhere, -1)))
     return IntentCodes(da, t, a, loc, obj, point, heads["ho"] - 1)
-
-
-def load_user(simulator: Path | None, inventory: Inventory | None) -> tuple[UserPolicy, str]:
-    """The behaviour-cloned simulator in `simulator` (checked to fit `inventory`; None: the one it
-    was fit on), else the rule-based ELD; and its name."""
-    if simulator is None:
-        return RuleUser(inventory or Inventory()), "rule"
-    if not simulator.is_dir():
-        raise InputError(simulator, "simulator folder not found")
-    try:
-        from corpus_tools.simulator.bc_user import BCUser
-    except ImportError as exc:
-        raise InputError(simulator, f"the behaviour-cloned simulator is not available ({exc})") from None
-    return BCUser.load(simulator, inventory), f"bc:{simulator.name}"

@@ -43,6 +43,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from corpus_tools.core.config import section_from_dict  # noqa: E402
 from corpus_tools.perception.classifier import NO_CONTEXT, OTHER_SPEAKER, act_token  # noqa: E402
 from corpus_tools.perception.train_da import DATrainConfig, prepare_table, train_da  # noqa: E402
 
@@ -80,7 +81,7 @@ def main() -> int:
     cfg = DATrainConfig() if args.seed is None else dataclasses.replace(DATrainConfig(), seed=args.seed)
     overrides = {**CONTEXT_SETTINGS, **({} if args.epochs is None else {"epochs": str(args.epochs)}),
                  **dict(item.split("=", 1) for item in args.set)}
-    cfg = DATrainConfig.from_dict({**dataclasses.asdict(cfg), **{k: yaml.safe_load(v) for k, v in overrides.items()}})
+    cfg = section_from_dict(DATrainConfig, {k: yaml.safe_load(v) for k, v in overrides.items()}, "--set", base=cfg)
     tables = {name: prepare_table(moves, args.tables, label_col="da", seed=cfg.seed, context=ctx or CONTEXT)
               for name, ctx in MODELS.items() if name in args.models}
     tables = {name: t.drop(columns=["context"]) if MODELS[name] is None else t for name, t in tables.items()}

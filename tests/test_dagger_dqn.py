@@ -15,7 +15,7 @@ import torch.nn.functional as F
 import yaml
 
 from corpus_tools.cli import main
-from corpus_tools.core.config import CorpusConfig
+from corpus_tools.core.config import CorpusConfig, section_from_dict
 from corpus_tools.core.errors import InputError
 from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
@@ -151,8 +151,8 @@ def test_dagger_config_validation():
     with pytest.raises(ValueError):
         DAggerConfig(rollouts=0)
     with pytest.raises(InputError, match="unknown key"):
-        DAggerConfig.from_dict({"episodez": 3})
-    assert DAggerConfig.from_dict({"env": {"error_rate": 0.1, "reward": {"z": 10}}}).env.reward.z == 10
+        section_from_dict(DAggerConfig, {"episodez": 3})
+    assert section_from_dict(DAggerConfig, {"env": {"error_rate": 0.1, "reward": {"z": 10}}}).env.reward.z == 10
 
 
 # --------------------------------------------------------------------------- DQN pieces
@@ -482,7 +482,7 @@ def test_dqn_presets_and_epsilon_schedule():
     with pytest.raises(ValueError):
         DQNConfig.preset("fast")
     with pytest.raises(InputError, match="unknown key"):
-        DQNConfig.from_dict({"gama": 0.9})
+        section_from_dict(DQNConfig, {"gama": 0.9})
 
 
 def test_dqn_improves_reward_over_its_random_init():

@@ -91,7 +91,8 @@ def test_command_line_seeds(workflow: Path) -> None:
     jobs = scheduled_jobs(result.stdout + result.stderr)
     assert len(jobs["dagger"]) == len(jobs["dqn_cold"]) == 4
     bad = snakemake(workflow, "-n", "--config", "seeds=[0,x]")
-    assert bad.returncode != 0 and "'x' is not of type 'integer'" in bad.stdout + bad.stderr
+    assert bad.returncode == 2 and bad.stderr.splitlines() == ['config error: pipeline config: seeds[1]: expected an '
+                                                               'integer, got "x"']
 
 
 def test_dry_run_paper_config(workflow: Path) -> None:

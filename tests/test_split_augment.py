@@ -16,7 +16,7 @@ import pytest
 
 from corpus_tools.cli import main
 from corpus_tools.core import tables
-from corpus_tools.core.config import Inventory
+from corpus_tools.core.config import Inventory, section_from_dict
 from corpus_tools.core.errors import InputError
 from corpus_tools.corpus.split import (
     read_session_split,
@@ -29,7 +29,6 @@ from corpus_tools.corpus.split import (
 from corpus_tools.perception.augment import (
     KINDS,
     AugmentConfig,
-    Noise,
     TextAugmenter,
     asr_normalise,
     augment_examples,
@@ -38,6 +37,7 @@ from corpus_tools.perception.augment import (
     repeat_words,
     scene_words,
 )
+from corpus_tools.perception.settings import Noise
 from corpus_tools.perception.wordnet_offline import wordnet_available, wordnet_pos_tag
 
 LABELS = ("instruct", "query-w", "reply-y", "reply-n", "explain", "acknowledge")
@@ -195,7 +195,7 @@ def test_speech_augmenters_need_filler_words() -> None:
     with pytest.raises(ValueError, match="filler_words"):
         AugmentConfig(filler=Noise(0.5, 0.1), filler_words=())
     assert AugmentConfig().filler.p == AugmentConfig().repeat.p == 0.0  # off unless asked for
-    assert AugmentConfig.from_dict({"filler_words": ["hmm"]}).filler_words == ("hmm",)
+    assert section_from_dict(AugmentConfig, {"filler_words": ["hmm"]}).filler_words == ("hmm",)
 
 
 def test_augmentation_is_deterministic_and_seeded(split_df) -> None:
@@ -209,7 +209,8 @@ def test_augmentation_is_deterministic_and_seeded(split_df) -> None:
 
 HASH_PROBE = """
 import sys
-from corpus_tools.perception.augment import AugmentConfig, Noise, TextAugmenter
+from corpus_tools.perception.augment import AugmentConfig, TextAugmenter
+from corpus_tools.perception.settings import Noise
 cfg = AugmentConfig(synonym=Noise(0, 0), homophone=Noise(0, 0), spelling=Noise(1.0, 0.5), keyboard=Noise(0.5, 0.3))
 texts = sys.argv[1:]
 aug = TextAugmenter(cfg, texts)

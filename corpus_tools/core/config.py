@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import json
 from collections.abc import Mapping
+from argparse import Namespace
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
@@ -18,6 +19,8 @@ from typing import Any, TypeVar
 import yaml
 
 from corpus_tools.core.errors import InputError
+from corpus_tools.core.settings import checked, mismatch, settings_of
+from corpus_tools.core.stages import section_of
 
 T = TypeVar("T")
 
@@ -35,11 +38,17 @@ DEFAULT_HO_ACTIONS = ("open", "close", "take-out", "show", "hand-over", "put-bac
 class Inventory:
     """Closed sets the parser checks values against, plus synonyms for perception and synthesis."""
 
+    #: dialogue-act tags of the `*-da` tiers
     da_tags: tuple[str, ...] = DEFAULT_DA_TAGS
+    #: haptic-ostensive actions of the `*-ho` tiers
     ho_actions: tuple[str, ...] = DEFAULT_HO_ACTIONS
+    #: object types of the scene
     types: tuple[str, ...] = ("cup", "ball", "bottle", "plate", "spoon")
+    #: object attributes (an object id is `<attribute>-<type>`)
     attributes: tuple[str, ...] = ("red", "blue", "green", "yellow", "white")
+    #: locations of the scene
     locations: tuple[str, ...] = ("drawer", "shelf", "cabinet")
+    #: other words for a type, attribute or location (perception and synthesis)
     synonyms: dict[str, tuple[str, ...]] = field(default_factory=lambda: {
         "cup": ("mug",), "ball": (), "bottle": ("flask",), "plate": ("dish",), "spoon": (),
         "drawer": (), "shelf": ("rack",), "cabinet": ("cupboard",),
@@ -69,11 +78,17 @@ class Inventory:
 class TierNames:
     """Tier names per role; `{speaker}` is replaced by ELD or HEL."""
 
+    #: the utterance tier of a role
     utt: str = "{speaker}-utt"
+    #: the dialogue-act tier (a child of the utterance tier)
     da: str = "{speaker}-da"
+    #: the gold-referent tier (a child of the utterance tier)
     ref: str = "{speaker}-ref"
+    #: the pointing tier
     point: str = "{speaker}-point"
+    #: the haptic-ostensive action tier
     ho: str = "{speaker}-ho"
+    #: the tier of the Find tasks
     task: str = "task"
     #: how each role is written in tier names, e.g. {"ELD": "Elder", "HEL": "Helper"}
     speaker_labels: dict[str, str] = field(default_factory=lambda: {"ELD": "ELD", "HEL": "HEL"})
@@ -111,49 +126,64 @@ def _build(cls: type, data: dict[str, Any], source: str) -> Any:
     return cls(**kwargs)
 
 
-def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: object, *,
+def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: object = "<config>", *,
                       base: T | None = None, section: str | None = None) -> T:
     """One config section as a frozen dataclass: `base` (default `cls()`) with the keys of `data` replaced.
 
-    The one loader every stage's config uses: unknown keys, wrong types and
-    invalid values (the dataclass's own `__post_init__` checks) are an
-    InputError naming `source` and the section; YAML lists become tuples;
-    a mapping given for a field whose value is a dataclass replaces that
-    nested dataclass's fields the same way (e.g. `env: {reward: {Z: 10}}`).
+    The one loader every stage's config uses. Unknown keys and values of the wrong type (checked
+    against the field's annotation, `settings.checked`) are an InputError of one line naming
+    `source`, the section and field, the value and the expected type; invalid values (the
+    dataclass's own `__post_init__` checks) one naming the section. YAML lists become tuples;
+    a mapping given for a field whose value is a dataclass replaces that nested dataclass's fields
+    the same way (e.g. `env: {reward: {Z: 10}}`). `section` defaults to the registry's name of `cls`.
     """
-    name = section or cls.__name__
+    name = section or section_of(cls)
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
         raise InputError(source, f"the {name} section must be a mapping, not {type(data).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - known)
+    hints = {s.name: s.hint for s in settings_of(cls)}
+    unknown = sorted(set(data) - set(hints))
     if unknown:
         raise InputError(source, f"unknown key(s) in the {name} section: {unknown}")
+    current = base if base is not None else cls()
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        old = getattr(current, key)
+        if dataclasses.is_dataclass(old) and isinstance(value, Mapping):
+            kwargs[key] = section_from_dict(type(old), value, source, base=old, section=f"{name}.{key}")
+            continue
+        try:
+            kwargs[key] = checked(hints[key], value)
+        except TypeError:
+            raise InputError(source, f"{name}.{key}: {mismatch(hints[key], value)}") from None
     try:
-        current = base if base is not None else cls()
-        kwargs: dict[str, Any] = {}
-        for key, value in data.items():
-            old = getattr(current, key)
-            if dataclasses.is_dataclass(old) and isinstance(value, Mapping):
-                value = section_from_dict(type(old), value, source, base=old, section=f"{name}.{key}")
-            elif isinstance(value, list):
-                value = tuple(value)
-            kwargs[key] = value
         return dataclasses.replace(current, **kwargs)
     except (TypeError, ValueError) as exc:
         raise InputError(source, f"bad {name} section: {exc}") from None
 
 
-def load_stage_section(cls: type[T], path: str | Path | None, section: str,
+def load_stage_section(cls: type[T], path: str | Path | None, section: str | None = None,
                        overrides: Mapping[str, Any] | None = None, base: T | None = None) -> T:
     """A stage's settings: the `section` of its YAML config file (no file: `base` or the dataclass
     defaults), then the command line's `overrides` that were given (None values are not), both
     checked by `section_from_dict` (one line naming the file or "command line" when wrong)."""
-    data = load_yaml(path).get(section) if path is not None else None
+    data = load_yaml(path).get(section or section_of(cls)) if path is not None else None
     cfg = section_from_dict(cls, data, path or "<defaults>", base=base, section=section)
     given = {k: v for k, v in (overrides or {}).items() if v is not None}
     return section_from_dict(cls, given, "command line", base=cfg, section=section) if given else cfg
+
+
+def load_settings(cls: type[T], args: Namespace, base: T | None = None) -> T:
+    """A stage's settings from its parsed command line: the section of `cls` in `--config`, then the
+    setting options given (`args.settings`, what `corpus_tools.cli` collects). An option of
+    another section (train-policy's dagger options with --algo dqn) is an InputError."""
+    given = dict(getattr(args, "settings", None) or {})
+    names = {s.name for s in settings_of(cls)}
+    foreign = sorted(k for k in given if k not in names)
+    if foreign:
+        raise InputError("command line", f"--{foreign[0].replace('_', '-')} is no {section_of(cls)} setting")
+    return load_stage_section(cls, getattr(args, "config", None), overrides=given, base=base)
 
 
 def corpus_config_from_dict(data: dict[str, Any] | None, source: str = "<config>") -> CorpusConfig:

@@ -21,7 +21,6 @@ from corpus_tools.core.errors import InputError
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sections", required=True, metavar="JSON",
                         help="the config sections as one JSON object (null sections are left out)")
-    parser.add_argument("--out", type=Path, required=True, metavar="YAML", help="the stage config file to write")
     parser.add_argument("--log", type=Path, default=None, metavar="FILE", help="write a one-line summary here")
 
 

@@ -937,11 +937,8 @@ def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path,
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("raw_dir", type=Path, metavar="RAW_DIR", help="folder of .eaf and/or .anvil files")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder of the tables")
-    parser.add_argument("--config", type=Path, default=None, metavar="YAML",
-                        help="config with inventory/tiers (and anvil) sections (default: built-in convention)")
     parser.add_argument("--report", type=Path, default=None, metavar="FILE",
-                        help="write the summary as JSON (inside DIR: published with the tables)")
+                        help="write the summary as JSON (inside the --out folder: published with the tables)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -27,20 +27,19 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from corpus_tools.core import tables
-from corpus_tools.core.config import load_stage_section
+from corpus_tools.core.config import load_settings
 from corpus_tools.core.errors import InputError
+from corpus_tools.corpus.settings import PROTOCOLS, SplitConfig
 
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val", "test")
-PROTOCOLS = ("session", "random")
 OUTPUT_NAME = "split.parquet"
 SESSION_SPLIT_NAME = "session_split.parquet"
 #: labels with fewer rows than this share one stratum
@@ -177,44 +176,8 @@ def split_by_protocol(df: pd.DataFrame, sessions: pd.DataFrame, protocol: str, s
     return split_examples(kept.reset_index(drop=True), val, test, seed, source=source)
 
 
-def add_splits_argument(parser: argparse.ArgumentParser, use: str = "its test sessions are held out") -> None:
-    """The `--splits` option every stage that holds data out shares."""
-    parser.add_argument("--splits", type=Path, help=f"session_split.parquet from `split`: {use} (default: the "
-                                                    "default session split of the tables' sessions)")
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, type=Path, help="da_examples.parquet (from `parse`)")
-    parser.add_argument("--out", required=True, type=Path, help=f"output folder; writes {OUTPUT_NAME} and {SESSION_SPLIT_NAME}")
-    parser.add_argument("--protocol", choices=PROTOCOLS, default=None,
-                        help="DA rows: `session` = each row takes its session's split (default); `random` = the "
-                             "paper's 80/10/10 of rows, held-out test sessions left out")
-    parser.add_argument("--config", type=Path, help="stage config with a `split:` section (seed, protocol, val, test)")
-    parser.add_argument("--seed", type=int, default=None, help="seed of both splits (default: config, 0)")
-    parser.add_argument("--val", type=float, default=None, help="validation fraction (default: config, 0.1)")
-    parser.add_argument("--test", type=float, default=None, help="test fraction (default: config, 0.1)")
-
-
-@dataclass(frozen=True)
-class SplitConfig:
-    """The `split:` section. seed: both splits. protocol: how DA rows are split (`session` | `random`).
-    val / test: fractions of sessions (and, with `random`, of the remaining rows)."""
-
-    seed: int = 0
-    protocol: str = "session"
-    val: float = 0.1
-    test: float = 0.1
-
-    def __post_init__(self) -> None:
-        if self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}")
-        if not (0 < self.val < 1 and 0 < self.test < 1 and self.val + self.test < 1):
-            raise ValueError("val and test must lie in (0, 1) with val + test < 1")
-
-
 def run(args: argparse.Namespace) -> int:
-    cfg = load_stage_section(SplitConfig, args.config, "split",
-                             {k: getattr(args, k) for k in ("seed", "protocol", "val", "test")})
+    cfg = load_settings(SplitConfig, args)
     df = tables.read_df(args.data, "da_examples")
     if len(df) == 0:
         raise InputError(args.data, "da_examples table is empty")

@@ -61,6 +61,7 @@ from corpus_tools.dialogue.belief import (
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
 from corpus_tools.env.find_task import EnvConfig, action_mask, best_slot, opens_first
+from corpus_tools.evaluation.settings import POLICY_SPECS
 
 if TYPE_CHECKING:
     from corpus_tools.perception.extractor import ActionExtractor
@@ -287,15 +288,16 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
 # --------------------------------------------------------------------------- CLI
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", required=True, help="HEL policy spec: random | rule | expert:PATH | qnet:PATH")
+    parser.add_argument("--policy", required=True, help=f"HEL policy spec: {POLICY_SPECS}")
     parser.add_argument("--da-model", required=True, type=Path, help="DA classifier folder (train-da)")
     parser.add_argument("--extractor", required=True, type=Path,
                         help="action extractor folder (extract, holding lexicon.json) or a lexicon.json")
     parser.add_argument("--goal", help="optional: place ELD's goal, e.g. red-cup@drawer, and score the outcome")
-    parser.add_argument("--seed", type=int, default=0, help="scene and phrasing seed")
-    parser.add_argument("--max-turns", type=int, default=EnvConfig().turn_limit, help="turn limit (default M = 20)")
-    parser.add_argument("--objects", type=int, default=EnvConfig.n_objects, help="objects per location (default 3)")
-    parser.add_argument("--config", type=Path, help="YAML with the `inventory:` section")
+    parser.add_argument("--seed", type=int, default=0, help="scene and phrasing seed (default: %(default)s)")
+    parser.add_argument("--max-turns", type=int, default=EnvConfig().turn_limit,
+                        help="turn limit (default: the reward's M, %(default)s)")
+    parser.add_argument("--objects", type=int, default=EnvConfig.n_objects,
+                        help="objects per location (default: %(default)s)")
 
 
 def load_extractor(path: Path) -> ActionExtractor:

@@ -91,8 +91,7 @@ from corpus_tools.core.config import (
     Inventory,
     config_hash,
     load_corpus_config,
-    load_stage_section,
-    section_from_dict,
+    load_settings,
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, png_bytes
@@ -103,9 +102,6 @@ from corpus_tools.core.tables import (
     check_output_dir,
     staged_dir,
 )
-from corpus_tools.corpus.split import (
-    add_splits_argument,
-)
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
 from corpus_tools.env.noise import (
@@ -115,6 +111,7 @@ from corpus_tools.env.noise import (
     with_noise,
 )
 from corpus_tools.evaluation.record import record_episodes
+from corpus_tools.evaluation.settings import EvalConfig
 from corpus_tools.evaluation.study import simulate_subjects
 from corpus_tools.policy.policies import CorpusExpert, ObsCodec, ObsFields
 from corpus_tools.simulator.usermodel import UserPolicy, load_user
@@ -168,41 +165,6 @@ METRICS: tuple[Metric, ...] = (
     Metric("illegal_rate", "Illegal Actions", True), Metric("reward", "Avg. Reward", False),
     Metric("perceived_correctly", "Inputs Perceived Correctly", True),
 )
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """Evaluation settings (YAML section `evaluate:`; the command line overrides).
-
-    episodes: episodes per run and condition. seeds: training seeds ({seed} policies) = the
-    number of runs. eval_seed: picks the episodes (`episode_seeds`). record_episodes: MCAP
-    episodes per policy (0: none). confidence: of the t-intervals. eligible_share: the least
-    share of a key's corpus counts that makes an action eligible. table_rows: rows of the
-    policy table. env: the environment
-    (EnvConfig; YAML mapping as in the trainers' `env:`); the noise rates are set per condition
-    and the error module is switched off.
-    """
-
-    episodes: int = 1000
-    seeds: tuple[int, ...] = (0, 1, 2)
-    eval_seed: int = 0
-    record_episodes: int = 5
-    confidence: float = 0.95
-    eligible_share: float = 0.2
-    table_rows: int = 40
-    env: EnvConfig = field(default_factory=EnvConfig)
-
-    def __post_init__(self) -> None:
-        if (self.episodes < 1 or not self.seeds or len(set(self.seeds)) != len(self.seeds) or self.record_episodes < 0
-                or not 0 < self.confidence < 1):
-            raise ValueError("episodes must be >= 1, seeds non-empty and distinct (a repeated run would narrow the "
-                             "intervals), record_episodes >= 0, confidence in (0, 1)")
-        if not 0 < self.eligible_share <= 1 or self.table_rows < 1:
-            raise ValueError("eligible_share must lie in (0, 1] and table_rows be >= 1")
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> EvalConfig:
-        return section_from_dict(cls, data, source, section="evaluate")
 
 
 def episode_seeds(eval_seed: int, run: int, episodes: int) -> list[int]:
@@ -714,39 +676,6 @@ def plot_warm_vs_cold(curves: Sequence[Curve]) -> bytes:
 
 # --------------------------------------------------------------------------- CLI
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", action="append", default=[], metavar="NAME=SPEC",
-                        help="a policy to evaluate (load_policy spec; {seed} = one model per training seed); "
-                             "repeatable. Default: random, rule and the expert")
-    parser.add_argument("--expert", required=True, type=Path, help="corpus expert JSON (the eligibility reference)")
-    parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--simulator", type=Path, help="behaviour-cloned ELD folder (default: the rule user)")
-    parser.add_argument("--episodes", type=int, help="episodes per run and condition (default 1000)")
-    parser.add_argument("--seeds", type=int, nargs="+", help="training seeds = runs (default 0 1 2)")
-    parser.add_argument("--eval-seed", type=int, help="seed of the evaluation episodes (default 0)")
-    parser.add_argument("--record-episodes", type=int, help="MCAP episodes per policy (default 5; 0: none)")
-    parser.add_argument("--curves", action="append", default=[], metavar="NAME=DIR",
-                        help="a DAgger / DQN output folder with metrics.csv ({seed} allowed); repeatable")
-    parser.add_argument("--corpus", default="unspecified", help="corpus name for the report's heading")
-    parser.add_argument("--da-model", type=Path, help="trained DA classifier folder (end-to-end condition)")
-    parser.add_argument("--extractor", type=Path, help="action extractor folder (end-to-end condition)")
-    parser.add_argument("--tables", type=Path, help="processed tables: the end-to-end utterance pool comes from "
-                                                    "their held-out test sessions")
-    add_splits_argument(parser, "the end-to-end utterance pool uses its test sessions")
-    parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `evaluate:` sections")
-    parser.add_argument("--as-study", type=int, metavar="N_SUBJECTS",
-                        help="also write trials.csv: a simulated user study of N_SUBJECTS subjects")
-    parser.add_argument("--study-trials", type=int, default=10, metavar="T", help="trials per subject (default 10)")
-    parser.add_argument("--study-policy", metavar="NAME", help="policy the subjects use (default: the last --policy)")
-
-
-def load_config(args: argparse.Namespace) -> EvalConfig:
-    """The YAML `evaluate:` section with the command-line overrides applied."""
-    return load_stage_section(EvalConfig, args.config, "evaluate",
-                              {"episodes": args.episodes, "eval_seed": args.eval_seed,
-                               "record_episodes": args.record_episodes, "seeds": args.seeds})
-
-
 def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta: dict[str, Any],
                   curves: Sequence[Curve], table: str | None = None) -> pd.DataFrame:
     """results.csv / .json / .md / .png, the policy table and the curve plots into `folder`."""
@@ -785,7 +714,7 @@ def run(args: argparse.Namespace) -> int:
     from corpus_tools.policy.policies import CorpusExpert, load_policy
 
     torch.set_num_threads(1)  # Q-network inference on small batches: one thread (see ENVIRONMENT.md)
-    cfg = load_config(args)
+    cfg = load_settings(EvalConfig, args)
     inventory = load_corpus_config(args.config).inventory
     layout = ObservationLayout(inventory)
     expert = CorpusExpert.load(args.expert, layout)

@@ -37,10 +37,7 @@ import pandas as pd
 from scipy.spatial.distance import jensenshannon
 from tqdm import tqdm
 
-from corpus_tools.core.config import (
-    Inventory,
-    load_stage_section,
-)
+from corpus_tools.core.config import Inventory, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png
 from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, N_ACTIONS, IntentCodes
@@ -50,16 +47,12 @@ from corpus_tools.core.tables import (
     read_tables,
     staged_dir,
 )
-from corpus_tools.corpus.split import (
-    add_splits_argument,
-    load_or_make_split,
-    session_splits,
-    sessions_of,
-)
+from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
 from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.features import FeatureLayout, ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
+from corpus_tools.evaluation.settings import FidelityConfig
 from corpus_tools.policy.policies import CorpusExpert, Policy
 from corpus_tools.simulator.bc_user import BCUser
 from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
@@ -292,31 +285,9 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     return result
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--tables", required=True, type=Path, help="folder with moves.parquet and tasks.parquet")
-    parser.add_argument("--simulator", required=True, type=Path, help="folder written by fit-simulator")
-    parser.add_argument("--out", required=True, type=Path, help="output folder (fidelity.json, fidelity.png)")
-    add_splits_argument(parser, "its test sessions are the corpus side")
-    parser.add_argument("--config", type=Path, help="stage config with a `fidelity:` section (episodes, seed)")
-    parser.add_argument("--episodes", type=int, help="simulated dialogues per user model (default: config, 1000)")
-    parser.add_argument("--seed", type=int, help="episode i is seeded seed + i (default: config, 0)")
-
-
-@dataclass(frozen=True)
-class FidelityConfig:
-    """The `fidelity:` section. episodes: simulated dialogues per user model; seed: of episode 0."""
-
-    episodes: int = 1000
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.episodes, int) and self.episodes >= 1):
-            raise ValueError("episodes must be an integer >= 1")
-
-
 def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, STAGE)
-    cfg = load_stage_section(FidelityConfig, args.config, "fidelity", {k: getattr(args, k) for k in ("episodes", "seed")})
+    cfg = load_settings(FidelityConfig, args)
     moves, tasks = read_tables(args.tables)
     splits = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)
     res = fidelity(moves, tasks, args.simulator, args.out, cfg.episodes, cfg.seed, progress=True, splits=splits)

@@ -48,7 +48,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="PATH is a `corpus-tools parse` output folder: report how much the corpus reads "
                              "like people (lexical variety, train/test overlap, context dependence of the "
                              "acts, referents a bag-of-words rule reproduces; corpus_tools/evaluation/realism.py)")
-    parser.add_argument("--config", type=Path, default=None, help="with --realism: YAML with the inventory:")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -56,7 +56,7 @@ from corpus_tools.core.config import (
     Inventory,
     config_hash,
     load_corpus_config,
-    load_stage_section,
+    load_settings,
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.mcap_io import (
@@ -66,13 +66,11 @@ from corpus_tools.core.mcap_io import (
 )
 from corpus_tools.core.spec import STATE_VARS, Intent, Var
 from corpus_tools.core.tables import read_df
-from corpus_tools.corpus.split import (
-    add_splits_argument,
-)
 from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
 from corpus_tools.env.find_task import EnvConfig, FindTaskEnv
-from corpus_tools.env.noise import NOISE_PRESETS, NoisyPerception, with_noise
+from corpus_tools.env.noise import NoisyPerception, with_noise
+from corpus_tools.evaluation.settings import RecordConfig
 from corpus_tools.simulator.usermodel import UserPolicy, load_user
 
 if TYPE_CHECKING:
@@ -234,58 +232,12 @@ def record_corpus(tables_dir: str | Path, out_dir: str | Path, corpus: str | Non
 
 # --------------------------------------------------------------------------- CLI
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    mode = parser.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--policy", help="HEL policy spec: random | rule | expert:PATH | qnet:PATH")
-    mode.add_argument("--corpus", type=Path, metavar="TABLES_DIR",
-                      help="convert the parsed sessions in this folder (moves/tasks/sessions.parquet)")
-    parser.add_argument("--out", required=True, type=Path, help="FILE.mcap (--policy) or a folder (--corpus)")
-    parser.add_argument("--episodes", type=int, help="episodes to record (default: config, 10)")
-    parser.add_argument("--seed", type=int, help="episode i is reset with seed + i (default: config, 0)")
-    parser.add_argument("--noise", choices=sorted(NOISE_PRESETS),
-                        help="perception noise (default: config, the user study's rates)")
-    parser.add_argument("--simulator", type=Path, help="behaviour-cloned ELD folder (default: the rule user)")
-    parser.add_argument("--tables", type=Path, help="processed tables folder: realise ELD's words from "
-                                                    "corpus utterances (default: templates)")
-    add_splits_argument(parser, "the utterance pool uses its test sessions")
-    parser.add_argument("--config", type=Path, help="YAML with the `inventory:` and `record:` sections")
-    parser.add_argument("--corpus-name", help="corpus named in the metadata (default: the tables folder's "
-                                              "name, or the simulator folder's)")
-    parser.add_argument("--max-turns", type=int, help="episode limit (default: config, M = 20)")
-
-
-@dataclass(frozen=True)
-class RecordConfig:
-    """The `record:` section: episodes recorded, seed of episode 0, perception noise preset, turn limit."""
-
-    episodes: int = 10
-    seed: int = 0
-    noise: str = "user-study"
-    max_turns: int | None = None
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.episodes, int) and self.episodes >= 1):
-            raise ValueError("episodes must be an integer >= 1")
-        if self.noise not in NOISE_PRESETS:
-            raise ValueError(f"noise must be one of {sorted(NOISE_PRESETS)}")
-        if self.max_turns is not None and self.max_turns < 1:
-            raise ValueError("max_turns must be >= 1")
-
-
-def load_config(args: argparse.Namespace) -> RecordConfig:
-    """The `record:` section of --config with the command line's overrides."""
-    return load_stage_section(RecordConfig, args.config, "record",
-                              {k: getattr(args, k) for k in ("episodes", "seed", "noise", "max_turns")})
-
-
-
-
 def run(args: argparse.Namespace) -> int:
     if args.corpus is not None:
         paths = record_corpus(args.corpus, args.out, args.corpus_name, progress=True)
         log.info("record: %d corpus sessions of %s -> %s", len(paths), args.corpus, args.out)
         return 0
-    cfg = load_config(args)
+    cfg = load_settings(RecordConfig, args)
     if args.out.suffix != ".mcap":
         raise InputError(args.out, "output of --policy must be a .mcap file")
     import torch

@@ -44,7 +44,6 @@ import json
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -52,7 +51,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from corpus_tools.core.config import load_stage_section
+from corpus_tools.core.config import load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, png_bytes
 from corpus_tools.core.tables import (
@@ -61,6 +60,7 @@ from corpus_tools.core.tables import (
     check_output_dir,
     staged_dir,
 )
+from corpus_tools.evaluation.settings import StudyConfig
 
 if TYPE_CHECKING:
     from corpus_tools.evaluation.evaluate import RunLog
@@ -72,24 +72,6 @@ COMPONENT_COLUMNS = ("speech_acts", "ssre", "wrong_da", "pointing_acts", "wrong_
                      "im_non_eligible")
 QUESTIONNAIRE_COLUMNS = ("subject", "item", "construct", "score")
 METRICS = ("turns", "success", "system_accuracy")
-
-
-@dataclass(frozen=True)
-class StudyConfig:
-    """Settings of the analysis (YAML section `study:`; --first-trials overrides first_trials).
-
-    first_trials: K, the trials counted as the learning phase. alpha: level of the Shapiro–Wilk
-    test that picks the paired test (and of the significance marks). confidence: of Cronbach's
-    alpha's interval.
-    """
-
-    first_trials: int = 3
-    alpha: float = 0.05
-    confidence: float = 0.95
-
-    def __post_init__(self) -> None:
-        if self.first_trials < 1 or not 0 < self.alpha < 1 or not 0 < self.confidence < 1:
-            raise ValueError("first_trials must be >= 1, alpha and confidence in (0, 1)")
 
 
 # --------------------------------------------------------------------------- input tables
@@ -450,22 +432,8 @@ def analyse(trials: pd.DataFrame, cfg: StudyConfig, *, questionnaire_frame: pd.D
 
 # --------------------------------------------------------------------------- CLI
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("trials", type=Path, metavar="TRIALS", help="trials table (.csv or .parquet)")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder of the report")
-    parser.add_argument("--questionnaire", type=Path, metavar="TABLE",
-                        help="questionnaire table (subject, item, construct, score; .csv or .parquet)")
-    parser.add_argument("--baseline", type=Path, metavar="TABLE",
-                        help="the baseline system's per-subject values (subject + metric columns)")
-    parser.add_argument("--baseline-aggregate", action="append", default=[], metavar="METRIC=MEAN:N[:HALF_WIDTH]",
-                        help="a baseline known only by mean and n (values assumed uniformly distributed; repeatable)")
-    parser.add_argument("--baseline-name", default="baseline", help="the baseline's name in the report (e.g. HBATN)")
-    parser.add_argument("--first-trials", type=int, metavar="K", help="trials of the learning phase (default 3)")
-    parser.add_argument("--config", type=Path, metavar="YAML", help="YAML with a `study:` section")
-
-
 def run(args: argparse.Namespace) -> int:
-    cfg = load_stage_section(StudyConfig, args.config, "study", {"first_trials": args.first_trials})
+    cfg = load_settings(StudyConfig, args)
     trials = read_table(args.trials, TRIAL_COLUMNS, "trials")
     q = read_table(args.questionnaire, QUESTIONNAIRE_COLUMNS, "questionnaire") if args.questionnaire else None
     base = read_table(args.baseline, ("subject",), "baseline") if args.baseline else None

@@ -126,8 +126,6 @@ def timings_png(frame: pd.DataFrame) -> bytes:
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("folder", type=Path, metavar="FOLDER", help="folder of Snakemake benchmark .tsv files")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR",
-                        help="output folder: timings.csv, timings.md, timings.png")
 
 
 def run(args: argparse.Namespace) -> int:

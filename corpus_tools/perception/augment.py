@@ -51,97 +51,16 @@ import pandas as pd
 from tqdm import tqdm
 
 from corpus_tools.core import tables
-from corpus_tools.core.config import (
-    Inventory,
-    load_corpus_config,
-    load_stage_section,
-    section_from_dict,
-)
+from corpus_tools.core.config import Inventory, load_corpus_config, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.corpus.split import SPLITS
+from corpus_tools.perception.settings import KINDS, AugmentConfig
 from corpus_tools.perception.wordnet_offline import wordnet_available, wordnet_pos_tag
 
 log = logging.getLogger(__name__)
 
-#: order in which a copy passes through the augmenters
-KINDS = ("synonym", "homophone", "swap", "delete", "spelling", "keyboard", "filler", "repeat", "asr")
 #: the kinds implemented here rather than by nlpaug: they draw from an explicit generator
 SPEECH_KINDS = ("filler", "repeat")
-#: filled pauses `filler` inserts
-FILLER_WORDS = ("uh", "um", "er", "hmm")
-
-#: words that carry the dialogue act itself: no synonym, spelling noise or deletion for them
-PROTECTED_WORDS = (
-    "yes", "yeah", "yep", "no", "nope", "not", "okay", "ok", "right", "alright", "sure", "thanks",
-    "where", "what", "which", "who", "how", "why", "is", "are", "do", "does", "can", "could",
-    "this", "that", "these", "those", "here", "there", "i", "you", "it", "the", "a", "an",
-    "um", "uh", "er", "erm", "ah", "mhm", "hmm", "huh", "uh-huh", "oh", "so", "and", "or", "one",
-    "in", "on", "at", "to", "of", "for", "with", "from", "under", "behind", "next", "top",
-)
-
-
-@dataclass(frozen=True)
-class Noise:
-    """One augmenter's strength.
-
-    p: probability that a copy passes through this augmenter.
-    rate: share of the copy's words it changes when applied (nlpaug `aug_p`;
-        nlpaug changes at least one word).
-    """
-
-    p: float
-    rate: float
-
-
-@dataclass(frozen=True)
-class AugmentConfig:
-    """Hyperparameters of the augmentation (YAML section `augment:`).
-
-    copies: augmented copies made per training row. seed: of every augmentation draw.
-    synonym, homophone, swap, delete, spelling, keyboard, filler, repeat: per-augmenter `Noise`
-        (filler: rate = share of word gaps that get a filled pause; repeat: share of words
-        that start a restart of one or two words; both change at least one place). Both are off
-        by default: with train-da's normaliser they did not raise accuracy on hand-written
-        ASR-like transcripts or on the synthetic test split (benchmarks/bench_da.py); set p to use them.
-    keyboard_char_rate: share of the characters of a chosen word that KeyboardAug changes.
-    filler_words: the filled pauses `filler` draws from.
-    asr: probability that a copy is lower-cased and unpunctuated like ASR output.
-    protected_words: never replaced by a synonym or misspelling and never deleted (the CLI
-        adds the scene words of the inventory: types, attributes, locations, synonyms).
-    """
-
-    copies: int = 1
-    seed: int = 0
-    synonym: Noise = Noise(p=0.3, rate=0.2)
-    homophone: Noise = Noise(p=0.25, rate=0.3)
-    swap: Noise = Noise(p=0.1, rate=0.15)
-    delete: Noise = Noise(p=0.15, rate=0.15)
-    spelling: Noise = Noise(p=0.15, rate=0.15)
-    keyboard: Noise = Noise(p=0.1, rate=0.1)
-    filler: Noise = Noise(p=0.0, rate=0.15)
-    repeat: Noise = Noise(p=0.0, rate=0.1)
-    keyboard_char_rate: float = 0.1
-    filler_words: tuple[str, ...] = FILLER_WORDS
-    asr: float = 0.5
-    protected_words: tuple[str, ...] = PROTECTED_WORDS
-
-    def __post_init__(self) -> None:
-        if self.copies < 0:
-            raise ValueError("copies must be >= 0")
-        noises = [dataclasses.astuple(getattr(self, kind)) for kind in KINDS[:-1]]
-        probs = [self.asr, self.keyboard_char_rate, *(x for noise in noises for x in noise)]
-        if not all(0.0 <= x <= 1.0 for x in probs):
-            raise ValueError("probabilities and rates must lie in [0, 1]")
-        if self.filler.p > 0 and not self.filler_words:
-            raise ValueError("filler needs filler_words")
-
-    def probability(self, kind: str) -> float:
-        return self.asr if kind == "asr" else getattr(self, kind).p
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> AugmentConfig:
-        """Build from a mapping such as `{copies: 2, synonym: {p: 0.5, rate: 0.2}}`."""
-        return section_from_dict(cls, data, source, section="augment")
 
 
 def tokenize(text: str) -> list[str]:
@@ -382,15 +301,6 @@ def augment_examples(df: pd.DataFrame, config: AugmentConfig = AugmentConfig(), 
     return out, stats
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, type=Path, help="split da_examples table (from `split`)")
-    parser.add_argument("--out", required=True, type=Path, help="output Parquet file")
-    parser.add_argument("--config", type=Path,
-                        help="YAML file with an `augment:` section (AugmentConfig); its `inventory:` scene "
-                             "words are protected like protected_words")
-    parser.add_argument("--seed", type=int, help="seed of the augmentation (default: config, 0)")
-
-
 def scene_words(inventory: Inventory) -> tuple[str, ...]:
     """Object types, attributes, locations and their synonyms: the referents an utterance names."""
     words = [*inventory.types, *inventory.attributes, *inventory.locations]
@@ -399,7 +309,7 @@ def scene_words(inventory: Inventory) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_stage_section(AugmentConfig, args.config, "augment", {"seed": args.seed})
+    config = load_settings(AugmentConfig, args)
     inventory = load_corpus_config(args.config).inventory
     config = dataclasses.replace(config, protected_words=config.protected_words + scene_words(inventory))
     df = tables.read_df(args.data, "da_examples")

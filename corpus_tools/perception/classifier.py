@@ -270,15 +270,6 @@ class DAClassifier:
         return [self.labels[i] for i in proba.argmax(axis=1)]
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model_dir", type=Path, help="folder written by train-da")
-    parser.add_argument("texts", nargs="*", help="utterances to classify")
-    parser.add_argument("--input", type=Path, help="Parquet or CSV table of utterances")
-    parser.add_argument("--text-col", default="text", help="text column of --input (default text)")
-    parser.add_argument("--out", type=Path, help="write the --input table with pred_label/pred_prob here")
-    parser.add_argument("--batch-size", type=int, default=64, help="texts per forward pass (>= 1, default 64)")
-
-
 def run(args: argparse.Namespace) -> int:
     if args.batch_size < 1:
         raise InputError("--batch-size", f"must be a positive integer, got {args.batch_size}")

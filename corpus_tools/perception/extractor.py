@@ -36,12 +36,7 @@ from nltk.tokenize import TreebankWordTokenizer
 from sklearn.feature_extraction.text import ENGLISH_STOP_WORDS
 from tqdm import tqdm
 
-from corpus_tools.core.config import (
-    Inventory,
-    load_corpus_config,
-    load_stage_section,
-    section_from_dict,
-)
+from corpus_tools.core.config import Inventory, load_corpus_config, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.tables import (
     atomic_write_table,
@@ -50,11 +45,8 @@ from corpus_tools.core.tables import (
     read_df,
     staged_dir,
 )
-from corpus_tools.corpus.split import (
-    add_splits_argument,
-    load_or_make_split,
-    sessions_of,
-)
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
+from corpus_tools.perception.settings import ExtractorConfig
 
 log = logging.getLogger(__name__)
 
@@ -67,74 +59,6 @@ REQUIRED_COLUMNS = ("session_id", "speaker", "text", "point_target",
 GOLD_LEVELS = ("ref", "intent")
 STAGE = "extract"
 LEXICON_FORMAT = 1
-
-
-@dataclass(frozen=True)
-class ExtractorConfig:
-    """Hyperparameters of the lexicon and the extractor (YAML section `extractor:`).
-
-    min_count / min_precision: a corpus word joins the lexicon when it occurs in at
-        least `min_count` training moves and at least `min_precision` of those moves
-        carry the same gold value for one slot (e.g. "beaker" -> type cup).
-    speakers: whose moves the lexicon learns from and the metrics score (the
-        extractor perceives ELD, the user; every move is still extracted).
-    deictic: phrases resolved by the move's pointing target, a location or an object
-        ("that one", "the one there", "over there").
-    negators: words that negate the mentions after them ("not the red one").
-    scope_breakers: tokens that end a negation's scope ("no, the blue one").
-    determiners: a determiner after a negated mention starts a new noun phrase,
-        ending the scope ("not the red one the blue one").
-    question_subjects: "n't" right before one of these asks rather than negates
-        ("isn't it the red one?").
-    stop_words: added to scikit-learn's English stop-word list; neither list is ever learned.
-    point_without_deictic: pointing during words with no deictic still fills slots
-        that no spoken value contradicts ("the cup" + pointing at the drawer).
-    point_only_moves: a move with no words takes its slots from the pointing. Off by
-        default: the gold referents annotate utterances, and the pointing reaches the
-        interaction manager as the move's point_target anyway.
-    ho_deixis: a deictic with no pointing is resolved by the target of the move's own
-        H-O action ("it's in here" while opening the drawer).
-    landmarks: prepositions that introduce a landmark, not the referent: the mentions
-        after one, up to and including the landmark's head (a type or a location), are
-        left out ("the cup next to the green bottle" is the cup; docs/ANNOTATION.md).
-    anaphors: words that refer to an object or place without naming it; in context mode a
-        move with one and no gesture of its own takes the latest salient object or place.
-    place_words: anaphors that refer to a place ("there", "here").
-    contrast_words: "the other one": the latest object's type, not its colour.
-    non_referring: phrases whose anaphor refers to talk or to the task, not to an object or
-        place ("say that again?", "forget it", "where did I put it"): no context is taken.
-    """
-
-    min_count: int = 5
-    min_precision: float = 0.9
-    speakers: tuple[str, ...] = ("ELD",)
-    deictic: tuple[str, ...] = ("this one", "that one", "this", "that", "these", "those",
-                                "over there", "in there", "over here", "in here", "there", "here")
-    negators: tuple[str, ...] = ("not", "n't", "never")
-    scope_breakers: tuple[str, ...] = ("no", "but", "yes", "yeah", ",", ".", ";", "!", "?", "...", "--")
-    determiners: tuple[str, ...] = ("the", "a", "an", "this", "that", "these", "those", "it")
-    question_subjects: tuple[str, ...] = ("it", "that", "this", "there", "you", "i", "we")
-    stop_words: tuple[str, ...] = ("um", "uh", "er", "erm", "hm", "hmm", "mm", "okay", "ok", "yeah")
-    point_without_deictic: bool = True
-    point_only_moves: bool = False
-    ho_deixis: bool = True
-    landmarks: tuple[str, ...] = ("next to", "behind", "beside", "in front of", "near", "under", "by", "above",
-                                  "below")
-    anaphors: tuple[str, ...] = ("it", "one", "them", "this", "that", "these", "those", "there", "here")
-    place_words: tuple[str, ...] = ("there", "here")
-    contrast_words: tuple[str, ...] = ("other",)
-    non_referring: tuple[str, ...] = ("say that", "hear that", "catch that", "what was that", "put it", "forget it",
-                                      "forget about it", "leave it", "where was it", "where is it", "what was it",
-                                      "makes me think")
-
-    def __post_init__(self) -> None:
-        if self.min_count < 1 or not 0.0 < self.min_precision <= 1.0:
-            raise ValueError("extractor min_count must be >= 1 and min_precision in (0, 1]")
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any] | None, source: str = "<config>") -> ExtractorConfig:
-        """Build from a YAML mapping; unknown keys and bad values are an InputError naming `source`."""
-        return section_from_dict(cls, data, source, section="extractor")
 
 
 # ---------------------------------------------------------------- tokens and lemmas
@@ -746,22 +670,9 @@ def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig)
     }
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--moves", required=True, type=Path, help="moves table (Parquet or CSV)")
-    parser.add_argument("--out", required=True, type=Path, help="output folder (lexicon, metrics, extractions)")
-    parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `extractor:` sections")
-    add_splits_argument(parser, "the lexicon is learned on train and val, scored on test")
-    parser.add_argument("--ood", type=Path, help="a second moves table (another style) to score both modes on")
-    parser.add_argument("--no-extractions", action="store_true", help="do not write extractions.parquet")
-
-
-def _load_config(path: Path | None) -> tuple[Inventory, ExtractorConfig]:
-    inventory = load_corpus_config(path).inventory
-    return inventory, load_stage_section(ExtractorConfig, path, "extractor")
-
-
 def run(args: argparse.Namespace) -> int:
-    inventory, cfg = _load_config(args.config)
+    inventory = load_corpus_config(args.config).inventory
+    cfg = load_settings(ExtractorConfig, args)
     check_output_dir(args.out, STAGE)
     moves = with_intent_gold(read_moves(args.moves))
     ood = with_intent_gold(read_moves(args.ood)) if args.ood else None

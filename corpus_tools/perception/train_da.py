@@ -86,7 +86,7 @@ from transformers import (  # noqa: E402
     set_seed,
 )
 
-from corpus_tools.core.config import load_stage_section, section_from_dict  # noqa: E402
+from corpus_tools.core.config import load_settings  # noqa: E402
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
 from corpus_tools.core.tables import check_output_dir, staged_dir  # noqa: E402
@@ -99,12 +99,12 @@ from corpus_tools.perception.classifier import (  # noqa: E402
     segment_ids,
     read_text_table,
 )
+from corpus_tools.perception.settings import TINY, DATrainConfig  # noqa: E402
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 STAGE = "train-da"
-TINY = "tiny"
 #: Share of rows without a text or label above which the table is refused (below: dropped, warned).
 MAX_MISSING_SHARE = 0.05
 #: Most distinct labels accepted (the TF-IDF baseline's memory grows with labels x features).
@@ -112,84 +112,6 @@ MAX_LABELS = 500
 #: Labels with fewer training rows than this are named in a warning (their scores are noise).
 FEW_TRAIN_ROWS = 5
 SPIECE = "spiece.model"
-
-
-@dataclass(frozen=True)
-class DATrainConfig:
-    """Hyperparameters of `train-da` (YAML section `train_da:`).
-
-    backbone: `tiny` (random init, sizes below) or a local folder with a pretrained ALBERT.
-    normalise: train and predict on ASR-like normalised text (`textnorm.TextNormConfig` defaults).
-    embedding_size, hidden_size, num_layers, num_heads, intermediate_size, max_length:
-        the `tiny` AlbertConfig (max_length = max_position_embeddings; texts are truncated to it).
-    dropout: hidden and classifier dropout of the `tiny` model.
-    segment_ids: with context, give the previous turn token type 1 (ALBERT's second-segment
-        embedding), so the model tells the utterance from its context by more than position.
-    vocab_size: SentencePiece vocabulary asked for (a soft limit: small corpora get fewer pieces).
-        The context-aware classifier is measured with 500 (`benchmarks/bench_da_context.py`):
-        smaller pieces are shared by more unseen words, which the previous turn holds more often;
-        the utterance-only model loses about 1.7 points with it on the paper corpus, so 2000 stays
-        the default.
-    max_steps, epochs: the step budget, `min(max_steps, epochs * batches per epoch)`: at most
-        max_steps optimizer steps and at most `epochs` passes over the training rows (small
-        tables stop at the epochs, large ones at the steps). 12 epochs (3,300 steps on the paper
-        corpus's augmented table) take 54-61 s on one core, about a minute; 15 took about 64 s,
-        for test accuracy 75.1 / 76.4 / 75.6 % on seeds 0 / 1 / 2 against 75.3 / 74.5 / 75.7 %
-        at 12 (benchmarks/README.md).
-    batch_size, lr, weight_decay, warmup_ratio, max_grad_norm: the AdamW loop with a linear
-        warm-up (warmup_ratio of the budget) then linear decay to zero at the end of the budget;
-        lr 2e-3 suits `tiny`, use about 3e-5 for a pretrained backbone.
-    sort_window: batches per window of shuffled rows sorted by length before being cut into
-        batches (each batch is padded to its longest row only; 1, or a table of fewer than two
-        windows: random batches).
-    eval_every: validation macro-F1 (then accuracy) is computed every eval_every steps (at least
-        once an epoch, and after the last step); the best-scoring weights are kept.
-    patience: stop after this many validations without a better score (0: never).
-    val, test: fractions of the split made when the table has no split column.
-    baseline_c: inverse regularisation of the TF-IDF logistic-regression baseline.
-    eval_batch_size, seed, threads: inference batch size, seed of everything, torch threads.
-    """
-
-    backbone: str = TINY
-    normalise: bool = True
-    embedding_size: int = 64
-    hidden_size: int = 128
-    num_layers: int = 2
-    num_heads: int = 2
-    intermediate_size: int = 256
-    max_length: int = 64
-    dropout: float = 0.1
-    segment_ids: bool = True
-    vocab_size: int = 2000
-    epochs: int = 12
-    max_steps: int = 4500
-    batch_size: int = 32
-    lr: float = 2e-3
-    weight_decay: float = 0.01
-    warmup_ratio: float = 0.1
-    max_grad_norm: float = 1.0
-    sort_window: int = 50
-    eval_every: int = 300
-    patience: int = 5
-    val: float = 0.1
-    test: float = 0.1
-    baseline_c: float = 10.0
-    eval_batch_size: int = 256
-    seed: int = 0
-    threads: int = 1
-
-    def __post_init__(self) -> None:
-        positive = ("embedding_size", "hidden_size", "num_layers", "num_heads", "intermediate_size", "max_length",
-                    "vocab_size", "epochs", "max_steps", "batch_size", "sort_window", "eval_every",
-                    "eval_batch_size", "threads")
-        bad = [name for name in positive if not (isinstance(getattr(self, name), int) and getattr(self, name) > 0)]
-        if bad or not (self.lr > 0 and 0 <= self.dropout < 1 and 0 <= self.warmup_ratio < 1 and self.patience >= 0):
-            raise ValueError(f"invalid train_da values {bad or ''} (sizes, epochs, steps, windows, threads must be "
-                             "positive integers; lr > 0; dropout and warmup_ratio in [0, 1); patience >= 0)")
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> DATrainConfig:
-        return section_from_dict(cls, data, source, section="train_da")
 
 
 # ---------------------------------------------------------------- input table
@@ -667,38 +589,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     return TrainResult(metrics, classifier, baseline_pipe)
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, type=Path, help="Parquet or CSV table of (text, label[, split])")
-    parser.add_argument("--out", required=True, type=Path, help="output model folder")
-    parser.add_argument("--text-col", default="text")
-    parser.add_argument("--label-col", default="label")
-    parser.add_argument("--split-col", default="split", help="train/val/test column; absent: 80/10/10 split here")
-    parser.add_argument("--config", type=Path, help="YAML file with a `train_da:` section (DATrainConfig)")
-    parser.add_argument("--backbone", help=f"{TINY!r} (default) or a local pretrained ALBERT folder")
-    parser.add_argument("--epochs", type=int, help="at most this many passes over the training rows")
-    parser.add_argument("--max-steps", type=int, help="at most this many optimizer steps (the step budget)")
-    parser.add_argument("--vocab-size", type=int, help="SentencePiece pieces asked for (default 2000; the "
-                                                       "context-aware classifier is measured with 500)")
-    parser.add_argument("--seed", type=int)
-    parser.add_argument("--threads", type=int, help="torch threads (default 1)")
-    parser.add_argument("--dialogue-col", help="context: column naming the dialogue of each turn; with --order-col the "
-                                               "previous turn becomes a second input segment (default: utterance only)")
-    parser.add_argument("--order-col", help="context: column ordering the turns within a dialogue (e.g. start_s)")
-    parser.add_argument("--speaker-col", help="context: column naming the speaker (marks a speaker change)")
-    parser.add_argument("--context-label", action="store_true",
-                        help="context: the previous turn's act (from --label-col) precedes its text; predict-da "
-                             "then needs that column, holding known or predicted acts")
-
-
-def load_config(args: argparse.Namespace) -> DATrainConfig:
-    """The YAML `train_da:` section with the command-line overrides applied."""
-    return load_stage_section(DATrainConfig, args.config, "train_da",
-                              {k: getattr(args, k) for k in ("backbone", "epochs", "max_steps", "vocab_size", "seed",
-                                                             "threads")})
-
-
 def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args)
+    cfg = load_settings(DATrainConfig, args)
     check_output_dir(args.out, STAGE)
     if (args.dialogue_col is None) != (args.order_col is None):
         raise InputError("command line", "--dialogue-col and --order-col go together")

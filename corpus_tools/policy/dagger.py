@@ -28,19 +28,18 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from corpus_tools.core.config import Inventory, section_from_dict
-from corpus_tools.core.spec import N_ACTIONS, RewardConfig
+from corpus_tools.core.config import Inventory
+from corpus_tools.core.spec import N_ACTIONS
 from corpus_tools.dialogue.features import ObservationLayout
-from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
+from corpus_tools.env.find_task import BatchedFindTaskEnv
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
 from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_in_groups
 from corpus_tools.policy.qnet import (
@@ -49,6 +48,7 @@ from corpus_tools.policy.qnet import (
     QNetwork,
     step_numerics,
 )
+from corpus_tools.policy.settings import DAggerConfig
 from corpus_tools.simulator.usermodel import UserPolicy
 
 #: minibatches whose dropout masks are drawn together (`QNetwork.dropout_mask_chunks`): fewer calls, still in cache
@@ -60,53 +60,6 @@ HISTORY_COLUMNS = ("episode", "beta", "loss", "train_accuracy", "dataset_size", 
 
 
 
-
-
-@dataclass(frozen=True)
-class DAggerConfig:
-    """DAgger hyperparameters (defaults: the seed's warm-up where it says, ours elsewhere).
-
-    episodes: DAgger episodes (seed: 25). rollouts: dialogues collected per episode.
-    env: the rollout environment (seed: error module 25 %, at most 25 turns; the reward is
-    the paper's, reached-M penalty at the turn limit). beta0, beta_decay: expert-execution
-    probability beta_i = beta0 * beta_decay ** (i - 1); the default beta0 = 0 is the paper's
-    wording (expert actions recorded, not executed, from the first episode on). epochs, batch_size, lr: cross-entropy
-    training per episode (Adam). hidden1, hidden2, dropout: the network (seed: two FC layers,
-    dropout 0.1). eval_rollouts: greedy evaluation dialogues per checkpoint (fixed seeds).
-    init_episode: the checkpoint DQN starts from (seed: 10). seed: everything random.
-    """
-
-    episodes: int = 25
-    rollouts: int = 64
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(error_rate=0.25, max_turns=25,
-                                                             reward=RewardConfig()))
-    beta0: float = 0.0
-    beta_decay: float = 0.0
-    epochs: int = 4
-    batch_size: int = 128
-    lr: float = 1e-3
-    hidden1: int = 128
-    hidden2: int = 64
-    dropout: float = 0.1
-    eval_rollouts: int = 200
-    init_episode: int = 10
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        positive = ("episodes", "rollouts", "epochs", "batch_size", "hidden1", "hidden2", "eval_rollouts")
-        bad = [n for n in positive if not (isinstance(getattr(self, n), int) and getattr(self, n) > 0)]
-        if bad or not (0 <= self.beta0 <= 1 and 0 <= self.beta_decay <= 1 and self.lr > 0
-                       and 0 <= self.dropout < 1 and 1 <= self.init_episode):
-            raise ValueError(f"invalid DAgger values {bad or ''} (counts positive integers; beta0, beta_decay "
-                             "in [0, 1]; lr > 0; dropout in [0, 1); init_episode >= 1)")
-
-    def beta(self, episode: int) -> float:
-        """Probability that the expert's action is executed in `episode` (1-based)."""
-        return self.beta0 * self.beta_decay ** (episode - 1)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> DAggerConfig:
-        return section_from_dict(cls, data, source, section="dagger")
 
 
 @dataclass

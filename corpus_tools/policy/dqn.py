@@ -73,7 +73,7 @@ import copy
 import dataclasses
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -81,11 +81,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from corpus_tools.core.config import Inventory, section_from_dict
+from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import N_ACTIONS
 from corpus_tools.core.tables import write_csv
 from corpus_tools.dialogue.features import ObservationLayout
-from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
+from corpus_tools.env.find_task import BatchedFindTaskEnv
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, write_history
 from corpus_tools.policy.policies import (
     LEGAL_BY_STATE,
@@ -101,137 +101,14 @@ from corpus_tools.policy.qnet import (
     QNetwork,
     step_numerics,
 )
+from corpus_tools.policy.settings import DQNConfig
 from corpus_tools.simulator.usermodel import UserPolicy
 
-PRESETS = ("paper", "alternative", "cold")
 #: steps of a burst whose dropout masks are drawn together (`QNetwork.dropout_mask_chunks`): they stay in cache
 MASK_PIECE_STEPS = 16
 WINDOW_COLUMNS = ("episode", "transitions", "updates", "epsilon", "loss", "reward", "success", "turns",
                   "illegal", "expert_agreement", "buffer", "eval_success", "eval_turns", "eval_reward",
                   "eval_illegal")
-
-
-@dataclass(frozen=True)
-class DQNConfig:
-    """DQN hyperparameters; `paper()`, `alternative()` and `cold()` are the presets.
-
-    episodes: dialogues to train on. n_envs: dialogues stepped together by the per-step schedule
-    (the per-episode schedules play each phase's C dialogues together). env: the
-    training environment (default: the paper's reward with M = 20 and the error module at
-    25 %, as in the warm-up). init: "checkpoint" (policy and target from --init) or "random".
-    gamma, lr, batch_size, loss ("mse" | "huber"), max_grad_norm (0 = no clipping): the
-    update. buffer_size: replay capacity in transitions. learning_starts: transitions in
-    replay before the first update. Update schedule, either per episodes (train_every_episodes
-    = C, gradient_steps = K per optimisation, target_sync_episodes = mC) or per transitions
-    (train_every_steps: one update per that many transitions, target_sync_steps); 0 switches a
-    schedule off. eps_start, eps_end, eps_decay_episodes: the epsilon-greedy schedule. masked:
-    restrict argmax (acting and target) and random exploration to legal actions. logit_scale,
-    value_offset: the output rescaling of a checkpoint init (module docstring; value_offset
-    None = the initial evaluation's mean return). margin, margin_weight: the DQfD large-margin
-    term towards the corpus expert's action (0 weight = off). hidden1, hidden2, dropout: the network for a
-    random init (a checkpoint brings its own). log_every: episodes per metrics window;
-    eval_every: greedy evaluation on eval_episodes fixed dialogues (a multiple of log_every;
-    the last window is always evaluated; the windows' networks are kept and evaluated together
-    after the last episode, `evaluate_in_groups`); checkpoint_every: episodes between checkpoints
-    (0 = the final one only).
-    """
-
-    episodes: int = 6000
-    n_envs: int = 100
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(error_rate=0.25))
-    init: str = "checkpoint"
-    gamma: float = 0.9
-    lr: float = 1e-3
-    batch_size: int = 128
-    loss: str = "mse"
-    max_grad_norm: float = 0.0
-    buffer_size: int = 50_000
-    learning_starts: int = 1000
-    train_every_episodes: int = 500
-    gradient_steps: int = 500
-    target_sync_episodes: int = 2000
-    train_every_steps: int = 0
-    target_sync_steps: int = 0
-    eps_start: float = 0.3
-    eps_end: float = 0.02
-    eps_decay_episodes: int = 3000
-    masked: bool = False
-    logit_scale: float = 0.1
-    value_offset: float | None = None
-    margin: float = 0.8
-    margin_weight: float = 0.0
-    hidden1: int = 128
-    hidden2: int = 64
-    dropout: float = 0.1
-    log_every: int = 100
-    eval_every: int = 500
-    eval_episodes: int = 200
-    checkpoint_every: int = 500
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        ints = ("episodes", "n_envs", "batch_size", "buffer_size", "hidden1", "hidden2", "log_every",
-                "eval_episodes")
-        bad = [n for n in ints if not (isinstance(getattr(self, n), int) and getattr(self, n) > 0)]
-        bad += [n for n in ("learning_starts", "train_every_episodes", "gradient_steps", "target_sync_episodes",
-                            "train_every_steps", "target_sync_steps", "eps_decay_episodes", "eval_every",
-                            "checkpoint_every") if not (isinstance(getattr(self, n), int) and getattr(self, n) >= 0)]
-        if bad:
-            raise ValueError(f"{bad} must be integers (sizes positive, schedules >= 0)")
-        if self.init not in ("checkpoint", "random") or self.loss not in ("mse", "huber"):
-            raise ValueError("init must be checkpoint|random and loss mse|huber")
-        if not (0 <= self.eps_end <= self.eps_start <= 1 and 0 <= self.gamma <= 1 and self.lr > 0
-                and 0 <= self.dropout < 1 and self.max_grad_norm >= 0 and self.logit_scale > 0
-                and self.margin >= 0 and self.margin_weight >= 0):
-            raise ValueError("need 0 <= eps_end <= eps_start <= 1, gamma in [0, 1], lr > 0, dropout in [0, 1), "
-                             "max_grad_norm >= 0, logit_scale > 0")
-        if bool(self.train_every_episodes) == bool(self.train_every_steps):
-            raise ValueError("set exactly one of train_every_episodes (paper) and train_every_steps")
-        if self.train_every_episodes and not (self.gradient_steps and self.target_sync_episodes):
-            raise ValueError("the per-episode schedule needs gradient_steps and target_sync_episodes")
-        if self.train_every_steps and not self.target_sync_steps:
-            raise ValueError("the per-step schedule needs target_sync_steps")
-        if self.eval_every and self.eval_every % self.log_every:
-            raise ValueError("eval_every must be a multiple of log_every")
-
-    def epsilon(self, finished: int | np.ndarray) -> float | np.ndarray:
-        """Exploration rate of an episode that starts after `finished` dialogues (linear decay, then
-        constant); elementwise for an array."""
-        finished = np.asarray(finished, np.float64)
-        frac = np.minimum(finished / self.eps_decay_episodes, 1.0) if self.eps_decay_episodes else np.ones_like(finished)
-        return (1.0 - frac) * self.eps_start + frac * self.eps_end
-
-    # ------------------------------------------------------------------ presets
-    @classmethod
-    def paper(cls) -> DQNConfig:
-        """The seed's schedule: optimise every C = 500 episodes, target every mC = 2000, 6,000 episodes,
-        from the DAgger warm start, with the large-margin term towards the corpus expert (weight 1;
-        without it the warm start collapses in the first phase: module docstring)."""
-        return cls(margin_weight=1.0)
-
-    @classmethod
-    def alternative(cls) -> DQNConfig:
-        """Per-step DQN (our choice): an update every 4 transitions, Huber loss, target copy every
-        1,000 transitions, masked argmax, 6,000 episodes from the same warm start."""
-        return cls(loss="huber", train_every_episodes=0, gradient_steps=0, target_sync_episodes=0,
-                   train_every_steps=4, target_sync_steps=1000, lr=5e-4, masked=True, max_grad_norm=10.0)
-
-    @classmethod
-    def cold(cls) -> DQNConfig:
-        """The ablation: the paper's schedule from random weights, 10,000 episodes, no expert in
-        any form (no margin term)."""
-        return cls(init="random", episodes=10_000)
-
-    @classmethod
-    def preset(cls, name: str) -> DQNConfig:
-        if name not in PRESETS:
-            raise ValueError(f"unknown DQN preset {name!r} (one of {PRESETS})")
-        return getattr(cls, name)()
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any] | None, base: DQNConfig | None = None,
-                  source: object = "<config>") -> DQNConfig:
-        return section_from_dict(cls, data, source, base=base or cls(), section="dqn")
 
 
 # --------------------------------------------------------------------------- replay memory

@@ -30,26 +30,19 @@ from typing import Any
 
 import torch
 
-from corpus_tools.core.config import (
-    Inventory,
-    load_corpus_config,
-    load_stage_section,
-)
+from corpus_tools.core.config import Inventory, load_corpus_config, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png, twin_plot
 from corpus_tools.core.tables import check_output_dir, read_tables, staged_dir
-from corpus_tools.corpus.split import (
-    add_splits_argument,
-    load_or_make_split,
-    sessions_of,
-)
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
-from corpus_tools.policy.dagger import DAggerConfig, train_dagger
-from corpus_tools.policy.dqn import PRESETS, DQNConfig, save_run, train_dqn
+from corpus_tools.policy.dagger import train_dagger
+from corpus_tools.policy.dqn import save_run, train_dqn
 from corpus_tools.policy.history import resolve_init
 from corpus_tools.policy.policies import CorpusExpert
 from corpus_tools.policy.qnet import QNetwork
+from corpus_tools.policy.settings import PRESETS, DAggerConfig, DQNConfig
 from corpus_tools.simulator.usermodel import load_user
 
 log = logging.getLogger(__name__)
@@ -73,10 +66,6 @@ def load_expert(tables: Path, inventory: Inventory, splits: Path | None = None) 
         return CorpusExpert.fit(replay, ObservationLayout(inventory))
     except ValueError as exc:
         raise InputError(tables, str(exc)) from None
-
-
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
-    return {k: getattr(args, k) for k in ("seed", "episodes")}
 
 
 # --------------------------------------------------------------------------- plots
@@ -121,9 +110,9 @@ def _build(out: Path, work) -> Any:
 def run_dagger(args: argparse.Namespace, inventory: Inventory) -> None:
     if args.tables is None:
         raise InputError("command line", "--algo dagger needs --tables (the corpus expert comes from them)")
-    if args.init is not None or args.preset not in (None, "paper"):
+    if args.init is not None or args.preset not in (None, PRESETS[0]):
         raise InputError("command line", "--init and --preset other than paper are DQN options")
-    cfg = load_stage_section(DAggerConfig, args.config, "dagger", _overrides(args))
+    cfg = load_settings(DAggerConfig, args)
     expert = load_expert(args.tables, inventory, args.splits)
     user, user_name = load_user(args.simulator, inventory)
 
@@ -145,9 +134,8 @@ def run_dagger(args: argparse.Namespace, inventory: Inventory) -> None:
 
 
 def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
-    preset = args.preset or "paper"
-    base = DQNConfig.preset(preset)
-    cfg = load_stage_section(DQNConfig, args.config, "dqn", _overrides(args), base=base)
+    preset = args.preset or PRESETS[0]
+    cfg = load_settings(DQNConfig, args, base=DQNConfig.preset(preset))
     init = None
     if cfg.init == "checkpoint":
         if args.init is None:
@@ -185,20 +173,6 @@ def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
              result.transitions, result.updates, result.wall_time_s, result.initial_eval["eval_success"],
              result.initial_eval["eval_turns"], last["eval_success"], last["eval_turns"], last["eval_reward"],
              args.out)
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", required=True, choices=("dagger", "dqn"))
-    parser.add_argument("--tables", type=Path, help="processed tables folder (moves, tasks): the corpus expert")
-    add_splits_argument(parser, "the expert is fit on its train and val sessions")
-    parser.add_argument("--simulator", type=Path, help="behaviour-cloned user simulator folder (default: rule ELD)")
-    parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--init", type=Path, help="dqn: checkpoint, or DAgger output folder (its checkpoint of "
-                                                  "the init_episode it was trained with)")
-    parser.add_argument("--preset", choices=PRESETS, help="dqn: paper (default) | alternative | cold")
-    parser.add_argument("--seed", type=int)
-    parser.add_argument("--episodes", type=int)
-    parser.add_argument("--config", type=Path, help="YAML with inventory: and dagger: / dqn: sections")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -46,12 +46,7 @@ from safetensors.numpy import load_file, save
 from torch import nn
 from tqdm import tqdm
 
-from corpus_tools.core.config import (
-    Inventory,
-    load_corpus_config,
-    load_stage_section,
-    section_from_dict,
-)
+from corpus_tools.core.config import Inventory, load_corpus_config, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.tables import (
     atomic_write_bytes,
@@ -61,15 +56,11 @@ from corpus_tools.core.tables import (
     staged_dir,
     verify_dir,
 )
-from corpus_tools.corpus.split import (
-    add_splits_argument,
-    load_or_make_split,
-    session_splits,
-    sessions_of,
-)
+from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.simulator.misunderstand import TARGET_COLUMNS, synthesize
+from corpus_tools.simulator.settings import SimulatorConfig
 from corpus_tools.simulator.usermodel import UserPolicy
 
 log = logging.getLogger(__name__)
@@ -79,52 +70,6 @@ OUTPUT_FILES = (WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE)
 STAGE = "fit-simulator"
 HEADS = ("da", "slots", "point", "ho")
 FORMAT = 1
-
-
-@dataclass(frozen=True)
-class SimulatorConfig:
-    """Hyperparameters of `fit-simulator` (YAML section `simulator:`).
-
-    hidden: widths of the shared ReLU trunk. dropout: after each trunk layer (training only).
-    lr, weight_decay, batch_size, epochs: Adam on mini-batches for at most `epochs` epochs.
-    patience: stop after this many epochs without a better validation log-likelihood
-        (by more than `min_delta` nats per row); the best epoch's weights are kept.
-    misunderstanding_ratio: synthetic misunderstanding rows per eligible matching context
-        of the training rows (`misunderstand.synthesize`).
-    smoothing: pseudo-count of the baselines (add-`smoothing` unigram; bigram rows shrunk
-        towards the unigram with that many pseudo-observations).
-    seed, threads: seed of the augmentation and torch; torch threads. The sessions come from the
-        corpus's session split (`corpus.split`): train fits, val stops early, test is held out.
-    """
-
-    hidden: tuple[int, ...] = (64, 64)
-    dropout: float = 0.1
-    lr: float = 3e-3
-    weight_decay: float = 1e-5
-    batch_size: int = 64
-    epochs: int = 60
-    patience: int = 6
-    min_delta: float = 1e-4
-    misunderstanding_ratio: float = 0.3
-    smoothing: float = 1.0
-    seed: int = 0
-    threads: int = 1
-
-    def __post_init__(self) -> None:
-        ints = {"batch_size": self.batch_size, "epochs": self.epochs, "threads": self.threads}
-        bad = [k for k, v in ints.items() if not (isinstance(v, int) and v > 0)]
-        if not self.hidden or any(not (isinstance(h, int) and h > 0) for h in self.hidden):
-            bad.append("hidden")
-        checks = {"dropout": 0 <= self.dropout < 1, "lr": self.lr > 0, "weight_decay": self.weight_decay >= 0,
-                  "patience": self.patience >= 0, "min_delta": self.min_delta >= 0,
-                  "misunderstanding_ratio": self.misunderstanding_ratio >= 0, "smoothing": self.smoothing > 0}
-        bad += [k for k, ok in checks.items() if not ok]
-        if bad:
-            raise ValueError(f"invalid simulator values: {sorted(bad)}")
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any] | None, source: object = "<config>") -> SimulatorConfig:
-        return section_from_dict(cls, data, source, section="simulator")
 
 
 def inventory_hash(inventory: Inventory) -> str:
@@ -465,26 +410,8 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     return FitResult(metrics, user, net)
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--tables", required=True, type=Path, help="folder with moves.parquet and tasks.parquet")
-    parser.add_argument("--out", required=True, type=Path, help="output model folder")
-    parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `simulator:` (SimulatorConfig)")
-    add_splits_argument(parser, "train fits, val stops early, test is held out")
-    parser.add_argument("--seed", type=int, help="seed of augmentation and training (default 0)")
-    parser.add_argument("--epochs", type=int, help="maximum epochs")
-    parser.add_argument("--misunderstanding-ratio", type=float, dest="misunderstanding_ratio",
-                        help="synthetic misunderstanding rows per matching context (default 0.3)")
-
-
-def load_config(args: argparse.Namespace) -> tuple[Inventory, SimulatorConfig]:
-    """The inventory and the `simulator:` section with command-line overrides."""
-    inventory = load_corpus_config(args.config).inventory
-    return inventory, load_stage_section(SimulatorConfig, args.config, "simulator",
-                                         {k: getattr(args, k) for k in ("seed", "epochs", "misunderstanding_ratio")})
-
-
 def run(args: argparse.Namespace) -> int:
-    inventory, cfg = load_config(args)
+    inventory, cfg = load_corpus_config(args.config).inventory, load_settings(SimulatorConfig, args)
     check_output_dir(args.out, STAGE)
     moves, tasks = read_tables(args.tables)
     splits = load_or_make_split(args.splits, moves["session_id"].astype(str).unique().tolist(), args.tables)

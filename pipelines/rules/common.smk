@@ -1,16 +1,19 @@
 # Shared wiring: one effective config file per stage (corpus inventory + tier names + that
-# stage's own section), so a parameter change reruns only that stage and what depends on it.
+# stage's own sections, as the stage registry corpus_tools/core/stages.py lists them), so a
+# parameter change reruns only that stage and what depends on it.
 import os
 from pathlib import Path
 
+from corpus_tools.core.config import section_from_dict
+from corpus_tools.core.stages import workflow_configs
+from corpus_tools.evaluation.settings import SimulatedStudyConfig
+
 ALL_TARGETS = []
 CONDA_ENV = "../envs/corpus-tools.yaml"
-#: config sections each stage reads besides the corpus sections (inventory, tiers)
-STAGE_SECTIONS = {
-    "synth": (), "parse": ("anvil",), "split": ("split",), "augment": ("augment",), "train_da": ("train_da",),
-    "extract": ("extractor",), "simulator": ("simulator",), "fidelity": ("fidelity",), "dagger": ("dagger",),
-    "dqn": ("dqn",), "record": ("record",), "evaluate": ("evaluate",), "study": ("study",),
-}
+#: config sections each stage's config file holds besides the corpus sections (inventory, tiers)
+STAGE_SECTIONS = workflow_configs()
+#: the simulated user study (subjects, trials) of the study_trials rule
+SIMULATED_STUDY = section_from_dict(SimulatedStudyConfig, config.get("simulated_study"), "pipeline config")
 
 
 def stage_config(stage):

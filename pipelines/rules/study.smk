@@ -14,8 +14,8 @@ rule study_trials:
     output:
         directory(STUDY_TRIALS),
     params:
-        subjects=config["simulated_study"]["subjects"],
-        trials=config["simulated_study"]["trials"],
+        subjects=SIMULATED_STUDY.subjects,
+        trials=SIMULATED_STUDY.trials,
         corpus=CORPUS,
         seed=SEEDS[0],
     log:

@@ -8,7 +8,7 @@ if config.get("synth"):
             report=f"{RAW}/synth_report.json",
         params:
             preset=config["synth"]["preset"],
-            seed=config["synth"].get("seed", 0),
+            seed=f"--seed {config['synth']['seed']}" if "seed" in config["synth"] else "",
             out=lambda w, output: os.path.dirname(output.report),
         log:
             f"{LOGS}/synth.log",
@@ -19,5 +19,5 @@ if config.get("synth"):
             mem_mb=1000,
             runtime=10,
         shell:
-            "corpus-tools synth --preset {params.preset} --seed {params.seed} --config {input}"
+            "corpus-tools synth --preset {params.preset} {params.seed} --config {input}"
             " --out {params.out} > {log} 2>&1"

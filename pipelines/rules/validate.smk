@@ -1,22 +1,14 @@
 # Strict config validation before any job is scheduled: every config file read with duplicate
-# keys refused, command-line seeds read as integers, the schema (unknown keys, types, a safe
-# corpus name, distinct seeds), and a raw_dir that holds annotations unless a synthetic corpus
-# is generated into it.
+# keys refused, command-line seeds read as integers, the schema made from the stage config classes
+# (unknown keys, types, a safe corpus name, distinct seeds), every section built by its class (the
+# value checks a stage makes), and a raw_dir that holds annotations unless a synthetic corpus is
+# generated into it. A failure is one line on stderr and exit status 2, as with `corpus-tools`.
+import sys
 from pathlib import Path
 
-from snakemake.utils import validate
-
-
-def check_config_files(paths):
-    """Read each config file strictly (YAML itself keeps the last of two equal keys silently)."""
-    from corpus_tools.core.config import load_yaml
-    from corpus_tools.core.errors import InputError
-
-    for path in paths:
-        try:
-            load_yaml(path)
-        except InputError as exc:
-            raise ValueError(f"config error: {exc}") from None
+from corpus_tools.core.config import load_yaml
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.schema import check_pipeline_config
 
 
 def command_line_seeds(seeds):
@@ -28,11 +20,14 @@ def command_line_seeds(seeds):
     return seeds
 
 
-check_config_files(workflow.configfiles)
-config["seeds"] = command_line_seeds(config.get("seeds"))
-validate(config, "../config/schema.yaml")
-if not config.get("synth") and not list(Path(config["raw_dir"]).glob("*.eaf")):
-    raise ValueError(
-        f"config error: raw_dir {config['raw_dir']!r} holds no .eaf files "
-        "(give the folder of the annotations, or a synth: section to generate a corpus)"
-    )
+try:
+    for path in workflow.configfiles:
+        load_yaml(path)  # YAML itself keeps the last of two equal keys silently
+    config["seeds"] = command_line_seeds(config.get("seeds"))
+    check_pipeline_config(config, Path(workflow.current_basedir) / ".." / "config" / "schema.yaml")
+    if not config.get("synth") and not list(Path(config["raw_dir"]).glob("*.eaf")):
+        raise InputError(config["raw_dir"], "raw_dir holds no .eaf files (give the folder of the annotations, "
+                                            "or a synth: section to generate a corpus)")
+except InputError as exc:
+    print(f"config error: {exc}", file=sys.stderr)
+    sys.exit(2)

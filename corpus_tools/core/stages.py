@@ -18,7 +18,7 @@ from typing import Any
 SECTIONS: Mapping[str, str] = {
     "inventory": "corpus_tools.core.config.Inventory",
     "tiers": "corpus_tools.core.config.TierNames",
-    "synth": "corpus_tools.corpus.synth.SynthConfig",
+    "synth": "corpus_tools.corpus.synth.config.SynthConfig",
     "anvil": "corpus_tools.corpus.anvil.AnvilMapping",
     "split": "corpus_tools.corpus.settings.SplitConfig",
     "augment": "corpus_tools.perception.settings.AugmentConfig",
@@ -38,7 +38,7 @@ CORPUS_SECTIONS = ("inventory", "tiers")
 #: sections the workflow reads itself (the study_trials rule), in no stage's config file
 WORKFLOW_SECTIONS = ("simulated_study",)
 #: the presets the workflow's `synth:` key (preset, seed: what the synth rule passes on) may name
-SYNTH_PRESETS = "corpus_tools.corpus.synth.PRESETS"
+SYNTH_PRESETS = "corpus_tools.corpus.synth.config.PRESETS"
 #: options several stages take, declared once in the CLI; a stage's `options` say what each means for it
 SHARED_OPTIONS = ("config", "tables", "splits", "simulator", "out")
 
@@ -78,7 +78,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("config-schema", "corpus_tools.core.schema",
           "write the pipeline config's JSON schema (pipelines/config/schema.yaml) from the config classes",
           options={"out": "the schema file to write (YAML; default: standard output)"}),
-    Stage("synth", "corpus_tools.corpus.synth",
+    Stage("synth", "corpus_tools.corpus.synth.cli",
           "generate a synthetic Find-task corpus as ELAN .eaf (or Anvil) files",
           sections=("synth",), workflow={"synth": ()}, self_configured=True),
     Stage("parse", "corpus_tools.corpus.parse",

@@ -59,6 +59,8 @@ SCHEMAS: dict[str, pa.Schema] = {
     ]),
     "session_split": pa.schema([("session_id", _s), ("split", _s)]),
 }
+#: integer columns that may hold nulls: pandas' nullable dtype in every table, so they read back alike
+NULLABLE_INTS = {"source_row": "Int64"}
 
 
 def to_table(df: pd.DataFrame, name: str) -> pa.Table:
@@ -67,7 +69,15 @@ def to_table(df: pd.DataFrame, name: str) -> pa.Table:
     missing = [f.name for f in schema if f.name not in df.columns]
     if missing:
         raise ValueError(f"table {name} lacks columns {missing}")
-    return pa.Table.from_pandas(df[[f.name for f in schema]], schema=schema, preserve_index=False)
+    df = df[[f.name for f in schema]].astype({c: t for c, t in NULLABLE_INTS.items() if c in df.columns})
+    return pa.Table.from_pandas(df, schema=schema, preserve_index=False)
+
+
+def versioned_table(df: pd.DataFrame) -> pa.Table:
+    """A table of columns the caller's input decides (e.g. the extractor's moves plus predictions),
+    with the schema-version metadata every table carries."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    return table.replace_schema_metadata({**(table.schema.metadata or {}), SCHEMA_KEY: SCHEMA_VERSION.encode()})
 
 
 def _umask() -> int:
@@ -117,6 +127,15 @@ def _fsync_file(path: str | Path) -> None:
         os.fsync(fh.fileno())
 
 
+def fsync_dir(path: str | Path) -> None:
+    """fsync a folder, so that a rename inside it survives a power cut once it is reported done."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _atomic_file(path: Path, write: Callable[[str], None]) -> None:
     """`write(tmp)` fills a temporary file beside `path`; it is fsynced, given the umask's mode and
     renamed onto `path`. An OS error is an InputError and nothing is left behind."""
@@ -131,6 +150,7 @@ def _atomic_file(path: Path, write: Callable[[str], None]) -> None:
         _fsync_file(tmp)
         os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
+        fsync_dir(path.parent)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
         raise _os_error(path, exc) from None
@@ -347,11 +367,7 @@ def _finish(tmp: Path, stage: str) -> None:
             os.chmod(path, file_mode)
             _fsync_file(path)
     for path in [*(p for p in tmp.rglob("*") if p.is_dir()), tmp]:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        fsync_dir(path)
 
 
 @contextlib.contextmanager
@@ -379,10 +395,17 @@ def staged_dir(out: str | Path, stage: str) -> Iterator[Path]:
             if out.exists():
                 old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
                 os.replace(out, old / out.name)
-                os.replace(tmp, out)
+                try:
+                    os.replace(tmp, out)
+                except OSError:
+                    os.replace(old / out.name, out)  # the previous output back where it was
+                    old.rmdir()
+                    raise
+                fsync_dir(out.parent)
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.replace(tmp, out)
+                fsync_dir(out.parent)
         except OSError as exc:
             raise _os_error(out, exc) from None
 

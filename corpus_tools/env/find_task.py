@@ -1,74 +1,17 @@
 """The Find-task environment: HEL (the agent) helps a simulated ELD find an object.
 
-`BatchedFindTaskEnv` steps n episodes at once in numpy; `FindTaskEnv` is the
-`gymnasium.Env` (id ``corpus_tools/FindTask-v0``) and is a batch of one, so the
-rules exist once (`dialogue.belief`, `spec.legal`, `spec.reward`).
-
-One step = one turn: HEL acts (action id = `spec.HEL_ACTIONS`), then ELD
-responds, the response passes perception (noise, or a `perceive` hook) and
-HEL's belief integrates it (`dialogue.belief`, with the error module in
-training). Reset plays ELD's opening act. The observation is what HEL can
-know: its belief state (O_T, L, O one-hot, after the latest user act) plus the
-perceived user act, never a function of the hidden goal:
-
-    [0:9)    state     O_T, L, O, each (unknown, match, mismatch): HEL's belief
-    [9:22)   da        perceived DA: the 12 inventory tags, 21 = none (silence)
-    [22:25)  slots     perceived speech slots present: type, attribute, location
-    [25:28)  point     pointing present, at a location, at an object
-    [28:35)  ho        ELD's H-O action: none, then the inventory's H-O actions
-
-(offsets for the default inventory; `dialogue.features.ObservationLayout`).
-With `EnvConfig(state="oracle")` (the ablation) the state block is instead the
-comparison of HEL's hypotheses with the goal (`belief.true_state`), which a
-deployed robot cannot compute. `info["true_state"]` always carries it.
-
-Reward: `spec.reward` (an illegal action costs -Z, changes nothing, counts as
-a turn, and ELD responds as to an acknowledgement). `terminated` on success
-(handing over the goal object), `truncated` at `max_turns` turns. A wrong
-hand-over is refused: the turn is spent, HEL still holds the object and its
-belief says O MISMATCH; ELD reacts to it like to any wrong referent.
-
-The world: per episode a goal object at its location, `n_objects` objects
-per location (distractors drawn without replacement, goal-type objects
-weighted up). ELD knows the location with probability `p_know`, else
-guesses uniformly (possibly right). When HEL opens (or takes an object out
-of) the location ELD believes in and the goal is not there, ELD's belief
-moves to the true location with probability `p_recall`, else to an untried
-location; when HEL opens the goal's location ELD sees the object and believes
-it is there. HEL's targets: search_location opens the location the user gave
-(L MATCH), else the first unopened one; verify_object shows the object in
-hand again, or takes out the best match at the hypothesised location (type
-match, then not yet shown, then attribute match, then scene order). Nothing
-comes out of a closed location: verify_object at a location HEL has not opened
-only opens it (ELD sees a search), as corpus helpers open before they take out. ELD's own
-H-O acts are limited to what it can do: open and close always, take-out once
-a location is open, nothing that needs an object in its hand.
-
-The simulated user reacts only to what HEL said and did (`FeatureLayout`):
-HEL's action, whether the referent HEL expressed matches ELD's goal, what
-ELD has said so far; never to HEL's hidden hypotheses or belief.
-
-Randomness: each episode has a 64-bit key drawn from its slot's generator
-(gymnasium seeding: `np.random.Generator(PCG64(SeedSequence(seed)))`, computed
-for all slots at once by `streams.PCGStreams`, the same keys bit for bit);
-all draws inside the episode are a counter-based hash of (key, turn, column),
-so results do not depend on the batch size. Up to EPISODE_BLOCK_MAX_N
-slots, an episode's draws for every turn are hashed when it starts, above it
-turn by turn (the same numbers either way).
-
-Cost: ELD's head distributions come from a `usermodel.HeadTable` (the user
-policy evaluated once on every context vector), every step is a fixed number
-of array operations over all running slots (no per-episode Python), and work
-no slot needs in a turn (taking an object out, ELD's belief moving, noise or
-error flips nobody drew) is skipped, which is what makes a batch of one fast.
-`FindTaskEnv` steps its batch without building the batch's info dict.
+`BatchedFindTaskEnv` steps n episodes at once in numpy; `FindTaskEnv` is the `gymnasium.Env` (id
+``corpus_tools/FindTask-v0``) and is a batch of one, so the rules exist once (`dialogue.belief`,
+`spec.legal`, `spec.reward`). One step is one turn: HEL acts, ELD responds, the response passes
+perception and HEL's belief integrates it. The observation never depends on the hidden goal, and
+results do not depend on the batch size. The world, HEL's targets and the randomness:
+docs/ARCHITECTURE.md, "env".
 """
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from itertools import pairwise
 from pathlib import Path
 
@@ -84,7 +27,6 @@ from corpus_tools.core.spec import (
     Intent,
     IntentCodec,
     IntentCodes,
-    RewardConfig,
     legal,
     reward,
 )
@@ -110,17 +52,17 @@ from corpus_tools.dialogue.features import (
     ObservationLayout,
     turn_buckets,
 )
+from corpus_tools.env.config import EnvConfig
 from corpus_tools.env.noise import PerceptionNoise
 from corpus_tools.env.streams import PCGStreams
+from corpus_tools.simulator.load import load_user
 from corpus_tools.simulator.usermodel import (
     HeadTable,
     RuleUser,
     UserPolicy,
-    load_user,
     realise_batch,
 )
 
-STATE_MODES = ("belief", "oracle")
 
 # Uniform columns per turn (stream = turn index after HEL's action + 1; the opening act uses stream 1).
 U_BELIEF, U_BELIEF_CHOICE = 0, 1
@@ -143,53 +85,6 @@ REFERENT_KIND = np.full(N_ACTIONS, REFERS_NONE)
 REFERENT_KIND[VERIFY_TYPE] = REFERS_TYPE
 REFERENT_KIND[[VERIFY_LOCATION, SEARCH_LOCATION]] = REFERS_LOCATION
 REFERENT_KIND[[VERIFY_OBJECT, HAND_OVER, PUT_BACK]] = REFERS_OBJECT
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Environment hyperparameters. Rates of 0 switch a component off.
-
-    reward: the paper's reward (r, Z, M). max_turns: episode limit (default M).
-    p_know: ELD knows where the goal is (else guesses). p_recall: after HEL shows ELD's
-    guessed location is wrong, ELD names the true location (else another untried one).
-    n_objects: objects per location (>= 2). same_type_weight: sampling weight of goal-type
-    distractors relative to others. error_rate: the error module, MATCH -> MISMATCH in that
-    share of the variables a turn makes MATCH (0.25 in the paper's training).
-    ssre / wrong_da / wrong_point: perception noise (the user study had 0.064 / 0.151 /
-    0.136). state: "belief" (HEL's belief, the default) or "oracle" (the ablation that
-    compares HEL's hypotheses with the hidden goal).
-    """
-
-    reward: RewardConfig = field(default_factory=RewardConfig)
-    max_turns: int | None = None
-    p_know: float = 0.7
-    p_recall: float = 0.5
-    n_objects: int = 3
-    same_type_weight: float = 3.0
-    error_rate: float = 0.0
-    ssre: float = 0.0
-    wrong_da: float = 0.0
-    wrong_point: float = 0.0
-    state: str = "belief"
-
-    def __post_init__(self) -> None:
-        if self.state not in STATE_MODES:
-            raise ValueError(f"state must be one of {STATE_MODES}")
-
-    @property
-    def turn_limit(self) -> int:
-        return self.max_turns if self.max_turns is not None else self.reward.max_turns
-
-    def check(self, inventory: Inventory) -> None:
-        """Raise ValueError for settings the scene cannot satisfy."""
-        n_loc, n_obj = len(inventory.locations), len(inventory.objects)
-        if not 2 <= self.n_objects <= n_obj // n_loc:
-            raise ValueError(f"n_objects must lie in [2, {n_obj // n_loc}] for this inventory")
-        if self.turn_limit < 1:
-            raise ValueError("max_turns must be >= 1")
-        for name in ("p_know", "p_recall", "error_rate", "ssre", "wrong_da", "wrong_point"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must lie in [0, 1]")
 
 
 #: legal(action, O_T, L, O) as a lookup table [action, o_t, l, o].
@@ -752,6 +647,35 @@ class BatchedFindTaskEnv:
                 "success": success.copy(), "illegal": illegal.copy(), "turn": self.turn.copy()}
 
 
+# --------------------------------------------------------------------------- names of codes
+
+class CodeNames:
+    """The names behind a batched env's codes, as `FindTaskEnv`'s info and the MCAP records show
+    them (the inventory's tables looked up once)."""
+
+    def __init__(self, inventory: Inventory) -> None:
+        self.inventory = inventory
+        self.objects = inventory.objects
+        self._referents = [rules.referent_values(a, inventory) for a in range(N_ACTIONS + 1)]
+
+    def hypotheses(self, codes: Sequence[int]) -> Hypotheses:
+        """HEL's hypotheses (type, attribute, location, object in hand; -1 = none) as names."""
+        inv = self.inventory
+        t, a, loc, obj = codes
+        return Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
+                          inv.locations[loc] if loc >= 0 else None, self.objects[obj] if obj >= 0 else None)
+
+    def target(self, action: int, target: int) -> str | None:
+        """The referent of HEL's action (`info["hel_target"]`; -1 = none) as a name."""
+        return None if target < 0 else self._referents[action][target]
+
+    def goal(self, env: BatchedFindTaskEnv, row: int) -> Goal:
+        """The goal of slot `row`'s episode."""
+        inv = self.inventory
+        return Goal(self.objects[int(env.goal_obj[row])], inv.types[int(env.goal_type[row])],
+                    inv.attributes[int(env.goal_attr[row])], inv.locations[int(env.goal_loc[row])])
+
+
 # --------------------------------------------------------------------------- single environment
 
 class FindTaskEnv(gymnasium.Env):
@@ -772,11 +696,12 @@ class FindTaskEnv(gymnasium.Env):
     def __init__(self, config: EnvConfig | None = None, inventory: Inventory | None = None,
                  user: UserPolicy | None = None, perceive: PerceiveHook | None = None,
                  simulator: str | Path | None = None) -> None:
-        inv = inventory or Inventory()
         if simulator is not None:
             if user is not None:
                 raise ValueError("give either user or simulator")
-            user = load_user(Path(simulator), inv)[0]
+            bc_user = load_user(Path(simulator), inventory)[0]
+            inventory, user = inventory or bc_user.inventory, bc_user  # without one: the inventory it was fit on
+        inv = inventory or Inventory()
         self.perceive = perceive
         self.batch = BatchedFindTaskEnv(1, config, inv, user, self._batch_hook if perceive else None,
                                         autoreset=False)
@@ -787,8 +712,7 @@ class FindTaskEnv(gymnasium.Env):
         self._seeded = False
         self.goal: Goal | None = None
         self.scene: Scene | None = None
-        self._objects = inv.objects
-        self._referents = [rules.referent_values(a, inv) for a in range(N_ACTIONS + 1)]
+        self._names = CodeNames(inv)
 
     def _batch_hook(self, codes: IntentCodes, rng: np.random.Generator) -> IntentCodes:
         assert self.perceive is not None
@@ -801,11 +725,9 @@ class FindTaskEnv(gymnasium.Env):
             self._seeded = True
         else:
             obs, _ = self.batch.restart(np.array([0]))
-        b, inv = self.batch, self.inventory
-        objs = self._objects
+        b, inv, objs = self.batch, self.inventory, self._names.objects
         self.scene = Scene(tuple(inv.locations), tuple(tuple(objs[c] for c in row) for row in b.objects[0]))
-        self.goal = Goal(objs[int(b.goal_obj[0])], inv.types[int(b.goal_type[0])],
-                         inv.attributes[int(b.goal_attr[0])], inv.locations[int(b.goal_loc[0])])
+        self.goal = self._names.goal(b, 0)
         return obs[0], self._single_info(False, False)
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -818,23 +740,25 @@ class FindTaskEnv(gymnasium.Env):
         ok = bool(success[0])
         return self.batch.obs[0].copy(), float(rew[0]), ok, bool(truncated[0]), self._single_info(ok, bool(illegal[0]))
 
+    def action_masks(self) -> np.ndarray:
+        """bool [9]: the actions whose preconditions hold now (what sb3-contrib's MaskablePPO asks for)."""
+        state = self.batch.true_state(slice(None))[0] if self.config.state == "oracle" else self.batch.state[0]
+        return action_masks(state[None, :])[0].astype(bool)
+
     def _single_info(self, success: bool, illegal: bool) -> dict:
         """The info dict, read from the batch of one's current arrays."""
-        b, inv, c, objs = self.batch, self.inventory, self.codec, self._objects
+        b, inv, c = self.batch, self.inventory, self.codec
         true = b.true_state(slice(None))[0]
         state = true if self.config.state == "oracle" else b.state[0]
-        t, a, loc, obj = b.hyp[0].tolist()
-        hyp = Hypotheses(inv.types[t] if t >= 0 else None, inv.attributes[a] if a >= 0 else None,
-                         inv.locations[loc] if loc >= 0 else None, objs[obj] if obj >= 0 else None)
         last = int(b.last_hel[0])
-        tgt = int(b.hel_target[0])
         return {"action_mask": action_masks(state[None, :])[0],
                 "clean_intent": c.decode([x[0] for x in b._clean]),
                 "perceived_intent": c.decode([x[0] for x in b._perceived]),
                 "state": tuple(state.tolist()), "true_state": tuple(true.tolist()),
-                "clean_state": tuple(b.clean_state[0].tolist()), "hypotheses": hyp,
+                "clean_state": tuple(b.clean_state[0].tolist()),
+                "hypotheses": self._names.hypotheses(b.hyp[0].tolist()),
                 "goal": self.goal, "believed_location": inv.locations[int(b.belief[0])],
                 "scene": self.scene, "turn": int(b.turn[0]), "success": success,
                 "illegal": illegal, "hel_action": last,
-                "hel_target": None if tgt < 0 else self._referents[last][tgt],
+                "hel_target": self._names.target(last, int(b.hel_target[0])),
                 "injected": tuple(v for v, f in zip(("O_T", "L", "O"), b.injected[0].tolist(), strict=True) if f)}

@@ -1,17 +1,10 @@
 """Perception noise on ELD's acts, and the perception conditions the evaluation reports.
 
-(The error module, MATCH -> MISMATCH in HEL's belief, is `dialogue.belief.inject`.)
-
-- `PerceptionNoise` (the user study's error rates): serious speech-recognition
-  errors (SSRE: the DA becomes another tag and each speech slot is dropped or
-  garbled), wrong DAs (another tag, uniformly or from a confusion matrix), and
-  wrong pointing (another location or object). Pointing is not speech, so SSRE
-  leaves it alone; a wrong DA is drawn only where no SSRE happened, so its rate
-  is the rate among otherwise correctly heard utterances.
-
-`PerceptionNoise` returns the corrupted act (records keep the clean one beside
-it); it has a single-value form (uniforms passed in) and a batched numpy form
-that makes the same choice for the same uniforms.
+`PerceptionNoise` applies the user study's error rates (serious speech-recognition errors, wrong
+DAs, wrong pointing), in a single-value and a batched form that choose alike for the same
+uniforms; `NoisyPerception` is it as the env's perceive hook, `NoiseTally` counts what was
+injected. The error module (MATCH -> MISMATCH in HEL's belief) is `dialogue.belief.inject`.
+Details: docs/ARCHITECTURE.md, "env".
 """
 
 from __future__ import annotations
@@ -28,7 +21,7 @@ from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import Intent, IntentCodec, IntentCodes, other_index
 
 if TYPE_CHECKING:
-    from corpus_tools.env.find_task import EnvConfig
+    from corpus_tools.env.config import EnvConfig
 
 T = TypeVar("T")
 
@@ -212,6 +205,14 @@ NOISE_PRESETS: dict[str, tuple[float, float, float]] = {
 NOISE_KINDS = ("ssre", "wrong_da", "wrong_pointing")
 
 
+def injected_kinds(flags: Sequence[np.ndarray] | None, row: int) -> tuple[str, ...]:
+    """The NOISE_KINDS whose flags (`NoisyPerception.last_flags`: ssre, wrong_da, wrong_point) are
+    set in `row`; () for no flags (no act was perceived)."""
+    if flags is None:
+        return ()
+    return tuple(k for k, f in zip(NOISE_KINDS, flags, strict=True) if f[row])
+
+
 _U_SSRE, _U_WRONG_DA, _U_WRONG_POINT = (NOISE_UNIFORMS.index(k) for k in ("ssre", "wrong_da", "wrong_point"))
 
 
@@ -293,5 +294,5 @@ class NoisyPerception:
         u = rng.random((1, N_NOISE_UNIFORMS))
         codes = self.codec.encode(clean)
         flags = self._flags(np.array([codes[0]]), np.array([codes[5]]), u)
-        self.last_kinds = tuple(k for k, f in zip(NOISE_KINDS, flags, strict=True) if f[0])
+        self.last_kinds = injected_kinds(flags, 0)
         return self.noise.corrupt_u(clean, u[0].tolist())

@@ -1,72 +1,10 @@
 """Evaluate HEL policies with the columns of the seed's Tables I and II.
 
-    corpus-tools evaluate --policy NAME=SPEC [--policy ...] --expert EXPERT_JSON --out DIR
-                          [--simulator MODEL_DIR] [--episodes N] [--seeds 0 1 2] [--eval-seed S]
-                          [--record-episodes K] [--curves NAME=DIR ...] [--corpus NAME] [--config YAML]
-
-SPEC is a `policies.load_policy` spec (random | rule | expert:PATH | qnet:PATH). A
-trained policy is named once with `{seed}` in its path
-(`dqn_warm=qnet:models/x/dqn_s{seed}/final`) and loaded once per training seed.
-
-Protocol. Every policy plays the same episodes: run k (k = 0 .. len(seeds) - 1)
-resets the batched environment's slots with the seeds `episode_seeds(eval_seed, k,
-episodes)`, once per perception condition: clean, the user-study perception noise
-(`noise.NOISE_PRESETS`), deaf (perception returns silence to the policy and to HEL's
-belief: a policy that listens must lose success there) and, with --da-model /
---extractor / --tables, end to end (ELD's intent realised as an utterance of the
-held-out test sessions and perceived by the pipeline's own trained DA classifier and
-action extractor); and the oracle ablation (the user-study noise, but the observation's state
-block is the comparison with the hidden goal that the paper's literal reading gives: what a
-deployed robot cannot compute; the policies were trained on the belief, the rule policy reads
-either). Eligibility is always judged on the belief under clean perception. A `{seed}` policy plays run k with its k-th
-training seed's checkpoint; any other policy plays every run with the same model.
-Each metric is the mean over the runs with a 95 % t-interval (scipy.stats.t), so
-for trained policies the interval covers training and evaluation variance, for
-fixed ones evaluation variance. The error module is off during evaluation. All runs of a
-condition (every policy, every k) are stepped together in one batched env, a slot group per
-run with its own perception generator and tally (`run_policies`): each run plays and logs what
-it would alone, and the per-step cost is paid once per condition instead of once per run.
-
-Metrics (per run; turn = one ELD act + HEL's response):
-
-- turns: mean turns per episode (failed episodes count their M turns); moves = 2 x
-  turns, as the seed counts (6.3 turns = 12.6 moves: one ELD and one HEL move per turn);
-- success: share of episodes ending with the goal object handed over within M turns;
-- reward: mean episode return; illegal_rate: share of HEL actions whose preconditions fail;
-- system_accuracy: share of HEL responses that are *eligible* on the clean input (the belief
-  HEL would hold had ELD's act been perceived correctly, the environment's
-  `info["clean_state"]`, with the clean act): an action corpus helpers took in that belief
-  state and perceived act with at least `eligible_share` of the key's counts
-  (`CorpusExpert.eligible`, with the expert's back-off; the expert's own action always is);
-- agreement: the strict reading, share of responses equal to the expert's action;
-- verify_rate: share of HEL actions that verify (verify_type or verify_location);
-- im_accuracy: eligible share among the turns whose input (ELD's act) was perceived
-  correctly; im_share_non_eligible: non-eligible responses to correctly perceived inputs
-  / all non-eligible responses (the seed's "IM contribution to non-eligible responses");
-- ssre_rate, wrong_da_rate, wrong_point_rate: the noise actually injected
-  (`noise.NoiseTally`: per speech act, per speech act without SSRE, per pointing act);
-  da_error_rate, slot_error_rate: measured on the codes in every condition (speech acts
-  whose perceived DA differs; acts whose perceived speech slots differ), which is what
-  the end-to-end condition reports for the trained perception;
-  perceived_correctly: share of ELD acts perceived without any change.
-
-Outputs in DIR (built beside it and renamed into place): results.csv, results.json,
-results.md (Markdown tables per perception condition), results.png (success, turns and
-system accuracy per policy with the intervals), policy_table.md (for the belief states and
-perceived acts seen under the user-study noise, most frequent first: each policy's greedy
-action beside the expert's and the eligible set), mcap/<policy>.mcap (K recorded episodes
-per policy under the user-study noise, the first episodes of run 0, through
-`record.record_episodes`; a `{seed}` policy's first training seed), and for each
-`--curves NAME=DIR` (a DAgger / DQN output folder with metrics.csv; `{seed}` allowed)
-curves_<NAME>.png (loss [+ reward] and success + turns per episode; mean and range over the
-training seeds) and, for two or more non-DAgger curves, warm_vs_cold.png (success per episode). Every number comes from
-simulated dialogues (synthetic data), never from the seed's user study.
-
-With `--as-study N_SUBJECTS`, trials.csv also holds a simulated user study for `corpus-tools
-study`: N_SUBJECTS subjects play `--study-trials` trials each with `--study-policy` (default:
-the last --policy) under the user-study noise, every trial an episode with its own reset seed
-(so its own user-model and perception-noise draws), after every evaluation episode's seed
-(`study.simulate_subjects`; columns in docs/DATA_DICTIONARY.md, "User-study tables").
+Every policy plays the same seeded episodes under each perception condition (clean, user-study
+noise, deaf, end to end with --da-model / --extractor / --tables, and the oracle ablation); each
+metric is the mean over the runs with a 95 % t-interval. SPEC is a `policies.load_policy` spec
+(random | rule | expert:PATH | qnet:PATH); `{seed}` in its path (`dqn_warm=qnet:models/x/dqn_s{seed}/final`)
+loads one checkpoint per training seed. Protocol, metrics and outputs: docs/ARCHITECTURE.md, "evaluate".
 """
 
 from __future__ import annotations
@@ -78,7 +16,7 @@ import logging
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -102,19 +40,21 @@ from corpus_tools.core.tables import (
     check_output_dir,
     staged_dir,
 )
-from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.dialogue.features import ObsCodec, ObservationLayout, ObsFields
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, action_masks, deaf
 from corpus_tools.env.noise import (
     NOISE_PRESETS,
-    NoiseTally,
     NoisyPerception,
     with_noise,
 )
+from corpus_tools.env.rollout import rollout
 from corpus_tools.evaluation.record import record_episodes
+from corpus_tools.evaluation.runlog import RunLog, RunLogger
 from corpus_tools.evaluation.settings import EvalConfig
 from corpus_tools.evaluation.study import simulate_subjects
-from corpus_tools.policy.policies import CorpusExpert, ObsCodec, ObsFields
-from corpus_tools.simulator.usermodel import UserPolicy, load_user
+from corpus_tools.policy.policies import CorpusExpert, group_actor
+from corpus_tools.simulator.load import load_user
+from corpus_tools.simulator.usermodel import UserPolicy
 
 if TYPE_CHECKING:
     from corpus_tools.perception.end_to_end import EndToEndPerception
@@ -175,25 +115,6 @@ def episode_seeds(eval_seed: int, run: int, episodes: int) -> list[int]:
 
 # --------------------------------------------------------------------------- one run
 
-@dataclass
-class RunLog:
-    """What one run recorded: per HEL response (eligible, input perceived correctly, illegal),
-    per episode (success, turns, return), the noise tally and the observation keys HEL acted on
-    with their counts (`CorpusExpert.keys`; empty where the caller did not ask for them)."""
-
-    eligible: np.ndarray
-    agree: np.ndarray
-    perceived_ok: np.ndarray
-    illegal: np.ndarray
-    actions: np.ndarray
-    success: np.ndarray
-    turns: np.ndarray
-    reward: np.ndarray
-    errors: dict[str, int]
-    keys: dict[int, int]
-    tally: NoiseTally = field(default_factory=NoiseTally)
-
-
 def _ratio(num: float, den: float) -> float:
     return float(num / den) if den else float("nan")
 
@@ -215,23 +136,6 @@ def summarise(run: RunLog) -> dict[str, float]:
             "illegal_rate": _ratio(run.illegal.sum(), len(run.illegal)),
             "reward": float(np.mean(run.reward)),
             "perceived_correctly": _ratio(ok.sum(), len(ok))}
-
-
-#: The counts behind da_error_rate and slot_error_rate (`perception_error_counts`), in order.
-ERROR_COUNTS = ("speech", "da", "acts", "slots")
-
-
-def perception_error_counts(clean: IntentCodes, perceived: IntentCodes, group: np.ndarray,
-                            n_groups: int) -> np.ndarray:
-    """Per group of acts (`group`: each act's group index), int [n_groups, 4] with the columns
-    ERROR_COUNTS: speech acts, those whose DA changed, acts, those whose speech slots (type,
-    attribute, location, object) changed."""
-    slots = np.zeros(len(clean.da), bool)
-    for c, p in zip(clean[1:5], perceived[1:5], strict=True):
-        slots |= c != p
-    speech = clean.da >= 0
-    flags = (speech, speech & (clean.da != perceived.da), np.ones(len(clean.da), bool), slots)
-    return np.stack([np.bincount(group[f], minlength=n_groups) for f in flags], axis=1)
 
 
 def condition_hook(condition: str, perception: NoisyPerception, end_to_end: EndToEndPerception | None):
@@ -284,55 +188,11 @@ def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfi
     env = BatchedFindTaskEnv(sum(sizes), dataclasses.replace(cfg, ssre=0.0, wrong_da=0.0, wrong_point=0.0),
                              inv, user, perceive=[condition_hook(condition, p, end_to_end) for p in perceptions],
                              autoreset=False, groups=sizes)
-    n_runs, layout = len(runs), env.obs_layout
-    group = np.repeat(np.arange(n_runs), sizes)
-    starts = np.concatenate([[0], np.cumsum(sizes)])
-    obs, info = env.reset(seed=[s for r in runs for s in r.seeds])
-    logs: dict[str, list[np.ndarray]] = {"eligible": [], "agree": [], "ok": [], "illegal": [], "actions": [],
-                                         "keys": [], "group": []}
-    errors = perception_error_counts(info["clean"], info["perceived"], group, n_runs)
-    success, reward = np.zeros(env.n, bool), np.zeros(env.n)
-    while env.active.any():
-        rows = np.flatnonzero(env.active)
-        cut = np.searchsorted(rows, starts).tolist()  # run g's rows: rows[cut[g]:cut[g + 1]]
-        clean_codes = IntentCodes(*(x[rows] for x in info["clean"]))
-        perceived = IntentCodes(*(x[rows] for x in info["perceived"]))
-        clean_keys = expert.keys(layout.encode_batch(info["clean_state"][rows], clean_codes))
-        actions = np.zeros(env.n, np.int64)
-        for g, run in enumerate(runs):
-            mine = rows[cut[g]:cut[g + 1]]
-            if len(mine):
-                actions[mine] = run.policy.act(obs[mine], info["action_mask"][mine], run.rng)
-        a = actions[rows]
-        logs["eligible"].append(expert.eligible_at(clean_keys, eligible_share)[np.arange(len(rows)), a])
-        logs["agree"].append(a == expert.table[clean_keys])
-        logs["ok"].append(np.all([c == p for c, p in zip(clean_codes, perceived, strict=True)], axis=0))
-        logs["actions"].append(a)
-        if observation_keys:
-            logs["keys"].append(expert.keys(obs[rows]))
-        logs["group"].append(group[rows])
-        obs, r, term, _, info = env.step(actions)
-        logs["illegal"].append(info["illegal"][rows])
-        reward += r
-        success |= term
-        responding = rows[~term[rows]]
-        errors += perception_error_counts(IntentCodes(*(x[responding] for x in info["clean"])),
-                                          IntentCodes(*(x[responding] for x in info["perceived"])),
-                                          group[responding], n_runs)
-    cat = {k: np.concatenate(v) if v else np.zeros(0, np.int64) for k, v in logs.items()}
-    order = np.argsort(cat["group"], kind="stable")  # each run's responses, step by step
-    bounds = np.searchsorted(cat["group"][order], np.arange(n_runs + 1)).tolist()
-    out = []
-    for g in range(n_runs):
-        part = {k: v[order[bounds[g]:bounds[g + 1]]] for k, v in cat.items() if k != "keys" or observation_keys}
-        seen, counts = np.unique(part.get("keys", np.zeros(0, np.int64)), return_counts=True)
-        slots = slice(int(starts[g]), int(starts[g + 1]))
-        out.append(RunLog(part["eligible"].astype(bool), part["agree"].astype(bool), part["ok"].astype(bool),
-                          part["illegal"].astype(bool), part["actions"], success[slots].copy(),
-                          info["turn"][slots].copy(), reward[slots].copy(),
-                          dict(zip(ERROR_COUNTS, errors[g].tolist(), strict=True)),
-                          dict(zip(seen.tolist(), counts.tolist(), strict=True)), perceptions[g].tally))
-    return out
+    bounds = np.concatenate([[0], np.cumsum(sizes)]).tolist()
+    logger = RunLogger(expert, bounds, env.obs_layout, eligible_share, observation_keys)
+    rollout(env, group_actor([r.policy for r in runs], [r.rng for r in runs], bounds), [logger],
+            seed=[s for r in runs for s in r.seeds])
+    return logger.run_logs([p.tally for p in perceptions])
 
 
 # --------------------------------------------------------------------------- intervals and the whole evaluation

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from corpus_tools.env.find_task import EnvConfig
+from corpus_tools.env.config import EnvConfig
 from corpus_tools.env.noise import NOISE_PRESETS
 
 #: the perception-noise presets a recording may use

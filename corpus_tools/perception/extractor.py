@@ -1,19 +1,11 @@
 """Action extractor: the type, attribute, location and object a move refers to.
 
-NLTK tokenisation and lemmatisation, a lexicon built from the scene inventory
-(synonyms and plural forms included) and extended from the training corpus's
-gold referents, and fusion with the pointing gesture of the same move: a
-deictic word ("that one", "over there") is resolved by what the speaker points
-at (docs/ARCHITECTURE.md, "perception"). The `extract` stage builds the lexicon on training sessions,
-runs the extractor over the moves table and scores per-slot precision, recall
-and F1 against the gold `ref_*` columns on held-out sessions.
-
-Two modes: the move-level extractor reads one move alone (scored against the
-explicit `ref_*`); the context mode (`ContextResolver`) also resolves what the
-move leaves to the dialogue so far ("it", "that one", "the other one", "the red
-one", "not there"): the latest object or place the previous moves of the task
-mentioned, showed, pointed at or opened, as perceived (never the task's target),
-scored against the intent-level `intent_*` (docs/ANNOTATION.md).
+NLTK tokenisation and lemmatisation, a lexicon from the scene inventory extended from the training
+sessions' gold referents, and fusion with the move's pointing. The move-level extractor is scored
+against `ref_*`; the context mode (`ContextResolver`) also resolves what the move leaves to the
+dialogue so far and is scored against `intent_*`. The `extract` stage builds the lexicon, runs the
+extractor over the moves table and scores it on the held-out sessions (docs/ARCHITECTURE.md,
+"The action extractor").
 """
 
 from __future__ import annotations
@@ -30,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import pyarrow as pa
 from nltk.stem import SnowballStemmer, WordNetLemmatizer
 from nltk.tokenize import TreebankWordTokenizer
 from sklearn.feature_extraction.text import ENGLISH_STOP_WORDS
@@ -44,9 +35,11 @@ from corpus_tools.core.tables import (
     check_output_dir,
     read_df,
     staged_dir,
+    versioned_table,
 )
 from corpus_tools.corpus.split import load_or_make_split, sessions_of
 from corpus_tools.perception.settings import ExtractorConfig
+from corpus_tools.perception.wordnet_offline import wordnet_available
 
 log = logging.getLogger(__name__)
 
@@ -81,12 +74,9 @@ def tokenize(text: str) -> list[str]:
 @functools.cache
 def _lemmatizer() -> tuple[str, Callable[[str], str]]:
     """WordNet's noun lemmatiser when its data is installed, else the Snowball stemmer."""
-    try:
-        from nltk.corpus import wordnet
-
-        wordnet.ensure_loaded()
+    if wordnet_available():
         name, fn = "wordnet", WordNetLemmatizer().lemmatize
-    except LookupError:
+    else:
         name, fn = "snowball", SnowballStemmer("english").stem
     log.info("extractor lemmatisation: %s", name)
     return name, fn
@@ -619,16 +609,18 @@ def evaluate(df: pd.DataFrame, gold: str = "ref", pred: str = "pred") -> dict[st
 # ---------------------------------------------------------------- the `extract` stage
 
 
-def split_sessions(moves: pd.DataFrame, splits: Path | None, source: str) -> tuple[set[str], set[str]]:
-    """(fit, test) session ids from the corpus's session split: the lexicon is learned on the
-    train and val sessions, scored on the held-out test sessions (`corpus.split`)."""
+def split_sessions(moves: pd.DataFrame, splits: Path | None, source: str) -> tuple[set[str], set[str], pd.Series]:
+    """(fit, test) session ids from the corpus's session split, and each move's split label
+    (train / val / test, as the split table says): the lexicon is learned on the train and val
+    sessions, scored on the held-out test sessions (`corpus.split`)."""
     sessions = moves["session_id"].astype(str)
     split = load_or_make_split(splits, sessions.unique().tolist(), splits or source)
     test = sessions_of(split, "test") & set(sessions)
     fit = set(sessions) - test
     if not fit or not test:
         raise InputError(splits or source, "the split leaves no training or no test session")
-    return fit, test
+    labels = sessions.map(dict(zip(split["session_id"].astype(str), split["split"].astype(str), strict=True)))
+    return fit, test, labels
 
 
 def read_moves(path: Path) -> pd.DataFrame:
@@ -654,15 +646,16 @@ def intent_metrics(scored: pd.DataFrame) -> dict[str, Any]:
 
 
 def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig) -> dict[str, Any]:
-    """Held-out scores over the configured speakers, plus train/by-speaker views and the baseline."""
-    def part(df: pd.DataFrame, split: str) -> pd.DataFrame:
-        return df[(df["split"] == split) & df["speaker"].isin(cfg.speakers)]
+    """Held-out scores over the configured speakers, plus the fit sessions' (train + val) and
+    by-speaker views and the baseline."""
+    def part(df: pd.DataFrame, *splits: str) -> pd.DataFrame:
+        return df[df["split"].isin(splits) & df["speaker"].isin(cfg.speakers)]
 
     test = part(scored, "test")
     return {
         "test": evaluate(test),
         "test_intent": intent_metrics(test),
-        "train": evaluate(part(scored, "train")),
+        "train": evaluate(part(scored, "train", "val")),
         "test_by_speaker": {sp: evaluate(g) for sp, g in scored[scored["split"] == "test"].groupby("speaker")},
         "baseline_inventory_lexicon_test": evaluate(part(baseline, "test")),
         "test_moves_with_text": int(test["text"].map(_clean).notna().sum()),
@@ -676,10 +669,9 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, STAGE)
     moves = with_intent_gold(read_moves(args.moves))
     ood = with_intent_gold(read_moves(args.ood)) if args.ood else None
-    train_ids, test_ids = split_sessions(moves, args.splits, str(args.moves))
-    split = moves["session_id"].astype(str).map(lambda s: "test" if s in test_ids else "train")
+    train_ids, test_ids, split = split_sessions(moves, args.splits, str(args.moves))
     base_lexicon = Lexicon.from_inventory(inventory, cfg)
-    lexicon = base_lexicon.extend_from_moves(moves[split == "train"], cfg)
+    lexicon = base_lexicon.extend_from_moves(moves[split != "test"], cfg)
     extractor = ActionExtractor(lexicon)
     scored = extract_moves_in_context(extract_moves(moves, extractor, progress=True), extractor).assign(split=split)
     baseline = extract_moves(moves, ActionExtractor(base_lexicon)).assign(split=split)
@@ -699,7 +691,7 @@ def run(args: argparse.Namespace) -> int:
         lexicon.save(tmp / "lexicon.json")
         atomic_write_text(json.dumps(metrics, indent=1) + "\n", tmp / "extractor_metrics.json")
         if not args.no_extractions:
-            atomic_write_table(pa.Table.from_pandas(scored, preserve_index=False), tmp / "extractions.parquet")
+            atomic_write_table(versioned_table(scored), tmp / "extractions.parquet")
     f1 = {s: round(metrics["test"]["slots"][s]["f1"], 4) for s in SLOTS}
     intent = {k: round(v["micro"]["f1"], 4) for k, v in metrics["test_intent"].items()}
     log.info("extract: %d moves (%d test sessions), lexicon %d entries (%d learned); test slot F1 %s; "

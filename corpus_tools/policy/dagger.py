@@ -1,27 +1,10 @@
 """DAgger warm-up of the HEL network (Ross et al. 2011, as in the seed).
 
-One DAgger *episode* (the seed's term; an iteration of the algorithm) =
-
-  1. collect `rollouts` dialogues in the environment (at most `env.max_turns` = 25 turns each)
-     with the error module on (HEL's belief: MATCH -> MISMATCH in 25 % of the applicable updates). At each
-     turn the executed action is the expert's with probability beta_i, else the agent's
-     (greedy network); the expert's action on the visited observation is *recorded* either way;
-  2. aggregate: D <- D + {(obs, expert action)} of those turns;
-  3. train the network on D for `epochs` epochs (cross-entropy of its outputs as logits,
-     Adam, minibatches), continuing from the previous episode's weights;
-  4. save the network as checkpoint `ckpt_XX` (XX = episode, from 01) and evaluate it greedily
-     on a fixed set of `eval_rollouts` dialogues (the evaluations of all episodes run together
-     after the last one: they do not feed back into training).
-
-beta_i = beta0 * beta_decay ** (i - 1): by default 0 from episode 1 on, the seed's wording
-("expert actions recorded, not executed"): the agent always drives, starting from its random
-initial weights; beta0 = 1 gives the classic DAgger start (the expert drives episode 1). The
-seed runs 25 episodes and starts DQN from the policy after episode 10.
-
-Per-episode metrics (`HISTORY_COLUMNS`): loss (mean cross-entropy of the episode's last
-epoch), rollout success / turns / reward of the dialogues collected, expert agreement (share
-of the collected turns where the agent's greedy action equals the expert's), dataset size,
-training accuracy on D, and the same statistics for the checkpoint's greedy evaluation.
+One DAgger *episode* (the seed's term; an iteration of the algorithm) collects `rollouts`
+dialogues with the error module on, records the expert's action on every visited observation,
+aggregates them into D, retrains the network on D and saves checkpoint `ckpt_XX`, whose greedy
+evaluations run together after the last episode. By default the agent always drives (beta0 = 0,
+the seed's "expert actions recorded, not executed"). Details: docs/ARCHITECTURE.md, "DAgger".
 """
 
 from __future__ import annotations
@@ -40,6 +23,7 @@ from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import N_ACTIONS
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import BatchedFindTaskEnv
+from corpus_tools.env.rollout import EpisodeTally, Observer, Step, rollout
 from corpus_tools.policy.history import EVAL_SEED_OFFSET, ckpt_name, write_history
 from corpus_tools.policy.policies import CorpusExpert, QPolicy, evaluate_in_groups
 from corpus_tools.policy.qnet import (
@@ -74,31 +58,39 @@ class DAggerResult:
 
 
 
+class _Collector(Observer):
+    """One DAgger iteration's rollouts (`rollout` actor and observer): the executed action is the
+    expert's with probability beta (one draw per slot and turn, every slot), else the agent's
+    greedy one; the running slots' observations are kept with the expert's labels."""
+
+    def __init__(self, net: QNetwork, expert: CorpusExpert, beta: float, rng: np.random.Generator, n: int) -> None:
+        self.net, self.expert, self.beta, self.rng = net, expert, beta, rng
+        self.tally = EpisodeTally(n)
+        self.seen: list[np.ndarray] = []
+        self.labels: list[np.ndarray] = []
+        self.agree = self.steps = 0
+
+    def act(self, obs: np.ndarray, info: dict[str, Any], rows: np.ndarray) -> np.ndarray:
+        self.expert_a, self.agent_a = self.expert.act(obs), self.net.greedy(obs)
+        return np.where(self.rng.random(len(obs)) < self.beta, self.expert_a, self.agent_a)
+
+    def on_step(self, step: Step) -> None:
+        rows = step.rows
+        self.seen.append(step.obs[rows])
+        self.labels.append(self.expert_a[rows])
+        self.agree += int((self.agent_a == self.expert_a)[rows].sum())
+        self.steps += len(rows)
+        self.tally.on_step(step)
+
+
 def _collect(env: BatchedFindTaskEnv, net: QNetwork, expert: CorpusExpert, beta: float, seed: int,
              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """One batch of rollouts: visited observations, the expert's labels, rollout statistics."""
-    obs, _ = env.reset(seed=seed)
-    n = env.n
-    seen, labels = [], []
-    agree = steps = 0
-    ret, turns = np.zeros(n), np.zeros(n)
-    success = np.zeros(n, bool)
-    while env.active.any():
-        active = env.active.copy()
-        expert_a = expert.act(obs)
-        agent_a = net.greedy(obs)
-        executed = np.where(rng.random(n) < beta, expert_a, agent_a)
-        seen.append(obs[active])
-        labels.append(expert_a[active])
-        agree += int((agent_a == expert_a)[active].sum())
-        steps += int(active.sum())
-        obs, r, term, _, _ = env.step(executed)
-        ret += r
-        turns += active
-        success |= term
-    stats = {"expert_agreement": agree / steps, "rollout_success": float(success.mean()),
-             "rollout_turns": float(turns.mean()), "rollout_reward": float(ret.mean())}
-    return np.concatenate(seen), np.concatenate(labels), stats
+    c = _Collector(net, expert, beta, rng, env.n)
+    rollout(env, c.act, [c], seed=seed)
+    stats = {"expert_agreement": c.agree / c.steps, "rollout_success": float(c.tally.success.mean()),
+             "rollout_turns": float(c.tally.turns.mean()), "rollout_reward": float(c.tally.reward.mean())}
+    return np.concatenate(c.seen), np.concatenate(c.labels), stats
 
 
 def fit_classifier(trainer: QNetTrainer, obs: np.ndarray, labels: np.ndarray, cfg: DAggerConfig,

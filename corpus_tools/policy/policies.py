@@ -1,18 +1,10 @@
 """HEL policies over environment observations: random, hand-written rules, corpus expert, Q-network.
 
-Every policy has `name` and `act(obs [B, obs_dim], mask [B, n_actions], rng) -> [B] int`.
-`obs` is `env.ObservationLayout`'s encoding (IM state O_T, L, O + the perceived user act);
-`mask` is the environment's `action_mask` (1 where the action's preconditions hold).
-
-- `RandomPolicy`: the seed's random baseline, uniform over *all* HEL actions (illegal ones
-  included: the environment charges them -Z). `masked=True` draws among legal ones instead.
-- `RulePolicy`: a hand-written stand-in for the HBATN baseline; it reads the state and the
-  user act from the observation (rules in its docstring).
-- `CorpusExpert`: HEL's most frequent corpus action for the same (state, user act) key, with
-  back-off full key -> (state, DA) -> (state) -> RulePolicy; what DAgger imitates.
-- `QPolicy`: greedy over a `qnet.QNetwork`'s outputs, masked or not (`masked`).
-
-`load_policy("random" | "rule" | "expert:PATH" | "qnet:PATH")` builds one from a short spec.
+Every policy has `name` and `act(obs [B, obs_dim], mask [B, n_actions], rng) -> [B] int`, `obs`
+being `dialogue.features.ObservationLayout`'s encoding and `mask` the environment's `action_mask`.
+`load_policy("random" | "rule" | "expert:PATH" | "qnet:PATH")` builds one from a short spec;
+`evaluate_together` plays the greedy evaluations of many networks in one env. The policies:
+docs/ARCHITECTURE.md, "policy".
 """
 
 from __future__ import annotations
@@ -30,15 +22,15 @@ from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, N_ACTIONS, Var
 from corpus_tools.core.tables import atomic_write_text
-from corpus_tools.dialogue.belief import state_keys
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv, EnvConfig
+from corpus_tools.dialogue.features import ObsCodec, ObsFields
+from corpus_tools.env.rollout import Actor, EpisodeTally, rollout
 from corpus_tools.policy.history import resolve_init
 from corpus_tools.policy.qnet import QNetwork
 from corpus_tools.simulator.usermodel import UserPolicy
 
 A = ACTION_ID
-POINT_CLASSES = ("none", "location", "object")
 #: Back-off levels of CorpusExpert, in the order they are tried.
 EXPERT_LEVELS = ("full", "state_da", "state", "rule")
 EXPERT_FORMAT = "corpus_tools.CorpusExpert/1"
@@ -52,92 +44,6 @@ class Policy(Protocol):
     name: str
 
     def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
-
-
-# --------------------------------------------------------------------------- decoding observations
-
-@dataclass(frozen=True)
-class ObsFields:
-    """An observation batch decoded into codes (what the rule and expert policies key on).
-
-    state [B, 3] Var codes; da 0..n_da (n_da = none / silence); slots [B, 3] bool (type,
-    attribute, location spoken); point 0 none / 1 at a location / 2 at an object; ho 0 none,
-    else 1 + index into inventory.ho_actions.
-    """
-
-    state: np.ndarray
-    da: np.ndarray
-    slots: np.ndarray
-    point: np.ndarray
-    ho: np.ndarray
-
-    @property
-    def state_index(self) -> np.ndarray:
-        return state_keys(self.state)
-
-
-class ObsCodec:
-    """Observation <-> integer key codes for one `ObservationLayout`.
-
-    The observation space is finite: 27 states x (n_da + 1) DAs x 8 slot patterns x 3
-    pointing classes x (n_ho + 1) H-O actions (58,968 keys for the default inventory), so
-    a policy on it can be a lookup table.
-    """
-
-    def __init__(self, layout: ObservationLayout) -> None:
-        self.layout = layout
-        self.da_tags = tuple(layout.inventory.da_tags)
-        self.ho_actions = tuple(layout.inventory.ho_actions)
-        self.n_da = len(self.da_tags) + 1
-        self.n_ho = len(self.ho_actions) + 1
-        self.dims = (27, self.n_da, 8, 3, self.n_ho)
-        self.size = int(np.prod(self.dims))
-
-    def fields(self, obs: np.ndarray) -> ObsFields:
-        s = self.layout.slices
-        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.layout.size)
-        p = obs[:, s["point"]] > 0.5
-        return ObsFields(state=obs[:, s["state"]].reshape(-1, 3, 3).argmax(2),
-                         da=obs[:, s["da"]].argmax(1), slots=obs[:, s["slots"]] > 0.5,
-                         point=np.where(p[:, 0], np.where(p[:, 1], 1, 2), 0), ho=obs[:, s["ho"]].argmax(1))
-
-    def key(self, f: ObsFields) -> np.ndarray:
-        """Full key code of each row."""
-        slot_bits = f.slots[:, 0] + 2 * f.slots[:, 1] + 4 * f.slots[:, 2]
-        return np.ravel_multi_index((f.state_index, f.da, slot_bits.astype(np.int64), f.point, f.ho), self.dims)
-
-    def all_fields(self) -> ObsFields:
-        """The fields of every key code 0..size-1 (in code order)."""
-        st, da, bits, point, ho = np.unravel_index(np.arange(self.size), self.dims)
-        state = np.stack([st // 9, (st // 3) % 3, st % 3], axis=1)
-        slots = np.stack([(bits >> i) & 1 for i in range(3)], axis=1).astype(bool)
-        return ObsFields(state, da, slots, point, ho)
-
-    def describe(self, state_index: int, da: int | None = None, bits: int | None = None,
-                 point: int | None = None, ho: int | None = None) -> dict[str, Any]:
-        """A key (or its first parts) as a readable record (what expert.json stores)."""
-        rec: dict[str, Any] = {"state": [Var(v).name for v in (state_index // 9, state_index // 3 % 3,
-                                                                state_index % 3)]}
-        if da is not None:
-            rec["da"] = self.da_tags[da] if da < len(self.da_tags) else "none"
-        if bits is not None:
-            rec["slots"] = [name for i, name in enumerate(("type", "attribute", "location")) if bits >> i & 1]
-        if point is not None:
-            rec["point"] = POINT_CLASSES[point]
-        if ho is not None:
-            rec["ho"] = self.ho_actions[ho - 1] if ho > 0 else "none"
-        return rec
-
-    def parse(self, rec: dict[str, Any], source: object) -> tuple[int, int, int, int, int]:
-        """(state index, da, slot bits, point, ho) of a `describe` record."""
-        try:
-            st = [Var[v].value for v in rec["state"]]
-            da = self.da_tags.index(rec["da"]) if rec["da"] != "none" else len(self.da_tags)
-            bits = sum(1 << ("type", "attribute", "location").index(s) for s in rec["slots"])
-            ho = self.ho_actions.index(rec["ho"]) + 1 if rec["ho"] != "none" else 0
-            return int(state_keys(np.array([st]))[0]), da, bits, POINT_CLASSES.index(rec["point"]), ho
-        except (KeyError, ValueError, TypeError, IndexError) as exc:
-            raise InputError(source, f"bad expert key {rec!r} ({exc.__class__.__name__})") from None
 
 
 # --------------------------------------------------------------------------- baselines
@@ -420,6 +326,27 @@ def evaluate_policy(policy: Policy, env: BatchedFindTaskEnv, seed: int,
     return evaluate_together([policy], env, seed, None if rng is None else [rng])[0]
 
 
+def group_actor(policies: Sequence[Policy], rngs: Sequence[np.random.Generator], bounds: Sequence[int],
+                whole_groups: bool = False) -> Actor:
+    """A `rollout` actor for consecutive slot groups: policy g acts with its generator rngs[g] for
+    the slots bounds[g] .. bounds[g + 1] - 1, on its running slots only, or with `whole_groups` on
+    all of its group's slots (finished ones included) while any of them runs; not at all once its
+    group has ended. Which rows a policy sees decides what its generator draws, so each caller
+    keeps the choice it was written with."""
+    edges = np.asarray(bounds, np.int64)
+
+    def act(obs: np.ndarray, info: dict[str, Any], rows: np.ndarray) -> np.ndarray:
+        actions = np.zeros(len(obs), np.int64)
+        cut = np.searchsorted(rows, edges).tolist()  # group g's running rows: rows[cut[g]:cut[g + 1]]
+        for g, (policy, rng) in enumerate(zip(policies, rngs, strict=True)):
+            if cut[g + 1] > cut[g]:
+                sel = slice(int(edges[g]), int(edges[g + 1])) if whole_groups else rows[cut[g]:cut[g + 1]]
+                actions[sel] = policy.act(obs[sel], info["action_mask"][sel], rng)
+        return actions
+
+    return act
+
+
 def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed: int,
                       rngs: Sequence[np.random.Generator] | None = None) -> list[RolloutStats]:
     """`evaluate_policy` of each policy on k = env.n / len(policies) dialogues, all in one env:
@@ -440,26 +367,14 @@ def evaluate_together(policies: Sequence[Policy], env: BatchedFindTaskEnv, seed:
     rngs = list(rngs) if rngs is not None else [np.random.default_rng(seed) for _ in range(m)]
     if len(rngs) != m:
         raise ValueError(f"{len(rngs)} generators for {m} policies")
+    tally = EpisodeTally(env.n)
+    rollout(env, group_actor(policies, rngs, range(0, env.n + 1, k), whole_groups=True), [tally],
+            seed=[seed + i for i in range(k)] * m)
+    illegal, steps = tally.illegal.reshape(m, k).sum(axis=1), tally.turns.reshape(m, k).sum(axis=1)
     blocks = [slice(j * k, (j + 1) * k) for j in range(m)]
-    obs, info = env.reset(seed=[seed + i for i in range(k)] * m)
-    ret, turns = np.zeros(env.n), np.zeros(env.n)
-    success = np.zeros(env.n, bool)
-    illegal, steps = np.zeros(m, np.int64), np.zeros(m, np.int64)
-    while env.active.any():
-        active = env.active.copy()
-        actions = np.zeros(env.n, np.int64)  # a finished block's slots ignore theirs
-        running = active.reshape(m, k).any(axis=1)
-        for policy, b, r, on in zip(policies, blocks, rngs, running, strict=True):
-            if on:
-                actions[b] = policy.act(obs[b], info["action_mask"][b], r)
-        obs, reward, term, _, info = env.step(actions)
-        ret += reward
-        turns += active
-        success |= term
-        illegal += (info["illegal"] & active).reshape(m, k).sum(axis=1)
-        steps += active.reshape(m, k).sum(axis=1)
-    return [RolloutStats(k, float(success[b].mean()), float(turns[b].mean()), float(ret[b].mean()),
-                         int(illegal[j]) / max(int(steps[j]), 1)) for j, b in enumerate(blocks)]
+    return [RolloutStats(k, float(tally.success[b].mean()), float(tally.turns[b].mean()),
+                         float(tally.reward[b].mean()), int(illegal[j]) / max(int(steps[j]), 1))
+            for j, b in enumerate(blocks)]
 
 
 #: the most slots one env of `evaluate_in_groups` holds (about 2.5 KB of env state each)

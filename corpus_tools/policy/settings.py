@@ -15,7 +15,7 @@ import numpy as np
 
 from corpus_tools.core.spec import RewardConfig
 from corpus_tools.core.trainer import TrainerSettings
-from corpus_tools.env.find_task import EnvConfig
+from corpus_tools.env.config import EnvConfig
 
 Preset = Literal["paper", "alternative", "cold"]
 PRESETS: tuple[str, ...] = get_args(Preset)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -34,6 +35,15 @@ DA_EPOCHS = 2
 SIM_EPOCHS = 3
 #: episodes recorded to MCAP by the pipeline runs.
 RECORD_EPISODES = 5
+
+
+def copy_workflow(dest: Path) -> Path:
+    """The workflow (Snakefile, pipelines/) and the fixture corpus copied into `dest`, so Snakemake's
+    `.snakemake/` state and outputs never touch the working tree."""
+    shutil.copy(REPO / "Snakefile", dest / "Snakefile")
+    shutil.copytree(REPO / "pipelines", dest / "pipelines")
+    shutil.copytree(FIXTURE_RAW, dest / "data" / "raw" / "fixture")
+    return dest
 
 
 def cli_env(**extra: str) -> dict[str, str]:

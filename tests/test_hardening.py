@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import FIXTURE_RAW, REPO, cli_command, cli_env, hidden_entries, run_cli
+from conftest import FIXTURE_RAW, cli_command, cli_env, copy_workflow, hidden_entries, run_cli
 
 from corpus_tools.cli import main
 from corpus_tools.core.config import (
@@ -382,20 +382,26 @@ SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 
 @pytest.mark.skipif(not SNAKEMAKE.is_file(), reason="snakemake is not installed in this environment")
 @pytest.mark.parametrize(("override", "reason"), [
-    ("recrod: {episodes: 3}\n", "recrod"),
+    ("recrod: {episodes: 3}\n", "unknown key(s) ['recrod']"),
     ("seeds: [0, 1, 2]\nseeds: [3]\n", "duplicate key 'seeds'"),
     ('corpus: ".."\n', "does not match"),
     ("seeds: [0, 0, 1]\n", "non-unique"),
     ("raw_dir: data/raw/nowhere\n", "holds no .eaf files"),
-], ids=["unknown key", "duplicate key", "corpus ..", "duplicate seeds", "missing raw_dir"])
+    ("train_da: {epochs: true}\n", "train_da.epochs: expected an integer, got true"),
+    ('dagger: {lr: "fast"}\n', 'dagger.lr: expected a number, got "fast"'),
+    ("record: {episodes: 0}\n", "bad record section: episodes must be an integer >= 1"),
+    ("dqn: {train_every_steps: 4}\n", "(on the paper preset): bad dqn section: set exactly one of"),
+], ids=["unknown key", "duplicate key", "corpus ..", "duplicate seeds", "missing raw_dir", "type int", "type float",
+        "value", "value on a preset"])
 def test_pipeline_config_is_validated_before_any_job(tmp_path: Path, override: str, reason: str) -> None:
-    shutil.copy(REPO / "Snakefile", tmp_path / "Snakefile")
-    shutil.copytree(REPO / "pipelines", tmp_path / "pipelines")
-    shutil.copytree(FIXTURE_RAW, tmp_path / "data" / "raw" / "fixture")
+    """Snakemake refuses a bad config before any job: one line on stderr, exit status 2, no output."""
+    copy_workflow(tmp_path)
     (tmp_path / "bad.yaml").write_text(override)
     done = subprocess.run([str(SNAKEMAKE), "-n", "--configfile", "bad.yaml"], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300, check=False)
-    assert done.returncode != 0 and reason in done.stdout + done.stderr, (done.stdout + done.stderr)[-3000:]
+                          text=True, timeout=300, check=False, env=cli_env())
+    assert done.returncode == 2, (done.stdout + done.stderr)[-3000:]
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("config error: ") and reason in lines[0], done.stderr[-3000:]
     assert not (tmp_path / "data" / "processed").exists()
 
 

@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import importlib.util
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from conftest import FIXTURE_RAW, REPO
+from conftest import copy_workflow
 
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 #: rules every full dry-run must schedule (synth only where the config asks for a synthetic corpus)
@@ -32,11 +31,7 @@ pytestmark = pytest.mark.skipif(not SNAKEMAKE.is_file(), reason="snakemake is no
 @pytest.fixture(scope="module")
 def workflow(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A copy of the workflow and the fixture corpus (what a dry-run reads)."""
-    root = tmp_path_factory.mktemp("workflow")
-    shutil.copy(REPO / "Snakefile", root / "Snakefile")
-    shutil.copytree(REPO / "pipelines", root / "pipelines")
-    shutil.copytree(FIXTURE_RAW, root / "data" / "raw" / "fixture")
-    return root
+    return copy_workflow(tmp_path_factory.mktemp("workflow"))
 
 
 def snakemake(workflow: Path, *args: str) -> subprocess.CompletedProcess:

@@ -1,8 +1,8 @@
 """One source for every setting: the stage config dataclasses give the command-line setting options,
 the pipeline schema and the defaults; the stage registry is what the CLI and the workflow read.
 
-Wrong types in a config file, on the command line or in the pipeline config are one line and exit
-status 2; every stage's --help imports neither torch nor transformers.
+Wrong types in a config file or on the command line are one line and exit status 2 (the pipeline
+config's: tests/test_hardening.py); every stage's --help imports neither torch nor transformers.
 """
 
 from __future__ import annotations
@@ -11,14 +11,13 @@ import dataclasses
 import importlib
 import json
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
-from conftest import FIXTURE_RAW, REPO, cli_env
+from conftest import REPO, cli_env, copy_workflow
 
 from corpus_tools.cli import main
 from corpus_tools.core.config import load_yaml, section_from_dict
@@ -173,24 +172,6 @@ def test_wrong_types_on_the_command_line_are_one_line(tmp_path: Path, capsys: py
         one_error_line(capsys.readouterr().err, f"corpus-tools {argv[0]}: error", *parts)
 
 
-@pytest.mark.skipif(not SNAKEMAKE.is_file(), reason="snakemake is not installed in this environment")
-@pytest.mark.parametrize(("override", "line"), [
-    ("train_da: {epochs: true}\n", "train_da.epochs: expected an integer, got true"),
-    ('dagger: {lr: "fast"}\n', 'dagger.lr: expected a number, got "fast"'),
-    ("record: {episodes: 0}\n", "bad record section: episodes must be an integer >= 1"),
-    ("dqn: {train_every_steps: 4}\n", "(on the paper preset): bad dqn section: set exactly one of"),
-], ids=["type int", "type float", "value", "value on a preset"])
-def test_dry_run_refuses_bad_settings_in_one_line(tmp_path: Path, override: str, line: str) -> None:
-    shutil.copy(REPO / "Snakefile", tmp_path / "Snakefile")
-    shutil.copytree(REPO / "pipelines", tmp_path / "pipelines")
-    shutil.copytree(FIXTURE_RAW, tmp_path / "data" / "raw" / "fixture")
-    (tmp_path / "bad.yaml").write_text(override)
-    done = subprocess.run([str(SNAKEMAKE), "-n", "--configfile", "bad.yaml"], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300, env=cli_env())
-    assert done.returncode == 2, done.stderr[-2000:]
-    assert one_error_line(done.stderr, line).startswith("config error: pipeline config")
-
-
 # --------------------------------------------------------------------------- the command line
 
 _HELP_ALL = """
@@ -286,9 +267,7 @@ def test_the_workflow_reads_the_registry() -> None:
 @pytest.mark.skipif(not SNAKEMAKE.is_file(), reason="snakemake is not installed in this environment")
 def test_stage_config_jobs_write_the_registry_sections(tmp_path: Path) -> None:
     """In a dry run, each stage config job is handed the corpus sections and its registry sections."""
-    shutil.copy(REPO / "Snakefile", tmp_path / "Snakefile")
-    shutil.copytree(REPO / "pipelines", tmp_path / "pipelines")
-    shutil.copytree(FIXTURE_RAW, tmp_path / "data" / "raw" / "fixture")
+    copy_workflow(tmp_path)
     sections = {s: {} for s in SECTIONS if s not in ("synth", "simulated_study")}
     (tmp_path / "all.yaml").write_text(yaml.safe_dump({s: v for s, v in sections.items() if s not in CORPUS_SECTIONS}))
     done = subprocess.run([str(SNAKEMAKE), "-n", "-p", "--configfile", "all.yaml"], cwd=tmp_path, capture_output=True,

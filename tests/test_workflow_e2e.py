@@ -6,17 +6,16 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import copy_workflow
 
 from corpus_tools.core.mcap_io import read_mcap, read_metadata
 
-REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 pytestmark = pytest.mark.slow
 
@@ -37,10 +36,7 @@ def _jobs(dry_run_output: str) -> set[str]:
 
 @pytest.fixture(scope="module")
 def workflow(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    work = tmp_path_factory.mktemp("workflow")
-    shutil.copy(REPO / "Snakefile", work / "Snakefile")
-    shutil.copytree(REPO / "pipelines", work / "pipelines")
-    shutil.copytree(REPO / "data" / "raw" / "fixture", work / "data" / "raw" / "fixture")
+    work = copy_workflow(tmp_path_factory.mktemp("workflow"))
     run = _snakemake(work, "-j2")
     assert run.returncode == 0, run.stderr[-4000:]
     return work

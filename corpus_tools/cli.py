@@ -1,11 +1,10 @@
-"""`corpus-tools <stage>`: one command per pipeline stage.
+"""`corpus-tools <stage>`: one command per pipeline stage, as the stage registry lists them.
 
-Each stage module defines `configure(parser)` (adds its arguments) and
-`run(args) -> int`. Modules are imported only for the stage being run, so
-`corpus-tools --help` stays fast (no torch import). Bad input raises
-`InputError`, reported here as one line on stderr with exit status 2.
-SIGTERM (what Snakemake and schedulers send to cancel a job) is handled like
-Ctrl-C, so a cancelled stage removes its temporaries and exits 130.
+Each stage's options are built from light modules only (corpus_tools/core/stages.py): the options
+several stages share, declared here once; the stage's own inputs; one option per field of its config
+sections, with the field's doc line and default as help. The stage module is imported only to run
+it, so --help imports no torch. Bad input (`InputError`, a bad option) is one line on stderr with
+exit status 2; SIGTERM is handled like Ctrl-C, so a cancelled stage removes its temporaries (130).
 """
 
 from __future__ import annotations

@@ -164,7 +164,7 @@ def test_wrong_types_on_the_command_line_are_one_line(tmp_path: Path, capsys: py
     for argv, parts in ((["train-da", "--data", "t", "--epochs", "true"], ("train_da.epochs", '"true"', "integer")),
                         (["train-policy", "--algo", "dagger", "--lr", "fast"], ("dagger.lr", '"fast"', "number")),
                         (["record", "--policy", "rule", "--noise", "loud"], ("record.noise", "one of")),
-                        (["train-policy", "--algo", "dqn", "--rollouts", "3"], ("--rollouts", "no dqn setting"))):
+                        (["train-policy", "--algo", "dqn", "--rollouts", "3"], ("--rollouts", "not a dqn setting"))):
         with pytest.raises(SystemExit) as done:
             code = main([*argv, "--out", str(tmp_path / "out")])
             raise SystemExit(code)

@@ -182,7 +182,7 @@ def load_settings(cls: type[T], args: Namespace, base: T | None = None) -> T:
     names = {s.name for s in settings_of(cls)}
     foreign = sorted(k for k in given if k not in names)
     if foreign:
-        raise InputError("command line", f"--{foreign[0].replace('_', '-')} is no {section_of(cls)} setting")
+        raise InputError("command line", f"--{foreign[0].replace('_', '-')} is not a {section_of(cls)} setting")
     return load_stage_section(cls, getattr(args, "config", None), overrides=given, base=base)
 
 

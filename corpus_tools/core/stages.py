@@ -175,12 +175,9 @@ def load(path: str) -> Any:
 
 
 def section_of(cls: type) -> str:
-    """The config section whose dataclass is `cls`."""
+    """The config section whose dataclass is `cls` (its class name if it holds none)."""
     path = f"{cls.__module__}.{cls.__qualname__}"
-    for key, value in SECTIONS.items():
-        if value == path:
-            return key
-    raise KeyError(f"{path} is no registered config section")
+    return next((key for key, value in SECTIONS.items() if value == path), cls.__name__)
 
 
 def workflow_configs() -> dict[str, tuple[str, ...]]:

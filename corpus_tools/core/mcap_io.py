@@ -30,9 +30,9 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Schema
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, MCAP0_MAGIC, CompressionType, Writer
-from tqdm import tqdm
 
 from corpus_tools import __version__
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import HEL_ACTIONS, STATE_VARS, Intent, Var
 from corpus_tools.core.tables import check_output_dir, fsync_dir, staged_dir, umask_mode
@@ -731,7 +731,7 @@ def corpus_sessions_to_mcap(moves_df: pd.DataFrame, tasks_df: pd.DataFrame, sess
     moves_by = dict(list(moves_df.groupby("session_id")))
     names: list[str] = []
     with staged_dir(out_dir, CORPUS_STAGE) as tmp:
-        for session in tqdm(sessions_df.itertuples(index=False), total=len(sessions_df), disable=not progress,
+        for session in progress_bar(sessions_df.itertuples(index=False), total=len(sessions_df), enabled=progress,
                             desc="sessions -> mcap", unit="session"):
             sid = str(session.session_id)
             if not sid or Path(sid).name != sid or sid.startswith("."):

@@ -35,7 +35,7 @@ class LogLinesBar(tqdm):
         return True
 
 
-def progress(iterable: Iterable[T] | None = None, *, enabled: bool = True, **kwargs: Any) -> tqdm:
+def progress_bar(iterable: Iterable[T] | None = None, *, enabled: bool = True, **kwargs: Any) -> tqdm:
     """`tqdm(iterable, **kwargs)` on a terminal, `LogLinesBar` otherwise; nothing when not `enabled`."""
     cls = tqdm if sys.stderr.isatty() else LogLinesBar
     return cls(iterable, disable=not enabled, **kwargs)

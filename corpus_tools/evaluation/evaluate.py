@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 from scipy import stats
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import (
     Inventory,
     config_hash,
@@ -267,7 +267,7 @@ def evaluate_policies(policies: dict[str, list[Policy]], expert: CorpusExpert, c
     conditions = [c for c in CONDITIONS if c != "end-to-end" or end_to_end is not None]
     results = {(name, cond): Result(name, cond, []) for name in policies for cond in conditions}
     seen: dict[int, int] = {}
-    for cond in tqdm(conditions, desc="evaluate", unit="condition", disable=not progress):
+    for cond in progress_bar(conditions, desc="evaluate", unit="condition", enabled=progress):
         ci = list(CONDITIONS).index(cond)
         jobs = [(name, k) for name in policies for k in range(n_runs)]
         runs = [Run(policies[name][k] if len(policies[name]) == n_runs else policies[name][0],

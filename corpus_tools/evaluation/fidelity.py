@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from scipy.spatial.distance import jensenshannon
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import Inventory, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png
@@ -260,7 +260,7 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     sims: dict[str, dict[str, Any]] = {}
     texts: list[str] = []
     users = {"bc": bc, "rule": RuleUser(inv)}
-    for name, user in tqdm(users.items(), desc="fidelity", unit="user model", disable=not progress):
+    for name, user in progress_bar(users.items(), desc="fidelity", unit="user model", enabled=progress):
         sim = simulate(user, expert, episodes, seed, inv, config)
         stats = dialogue_stats(sim.dialogues, sim.lengths, sim.successes, labels, m)
         sims[name] = {**stats, **compare(corpus, stats), "coherence": sim.coherence}

@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import (
     Inventory,
     config_hash,
@@ -140,7 +140,7 @@ def record_episodes(policy: Policy, out: str | Path, *, episodes: int, seed: int
     successes = turns = 0
     with _interrupt_between_episodes() as interrupted, TrajectoryWriter(out, meta) as writer:
         recorder = _Recorder(env, EpisodeLogger(writer), perception, realise, text_rng)
-        for i in tqdm(range(episodes), desc="record", unit="episode", disable=not progress):
+        for i in progress_bar(range(episodes), desc="record", unit="episode", enabled=progress):
             recorder.episode, recorder.seed = i, seed + i
             rollout(env, actor, [recorder], seed=[seed + i])
             successes += recorder.success

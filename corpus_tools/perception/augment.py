@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core import tables
 from corpus_tools.core.config import Inventory, load_corpus_config, load_settings
 from corpus_tools.core.errors import InputError
@@ -255,7 +255,7 @@ def augment_examples(df: pd.DataFrame, config: AugmentConfig = AugmentConfig(), 
     augmenter = TextAugmenter(config, df.loc[train_pos, "text"])
     stats = AugmentStats(train_rows=len(train_pos))
     rows: list[dict[str, Any]] = []
-    for pos in tqdm(train_pos, desc="augment", unit="row", disable=not progress):
+    for pos in progress_bar(train_pos, desc="augment", unit="row", enabled=progress):
         source_row = df.iloc[pos].to_dict()
         text = source_row["text"]
         made = {text}

@@ -25,8 +25,8 @@ import pandas as pd
 from nltk.stem import SnowballStemmer, WordNetLemmatizer
 from nltk.tokenize import TreebankWordTokenizer
 from sklearn.feature_extraction.text import ENGLISH_STOP_WORDS
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import Inventory, load_corpus_config, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.tables import (
@@ -428,8 +428,8 @@ def extract_moves(moves: pd.DataFrame, extractor: ActionExtractor, progress: boo
     no_ho = pd.Series(None, index=moves.index, dtype=object)
     columns = (moves["text"], moves["point_target"], moves["ho_target"] if "ho_target" in moves.columns else no_ho)
     keys = list(zip(*(map(_clean, col) for col in columns), strict=True))
-    cache = {k: extractor.extract(*k) for k in tqdm(dict.fromkeys(keys), desc="extract", unit="move",
-                                                    disable=not progress)}
+    cache = {k: extractor.extract(*k) for k in progress_bar(dict.fromkeys(keys), desc="extract", unit="move",
+                                                    enabled=progress)}
     out = moves.copy()
     for slot in SLOTS:
         out[f"pred_{slot}"] = pd.Series([getattr(cache[k], slot) for k in keys], index=moves.index, dtype=object)

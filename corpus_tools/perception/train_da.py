@@ -37,7 +37,7 @@ from sklearn.metrics import (  # noqa: E402
     precision_recall_fscore_support,
 )
 from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+from corpus_tools.core.progress import progress_bar  # noqa: E402
 from transformers import (  # noqa: E402
     AlbertConfig,
     AlbertForSequenceClassification,
@@ -432,7 +432,7 @@ def fit(model: AlbertForSequenceClassification, train: Encoded, val: Encoded, la
     history: list[dict[str, float]] = []
     best_key, best_state, best_step = None, None, 0
     step, stale, stop, losses = 0, 0, False, []
-    with tqdm(total=total, desc="train-da", unit="batch") as bar:
+    with progress_bar(total=total, desc="train-da", unit="batch") as bar:
         model.train()
         while not stop:
             for idx in bucketed_batches(train.lengths, cfg.batch_size, cfg.sort_window, generator):

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import N_ACTIONS
 from corpus_tools.dialogue.features import ObservationLayout
@@ -151,7 +151,7 @@ def train_dagger(expert: CorpusExpert, cfg: DAggerConfig, out: Path | None = Non
     data_y = np.zeros(0, np.int64)
     history: list[dict[str, float]] = []
     snapshots: list[QNetwork] = []
-    for episode in tqdm(range(1, cfg.episodes + 1), desc="dagger", unit="episode", disable=not progress):
+    for episode in progress_bar(range(1, cfg.episodes + 1), desc="dagger", unit="episode", enabled=progress):
         beta = cfg.beta(episode)
         seen, labels, stats = _collect(env, net, expert, beta, int(rng.integers(2**31)), rng)
         data_obs = np.concatenate([data_obs, seen])

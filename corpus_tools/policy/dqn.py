@@ -19,8 +19,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import N_ACTIONS
 from corpus_tools.core.tables import write_csv
@@ -432,7 +432,7 @@ class DQNRun:
     def train(self, progress: bool = False) -> DQNResult:
         """Collect and learn until `episodes` dialogues have ended, then evaluate the kept networks."""
         cfg = self.cfg
-        self.bar = tqdm(total=cfg.episodes, desc="dqn", unit="episode", disable=not progress)
+        self.bar = progress_bar(total=cfg.episodes, desc="dqn", unit="episode", enabled=progress)
         if cfg.train_every_episodes:
             while len(self.records) < cfg.episodes:
                 before = len(self.records)

@@ -25,8 +25,8 @@ import pandas as pd
 import torch
 from safetensors.numpy import load_file, save
 from torch import nn
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import Inventory, load_corpus_config, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.tables import (
@@ -307,7 +307,7 @@ def train_net(x: np.ndarray, y: Targets, x_val: np.ndarray, y_val: Targets, head
     rng = np.random.default_rng(cfg.seed)
     best_ll, best_state, best_epoch, bad = -np.inf, copy.deepcopy(net.state_dict()), 0, 0
     history: list[dict[str, float]] = []
-    for epoch in tqdm(range(1, cfg.epochs + 1), desc="fit-simulator", unit="epoch", disable=not progress):
+    for epoch in progress_bar(range(1, cfg.epochs + 1), desc="fit-simulator", unit="epoch", enabled=progress):
         net.train()
         perm = torch.from_numpy(rng.permutation(len(x)))
         total = 0.0

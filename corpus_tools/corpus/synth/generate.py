@@ -13,8 +13,8 @@ from datetime import datetime, timedelta, timezone
 from typing import Mapping
 
 import numpy as np
-from tqdm import tqdm
 
+from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import Inventory
 from corpus_tools.corpus.synth.config import SynthConfig
 from corpus_tools.corpus.synth.eld import EldTurns
@@ -125,4 +125,4 @@ def generate_corpus(cfg: SynthConfig, inventory: Inventory, seed: int, progress:
     check_inventory(inventory)
     children = np.random.SeedSequence(seed).spawn(cfg.n_sessions)
     return [_generate_session(i, seq, cfg, inventory, seed)
-            for i, seq in enumerate(tqdm(children, desc="synth", unit="session", disable=not progress))]
+            for i, seq in enumerate(progress_bar(children, desc="synth", unit="session", enabled=progress))]

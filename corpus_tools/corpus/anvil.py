@@ -433,7 +433,7 @@ def _element_id(track: str, index: int) -> str:
 
 def _layer(reader: _Reader, mapping: AnvilMapping, names: TierNames, kind: str, sp: str | None,
            track: _Track) -> LayerTier:
-    """One layer's annotations from its track (module docstring)."""
+    """One layer's annotations from its track (docs/ANNOTATION.md, "Anvil files")."""
     layer = getattr(mapping, kind)
     tier = LayerTier(names.name(kind, sp))
 

@@ -80,7 +80,7 @@ def block_slices(sizes: dict[str, int]) -> tuple[dict[str, slice], int]:
 
 
 class FeatureLayout:
-    """Fixed encoding of ELD's context; block offsets follow the module docstring."""
+    """Fixed encoding of ELD's context; block offsets follow docs/ARCHITECTURE.md, "Encodings"."""
 
     def __init__(self, inventory: Inventory | None = None) -> None:
         self.inventory = inventory or Inventory()
@@ -166,7 +166,7 @@ def point_class(point_target: str | None, goal: Goal, believed_location: str | N
 
 
 class ObservationLayout:
-    """Offsets of the observation blocks (see the module docstring)."""
+    """Offsets of the observation blocks (docs/ARCHITECTURE.md, "Encodings")."""
 
     def __init__(self, inventory: Inventory | None = None) -> None:
         inv = self.inventory = inventory or Inventory()

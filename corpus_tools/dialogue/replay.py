@@ -46,7 +46,7 @@ REPLAY_COLUMNS = ("session_id", "task_id", "turn", "features", "y_da", "y_type",
 
 @dataclass(frozen=True)
 class Step:
-    """One replayed turn (see the module docstring for what is before / after ELD's act)."""
+    """One replayed turn (docs/ARCHITECTURE.md, "Corpus replay")."""
 
     session_id: str
     task_id: int
@@ -80,7 +80,7 @@ def _value(v: object) -> str | None:
 
 
 def hel_action_of(move: dict[str, str | None], inventory: Inventory) -> int:
-    """The action id of one HEL move (module docstring rules; close alone -> acknowledge)."""
+    """The action id of one HEL move (docs/ARCHITECTURE.md, "Corpus replay" rules; close alone -> acknowledge)."""
     ho, da, point = move["ho_action"], move["da"], move["point_target"]
     if ho in _HO_ACTION:
         return _HO_ACTION[ho]

@@ -266,7 +266,7 @@ def deaf(codes: IntentCodes, rng: np.random.Generator) -> IntentCodes:
 # --------------------------------------------------------------------------- batched environment
 
 class BatchedFindTaskEnv:
-    """n Find-task episodes stepped together in numpy (the module docstring gives the semantics).
+    """n Find-task episodes stepped together in numpy (docs/ARCHITECTURE.md, "env").
 
     reset(seed=s) seeds slot i with s + i (a list gives one seed per slot). With `autoreset`
     a finished slot starts its next episode in the same step (its key drawn from the slot's

@@ -213,7 +213,7 @@ class _Console:
 
 def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, inventory: Inventory,
          goal: Goal | None = None, *, seed: int = 0, max_turns: int = 20, n_objects: int = 3) -> ChatOutcome:
-    """One console session (module docstring); `goal` only places and scores the wanted object."""
+    """One console session (docs/ARCHITECTURE.md, "chat"); `goal` only places and scores the wanted object."""
     console = _Console(stdin, out)
     rng = np.random.default_rng(seed)
     world = ChatWorld(build_scene(goal, inventory, n_objects, rng), inventory)

@@ -120,7 +120,7 @@ def _ratio(num: float, den: float) -> float:
 
 
 def summarise(run: RunLog) -> dict[str, float]:
-    """The metrics of one run (module docstring)."""
+    """The metrics of one run (docs/ARCHITECTURE.md, "evaluate")."""
     eligible, ok = run.eligible.astype(bool), run.perceived_ok.astype(bool)
     non_eligible = ~eligible
     turns = float(np.mean(run.turns))

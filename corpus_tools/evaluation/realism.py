@@ -121,7 +121,7 @@ def referent_measures(utts: pd.DataFrame, inv: Inventory) -> dict[str, Any]:
 
 
 def realism_report(tables_dir: str | Path, inventory: Inventory | None = None) -> dict[str, Any]:
-    """Every measure of the module docstring for one parsed corpus, as a JSON-ready dict."""
+    """Every measure of docs/ARCHITECTURE.md, "info, realism, timings" for one parsed corpus, as a JSON-ready dict."""
     utts = load_utterances(tables_dir)
     test_ids = split_sessions(utts["session_id"])
     is_test = utts["session_id"].isin(test_ids)

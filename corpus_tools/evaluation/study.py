@@ -132,7 +132,7 @@ def paired_test(first: np.ndarray, rest: np.ndarray, alpha: float) -> dict[str, 
 
 
 def learning_effect(trials: pd.DataFrame, k: int, alpha: float) -> tuple[dict[str, Any], pd.DataFrame]:
-    """Per metric: each subject's first k trials vs the rest (module docstring); also the per-subject values."""
+    """Per metric: each subject's first k trials vs the rest (docs/ARCHITECTURE.md, "study"); also the per-subject values."""
     counts = trials.groupby("subject").size()
     kept = counts[counts > k].index
     order = trials.groupby("subject").cumcount()
@@ -372,7 +372,7 @@ def analyse(trials: pd.DataFrame, cfg: StudyConfig, *, questionnaire_frame: pd.D
             source: object = "trials", baseline_name: str = "baseline",
             baseline_source: object = "baseline",
             questionnaire_source: object = "questionnaire") -> tuple[dict[str, Any], dict[str, bytes]]:
-    """Every analysis of the module docstring: (result for study.json, PNG files by name)."""
+    """Every analysis of docs/ARCHITECTURE.md, "study": (result for study.json, PNG files by name)."""
     trials = check_trials(trials, source)
     per_subject = subject_metrics(trials)
     learning, phases = learning_effect(trials, cfg.first_trials, cfg.alpha)

@@ -67,7 +67,7 @@ class TextNormaliser:
         self._fillers = frozenset(config.fillers)
 
     def __call__(self, text: str) -> str:
-        """The normalised text (see the module docstring for the steps)."""
+        """The normalised text (docs/ARCHITECTURE.md, "Text normalisation and augmentation")."""
         cfg = self.config
         if cfg.lowercase:
             text = text.lower()

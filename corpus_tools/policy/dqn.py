@@ -142,7 +142,7 @@ def td_losses(q: torch.Tensor, actions: torch.Tensor, y: torch.Tensor, cfg: DQNC
               expert_actions: torch.Tensor | None = None) -> torch.Tensor:
     """The loss of each minibatch ([k] from outputs q [k, B, A], actions [k, B], targets y [k, B]):
     TD error (squared or Huber) plus the margin term when the expert's actions on its states are
-    given (module docstring)."""
+    given (docs/ARCHITECTURE.md, "DQN")."""
     err = q.gather(-1, actions[..., None]).squeeze(-1) - y
     if cfg.loss == "mse":
         loss = err.square().mean(-1)
@@ -325,7 +325,7 @@ class DQNRun:
         eval_env = BatchedFindTaskEnv(cfg.eval_episodes, cfg.env, self.inv, user, autoreset=False)
         self.initial_eval = evaluate_policy(QPolicy(net, masked=cfg.masked), eval_env, self.eval_seed).as_dict("eval_")
         self.offset: float | None = None
-        if cfg.init == "checkpoint":  # q0 = logit_scale * logits + value_offset (module docstring)
+        if cfg.init == "checkpoint":  # q0 = logit_scale * logits + value_offset (docs/ARCHITECTURE.md, "DQN")
             self.offset = cfg.value_offset if cfg.value_offset is not None else self.initial_eval["eval_reward"]
             rescale_outputs(net, cfg.logit_scale, self.offset)
         self.target = copy.deepcopy(net).eval()

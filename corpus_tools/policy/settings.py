@@ -122,7 +122,7 @@ class DQNConfig(NetworkSettings):
     eps_decay_episodes: int = 3000
     #: restrict argmax (acting and target) and random exploration to legal actions
     masked: bool = False
-    #: output rescaling of a checkpoint init (dqn's module docstring)
+    #: output rescaling of a checkpoint init (docs/ARCHITECTURE.md, "DQN")
     logit_scale: float = 0.1
     #: value offset of a checkpoint init (none: the initial evaluation's mean return)
     value_offset: float | None = None
@@ -167,7 +167,7 @@ class DQNConfig(NetworkSettings):
     def paper(cls) -> DQNConfig:
         """The seed's schedule: optimise every C = 500 episodes, target every mC = 2000, 6,000 episodes,
         from the DAgger warm start, with the large-margin term towards the corpus expert (weight 1;
-        without it the warm start collapses in the first phase: dqn's module docstring)."""
+        without it the warm start collapses in the first phase: docs/ARCHITECTURE.md, "DQN")."""
         return cls(margin_weight=1.0)
 
     @classmethod

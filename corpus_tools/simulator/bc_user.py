@@ -351,7 +351,7 @@ def _json(data: Any) -> str:
 def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg: SimulatorConfig = SimulatorConfig(),
                   inventory: Inventory | None = None, source: object = "tables", progress: bool = False,
                   splits: pd.DataFrame | None = None) -> FitResult:
-    """Replay, split, augment, train, score and save (see the module docstring). `splits`: the
+    """Replay, split, augment, train, score and save (docs/ARCHITECTURE.md, "simulator"). `splits`: the
     session split (default: `corpus.split.session_splits` of the moves table's sessions)."""
     start = time.perf_counter()
     out = check_output_dir(out, STAGE)

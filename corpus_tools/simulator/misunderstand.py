@@ -62,7 +62,7 @@ def flip_to_mismatch(features: np.ndarray, act: int, layout: FeatureLayout) -> n
 
 def synthesize(rows: pd.DataFrame, layout: FeatureLayout, ratio: float, rng: np.random.Generator,
                acts: tuple[int, ...] = DEFAULT_ACTS) -> Augmentation:
-    """Counterfactual misunderstanding rows for the replay rows `rows` (see the module docstring)."""
+    """Counterfactual misunderstanding rows for the replay rows `rows` (docs/ARCHITECTURE.md, "simulator")."""
     if ratio < 0:
         raise ValueError(f"misunderstanding ratio must be >= 0, got {ratio}")
     unknown = [a for a in acts if a not in REFERENT_VAR]

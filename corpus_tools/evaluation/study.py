@@ -132,7 +132,8 @@ def paired_test(first: np.ndarray, rest: np.ndarray, alpha: float) -> dict[str, 
 
 
 def learning_effect(trials: pd.DataFrame, k: int, alpha: float) -> tuple[dict[str, Any], pd.DataFrame]:
-    """Per metric: each subject's first k trials vs the rest (docs/ARCHITECTURE.md, "study"); also the per-subject values."""
+    """Per metric: each subject's first k trials vs the rest (docs/ARCHITECTURE.md, "study"); also
+    the per-subject values."""
     counts = trials.groupby("subject").size()
     kept = counts[counts > k].index
     order = trials.groupby("subject").cumcount()

@@ -93,7 +93,8 @@ def make_template(text: str, da: str, refs: dict[str, str | None], point: str | 
 
 
 class UtterancePool:
-    """ELD's corpus utterances as templates keyed by (DA, slots provided); docs/ARCHITECTURE.md, "End-to-end perception"."""
+    """ELD's corpus utterances as templates keyed by (DA, slots provided); docs/ARCHITECTURE.md,
+    "End-to-end perception"."""
 
     def __init__(self, templates: Sequence[Template], inventory: Inventory | None = None,
                  n_dropped: int = 0) -> None:
@@ -210,7 +211,8 @@ class UtterancePool:
 # --------------------------------------------------------------------------- the perception hook
 
 class EndToEndPerception:
-    """`perceive(clean_intent, rng) -> Intent`: realise, classify, extract (docs/ARCHITECTURE.md, "End-to-end perception")."""
+    """`perceive(clean_intent, rng) -> Intent`: realise, classify, extract (docs/ARCHITECTURE.md,
+    "End-to-end perception")."""
 
     def __init__(self, pool: UtterancePool, da_model_dir: str | Path, extractor_dir: str | Path,
                  batch_size: int = 64) -> None:

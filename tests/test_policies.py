@@ -21,6 +21,7 @@ from corpus_tools.policy.policies import (
     EXPERT_LEVELS,
     LEGAL_BY_STATE,
     CorpusExpert,
+    ExhaustivePolicy,
     ObsCodec,
     QPolicy,
     RandomPolicy,
@@ -143,6 +144,38 @@ def test_evaluate_policy_needs_finite_episodes():
         evaluate_policy(RulePolicy(), BatchedFindTaskEnv(2, ENV, autoreset=True), seed=0)
 
 
+# --------------------------------------------------------------------------- exhaustive script
+
+def test_exhaustive_script_reads_no_observation_and_is_legal_everywhere():
+    rng = np.random.default_rng(0)
+    f = CODEC.all_fields()
+    masks = LEGAL_BY_STATE[f.state_index]
+    script = ExhaustivePolicy()
+    for last in range(N_ACTIONS + 1):  # + "none yet"
+        prev = np.full(len(masks), last)
+        a = script.act(rng.random((len(masks), OBSERVATION_LAYOUT.size)), masks, rng, last=prev)
+        assert np.array_equal(a, script.act(np.zeros((len(masks), OBSERVATION_LAYOUT.size)), masks, rng, last=prev))
+        assert masks[np.arange(len(masks)), a].all()
+    held = action_mask((M, M, M))[None]  # an object in hand: hand it over, put it back once refused
+    assert script.decide(held, np.array([A["verify_object"]]))[0] == A["hand_over"]
+    assert script.decide(held, np.array([A["hand_over"]]))[0] == A["put_back"]
+    assert script.decide(action_mask((M, U, U))[None])[0] == A["search_location"]
+    assert script.decide(action_mask((U, M, U))[None])[0] == A["ask_object"]
+    assert isinstance(load_policy("exhaustive"), ExhaustivePolicy)
+
+
+def test_exhaustive_script_succeeds_in_nearly_all_clean_dialogues():
+    """Trying everything finds the goal; it needs HEL's own previous action, which the actor passes."""
+    env = BatchedFindTaskEnv(400, EnvConfig(), autoreset=False)
+    stats = evaluate_policy(ExhaustivePolicy(), env, seed=3)
+    assert stats.success >= 0.97 and stats.illegal == 0.0
+
+    class Forgetful(ExhaustivePolicy):
+        reads_last_action = False  # never told that its hand-over was refused: hands it over again
+
+    assert evaluate_policy(Forgetful(), env, seed=3).success < stats.success - 0.05
+
+
 # --------------------------------------------------------------------------- corpus expert
 
 def test_expert_backs_off_full_key_then_state_da_then_state_then_rule():
@@ -175,6 +208,26 @@ def test_expert_masks_illegal_corpus_choices_and_breaks_ties_low():
     assert ex.act(obs(s, da="explain"))[0] == A["ask_location"]  # 1-1 tie: lower id (1 < 8)
     f = CODEC.all_fields()
     assert LEGAL_BY_STATE[f.state_index, ex.table].all()
+
+
+def test_eligible_sets_hold_only_counted_actions():
+    """The sets are the fitted helpers' actions with at least the share of the key's counts, at the
+    deciding level; the table's own decision is never added (none at the rule level)."""
+    s = (M, M, U)
+    rows = ([(s, Intent(da="reply-w"), A["verify_object"])] * 3 + [(s, Intent(da="reply-w"), A["acknowledge"])]
+            + [(s, Intent(da="instruct"), A["ask_location"])])
+    ex = CorpusExpert.fit(replay_rows(rows))
+
+    def names(o: np.ndarray, share: float) -> list[str]:
+        return [a for a in A if ex.eligible(o, share)[0, A[a]]]
+
+    assert names(obs(s, da="reply-w"), 0.2) == ["verify_object", "acknowledge"]
+    assert names(obs(s, da="reply-w"), 0.5) == ["verify_object"]
+    assert names(obs(s, da="query-w"), 0.2) == ["ask_location", "verify_object", "acknowledge"]  # state level
+    unseen = obs((M, U, U), da="reply-w")
+    assert ex.levels(unseen) == ["rule"] and names(unseen, 0.2) == []
+    scored, full = ex.evidence_at(ex.keys(np.concatenate([obs(s, da="reply-w"), obs(s, da="query-w"), unseen])))
+    assert scored.tolist() == [True, True, False] and full.tolist() == [True, False, False]
 
 
 def test_expert_json_round_trip_and_errors(tmp_path, fixture_replay):

@@ -2,7 +2,7 @@
 
 Every policy has `name` and `act(obs [B, obs_dim], mask [B, n_actions], rng) -> [B] int`, `obs`
 being `dialogue.features.ObservationLayout`'s encoding and `mask` the environment's `action_mask`.
-`load_policy("random" | "rule" | "expert:PATH" | "qnet:PATH")` builds one from a short spec;
+`load_policy("random" | "rule" | "exhaustive" | "expert:PATH" | "qnet:PATH")` builds one from a spec;
 `evaluate_together` plays the greedy evaluations of many networks in one env. The policies:
 docs/ARCHITECTURE.md, "policy".
 """
@@ -21,8 +21,10 @@ import pandas as pd
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import ACTION_ID, N_ACTIONS, Var
-from corpus_tools.core.tables import atomic_write_text
+from corpus_tools.core.tables import atomic_write_text, read_tables
+from corpus_tools.corpus.split import load_or_make_split, sessions_of
 from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import LEGAL, BatchedFindTaskEnv, EnvConfig
 from corpus_tools.dialogue.features import ObsCodec, ObsFields
 from corpus_tools.env.rollout import Actor, EpisodeTally, rollout
@@ -93,6 +95,39 @@ class RulePolicy:
         return self.decide(self.codec.fields(obs))
 
 
+class ExhaustivePolicy:
+    """The exhaustive-search script: search, show, hand over, put back, next, in a fixed order.
+
+    It reads the action mask and HEL's own previous action (`last`, what a robot knows of itself;
+    `group_actor` passes the env's info["hel_action"]), never the observation: no belief state,
+    no perceived act. In order: an object in hand that was just handed over (refused: the
+    dialogue goes on) -> put it back; any other object in hand -> hand it over; verify_object
+    legal -> show the next object (the env takes out the best match not yet shown at the
+    hypothesised location, or opens it first); no location yet (verify_location illegal) ->
+    search (the env opens the location the user gave, else the first unopened one in inventory
+    order); otherwise (no type yet, so nothing may be shown) -> ask for the object. Every choice
+    is legal. It succeeds by trying everything: a listening IM must match it in fewer turns and
+    wrong hand-overs. Without `last` (a single call, as `chat` makes) it hands over what it holds.
+    """
+
+    name = "exhaustive"
+    #: `group_actor` passes HEL's previous action as `last` to a policy with this attribute set
+    reads_last_action = True
+
+    def decide(self, mask: np.ndarray, last: np.ndarray | None = None) -> np.ndarray:
+        """Actions for action masks [B, 9] and HEL's previous actions [B] (the rules above)."""
+        m = np.asarray(mask, dtype=bool)
+        prev = np.full(len(m), -1, np.int64) if last is None else np.asarray(last)
+        holding = m[:, A["hand_over"]]
+        return np.select(
+            [holding & (prev == A["hand_over"]), holding, m[:, A["verify_object"]], ~m[:, A["verify_location"]]],
+            [A["put_back"], A["hand_over"], A["verify_object"], A["search_location"]], A["ask_object"])
+
+    def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator | None = None,
+            last: np.ndarray | None = None) -> np.ndarray:
+        return self.decide(mask, last)
+
+
 # --------------------------------------------------------------------------- corpus expert
 
 class CorpusExpert:
@@ -145,6 +180,22 @@ class CorpusExpert:
         np.add.at(state, (f.state_index, actions), 1)
         return cls(layout, full, state_da, state, len(rows))
 
+    @classmethod
+    def from_tables(cls, tables: str | Path, inventory: Inventory, splits: Path | None, sessions: Sequence[str],
+                    ) -> CorpusExpert:
+        """Fitted on the replay of `tables`/moves.parquet and tasks.parquet, on the sessions whose split
+        (`splits`, else the default session split) is one of `sessions`."""
+        moves, tasks = read_tables(tables)
+        split = load_or_make_split(splits, moves["session_id"].astype(str).unique().tolist(), tables)
+        fit = sessions_of(split, *sessions)
+        moves = moves[moves["session_id"].astype(str).isin(fit)]
+        tasks = tasks[tasks["session_id"].astype(str).isin(fit)]
+        replay = replay_corpus(moves, tasks, inventory)
+        try:
+            return cls.fit(replay, ObservationLayout(inventory))
+        except ValueError as exc:
+            raise InputError(tables, f"{exc} (sessions of split {'/'.join(sessions)})") from None
+
     def _tabulate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Decision, back-off level and the legal action counts of the deciding level for every
         key code (all zero where the rule policy decides)."""
@@ -179,18 +230,23 @@ class CorpusExpert:
         return self.table[self.keys(obs)]
 
     def eligible(self, obs: np.ndarray, min_share: float) -> np.ndarray:
-        """[B, 9] bool: the actions corpus helpers took in the observation's key (belief state and
-        perceived act) with at least `min_share` of that key's legal counts, at the level the
-        back-off decides on; always including the expert's own action."""
+        """[B, 9] bool: the actions the fitted corpus helpers took in the observation's key (belief
+        state and perceived act) with at least `min_share` of that key's legal counts, at the level
+        the back-off decides on; all False where no level has counts (the `rule` level). Only
+        counted actions: the table's own decision is not added."""
         return self.eligible_at(self.keys(obs), min_share)
 
     def eligible_at(self, keys: np.ndarray, min_share: float) -> np.ndarray:
         """`eligible` of key codes (`keys`), for callers that also need the keys themselves."""
         counts = self.count_table[keys].astype(np.float64)
         total = counts.sum(1, keepdims=True)
-        out = (counts > 0) & (counts >= min_share * total)
-        out[np.arange(len(keys)), self.table[keys]] = True
-        return out
+        return (counts > 0) & (counts >= min_share * total)
+
+    def evidence_at(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per key code: whether some back-off level has counts (the rule policy does not decide)
+        and whether the full key has."""
+        level = self.level_table[keys]
+        return level != EXPERT_LEVELS.index("rule"), level == EXPERT_LEVELS.index("full")
 
     def levels(self, obs: np.ndarray) -> list[str]:
         """Which back-off level decided each observation (for inspection and tests)."""
@@ -285,7 +341,7 @@ class QPolicy:
 
 
 def load_policy(spec: str, layout: ObservationLayout | None = None) -> Policy:
-    """"random", "random-masked", "rule", "expert:PATH" (expert.json), "qnet:PATH" (a
+    """"random", "random-masked", "rule", "exhaustive", "expert:PATH" (expert.json), "qnet:PATH" (a
     checkpoint folder, or a DAgger run folder: its `init_episode` checkpoint, the one DQN starts
     from; "qnet-masked:PATH" forces the masked argmax)."""
     kind, sep, arg = spec.partition(":")
@@ -295,12 +351,14 @@ def load_policy(spec: str, layout: ObservationLayout | None = None) -> Policy:
         return RandomPolicy(masked=True)
     if kind == "rule" and not sep:
         return RulePolicy(layout)
+    if kind == "exhaustive" and not sep:
+        return ExhaustivePolicy()
     if kind == "expert" and arg:
         return CorpusExpert.load(arg, layout)
     if kind in ("qnet", "qnet-masked") and arg:
         return QPolicy.load(resolve_init(Path(arg)), masked=True if kind == "qnet-masked" else None)
-    raise InputError(spec, "unknown policy spec (random | random-masked | rule | expert:PATH | qnet:PATH | "
-                           "qnet-masked:PATH)")
+    raise InputError(spec, "unknown policy spec (random | random-masked | rule | exhaustive | expert:PATH | "
+                           "qnet:PATH | qnet-masked:PATH)")
 
 
 # --------------------------------------------------------------------------- quick evaluation
@@ -332,7 +390,8 @@ def group_actor(policies: Sequence[Policy], rngs: Sequence[np.random.Generator],
     the slots bounds[g] .. bounds[g + 1] - 1, on its running slots only, or with `whole_groups` on
     all of its group's slots (finished ones included) while any of them runs; not at all once its
     group has ended. Which rows a policy sees decides what its generator draws, so each caller
-    keeps the choice it was written with."""
+    keeps the choice it was written with. A policy with `reads_last_action` also gets HEL's
+    previous action of those rows (info["hel_action"]) as `last`."""
     edges = np.asarray(bounds, np.int64)
 
     def act(obs: np.ndarray, info: dict[str, Any], rows: np.ndarray) -> np.ndarray:
@@ -341,7 +400,8 @@ def group_actor(policies: Sequence[Policy], rngs: Sequence[np.random.Generator],
         for g, (policy, rng) in enumerate(zip(policies, rngs, strict=True)):
             if cut[g + 1] > cut[g]:
                 sel = slice(int(edges[g]), int(edges[g + 1])) if whole_groups else rows[cut[g]:cut[g + 1]]
-                actions[sel] = policy.act(obs[sel], info["action_mask"][sel], rng)
+                own = {"last": info["hel_action"][sel]} if getattr(policy, "reads_last_action", False) else {}
+                actions[sel] = policy.act(obs[sel], info["action_mask"][sel], rng, **own)
         return actions
 
     return act

@@ -24,14 +24,9 @@ from corpus_tools.core.config import (
 )
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png, twin_plot
-from corpus_tools.core.tables import check_output_dir, read_tables, staged_dir
-from corpus_tools.corpus.split import (
-    add_splits_argument,
-    load_or_make_split,
-    sessions_of,
-)
+from corpus_tools.core.tables import check_output_dir, staged_dir
+from corpus_tools.corpus.split import add_splits_argument
 from corpus_tools.dialogue.features import ObservationLayout
-from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.policy.dagger import DAggerConfig, train_dagger
 from corpus_tools.policy.dqn import PRESETS, DQNConfig, save_run, train_dqn
 from corpus_tools.policy.history import resolve_init
@@ -50,16 +45,7 @@ def load_expert(tables: Path, inventory: Inventory, splits: Path | None = None) 
     """The corpus expert fitted on the replay of `tables`/moves.parquet and tasks.parquet, on the
     train and val sessions of the session split only (`splits`, else the default split): the
     held-out test sessions never fit it."""
-    moves, tasks = read_tables(tables)
-    split = load_or_make_split(splits, moves["session_id"].astype(str).unique().tolist(), tables)
-    fit = sessions_of(split, "train", "val")
-    moves = moves[moves["session_id"].astype(str).isin(fit)]
-    tasks = tasks[tasks["session_id"].astype(str).isin(fit)]
-    replay = replay_corpus(moves, tasks, inventory)
-    try:
-        return CorpusExpert.fit(replay, ObservationLayout(inventory))
-    except ValueError as exc:
-        raise InputError(tables, str(exc)) from None
+    return CorpusExpert.from_tables(tables, inventory, splits, ("train", "val"))
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:

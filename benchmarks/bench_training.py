@@ -19,7 +19,8 @@ of each.
    played at once) for random, rule, the corpus expert and a DAgger checkpoint (the first
    baseline DAgger run's iteration 10, the same file for both trees) under the clean,
    user-study, deaf and oracle conditions (end to end needs trained perception: not here).
-   The results of both trees must be identical (same seeds, same policies); the script
+   The results of both trees must be identical (same seeds, same policies) where both score
+   responses the same way (trees before the held-out eligible sets do not); the script
    prints whether they are. With `--tasks evaluate` alone the baseline's DAgger still runs
    once (untimed) to write that checkpoint.
 Targets: each >= 10x faster than the baseline.
@@ -77,8 +78,14 @@ def child(task: str, folder: Path, episodes: int, fixture: Path, cpu: int | None
              "dagger": f"qnet:{folder / 'ckpt_10'}"}
     policies = {name: [load_policy(spec)] for name, spec in specs.items()}
     cfg = EvalConfig(episodes=episodes)
+    try:  # held-out eligible sets (the expert's own counts stand in: a lookup of the same cost)
+        from corpus_tools.evaluation.evaluate import Reference
+
+        scoring = Reference(expert, expert)
+    except ImportError:  # a baseline from before them scores against the expert itself
+        scoring = expert
     t0 = time.process_time()
-    results, seen = evaluate_policies(policies, expert, cfg)
+    results, seen = evaluate_policies(policies, scoring, cfg)
     seconds = time.process_time() - t0
     flat = [[r.policy, r.condition, [{k: None if math.isnan(v) else round(float(v), 12) for k, v in sorted(run.items())}
                                      for run in r.runs]] for r in results]

@@ -143,18 +143,22 @@ def test_cronbach_alpha_textbook_formula_and_feldt_interval() -> None:
 
 
 def test_trials_from_episodes() -> None:
-    def log(eligible: list[bool], ok: list[bool], success: bool, turns: int) -> RunLog:
+    def log(eligible: list[bool], ok: list[bool], success: bool, turns: int, scored: list[bool] | None = None
+            ) -> RunLog:
         n = len(ok)
-        return RunLog(eligible=np.array(eligible), agree=np.array(eligible), perceived_ok=np.array(ok),
+        return RunLog(eligible=np.array(eligible), scored=np.array(scored or [True] * n), full_key=np.ones(n, bool),
+                      agree=np.array(eligible), perceived_ok=np.array(ok),
                       illegal=np.zeros(n, bool), actions=np.zeros(n, np.int64), success=np.array([success]),
-                      turns=np.array([turns]), reward=np.array([1.0]),
-                      errors={"speech": n, "da": 0, "acts": n, "slots": 0}, keys={},
+                      turns=np.array([turns]), reward=np.array([1.0]), wrong_handovers=np.zeros(1, np.int64),
+                      repairs=(0, 0), errors={"speech": n, "da": 0, "acts": n, "slots": 0}, keys={},
                       tally=NoiseTally(speech=n, ssre=1, pointing=1))
 
-    table = trials_from_episodes([[log([True, False, False], [True, True, False], True, 3)],
+    table = trials_from_episodes([[log([True, False, False, False], [True, True, False, True], True, 4,
+                                       scored=[True, True, True, False])],
                                   [log([True], [True], False, 1), log([False, True], [False, True], True, 2)]])
     assert table["subject"].tolist() == ["sim000", "sim001", "sim001"]
     assert table["trial"].tolist() == [1, 1, 2]
+    # the 4th response has no held-out evidence: it is not an input
     assert table[["inputs", "non_eligible", "perceived_ok", "im_non_eligible"]].iloc[0].tolist() == [3, 2, 2, 1]
     with pytest.raises(ValueError, match="one episode"):
         bad = log([True], [True], True, 1)
@@ -203,22 +207,22 @@ def test_bad_aggregate_is_refused(tmp_path: Path, capsys) -> None:
     assert "METRIC=MEAN:N" in capsys.readouterr().err
 
 
-def test_evaluate_as_study_feeds_the_study_stage(tmp_path: Path) -> None:
+def test_evaluate_as_study_feeds_the_study_stage(tmp_path: Path, parsed_fixture: Path) -> None:
     """evaluate --as-study writes simulated subjects' trials; study analyses them end to end."""
-    from corpus_tools.core.config import CorpusConfig
-    from corpus_tools.corpus.parse import parse_corpus
+    from corpus_tools.core.tables import read_tables
     from corpus_tools.dialogue.replay import replay_corpus
     from corpus_tools.policy.policies import CorpusExpert
 
-    tables = parse_corpus(Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture", CorpusConfig())
-    CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"])).save(tmp_path / "expert.json")
+    CorpusExpert.fit(replay_corpus(*read_tables(parsed_fixture))).save(tmp_path / "expert.json")
     out = tmp_path / "evaluation"
     assert main(["evaluate", "--expert", str(tmp_path / "expert.json"), "--out", str(out), "--episodes", "5",
                  "--seeds", "0", "--record-episodes", "0", "--policy", "random=random", "--policy", "rule=rule",
-                 "--as-study", "5", "--study-trials", "5"]) == 0
+                 "--tables", str(parsed_fixture), "--as-study", "5", "--study-trials", "5"]) == 0
     trials = pd.read_csv(out / "trials.csv")
     assert len(trials) == 25 and trials["subject"].nunique() == 5
-    assert (trials["inputs"] == trials["turns"]).all() and trials["speech_acts"].sum() > 0
+    # inputs: the responses whose key has held-out evidence
+    assert (trials["inputs"] <= trials["turns"]).all() and trials["inputs"].sum() > 0.5 * trials["turns"].sum()
+    assert trials["speech_acts"].sum() > 0
     assert trials.groupby("subject")["turns"].apply(tuple).nunique() > 1  # subjects differ
     assert main(["study", str(out / "trials.csv"), "--out", str(tmp_path / "study")]) == 0
     result = json.loads((tmp_path / "study" / "study.json").read_text())

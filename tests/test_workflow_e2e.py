@@ -58,7 +58,7 @@ def test_end_to_end_outputs(workflow: Path) -> None:
         for name in ("dqn_paper", "dqn_alternative", "dqn_cold"):
             assert (models / "policy" / f"{name}_s{seed}" / "final" / "model.safetensors").is_file()
     table = pd.read_csv(results / "evaluation" / "results.csv")
-    assert {"random", "rule", "expert", "dagger_init", "dqn_warm", "dqn_cold"} <= set(table["policy"])
+    assert {"random", "rule", "exhaustive", "expert", "dagger_init", "dqn_warm", "dqn_cold"} <= set(table["policy"])
     assert (results / "evaluation" / "results.md").read_text().startswith("# Policy evaluation")
     assert (results / "fidelity" / "fidelity.png").stat().st_size > 0
     recorded = read_mcap(proc / "mcap" / "expert_simulated.mcap")

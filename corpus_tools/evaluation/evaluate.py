@@ -2,7 +2,7 @@
 
 Every policy plays the same seeded episodes under each perception condition (clean, user-study
 noise, deaf, end to end with --da-model / --extractor / --tables, and the oracle ablation); each
-metric is the mean over the runs with a 95 % t-interval. SPEC is a `policies.load_policy` spec
+metric pools the runs' episodes (Wilson intervals for rates, t for means). SPEC is a `load_policy` spec
 (random | rule | expert:PATH | qnet:PATH); `{seed}` in its path (`dqn_warm=qnet:models/x/dqn_s{seed}/final`)
 loads one checkpoint per training seed. Protocol, metrics and outputs: docs/ARCHITECTURE.md, "evaluate".
 """
@@ -53,9 +53,9 @@ from corpus_tools.env.noise import (
 )
 from corpus_tools.env.rollout import rollout
 from corpus_tools.evaluation.record import record_episodes
-from corpus_tools.evaluation.runlog import RunLog, RunLogger
+from corpus_tools.evaluation.runlog import Reference, RunLog, RunLogger
 from corpus_tools.evaluation.study import simulate_subjects
-from corpus_tools.policy.policies import CorpusExpert, group_actor
+from corpus_tools.policy.policies import group_actor
 from corpus_tools.simulator.load import load_user
 from corpus_tools.simulator.usermodel import UserPolicy
 
@@ -87,27 +87,45 @@ SYNTHETIC_NOTE = ("All numbers come from simulated dialogues (a user simulator a
                   "user-study results.")
 
 
+#: How a metric's interval is made: a rate (a share in [0, 1]) gets the Wilson interval, a mean the
+#: t-interval over the episodes, a count per dialogue (never negative) the percentile bootstrap.
+KINDS = ("rate", "mean", "count")
+
+
 @dataclass(frozen=True)
 class Metric:
-    """A reported column: its key in the run summaries, its table label, shown as a percentage?"""
+    """A reported column: its key in the run summaries, its table label, its kind (`KINDS`; rates
+    are shown as percentages) and which of the report's two tables per condition shows it."""
 
     key: str
     label: str
-    percent: bool
+    kind: str
+    table: str = "dialogue"
+
+    @property
+    def percent(self) -> bool:
+        return self.kind == "rate"
 
 
-#: Columns in the order of the seed's Tables I and II, then ours.
+def _responses(*metrics: tuple[str, str]) -> tuple[Metric, ...]:
+    return tuple(Metric(key, label, "rate", "responses") for key, label in metrics)
+
+
+#: Columns: the seed's Tables I and II and ours, by table.
 METRICS: tuple[Metric, ...] = (
-    Metric("turns", "Avg. #Turns", False), Metric("moves", "Avg. #Moves", False),
-    Metric("success", "Success Rate", True), Metric("system_accuracy", "System Acc.", True),
-    Metric("agreement", "Expert Agreement", True), Metric("verify_rate", "Verifications", True),
-    Metric("da_error_rate", "DA Errors (measured)", True), Metric("slot_error_rate", "Slot Errors (measured)", True),
-    Metric("ssre_rate", "SSREs", True), Metric("wrong_da_rate", "Wrong DAs", True),
-    Metric("wrong_point_rate", "Wrong Pointing", True), Metric("im_accuracy", "IM Acc.", True),
-    Metric("im_share_non_eligible", "IM Contribution to Non-elig. Responses", True),
-    Metric("illegal_rate", "Illegal Actions", True), Metric("reward", "Avg. Reward", False),
-    Metric("perceived_correctly", "Inputs Perceived Correctly", True),
+    Metric("turns", "Avg. #Turns", "mean"), Metric("moves", "Avg. #Moves", "mean"),
+    Metric("success", "Success Rate", "rate"), Metric("wrong_handovers", "Wrong Hand-overs / Dialogue", "count"),
+    Metric("first_handover_precision", "First Hand-over Precision", "rate"), Metric("repair_rate", "Repairs", "rate"),
+    Metric("illegal_rate", "Illegal Actions", "rate"), Metric("reward", "Avg. Reward", "mean"),
+    *_responses(("system_accuracy", "System Acc."), ("im_accuracy", "IM Acc."),
+                ("im_share_non_eligible", "IM Contribution to Non-elig. Responses"),
+                ("agreement", "Expert Agreement"), ("scored_share", "Scored Responses"),
+                ("full_key_share", "Full-key Evidence"), ("verify_rate", "Verifications"),
+                ("perceived_correctly", "Inputs Perceived Correctly"), ("da_error_rate", "DA Errors (measured)"),
+                ("slot_error_rate", "Slot Errors (measured)"), ("ssre_rate", "SSREs"), ("wrong_da_rate", "Wrong DAs"),
+                ("wrong_point_rate", "Wrong Pointing")),
 )
+TABLES = {"dialogue": "Dialogues", "responses": "HEL responses and perception"}
 
 
 @dataclass(frozen=True)
@@ -116,8 +134,8 @@ class EvalConfig:
 
     episodes: episodes per run and condition. seeds: training seeds ({seed} policies) = the
     number of runs. eval_seed: picks the episodes (`episode_seeds`). record_episodes: MCAP
-    episodes per policy (0: none). confidence: of the t-intervals. eligible_share: the least
-    share of a key's corpus counts that makes an action eligible. table_rows: rows of the
+    episodes per policy (0: none). confidence: of the intervals (Wilson and t). eligible_share: the
+    least share of a key's held-out corpus counts that makes an action eligible. table_rows: rows of the
     policy table. env: the environment
     (EnvConfig; YAML mapping as in the trainers' `env:`); the noise rates are set per condition
     and the error module is switched off.
@@ -157,23 +175,40 @@ def _ratio(num: float, den: float) -> float:
     return float(num / den) if den else float("nan")
 
 
+#: What `run_counts` gives per metric: a rate's (count, units) or a mean's per-episode values.
+Counts = dict[str, tuple[int, int] | np.ndarray]
+
+
+def run_counts(run: RunLog) -> Counts:
+    """The metrics of one run before dividing (docs/ARCHITECTURE.md, "evaluate"): each rate as
+    (count, units), each mean as its per-episode values; responses without held-out evidence
+    count for the coverage only."""
+    eligible, ok, scored = run.eligible & run.scored, run.perceived_ok, run.scored
+    non_eligible = scored & ~eligible
+    n, wrong = len(run.actions), run.wrong_handovers
+    tally = run.tally
+
+    def share(flags: np.ndarray, units: np.ndarray | int) -> tuple[int, int]:
+        return int(np.sum(flags)), int(np.sum(units)) if isinstance(units, np.ndarray) else int(units)
+
+    return {"turns": run.turns.astype(np.float64), "moves": 2.0 * run.turns, "success": share(run.success, len(run.success)),
+            "wrong_handovers": wrong.astype(np.float64),
+            "first_handover_precision": share(run.success & (wrong == 0), run.success | (wrong > 0)),
+            "repair_rate": (run.repairs[1], run.repairs[0]), "illegal_rate": share(run.illegal, n),
+            "reward": np.asarray(run.reward, np.float64),
+            "system_accuracy": share(eligible, scored), "im_accuracy": share(eligible & ok, scored & ok),
+            "im_share_non_eligible": share(non_eligible & ok, non_eligible), "agreement": share(run.agree, n),
+            "scored_share": share(scored, n), "full_key_share": share(run.full_key & scored, scored),
+            "verify_rate": share(np.isin(run.actions, VERIFY_ACTIONS), n), "perceived_correctly": share(ok, n),
+            "da_error_rate": (run.errors["da"], run.errors["speech"]),
+            "slot_error_rate": (run.errors["slots"], run.errors["acts"]),
+            "ssre_rate": (tally.ssre, tally.speech), "wrong_da_rate": (tally.wrong_da, tally.speech - tally.ssre),
+            "wrong_point_rate": (tally.wrong_point, tally.pointing)}
+
+
 def summarise(run: RunLog) -> dict[str, float]:
-    """The metrics of one run (module docstring)."""
-    eligible, ok = run.eligible.astype(bool), run.perceived_ok.astype(bool)
-    non_eligible = ~eligible
-    turns = float(np.mean(run.turns))
-    return {"turns": turns, "moves": 2.0 * turns, "success": float(np.mean(run.success)),
-            "system_accuracy": _ratio(eligible.sum(), len(eligible)),
-            "agreement": _ratio(run.agree.sum(), len(run.agree)),
-            "verify_rate": _ratio(np.isin(run.actions, VERIFY_ACTIONS).sum(), len(run.actions)),
-            "da_error_rate": _ratio(run.errors["da"], run.errors["speech"]),
-            "slot_error_rate": _ratio(run.errors["slots"], run.errors["acts"]),
-            **run.tally.rates(),
-            "im_accuracy": _ratio((eligible & ok).sum(), ok.sum()),
-            "im_share_non_eligible": _ratio((non_eligible & ok).sum(), non_eligible.sum()),
-            "illegal_rate": _ratio(run.illegal.sum(), len(run.illegal)),
-            "reward": float(np.mean(run.reward)),
-            "perceived_correctly": _ratio(ok.sum(), len(ok))}
+    """The metrics of one run: rates as count / units (NaN without units), means over its episodes."""
+    return {k: _ratio(*v) if isinstance(v, tuple) else float(np.mean(v)) for k, v in run_counts(run).items()}
 
 
 def condition_hook(condition: str, perception: NoisyPerception, end_to_end: EndToEndPerception | None):
@@ -196,22 +231,21 @@ class Run:
     rng: np.random.Generator
 
 
-def run_policy(policy: Policy, expert: CorpusExpert, seeds: Sequence[int], env_config: EnvConfig,
+def run_policy(policy: Policy, reference: Reference, seeds: Sequence[int], env_config: EnvConfig,
                inventory: Inventory | None = None, user: UserPolicy | None = None,
                rng: np.random.Generator | None = None, condition: str = "clean",
-               end_to_end: EndToEndPerception | None = None, eligible_share: float = 0.2) -> RunLog:
+               end_to_end: EndToEndPerception | None = None) -> RunLog:
     """Play one episode per seed with `policy` (batched, no autoreset) and score every HEL
-    response against `expert` on the clean input (`info["clean_state"]` with the clean act).
+    response against `reference` on the clean input (`info["clean_state"]` with the clean act).
     Perception follows the condition (noise at `env_config`'s rates, silence, or end to end),
     applied through the environment's perceive hook; the error module is switched off."""
     run = Run(policy, seeds, rng if rng is not None else np.random.default_rng(0))
-    return run_policies([run], expert, env_config, inventory, user, condition, end_to_end, eligible_share)[0]
+    return run_policies([run], reference, env_config, inventory, user, condition, end_to_end)[0]
 
 
-def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfig,
+def run_policies(runs: Sequence[Run], reference: Reference, env_config: EnvConfig,
                  inventory: Inventory | None = None, user: UserPolicy | None = None, condition: str = "clean",
-                 end_to_end: EndToEndPerception | None = None, eligible_share: float = 0.2,
-                 observation_keys: bool = True) -> list[RunLog]:
+                 end_to_end: EndToEndPerception | None = None, observation_keys: bool = True) -> list[RunLog]:
     """`run_policy` of several runs under one condition, stepped together: one batched env whose
     slot groups are the runs (each with its own perception hook, noise generator and tally;
     `BatchedFindTaskEnv` groups), every policy acting on its own run's rows with its own
@@ -227,7 +261,7 @@ def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfi
                              inv, user, perceive=[condition_hook(condition, p, end_to_end) for p in perceptions],
                              autoreset=False, groups=sizes)
     bounds = np.concatenate([[0], np.cumsum(sizes)]).tolist()
-    logger = RunLogger(expert, bounds, env.obs_layout, eligible_share, observation_keys)
+    logger = RunLogger(reference, bounds, env.obs_layout, observation_keys)
     rollout(env, group_actor([r.policy for r in runs], [r.rng for r in runs], bounds), [logger],
             seed=[s for r in runs for s in r.seeds])
     return logger.run_logs([p.tally for p in perceptions])
@@ -235,10 +269,11 @@ def run_policies(runs: Sequence[Run], expert: CorpusExpert, env_config: EnvConfi
 
 # --------------------------------------------------------------------------- intervals and the whole evaluation
 
-def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
-    """(mean, low, high): the t-interval of the mean over the finite values (NaN ones dropped).
-    One value gives NaN bounds; identical values give a zero-width interval."""
-    x = np.asarray([v for v in values if v is not None and not math.isnan(v)], dtype=np.float64)
+def mean_ci(values: Sequence[float] | np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): the t-interval of the mean over the finite values (NaN ones dropped), for
+    unbounded means. One value gives NaN bounds; identical values give a zero-width interval."""
+    x = np.asarray([np.nan if v is None else v for v in values], dtype=np.float64)
+    x = x[~np.isnan(x)]
     if len(x) == 0:
         return float("nan"), float("nan"), float("nan")
     mean = float(x.mean())
@@ -249,6 +284,26 @@ def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, f
         return mean, mean, mean
     low, high = stats.t.interval(confidence, df=len(x) - 1, loc=mean, scale=sem)
     return mean, float(low), float(high)
+
+
+def bootstrap_ci(values: np.ndarray, confidence: float = 0.95, resamples: int = 2000) -> tuple[float, float, float]:
+    """(mean, low, high): the percentile bootstrap interval of the mean over the episodes (seeded, so
+    reproducible; inside the values' range, so never below 0 for counts). One value gives NaN bounds."""
+    x = np.asarray(values, np.float64)
+    if len(x) < 2:
+        return float(x.mean()) if len(x) else float("nan"), float("nan"), float("nan")
+    ci = stats.bootstrap((x,), np.mean, n_resamples=resamples, confidence_level=confidence, method="percentile",
+                         random_state=np.random.default_rng(0)).confidence_interval
+    return float(x.mean()), float(ci.low), float(ci.high)
+
+
+def wilson_ci(count: int, units: int, confidence: float = 0.95) -> tuple[float, float, float]:
+    """(count / units, low, high): the Wilson score interval of a proportion (scipy.stats.binomtest),
+    inside [0, 1] also at 0 / n and n / n; NaN without units."""
+    if units == 0:
+        return float("nan"), float("nan"), float("nan")
+    ci = stats.binomtest(count, units).proportion_ci(confidence, method="wilson")
+    return count / units, float(ci.low), float(ci.high)
 
 
 @dataclass(frozen=True)
@@ -283,17 +338,35 @@ def parse_named(values: Sequence[str], what: str) -> list[tuple[str, str]]:
 
 @dataclass
 class Result:
-    """One policy under one condition: the metrics of every run."""
+    """One policy under one condition: every run's metrics (`summarise`) and counts (`run_counts`)."""
 
     policy: str
     condition: str
-    runs: list[dict[str, float]]
+    runs: list[dict[str, float]] = field(default_factory=list)
+    counts: list[Counts] = field(default_factory=list)
 
-    def interval(self, key: str, confidence: float) -> tuple[float, float, float]:
-        return mean_ci([r[key] for r in self.runs], confidence)
+    def add(self, run: RunLog) -> None:
+        self.runs.append(summarise(run))
+        self.counts.append(run_counts(run))
+
+    def interval(self, metric: Metric, confidence: float) -> tuple[float, float, float, int]:
+        """(estimate, low, high, units) over the pooled episodes of all runs: a rate's Wilson
+        interval of the summed counts, a mean's t-interval or a count's bootstrap over the episodes."""
+        if metric.kind == "rate":
+            count, units = (sum(c[metric.key][i] for c in self.counts) for i in (0, 1))
+            return (*wilson_ci(count, units, confidence), units)
+        values = np.concatenate([c[metric.key] for c in self.counts])
+        interval = mean_ci if metric.kind == "mean" else bootstrap_ci
+        return (*interval(values, confidence), len(values))
+
+    def spread(self, key: str) -> tuple[float, float]:
+        """(min, max) of the runs' values (NaN ones dropped): the spread over the training seeds."""
+        x = np.asarray([r[key] for r in self.runs], dtype=np.float64)
+        x = x[~np.isnan(x)]
+        return (float(x.min()), float(x.max())) if len(x) else (float("nan"), float("nan"))
 
 
-def evaluate_policies(policies: dict[str, list[Policy]], expert: CorpusExpert, cfg: EvalConfig,
+def evaluate_policies(policies: dict[str, list[Policy]], reference: Reference, cfg: EvalConfig,
                       inventory: Inventory | None = None, user: UserPolicy | None = None,
                       progress: bool = False, end_to_end: EndToEndPerception | None = None,
                       ) -> tuple[list[Result], dict[int, int]]:
@@ -303,7 +376,7 @@ def evaluate_policies(policies: dict[str, list[Policy]], expert: CorpusExpert, c
     inv = inventory or Inventory()
     n_runs = len(cfg.seeds)
     conditions = [c for c in CONDITIONS if c != "end-to-end" or end_to_end is not None]
-    results = {(name, cond): Result(name, cond, []) for name in policies for cond in conditions}
+    results = {(name, cond): Result(name, cond) for name in policies for cond in conditions}
     seen: dict[int, int] = {}
     for cond in tqdm(conditions, desc="evaluate", unit="condition", disable=not progress):
         ci = list(CONDITIONS).index(cond)
@@ -311,21 +384,22 @@ def evaluate_policies(policies: dict[str, list[Policy]], expert: CorpusExpert, c
         runs = [Run(policies[name][k] if len(policies[name]) == n_runs else policies[name][0],
                     episode_seeds(cfg.eval_seed, k, cfg.episodes), np.random.default_rng([cfg.eval_seed, k, ci]))
                 for name, k in jobs]
-        logs = run_policies(runs, expert, with_noise(cfg.env, CONDITIONS[cond][0]), inv, user, cond, end_to_end,
-                            cfg.eligible_share, observation_keys=cond == "user-study")
+        logs = run_policies(runs, reference, with_noise(cfg.env, CONDITIONS[cond][0]), inv, user, cond, end_to_end,
+                            observation_keys=cond == "user-study")
         for (name, _), run in zip(jobs, logs, strict=True):
-            results[(name, cond)].runs.append(summarise(run))
+            results[(name, cond)].add(run)
             if cond == "user-study":
                 for key, count in run.keys.items():
                     seen[key] = seen.get(key, 0) + count
     return list(results.values()), seen
 
 
-def policy_table(seen: dict[int, int], policies: dict[str, list[Policy]], expert: CorpusExpert,
+def policy_table(seen: dict[int, int], policies: dict[str, list[Policy]], reference: Reference,
                  cfg: EvalConfig) -> str:
     """Markdown: for the most frequent belief states and perceived acts seen under the user-study
     noise (and every one where a policy verifies), each policy's greedy action (its first model)
-    beside the expert's and the eligible set: the paper's interpretability claim made concrete."""
+    beside the expert's and the held-out eligible set: the paper's interpretability claim made concrete."""
+    expert = reference.expert
     codec = expert.codec
     keys = np.array(sorted(seen, key=lambda k: (-seen[k], k)), dtype=np.int64)
     f = codec.all_fields()
@@ -339,13 +413,15 @@ def policy_table(seen: dict[int, int], policies: dict[str, list[Policy]], expert
     for acts in shown.values():
         verifies |= np.isin(acts, VERIFY_ACTIONS)
     rows = sorted(set(range(min(cfg.table_rows, len(keys)))) | set(np.flatnonzero(verifies).tolist()))
-    eligible = expert.eligible(obs, cfg.eligible_share)
+    eligible = reference.heldout.eligible_at(keys, reference.min_share)
+    scored, _ = reference.heldout.evidence_at(keys)
     names = list(shown)
     lines = ["# Policy table (belief state x perceived act -> action)", "", f"> {SYNTHETIC_NOTE}", "",
              f"The {min(cfg.table_rows, len(keys))} most frequent of the {len(keys)} (belief state, perceived "
              "act) keys the policies met under the user-study noise, and every key where a policy verifies "
-             "(verify_type / verify_location). `eligible` = the actions corpus helpers took there with at least "
-             f"{cfg.eligible_share:.0%} of the key's counts (the expert's back-off applies).", "",
+             "(verify_type / verify_location). `eligible` = the actions the corpus helpers of the held-out test "
+             f"sessions took there with at least {reference.min_share:.0%} of the key's counts (at the first "
+             "back-off level with evidence; `unscored` where none has any).", "",
              "| O_T / L / O | perceived act | seen | expert | eligible | " + " | ".join(names) + " |",
              "|---|---|---:|---|---|" + "---|" * len(names)]
     for i in rows:
@@ -357,7 +433,8 @@ def policy_table(seen: dict[int, int], policies: dict[str, list[Policy]], expert
         cells = [ACTION_NAMES[int(shown[n][i])] + (" ✓" if eligible[i, int(shown[n][i])] else "") for n in names]
         lines.append(f"| {' / '.join(v[0] + v[1:].lower() for v in rec['state'])} | {act} | {seen[int(keys[i])]} | "
                      f"{ACTION_NAMES[int(expert.table[keys[i]])]} | "
-                     f"{', '.join(ACTION_NAMES[a] for a in np.flatnonzero(eligible[i]))} | " + " | ".join(cells) + " |")
+                     f"{', '.join(ACTION_NAMES[a] for a in np.flatnonzero(eligible[i])) if scored[i] else 'unscored'} | "
+                     + " | ".join(cells) + " |")
     lines += ["", "✓ = eligible. States read Unknown / Match / Mismatch of HEL's belief.", ""]
     return "\n".join(lines)
 
@@ -375,48 +452,71 @@ def _codes_of(f: ObsFields, codec: ObsCodec) -> IntentCodes:
 
 # --------------------------------------------------------------------------- tables
 
+#: results.csv columns of each metric beside its estimate, in order (docs/DATA_DICTIONARY.md).
+STAT_SUFFIXES = ("ci_low", "ci_high", "n", "seed_min", "seed_max")
+
+
 def results_frame(results: Sequence[Result], confidence: float) -> pd.DataFrame:
-    """One row per (policy, condition): runs, and per metric its mean and interval bounds."""
+    """One row per (policy, condition): runs, and per metric its pooled estimate, interval bounds,
+    units (episodes, responses, acts...) and the min and max of the runs' values."""
     rows = []
     for res in results:
         row: dict[str, Any] = {"policy": res.policy, "condition": res.condition, "runs": len(res.runs)}
         for m in METRICS:
-            mean, low, high = res.interval(m.key, confidence)
-            row.update({m.key: mean, f"{m.key}_ci_low": low, f"{m.key}_ci_high": high})
+            estimate, *stats_ = res.interval(m, confidence)
+            row[m.key] = estimate
+            row.update(zip((f"{m.key}_{x}" for x in STAT_SUFFIXES), (*stats_, *res.spread(m.key)), strict=True))
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def _cell(mean: float, low: float, high: float, percent: bool) -> str:
-    if math.isnan(mean):
+def _number(x: float, percent: bool) -> str:
+    return f"{x * 100:.1f}" if percent else f"{x:.2f}"
+
+
+def _cell(r: dict[str, Any], m: Metric) -> str:
+    """`estimate [low, high] (min–max)`: the interval, then the runs' spread where they differ."""
+    if math.isnan(r[m.key]):
         return "–"
-    scale, digits = (100.0, 1) if percent else (1.0, 2)
-    text = f"{mean * scale:.{digits}f}"
+    text = _number(r[m.key], m.percent)
+    low, high = r[f"{m.key}_ci_low"], r[f"{m.key}_ci_high"]
     if not math.isnan(low):
-        text += f" ± {(high - low) / 2 * scale:.{digits}f}"
-    return text + (" %" if percent else "")
+        text += f" [{_number(low, m.percent)}, {_number(high, m.percent)}]"
+    lo, hi = r[f"{m.key}_seed_min"], r[f"{m.key}_seed_max"]
+    if r["runs"] > 1 and not math.isnan(lo):
+        text += f" ({_number(lo, m.percent)}–{_number(hi, m.percent)})"
+    return text
 
 
 def results_markdown(frame: pd.DataFrame, corpus: str, cfg: EvalConfig, policies: dict[str, str],
                      expert: str) -> str:
-    """The report: a heading naming the corpus, the synthetic-data note, one table per condition."""
+    """The report: a heading naming the corpus, the synthetic-data note, two tables per condition."""
     lines = [f"# Policy evaluation — corpus `{corpus}`", "", f"> {SYNTHETIC_NOTE}", "",
              f"{cfg.episodes} episodes per run, {len(cfg.seeds)} runs (training seeds {list(cfg.seeds)} for "
-             f"policies with `{{seed}}`; evaluation episodes seeded by eval seed {cfg.eval_seed}); cells are "
-             f"mean ± half-width of the {cfg.confidence:.0%} t-interval over the runs. Moves = 2 × turns "
-             f"(one ELD and one HEL move per turn, as the seed counts). Eligible = the expert's action "
-             f"(`{expert}`) on the clean input.", ""]
-    header = ["Policy"] + [m.label for m in METRICS]
+             f"policies with `{{seed}}`; evaluation episodes seeded by eval seed {cfg.eval_seed}). Cells: estimate "
+             f"over the pooled episodes of all runs [{cfg.confidence:.0%} interval: Wilson for rates, t over the "
+             "episodes for means, percentile bootstrap over the episodes for wrong hand-overs] (min–max of the runs' values: the spread over training seeds). Rates in %. "
+             "Moves = 2 × turns (one ELD and one HEL move per turn, as the seed counts). System and IM accuracy: "
+             "a response is eligible when the corpus helpers of the held-out test sessions took that action in "
+             f"its belief state and clean user act (at least {cfg.eligible_share:.0%} of the key's counts, "
+             "first back-off level with evidence); responses whose key has no held-out evidence are unscored "
+             "(Scored Responses = coverage; Full-key Evidence = share of the scored ones decided by their own "
+             f"key). Expert Agreement: the response equals the corpus expert's (`{expert}`, fitted on the train "
+             "and val sessions). A wrong hand-over is a refused one; first hand-over precision is over the "
+             "dialogues with a hand-over; a repair is a rejected object or location answered by a question or "
+             "a search.", ""]
     for cond, (_, label) in CONDITIONS.items():
         if not (frame["condition"] == cond).any():
             continue
-        lines += [f"## {label.capitalize()}", "", "| " + " | ".join(header) + " |",
-                  "|" + "|".join(["---"] + ["---:"] * len(METRICS)) + "|"]
-        for row in frame[frame["condition"] == cond].itertuples(index=False):
-            r = row._asdict()
-            cells = [_cell(r[m.key], r[f"{m.key}_ci_low"], r[f"{m.key}_ci_high"], m.percent) for m in METRICS]
-            lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += [f"## {label.capitalize()}", ""]
+        for table, title in TABLES.items():
+            metrics = [m for m in METRICS if m.table == table]
+            lines += [f"{title}:", "", "| " + " | ".join(["Policy"] + [m.label for m in metrics]) + " |",
+                      "|" + "|".join(["---"] + ["---:"] * len(metrics)) + "|"]
+            for row in frame[frame["condition"] == cond].itertuples(index=False):
+                r = row._asdict()
+                lines.append(f"| {r['policy']} | " + " | ".join(_cell(r, m) for m in metrics) + " |")
+            lines.append("")
     lines += ["Policies: " + ", ".join(f"`{n}` = `{s}`" for n, s in policies.items()), ""]
     return "\n".join(lines)
 
@@ -427,8 +527,7 @@ def results_json(results: Sequence[Result], frame: pd.DataFrame, meta: dict[str,
     for row in frame.to_dict("records"):
         res = by_key[(row["policy"], row["condition"])]
         out.append({"policy": res.policy, "condition": res.condition, "runs": len(res.runs),
-                    "metrics": {m.key: {"mean": row[m.key], "ci_low": row[f"{m.key}_ci_low"],
-                                        "ci_high": row[f"{m.key}_ci_high"],
+                    "metrics": {m.key: {"estimate": row[m.key], **{x: row[f"{m.key}_{x}"] for x in STAT_SUFFIXES},
                                         "values": [run[m.key] for run in res.runs]} for m in METRICS}})
 
     def clean(x: Any) -> Any:  # JSON has no NaN: null instead
@@ -445,30 +544,36 @@ def results_json(results: Sequence[Result], frame: pd.DataFrame, meta: dict[str,
 
 # --------------------------------------------------------------------------- plots
 
-def plot_results(frame: pd.DataFrame, corpus: str) -> bytes:
-    """Bar charts of success, turns and system accuracy per policy (both conditions) with the
-    interval as error bars."""
+#: results.png's panels: (metric key, title).
+PLOTTED = (("success", "success rate"), ("turns", "avg. turns"), ("wrong_handovers", "wrong hand-overs / dialogue"),
+           ("system_accuracy", "system accuracy"))
+
+
+def plot_results(frame: pd.DataFrame, corpus: str, confidence: float = 0.95) -> bytes:
+    """Bar charts of `PLOTTED` per policy and condition with the intervals as (asymmetric) error bars."""
     policies = list(dict.fromkeys(frame["policy"]))
-    fig = new_figure(4.2 * 3, 3.8)
-    axes = fig.subplots(1, 3)
+    fig = new_figure(4.2 * len(PLOTTED), 3.8)
+    axes = fig.subplots(1, len(PLOTTED))
     conditions = {c: v for c, v in CONDITIONS.items() if (frame["condition"] == c).any()}
     width = 0.8 / len(conditions)
     x = np.arange(len(policies))
-    for ax, key, label in zip(axes, ("success", "turns", "system_accuracy"),
-                              ("success rate", "avg. turns", "system accuracy"), strict=True):
+    percent = {m.key: m.percent for m in METRICS}
+    for ax, (key, label) in zip(axes, PLOTTED, strict=True):
         for i, (cond, (_, cond_label)) in enumerate(conditions.items()):
             sub = frame[frame["condition"] == cond].set_index("policy").reindex(policies)
             mean = sub[key].to_numpy(float)
-            err = np.nan_to_num((sub[f"{key}_ci_high"] - sub[f"{key}_ci_low"]).to_numpy(float) / 2)
+            err = np.nan_to_num(np.stack([mean - sub[f"{key}_ci_low"].to_numpy(float),
+                                          sub[f"{key}_ci_high"].to_numpy(float) - mean]))
             ax.bar(x + (i - (len(conditions) - 1) / 2) * width, mean, width, yerr=err, capsize=3,
                    label=cond_label)
         ax.set_xticks(x, policies, rotation=30, ha="right")
         ax.set_title(label)
-        if key != "turns":
+        if percent[key]:
             ax.set_ylim(0, 1.05)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, bbox_to_anchor=(0.5, -0.14))
-    fig.suptitle(f"Policy evaluation on corpus {corpus} (synthetic data; 95 % intervals over runs)", fontsize=10)
+    fig.suptitle(f"Policy evaluation on corpus {corpus} (synthetic data; {confidence:.0%} intervals over the "
+                 "pooled episodes: Wilson for rates, t for turns, bootstrap for hand-overs)", fontsize=10)
     return png_bytes(fig)
 
 
@@ -577,8 +682,8 @@ def plot_warm_vs_cold(curves: Sequence[Curve]) -> bytes:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", action="append", default=[], metavar="NAME=SPEC",
                         help="a policy to evaluate (load_policy spec; {seed} = one model per training seed); "
-                             "repeatable. Default: random, rule and the expert")
-    parser.add_argument("--expert", required=True, type=Path, help="corpus expert JSON (the eligibility reference)")
+                             "repeatable. Default: random, rule, exhaustive and the expert")
+    parser.add_argument("--expert", required=True, type=Path, help="corpus expert JSON (the expert-agreement reference)")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
     parser.add_argument("--simulator", type=Path, help="behaviour-cloned ELD folder (default: the rule user)")
     parser.add_argument("--episodes", type=int, help="episodes per run and condition (default 1000)")
@@ -590,9 +695,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--corpus", default="unspecified", help="corpus name for the report's heading")
     parser.add_argument("--da-model", type=Path, help="trained DA classifier folder (end-to-end condition)")
     parser.add_argument("--extractor", type=Path, help="action extractor folder (end-to-end condition)")
-    parser.add_argument("--tables", type=Path, help="processed tables: the end-to-end utterance pool comes from "
-                                                    "their held-out test sessions")
-    add_splits_argument(parser, "the end-to-end utterance pool uses its test sessions")
+    parser.add_argument("--tables", type=Path, help="processed tables (required): the eligible sets and the end-to-end "
+                                                    "utterance pool come from their held-out test sessions")
+    add_splits_argument(parser, "the eligible sets and the end-to-end utterance pool use its test sessions")
     parser.add_argument("--config", type=Path, help="YAML with `inventory:` and `evaluate:` sections")
     parser.add_argument("--as-study", type=int, metavar="N_SUBJECTS",
                         help="also write trials.csv: a simulated user study of N_SUBJECTS subjects")
@@ -617,7 +722,7 @@ def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta
     atomic_write_text(results_json(results, frame, meta), folder / "results.json")
     atomic_write_text(results_markdown(frame, meta["corpus"], cfg, meta["policies"], meta["expert"]),
                       folder / "results.md")
-    atomic_write_bytes(plot_results(frame, meta["corpus"]), folder / "results.png")
+    atomic_write_bytes(plot_results(frame, meta["corpus"], cfg.confidence), folder / "results.png")
     for curve in curves:
         atomic_write_bytes(plot_curve(curve), folder / f"curves_{curve.name}.png")
     rl_curves = [c for c in curves if c.algo != "dagger"]
@@ -627,11 +732,11 @@ def write_outputs(folder: Path, results: Sequence[Result], cfg: EvalConfig, meta
 
 
 def load_end_to_end(args: argparse.Namespace, inventory: Inventory) -> EndToEndPerception | None:
-    """The end-to-end perception hook when --da-model, --extractor and --tables are all given."""
-    given = [args.da_model, args.extractor, args.tables]
+    """The end-to-end perception hook when --da-model and --extractor are both given (with --tables)."""
+    given = [args.da_model, args.extractor]
     if not any(given):
         return None
-    if not all(given):
+    if not all(given) or args.tables is None:
         raise InputError("command line", "the end-to-end condition needs --da-model, --extractor and --tables")
     from corpus_tools.perception.end_to_end import EndToEndPerception, UtterancePool
 
@@ -649,8 +754,14 @@ def run(args: argparse.Namespace) -> int:
     inventory = load_corpus_config(args.config).inventory
     layout = ObservationLayout(inventory)
     expert = CorpusExpert.load(args.expert, layout)
+    if args.tables is None:
+        raise InputError("--tables", "the eligible sets come from the held-out test sessions of the processed tables: "
+                                     "give --tables (and --splits)")
+    reference = Reference(expert, CorpusExpert.from_tables(args.tables, inventory, args.splits, ("test",)),
+                          cfg.eligible_share)
     entries = [PolicyEntry(n, s) for n, s in parse_named(args.policy, "policy")] or [
-        PolicyEntry("random", "random"), PolicyEntry("rule", "rule"), PolicyEntry("expert", f"expert:{args.expert}")]
+        PolicyEntry("random", "random"), PolicyEntry("rule", "rule"), PolicyEntry("exhaustive", "exhaustive"),
+        PolicyEntry("expert", f"expert:{args.expert}")]
     models = {e.name: [load_policy(e.spec_for(s), layout) for s in cfg.seeds] if e.per_seed
               else [load_policy(e.spec, layout)] for e in entries}
     curves = [load_curve(n, d, cfg.seeds) for n, d in parse_named(args.curves, "curves")]
@@ -662,21 +773,23 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(out, STAGE)
     settings = {"config": dataclasses.asdict(cfg), "policies": {e.name: e.spec for e in entries},
                 "expert": str(args.expert), "simulator": str(args.simulator), "corpus": args.corpus,
-                "inventory": dataclasses.asdict(inventory)}
+                "inventory": dataclasses.asdict(inventory), "tables": str(args.tables), "splits": str(args.splits)}
     meta = {"corpus": args.corpus, "config_hash": config_hash(settings), "expert": str(args.expert),
+            "eligible_sets": {"tables": str(args.tables), "splits": str(args.splits) if args.splits else None,
+                              "sessions": "test", "rows": reference.heldout.n_rows},
             "simulator": str(args.simulator) if args.simulator else None,
             "policies": {e.name: e.spec for e in entries},
             "conditions": {k: {"noise": v[0], "label": v[1], "rates": NOISE_PRESETS[v[0]]}
                            for k, v in CONDITIONS.items() if k != "end-to-end" or args.da_model},
             "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str))}
     end_to_end = load_end_to_end(args, inventory)
-    results, seen = evaluate_policies(models, expert, cfg, inventory, user, progress=True, end_to_end=end_to_end)
-    table = policy_table(seen, models, expert, cfg)
+    results, seen = evaluate_policies(models, reference, cfg, inventory, user, progress=True, end_to_end=end_to_end)
+    table = policy_table(seen, models, reference, cfg)
     with staged_dir(out, STAGE) as tmp:
         frame = write_outputs(tmp, results, cfg, meta, curves, table)
         if args.as_study is not None:
             noisy, model = with_noise(cfg.env, "user-study"), models[study_policy][0]
-            trials = simulate_subjects(lambda seed, rng: run_policy(model, expert, [seed], noisy, inventory, user, rng),
+            trials = simulate_subjects(lambda seed, rng: run_policy(model, reference, [seed], noisy, inventory, user, rng),
                                        args.as_study, args.study_trials,
                                        episode_seeds(cfg.eval_seed, len(cfg.seeds), cfg.episodes)[0])
             atomic_write_text(trials.to_csv(index=False), tmp / "trials.csv")

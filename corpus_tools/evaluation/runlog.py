@@ -12,22 +12,54 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from corpus_tools.core.spec import IntentCodes
+from corpus_tools.core.spec import ACTION_ID, IntentCodes, Var
 from corpus_tools.dialogue.features import ObservationLayout
+from corpus_tools.env.find_task import REFERENT_KIND, REFERS_LOCATION, REFERS_OBJECT
 from corpus_tools.env.noise import NoiseTally
 from corpus_tools.env.rollout import EpisodeTally, Observer, Step
 
 if TYPE_CHECKING:
     from corpus_tools.policy.policies import CorpusExpert
 
+#: What follows a rejected object or location as a repair: a new question or a search.
+REPAIR_ACTIONS = tuple(ACTION_ID[a] for a in ("ask_object", "ask_location", "verify_type", "verify_location",
+                                               "search_location"))
+
+
+@dataclass(frozen=True)
+class Reference:
+    """What HEL's responses are scored against, on the clean input: `expert` (the corpus expert
+    fitted on the train and val sessions) for the strict agreement with its decision, `heldout`
+    (counts of the corpus helpers of the held-out test sessions, fitted like the expert) for the
+    eligible sets: the actions those helpers took in the key with at least `min_share` of its
+    counts, at the first back-off level with evidence (`CorpusExpert.eligible_at`); a key with
+    no evidence at any level is unscored. Neither the evaluated policy's nor the expert's action
+    is added to a set."""
+
+    expert: CorpusExpert
+    heldout: CorpusExpert
+    min_share: float = 0.2
+
+    def score(self, keys: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(eligible, scored, full_key) [B] bool of `actions` in the key codes `keys`: whether the
+        action is in the key's held-out eligible set, whether the key has held-out evidence at
+        some level, whether at the full key."""
+        scored, full_key = self.heldout.evidence_at(keys)
+        return self.heldout.eligible_at(keys, self.min_share)[np.arange(len(keys)), actions], scored, full_key
+
 
 @dataclass
 class RunLog:
-    """What one run recorded: per HEL response (eligible, input perceived correctly, illegal),
-    per episode (success, turns, return), the noise tally and the observation keys HEL acted on
-    with their counts (`CorpusExpert.keys`; empty where the caller did not ask for them)."""
+    """What one run recorded. Per HEL response: eligible (False where unscored), scored (the clean
+    key has held-out evidence), full_key (at the full key), agree (the expert's action), input
+    perceived correctly, illegal, the action. Per episode: success, turns, return, wrong
+    hand-overs (refused ones). The repairs (`repairs`: rejections HEL had a turn to answer, and
+    those answered by a question or search), the noise tally and the observation keys HEL acted
+    on with their counts (`CorpusExpert.keys`; empty where the caller did not ask for them)."""
 
     eligible: np.ndarray
+    scored: np.ndarray
+    full_key: np.ndarray
     agree: np.ndarray
     perceived_ok: np.ndarray
     illegal: np.ndarray
@@ -35,6 +67,8 @@ class RunLog:
     success: np.ndarray
     turns: np.ndarray
     reward: np.ndarray
+    wrong_handovers: np.ndarray
+    repairs: tuple[int, int]
     errors: dict[str, int]
     keys: dict[int, int]
     tally: NoiseTally = field(default_factory=NoiseTally)
@@ -64,44 +98,71 @@ def _rows_of(codes: IntentCodes, rows: np.ndarray) -> IntentCodes:
 class RunLogger(Observer):
     """Scores every HEL response of runs played together in one env without autoreset, run g in
     the slots bounds[g] .. bounds[g + 1] - 1: eligibility and expert agreement on the clean input
-    (the belief `info["clean_state"]` with the clean act, `CorpusExpert.eligible_at`), whether the
-    input was perceived correctly, illegal actions, the measured perception errors of every ELD
-    act (the reset's openings, then every answer) and, with `observation_keys`, the keys of the
-    observations acted on."""
+    (the belief `info["clean_state"]` with the clean act, `Reference.score`), whether the input was
+    perceived correctly, illegal actions, wrong hand-overs, repairs, the measured perception errors
+    of every ELD act (the reset's openings, then every answer) and, with `observation_keys`, the
+    keys of the observations acted on.
 
-    def __init__(self, expert: CorpusExpert, bounds: Sequence[int], layout: ObservationLayout, eligible_share: float,
+    A rejection: HEL's action (as executed) showed or handed over an object, or searched or
+    verified a location, and after ELD's answer the clean belief holds that object or location
+    as MISMATCH; it is repaired when HEL's next action other than put_back asks or searches
+    (`REPAIR_ACTIONS`). Rejections the dialogue leaves no turn to answer are not counted."""
+
+    def __init__(self, reference: Reference, bounds: Sequence[int], layout: ObservationLayout,
                  observation_keys: bool = True) -> None:
-        self.expert, self.layout, self.eligible_share = expert, layout, eligible_share
+        self.reference, self.layout = reference, layout
         self.observation_keys = observation_keys
         self.starts = np.asarray(bounds, np.int64)
         self.n_runs = len(self.starts) - 1
+        n = int(self.starts[-1])
         self.group = np.repeat(np.arange(self.n_runs), np.diff(self.starts))
-        self.tally = EpisodeTally(int(self.starts[-1]))
-        self.logs: dict[str, list[np.ndarray]] = {k: [] for k in ("eligible", "agree", "ok", "illegal", "actions",
-                                                                  "keys", "group")}
+        self.tally = EpisodeTally(n)
+        self.logs: dict[str, list[np.ndarray]] = {k: [] for k in ("eligible", "scored", "full_key", "agree", "ok",
+                                                                  "illegal", "actions", "keys", "group")}
         self.errors = np.zeros((self.n_runs, len(ERROR_COUNTS)), np.int64)
+        self.wrong_handovers = np.zeros(n, np.int64)
+        self.pending = np.zeros(n, bool)  # a rejection waits for HEL's answer
+        self.repairs = np.zeros((self.n_runs, 2), np.int64)  # rejections answered, repaired
 
     def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
         self.errors += perception_error_counts(info["clean"], info["perceived"], self.group, self.n_runs)
 
     def on_step(self, step: Step) -> None:
-        rows, info, expert, logs = step.rows, step.info, self.expert, self.logs
+        rows, info, nxt, logs = step.rows, step.info, step.next_info, self.logs
         clean, perceived = _rows_of(info["clean"], rows), _rows_of(info["perceived"], rows)
-        clean_keys = expert.keys(self.layout.encode_batch(info["clean_state"][rows], clean))
+        clean_keys = self.reference.expert.keys(self.layout.encode_batch(info["clean_state"][rows], clean))
         a = step.actions[rows]
-        logs["eligible"].append(expert.eligible_at(clean_keys, self.eligible_share)[np.arange(len(rows)), a])
-        logs["agree"].append(a == expert.table[clean_keys])
+        for key, value in zip(("eligible", "scored", "full_key"), self.reference.score(clean_keys, a), strict=True):
+            logs[key].append(value)
+        logs["agree"].append(a == self.reference.expert.table[clean_keys])
         logs["ok"].append(np.all([c == p for c, p in zip(clean, perceived, strict=True)], axis=0))
         logs["actions"].append(a)
         if self.observation_keys:
-            logs["keys"].append(expert.keys(step.obs[rows]))
+            logs["keys"].append(self.reference.expert.keys(step.obs[rows]))
         logs["group"].append(self.group[rows])
-        logs["illegal"].append(step.next_info["illegal"][rows])
+        logs["illegal"].append(nxt["illegal"][rows])
         self.tally.on_step(step)
+        self._dialogue_events(step)
         responding = rows[~step.terminated[rows]]
-        self.errors += perception_error_counts(_rows_of(step.next_info["clean"], responding),
-                                               _rows_of(step.next_info["perceived"], responding),
+        self.errors += perception_error_counts(_rows_of(nxt["clean"], responding),
+                                               _rows_of(nxt["perceived"], responding),
                                                self.group[responding], self.n_runs)
+
+    def _dialogue_events(self, step: Step) -> None:
+        """Wrong hand-overs and repairs of one step (the class docstring's definitions)."""
+        rows, nxt = step.rows, step.next_info
+        done = nxt["hel_action"][rows]  # what HEL's action did (illegal ones acknowledge)
+        goes_on = ~step.terminated[rows] & ~step.truncated[rows]
+        self.wrong_handovers[rows] += (done == ACTION_ID["hand_over"]) & ~step.terminated[rows]
+        answered = self.pending[rows] & (done != ACTION_ID["put_back"])
+        group = self.group[rows]
+        np.add.at(self.repairs, (group[answered], 0), 1)
+        np.add.at(self.repairs, (group[answered & np.isin(done, REPAIR_ACTIONS)], 1), 1)
+        kind, after = REFERENT_KIND[done], nxt["clean_state"][rows]
+        rejected = (((kind == REFERS_OBJECT) & (after[:, 2] == Var.MISMATCH))
+                    | ((kind == REFERS_LOCATION) & (after[:, 1] == Var.MISMATCH)))
+        self.pending[rows] = (self.pending[rows] & ~answered) | rejected
+        self.pending[rows[~goes_on]] = False
 
     def run_logs(self, tallies: Sequence[NoiseTally]) -> list[RunLog]:
         """One RunLog per run (each run's responses in step order), with its perception's noise tally."""
@@ -114,9 +175,11 @@ class RunLogger(Observer):
                     if k != "keys" or self.observation_keys}
             seen, counts = np.unique(part.get("keys", np.zeros(0, np.int64)), return_counts=True)
             slots = slice(int(self.starts[g]), int(self.starts[g + 1]))
-            out.append(RunLog(part["eligible"].astype(bool), part["agree"].astype(bool), part["ok"].astype(bool),
-                              part["illegal"].astype(bool), part["actions"], self.tally.success[slots].copy(),
+            flags = {k: part[k].astype(bool) for k in ("eligible", "scored", "full_key", "agree", "ok", "illegal")}
+            out.append(RunLog(flags["eligible"], flags["scored"], flags["full_key"], flags["agree"], flags["ok"],
+                              flags["illegal"], part["actions"], self.tally.success[slots].copy(),
                               self.tally.turns[slots].copy(), self.tally.reward[slots].copy(),
+                              self.wrong_handovers[slots].copy(), (int(self.repairs[g, 0]), int(self.repairs[g, 1])),
                               dict(zip(ERROR_COUNTS, self.errors[g].tolist(), strict=True)),
                               dict(zip(seen.tolist(), counts.tolist(), strict=True)), tallies[g]))
         return out

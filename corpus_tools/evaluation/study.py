@@ -290,20 +290,22 @@ def questionnaire(frame: pd.DataFrame, confidence: float, source: object) -> dic
 
 def trials_from_episodes(subjects: Sequence[Sequence[RunLog]]) -> pd.DataFrame:
     """The trials table of simulated subjects: `subjects[s][t]` is the evaluation log of subject s's
-    trial t (one episode; `evaluate.run_policy` with one seed)."""
+    trial t (one episode; `evaluate.run_policy` with one seed). Inputs are the scored responses
+    (their key has held-out evidence), and the counts are over those."""
     rows = []
     for s, runs in enumerate(subjects):
         for t, run in enumerate(runs):
             if len(run.turns) != 1:
                 raise ValueError(f"subject {s}, trial {t}: a trial is one episode, got {len(run.turns)}")
-            eligible, ok = run.eligible.astype(bool), run.perceived_ok.astype(bool)
+            scored = run.scored.astype(bool)  # responses without held-out evidence are not inputs here
+            non_eligible, ok = scored & ~run.eligible.astype(bool), scored & run.perceived_ok.astype(bool)
             tally = run.tally
             rows.append({"subject": f"sim{s:03d}", "trial": t + 1, "turns": int(run.turns[0]),
-                         "success": bool(run.success[0]), "inputs": len(eligible),
-                         "non_eligible": int((~eligible).sum()), "speech_acts": tally.speech, "ssre": tally.ssre,
+                         "success": bool(run.success[0]), "inputs": int(scored.sum()),
+                         "non_eligible": int(non_eligible.sum()), "speech_acts": tally.speech, "ssre": tally.ssre,
                          "wrong_da": tally.wrong_da, "pointing_acts": tally.pointing,
                          "wrong_point": tally.wrong_point, "perceived_ok": int(ok.sum()),
-                         "im_non_eligible": int((~eligible & ok).sum())})
+                         "im_non_eligible": int((non_eligible & ok).sum())})
     return pd.DataFrame(rows)
 
 

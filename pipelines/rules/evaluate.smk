@@ -1,6 +1,8 @@
 # Evaluation of every policy on the same seeds (the seed's Tables I and II): clean, user-study
 # perception noise, deaf, end to end (held-out utterances through the pipeline's own DA classifier
-# and extractor) and the oracle ablation; training curves, the policy table, plots and MCAP.
+# and extractor) and the oracle ablation; training curves, the policy table, plots and MCAP. The
+# eligible sets come from the held-out test sessions of the tables (--tables, --splits); the
+# exhaustive-search script is a baseline in every table.
 EVALUATION = f"{RESULTS}/evaluation"
 
 
@@ -26,6 +28,7 @@ rule evaluate:
             for name, spec in [
                 ("random", "random"),
                 ("rule", "rule"),
+                ("exhaustive", "exhaustive"),
                 ("expert", f"expert:{POLICY_DIR}/dagger_s{SEEDS[0]}/expert.json"),
                 ("dagger_init", f"qnet:{POLICY_DIR}/dagger_s{{seed}}"),
                 ("dagger_final", f"qnet:{POLICY_DIR}/dagger_s{{seed}}/final"),

@@ -10,10 +10,13 @@ rule study_trials:
         policy=f"{POLICY_DIR}/dqn_paper_s{SEEDS[0]}",
         expert=f"{POLICY_DIR}/dagger_s{SEEDS[0]}",
         simulator=SIMULATOR,
+        tables=[TABLES["moves"], TABLES["tasks"]],
+        splits=SESSION_SPLIT,
         config=stage_config("evaluate"),
     output:
         directory(STUDY_TRIALS),
     params:
+        tables=lambda w, input: os.path.dirname(input.tables[0]),
         subjects=config["simulated_study"]["subjects"],
         trials=config["simulated_study"]["trials"],
         corpus=CORPUS,
@@ -32,6 +35,7 @@ rule study_trials:
         "OMP_NUM_THREADS=1 corpus-tools evaluate --policy dqn_warm=qnet:{input.policy}/final"
         " --expert {input.expert}/expert.json --simulator {input.simulator} --episodes 1 --seeds {params.seed}"
         " --record-episodes 0 --corpus {params.corpus} --config {input.config}"
+        " --tables {params.tables} --splits {input.splits}"
         " --as-study {params.subjects} --study-trials {params.trials} --out {output} > {log} 2>&1"
 
 

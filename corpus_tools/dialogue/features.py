@@ -268,7 +268,7 @@ OBSERVATION_LAYOUT = ObservationLayout()
 # --------------------------------------------------------------------------- decoding observations
 
 #: pointing classes of a decoded observation: none, at a location, at an object
-POINT_CLASSES = ("none", "location", "object")
+OBS_POINT_CLASSES = ("none", "location", "object")
 
 
 @dataclass(frozen=True)
@@ -338,7 +338,7 @@ class ObsCodec:
         if bits is not None:
             rec["slots"] = [name for i, name in enumerate(("type", "attribute", "location")) if bits >> i & 1]
         if point is not None:
-            rec["point"] = POINT_CLASSES[point]
+            rec["point"] = OBS_POINT_CLASSES[point]
         if ho is not None:
             rec["ho"] = self.ho_actions[ho - 1] if ho > 0 else "none"
         return rec
@@ -350,6 +350,6 @@ class ObsCodec:
             da = self.da_tags.index(rec["da"]) if rec["da"] != "none" else len(self.da_tags)
             bits = sum(1 << ("type", "attribute", "location").index(s) for s in rec["slots"])
             ho = self.ho_actions.index(rec["ho"]) + 1 if rec["ho"] != "none" else 0
-            return int(state_keys(np.array([st]))[0]), da, bits, POINT_CLASSES.index(rec["point"]), ho
+            return int(state_keys(np.array([st]))[0]), da, bits, OBS_POINT_CLASSES.index(rec["point"]), ho
         except (KeyError, ValueError, TypeError, IndexError) as exc:
             raise InputError(source, f"bad expert key {rec!r} ({exc.__class__.__name__})") from None

@@ -508,7 +508,7 @@ def results_markdown(frame: pd.DataFrame, corpus: str, cfg: EvalConfig, policies
     for cond, (_, label) in CONDITIONS.items():
         if not (frame["condition"] == cond).any():
             continue
-        lines += [f"## {label.capitalize()}", ""]
+        lines += [f"## {label[0].upper()}{label[1:]}", ""]
         for table, title in TABLES.items():
             metrics = [m for m in METRICS if m.table == table]
             lines += [f"{title}:", "", "| " + " | ".join(["Policy"] + [m.label for m in metrics]) + " |",

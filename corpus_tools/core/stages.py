@@ -139,10 +139,10 @@ STAGES: tuple[Stage, ...] = (
           required=("out",), inputs="corpus_tools.policy.settings.train_policy_inputs"),
     Stage("evaluate", "corpus_tools.evaluation.evaluate",
           "evaluate policies like the seed's Tables I and II",
-          sections=("evaluate",), options={"config": "", "tables": "the end-to-end utterance pool comes from their "
-                                                                   "held-out test sessions",
-                                           "splits": "the end-to-end utterance pool uses its test "
-                                                     "sessions",
+          sections=("evaluate",), options={"config": "", "tables": "(required) the eligible sets and the end-to-end "
+                                                                   "utterance pool come from their held-out test sessions",
+                                           "splits": "the eligible sets and the end-to-end utterance pool use "
+                                                     "its test sessions",
                                            "simulator": "ELD (default: the rule user)", "out": "the report folder"},
           required=("out",), inputs="corpus_tools.evaluation.settings.evaluate_inputs"),
     Stage("study", "corpus_tools.evaluation.study",

@@ -77,9 +77,9 @@ class EvalConfig:
     eval_seed: int = 0
     #: MCAP episodes per policy (0: none)
     record_episodes: int = 5
-    #: level of the t-intervals
+    #: level of the intervals (Wilson for rates, t for means)
     confidence: float = 0.95
-    #: the least share of a belief key's corpus counts that makes an action eligible
+    #: the least share of a belief key's held-out corpus counts that makes an action eligible
     eligible_share: float = 0.2
     #: rows of the policy table
     table_rows: int = 40
@@ -113,8 +113,8 @@ class SimulatedStudyConfig:
 def evaluate_inputs(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", action="append", default=[], metavar="NAME=SPEC",
                         help="a policy to evaluate (load_policy spec; {seed} = one model per training seed); "
-                             "repeatable. Default: random, rule and the expert")
-    parser.add_argument("--expert", required=True, type=Path, help="corpus expert JSON (the eligibility reference)")
+                             "repeatable. Default: random, rule, exhaustive and the expert")
+    parser.add_argument("--expert", required=True, type=Path, help="corpus expert JSON (the expert-agreement reference)")
     parser.add_argument("--curves", action="append", default=[], metavar="NAME=DIR",
                         help="a DAgger / DQN output folder with metrics.csv ({seed} allowed); repeatable")
     parser.add_argument("--corpus", default="unspecified", help="corpus name for the report's heading "

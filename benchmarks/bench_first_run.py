@@ -3,7 +3,8 @@ page cache, then again warm, and where each job's wall time goes.
 
     python benchmarks/bench_first_run.py [--venv .venv] [--keep DIR]
 
-Both runs start from a fresh `git clone` of this checkout's HEAD with no outputs; the cold run
+Both runs start from a fresh `git clone` of this checkout's HEAD with no outputs (its code first on
+PYTHONPATH, the venv's packages otherwise); the cold run
 first drops the page cache (`/proc/sys/vm/drop_caches`, needs root; without it the run is only
 "fresh clone, warm cache", and the table says so), so torch, transformers, WordNet and the venv are
 read from disk as on a new machine. Per job it prints wall and CPU seconds (Snakemake's benchmark
@@ -49,7 +50,8 @@ def clone(dest: Path) -> Path:
 
 def run_pipeline(root: Path, venv: Path, cold: bool) -> tuple[float, bool, pd.DataFrame]:
     """(wall seconds of `snakemake -j2`, whether the cache was dropped, the jobs' benchmark rows)."""
-    env = {**os.environ, "PATH": f"{venv / 'bin'}{os.pathsep}{os.environ['PATH']}", "OMP_NUM_THREADS": "1",
+    env = {**os.environ, "PATH": f"{venv / 'bin'}{os.pathsep}{os.environ['PATH']}", "PYTHONPATH": str(root),
+           "OMP_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1", "TOKENIZERS_PARALLELISM": "false"}
     dropped = drop_page_cache() if cold else False
     start = time.perf_counter()

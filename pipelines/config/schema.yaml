@@ -490,7 +490,7 @@ properties:
       eps_end: {type: number, description: exploration rate after the decay}
       eps_decay_episodes: {type: integer, description: episodes of the linear decay from eps_start to eps_end}
       masked: {type: boolean, description: restrict argmax (acting and target) and random exploration to legal actions}
-      logit_scale: {type: number, description: output rescaling of a checkpoint init (dqn's module docstring)}
+      logit_scale: {type: number, description: 'output rescaling of a checkpoint init (docs/ARCHITECTURE.md, "DQN")'}
       value_offset:
         type: [number, 'null']
         description: 'value offset of a checkpoint init (none: the initial evaluation''s mean return)'
@@ -513,9 +513,9 @@ properties:
         description: training seeds ({seed} policies) = the number of runs
       eval_seed: {type: integer, description: seed of the evaluation episodes (`episode_seeds`)}
       record_episodes: {type: integer, description: 'MCAP episodes per policy (0: none)'}
-      confidence: {type: number, description: level of the t-intervals}
-      eligible_share: {type: number, description: the least share of a belief key's corpus counts that makes an
-          action eligible}
+      confidence: {type: number, description: 'level of the intervals (Wilson for rates, t for means)'}
+      eligible_share: {type: number, description: the least share of a belief key's held-out corpus counts that
+          makes an action eligible}
       table_rows: {type: integer, description: rows of the policy table}
       env:
         type: object

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tokenizers import Regex, normalizers
+
 from corpus_tools.core import tables
 from corpus_tools.core.config import section_from_dict
 from corpus_tools.core.errors import InputError
@@ -31,8 +33,25 @@ BACKCHANNELS = ("uh-huh", "uh huh", "uhhuh", "mm-hmm", "mm hmm", "mmhmm", "mhmm"
 VARIANTS = {"ok": "okay", "o.k.": "okay", "okey": "okay", "colour": "color", "colours": "colors",
             "grey": "gray", "yea": "yeah"}
 
-_FRAGMENT = re.compile(r"(?<![\w'-])[\w']+-(?![\w-])")
-_PUNCT = re.compile(r"[^\w\s-]|_")
+#: a word cut off by a self-repair ("green-"): no word character, apostrophe or hyphen before it,
+#: none (nor a hyphen) after its hyphen
+FRAGMENT = r"(?<![\w'-])[\w']+-(?![\w-])"
+#: what step 4 turns into a space (apostrophes are deleted before it, hyphens after it)
+PUNCT = r"[^\w\s-]|_"
+#: the first of two equal whitespace-separated words (the lookahead's backreference needs
+#: Oniguruma, the regex engine of the `tokenizers` library)
+REPEAT = r"(?<!\S)(\S+)\s+(?=\1(?!\S))"
+
+
+def _escape(text: str) -> str:
+    """`text` as a literal in an Oniguruma pattern."""
+    return re.sub(r"([\\.^$|?*+()\[\]{}-])", r"\\\1", text)
+
+
+def _words(words: list[str]) -> Regex:
+    """Any of `words` as a whole whitespace-separated word (longest first)."""
+    alternatives = "|".join(_escape(w) for w in sorted(words, key=len, reverse=True))
+    return Regex(r"(?<!\S)(?:" + alternatives + r")(?!\S)")
 
 
 @dataclass(frozen=True)
@@ -41,7 +60,8 @@ class TextNormConfig:
 
     lowercase: step 1. backchannel: the spelling backchannels are unified to (step 2; "" leaves them).
     drop_fragments, strip_punctuation, collapse_repeats: steps 3, 4 and 7.
-    fillers: words deleted as filled pauses (step 5). variants: spelling -> canonical form (step 6).
+    fillers: words deleted as filled pauses (step 5). variants: spelling -> canonical form (step 6;
+    single words, and no canonical form is itself a spelling to replace).
     """
 
     lowercase: bool = True
@@ -52,35 +72,54 @@ class TextNormConfig:
     variants: dict[str, str] = field(default_factory=lambda: dict(VARIANTS))
     collapse_repeats: bool = True
 
+    def __post_init__(self) -> None:
+        words = [*self.fillers, *self.variants, *self.variants.values()]
+        if any(not isinstance(w, str) or not w or re.search(r"\s", w) for w in words):
+            raise ValueError("fillers and variants must be single words")
+        if set(self.variants.values()) & set(self.variants):
+            raise ValueError("a variant's canonical form must not itself be a variant")
+
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: object = "<config>") -> TextNormConfig:
         return section_from_dict(cls, data, source, section=NORM_KEY)
 
 
+def build_normalizer(cfg: TextNormConfig) -> normalizers.Normalizer:
+    """The steps of `cfg` as a `tokenizers` normaliser: the one implementation of `normalise`.
+
+    A tokenizer that runs it before its own normalisation (`DAClassifier`, `train-da`'s saved
+    tokenizer) classifies raw text exactly as the model was trained, in any library that loads
+    tokenizer.json. Words are whitespace-separated runs; the result has single spaces, no
+    leading or trailing ones.
+    """
+    steps: list[normalizers.Normalizer] = [normalizers.Lowercase()] if cfg.lowercase else []
+    if cfg.backchannel:
+        spellings = "|".join(_escape(v) for v in sorted(BACKCHANNELS, key=len, reverse=True))
+        steps.append(normalizers.Replace(Regex(r"(?i)\b(?:" + spellings + r")\b"), cfg.backchannel))
+    if cfg.drop_fragments:
+        steps.append(normalizers.Replace(Regex(FRAGMENT), " "))
+    if cfg.strip_punctuation:
+        steps += [normalizers.Replace("'", ""), normalizers.Replace(Regex(PUNCT), " "), normalizers.Replace("-", " ")]
+    if cfg.fillers:
+        steps.append(normalizers.Replace(_words(list(cfg.fillers)), " "))
+    for canonical in sorted(set(cfg.variants.values())):
+        steps.append(normalizers.Replace(_words([k for k, v in cfg.variants.items() if v == canonical]), canonical))
+    if cfg.collapse_repeats:
+        steps.append(normalizers.Replace(Regex(REPEAT), ""))
+    steps += [normalizers.Replace(Regex(r"\s+"), " "), normalizers.Strip()]
+    return normalizers.Sequence(steps)
+
+
 class TextNormaliser:
-    """`normalise` with compiled patterns for one `TextNormConfig`."""
+    """`normalise` for one `TextNormConfig`: `normalizer` is the `tokenizers` normaliser doing it."""
 
     def __init__(self, config: TextNormConfig = TextNormConfig()) -> None:
         self.config = config
-        variants = sorted(BACKCHANNELS, key=len, reverse=True)
-        self._backchannel = re.compile(r"\b(?:" + "|".join(re.escape(v) for v in variants) + r")\b", re.I)
-        self._fillers = frozenset(config.fillers)
+        self.normalizer = build_normalizer(config)
 
     def __call__(self, text: str) -> str:
         """The normalised text (docs/ARCHITECTURE.md, "Text normalisation and augmentation")."""
-        cfg = self.config
-        if cfg.lowercase:
-            text = text.lower()
-        if cfg.backchannel:
-            text = self._backchannel.sub(cfg.backchannel, text)
-        if cfg.drop_fragments:
-            text = _FRAGMENT.sub(" ", text)
-        if cfg.strip_punctuation:
-            text = _PUNCT.sub(lambda m: "" if m.group() == "'" else " ", text.replace("'", "")).replace("-", " ")
-        words = [cfg.variants.get(w, w) for w in text.split() if w not in self._fillers]
-        if cfg.collapse_repeats:
-            words = [w for i, w in enumerate(words) if i == 0 or w != words[i - 1]]
-        return " ".join(words)
+        return self.normalizer.normalize_str(text)
 
     def save(self, folder: str | Path) -> None:
         """Write the settings as `{NORM_KEY: {...}}` to `folder/NORM_FILE` (atomically)."""
@@ -89,7 +128,10 @@ class TextNormaliser:
 
     @classmethod
     def load(cls, folder: str | Path) -> TextNormaliser | None:
-        """The normaliser a model folder was trained with; None when it has no NORM_FILE (raw text)."""
+        """The normaliser a folder's NORM_FILE holds; None without one.
+
+        Model folders written before the normaliser moved into the tokenizer hold it there.
+        """
         path = Path(folder) / NORM_FILE
         if not path.is_file():
             return None

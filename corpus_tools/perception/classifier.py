@@ -26,23 +26,27 @@ import pandas as pd  # noqa: E402
 import torch  # noqa: E402
 from safetensors import SafetensorError  # noqa: E402
 from safetensors.torch import load_file  # noqa: E402
+from tokenizers import Tokenizer, normalizers  # noqa: E402
 from transformers import (  # noqa: E402
     AlbertConfig,
     AlbertForSequenceClassification,
-    AlbertTokenizer,
+    AutoTokenizer,
     PreTrainedTokenizerBase,
+    TokenizersBackend,
 )
 
 from corpus_tools.core import tables  # noqa: E402
 from corpus_tools.core.errors import InputError, terminal_safe  # noqa: E402
-from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
+from corpus_tools.perception.textnorm import NORM_FILE, TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "model.safetensors"
 #: The stage whose folders `DAClassifier.load` accepts, and the files such a folder must hold.
 TRAIN_STAGE = "train-da"
-MODEL_FILES = (WEIGHTS_FILE, "config.json", "spiece.model", "tokenizer_config.json", "metrics.json")
+MODEL_FILES = (WEIGHTS_FILE, "config.json", "tokenizer.json", "tokenizer_config.json", "metrics.json")
+#: The special tokens `hf_tokenizer` carries over from the tokenizer it wraps.
+SPECIAL_TOKENS = ("bos_token", "eos_token", "unk_token", "sep_token", "pad_token", "cls_token", "mask_token")
 
 
 def _check_labels(path: Path, config: AlbertConfig) -> tuple[str, ...]:
@@ -124,6 +128,28 @@ def read_text_table(path: str | Path) -> pd.DataFrame:
     raise InputError(path, f"not a Parquet or CSV table (suffix {suffix or 'missing'})")
 
 
+def hf_tokenizer(base: PreTrainedTokenizerBase, normaliser: TextNormaliser | None, max_length: int,
+                 segments: bool = False) -> TokenizersBackend:
+    """`base` as a generic `tokenizers`-backed tokenizer that normalises raw text itself.
+
+    `normaliser` runs before `base`'s own normalisation, inside the backend (tokenizer.json), so
+    `AutoTokenizer` and `transformers.pipeline` on a saved folder tokenise raw text exactly as
+    `DAClassifier` and training do. The generic class matters: `AlbertTokenizer.from_pretrained`
+    rebuilds its normaliser from its own settings and would drop this one. With `segments` the
+    tokenizer also returns token type ids (1 from the second segment on, as `segment_ids`).
+    """
+    backend = Tokenizer.from_str(base.backend_tokenizer.to_str())
+    backend.no_truncation()
+    backend.no_padding()
+    if normaliser is not None:
+        own = backend.normalizer
+        backend.normalizer = normaliser.normalizer if own is None else normalizers.Sequence([normaliser.normalizer,
+                                                                                            own])
+    names = ["input_ids", "token_type_ids", "attention_mask"] if segments else ["input_ids", "attention_mask"]
+    special = {name: str(getattr(base, name)) for name in SPECIAL_TOKENS if getattr(base, name, None) is not None}
+    return TokenizersBackend(tokenizer_object=backend, model_input_names=names, model_max_length=max_length, **special)
+
+
 def write_text_table(df: pd.DataFrame, path: str | Path) -> None:
     """Write Parquet or CSV (by suffix) atomically."""
     path = Path(path)
@@ -138,18 +164,17 @@ def write_text_table(df: pd.DataFrame, path: str | Path) -> None:
 class DAClassifier:
     """A sequence-classification model and its tokenizer, with batching and a per-string LRU cache.
 
-    `normaliser` (None: texts as given) is applied to every text before tokenisation; it must be
-    the one the model was trained with.
+    Texts go to the tokenizer as given: a model trained on normalised text has the normaliser in
+    its tokenizer (`hf_tokenizer`).
     """
 
     def __init__(self, model: AlbertForSequenceClassification, tokenizer: PreTrainedTokenizerBase,
                  max_length: int = 64, batch_size: int = 64, cache_size: int = 4096,
-                 normaliser: TextNormaliser | None = None, context: dict[str, str | None] | None = None) -> None:
+                 context: dict[str, str | None] | None = None) -> None:
         self.model = model.eval()
         #: the `context_strings` columns the model was trained with; None for an utterance-only model
         self.context = context
         self.tokenizer = tokenizer
-        self.normaliser = normaliser
         self.max_length = max_length
         self.batch_size = batch_size
         self.cache_size = cache_size
@@ -160,7 +185,11 @@ class DAClassifier:
     @classmethod
     def load(cls, path: str | Path, batch_size: int = 64, cache_size: int = 4096,
              threads: int | None = 1) -> DAClassifier:
-        """Load a `train-da` folder; `threads` sets torch's thread count (None leaves it alone)."""
+        """Load a `train-da` folder; `threads` sets torch's thread count (None leaves it alone).
+
+        A folder written before the normaliser moved into the tokenizer (with `textnorm.json`, whose
+        tokenizer is an `AlbertTokenizer`) still loads: its stored normaliser is put into the tokenizer.
+        """
         path = Path(path)
         if not (path / WEIGHTS_FILE).is_file():
             raise InputError(path, f"no {WEIGHTS_FILE}: not a DA classifier folder written by train-da")
@@ -174,32 +203,34 @@ class DAClassifier:
             model = AlbertForSequenceClassification(config)
             tables.check_state_dict(path / WEIGHTS_FILE, state, model.state_dict())
             model.load_state_dict(state, strict=True)
-            tokenizer = AlbertTokenizer.from_pretrained(path, local_files_only=True)
+            tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True)
             trained_normalised = json.loads((path / "metrics.json").read_text(encoding="utf-8")).get("normalised")
         except (OSError, ValueError, TypeError, KeyError, RuntimeError, SafetensorError) as exc:
             raise InputError(path, f"cannot load the classifier ({exc.__class__.__name__}: {exc})") from None
         if len(tokenizer) > config.vocab_size:
             raise InputError(path, f"tokenizer of {len(tokenizer)} entries exceeds the model's vocabulary "
                                    f"({config.vocab_size}): tokenizer and weights do not belong together")
-        normaliser = TextNormaliser.load(path)
-        if bool(trained_normalised) != (normaliser is not None):
+        legacy = TextNormaliser.load(path)
+        # train-da keeps the normaliser in tokenizer.json (a generic tokenizer); earlier versions kept
+        # it in NORM_FILE beside an AlbertTokenizer
+        expect_legacy = bool(trained_normalised) and type(tokenizer) is not TokenizersBackend
+        if (legacy is not None) != expect_legacy:
             raise InputError(path, "metrics.json says the model was trained on "
                                    f"{'normalised' if trained_normalised else 'raw'} text but the folder "
-                                   f"{'lacks' if trained_normalised else 'has'} the normaliser settings")
+                                   f"{'lacks' if expect_legacy else 'has'} {NORM_FILE} for its tokenizer")
         max_length = min(tokenizer.model_max_length, model.config.max_position_embeddings)
+        if legacy is not None:
+            tokenizer = hf_tokenizer(tokenizer, legacy, max_length)
         context_file = path / CONTEXT_FILE
         context = json.loads(context_file.read_text(encoding="utf-8")) if context_file.is_file() else None
         return cls(model.eval(), tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size,
-                   normaliser=normaliser, context=context)
-
-    def _norm(self, text: str) -> str:
-        return self.normaliser(text) if self.normaliser is not None else text
+                   context=context)
 
     @torch.inference_mode()
     def _compute(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> np.ndarray:
         """Class probabilities, batched over texts sorted by length (less padding); contexts as segment 2."""
-        texts = [self._norm(t) for t in texts]
-        pairs = None if contexts is None else [self._norm(c) for c in contexts]
+        texts = list(texts)
+        pairs = None if contexts is None else list(contexts)
         order = np.argsort([len(t) for t in texts], kind="stable")
         out = np.empty((len(texts), len(self.labels)), dtype=np.float32)
         for start in range(0, len(texts), self.batch_size):

@@ -56,8 +56,9 @@ from corpus_tools.perception.classifier import (  # noqa: E402
     NO_CONTEXT,
     DAClassifier,
     context_strings,
-    segment_ids,
+    hf_tokenizer,
     read_text_table,
+    segment_ids,
 )
 from corpus_tools.perception.settings import TINY, DATrainConfig  # noqa: E402
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
@@ -473,12 +474,14 @@ def fit(model: AlbertForSequenceClassification, train: Encoded, val: Encoded, la
 class TrainResult:
     """What `train_da` saved: its metrics and the trained classifier (in memory, cache off).
 
-    baseline: the fitted TF-IDF pipeline; it expects normalised text (`classifier.normaliser`).
+    baseline: the fitted TF-IDF pipeline; it expects text normalised by `normaliser` (None: raw
+    text), the normaliser the classifier's tokenizer applies itself.
     """
 
     metrics: dict[str, Any]
     classifier: DAClassifier
     baseline: Pipeline
+    normaliser: TextNormaliser | None
 
 
 def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainConfig(),
@@ -497,10 +500,10 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     set_seed(cfg.seed)
     normaliser = TextNormaliser() if cfg.normalise else None
     parts = {name: data.loc[data["split"] == name].reset_index(drop=True) for name in SPLITS}
-    if normaliser is not None:
-        parts = {name: part.assign(**{c: part[c].map(normaliser) for c in ("text", "context") if c in part})
-                 for name, part in parts.items()}
-    if not parts["train"]["text"].str.contains(r"\w\w", regex=True).any():
+    # the texts as the tokenizer's normaliser leaves them: for the SentencePiece model and the baseline
+    normalised = {name: part.assign(text=part["text"].map(normaliser)) if normaliser is not None else part
+                  for name, part in parts.items()}
+    if not normalised["train"]["text"].str.contains(r"\w\w", regex=True).any():
         raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
                                  "nothing to tokenise")
     labels = sorted(data["label"].unique())
@@ -508,10 +511,10 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
     if context is not None:
         context = {**context, "segment_ids": segments}
     with staged_dir(out, STAGE) as tmp:
-        model, tokenizer, max_length = build_model(cfg, backbone, tmp, parts["train"]["text"].tolist(), labels)
-        tokenizer.model_max_length = max_length
+        model, base, max_length = build_model(cfg, backbone, tmp, normalised["train"]["text"].tolist(), labels)
+        tokenizer = hf_tokenizer(base, normaliser, max_length, segments)
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
-                                  normaliser=normaliser, context=context)
+                                  context=context)
         label2id = model.config.label2id
         fitted = fit(model, encode(parts["train"], tokenizer, label2id, max_length, segments),
                      encode(parts["val"], tokenizer, label2id, max_length, segments), labels, cfg)
@@ -519,7 +522,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
                            classifier.predict(parts["test"]["text"].tolist(), _contexts(parts["test"])), labels)
         val_score = score(parts["val"]["label"].tolist(),
                           classifier.predict(parts["val"]["text"].tolist(), _contexts(parts["val"])), labels)
-        baseline, baseline_pipe = train_baseline(parts["train"], parts["test"], labels, cfg.baseline_c)
+        baseline, baseline_pipe = train_baseline(normalised["train"], normalised["test"], labels, cfg.baseline_c)
         majority = parts["train"]["label"].value_counts().idxmax()
         metrics = {
             "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None, "context": context,
@@ -538,15 +541,13 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         }
         model.save_pretrained(tmp, safe_serialization=True)
         tokenizer.save_pretrained(tmp)
-        if normaliser is not None:
-            normaliser.save(tmp)
         if context is not None:
             (tmp / CONTEXT_FILE).write_text(json.dumps(context, indent=2) + "\n", encoding="utf-8")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
                        f"DA test confusion (accuracy {test_score['accuracy']:.3f})")
-    return TrainResult(metrics, classifier, baseline_pipe)
+    return TrainResult(metrics, classifier, baseline_pipe, normaliser)
 
 
 def run(args: argparse.Namespace) -> int:

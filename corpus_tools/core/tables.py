@@ -31,6 +31,10 @@ SCHEMA_KEY = b"corpus_tools.schema_version"
 #: sha256 of the table's values (`content_sha256`), stored in the Parquet schema metadata and
 #: checked on read: page checksums do not cover page headers or the footer.
 CONTENT_KEY = b"corpus_tools.content_sha256"
+#: Where a table's rows come from, in its Parquet schema metadata (e.g. "synthetic: corpus-tools
+#: 0.1.0 synth, preset paper, seed 0"): parse records it when it knows, split and augment carry it
+#: over, train-da's model card names it. Absent: unknown provenance.
+PROVENANCE_KEY = b"corpus_tools.provenance"
 #: The file `staged_dir` writes into every folder it publishes: the stage's name and the sha256
 #: of every file, so a stage replaces only its own folders and loaders can verify what they read.
 MARKER = ".corpus-tools.json"
@@ -166,9 +170,21 @@ def atomic_write_table(table: pa.Table, path: str | Path) -> None:
     _atomic_file(Path(path), lambda tmp: pq.write_table(table, tmp, compression="zstd", write_page_checksum=True))
 
 
-def write_df(df: pd.DataFrame, name: str, path: str | Path) -> None:
-    """`to_table` then `atomic_write_table`."""
-    atomic_write_table(to_table(df, name), path)
+def write_df(df: pd.DataFrame, name: str, path: str | Path, provenance: str | None = None) -> None:
+    """`to_table` then `atomic_write_table`, with `provenance` (when known) under PROVENANCE_KEY."""
+    table = to_table(df, name)
+    if provenance:
+        table = table.replace_schema_metadata({**table.schema.metadata, PROVENANCE_KEY: provenance.encode()})
+    atomic_write_table(table, path)
+
+
+def read_provenance(path: str | Path) -> str | None:
+    """The provenance a Parquet table records (PROVENANCE_KEY); None when it records none or is no Parquet file."""
+    try:
+        value = (pq.read_schema(path).metadata or {}).get(PROVENANCE_KEY)
+    except (pa.ArrowException, OSError, ValueError):
+        return None
+    return value.decode("utf-8", errors="replace") if value else None
 
 
 def read_table(path: str | Path, require_hash: bool = False) -> pa.Table:

@@ -61,6 +61,9 @@ from corpus_tools.corpus.reftier import REF_KEYS, split_ref
 
 log = logging.getLogger(__name__)
 
+#: The report `corpus-tools synth` writes beside the files it generates.
+SYNTH_REPORT = "synth_report.json"
+
 TABLES = ("sessions", "tasks", "moves", "da_examples")
 SUFFIXES = (".eaf", ".anvil")
 HAND_OVER = "hand-over"
@@ -653,14 +656,29 @@ def parse_corpus(raw_dir: str | Path, cfg: CorpusConfig,
 
 
 
+def corpus_provenance(raw_dir: str | Path) -> str | None:
+    """"synthetic: <generator>, preset P, seed S" when raw_dir holds the SYNTH_REPORT of a corpus that
+    `corpus-tools synth` generated; None (unknown provenance) otherwise."""
+    try:
+        report = json.loads((Path(raw_dir) / SYNTH_REPORT).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(report, dict) or report.get("corpus") != "synthetic":
+        return None
+    details = [str(report.get("generator", "corpus-tools synth"))]
+    details += [f"{key} {report[key]}" for key in ("preset", "seed") if key in report]
+    return "synthetic: " + ", ".join(details)
+
+
 def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path,
-                 extra: dict[str, str] | None = None) -> None:
+                 extra: dict[str, str] | None = None, provenance: str | None = None) -> None:
     """Publish the four tables (and `extra` name -> text files) as the folder out_dir, in one
     rename of a temporary folder built beside it (`staged_dir`: out_dir must be new, empty or an
-    earlier parse output; a concurrent parse into it is refused)."""
+    earlier parse output; a concurrent parse into it is refused); `provenance` (`corpus_provenance`)
+    goes into every table's metadata."""
     with staged_dir(out_dir, "parse") as tmp:
         for name in TABLES:
-            write_df(tables[name], name, tmp / f"{name}.parquet")
+            write_df(tables[name], name, tmp / f"{name}.parquet", provenance)
         for name, text in (extra or {}).items():
             atomic_write_text(text, tmp / name)
 
@@ -681,7 +699,8 @@ def run(args: argparse.Namespace) -> int:
         check_output_file(args.report)
     tables, summary = parse_corpus_summary(args.raw_dir, cfg, progress=True,
                                            anvil=load_anvil_mapping(args.config))
-    write_tables(tables, args.out, {args.report.name: summary.to_json()} if inside else None)
+    write_tables(tables, args.out, {args.report.name: summary.to_json()} if inside else None,
+                 corpus_provenance(args.raw_dir))
     if args.report is not None and not inside:
         atomic_write_text(summary.to_json(), args.report)
     log.info("%s -> %s", summary.line(), args.out)

@@ -174,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     out = split_by_protocol(df, sessions, cfg.protocol, cfg.seed, cfg.val, cfg.test, source=args.data)
     tables.write_df(sessions, "session_split", args.out / SESSION_SPLIT_NAME)
     target = args.out / OUTPUT_NAME
-    tables.write_df(out, "da_examples", target)
+    tables.write_df(out, "da_examples", target, provenance=tables.read_provenance(args.data))
     counts = out["split"].value_counts()
     n_sessions = sessions["split"].value_counts()
     log.info("session split (seed %d): train %d, val %d, test %d sessions; DA rows (%s protocol): "

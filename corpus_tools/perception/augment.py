@@ -291,6 +291,6 @@ def run(args: argparse.Namespace) -> int:
     config = dataclasses.replace(config, protected_words=config.protected_words + scene_words(inventory))
     df = tables.read_df(args.data, "da_examples")
     out, stats = augment_examples(df, config, config.seed, source=args.data, progress=True)
-    tables.write_df(out, "da_examples", args.out)
+    tables.write_df(out, "da_examples", args.out, provenance=tables.read_provenance(args.data))
     log.info("%s -> %s (%d rows)", stats.summary(), args.out, len(out))
     return 0

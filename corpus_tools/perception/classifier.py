@@ -37,6 +37,7 @@ from transformers import (  # noqa: E402
 
 from corpus_tools.core import tables  # noqa: E402
 from corpus_tools.core.errors import InputError, terminal_safe  # noqa: E402
+from corpus_tools.perception.hf_data import read_text_table  # noqa: E402,F401 (predict-da's reader, re-exported)
 from corpus_tools.perception.textnorm import NORM_FILE, TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -105,27 +106,6 @@ def segment_ids(input_ids: torch.Tensor, sep_id: int) -> torch.Tensor:
     position after the first [SEP] (the previous turn), 0 before it. The tokenizer returns none."""
     sep = input_ids.eq(sep_id).long()
     return (sep.cumsum(dim=1) - sep).clamp(max=1)
-
-
-def read_text_table(path: str | Path) -> pd.DataFrame:
-    """A Parquet (.parquet/.pq) or CSV (.csv) table; InputError naming the file otherwise."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if not path.is_file():
-        raise InputError(path, "table not found")
-    if suffix in (".parquet", ".pq"):
-        try:
-            return tables.read_table(path).to_pandas()  # page checksums and content hash verified
-        except InputError as exc:
-            raise InputError(path, f"unreadable parquet table: {exc.reason}") from None
-        except (ValueError, TypeError, KeyError) as exc:  # damaged pandas metadata
-            raise InputError(path, f"unreadable parquet table ({exc.__class__.__name__})") from None
-    try:
-        if suffix == ".csv":
-            return pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""])
-    except Exception as exc:  # pandas/pyarrow raise many types for a corrupt file
-        raise InputError(path, f"unreadable {suffix[1:]} table ({exc.__class__.__name__})") from None
-    raise InputError(path, f"not a Parquet or CSV table (suffix {suffix or 'missing'})")
 
 
 def hf_tokenizer(base: PreTrainedTokenizerBase, normaliser: TextNormaliser | None, max_length: int,

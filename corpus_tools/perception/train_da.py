@@ -42,6 +42,7 @@ from transformers import (  # noqa: E402
     AlbertConfig,
     AlbertForSequenceClassification,
     AlbertTokenizer,
+    PreTrainedTokenizerBase,
     get_linear_schedule_with_warmup,
     set_seed,
 )
@@ -49,7 +50,7 @@ from transformers import (  # noqa: E402
 from corpus_tools.core.config import load_settings  # noqa: E402
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
-from corpus_tools.core.tables import check_output_dir, staged_dir  # noqa: E402
+from corpus_tools.core.tables import check_output_dir, read_provenance, staged_dir  # noqa: E402
 from corpus_tools.corpus.split import SPLITS, session_splits, stratified_split  # noqa: E402
 from corpus_tools.perception.classifier import (  # noqa: E402
     CONTEXT_FILE,
@@ -60,6 +61,8 @@ from corpus_tools.perception.classifier import (  # noqa: E402
     read_text_table,
     segment_ids,
 )
+from corpus_tools.perception.hf_data import tokenise  # noqa: E402
+from corpus_tools.perception.model_card import CARD_FILE, model_card  # noqa: E402
 from corpus_tools.perception.settings import TINY, DATrainConfig  # noqa: E402
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
@@ -73,6 +76,8 @@ MAX_LABELS = 500
 #: Labels with fewer training rows than this are named in a warning (their scores are noise).
 FEW_TRAIN_ROWS = 5
 SPIECE = "spiece.model"
+#: Key of `prepare_table`'s table attrs saying how the split was made.
+SPLIT_PROTOCOL = "split_protocol"
 
 
 # ---------------------------------------------------------------- input table
@@ -81,6 +86,8 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
                   split_col: str = "split", val: float = 0.1, test: float = 0.1,
                   seed: int = 0, context: dict[str, str | None] | None = None) -> pd.DataFrame:
     """Columns text/label/split/augmented, the split taken from the table or made here; InputError if unusable.
+
+    `attrs[SPLIT_PROTOCOL]` says which (metrics.json and the model card report it).
 
     `context` ({"dialogue_col", "order_col", "speaker_col"}) adds a `context` column, the previous
     turn (`classifier.context_strings`); a split made here then keeps each dialogue on one side.
@@ -131,13 +138,18 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
             dialogues = out["dialogue"].astype(str)
             by = session_splits(dialogues.unique().tolist(), val, test, seed, source)
             out["split"] = dialogues.map(dict(zip(by["session_id"], by["split"], strict=True))).to_numpy()
+            protocol = "whole dialogues"
         else:
             out["split"] = stratified_split(out["label"], val, test, seed, source)
+            protocol = "stratified by label"
+        protocol = f"made by train-da, {protocol} (val {val:g}, test {test:g}, seed {seed})"
     else:
         _check_split(out, source, split_col)
+        protocol = f"the table's {split_col!r} column"
     if out.loc[out["split"] == "train", "label"].nunique() < 2:
         raise InputError(source, "the training split holds fewer than two labels")
     _check_label_names(out, source)
+    out.attrs[SPLIT_PROTOCOL] = protocol
     return out
 
 
@@ -349,21 +361,23 @@ def _contexts(df: pd.DataFrame) -> list[str] | None:
     return df["context"].tolist() if "context" in df.columns else None
 
 
-def encode(df: pd.DataFrame, tokenizer: AlbertTokenizer, label2id: dict[str, int], max_length: int,
-           segments: bool = False) -> Encoded:
+def encode(df: pd.DataFrame, tokenizer: PreTrainedTokenizerBase, label2id: dict[str, int], max_length: int,
+           segments: bool = False, name: str = "rows") -> Encoded:
     """Tokenise the utterances (with the previous turn as the second segment when the table has one) once.
 
-    The model inputs are those `DAClassifier` gives the model: the token ids, the attention mask and,
-    with `segments`, the token type ids that mark the previous turn (`segment_ids`).
+    By `hf_data.tokenise` (a ClassLabel label feature, `Dataset.map` cached by fingerprint: a second
+    run on the same rows reads the tokens back; `name` is the split's, for its log line). The model
+    inputs are those `DAClassifier` gives the model: the token ids, the attention mask and, with
+    `segments`, the token type ids that mark the previous turn (`segment_ids`).
     """
-    tokens = tokenizer(df["text"].tolist(), _contexts(df), truncation=True, max_length=max_length)["input_ids"]
+    data = tokenise(df, tokenizer, sorted(label2id, key=label2id.__getitem__), max_length, name)
+    tokens = data["input_ids"][:]
     lengths = [len(ids) for ids in tokens]
     ids = np.full((len(lengths), max(lengths, default=1)), tokenizer.pad_token_id, dtype=np.int64)
     for row, row_ids in enumerate(tokens):
         ids[row, :len(row_ids)] = row_ids
     ids = torch.from_numpy(ids)
-    return Encoded(ids, torch.tensor(lengths, dtype=torch.int64),
-                   torch.tensor([label2id[x] for x in df["label"]], dtype=torch.int64),
+    return Encoded(ids, torch.tensor(lengths, dtype=torch.int64), torch.tensor(data["label"][:], dtype=torch.int64),
                    segment_ids(ids, tokenizer.sep_token_id) if segments else None)
 
 
@@ -516,8 +530,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
                                   context=context)
         label2id = model.config.label2id
-        fitted = fit(model, encode(parts["train"], tokenizer, label2id, max_length, segments),
-                     encode(parts["val"], tokenizer, label2id, max_length, segments), labels, cfg)
+        fitted = fit(model, encode(parts["train"], tokenizer, label2id, max_length, segments, "train"),
+                     encode(parts["val"], tokenizer, label2id, max_length, segments, "val"), labels, cfg)
         test_score = score(parts["test"]["label"].tolist(),
                            classifier.predict(parts["test"]["text"].tolist(), _contexts(parts["test"])), labels)
         val_score = score(parts["val"]["label"].tolist(),
@@ -525,7 +539,9 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         baseline, baseline_pipe = train_baseline(normalised["train"], normalised["test"], labels, cfg.baseline_c)
         majority = parts["train"]["label"].value_counts().idxmax()
         metrics = {
-            "data": str(source), "backbone": cfg.backbone, "normalised": normaliser is not None, "context": context,
+            "data": str(source), "provenance": read_provenance(source) if isinstance(source, (str, Path)) else None,
+            "split_protocol": data.attrs.get(SPLIT_PROTOCOL, "the table's split column"),
+            "backbone": cfg.backbone, "normalised": normaliser is not None, "context": context,
             "labels": labels, "vocab_size": len(tokenizer),
             "n_train": len(parts["train"]), "n_train_augmented": int(parts["train"]["augmented"].sum()),
             "n_val": len(parts["val"]), "n_test": len(parts["test"]),
@@ -545,6 +561,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
             (tmp / CONTEXT_FILE).write_text(json.dumps(context, indent=2) + "\n", encoding="utf-8")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
         (tmp / "baseline.json").write_text(json.dumps(baseline, indent=2) + "\n", encoding="utf-8")
+        (tmp / CARD_FILE).write_text(model_card(metrics), encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
                        f"DA test confusion (accuracy {test_score['accuracy']:.3f})")
     return TrainResult(metrics, classifier, baseline_pipe, normaliser)

@@ -21,6 +21,7 @@ from corpus_tools.core.tables import staged_dir
 from corpus_tools.corpus.anvil import AnvilMapping, load_anvil_mapping
 from corpus_tools.corpus.anvil_writer import render_anvil
 from corpus_tools.corpus.eaf_writer import render_eaf
+from corpus_tools.corpus.parse import SYNTH_REPORT
 from corpus_tools.corpus.synth.config import DEFAULT_SEED, PRESETS, SynthConfig, synth_config_from_dict
 from corpus_tools.corpus.synth.generate import check_inventory, generate_corpus
 from corpus_tools.corpus.synth.layout import session_document
@@ -57,7 +58,7 @@ def write_corpus(sessions: Sequence[Session], out_dir: str | Path, corpus: Corpu
             raise InputError("anvil config", str(exc)) from None
     else:
         payload = {f"{s.session_id}.eaf": render_eaf(session_document(s, corpus.tiers)) for s in sessions}
-    payload["synth_report.json"] = (json.dumps(report, indent=2, sort_keys=True) + "\n").encode("utf-8")
+    payload[SYNTH_REPORT] = (json.dumps(report, indent=2, sort_keys=True) + "\n").encode("utf-8")
     _install(payload, Path(out_dir))
     return report
 

@@ -1,0 +1,71 @@
+"""The model card (README.md) `train-da` writes into a DA classifier folder.
+
+Hugging Face tools show a model folder's README.md as its card; the YAML header names the
+library and the pipeline task. Every figure and fact comes from the folder's metrics.json
+values (`model_card(metrics)`), none is written here: labels, the training table and its
+provenance (`tables.PROVENANCE_KEY`: "synthetic" for a corpus made by `corpus-tools synth`,
+otherwise "unknown provenance"), sizes, the split protocol, test scores of the model, the TF-IDF
+baseline and the majority class, and how to use the folder.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: The model card's file name in a model folder.
+CARD_FILE = "README.md"
+
+
+def _provenance(metrics: dict[str, Any]) -> tuple[str, bool]:
+    """(the sentence saying where the training rows come from, whether they are synthetic)."""
+    provenance = metrics.get("provenance")
+    if not provenance:
+        return "Unknown provenance: the table records none.", False
+    kind, _, detail = provenance.partition(":")
+    if kind == "synthetic":
+        return (f"**Synthetic** (made by {detail.strip() or 'a generator'}): generated dialogue, not recorded "
+                "speech, so the scores below measure the generator's language, not real users'.", True)
+    return f"Provenance: {provenance}.", False
+
+
+def model_card(metrics: dict[str, Any]) -> str:
+    """The card's Markdown text for a folder whose metrics.json holds `metrics`."""
+    where, synthetic = _provenance(metrics)
+    labels = metrics["labels"]
+    majority = metrics["majority_class"]
+    context = metrics.get("context")
+    text = ("normalised by the tokenizer itself (lower-case; no punctuation, fillers, cut-off fragments or "
+            "repeated words; one spelling of backchannels), so raw transcripts can be passed as they are"
+            if metrics["normalised"] else "read as given (no normalisation)")
+    tags = ["- dialogue-act-classification"] + (["- synthetic-data"] if synthetic else [])
+    usage = ('classify({"text": utterance, "text_pair": previous_turn})  # "start" for a first turn'
+             if context else 'classify("Um, where is the red cup?")')
+    lines = [
+        "---", "library_name: transformers", "pipeline_tag: text-classification", "tags:", *tags, "---", "",
+        "# Dialogue-act classifier", "",
+        f"ALBERT sequence classifier (backbone `{metrics['backbone']}`) of {len(labels)} dialogue acts, trained "
+        "by `corpus-tools train-da`" + (" with the previous turn as a second segment" if context else "") + ".",
+        "", "## Training data", "",
+        f"- Table: `{metrics['data']}`. {where}",
+        f"- Rows: {metrics['n_train']} training (of which {metrics['n_train_augmented']} augmented copies), "
+        f"{metrics['n_val']} validation, {metrics['n_test']} test.",
+        f"- Split: {metrics['split_protocol']}.",
+        f"- Text: {text}.",
+        "", "## Labels", "", ", ".join(f"`{label}`" for label in labels),
+        "", f"## Evaluation (test split, {metrics['n_test']} rows)", "",
+        "| model | accuracy | macro-F1 |", "|---|---|---|",
+        f"| this model | {metrics['accuracy']:.3f} | {metrics['macro_f1']:.3f} |",
+        f"| TF-IDF + logistic regression baseline | {metrics['baseline']['accuracy']:.3f} | "
+        f"{metrics['baseline']['macro_f1']:.3f} |",
+        f"| majority class (`{majority['label']}`) | {majority['accuracy']:.3f} | |",
+        "", f"Validation: accuracy {metrics['val']['accuracy']:.3f}, macro-F1 {metrics['val']['macro_f1']:.3f} "
+        f"(best of the validations, step {metrics['best_step']} of {metrics['steps']}).",
+        "", "## Use", "", "```python", "from transformers import pipeline",
+        'classify = pipeline("text-classification", model="path/to/this/folder")', usage, "```", "",
+        "Load the tokenizer with `AutoTokenizer` (the folder's own class); `AlbertTokenizer` would rebuild its "
+        "normaliser and drop this one. `corpus-tools predict-da` gives the same labels.",
+        "", "Intended use: research on the Find-task interaction manager of corpus-tools, on English "
+        "utterances of that task and label set" + (" (test figures from synthetic data)" if synthetic else "")
+        + ". Not for other domains or languages, nor for decisions about people.", "",
+    ]
+    return "\n".join(lines)

@@ -8,12 +8,14 @@ as it does under Snakemake.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import json
 import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -21,6 +23,12 @@ from typing import IO
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+
+#: `datasets`' cache (train-da's table copies and tokenised splits) in a folder of this test
+#: session, not the user's, for in-process stages and subprocesses alike (set before any import).
+_DATASETS_CACHE = tempfile.mkdtemp(prefix="corpus-tools-tests-datasets-")
+os.environ.setdefault("HF_DATASETS_CACHE", _DATASETS_CACHE)
+atexit.register(shutil.rmtree, _DATASETS_CACHE, ignore_errors=True)
 FIXTURE_RAW = REPO / "data" / "raw" / "fixture"
 TABLE_NAMES = ("sessions", "tasks", "moves", "da_examples")
 

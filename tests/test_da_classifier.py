@@ -23,6 +23,7 @@ from corpus_tools.corpus.parse import parse_corpus
 from corpus_tools.corpus.split import split_examples
 from corpus_tools.perception.augment import AugmentConfig, augment_examples
 from corpus_tools.perception.classifier import DAClassifier
+from corpus_tools.perception.model_card import CARD_FILE
 from corpus_tools.perception.textnorm import (
     NORM_FILE,
     NORM_KEY,
@@ -106,7 +107,8 @@ def test_learns_beyond_the_majority_class(trained) -> None:
 def test_output_folder(trained) -> None:
     names = {p.name for p in trained.iterdir()}
     assert {"model.safetensors", "config.json", "tokenizer.json", "metrics.json", "baseline.json",
-            "confusion_matrix.png", NORM_FILE} <= names
+            "confusion_matrix.png", CARD_FILE} <= names
+    assert NORM_FILE not in names   # the normaliser is in tokenizer.json
     assert not any(n.endswith((".bin", ".pt", ".pkl")) for n in names)
     config = json.loads((trained / "config.json").read_text())
     assert sorted(config["label2id"]) == sorted(KEYWORDS)
@@ -144,7 +146,8 @@ def test_round_trip_and_determinism(tmp_path) -> None:
     assert first.metrics["history"] == again.metrics["history"]
     raw = train_da(table, tmp_path / "raw", dataclasses.replace(cfg, normalise=False))
     assert not (tmp_path / "raw" / NORM_FILE).exists() and not raw.metrics["normalised"]
-    assert DAClassifier.load(tmp_path / "raw").normaliser is None
+    assert raw.normaliser is None and first.normaliser is not None
+    assert DAClassifier.load(tmp_path / "raw").tokenizer.backend_tokenizer.normalizer.normalize_str("Um, OK.") == "um, ok."
 
 
 def test_length_bucketed_batches_cover_every_row_once_with_little_padding() -> None:
@@ -221,7 +224,8 @@ def test_normaliser_settings_round_trip_and_bad_files(tmp_path) -> None:
     loaded = TextNormaliser.load(tmp_path)
     assert loaded.config == custom.config and loaded("Um, the the cup") == "um the the cup"
     assert TextNormaliser.load(tmp_path / "missing") is None
-    for bad in ('{"other": {}}', f'{{"{NORM_KEY}": {{"shout": true}}}}', f'{{"{NORM_KEY}": 3}}', "not json"):
+    chained = f'{{"{NORM_KEY}": {{"variants": {{"ok": "okay", "okay": "fine"}}}}}}'   # one pass maps ok -> okay
+    for bad in ('{"other": {}}', f'{{"{NORM_KEY}": {{"shout": true}}}}', f'{{"{NORM_KEY}": 3}}', "not json", chained):
         (tmp_path / NORM_FILE).write_text(bad, encoding="utf-8")
         with pytest.raises(InputError, match=NORM_FILE):
             TextNormaliser.load(tmp_path)
@@ -237,11 +241,10 @@ def test_predict_cache_and_batches(trained) -> None:
     assert cached.predict_proba([]).shape == (0, 6)
 
 
-def test_predict_applies_the_stored_normaliser(trained, tmp_path, capsys) -> None:
-    saved = json.loads((trained / NORM_FILE).read_text())
-    assert list(saved) == [NORM_KEY] and TextNormConfig.from_dict(saved[NORM_KEY]) == TextNormConfig()
+def test_predict_normalises_in_the_tokenizer(trained, tmp_path, capsys) -> None:
     clf = DAClassifier.load(trained, cache_size=0)
-    assert clf.normaliser is not None and json.loads((trained / "metrics.json").read_text())["normalised"]
+    assert json.loads((trained / "metrics.json").read_text())["normalised"] and not (trained / NORM_FILE).exists()
+    assert clf.tokenizer.backend_tokenizer.normalizer.normalize_str("Uh-huh, OK.") == normalise("Uh-huh, OK.")
     np.testing.assert_array_equal(clf.predict_proba(["Where is the, uh, RED cup?", "Um, yes."]),
                                   clf.predict_proba(["where is the red cup", "yes"]))
     broken = tmp_path / "broken"
@@ -293,8 +296,10 @@ def _bad_tables(tmp: Path) -> dict[str, tuple[Path, str]]:
     csv("augmented_held_out", good.assign(split=splits, augmented=splits == "test"), "augmented rows outside")
     (tmp / "garbage.parquet").write_bytes(b"not parquet at all")
     cases["unreadable"] = (tmp / "garbage.parquet", "unreadable parquet")
-    (tmp / "table.json").write_text("{}")
-    cases["not_a_table"] = (tmp / "table.json", "not a Parquet or CSV")
+    (tmp / "table.txt").write_text("{}")
+    cases["not_a_table"] = (tmp / "table.txt", "not a Parquet, CSV or JSON")
+    (tmp / "table.json").write_text("{not json")
+    cases["unreadable_json"] = (tmp / "table.json", "unreadable json")
     cases["missing_file"] = (tmp / "nope.csv", "table not found")
     return cases
 

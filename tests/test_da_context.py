@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from transformers import pipeline
 
 from corpus_tools.cli import main
 from corpus_tools.core.errors import InputError
@@ -78,6 +79,11 @@ def test_context_model_beats_the_utterance_only_model(tmp_path: Path, capsys: py
         "reply-y", "acknowledge"]
     with pytest.raises(ValueError):
         DAClassifier.load(tmp_path / "alone").predict(["okay"], ["other is it this one"])
+    # transformers' own pipeline on the folder: the tokenizer marks the second segment itself
+    pairs = [{"text": "Okay.", "text_pair": "other Is it this one?"},
+             {"text": "okay", "text_pair": "other let me look in the drawer"}]
+    assert [r["label"] for r in pipeline("text-classification", model=str(tmp_path / "ctx"))(pairs)] == [
+        "reply-y", "acknowledge"]
     # the previous turn reaches the model as token type 1; a folder written before segment ids
     # (no "segment_ids" in context.json) is read without them
     pair = (["okay"], ["other is it this one"])

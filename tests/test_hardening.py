@@ -42,7 +42,7 @@ from corpus_tools.corpus.parse import TABLES, parse_corpus, write_tables
 from corpus_tools.evaluation.chat import Perceiver, chat, parse_goal
 from corpus_tools.perception.classifier import DAClassifier
 from corpus_tools.perception.extractor import ActionExtractor, Lexicon
-from corpus_tools.perception.textnorm import NORM_FILE
+from corpus_tools.perception.textnorm import TextNormaliser
 from corpus_tools.perception.train_da import DATrainConfig, prepare_table, train_da
 from corpus_tools.policy.policies import CorpusExpert, RulePolicy
 from corpus_tools.policy.qnet import QNetConfig, QNetwork
@@ -139,7 +139,7 @@ def _qnet_folder(path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("damage", ["qnet folder", "other weights", "flipped weights", "no textnorm",
+@pytest.mark.parametrize("damage", ["qnet folder", "other weights", "flipped weights", "stray textnorm",
                                     "no tokenizer", "label count", "extra file"])
 def test_da_loader_refuses_foreign_damaged_or_incomplete_folders(da_model: Path, tmp_path: Path, damage: str,
                                                                  capsys: pytest.CaptureFixture[str]) -> None:
@@ -152,8 +152,8 @@ def test_da_loader_refuses_foreign_damaged_or_incomplete_folders(da_model: Path,
         shutil.copy(_qnet_folder(tmp_path / "q") / "model.safetensors", folder / "model.safetensors")
     elif damage == "flipped weights":
         _flip(folder / "model.safetensors")
-    elif damage == "no textnorm":
-        (folder / NORM_FILE).unlink()
+    elif damage == "stray textnorm":   # the normaliser is in tokenizer.json; a second one is not ours
+        TextNormaliser().save(folder)
     elif damage == "no tokenizer":
         (folder / "spiece.model").unlink()
         (folder / "tokenizer.json").unlink()
@@ -172,7 +172,8 @@ def test_da_loader_refuses_foreign_damaged_or_incomplete_folders(da_model: Path,
 
 def test_da_loader_accepts_the_folder_train_da_wrote(da_model: Path) -> None:
     clf = DAClassifier.load(da_model)
-    assert sorted(clf.labels) == sorted(WORDS) and clf.normaliser is not None
+    assert sorted(clf.labels) == sorted(WORDS)
+    assert clf.tokenizer.backend_tokenizer.normalizer.normalize_str("Um, OK.") == "okay"
 
 
 @pytest.mark.parametrize("damage", ["nan weight", "flipped weights", "da folder"])

@@ -108,6 +108,15 @@ def segment_ids(input_ids: torch.Tensor, sep_id: int) -> torch.Tensor:
     return (sep.cumsum(dim=1) - sep).clamp(max=1)
 
 
+def _steps(normalizer: normalizers.Normalizer | None) -> list[normalizers.Normalizer]:
+    """The normalisers a `tokenizers` normaliser applies in turn."""
+    if normalizer is None:
+        return []
+    if isinstance(normalizer, normalizers.Sequence):
+        return [step for i in range(len(normalizer)) for step in _steps(normalizer[i])]
+    return [normalizer]
+
+
 def hf_tokenizer(base: PreTrainedTokenizerBase, normaliser: TextNormaliser | None, max_length: int,
                  segments: bool = False) -> TokenizersBackend:
     """`base` as a generic `tokenizers`-backed tokenizer that normalises raw text itself.
@@ -121,10 +130,8 @@ def hf_tokenizer(base: PreTrainedTokenizerBase, normaliser: TextNormaliser | Non
     backend = Tokenizer.from_str(base.backend_tokenizer.to_str())
     backend.no_truncation()
     backend.no_padding()
-    if normaliser is not None:
-        own = backend.normalizer
-        backend.normalizer = normaliser.normalizer if own is None else normalizers.Sequence([normaliser.normalizer,
-                                                                                            own])
+    if normaliser is not None:   # one flat sequence: loaders look for a SentencePiece charsmap at its top level
+        backend.normalizer = normalizers.Sequence(_steps(normaliser.normalizer) + _steps(backend.normalizer))
     names = ["input_ids", "token_type_ids", "attention_mask"] if segments else ["input_ids", "attention_mask"]
     special = {name: str(getattr(base, name)) for name in SPECIAL_TOKENS if getattr(base, name, None) is not None}
     return TokenizersBackend(tokenizer_object=backend, model_input_names=names, model_max_length=max_length, **special)
@@ -220,6 +227,8 @@ class DAClassifier:
                                  max_length=self.max_length, return_tensors="pt")
             if self.context is not None and self.context.get("segment_ids"):
                 enc["token_type_ids"] = segment_ids(enc["input_ids"], self.tokenizer.sep_token_id)
+            else:   # context.json decides: a model trained without segment ids gets none
+                enc.pop("token_type_ids", None)
             logits = self.model(**enc).logits
             out[idx] = torch.softmax(logits, dim=-1).numpy()
         return out

@@ -72,12 +72,17 @@ def read_text_table(path: str | Path) -> pd.DataFrame:
     if builder is None:
         raise InputError(path, f"not a Parquet, CSV or JSON table (suffix {path.suffix or 'missing'})")
     options: dict[str, Any] = {}
-    try:
+    try:   # datasets refuses a table without rows: such a table is returned as read here
         if builder == "parquet":
-            tables.read_table(path)  # page checksums and the content hash, which datasets does not check
+            table = tables.read_table(path)  # page checksums and the content hash, which datasets does not check
+            if table.num_rows == 0:
+                return table.to_pandas()
         elif builder == "csv":
-            header = pd.read_csv(path, nrows=0).columns
-            options = {**CSV_OPTIONS, "features": datasets.Features({c: datasets.Value("string") for c in header})}
+            head = pd.read_csv(path, nrows=1, dtype=str)
+            if head.empty:
+                return head
+            options = {**CSV_OPTIONS,
+                       "features": datasets.Features({c: datasets.Value("string") for c in head.columns})}
         with _quiet():
             data = datasets.load_dataset(builder, data_files=str(path), split="train", cache_dir=str(cache_dir()),
                                          **options)

@@ -156,7 +156,7 @@ def accuracy(gold: pd.Series, pred: list[str]) -> float:
 
 def robustness(result: TrainResult, asr: pd.DataFrame) -> dict[str, float]:
     """ASR-like accuracy of the trained ALBERT model and of its TF-IDF baseline (same normalisation)."""
-    norm = result.classifier.normaliser or (lambda t: t)
+    norm = result.normaliser or (lambda t: t)
     return {"albert": accuracy(asr["label"], result.classifier.predict(asr["text"].tolist())),
             "tfidf": accuracy(asr["label"], result.baseline.predict([norm(t) for t in asr["text"]]).tolist())}
 

@@ -104,7 +104,7 @@ def main() -> int:
                              "tfidf_lr_test_accuracy": run.metrics["baseline"]["accuracy"],
                              "asr_like_accuracy": float((np.asarray(pred) == asr["label"].to_numpy())[known].mean()),
                              "wall_time_s": run.metrics["wall_time_s"], "epochs": run.metrics["epochs"]}
-            norm = run.classifier.normaliser
+            norm = run.normaliser
             if ood:
                 test = ood[name]
                 pred = run.classifier.predict(test["text"].tolist(), test["context"].tolist() if context else None)

@@ -256,13 +256,14 @@ def test_augmentation_touches_training_rows_only(split_df) -> None:
 
 
 def test_augment_cli_with_config(tmp_path, split_df) -> None:
-    tables.write_df(split_df, "da_examples", tmp_path / "split.parquet")
+    tables.write_df(split_df, "da_examples", tmp_path / "split.parquet", provenance="synthetic: a test")
     (tmp_path / "cfg.yaml").write_text("augment:\n  copies: 2\n  swap: {p: 0.9}\n", encoding="utf-8")
     (tmp_path / "bad.yaml").write_text("augment:\n  copies: 2\n  shout: 1\n", encoding="utf-8")
     base = ["augment", "--data", str(tmp_path / "split.parquet"), "--seed", "1"]
     assert main(base + ["--out", str(tmp_path / "aug.parquet"), "--config", str(tmp_path / "cfg.yaml")]) == 0
     out = tables.read_df(tmp_path / "aug.parquet", "da_examples")
     assert out["augmented"].sum() > 0.8 * (split_df["split"] == "train").sum()
+    assert tables.read_provenance(tmp_path / "aug.parquet") == "synthetic: a test"   # carried over
     assert main(base + ["--out", str(tmp_path / "bad.parquet"), "--config", str(tmp_path / "bad.yaml")]) == 2
     assert not (tmp_path / "bad.parquet").exists()
     assert main(["augment", "--data", str(tmp_path / "aug.parquet"), "--out", str(tmp_path / "again.parquet")]) == 2

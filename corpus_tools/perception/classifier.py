@@ -37,7 +37,7 @@ from transformers import (  # noqa: E402
 
 from corpus_tools.core import tables  # noqa: E402
 from corpus_tools.core.errors import InputError, terminal_safe  # noqa: E402
-from corpus_tools.perception.hf_data import read_text_table  # noqa: E402,F401 (predict-da's reader, re-exported)
+from corpus_tools.perception.hf_data import read_text_table  # noqa: E402  (predict-da's reader)
 from corpus_tools.perception.textnorm import NORM_FILE, TextNormaliser  # noqa: E402
 
 log = logging.getLogger(__name__)

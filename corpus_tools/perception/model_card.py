@@ -22,50 +22,47 @@ def _provenance(metrics: dict[str, Any]) -> tuple[str, bool]:
     if not provenance:
         return "Unknown provenance: the table records none.", False
     kind, _, detail = provenance.partition(":")
-    if kind == "synthetic":
-        return (f"**Synthetic** (made by {detail.strip() or 'a generator'}): generated dialogue, not recorded "
-                "speech, so the scores below measure the generator's language, not real users'.", True)
-    return f"Provenance: {provenance}.", False
+    if kind != "synthetic":
+        return f"Provenance: {provenance}.", False
+    return (f"**Synthetic** (made by {detail.strip() or 'a generator'}): generated dialogue, not recorded speech, "
+            "so the scores below measure the generator's language, not real users'."), True
 
 
 def model_card(metrics: dict[str, Any]) -> str:
     """The card's Markdown text for a folder whose metrics.json holds `metrics`."""
     where, synthetic = _provenance(metrics)
-    labels = metrics["labels"]
-    majority = metrics["majority_class"]
-    context = metrics.get("context")
+    labels, majority, base, val = metrics["labels"], metrics["majority_class"], metrics["baseline"], metrics["val"]
+    context = " with the previous turn as a second segment" if metrics.get("context") else ""
     text = ("normalised by the tokenizer itself (lower-case; no punctuation, fillers, cut-off fragments or "
             "repeated words; one spelling of backchannels), so raw transcripts can be passed as they are"
             if metrics["normalised"] else "read as given (no normalisation)")
-    tags = ["- dialogue-act-classification"] + (["- synthetic-data"] if synthetic else [])
     usage = ('classify({"text": utterance, "text_pair": previous_turn})  # "start" for a first turn'
              if context else 'classify("Um, where is the red cup?")')
-    lines = [
-        "---", "library_name: transformers", "pipeline_tag: text-classification", "tags:", *tags, "---", "",
+    rows = (f"{metrics['n_train']} training (of which {metrics['n_train_augmented']} augmented copies), "
+            f"{metrics['n_val']} validation, {metrics['n_test']} test")
+    validation = (f"Validation: accuracy {val['accuracy']:.3f}, macro-F1 {val['macro_f1']:.3f} (best of the "
+                  f"validations, step {metrics['best_step']} of {metrics['steps']}).")
+    tokenizer = ("Load the tokenizer with `AutoTokenizer` (the folder's own class); `AlbertTokenizer` would rebuild "
+                 "its normaliser and drop this one. `corpus-tools predict-da` gives the same labels.")
+    use = ("Intended use: research on the Find-task interaction manager of corpus-tools, on English utterances of "
+           "that task and label set" + (" (test figures from synthetic data)" if synthetic else "")
+           + ". Not for other domains or languages, nor for decisions about people.")
+    return "\n".join([
+        "---", "library_name: transformers", "pipeline_tag: text-classification", "tags:",
+        "- dialogue-act-classification", *(["- synthetic-data"] if synthetic else []), "---", "",
         "# Dialogue-act classifier", "",
-        f"ALBERT sequence classifier (backbone `{metrics['backbone']}`) of {len(labels)} dialogue acts, trained "
-        "by `corpus-tools train-da`" + (" with the previous turn as a second segment" if context else "") + ".",
-        "", "## Training data", "",
-        f"- Table: `{metrics['data']}`. {where}",
-        f"- Rows: {metrics['n_train']} training (of which {metrics['n_train_augmented']} augmented copies), "
-        f"{metrics['n_val']} validation, {metrics['n_test']} test.",
-        f"- Split: {metrics['split_protocol']}.",
-        f"- Text: {text}.",
-        "", "## Labels", "", ", ".join(f"`{label}`" for label in labels),
-        "", f"## Evaluation (test split, {metrics['n_test']} rows)", "",
+        (f"ALBERT sequence classifier (backbone `{metrics['backbone']}`) of {len(labels)} dialogue acts, "
+         f"trained by `corpus-tools train-da`{context}."), "",
+        "## Training data", "",
+        f"- Table: `{metrics['data']}`. {where}", f"- Rows: {rows}.",
+        f"- Split: {metrics['split_protocol']}.", f"- Text: {text}.", "",
+        "## Labels", "", ", ".join(f"`{label}`" for label in labels), "",
+        f"## Evaluation (test split, {metrics['n_test']} rows)", "",
         "| model | accuracy | macro-F1 |", "|---|---|---|",
         f"| this model | {metrics['accuracy']:.3f} | {metrics['macro_f1']:.3f} |",
-        f"| TF-IDF + logistic regression baseline | {metrics['baseline']['accuracy']:.3f} | "
-        f"{metrics['baseline']['macro_f1']:.3f} |",
-        f"| majority class (`{majority['label']}`) | {majority['accuracy']:.3f} | |",
-        "", f"Validation: accuracy {metrics['val']['accuracy']:.3f}, macro-F1 {metrics['val']['macro_f1']:.3f} "
-        f"(best of the validations, step {metrics['best_step']} of {metrics['steps']}).",
-        "", "## Use", "", "```python", "from transformers import pipeline",
+        f"| TF-IDF + logistic regression baseline | {base['accuracy']:.3f} | {base['macro_f1']:.3f} |",
+        f"| majority class (`{majority['label']}`) | {majority['accuracy']:.3f} | |", "", validation, "",
+        "## Use", "", "```python", "from transformers import pipeline",
         'classify = pipeline("text-classification", model="path/to/this/folder")', usage, "```", "",
-        "Load the tokenizer with `AutoTokenizer` (the folder's own class); `AlbertTokenizer` would rebuild its "
-        "normaliser and drop this one. `corpus-tools predict-da` gives the same labels.",
-        "", "Intended use: research on the Find-task interaction manager of corpus-tools, on English "
-        "utterances of that task and label set" + (" (test figures from synthetic data)" if synthetic else "")
-        + ". Not for other domains or languages, nor for decisions about people.", "",
-    ]
-    return "\n".join(lines)
+        tokenizer, "", use, "",
+    ])

@@ -1,8 +1,9 @@
 """Classify utterances with a DA classifier folder written by `train-da`.
 
 `DAClassifier.load` accepts only a complete, checksummed `train-da` folder (safetensors weights
-that fit the configured model, a bijective label map, its normaliser), else one InputError; texts
-are normalised as in training and, for a context-trained folder, read with their previous turn.
+that fit the configured model, a bijective label map), else one InputError; texts go to the
+tokenizer as given (its normaliser is the training one) and, for a context-trained folder, with
+their previous turn.
 `predict-da` prints `label<TAB>text` lines (terminal-safe) or writes the --input table with
 `pred_label` and `pred_prob` to --out. Details: docs/ARCHITECTURE.md, "The DA classifier".
 """

@@ -3,8 +3,9 @@
 `normalise` maps the training texts and the texts to classify onto one recogniser-like form
 (lower-case, one backchannel spelling, no fragments, punctuation or filled pauses, one spelling
 variant, no immediate repetitions), so a classifier never learns cues such as "?" that speech
-recogniser output lacks. `train-da` stores the `TextNormConfig` in the model folder's
-`textnorm.json` and `DAClassifier.load` reads it back. The steps, in order: docs/ARCHITECTURE.md,
+recogniser output lacks. The steps are one `tokenizers` normaliser that `train-da` saves inside
+the model folder's tokenizer, so `transformers.pipeline` on raw text normalises as `predict-da` does
+(an older folder's `textnorm.json` is put into its tokenizer on loading). The steps, in order: docs/ARCHITECTURE.md,
 "Text normalisation and augmentation".
 """
 

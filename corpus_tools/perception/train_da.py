@@ -1,8 +1,9 @@
 """Train the ALBERT dialogue-act classifier on any (text, label) table.
 
-Input: a Parquet or CSV table with a text and a label column and optionally a split column
-(without one, an 80/10/10 split stratified by label); --dialogue-col and --order-col make the
-classifier read each utterance with its previous turn. Texts are normalised to an ASR-like form.
+Input: a Parquet, CSV or JSON table (read through `datasets`) with a text and a label column and
+optionally a split column (without one, an 80/10/10 split stratified by label); --dialogue-col and
+--order-col make the classifier read each utterance with its previous turn. Texts are normalised to
+an ASR-like form by the tokenizer's own normaliser; the folder gets a model card (README.md).
 The default `tiny` backbone is trained from scratch for a CPU, a local pretrained ALBERT may be
 named instead, and the model hub is never contacted. Same table, config and seed: byte-identical
 folder. Refusals, training and outputs: docs/ARCHITECTURE.md, "The DA classifier".

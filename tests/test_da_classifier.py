@@ -259,7 +259,9 @@ def test_predict_normalises_in_the_tokenizer(trained, tmp_path, capsys) -> None:
 def test_predict_cli(trained, tmp_path, capsys) -> None:
     assert main(["predict-da", str(trained), "where is the blue ball", "yes"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert [line.split("\t") for line in lines] == [["query-w", "where is the blue ball"], ["reply-y", "yes"]]
+    rows = [line.split("\t") for line in lines]
+    assert [(r[0], r[2]) for r in rows] == [("query-w", "where is the blue ball"), ("reply-y", "yes")]
+    assert all(0 < float(r[1]) <= 1 for r in rows)     # the calibrated probability of the label
     assert main(["predict-da", str(trained), "--input", str(ASR_CSV), "--out", str(tmp_path / "pred.parquet")]) == 0
     pred = pd.read_parquet(tmp_path / "pred.parquet")
     assert len(pred) == len(pd.read_csv(ASR_CSV)) and set(pred["pred_label"]) <= set(KEYWORDS)

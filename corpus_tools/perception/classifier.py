@@ -4,8 +4,9 @@
 that fit the configured model, a bijective label map), else one InputError; texts go to the
 tokenizer as given (its normaliser is the training one) and, for a context-trained folder, with
 their previous turn.
-`predict-da` prints `label<TAB>text` lines (terminal-safe) or writes the --input table with
-`pred_label` and `pred_prob` to --out. Details: docs/ARCHITECTURE.md, "The DA classifier".
+Probabilities are temperature-scaled by the temperature train-da fitted on validation (metrics.json
+"calibration"; 1 for a folder without one). `predict-da` prints `label<TAB>probability<TAB>text`
+lines (terminal-safe) or writes the --input table with `pred_label` and `pred_prob` to --out. Details: docs/ARCHITECTURE.md, "The DA classifier".
 """
 
 from __future__ import annotations
@@ -29,9 +30,11 @@ from safetensors import SafetensorError  # noqa: E402
 from safetensors.torch import load_file  # noqa: E402
 from tokenizers import Tokenizer, normalizers  # noqa: E402
 from transformers import (  # noqa: E402
-    AlbertConfig,
-    AlbertForSequenceClassification,
+    AutoConfig,
+    AutoModelForSequenceClassification,
     AutoTokenizer,
+    PretrainedConfig,
+    PreTrainedModel,
     PreTrainedTokenizerBase,
     TokenizersBackend,
 )
@@ -51,7 +54,7 @@ MODEL_FILES = (WEIGHTS_FILE, "config.json", "tokenizer.json", "tokenizer_config.
 SPECIAL_TOKENS = ("bos_token", "eos_token", "unk_token", "sep_token", "pad_token", "cls_token", "mask_token")
 
 
-def _check_labels(path: Path, config: AlbertConfig) -> tuple[str, ...]:
+def _check_labels(path: Path, config: PretrainedConfig) -> tuple[str, ...]:
     """id2label must cover 0..n-1 with distinct labels, agree with label2id and num_labels."""
     id2label = {int(k): v for k, v in config.id2label.items()}
     labels = tuple(id2label.get(i) for i in range(len(id2label)))
@@ -103,7 +106,7 @@ def context_strings(df: pd.DataFrame, dialogue_col: str, order_col: str, text_co
 
 
 def segment_ids(input_ids: torch.Tensor, sep_id: int) -> torch.Tensor:
-    """ALBERT's token type ids of a batch of "[CLS] utterance [SEP] context [SEP]" rows: 1 for every
+    """The token type ids (ALBERT's, BERT's) of a batch of "[CLS] utterance [SEP] context [SEP]" rows: 1 for every
     position after the first [SEP] (the previous turn), 0 before it. The tokenizer returns none."""
     sep = input_ids.eq(sep_id).long()
     return (sep.cumsum(dim=1) - sep).clamp(max=1)
@@ -153,13 +156,16 @@ class DAClassifier:
     """A sequence-classification model and its tokenizer, with batching and a per-string LRU cache.
 
     Texts go to the tokenizer as given: a model trained on normalised text has the normaliser in
-    its tokenizer (`hf_tokenizer`).
+    its tokenizer (`hf_tokenizer`). Probabilities are softmax(logits / temperature): the calibrated
+    ones of a folder whose metrics.json holds a fitted temperature.
     """
 
-    def __init__(self, model: AlbertForSequenceClassification, tokenizer: PreTrainedTokenizerBase,
+    def __init__(self, model: PreTrainedModel, tokenizer: PreTrainedTokenizerBase,
                  max_length: int = 64, batch_size: int = 64, cache_size: int = 4096,
-                 context: dict[str, str | None] | None = None) -> None:
+                 context: dict[str, str | None] | None = None, temperature: float = 1.0) -> None:
         self.model = model.eval()
+        #: divides the logits before the softmax (temperature scaling; the predicted label is unchanged)
+        self.temperature = temperature
         #: the `context_strings` columns the model was trained with; None for an utterance-only model
         self.context = context
         self.tokenizer = tokenizer
@@ -185,16 +191,20 @@ class DAClassifier:
         if threads is not None:
             torch.set_num_threads(threads)
         try:
-            config = AlbertConfig.from_pretrained(path, local_files_only=True)
+            config = AutoConfig.from_pretrained(path, local_files_only=True)
             _check_labels(path, config)
             state = load_file(str(path / WEIGHTS_FILE))
-            model = AlbertForSequenceClassification(config)
+            model = AutoModelForSequenceClassification.from_config(config)
             tables.check_state_dict(path / WEIGHTS_FILE, state, model.state_dict())
             model.load_state_dict(state, strict=True)
             tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True)
-            trained_normalised = json.loads((path / "metrics.json").read_text(encoding="utf-8")).get("normalised")
+            metrics = json.loads((path / "metrics.json").read_text(encoding="utf-8"))
+            trained_normalised = metrics.get("normalised")
+            temperature = float((metrics.get("calibration") or {}).get("temperature", 1.0))
         except (OSError, ValueError, TypeError, KeyError, RuntimeError, SafetensorError) as exc:
             raise InputError(path, f"cannot load the classifier ({exc.__class__.__name__}: {exc})") from None
+        if not (np.isfinite(temperature) and temperature > 0):
+            raise InputError(path / "metrics.json", f"calibration temperature {temperature} is not a positive number")
         if len(tokenizer) > config.vocab_size:
             raise InputError(path, f"tokenizer of {len(tokenizer)} entries exceeds the model's vocabulary "
                                    f"({config.vocab_size}): tokenizer and weights do not belong together")
@@ -212,11 +222,11 @@ class DAClassifier:
         context_file = path / CONTEXT_FILE
         context = json.loads(context_file.read_text(encoding="utf-8")) if context_file.is_file() else None
         return cls(model.eval(), tokenizer, max_length=max_length, batch_size=batch_size, cache_size=cache_size,
-                   context=context)
+                   context=context, temperature=temperature)
 
     @torch.inference_mode()
-    def _compute(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> np.ndarray:
-        """Class probabilities, batched over texts sorted by length (less padding); contexts as segment 2."""
+    def logits(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> np.ndarray:
+        """Raw (unscaled) logits, batched over texts sorted by length (less padding); contexts as segment 2."""
         texts = list(texts)
         pairs = None if contexts is None else list(contexts)
         order = np.argsort([len(t) for t in texts], kind="stable")
@@ -230,12 +240,15 @@ class DAClassifier:
                 enc["token_type_ids"] = segment_ids(enc["input_ids"], self.tokenizer.sep_token_id)
             else:   # context.json decides: a model trained without segment ids gets none
                 enc.pop("token_type_ids", None)
-            logits = self.model(**enc).logits
-            out[idx] = torch.softmax(logits, dim=-1).numpy()
+            out[idx] = self.model(**enc).logits.float().numpy()
         return out
 
+    def _compute(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> np.ndarray:
+        """Calibrated class probabilities: softmax(logits / temperature)."""
+        return torch.softmax(torch.from_numpy(self.logits(texts, contexts)) / self.temperature, dim=-1).numpy()
+
     def predict_proba(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> np.ndarray:
-        """(n_texts, n_labels) probabilities, columns in `self.labels` order.
+        """(n_texts, n_labels) calibrated probabilities, columns in `self.labels` order.
 
         A context-aware model takes one context per text (`context_strings`; "start" when none is
         known); an utterance-only model refuses contexts.
@@ -284,8 +297,9 @@ def run(args: argparse.Namespace) -> int:
     elif args.out is not None:
         raise InputError(args.out, "--out needs --input")
     clf = DAClassifier.load(args.model_dir, batch_size=args.batch_size)
-    for label, text in zip(clf.predict(args.texts), args.texts):
-        print(f"{label}\t{terminal_safe(text)}")
+    proba = clf.predict_proba(args.texts)
+    for row, text in zip(proba, args.texts):
+        print(f"{clf.labels[int(row.argmax())]}\t{row.max():.3f}\t{terminal_safe(text)}")
     if df is not None:
         column = df[args.text_col]
         usable = column.map(lambda t: isinstance(t, str) and bool(t.strip())).to_numpy(bool)
@@ -308,8 +322,8 @@ def run(args: argparse.Namespace) -> int:
         if args.out is not None:
             write_text_table(df.assign(pred_label=labels, pred_prob=probs), args.out)
         else:
-            for label, text in zip(labels, texts):
-                print(f"{label or '-'}\t{terminal_safe(text)}")
+            for label, prob, text in zip(labels, probs, texts):
+                print(f"{label or '-'}\t{'-' if np.isnan(prob) else f'{prob:.3f}'}\t{terminal_safe(text)}")
     n = len(args.texts) + (0 if df is None else len(df))
     log.info("classified %d utterances%s", n, f" -> {args.out}" if args.out else "")
     return 0

@@ -112,7 +112,8 @@ class DATrainConfig(TrainerSettings):
     #: learning rate of AdamW: the default suits `tiny`; use about 3e-5 for a pretrained backbone
     lr: float = 2e-3
     batch_size: int = 32
-    #: `tiny` (random init, sized by the fields below) or a local folder with a pretrained ALBERT
+    #: `tiny` (random init, sized by the fields below), `minilm` (the hash-checked all-MiniLM-L6-v2 snapshot of
+    #: the `pretrained` extra) or a local folder with any pretrained Hugging Face encoder (ALBERT, BERT, ...)
     backbone: str = TINY
     #: train and predict on ASR-like normalised text (`textnorm.TextNormConfig` defaults)
     normalise: bool = True
@@ -163,11 +164,19 @@ class DATrainConfig(TrainerSettings):
     eval_batch_size: int = 256
     #: torch threads
     threads: int = 1
+    #: equal-width confidence bins of the expected calibration error (ECE) in metrics.json
+    ece_bins: int = 15
+    #: inner edges of the confidence buckets of metrics.json's calibration table (share of rows and
+    #: accuracy per bucket, calibrated confidence of the test rows)
+    confidence_edges: tuple[float, ...] = (0.5, 0.7, 0.9)
 
     def __post_init__(self) -> None:
         self.check(("embedding_size", "hidden_size", "num_layers", "num_heads", "intermediate_size", "max_length",
-                    "vocab_size", "epochs", "max_steps", "sort_window", "eval_every", "eval_batch_size", "threads"),
-                   warmup_ratio=0 <= self.warmup_ratio < 1, patience=self.patience >= 0)
+                    "vocab_size", "epochs", "max_steps", "sort_window", "eval_every", "eval_batch_size", "threads",
+                    "ece_bins"),
+                   warmup_ratio=0 <= self.warmup_ratio < 1, patience=self.patience >= 0,
+                   confidence_edges=list(self.confidence_edges) == sorted(set(self.confidence_edges))
+                   and all(0 < e < 1 for e in self.confidence_edges))
 
 
 def train_da_inputs(parser: argparse.ArgumentParser) -> None:

@@ -4,8 +4,10 @@ Input: a Parquet, CSV or JSON table (read through `datasets`) with a text and a 
 optionally a split column (without one, an 80/10/10 split stratified by label); --dialogue-col and
 --order-col make the classifier read each utterance with its previous turn. Texts are normalised to
 an ASR-like form by the tokenizer's own normaliser; the folder gets a model card (README.md).
-The default `tiny` backbone is trained from scratch for a CPU, a local pretrained ALBERT may be
-named instead, and the model hub is never contacted. Same table, config and seed: byte-identical
+The default `tiny` backbone is trained from scratch for a CPU; `minilm` (the hash-checked
+all-MiniLM-L6-v2 snapshot, `pretrained.py`) or any local Hugging Face encoder folder is fine-tuned
+with a new head instead, and the model hub is never contacted. The probabilities are calibrated by
+a temperature fitted on the validation split (`calibration.py`). Same table, config and seed: byte-identical
 folder. Refusals, training and outputs: docs/ARCHITECTURE.md, "The DA classifier".
 """
 
@@ -43,6 +45,9 @@ from transformers import (  # noqa: E402
     AlbertConfig,
     AlbertForSequenceClassification,
     AlbertTokenizer,
+    AutoModelForSequenceClassification,
+    AutoTokenizer,
+    PreTrainedModel,
     PreTrainedTokenizerBase,
     get_linear_schedule_with_warmup,
     set_seed,
@@ -62,8 +67,10 @@ from corpus_tools.perception.classifier import (  # noqa: E402
     read_text_table,
     segment_ids,
 )
+from corpus_tools.perception.calibration import calibration_report, plot_reliability  # noqa: E402
 from corpus_tools.perception.hf_data import tokenise  # noqa: E402
 from corpus_tools.perception.model_card import CARD_FILE, model_card  # noqa: E402
+from corpus_tools.perception.pretrained import MINILM, minilm_folder  # noqa: E402
 from corpus_tools.perception.settings import TINY, DATrainConfig  # noqa: E402
 from corpus_tools.perception.textnorm import TextNormaliser  # noqa: E402
 
@@ -205,9 +212,12 @@ def _check_split(df: pd.DataFrame, source: object, split_col: str) -> None:
 # ---------------------------------------------------------------- backbone
 
 def check_backbone(backbone: str) -> Path | None:
-    """None for `tiny`, else the local folder (or cached model folder) of a pretrained ALBERT."""
+    """None for `tiny`, the checked snapshot folder for `minilm`, else the local folder (or cached
+    model folder) of a pretrained encoder."""
     if backbone == TINY:
         return None
+    if backbone == MINILM:
+        return minilm_folder()
     path = Path(backbone)
     if path.is_dir():
         return path
@@ -238,8 +248,11 @@ def train_sentencepiece(texts: list[str], folder: Path, vocab_size: int) -> Albe
 
 
 def build_model(cfg: DATrainConfig, backbone: Path | None, tokenizer_dir: Path, train_texts: list[str],
-                labels: list[str]) -> tuple[AlbertForSequenceClassification, AlbertTokenizer, int]:
-    """(model, tokenizer, max_length) for the backbone, with a fresh classification head."""
+                labels: list[str]) -> tuple[PreTrainedModel, PreTrainedTokenizerBase, int]:
+    """(model, tokenizer, max_length) for the backbone, with a fresh classification head.
+
+    A pretrained folder brings its own tokenizer (and its normaliser, which `hf_tokenizer` keeps
+    after ours) and its encoder weights; the head is new (transformers reports it as missing)."""
     label2id = {lab: i for i, lab in enumerate(labels)}
     id2label = dict(enumerate(labels))
     if backbone is None:
@@ -254,12 +267,14 @@ def build_model(cfg: DATrainConfig, backbone: Path | None, tokenizer_dir: Path, 
             num_labels=len(labels), label2id=label2id, id2label=id2label)
         return AlbertForSequenceClassification(config), tokenizer, cfg.max_length
     try:
-        tokenizer = AlbertTokenizer.from_pretrained(backbone, local_files_only=True)
-        model = AlbertForSequenceClassification.from_pretrained(
+        tokenizer = AutoTokenizer.from_pretrained(backbone, local_files_only=True)
+        model = AutoModelForSequenceClassification.from_pretrained(
             backbone, num_labels=len(labels), label2id=label2id, id2label=id2label,
             ignore_mismatched_sizes=True, local_files_only=True)
-    except (OSError, ValueError) as exc:
-        raise InputError(backbone, f"not a loadable ALBERT folder ({exc.__class__.__name__})") from None
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(backbone, f"not a loadable Hugging Face encoder folder ({exc.__class__.__name__})") from None
+    if tokenizer.sep_token_id is None or tokenizer.pad_token_id is None:
+        raise InputError(backbone, "its tokenizer has no [SEP] or padding token: cannot pair turns or batch")
     return model, tokenizer, min(cfg.max_length, model.config.max_position_embeddings)
 
 
@@ -402,7 +417,7 @@ def bucketed_batches(lengths: torch.Tensor, batch_size: int, window: int, genera
 
 
 @torch.inference_mode()
-def predict_encoded(model: AlbertForSequenceClassification, data: Encoded, batch_size: int) -> np.ndarray:
+def predict_encoded(model: PreTrainedModel, data: Encoded, batch_size: int) -> np.ndarray:
     """Predicted label ids of every row of `data`, in batches of similar length (eval mode is the caller's)."""
     order = torch.sort(data.lengths, stable=True).indices
     pred = torch.empty(len(order), dtype=torch.int64)
@@ -425,7 +440,7 @@ class FitResult:
     best_epoch: int
 
 
-def fit(model: AlbertForSequenceClassification, train: Encoded, val: Encoded, labels: list[str],
+def fit(model: PreTrainedModel, train: Encoded, val: Encoded, labels: list[str],
         cfg: DATrainConfig) -> FitResult:
     """AdamW + linear warm-up over a step budget; keeps the weights of the best validation score.
 
@@ -522,21 +537,26 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         raise InputError(source, "no training text holds a word of two or more letters (after normalisation): "
                                  "nothing to tokenise")
     labels = sorted(data["label"].unique())
-    segments = context is not None and cfg.segment_ids
-    if context is not None:
-        context = {**context, "segment_ids": segments}
     with staged_dir(out, STAGE) as tmp:
         model, base, max_length = build_model(cfg, backbone, tmp, normalised["train"]["text"].tolist(), labels)
+        # the previous turn gets token type 1 where the model has a second token type
+        segments = context is not None and cfg.segment_ids and getattr(model.config, "type_vocab_size", 1) > 1
+        if context is not None:
+            context = {**context, "segment_ids": segments}
         tokenizer = hf_tokenizer(base, normaliser, max_length, segments)
         classifier = DAClassifier(model, tokenizer, max_length, batch_size=cfg.eval_batch_size, cache_size=0,
                                   context=context)
         label2id = model.config.label2id
         fitted = fit(model, encode(parts["train"], tokenizer, label2id, max_length, segments, "train"),
                      encode(parts["val"], tokenizer, label2id, max_length, segments, "val"), labels, cfg)
-        test_score = score(parts["test"]["label"].tolist(),
-                           classifier.predict(parts["test"]["text"].tolist(), _contexts(parts["test"])), labels)
-        val_score = score(parts["val"]["label"].tolist(),
-                          classifier.predict(parts["val"]["text"].tolist(), _contexts(parts["val"])), labels)
+        label_ids = {name: np.array([label2id[lab] for lab in parts[name]["label"]]) for name in ("val", "test")}
+        logits = {name: classifier.logits(parts[name]["text"].tolist(), _contexts(parts[name]))
+                  for name in ("val", "test")}
+        test_score, val_score = (score(parts[name]["label"].tolist(), [labels[i] for i in logits[name].argmax(axis=1)],
+                                       labels) for name in ("test", "val"))
+        calibration = calibration_report(logits["val"], label_ids["val"], logits["test"], label_ids["test"],
+                                         cfg.ece_bins, cfg.confidence_edges)
+        classifier.temperature = calibration["temperature"]
         baseline, baseline_pipe = train_baseline(normalised["train"], normalised["test"], labels, cfg.baseline_c)
         majority = parts["train"]["label"].value_counts().idxmax()
         metrics = {
@@ -551,6 +571,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
             "wall_time_s": round(time.perf_counter() - start, 2),
             **test_score,
             "val": {k: val_score[k] for k in ("accuracy", "macro_f1")},
+            "calibration": calibration,
             "baseline": {k: baseline[k] for k in ("accuracy", "macro_f1")},
             "majority_class": {"label": majority,
                                "accuracy": float((parts["test"]["label"] == majority).mean())},
@@ -565,6 +586,8 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
         (tmp / CARD_FILE).write_text(model_card(metrics), encoding="utf-8")
         plot_confusion(test_score["confusion_matrix"]["matrix"], labels, tmp / "confusion_matrix.png",
                        f"DA test confusion (accuracy {test_score['accuracy']:.3f})")
+        plot_reliability(logits["test"], label_ids["test"], calibration["temperature"], cfg.ece_bins,
+                         tmp / "reliability.png")
     return TrainResult(metrics, classifier, baseline_pipe, normaliser)
 
 
@@ -582,7 +605,9 @@ def run(args: argparse.Namespace) -> int:
                           args.split_col, cfg.val, cfg.test, cfg.seed, context)
     metrics = train_da(table, args.out, cfg, source=args.data, context=context).metrics
     log.info("trained DA classifier on %d rows (%d steps in %d epochs, best step %d, %.1f s): test accuracy %.3f, "
-             "macro-F1 %.3f; baseline accuracy %.3f, macro-F1 %.3f -> %s", metrics["n_train"], metrics["steps"],
-             metrics["epochs"], metrics["best_step"], metrics["wall_time_s"], metrics["accuracy"], metrics["macro_f1"],
-             metrics["baseline"]["accuracy"], metrics["baseline"]["macro_f1"], args.out)
+             "macro-F1 %.3f; baseline accuracy %.3f, macro-F1 %.3f; temperature %.2f, test ECE %.3f -> %.3f -> %s",
+             metrics["n_train"], metrics["steps"], metrics["epochs"], metrics["best_step"], metrics["wall_time_s"],
+             metrics["accuracy"], metrics["macro_f1"], metrics["baseline"]["accuracy"], metrics["baseline"]["macro_f1"],
+             metrics["calibration"]["temperature"], metrics["calibration"]["test_ece_before"],
+             metrics["calibration"]["test_ece_after"], args.out)
     return 0

@@ -237,8 +237,9 @@ properties:
       batch_size: {type: integer, description: rows per minibatch}
       dropout: {type: number, description: dropout of the network's hidden layers while training}
       seed: {type: integer, description: seed of every random draw of the run}
-      backbone: {type: string, description: '`tiny` (random init, sized by the fields below) or a local folder with
-          a pretrained ALBERT'}
+      backbone: {type: string, description: '`tiny` (random init, sized by the fields below), `minilm` (the hash-checked
+          all-MiniLM-L6-v2 snapshot of the `pretrained` extra) or a local folder with any pretrained Hugging Face
+          encoder (ALBERT, BERT, ...)'}
       normalise: {type: boolean, description: train and predict on ASR-like normalised text (`textnorm.TextNormConfig`
           defaults)}
       embedding_size: {type: integer, description: embedding size of the `tiny` AlbertConfig}
@@ -269,6 +270,13 @@ properties:
       baseline_c: {type: number, description: inverse regularisation of the TF-IDF logistic-regression baseline}
       eval_batch_size: {type: integer, description: inference batch size}
       threads: {type: integer, description: torch threads}
+      ece_bins: {type: integer, description: equal-width confidence bins of the expected calibration error (ECE)
+          in metrics.json}
+      confidence_edges:
+        type: array
+        items: {type: number}
+        description: inner edges of the confidence buckets of metrics.json's calibration table (share of rows and
+          accuracy per bucket, calibrated confidence of the test rows)
   extractor:
     type: object
     description: Hyperparameters of the action extractor's lexicon and rules.

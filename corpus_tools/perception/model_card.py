@@ -5,7 +5,7 @@ library and the pipeline task. Every figure and fact comes from the folder's met
 values (`model_card(metrics)`), none is written here: labels, the training table and its
 provenance (`tables.PROVENANCE_KEY`: "synthetic" for a corpus made by `corpus-tools synth`,
 otherwise "unknown provenance"), sizes, the split protocol, test scores of the model, the TF-IDF
-baseline and the majority class, and how to use the folder.
+baseline and the majority class, the calibration (temperature, ECE), and how to use the folder.
 """
 
 from __future__ import annotations
@@ -42,6 +42,11 @@ def model_card(metrics: dict[str, Any]) -> str:
             f"{metrics['n_val']} validation, {metrics['n_test']} test")
     validation = (f"Validation: accuracy {val['accuracy']:.3f}, macro-F1 {val['macro_f1']:.3f} (best of the "
                   f"validations, step {metrics['best_step']} of {metrics['steps']}).")
+    cal = metrics["calibration"]
+    calibration = (f"Calibration: the probabilities `corpus-tools predict-da` and `DAClassifier` give are divided by "
+                   f"a temperature of {cal['temperature']:.3f} fitted on the validation split (test ECE over "
+                   f"{cal['ece_bins']} bins {cal['test_ece_before']:.3f} before, {cal['test_ece_after']:.3f} after; "
+                   "`transformers.pipeline` gives the unscaled ones, with the same labels).")
     tokenizer = ("Load the tokenizer with `AutoTokenizer` (the folder's own class); `AlbertTokenizer` would rebuild "
                  "its normaliser and drop this one. `corpus-tools predict-da` gives the same labels.")
     use = ("Intended use: research on the Find-task interaction manager of corpus-tools, on English utterances of "
@@ -51,7 +56,7 @@ def model_card(metrics: dict[str, Any]) -> str:
         "---", "library_name: transformers", "pipeline_tag: text-classification", "tags:",
         "- dialogue-act-classification", *(["- synthetic-data"] if synthetic else []), "---", "",
         "# Dialogue-act classifier", "",
-        (f"ALBERT sequence classifier (backbone `{metrics['backbone']}`) of {len(labels)} dialogue acts, "
+        (f"Sequence classifier (backbone `{metrics['backbone']}`) of {len(labels)} dialogue acts, "
          f"trained by `corpus-tools train-da`{context}."), "",
         "## Training data", "",
         f"- Table: `{metrics['data']}`. {where}", f"- Rows: {rows}.",
@@ -61,7 +66,7 @@ def model_card(metrics: dict[str, Any]) -> str:
         "| model | accuracy | macro-F1 |", "|---|---|---|",
         f"| this model | {metrics['accuracy']:.3f} | {metrics['macro_f1']:.3f} |",
         f"| TF-IDF + logistic regression baseline | {base['accuracy']:.3f} | {base['macro_f1']:.3f} |",
-        f"| majority class (`{majority['label']}`) | {majority['accuracy']:.3f} | |", "", validation, "",
+        f"| majority class (`{majority['label']}`) | {majority['accuracy']:.3f} | |", "", validation, "", calibration, "",
         "## Use", "", "```python", "from transformers import pipeline",
         'classify = pipeline("text-classification", model="path/to/this/folder")', usage, "```", "",
         tokenizer, "", use, "",

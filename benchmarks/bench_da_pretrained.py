@@ -73,10 +73,9 @@ def main() -> int:
         tfidf = run.baseline.predict([norm(t) if norm else t for t in ood["text"]])
         results.update(n_ood=len(ood), ood_accuracy=float(np.mean(np.asarray(pred) == ood["label"].to_numpy())),
                        tfidf_lr_ood_accuracy=float(np.mean(tfidf == ood["label"].to_numpy())))
-    text = json.dumps(results, indent=2)
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n", encoding="utf-8")
+    if args.out is not None:
+        args.out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    print(json.dumps(results, indent=2))
     return 0
 
 

@@ -258,6 +258,8 @@ def test_cli_writes_lexicon_metrics_and_extractions(tmp_path: Path) -> None:
     assert metrics["test"]["slots"]["type"]["f1"] == 1.0
     assert metrics["test"]["slots"]["type"]["f1"] > metrics["baseline_inventory_lexicon_test"]["slots"]["type"]["f1"]
     assert [w["phrase"] for w in metrics["learned_words"]] == ["beaker"]
+    buckets = metrics["test_confidence_buckets"]
+    assert sum(b["share"] for b in buckets) == pytest.approx(1.0) and sum(b["n"] for b in buckets) > 0
     assert "beaker" in {e.phrase for e in Lexicon.load(out / "lexicon.json").learned}
     extractions = pd.read_parquet(out / "extractions.parquet")
     default_split = session_splits([f"s{i}" for i in range(5)])  # what extract uses without --splits
@@ -392,3 +394,15 @@ def test_context_mode_beats_the_move_level_on_intent_gold_of_the_fixture(tmp_pat
     everywhere = {m: evaluate(eld, "intent", m)["micro"]["f1"] for m in ("pred", "ctx")}
     assert everywhere["ctx"] >= everywhere["pred"] + 0.1 and everywhere["ctx"] >= 0.9, everywhere
     assert intent["with_context"]["micro"]["f1"] > intent["without_context"]["micro"]["f1"]
+
+
+def test_evidence_says_what_the_slots_rest_on(extractor: ActionExtractor) -> None:
+    def evidence(*args: str | None) -> str:
+        return extractor.extract_with_evidence(*args)[1]
+
+    assert evidence("is it that one", "red-cup") == "deictic resolved by gesture"
+    assert evidence("the red cup") == "agreeing cues"
+    assert evidence("the cup") == "one cue"
+    assert evidence("the cup, um, the ball") == "conflicting cues"
+    assert evidence("okay") == "no referent"
+    assert extractor.extract_with_evidence("the red cup")[0] == extractor.extract("the red cup")

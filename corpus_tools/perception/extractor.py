@@ -309,6 +309,13 @@ def learn_words(moves: pd.DataFrame, lexicon: Lexicon, cfg: ExtractorConfig) -> 
 # ---------------------------------------------------------------- extraction
 
 
+#: The kinds of evidence `ActionExtractor.extract_with_evidence` reports, weakest first by intent.
+NO_EVIDENCE = "no referent"
+EVIDENCE = (NO_EVIDENCE, "conflicting cues", "one cue", "agreeing cues", "deictic resolved by gesture")
+#: The kind `evidence_buckets` gives a move whose slots the dialogue context changed.
+CONTEXT_EVIDENCE = "resolved by context"
+
+
 @dataclass(frozen=True)
 class Extraction:
     """What a move refers to; `object` is `<attribute>-<type>` when both are known."""
@@ -393,27 +400,49 @@ class ActionExtractor:
         """The last mention of each slot that is neither negated nor a landmark wins; deictics take the pointed target
         (else, with `ho_deixis`, the target of the move's H-O action); pointing without a
         deictic fills the slots no spoken value contradicts."""
+        return self.extract_with_evidence(text, point_target, ho_target)[0]
+
+    def extract_with_evidence(self, text: str | None, point_target: str | None = None,
+                              ho_target: str | None = None) -> tuple[Extraction, str]:
+        """`extract`'s result and its evidence (one of `EVIDENCE`): what the slots rest on, the
+        extractor's confidence in the bucketed form `evidence_buckets` scores."""
         rules = self._rules
         text, point_target, ho_target = _clean(text), _clean(point_target), _clean(ho_target)
         words = bool(text and text.strip())
         if not words and not rules.point_only_moves:
-            return Extraction()
+            return Extraction(), NO_EVIDENCE
         deixis_target = point_target or (ho_target if rules.ho_deixis else None)
         mentions = self.mentions(text, deixis_target)
         spoken = {k: v for m in mentions if m.counts and not m.deictic for k, v in m.values.items()}
+        conflict = any(spoken.get(k, v) != v for m in mentions if m.counts and not m.deictic
+                       for k, v in m.values.items())
         if any(spoken.get(k, v) != v for m in mentions if m.deictic for k, v in m.values.items()):
             mentions = [m for m in mentions if not m.deictic]   # words that contradict the gesture win
+            conflict = True
         chosen: dict[str, str] = {}
+        cues = 0
         for m in mentions:
-            if m.counts:
+            if m.counts and m.values:
                 chosen.update(m.values)
+                cues += 1
         if (rules.point_without_deictic or not words) and not any(m.deictic for m in mentions):
             pointed = self.lexicon.target_values(point_target)
             if all(chosen.get(slot, value) == value for slot, value in pointed.items()):
                 chosen = {**pointed, **chosen}
+                cues += bool(pointed)
+            elif pointed:
+                conflict = True
         attr, typ = chosen.get("attribute"), chosen.get("type")
         obj = self.lexicon.inventory.object_id(attr, typ) if attr and typ else None
-        return Extraction(type=typ, attribute=attr, location=chosen.get("location"), object=obj)
+        if not chosen:
+            evidence = NO_EVIDENCE
+        elif conflict:
+            evidence = "conflicting cues"
+        elif any(m.deictic and m.counts and m.values for m in mentions):
+            evidence = "deictic resolved by gesture"
+        else:
+            evidence = "one cue" if cues <= 1 else "agreeing cues"
+        return Extraction(type=typ, attribute=attr, location=chosen.get("location"), object=obj), evidence
 
 
 def extract_moves(moves: pd.DataFrame, extractor: ActionExtractor, progress: bool = False) -> pd.DataFrame:
@@ -533,6 +562,26 @@ def context_order(moves: pd.DataFrame) -> list[Any]:
     return moves.sort_values(keys, kind="stable").index.tolist() if keys else moves.index.tolist()
 
 
+def evidence_buckets(scored: pd.DataFrame, extractor: ActionExtractor, gold: str = "intent",
+                     pred: str = "ctx") -> list[dict[str, Any]]:
+    """The extractor's confidence table: per kind of evidence (`EVIDENCE`; "resolved by context"
+    where the context mode changed the move's own extraction), the share of `scored`'s moves, their
+    count and whole-move accuracy of `{pred}_*` against `{gold}_*`; shares sum to 1."""
+    kinds, right = [], []
+    for row in scored.to_dict("records"):
+        kind = extractor.extract_with_evidence(row["text"], row["point_target"], row.get("ho_target"))[1]
+        if any(_clean(row[f"pred_{s}"]) != _clean(row[f"{pred}_{s}"]) for s in SLOTS):
+            kind = CONTEXT_EVIDENCE
+        kinds.append(kind)
+        right.append(all(_clean(row[f"{gold}_{s}"]) == _clean(row[f"{pred}_{s}"]) for s in SLOTS))
+    table = pd.DataFrame({"kind": kinds, "right": right})
+    n = max(len(table), 1)
+    return [{"evidence": kind, "n": int((table["kind"] == kind).sum()),
+             "share": float((table["kind"] == kind).sum() / n),
+             "accuracy": float(table.loc[table["kind"] == kind, "right"].mean()) if (table["kind"] == kind).any()
+             else None} for kind in (*EVIDENCE, CONTEXT_EVIDENCE)]
+
+
 def extract_moves_in_context(moves: pd.DataFrame, extractor: ActionExtractor) -> pd.DataFrame:
     """A copy of `moves` with ctx_type/ctx_attribute/ctx_location/ctx_object: the context mode.
 
@@ -645,9 +694,11 @@ def intent_metrics(scored: pd.DataFrame) -> dict[str, Any]:
     return {"without_context": evaluate(scored, "intent", "pred"), "with_context": evaluate(scored, "intent", "ctx")}
 
 
-def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig) -> dict[str, Any]:
+def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig,
+             extractor: ActionExtractor) -> dict[str, Any]:
     """Held-out scores over the configured speakers, plus the fit sessions' (train + val) and
-    by-speaker views and the baseline."""
+    by-speaker views, the baseline, and the confidence buckets (`evidence_buckets`, intent-level
+    gold, context mode)."""
     def part(df: pd.DataFrame, *splits: str) -> pd.DataFrame:
         return df[df["split"].isin(splits) & df["speaker"].isin(cfg.speakers)]
 
@@ -660,6 +711,7 @@ def _metrics(scored: pd.DataFrame, baseline: pd.DataFrame, cfg: ExtractorConfig)
         "baseline_inventory_lexicon_test": evaluate(part(baseline, "test")),
         "test_moves_with_text": int(test["text"].map(_clean).notna().sum()),
         "test_moves_with_pointing": int(test["point_target"].map(_clean).notna().sum()),
+        "test_confidence_buckets": evidence_buckets(test, extractor),
     }
 
 
@@ -679,7 +731,7 @@ def run(args: argparse.Namespace) -> int:
         "config": asdict(cfg), "lemmatizer": lemmatizer_name(),
         "n_train_sessions": len(train_ids), "n_test_sessions": len(test_ids),
         "lexicon_size": len(lexicon), "learned_words": [asdict(e) for e in lexicon.learned],
-        **_metrics(scored, baseline, cfg),
+        **_metrics(scored, baseline, cfg, extractor),
     }
     if ood is not None:
         ood_scored = extract_moves_in_context(extract_moves(ood, extractor), extractor)

@@ -38,7 +38,6 @@ from sklearn.metrics import (  # noqa: E402
     precision_recall_fscore_support,
 )
 from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline  # noqa: E402
-from corpus_tools.core.progress import progress_bar  # noqa: E402
 from transformers import (  # noqa: E402
     AlbertConfig,
     AlbertForSequenceClassification,
@@ -47,10 +46,12 @@ from transformers import (  # noqa: E402
     get_linear_schedule_with_warmup,
     set_seed,
 )
+from transformers.utils import logging as hf_logging  # noqa: E402
 
 from corpus_tools.core.config import load_settings  # noqa: E402
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
+from corpus_tools.core.progress import progress_bar  # noqa: E402
 from corpus_tools.core.tables import check_output_dir, read_provenance, staged_dir  # noqa: E402
 from corpus_tools.corpus.split import SPLITS, session_splits, stratified_split  # noqa: E402
 from corpus_tools.perception.classifier import (  # noqa: E402
@@ -569,6 +570,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
 
 
 def run(args: argparse.Namespace) -> int:
+    hf_logging.disable_progress_bar()  # its shard-writing bar would put carriage-return frames into logs
     cfg = load_settings(DATrainConfig, args)
     check_output_dir(args.out, STAGE)
     if (args.dialogue_col is None) != (args.order_col is None):

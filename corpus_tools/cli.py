@@ -4,7 +4,8 @@ Each stage's options are built from light modules only (corpus_tools/core/stages
 several stages share, declared here once; the stage's own inputs; one option per field of its config
 sections, with the field's doc line and default as help. The stage module is imported only to run
 it, so --help imports no torch. Bad input (`InputError`, a bad option) is one line on stderr with
-exit status 2; SIGTERM is handled like Ctrl-C, so a cancelled stage removes its temporaries (130).
+exit status 2, and so is an OS error no stage turned into one (an unreadable input, a full disk);
+SIGTERM is handled like Ctrl-C, so a cancelled stage removes its temporaries (130).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from corpus_tools import __version__
-from corpus_tools.core.errors import InputError, terminal_safe
+from corpus_tools.core.errors import InputError, os_error, terminal_safe
 from corpus_tools.core.settings import (
     Setting,
     describe,
@@ -193,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(importlib.import_module(found.module).run(args) or 0)
     except InputError as exc:
         print(f"corpus-tools {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # one not met at a write or read that names it: unreadable input, full disk
+        print(f"corpus-tools {name}: error: {os_error(exc.filename or '<file>', exc, 'access')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"corpus-tools {name}: interrupted", file=sys.stderr)

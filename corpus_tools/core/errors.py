@@ -27,3 +27,9 @@ class InputError(Exception):
         self.path = str(path)
         self.reason = reason
         super().__init__(terminal_safe(f"{self.path}: {reason}"))
+
+
+def os_error(path: object, exc: OSError, verb: str = "write") -> InputError:
+    """The one line an OS error becomes (full disk, quota, read-only folder, no permission, a name
+    too long, a file-size limit): the path and the cause, e.g. `cannot write (No space left on device)`."""
+    return InputError(path, f"cannot {verb} ({exc.strerror or exc.__class__.__name__})")

@@ -33,7 +33,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, MCAP0_MAGIC, CompressionType, Writer
 
 from corpus_tools import __version__
 from corpus_tools.core.progress import progress_bar
-from corpus_tools.core.errors import InputError
+from corpus_tools.core.errors import InputError, os_error
 from corpus_tools.core.spec import HEL_ACTIONS, STATE_VARS, Intent, Var
 from corpus_tools.core.tables import check_output_dir, fsync_dir, staged_dir, umask_mode
 
@@ -175,17 +175,25 @@ class TrajectoryWriter:
             self.close(complete=False, end_reason=exc_type.__name__)
 
     def open(self) -> None:
-        """Start the file under a temporary name next to `path` and write the metadata record."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
+        """Start the file under a temporary name next to `path` and write the metadata record.
+        An OS error (full disk, read-only folder, a name too long) is one InputError naming `path`."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
+        except OSError as exc:
+            raise os_error(self.path, exc) from None
         fcntl.flock(fd, fcntl.LOCK_EX)  # held until the file is renamed: tells later writers we are alive
         self._tmp = Path(tmp)
         self._fh = os.fdopen(fd, "wb")
-        _remove_stale_temporaries(self.path, self._tmp)
-        self._writer = Writer(self._fh, chunk_size=self.chunk_size, compression=CompressionType.ZSTD,
-                              enable_data_crcs=True)
-        self._writer.start(library=f"corpus-tools/{__version__} {LIBRARY_IDENTIFIER}")
-        self._writer.add_metadata(METADATA_NAME, self.metadata)
+        try:
+            _remove_stale_temporaries(self.path, self._tmp)
+            self._writer = Writer(self._fh, chunk_size=self.chunk_size, compression=CompressionType.ZSTD,
+                                  enable_data_crcs=True)
+            self._writer.start(library=f"corpus-tools/{__version__} {LIBRARY_IDENTIFIER}")
+            self._writer.add_metadata(METADATA_NAME, self.metadata)
+        except OSError as exc:
+            self._discard()
+            raise os_error(self.path, exc) from None
         self._add = self._writer.add_message
 
     def log(self, topic: str, obj: Mapping[str, Any], log_time_ns: int) -> None:
@@ -195,6 +203,9 @@ class TrajectoryWriter:
             channel_id = self._register(topic)
         try:
             self._add(channel_id, log_time_ns, _encode_json(obj).encode(), log_time_ns)
+        except OSError as exc:  # a chunk could not be written (full disk, file-size limit): nothing is kept
+            self._discard()
+            raise os_error(self.path, exc) from None
         except BaseException:  # interrupted inside the mcap Writer (e.g. mid-chunk): its state is unknown
             self._discard()
             raise
@@ -215,6 +226,9 @@ class TrajectoryWriter:
             os.replace(self._tmp, self.path)  # before close: the lock covers the temporary until it is gone
             fsync_dir(self.path.parent)
             self._fh.close()
+        except OSError as exc:
+            self._discard()
+            raise os_error(self.path, exc) from None
         except BaseException:
             self._discard()
             raise
@@ -628,6 +642,15 @@ def read_metadata(path: str | Path) -> dict[str, str]:
         except _READ_ERRORS as exc:
             raise _damaged(path, exc) from None
     return merged
+
+def is_recording(path: Path) -> bool:
+    """Whether `path` is a finished MCAP that `record --policy` wrote (its metadata names the
+    episodes; a corpus session's says `kind=corpus`): the one kind of file `record --out` replaces."""
+    try:
+        meta = read_metadata(path)
+    except InputError:
+        return False
+    return "episodes" in meta and meta.get("kind") != "corpus"
 
 # --------------------------------------------------------------------------- corpus sessions
 

@@ -24,7 +24,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from corpus_tools.core.errors import InputError
+from corpus_tools.core.errors import InputError, os_error
 
 SCHEMA_VERSION = "1"
 SCHEMA_KEY = b"corpus_tools.schema_version"
@@ -91,10 +91,6 @@ def umask_mode() -> int:
     return 0o666 & ~_umask()
 
 
-def _os_error(path: Path, exc: OSError) -> InputError:
-    return InputError(path, f"cannot write ({exc.strerror or exc.__class__.__name__})")
-
-
 def content_sha256(table: pa.Table) -> str:
     """sha256 of a table's schema metadata (but this hash), column names, types, null masks and
     values (nulls filled), independent of chunking and of what a writer leaves under null slots,
@@ -143,7 +139,7 @@ def _atomic_file(path: Path, write: Callable[[str], None]) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as exc:
-        raise _os_error(path, exc) from None
+        raise os_error(path, exc) from None
     os.close(fd)
     try:
         write(tmp)
@@ -153,7 +149,7 @@ def _atomic_file(path: Path, write: Callable[[str], None]) -> None:
         fsync_dir(path.parent)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
-        raise _os_error(path, exc) from None
+        raise os_error(path, exc) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -217,9 +213,30 @@ def atomic_write_text(text: str, path: str | Path) -> None:
     atomic_write_bytes(text.encode("utf-8"), path)
 
 
-def check_output_file(path: str | Path) -> Path:
-    """An output file path that can be written: not a folder, its parent not a file. Checked before
-    a stage does its work, so a bad `--report` or `--out` costs nothing."""
+def published_folder(path: str | Path) -> Path | None:
+    """The nearest folder above `path` that a stage published (it holds the `staged_dir` marker)."""
+    for parent in Path(path).absolute().parents:
+        if (parent / MARKER).is_file():
+            return parent
+    return None
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
+
+
+def check_output_file(path: str | Path, stage: str | None = None, *, inputs: Iterable[str | Path | None] = (),
+                      mine: Callable[[Path], bool] | None = None) -> Path:
+    """An output file path that can be written: not a folder, its parent not a file and writable.
+    Checked before a stage does its work, so a bad `--report` or `--out` costs nothing.
+
+    With `stage`, also what a single-file output may replace (docs/ARCHITECTURE.md, "core"): never
+    one of the run's `inputs` nor a file inside an input folder, never a file inside a folder
+    another stage published (it holds a `staged_dir` marker), and an existing file only if
+    `mine(path)` recognises it as this stage's own output (its kind and corpus-tools' marks)."""
     path = Path(path)
     if path.is_dir():
         raise InputError(path, "output file path is a folder")
@@ -230,7 +247,48 @@ def check_output_file(path: str | Path) -> Path:
             if not os.access(parent, os.W_OK | os.X_OK):
                 raise InputError(path, f"folder {parent} is not writable")
             break
+    if stage is None:
+        return path
+    for given in inputs:
+        if given is None:
+            continue
+        given = Path(given)
+        if _same(path, given) or (given.is_dir() and given.resolve() in path.resolve().parents):
+            raise InputError(path, f"output is {'an input' if _same(path, given) else 'inside the input folder'} "
+                                   f"{given} of this run; refusing to overwrite it: choose another --out")
+    folder = published_folder(path)
+    if folder is not None:
+        owner = (read_marker(folder) or {}).get("stage", "another stage")
+        raise InputError(path, f"output lies inside {folder}, a folder published by {owner}; refusing to write "
+                               "into another stage's output: choose another path")
+    if (path.exists() or path.is_symlink()) and not (path.is_file() and not path.is_symlink()
+                                                     and mine is not None and mine(path)):
+        raise InputError(path, f"output file exists and is not one corpus-tools {stage} wrote; refusing to "
+                               "overwrite it: choose another path or remove it")
     return path
+
+
+def is_table_file(path: Path, name: str) -> bool:
+    """Whether `path` is a corpus-tools `name` table: its schema (footer only) carries the schema
+    version and content hash every table is written with, and the table's columns."""
+    try:
+        schema = pq.read_schema(path)
+    except (pa.ArrowException, OSError, ValueError):
+        return False
+    meta = schema.metadata or {}
+    return (meta.get(SCHEMA_KEY) == SCHEMA_VERSION.encode() and CONTENT_KEY in meta
+            and all(f.name in schema.names for f in SCHEMAS[name]))
+
+
+def is_json_file(path: Path, keys: Iterable[str], limit: int = 1 << 20) -> bool:
+    """Whether `path` is a small JSON object holding exactly `keys` (a report a stage wrote)."""
+    try:
+        if path.stat().st_size > limit:
+            return False
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(data, dict) and set(data) == set(keys)
 
 
 def sha256_file(path: str | Path) -> str:
@@ -407,7 +465,7 @@ def staged_dir(out: str | Path, stage: str) -> Iterator[Path]:
                 os.replace(tmp, out)
                 fsync_dir(out.parent)
         except OSError as exc:
-            raise _os_error(out, exc) from None
+            raise os_error(out, exc) from None
 
 
 def write_csv(rows: list[dict[str, Any]], path: Path) -> None:

@@ -37,6 +37,7 @@ from corpus_tools.core.tables import (
     atomic_write_text,
     check_output_dir,
     check_output_file,
+    is_json_file,
     staged_dir,
     write_df,
 )
@@ -678,7 +679,8 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, "parse")
     inside = args.report is not None and args.report.parent.resolve() == args.out.resolve()
     if args.report is not None and not inside:
-        check_output_file(args.report)
+        check_output_file(args.report, "parse", inputs=[args.raw_dir, args.config],
+                          mine=lambda path: is_json_file(path, (f.name for f in dataclasses.fields(CorpusSummary))))
     tables, summary = parse_corpus_summary(args.raw_dir, cfg, progress=True,
                                            anvil=load_anvil_mapping(args.config))
     write_tables(tables, args.out, {args.report.name: summary.to_json()} if inside else None)

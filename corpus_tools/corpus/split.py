@@ -3,8 +3,9 @@
 Every stage that holds data out reads the same session split (`session_split.parquet`), made by
 `session_splits` alone, so a held-out figure is honest. The DA rows follow the `session` protocol
 (default: a row takes its session's split) or the paper's `random` one (80/10/10 of rows,
-stratified by label, the `test` sessions left out). The stage writes `OUT/split.parquet` and
-`OUT/session_split.parquet`; docs/ARCHITECTURE.md, "The one held-out split".
+stratified by label, the `test` sessions left out). The stage publishes the folder OUT holding
+`split.parquet` and `session_split.parquet` (`tables.staged_dir`: both or neither, one rename);
+docs/ARCHITECTURE.md, "The one held-out split".
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from corpus_tools.corpus.settings import PROTOCOLS, SplitConfig
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val", "test")
+STAGE = "split"
 OUTPUT_NAME = "split.parquet"
 SESSION_SPLIT_NAME = "session_split.parquet"
 #: labels with fewer rows than this share one stratum
@@ -165,6 +167,9 @@ def split_by_protocol(df: pd.DataFrame, sessions: pd.DataFrame, protocol: str, s
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_settings(SplitConfig, args)
+    tables.check_output_dir(args.out, STAGE)
+    if args.out.resolve() in args.data.resolve().parents:
+        raise InputError(args.out, f"the output folder holds the input {args.data}; choose another --out")
     df = tables.read_df(args.data, "da_examples")
     if len(df) == 0:
         raise InputError(args.data, "da_examples table is empty")
@@ -172,9 +177,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.data, "rows without session_id")
     sessions = session_splits(df["session_id"], cfg.val, cfg.test, cfg.seed, source=args.data)
     out = split_by_protocol(df, sessions, cfg.protocol, cfg.seed, cfg.val, cfg.test, source=args.data)
-    tables.write_df(sessions, "session_split", args.out / SESSION_SPLIT_NAME)
+    with tables.staged_dir(args.out, STAGE) as tmp:  # both tables or neither, never beside an older run's
+        tables.write_df(sessions, "session_split", tmp / SESSION_SPLIT_NAME)
+        tables.write_df(out, "da_examples", tmp / OUTPUT_NAME)
     target = args.out / OUTPUT_NAME
-    tables.write_df(out, "da_examples", target)
     counts = out["split"].value_counts()
     n_sessions = sessions["split"].value_counts()
     log.info("session split (seed %d): train %d, val %d, test %d sessions; DA rows (%s protocol): "

@@ -33,9 +33,10 @@ from corpus_tools.core.mcap_io import (
     EpisodeLogger,
     TrajectoryWriter,
     corpus_sessions_to_mcap,
+    is_recording,
 )
 from corpus_tools.core.spec import STATE_VARS, Intent, Var
-from corpus_tools.core.tables import read_df
+from corpus_tools.core.tables import check_output_file, read_df
 from corpus_tools.dialogue.eld_text import template_utterance
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
 from corpus_tools.env.find_task import BatchedFindTaskEnv, CodeNames, EnvConfig
@@ -229,6 +230,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_settings(RecordConfig, args)
     if args.out.suffix != ".mcap":
         raise InputError(args.out, "output of --policy must be a .mcap file")
+    check_output_file(args.out, "record", inputs=[args.policy.partition(":")[2] or None, args.tables, args.simulator,
+                                                 args.splits, args.config],
+                      mine=is_recording)
     import torch
 
     from corpus_tools.policy.policies import load_policy

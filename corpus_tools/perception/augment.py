@@ -287,6 +287,8 @@ def scene_words(inventory: Inventory) -> tuple[str, ...]:
 
 def run(args: argparse.Namespace) -> int:
     config = load_settings(AugmentConfig, args)
+    tables.check_output_file(args.out, "augment", inputs=[args.data, args.config],
+                             mine=lambda path: tables.is_table_file(path, "da_examples"))
     inventory = load_corpus_config(args.config).inventory
     config = dataclasses.replace(config, protected_words=config.protected_words + scene_words(inventory))
     df = tables.read_df(args.data, "da_examples")

@@ -1,0 +1,187 @@
+"""Hardening, round two: one group per kind of failure the second probe found. Outputs are
+published whole or not at all and replace only what the stage wrote itself; OS errors, damaged
+and out-of-range input are one line and exit status 2; what reaches a terminal is escaped."""
+
+from __future__ import annotations
+
+import errno
+import os
+import resource
+import subprocess
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from conftest import FIXTURE_RAW, cli_command, cli_env, hidden_entries
+
+from corpus_tools.cli import main
+from corpus_tools.core import tables
+from corpus_tools.core.config import CorpusConfig
+from corpus_tools.core.errors import InputError
+from corpus_tools.core.mcap_io import TrajectoryWriter, read_metadata
+from corpus_tools.core.tables import MARKER, read_df, read_marker
+from corpus_tools.corpus.parse import parse_corpus, write_tables
+
+
+def one_error_line(stderr: str, stage: str) -> str:
+    """The single error line of a failed stage; no traceback."""
+    assert "Traceback" not in stderr, stderr[-2000:]
+    errors = [line for line in stderr.splitlines() if f"corpus-tools {stage}: error:" in line]
+    assert len(errors) == 1, stderr[-2000:]
+    return errors[0]
+
+
+@pytest.fixture(scope="module")
+def parsed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("parsed") / "tables"
+    write_tables(parse_corpus(FIXTURE_RAW, CorpusConfig()), out)
+    return out
+
+
+def _fail_on_nth_write(monkeypatch: pytest.MonkeyPatch, n: int, err: int = errno.ENOSPC) -> None:
+    """`tables.atomic_write_table`'s n-th call (1-based) fails as a full disk would."""
+    real = tables.atomic_write_table
+    calls = {"n": 0}
+
+    def write(table, path):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == n:
+            raise tables.os_error(path, OSError(err, os.strerror(err)))
+        real(table, path)
+
+    monkeypatch.setattr(tables, "atomic_write_table", write)
+
+
+# --------------------------------------------------------------------------- 1. split: one run, whole
+
+def test_split_full_disk_after_the_first_table_keeps_the_previous_run(parsed: Path, tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "split"
+    data = str(parsed / "da_examples.parquet")
+    assert main(["split", "--data", data, "--out", str(out), "--seed", "1"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert read_marker(out)["stage"] == "split"
+    _fail_on_nth_write(monkeypatch, 2)
+    assert main(["split", "--data", data, "--out", str(out), "--seed", "2"]) == 2
+    assert "No space left" in one_error_line(capsys.readouterr().err, "split")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # never the new sessions beside old rows
+    assert hidden_entries(tmp_path) == []
+
+
+def test_split_refuses_a_users_folder_and_its_own_input(parsed: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "split.parquet").write_bytes(b"my own work")
+    assert main(["split", "--data", str(parsed / "da_examples.parquet"), "--out", str(mine)]) == 2
+    assert "refusing to replace" in one_error_line(capsys.readouterr().err, "split")
+    assert (mine / "split.parquet").read_bytes() == b"my own work"
+    assert main(["split", "--data", str(parsed / "da_examples.parquet"), "--out", str(parsed)]) == 2
+    one_error_line(capsys.readouterr().err, "split")
+    assert read_marker(parsed)["stage"] == "parse"
+
+
+# --------------------------------------------------------------------------- 2. single-file outputs
+
+def test_single_file_outputs_never_overwrite_foreign_files(parsed: Path, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    eaf = raw / "s1.eaf"
+    eaf.write_bytes((FIXTURE_RAW / sorted(p.name for p in FIXTURE_RAW.glob("*.eaf"))[0]).read_bytes())
+    annotation = eaf.read_bytes()
+    assert main(["parse", str(raw), "--out", str(tmp_path / "t"), "--report", str(eaf)]) == 2
+    assert "inside the input folder" in one_error_line(capsys.readouterr().err, "parse")
+    other = tmp_path / "notes.json"
+    other.write_text('{"mine": 1}')
+    assert main(["parse", str(raw), "--out", str(tmp_path / "t"), "--report", str(other)]) == 2
+    assert "not one corpus-tools parse wrote" in one_error_line(capsys.readouterr().err, "parse")
+    report = tmp_path / "report.json"
+    for _ in range(2):  # its own report: replaced
+        assert main(["parse", str(raw), "--out", str(tmp_path / "t2"), "--report", str(report)]) == 0
+        assert main(["parse", str(raw), "--out", str(tmp_path / "t3"), "--report", str(report)]) == 0
+    assert eaf.read_bytes() == annotation and other.read_text() == '{"mine": 1}'
+
+    moves = parsed / "moves.parquet"
+    before = moves.read_bytes()
+    assert main(["augment", "--data", str(parsed / "da_examples.parquet"), "--out", str(moves)]) == 2
+    assert "published by parse" in one_error_line(capsys.readouterr().err, "augment")
+    assert main(["augment", "--data", str(parsed / "da_examples.parquet"),
+                 "--out", str(parsed / "da_examples.parquet")]) == 2
+    assert "an input" in one_error_line(capsys.readouterr().err, "augment")
+    assert moves.read_bytes() == before
+
+    my = tmp_path / "my.mcap"
+    my.write_bytes(b"a recording of my own")
+    assert main(["record", "--policy", "random", "--episodes", "1", "--out", str(my)]) == 2
+    assert "refusing to overwrite" in one_error_line(capsys.readouterr().err, "record")
+    assert my.read_bytes() == b"a recording of my own"
+    ours = tmp_path / "ours.mcap"
+    for seed in (1, 2):  # its own recording: replaced
+        assert main(["record", "--policy", "random", "--episodes", "1", "--seed", str(seed), "--out", str(ours)]) == 0
+    assert read_metadata(ours)["seed"] == "2"
+
+
+# --------------------------------------------------------------------------- 4. OS errors: one line
+
+def test_mcap_writer_os_errors_are_one_line_and_leave_nothing(tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    meta = {"corpus": "c", "config_hash": "h", "seed": 0}
+    long_name = tmp_path / ("x" * 300 + ".mcap")
+    with pytest.raises(InputError, match="File name too long"), TrajectoryWriter(long_name, meta):
+        pass
+    real_write = os.write
+
+    class Full:
+        """A file object whose writes fail as a full disk (or a read-only folder) would."""
+
+        def __init__(self, fh, err):  # type: ignore[no-untyped-def]
+            self.fh, self.err = fh, err
+
+        def write(self, data):  # type: ignore[no-untyped-def]
+            raise OSError(self.err, os.strerror(self.err))
+
+        def __getattr__(self, name):  # type: ignore[no-untyped-def]
+            return getattr(self.fh, name)
+
+    for err in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG):
+        out = tmp_path / f"r{err}.mcap"
+        real_fdopen = os.fdopen
+        monkeypatch.setattr(os, "fdopen", lambda fd, mode, _e=err, _f=real_fdopen: Full(_f(fd, mode), _e))
+        with pytest.raises(InputError, match=os.strerror(err)), TrajectoryWriter(out, meta) as writer:
+            writer.log("/reward", {"value": 1.0, "illegal": False}, 0)
+        monkeypatch.setattr(os, "fdopen", real_fdopen)
+        assert not out.exists() and hidden_entries(tmp_path) == []
+    assert os.write is real_write
+
+
+def test_record_under_a_file_size_limit_is_one_line(tmp_path: Path) -> None:
+    out = tmp_path / "big.mcap"
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    proc = subprocess.run(cli_command("record", "--policy", "random", "--episodes", "200", "--out", str(out)),
+                          env=cli_env(), capture_output=True, text=True, preexec_fn=limit, timeout=300)
+    assert proc.returncode == 2
+    assert "File too large" in one_error_line(proc.stderr, "record")
+    assert not out.exists() and hidden_entries(tmp_path) == []
+
+
+def _denied(path: object, *args: object, **kwargs: object) -> None:
+    raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+
+
+def test_unreadable_inputs_are_one_line(parsed: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from corpus_tools.evaluation import info
+
+    with monkeypatch.context() as patch:  # a mode-000 raw folder (root reads it anyway: the error is made)
+        patch.setattr(Path, "iterdir", _denied)
+        assert main(["parse", str(FIXTURE_RAW), "--out", str(tmp_path / "t")]) == 2
+    assert "Permission denied" in one_error_line(capsys.readouterr().err, "parse")
+    monkeypatch.setattr(info, "open", _denied, raising=False)
+    assert main(["info", str(parsed / "moves.parquet")]) == 2
+    assert "Permission denied" in one_error_line(capsys.readouterr().err, "info")
+    assert not (tmp_path / "t").exists()

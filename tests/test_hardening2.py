@@ -185,3 +185,43 @@ def test_unreadable_inputs_are_one_line(parsed: Path, tmp_path: Path, monkeypatc
     assert main(["info", str(parsed / "moves.parquet")]) == 2
     assert "Permission denied" in one_error_line(capsys.readouterr().err, "info")
     assert not (tmp_path / "t").exists()
+
+
+# --------------------------------------------------------------------------- 5. numbers and text at the edge
+
+PRIMARY = (Path(__file__).parent / "data" / "anvil" / "primary" / "session_a.anvil").read_text(encoding="latin-1")
+
+
+@pytest.mark.parametrize(("old", "new", "expected"), [
+    ('start="0.1"', 'start="1e306"', "start '1e306' is not a non-negative number"),  # was OverflowError
+    ('start="0.1"', 'start="1e300"', "at most 15 digits"),  # was a task of 1e300 s
+    ('start="0.1"', 'start="1_3.5"', "start '1_3.5' is not"),  # was read as 13.5
+    ('start="0.1"', 'start="inf"', "is not a non-negative number"),
+    ('<el index="0" start="0.1"', '<el index="' + "9" * 5000 + '" start="0.1"', "at most 15 digits"),
+    ('>okay<', '>is it <b>the</b> red cup<', "holds markup <b>"),  # was stored as "is it"
+])
+def test_anvil_numbers_and_markup_are_refused(tmp_path: Path, old: str, new: str, expected: str,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    assert old in PRIMARY
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    (raw / "s.anvil").write_text(PRIMARY.replace(old, new, 1), encoding="latin-1")
+    assert main(["parse", str(raw), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys.readouterr().err, "parse")
+    assert expected in line and "s.anvil" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_eaf_mixed_content_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from eaf_builder import EafBuilder
+
+    b = EafBuilder()
+    b.task(0, 10_000, "find red-cup at drawer")
+    b.utt("ELD", 100, 1_000, "is it MARK red cup", "query-yn")
+    raw = tmp_path / "raw"
+    b.write(raw / "s.eaf")
+    eaf = raw / "s.eaf"
+    eaf.write_text(eaf.read_text(encoding="utf-8").replace("MARK", "<b>the</b>"), encoding="utf-8")
+    assert main(["parse", str(raw), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys.readouterr().err, "parse")
+    assert "holds markup <b>" in line and "ANNOTATION_VALUE" in line

@@ -231,12 +231,34 @@ def _check_value(vtype: str | frozenset[str], value: str) -> str | None:
 
 # --- the annotation -----------------------------------------------------------------------------------
 
+#: The digit cap both annotation formats share: an EAF TIME_VALUE (milliseconds) and an Anvil time
+#: (seconds, as milliseconds) or element index have at most this many digits.
+MAX_DIGITS = 15
+MAX_MS = 10**MAX_DIGITS - 1
+#: a plain decimal number: digits, an optional fraction and exponent; no `_`, `inf` or `nan`
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,3})?")
+
+
 def _number(text: str | None) -> float | None:
-    try:
-        value = float(text) if text is not None else None
-    except ValueError:
+    """A plain, finite decimal number of at most 32 characters, or None."""
+    if text is None or len(text.strip()) > 32 or not _DECIMAL.fullmatch(text.strip()):
         return None
-    return value if value is not None and math.isfinite(value) else None
+    value = float(text)
+    return value if math.isfinite(value) else None
+
+
+def _index(text: str | None) -> int | None:
+    """A non-negative integer of at most MAX_DIGITS digits (an element index), or None."""
+    ok = text is not None and text.isascii() and text.isdecimal() and len(text) <= MAX_DIGITS
+    return int(text) if ok else None
+
+
+def plain_text(path: Path, elem: Element, where: str) -> str:
+    """The stripped text of an element that must hold text only: markup inside a value (mixed
+    content such as `is it <b>the</b> red cup`) is refused, never cut at the first tag."""
+    if len(elem):
+        raise InputError(path, f"{where}: <{elem.tag}> holds markup <{elem[0].tag}>, not plain text")
+    return (elem.text or "").strip()
 
 
 @dataclass
@@ -270,16 +292,18 @@ class _Reader:
     def seconds(self, track: _Track, el: _El, key: str) -> int:
         text = el.raw.get(key)
         value = _number(text)
-        if value is None or value < 0:
-            raise self.fail(track.name, el.index, f"{key} {text!r} is not a non-negative number of seconds")
+        if value is None or value < 0 or value * 1000 > MAX_MS:
+            raise self.fail(track.name, el.index, f"{key} {text!r} is not a non-negative number of seconds "
+                                                  f"of at most {MAX_DIGITS} digits in milliseconds")
         return round(value * 1000)
 
     def target(self, track: _Track, el: _El, key: str) -> _El:
         """The referenced element whose index is in attribute `key`."""
         text = el.raw.get(key)
-        if text is None or not text.isascii() or not text.isdecimal():
+        index = _index(text)
+        if index is None:
             raise self.fail(track.name, el.index, f"{key} {text!r} is not an element index of track {track.ref}")
-        hit = self.tracks[track.ref].els.get(int(text))
+        hit = self.tracks[track.ref].els.get(index)
         if hit is None:
             raise self.fail(track.name, el.index, f"{key}={text} points to no element of track {track.ref} "
                                                   "(dangling reference)")
@@ -337,9 +361,10 @@ def _read_track(path: Path, elem: Element) -> _Track:
         if el.tag != "el":
             raise InputError(path, f"track {name}: expected <el> elements, found <{el.tag}>")
         text = el.get("index", str(position))
-        if not (text.isascii() and text.isdecimal()):
-            raise InputError(path, f"track {name}, element {position}: index {text!r} is not a non-negative integer")
-        index = int(text)
+        index = _index(text)
+        if index is None:
+            raise InputError(path, f"track {name}, element {position}: index {text[:20]!r} is not a non-negative "
+                                   f"integer of at most {MAX_DIGITS} digits")
         if index in els:
             raise InputError(path, f"track {name}, element {index}: index used twice")
         attrs: dict[str, str] = {}
@@ -351,7 +376,7 @@ def _read_track(path: Path, elem: Element) -> _Track:
                                        f"found <{a.tag}>")
             if a.get("name") in attrs:
                 raise InputError(path, f"track {name}, element {index}: attribute {a.get('name')!r} given twice")
-            attrs[a.get("name")] = (a.text or "").strip()
+            attrs[a.get("name")] = plain_text(path, a, f"track {name}, element {index}")
         els[index] = _El(index, attrs, el)
     return _Track(name, kind, elem.get("ref"), els)
 

@@ -29,7 +29,7 @@ from defusedxml import (
 )
 
 from corpus_tools.core.errors import InputError
-from corpus_tools.corpus.anvil import AnvilLayers
+from corpus_tools.corpus.anvil import MAX_DIGITS, AnvilLayers, plain_text
 
 #: Largest annotation file read (ELAN / Anvil files of hour-long sessions are a few MB).
 MAX_EAF_BYTES = 256 * 1024 * 1024
@@ -165,9 +165,9 @@ def _read_slots(path: Path, order: Element, slots: dict[str, int | None]) -> Non
         if sid in slots:
             raise InputError(path, f"time slot {sid!r} defined twice")
         value = ts.get("TIME_VALUE")
-        if value is not None and not (value.isascii() and value.isdecimal() and len(value) <= 15):
+        if value is not None and not (value.isascii() and value.isdecimal() and len(value) <= MAX_DIGITS):
             raise InputError(path, f"time slot {sid!r}: TIME_VALUE {value[:20]!r} is not a non-negative "
-                                   "integer of at most 15 digits (milliseconds)")
+                                   f"integer of at most {MAX_DIGITS} digits (milliseconds)")
         slots[sid] = None if value is None else int(value)
 
 
@@ -190,7 +190,7 @@ def _read_tier(path: Path, elem: Element, tier_of: dict[str, str]) -> RawTier:
         tier_of[aid] = name
         if len(a) != 1 or a[0].tag != "ANNOTATION_VALUE":
             raise InputError(path, f"tier {name}, annotation {aid}: no ANNOTATION_VALUE")
-        value = (a[0].text or "").strip()
+        value = plain_text(path, a[0], f"tier {name}, annotation {aid}")
         if a.tag == "ALIGNABLE_ANNOTATION":
             aligned.append((aid, a.get("TIME_SLOT_REF1"), a.get("TIME_SLOT_REF2"), value))
         elif a.tag == "REF_ANNOTATION":

@@ -225,3 +225,40 @@ def test_eaf_mixed_content_is_refused(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(["parse", str(raw), "--out", str(tmp_path / "out")]) == 2
     line = one_error_line(capsys.readouterr().err, "parse")
     assert "holds markup <b>" in line and "ANNOTATION_VALUE" in line
+
+
+# --------------------------------------------------------------------------- 6. config keys and YAML size
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("inventroy:\n  types: [cup]\n", "'inventroy' -> 'inventory'"),  # was: the default inventory
+    ("tier:\n  eld_speech: X\n", "'tier' -> 'tiers'"),
+    ("split:\n  sed: 3\n", "'sed' -> 'seed'"),
+])
+def test_misspelt_config_keys_name_the_nearest_valid_one(parsed: Path, tmp_path: Path, text: str, expected: str,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "c.yaml"
+    config.write_text(text)
+    assert main(["split", "--data", str(parsed / "da_examples.parquet"), "--config", str(config),
+                 "--out", str(tmp_path / "s")]) == 2
+    assert expected in one_error_line(capsys.readouterr().err, "split")
+
+
+def test_pipeline_config_unknown_keys_name_the_nearest_valid_one(tmp_path: Path) -> None:
+    from corpus_tools.core.schema import check_pipeline_config
+
+    schema = Path(__file__).parents[1] / "pipelines" / "config" / "schema.yaml"
+    with pytest.raises(InputError, match="'sedes' -> 'seeds'"):
+        check_pipeline_config({"corpus": "c", "raw_dir": "r", "seeds": [0], "sedes": [1]}, schema)
+    with pytest.raises(InputError, match="'episods' -> 'episodes'"):
+        check_pipeline_config({"corpus": "c", "raw_dir": "r", "seeds": [0], "evaluate": {"episods": 3}}, schema)
+
+
+def test_yaml_alias_bomb_is_refused(tmp_path: Path) -> None:
+    from corpus_tools.core.config import load_yaml
+
+    lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match="expands to more than"):
+        load_yaml(bomb)

@@ -19,8 +19,8 @@ from typing import Any, TypeVar
 import yaml
 
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.settings import checked, mismatch, settings_of
-from corpus_tools.core.stages import section_of
+from corpus_tools.core.settings import checked, mismatch, settings_of, unknown_keys
+from corpus_tools.core.stages import SECTIONS, WORKFLOW_KEYS, section_of
 
 T = TypeVar("T")
 
@@ -108,7 +108,7 @@ def _build(cls: type, data: dict[str, Any], source: str) -> Any:
     known = {f.name: f for f in fields(cls)}
     unknown = set(data) - set(known)
     if unknown:
-        raise InputError(source, f"unknown key(s) in {cls.__name__}: {sorted(unknown)}")
+        raise InputError(source, f"{unknown_keys(sorted(unknown), known)} in {cls.__name__}")
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         default = known[key].default_factory() if callable(known[key].default_factory) else known[key].default
@@ -145,7 +145,7 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
     hints = {s.name: s.hint for s in settings_of(cls)}
     unknown = sorted(set(data) - set(hints))
     if unknown:
-        raise InputError(source, f"unknown key(s) in the {name} section: {unknown}")
+        raise InputError(source, f"{unknown_keys(unknown, hints)} in the {name} section")
     current = base if base is not None else cls()
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
@@ -168,7 +168,7 @@ def load_stage_section(cls: type[T], path: str | Path | None, section: str | Non
     """A stage's settings: the `section` of its YAML config file (no file: `base` or the dataclass
     defaults), then the command line's `overrides` that were given (None values are not), both
     checked by `section_from_dict` (one line naming the file or "command line" when wrong)."""
-    data = load_yaml(path).get(section or section_of(cls)) if path is not None else None
+    data = load_config(path).get(section or section_of(cls)) if path is not None else None
     cfg = section_from_dict(cls, data, path or "<defaults>", base=base, section=section)
     given = {k: v for k, v in (overrides or {}).items() if v is not None}
     return section_from_dict(cls, given, "command line", base=cfg, section=section) if given else cfg
@@ -228,6 +228,39 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise InputError(p, "config must be a mapping")
+    if _expanded_size(data) > MAX_YAML_NODES:
+        raise InputError(p, f"YAML expands to more than {MAX_YAML_NODES} values (anchors and aliases that "
+                            "multiply): refusing it")
+    return data
+
+
+#: The most values a YAML file may expand to: aliases share one object when loaded, but whatever
+#: walks or dumps the config (Snakemake's config dump) sees every copy (an "alias bomb").
+MAX_YAML_NODES = 100_000
+
+
+def _expanded_size(data: Any) -> int:
+    """The number of values in `data` with every alias expanded, counted up to MAX_YAML_NODES + 1."""
+    stack, seen = [data], 0
+    while stack and seen <= MAX_YAML_NODES:
+        value = stack.pop()
+        seen += 1
+        if isinstance(value, dict):
+            stack.extend(value.keys())
+            stack.extend(value.values())
+        elif isinstance(value, list):
+            stack.extend(value)
+    return seen
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """A config file given to a stage (`load_yaml`): every top-level key a section of the registry or
+    one of the workflow's keys, so a misspelt section (`inventroy:`) is an error naming the nearest
+    valid one, never silently replaced by the defaults."""
+    data = load_yaml(path)
+    unknown = sorted(str(k) for k in data if k not in SECTIONS and k not in WORKFLOW_KEYS)
+    if unknown:
+        raise InputError(path, f"{unknown_keys(unknown, [*SECTIONS, *WORKFLOW_KEYS])} at the top level")
     return data
 
 
@@ -235,7 +268,7 @@ def load_corpus_config(path: str | Path | None) -> CorpusConfig:
     """Read the `inventory`/`tiers` sections of a YAML file (other keys are ignored)."""
     if path is None:
         return CorpusConfig()
-    data = load_yaml(path)
+    data = load_config(path)
     return corpus_config_from_dict(
         {k: data[k] for k in ("inventory", "tiers") if k in data}, str(path))
 

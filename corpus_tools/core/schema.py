@@ -21,7 +21,7 @@ import yaml
 
 from corpus_tools.core.config import corpus_config_from_dict, load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.settings import section_schema, shown, wrong_type
+from corpus_tools.core.settings import section_schema, shown, unknown_keys, wrong_type
 from corpus_tools.core.stages import (
     CORPUS_SECTIONS,
     SECTIONS,
@@ -47,7 +47,7 @@ def pipeline_sections() -> list[str]:
 
 def pipeline_schema() -> dict[str, Any]:
     """The JSON schema (draft 2020-12) of the pipeline config."""
-    properties: dict[str, Any] = {
+    properties: dict[str, Any] = {  # the workflow's own keys: stages.WORKFLOW_KEYS
         "corpus": {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_.-]*$", "maxLength": 100,
                    "description": 'output folder name (one path component; not "." or "..", no leading dot)'},
         "raw_dir": {"type": "string", "minLength": 1, "description": "folder of the annotation files"},
@@ -83,8 +83,8 @@ def schema_error(error: Any) -> str:
     elif error.validator == "enum":
         reason = wrong_type("one of " + ", ".join(json.dumps(v) for v in error.validator_value), error.instance, False)
     elif error.validator == "additionalProperties":
-        unknown = sorted(set(error.instance) - set(error.schema.get("properties", {})))
-        reason = f"unknown key(s) {unknown}"
+        known = error.schema.get("properties", {})
+        reason = unknown_keys(sorted(set(error.instance) - set(known)), known)
     else:
         reason = f"{error.message} (got {shown(error.instance)})" if error.validator != "required" else error.message
     return f"{where}: {reason}" if where else reason

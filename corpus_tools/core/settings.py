@@ -10,6 +10,7 @@ a subclass that declares a field again with another default keeps its base's doc
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import inspect
 import json
@@ -111,6 +112,14 @@ def describe(hint: Any) -> str:
     if origin is dict or dataclasses.is_dataclass(hint):
         return "a mapping"
     return "a value"
+
+
+def unknown_keys(unknown: list[str], known: typing.Iterable[str]) -> str:
+    """`unknown key(s) [...]`, with the nearest valid name of each misspelt one (`did you mean`)."""
+    known = sorted(known)
+    near = {key: difflib.get_close_matches(str(key), known, n=1) for key in unknown}
+    hints = [f"{key!r} -> {match[0]!r}" for key, match in near.items() if match]
+    return f"unknown key(s) {unknown}" + (f" (did you mean {', '.join(hints)}?)" if hints else "")
 
 
 def shown(value: Any) -> str:

@@ -37,6 +37,8 @@ SECTIONS: Mapping[str, str] = {
 CORPUS_SECTIONS = ("inventory", "tiers")
 #: sections the workflow reads itself (the study_trials rule), in no stage's config file
 WORKFLOW_SECTIONS = ("simulated_study",)
+#: the pipeline config's keys that are no section: the workflow's own (core/schema.py types them)
+WORKFLOW_KEYS = ("corpus", "raw_dir", "synth", "seeds")
 #: the presets the workflow's `synth:` key (preset, seed: what the synth rule passes on) may name
 SYNTH_PRESETS = "corpus_tools.corpus.synth.config.PRESETS"
 #: options several stages take, declared once in the CLI; a stage's `options` say what each means for it

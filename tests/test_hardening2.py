@@ -262,3 +262,46 @@ def test_yaml_alias_bomb_is_refused(tmp_path: Path) -> None:
     bomb.write_text("\n".join(lines) + "\n")
     with pytest.raises(InputError, match="expands to more than"):
         load_yaml(bomb)
+
+
+# --------------------------------------------------------------------------- 5. study inputs
+
+def _trials(n_subjects: int = 5, n_trials: int = 6) -> pd.DataFrame:
+    rows = [{"subject": f"s{s}", "trial": t + 1, "turns": 5 + (t * s) % 3, "success": t % 2, "inputs": 4,
+             "non_eligible": t % 2, "speech_acts": 4, "ssre": 1, "wrong_da": 1, "pointing_acts": 2,
+             "wrong_point": 0, "perceived_ok": 3, "im_non_eligible": t % 2}
+            for s in range(n_subjects) for t in range(n_trials)]
+    return pd.DataFrame(rows)
+
+
+def _study(tmp_path: Path, frame: pd.DataFrame, *extra: str) -> int:
+    path = tmp_path / "trials.csv"
+    frame.to_csv(path, index=False)
+    return main(["study", str(path), "--out", str(tmp_path / "study"), *extra])
+
+
+def test_study_accepts_consistent_trials(tmp_path: Path) -> None:
+    assert _study(tmp_path, _trials(), "--baseline-aggregate", "success=0.4:12") == 0
+
+
+@pytest.mark.parametrize(("change", "extra", "expected"), [
+    ({"ssre": 9}, (), "ssre (9) exceeds speech_acts"),  # was an SSRE rate above 100 %
+    ({"wrong_da": 4}, (), "wrong_da (4) exceeds speech_acts - ssre"),
+    ({"trial": 1.5}, (), "is not a whole number"),
+    ({}, ("--baseline-aggregate", "success=1.7:10"), "a rate in [0, 1]"),
+    ({}, ("--baseline-aggregate", "turns=7.1:100000000"), "N <= 10000"),  # was 8 GB and a minute
+    ({}, ("--first-trials", "6"), "no subject has a trial after the first 6"),  # was a traceback
+])
+def test_study_refuses_inconsistent_input(tmp_path: Path, change: dict, extra: tuple[str, ...], expected: str,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    frame = _trials().astype({"trial": float})
+    for column, value in change.items():
+        frame.loc[3, column] = value
+    assert _study(tmp_path, frame, *extra) == 2
+    assert expected in one_error_line(capsys.readouterr().err, "study")
+    assert not (tmp_path / "study").exists()
+
+
+def test_study_without_any_response_is_no_traceback(tmp_path: Path) -> None:
+    frame = _trials().assign(inputs=0, non_eligible=0, perceived_ok=0, im_non_eligible=0)
+    assert _study(tmp_path, frame) == 0  # system accuracy undefined everywhere: an empty panel

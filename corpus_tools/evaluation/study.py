@@ -40,6 +40,8 @@ COMPONENT_COLUMNS = ("speech_acts", "ssre", "wrong_da", "pointing_acts", "wrong_
                      "im_non_eligible")
 QUESTIONNAIRE_COLUMNS = ("subject", "item", "construct", "score")
 METRICS = ("turns", "success", "system_accuracy")
+#: the most subjects a published baseline's aggregate may stand for (a study, not a population)
+MAX_BASELINE_N = 10_000
 
 
 # --------------------------------------------------------------------------- input tables
@@ -86,7 +88,36 @@ def check_trials(frame: pd.DataFrame, path: object) -> pd.DataFrame:
         raise InputError(path, "column 'success' must be 0/1 (or true/false)")
     if (out["non_eligible"] > out["inputs"]).any() or (out[["turns", "inputs", "non_eligible"]] < 0).any(axis=None):
         raise InputError(path, "turns, inputs, non_eligible must be >= 0 and non_eligible <= inputs")
+    counts = ["trial", "inputs", "non_eligible", *present]  # numbered or counted: whole numbers
+    fraction = out[counts] % 1 != 0
+    if fraction.any(axis=None):
+        row, col = np.argwhere(fraction.to_numpy())[0]
+        raise InputError(path, f"row {row + 2}: column {counts[col]!r} value {out[counts[col]].iloc[row]:g} "
+                               "is not a whole number")
+    if present:
+        _check_components(out, path)
     return out.sort_values(["subject", "trial"], kind="stable").reset_index(drop=True)
+
+
+#: component counts that cannot exceed another: (part, whole) per trial
+_PARTS = (("ssre", "speech_acts"), ("im_non_eligible", "perceived_ok"), ("im_non_eligible", "non_eligible"),
+          ("wrong_point", "pointing_acts"), ("perceived_ok", "inputs"))
+
+
+def _check_components(trials: pd.DataFrame, path: object) -> None:
+    """The component counts of every trial are consistent: none negative, a part never above its
+    whole, the wrong DAs within the speech acts that were recognised (so every rate lies in [0, 1])."""
+    columns = list(COMPONENT_COLUMNS)
+    if (trials[columns] < 0).any(axis=None):
+        raise InputError(path, f"component counts {columns} must be >= 0")
+    checks = [*_PARTS, ("wrong_da", "speech_acts - ssre")]
+    for part, whole in checks:
+        limit = trials["speech_acts"] - trials["ssre"] if whole == "speech_acts - ssre" else trials[whole]
+        over = trials[part] > limit
+        if over.any():
+            row = int(np.flatnonzero(over.to_numpy())[0])
+            raise InputError(path, f"row {row + 2}: {part} ({trials[part].iloc[row]:g}) exceeds {whole} "
+                                   f"({limit.iloc[row]:g})")
 
 
 def subject_metrics(trials: pd.DataFrame) -> pd.DataFrame:
@@ -163,11 +194,13 @@ def parse_aggregate(text: str) -> tuple[str, float, int, float | None]:
             raise ValueError
         mean, n = float(parts[0]), int(parts[1])
         width = float(parts[2]) if len(parts) == 3 else None
-        if n < 1 or (width is not None and width < 0) or not math.isfinite(mean):
+        if not 1 <= n <= MAX_BASELINE_N or (width is not None and not 0 <= width < math.inf) \
+                or not math.isfinite(mean) or mean < 0 or (metric != "turns" and mean > 1):
             raise ValueError
     except ValueError:
         raise InputError("--baseline-aggregate", f"{text!r} is not METRIC=MEAN:N[:HALF_WIDTH] with METRIC one of "
-                                                 f"{', '.join(METRICS)}, N >= 1, HALF_WIDTH >= 0") from None
+                                                 f"{', '.join(METRICS)}, MEAN >= 0 (a rate in [0, 1]), "
+                                                 f"1 <= N <= {MAX_BASELINE_N}, HALF_WIDTH >= 0") from None
     return metric, mean, n, width
 
 
@@ -335,7 +368,7 @@ def report_markdown(result: dict[str, Any]) -> str:
                          f"| {_f(r['statistic'], 1)} | {_p(r['p'])} | {_f(r['effect'])} | {r['baseline_values']} |")
     if result.get("components"):
         lines += ["", "## Component errors (pooled over all trials)", "", "| measure | value |", "|---|---|"]
-        lines += [f"| {k} | {_f(100 * v, 1)} % |" for k, v in result["components"].items()]
+        lines += [f"| {k} | {_f(None if v is None else 100 * v, 1)} % |" for k, v in result["components"].items()]
     if result.get("questionnaire"):
         pct = round(100 * result["config"]["confidence"])
         lines += ["", "## Questionnaire", "",
@@ -364,7 +397,9 @@ def box_plots(groups: dict[str, dict[str, np.ndarray]], title: str) -> bytes:
     fig = new_figure(3.2 * len(groups), 3.4)
     axes = fig.subplots(1, len(groups), squeeze=False)[0]
     for ax, (metric, data) in zip(axes, groups.items(), strict=True):
-        ax.boxplot(list(data.values()), tick_labels=list(data))
+        data = {name: values for name, values in data.items() if len(values)}  # e.g. no responses at all
+        if data:
+            ax.boxplot(list(data.values()), tick_labels=list(data))
         ax.set_title(metric)
     fig.suptitle(title)
     return png_bytes(fig)
@@ -377,6 +412,9 @@ def analyse(trials: pd.DataFrame, cfg: StudyConfig, *, questionnaire_frame: pd.D
             questionnaire_source: object = "questionnaire") -> tuple[dict[str, Any], dict[str, bytes]]:
     """Every analysis of docs/ARCHITECTURE.md, "study": (result for study.json, PNG files by name)."""
     trials = check_trials(trials, source)
+    if trials.groupby("subject").size().max() <= cfg.first_trials:
+        raise InputError(source, f"no subject has a trial after the first {cfg.first_trials} (first_trials): "
+                                 "nothing to compare the learning phase with")
     per_subject = subject_metrics(trials)
     learning, phases = learning_effect(trials, cfg.first_trials, cfg.alpha)
     result: dict[str, Any] = {"trials_file": str(Path(str(source)).name), "n_subjects": len(per_subject),

@@ -305,3 +305,32 @@ def test_study_refuses_inconsistent_input(tmp_path: Path, change: dict, extra: t
 def test_study_without_any_response_is_no_traceback(tmp_path: Path) -> None:
     frame = _trials().assign(inputs=0, non_eligible=0, perceived_ok=0, im_non_eligible=0)
     assert _study(tmp_path, frame) == 0  # system accuracy undefined everywhere: an empty panel
+
+
+# --------------------------------------------------------------------------- 7. terminal safety
+
+ESC = "\x1b]0;owned\x07\x1b[2J"
+
+
+def test_info_escapes_values_and_mcap_names(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    table = tmp_path / "t.parquet"
+    tables.atomic_write_table(tables.versioned_table(pd.DataFrame({f"col{ESC}": [f"v{ESC}"] * 3})), table)
+    mcap = tmp_path / "m.mcap"
+    with TrajectoryWriter(mcap, {"corpus": f"c{ESC}", "config_hash": "h", "seed": 0, f"k{ESC}": "v"}) as writer:
+        writer.log("/reward", {"value": 1.0, "illegal": False}, 0)
+    for path in (table, mcap):
+        assert main(["info", str(path)]) == 0
+        out, err = capsys.readouterr()
+        assert "\x1b" not in out + err and "\\x1b" in out
+
+
+def test_parse_skipped_entries_log_is_escaped(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for eaf in FIXTURE_RAW.glob("*.eaf"):
+        (raw / eaf.name).write_bytes(eaf.read_bytes())
+    (raw / f"notes{ESC}.txt").write_text("x")
+    with caplog.at_level("INFO"):
+        assert main(["parse", str(raw), "--out", str(tmp_path / "out")]) == 0
+    line = next(r.getMessage() for r in caplog.records if "skipped" in r.getMessage())
+    assert "skipped 1 entries" in line and "\x1b" not in line and "\\x1b" in line

@@ -1,12 +1,13 @@
 """One error type for bad input: the CLI turns it into a one-line message and exit status 2.
 
-`terminal_safe` is the one way user-supplied text is echoed to a terminal (error messages,
-`predict-da` and `chat` output): what a terminal would interpret is shown escaped.
+`terminal_safe` is the one way user-supplied text is echoed to a terminal (error messages, log
+lines, `info`, `predict-da` and `chat` output): what a terminal would interpret is shown escaped.
 """
 
 from __future__ import annotations
 
 import re
+from typing import Any
 
 #: C0/C1 control characters (ESC, NUL, tab, newline ...), DEL, and the Unicode line separators and
 #: bidirectional overrides that can reorder or hide what a terminal shows.
@@ -18,6 +19,18 @@ def terminal_safe(text: str) -> str:
     written as a Python escape (`\\x1b`, `\\n`), so echoing input cannot drive the terminal and a
     message stays one line."""
     return _UNSAFE.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
+
+
+def terminal_safe_tree(value: Any) -> Any:
+    """`value` (a JSON-like tree: dicts, lists, strings, numbers) with every string, keys included,
+    made `terminal_safe`: what a summary prints of a file's values, names and metadata."""
+    if isinstance(value, str):
+        return terminal_safe(value)
+    if isinstance(value, dict):
+        return {terminal_safe_tree(k): terminal_safe_tree(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [terminal_safe_tree(v) for v in value]
+    return value
 
 
 class InputError(Exception):

@@ -31,7 +31,7 @@ from corpus_tools.core.config import (
     Inventory,
     load_corpus_config,
 )
-from corpus_tools.core.errors import InputError
+from corpus_tools.core.errors import InputError, terminal_safe
 from corpus_tools.core.tables import (
     SCHEMAS,
     atomic_write_text,
@@ -578,7 +578,8 @@ def _annotation_files(raw_dir: Path) -> list[Path]:
             files.append(entry)
     if skipped:
         log.info("%s: skipped %d entries that are not .eaf / .anvil files (hidden, folders or other names): %s%s",
-                 raw_dir, len(skipped), ", ".join(skipped[:10]), " ..." if len(skipped) > 10 else "")
+                 terminal_safe(str(raw_dir)), len(skipped), terminal_safe(", ".join(skipped[:10])),
+                 " ..." if len(skipped) > 10 else "")
     if not files:
         raise InputError(raw_dir, "no .eaf or .anvil files in folder")
     stems = Counter(p.stem for p in files)

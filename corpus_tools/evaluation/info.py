@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 from mcap.reader import make_reader
 
-from corpus_tools.core.errors import InputError
+from corpus_tools.core.errors import InputError, terminal_safe, terminal_safe_tree
 from corpus_tools.core.mcap_io import (
     NS_PER_S,
     JsonDecoderFactory,
@@ -48,9 +48,10 @@ def run(args: argparse.Namespace) -> int:
     if args.realism:
         return _run_realism(args)
     summary = summarize(args.path)
-    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    # JSON escapes every control and non-ASCII character itself; the text form escapes what a terminal interprets
+    print(json.dumps(summary, indent=2) if args.json else format_summary(terminal_safe_tree(summary)))
     size = f"{summary['rows']} rows" if summary["format"] == "parquet" else f"{summary['messages']} messages"
-    log.info("info: summarised %s (%s, %s)", args.path, summary["format"], size)
+    log.info("info: summarised %s (%s, %s)", terminal_safe(str(args.path)), summary["format"], size)
     return 0
 
 
@@ -62,8 +63,8 @@ def _run_realism(args: argparse.Namespace) -> int:
     if not args.path.is_dir():
         raise InputError(args.path, "--realism needs a folder of parsed tables")
     report = realism_report(args.path, load_corpus_config(args.config).inventory)
-    print(json.dumps(report, indent=2) if args.json else format_realism(report))
-    log.info("info: realism report of %s (%d utterances)", args.path, report["n_utterances"])
+    print(json.dumps(report, indent=2) if args.json else format_realism(terminal_safe_tree(report)))
+    log.info("info: realism report of %s (%d utterances)", terminal_safe(str(args.path)), report["n_utterances"])
     return 0
 
 

@@ -386,7 +386,7 @@ SNAKEMAKE = Path(sys.executable).parent / "snakemake"
     ("seeds: [0, 1, 2]\nseeds: [3]\n", "duplicate key 'seeds'"),
     ('corpus: ".."\n', "does not match"),
     ("seeds: [0, 0, 1]\n", "non-unique"),
-    ("raw_dir: data/raw/nowhere\n", "holds no .eaf files"),
+    ("raw_dir: data/raw/nowhere\n", "holds no .eaf or .anvil files"),
     ("train_da: {epochs: true}\n", "train_da.epochs: expected an integer, got true"),
     ('dagger: {lr: "fast"}\n', 'dagger.lr: expected a number, got "fast"'),
     ("record: {episodes: 0}\n", "bad record section: episodes must be an integer >= 1"),

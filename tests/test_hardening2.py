@@ -8,18 +8,20 @@ import errno
 import os
 import resource
 import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
-from conftest import FIXTURE_RAW, cli_command, cli_env, hidden_entries
+from conftest import FIXTURE_RAW, cli_command, cli_env, copy_workflow, hidden_entries
+from eaf_builder import EafBuilder
 
 from corpus_tools.cli import main
 from corpus_tools.core import tables
 from corpus_tools.core.config import CorpusConfig
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.mcap_io import TrajectoryWriter, read_metadata
-from corpus_tools.core.tables import MARKER, read_df, read_marker
+from corpus_tools.core.tables import read_df, read_marker
 from corpus_tools.corpus.parse import parse_corpus, write_tables
 
 
@@ -89,7 +91,7 @@ def test_single_file_outputs_never_overwrite_foreign_files(parsed: Path, tmp_pat
     raw = tmp_path / "raw"
     raw.mkdir()
     eaf = raw / "s1.eaf"
-    eaf.write_bytes((FIXTURE_RAW / sorted(p.name for p in FIXTURE_RAW.glob("*.eaf"))[0]).read_bytes())
+    eaf.write_bytes(min(FIXTURE_RAW.glob("*.eaf")).read_bytes())
     annotation = eaf.read_bytes()
     assert main(["parse", str(raw), "--out", str(tmp_path / "t"), "--report", str(eaf)]) == 2
     assert "inside the input folder" in one_error_line(capsys.readouterr().err, "parse")
@@ -163,7 +165,7 @@ def test_record_under_a_file_size_limit_is_one_line(tmp_path: Path) -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
 
     proc = subprocess.run(cli_command("record", "--policy", "random", "--episodes", "200", "--out", str(out)),
-                          env=cli_env(), capture_output=True, text=True, preexec_fn=limit, timeout=300)
+                          env=cli_env(), capture_output=True, text=True, preexec_fn=limit, timeout=300, check=False)
     assert proc.returncode == 2
     assert "File too large" in one_error_line(proc.stderr, "record")
     assert not out.exists() and hidden_entries(tmp_path) == []
@@ -213,8 +215,6 @@ def test_anvil_numbers_and_markup_are_refused(tmp_path: Path, old: str, new: str
 
 
 def test_eaf_mixed_content_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from eaf_builder import EafBuilder
-
     b = EafBuilder()
     b.task(0, 10_000, "find red-cup at drawer")
     b.utt("ELD", 100, 1_000, "is it MARK red cup", "query-yn")
@@ -334,3 +334,42 @@ def test_parse_skipped_entries_log_is_escaped(tmp_path: Path, caplog: pytest.Log
         assert main(["parse", str(raw), "--out", str(tmp_path / "out")]) == 0
     line = next(r.getMessage() for r in caplog.records if "skipped" in r.getMessage())
     assert "skipped 1 entries" in line and "\x1b" not in line and "\\x1b" in line
+
+
+# --------------------------------------------------------------------------- 4. damaged names, bad seeds
+
+def test_a_flipped_byte_in_a_parquet_column_name_is_refused(parsed: Path, tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    data = bytearray((parsed / "tasks.parquet").read_bytes())
+    data[data.index(b"target_object") + 2] = 0xFF  # the first copy: Arrow's schema of the names
+    damaged = tmp_path / "tasks.parquet"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(InputError, match="not a readable Parquet file"):  # was UnicodeDecodeError
+        read_df(damaged, "tasks")
+    assert main(["info", str(damaged)]) == 2
+    one_error_line(capsys.readouterr().err, "info")
+
+
+def test_synth_refuses_a_negative_seed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["synth", "--seed", "-1", "--out", str(tmp_path / "raw")])
+    assert exit_.value.code == 2 and "non-negative" in capsys.readouterr().err
+    assert not (tmp_path / "raw").exists()
+
+
+# --------------------------------------------------------------------------- 8. a raw folder of Anvil files
+
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+
+
+@pytest.mark.skipif(not SNAKEMAKE.is_file(), reason="snakemake is not installed in this environment")
+def test_workflow_accepts_a_raw_folder_of_anvil_files_only(tmp_path: Path) -> None:
+    copy_workflow(tmp_path)
+    anvil = tmp_path / "data" / "raw" / "anvil"
+    anvil.mkdir(parents=True)
+    src = Path(__file__).parent / "data" / "anvil" / "primary" / "session_a.anvil"
+    (anvil / "session_a.anvil").write_bytes(src.read_bytes())
+    (tmp_path / "c.yaml").write_text("raw_dir: data/raw/anvil\ncorpus: anvil\n")
+    done = subprocess.run([str(SNAKEMAKE), "-n", "--configfile", "c.yaml"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300, check=False, env=cli_env())
+    assert done.returncode == 0 and "holds no" not in done.stderr, (done.stdout + done.stderr)[-3000:]

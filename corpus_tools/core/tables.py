@@ -175,7 +175,8 @@ def read_table(path: str | Path, require_hash: bool = False) -> pa.Table:
         raise InputError(path, "table not found" if not path.exists() else "not a regular file")
     try:
         table = pq.read_table(path, page_checksum_verification=True)
-    except (pa.ArrowException, OSError, ValueError) as exc:  # ValueError: e.g. undecodable metadata
+        table.schema.names  # noqa: B018 -- decoded lazily: a damaged name is UnicodeDecodeError here, not later
+    except (pa.ArrowException, OSError, ValueError) as exc:  # ValueError: e.g. undecodable metadata or names
         raise InputError(path, f"not a readable Parquet file ({exc.__class__.__name__})") from None
     stored = (table.schema.metadata or {}).get(CONTENT_KEY)
     if stored is None and require_hash:

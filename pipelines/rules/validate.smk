@@ -25,9 +25,10 @@ try:
         load_yaml(path)  # YAML itself keeps the last of two equal keys silently
     config["seeds"] = command_line_seeds(config.get("seeds"))
     check_pipeline_config(config, Path(workflow.current_basedir) / ".." / "config" / "schema.yaml")
-    if not config.get("synth") and not list(Path(config["raw_dir"]).glob("*.eaf")):
-        raise InputError(config["raw_dir"], "raw_dir holds no .eaf files (give the folder of the annotations, "
-                                            "or a synth: section to generate a corpus)")
+    raw = Path(config["raw_dir"])
+    if not config.get("synth") and not any(raw.glob("*.eaf")) and not any(raw.glob("*.anvil")):
+        raise InputError(raw, "raw_dir holds no .eaf or .anvil files (give the folder of the annotations, "
+                              "or a synth: section to generate a corpus)")
 except InputError as exc:
     print(f"config error: {exc}", file=sys.stderr)
     sys.exit(2)

@@ -91,9 +91,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
                         help="parameter set (default: paper); --sessions/--seed/--config override it")
     parser.add_argument("--sessions", type=int, default=None, help="number of sessions")
-    parser.add_argument("--seed", type=int, default=None, help=f"random seed (default {DEFAULT_SEED})")
+    parser.add_argument("--seed", type=_seed, default=None, help=f"random seed, >= 0 (default {DEFAULT_SEED})")
     parser.add_argument("--config", type=Path, default=None,
                         help="YAML with inventory:/tiers: sections and an optional synth: section (SynthConfig)")
+
+
+def _seed(text: str) -> int:
+    """argparse type of --seed: a non-negative integer (NumPy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed {text!r} is not a non-negative integer")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:

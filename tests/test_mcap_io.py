@@ -202,7 +202,7 @@ def test_failure_while_finishing_leaves_nothing(tmp_path: Path, monkeypatch: pyt
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr("corpus_tools.core.mcap_io.os.fsync", full_disk)
-    with pytest.raises(OSError):
+    with pytest.raises(InputError, match="run.mcap: cannot write .No space left on device"):
         with TrajectoryWriter(tmp_path / "run.mcap", META) as writer:
             writer.log("/reward", {"value": 1.0, "illegal": False}, 0)
     assert list(tmp_path.iterdir()) == []

@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 import yaml
 
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.settings import checked, mismatch, settings_of, unknown_keys
+from corpus_tools.core.settings import checked, did_you_mean, mismatch, settings_of
 from corpus_tools.core.stages import SECTIONS, WORKFLOW_KEYS, section_of
 
 T = TypeVar("T")
@@ -108,7 +108,8 @@ def _build(cls: type, data: dict[str, Any], source: str) -> Any:
     known = {f.name: f for f in fields(cls)}
     unknown = set(data) - set(known)
     if unknown:
-        raise InputError(source, f"{unknown_keys(sorted(unknown), known)} in {cls.__name__}")
+        raise InputError(source, f"unknown key(s) in {cls.__name__}: {sorted(unknown)}"
+                                 f"{did_you_mean(sorted(unknown), known)}")
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         default = known[key].default_factory() if callable(known[key].default_factory) else known[key].default
@@ -145,7 +146,7 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
     hints = {s.name: s.hint for s in settings_of(cls)}
     unknown = sorted(set(data) - set(hints))
     if unknown:
-        raise InputError(source, f"{unknown_keys(unknown, hints)} in the {name} section")
+        raise InputError(source, f"unknown key(s) in the {name} section: {unknown}{did_you_mean(unknown, hints)}")
     current = base if base is not None else cls()
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
@@ -260,7 +261,8 @@ def load_config(path: str | Path) -> dict[str, Any]:
     data = load_yaml(path)
     unknown = sorted(str(k) for k in data if k not in SECTIONS and k not in WORKFLOW_KEYS)
     if unknown:
-        raise InputError(path, f"{unknown_keys(unknown, [*SECTIONS, *WORKFLOW_KEYS])} at the top level")
+        hint = did_you_mean(unknown, [*SECTIONS, *WORKFLOW_KEYS])
+        raise InputError(path, f"unknown top-level key(s) {unknown}{hint}")
     return data
 
 

@@ -21,7 +21,7 @@ import yaml
 
 from corpus_tools.core.config import corpus_config_from_dict, load_yaml, section_from_dict
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.settings import section_schema, shown, unknown_keys, wrong_type
+from corpus_tools.core.settings import section_schema, did_you_mean, shown, wrong_type
 from corpus_tools.core.stages import (
     CORPUS_SECTIONS,
     SECTIONS,
@@ -84,7 +84,8 @@ def schema_error(error: Any) -> str:
         reason = wrong_type("one of " + ", ".join(json.dumps(v) for v in error.validator_value), error.instance, False)
     elif error.validator == "additionalProperties":
         known = error.schema.get("properties", {})
-        reason = unknown_keys(sorted(set(error.instance) - set(known)), known)
+        unknown = sorted(set(error.instance) - set(known))
+        reason = f"unknown key(s) {unknown}{did_you_mean(unknown, known)}"
     else:
         reason = f"{error.message} (got {shown(error.instance)})" if error.validator != "required" else error.message
     return f"{where}: {reason}" if where else reason

@@ -114,12 +114,12 @@ def describe(hint: Any) -> str:
     return "a value"
 
 
-def unknown_keys(unknown: list[str], known: typing.Iterable[str]) -> str:
-    """`unknown key(s) [...]`, with the nearest valid name of each misspelt one (`did you mean`)."""
+def did_you_mean(unknown: list[str], known: typing.Iterable[str]) -> str:
+    """` (did you mean 'x' -> 'y'?)`: the nearest valid name of each misspelt key, or ""."""
     known = sorted(known)
     near = {key: difflib.get_close_matches(str(key), known, n=1) for key in unknown}
     hints = [f"{key!r} -> {match[0]!r}" for key, match in near.items() if match]
-    return f"unknown key(s) {unknown}" + (f" (did you mean {', '.join(hints)}?)" if hints else "")
+    return f" (did you mean {', '.join(hints)}?)" if hints else ""
 
 
 def shown(value: Any) -> str:

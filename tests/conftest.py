@@ -71,9 +71,9 @@ def pipeline_stages(raw: Path) -> list[list[str]]:
     recorded in metrics are the same strings in every run)."""
     return [
         ["parse", str(raw), "--out", "out/proc", "--report", "out/proc/parse_report.json"],
-        ["split", "--data", "out/proc/da_examples.parquet", "--out", "out/proc/split", "--seed", "0"],
-        ["augment", "--data", "out/proc/split/split.parquet", "--out", "out/proc/da_train.parquet", "--seed", "0"],
-        ["train-da", "--data", "out/proc/da_train.parquet", "--out", "out/models/da_classifier",
+        ["split", "--data", "out/proc/da_examples.parquet", "--out", "out/split", "--seed", "0"],
+        ["augment", "--data", "out/split/split.parquet", "--out", "out/da_train.parquet", "--seed", "0"],
+        ["train-da", "--data", "out/da_train.parquet", "--out", "out/models/da_classifier",
          "--epochs", str(DA_EPOCHS)],
         ["extract", "--moves", "out/proc/moves.parquet", "--out", "out/models/extractor"],
         ["fit-simulator", "--tables", "out/proc", "--out", "out/models/simulator", "--epochs", str(SIM_EPOCHS)],
@@ -81,7 +81,7 @@ def pipeline_stages(raw: Path) -> list[list[str]]:
          "--config", "config.yaml", "--episodes", str(DAGGER_EPISODES), "--seed", "0", "--out", "out/models/dagger"],
         ["record", "--policy", "expert:out/models/dagger/expert.json", "--simulator", "out/models/simulator",
          "--tables", "out/proc", "--episodes", str(RECORD_EPISODES), "--seed", "0", "--corpus-name", "fixture",
-         "--out", "out/proc/mcap/expert_simulated.mcap"],
+         "--out", "out/mcap/expert_simulated.mcap"],
     ]
 
 

@@ -28,11 +28,11 @@ WALL_TIME_KEYS: dict[str, frozenset[str]] = {
 
 #: outputs each run must have produced (a stage that silently wrote nothing would compare equal)
 EXPECTED = [
-    *(f"proc/{t}.parquet" for t in TABLE_NAMES), "proc/parse_report.json", "proc/split/split.parquet",
-    "proc/da_train.parquet", "models/da_classifier/model.safetensors", "models/da_classifier/metrics.json",
+    *(f"proc/{t}.parquet" for t in TABLE_NAMES), "proc/parse_report.json", "split/split.parquet",
+    "da_train.parquet", "models/da_classifier/model.safetensors", "models/da_classifier/metrics.json",
     "models/da_classifier/baseline.json", "models/extractor/lexicon.json", "models/simulator/model.safetensors",
     "models/simulator/metrics.json", "models/dagger/expert.json", "models/dagger/metrics.json",
-    "models/dagger/ckpt_03/model.safetensors", "proc/mcap/expert_simulated.mcap",
+    "models/dagger/ckpt_03/model.safetensors", "mcap/expert_simulated.mcap",
 ]
 
 
@@ -48,7 +48,7 @@ def test_both_runs_wrote_every_stage_output(pipeline_runs: tuple[PipelineRun, Pi
     for run in pipeline_runs:
         files = set(relative_files(run))
         assert set(EXPECTED) <= files, sorted(set(EXPECTED) - files)
-        assert len(read_df(run.out / "proc" / "da_train.parquet", "da_examples")) > \
+        assert len(read_df(run.out / "da_train.parquet", "da_examples")) > \
             len(read_df(run.out / "proc" / "da_examples.parquet", "da_examples"))  # augmentation added rows
 
 
@@ -76,7 +76,7 @@ def test_a_different_seed_changes_the_output(pipeline_runs: tuple[PipelineRun, P
     assert main(["split", "--data", str(run.out / "proc" / "da_examples.parquet"), "--out", str(tmp_path),
                  "--seed", "1"]) == 0
     ours = read_df(tmp_path / "split.parquet", "da_examples")["split"].tolist()
-    theirs = read_df(run.out / "proc" / "split" / "split.parquet", "da_examples")["split"].tolist()
+    theirs = read_df(run.out / "split" / "split.parquet", "da_examples")["split"].tolist()
     assert ours != theirs
 
 
@@ -90,6 +90,6 @@ def test_rerun_in_one_interpreter_is_identical(pipeline_runs: tuple[PipelineRun,
                  "--seed", "0"]) == 0
     pairs = [(parsed_fixture / f"{t}.parquet", run.out / "proc" / f"{t}.parquet") for t in TABLE_NAMES]
     pairs += [(parsed_fixture / "parse_report.json", run.out / "proc" / "parse_report.json"),
-              (split / "split.parquet", run.out / "proc" / "split" / "split.parquet")]
+              (split / "split.parquet", run.out / "split" / "split.parquet")]
     for ours, theirs in pairs:
         assert ours.read_bytes() == theirs.read_bytes(), ours.name

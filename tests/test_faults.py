@@ -300,9 +300,9 @@ def test_train_da_sigkilled_mid_training_then_rerun_matches(pipeline_runs: tuple
     """train-da killed while training leaves no model folder; the rerun equals the pipeline's model
     (same table, same arguments) byte for byte, apart from the wall-time field of metrics.json."""
     run_a = pipeline_runs[0]
-    (tmp_path / "out" / "proc").mkdir(parents=True)
-    shutil.copy(run_a.out / "proc" / "da_train.parquet", tmp_path / "out" / "proc" / "da_train.parquet")
-    args = ("train-da", "--data", "out/proc/da_train.parquet", "--out", "out/models/da_classifier",
+    (tmp_path / "out").mkdir(parents=True)
+    shutil.copy(run_a.out / "da_train.parquet", tmp_path / "out" / "da_train.parquet")
+    args = ("train-da", "--data", "out/da_train.parquet", "--out", "out/models/da_classifier",
             "--epochs", str(DA_EPOCHS))
     models = tmp_path / "out" / "models"
     proc = subprocess.Popen(cli_command(*args), cwd=tmp_path, env=cli_env(), stdout=subprocess.DEVNULL,

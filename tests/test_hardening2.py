@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 from conftest import FIXTURE_RAW, cli_command, cli_env, copy_workflow, hidden_entries
 from eaf_builder import EafBuilder
+from test_hardening import one_error_line
 
 from corpus_tools.cli import main
 from corpus_tools.core import tables
@@ -23,14 +24,6 @@ from corpus_tools.core.errors import InputError
 from corpus_tools.core.mcap_io import TrajectoryWriter, read_metadata
 from corpus_tools.core.tables import read_df, read_marker
 from corpus_tools.corpus.parse import parse_corpus, write_tables
-
-
-def one_error_line(stderr: str, stage: str) -> str:
-    """The single error line of a failed stage; no traceback."""
-    assert "Traceback" not in stderr, stderr[-2000:]
-    errors = [line for line in stderr.splitlines() if f"corpus-tools {stage}: error:" in line]
-    assert len(errors) == 1, stderr[-2000:]
-    return errors[0]
 
 
 @pytest.fixture(scope="module")

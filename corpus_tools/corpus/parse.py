@@ -31,12 +31,13 @@ from corpus_tools.core.config import (
     Inventory,
     load_corpus_config,
 )
-from corpus_tools.core.errors import InputError
+from corpus_tools.core.errors import InputError, terminal_safe
 from corpus_tools.core.tables import (
     SCHEMAS,
     atomic_write_text,
     check_output_dir,
     check_output_file,
+    is_json_file,
     staged_dir,
     write_df,
 )
@@ -580,7 +581,8 @@ def _annotation_files(raw_dir: Path) -> list[Path]:
             files.append(entry)
     if skipped:
         log.info("%s: skipped %d entries that are not .eaf / .anvil files (hidden, folders or other names): %s%s",
-                 raw_dir, len(skipped), ", ".join(skipped[:10]), " ..." if len(skipped) > 10 else "")
+                 terminal_safe(str(raw_dir)), len(skipped), terminal_safe(", ".join(skipped[:10])),
+                 " ..." if len(skipped) > 10 else "")
     if not files:
         raise InputError(raw_dir, "no .eaf or .anvil files in folder")
     stems = Counter(p.stem for p in files)
@@ -696,7 +698,8 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, "parse")
     inside = args.report is not None and args.report.parent.resolve() == args.out.resolve()
     if args.report is not None and not inside:
-        check_output_file(args.report)
+        check_output_file(args.report, "parse", inputs=[args.raw_dir, args.config],
+                          mine=lambda path: is_json_file(path, (f.name for f in dataclasses.fields(CorpusSummary))))
     tables, summary = parse_corpus_summary(args.raw_dir, cfg, progress=True,
                                            anvil=load_anvil_mapping(args.config))
     write_tables(tables, args.out, {args.report.name: summary.to_json()} if inside else None,

@@ -366,3 +366,30 @@ def test_workflow_accepts_a_raw_folder_of_anvil_files_only(tmp_path: Path) -> No
     done = subprocess.run([str(SNAKEMAKE), "-n", "--configfile", "c.yaml"], cwd=tmp_path, capture_output=True,
                           text=True, timeout=300, check=False, env=cli_env())
     assert done.returncode == 0 and "holds no" not in done.stderr, (done.stdout + done.stderr)[-3000:]
+
+
+def test_predict_da_out_never_overwrites_an_input_or_a_foreign_file(pipeline_runs, tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    model = pipeline_runs[0].out / "models" / "da_classifier"
+    table = tmp_path / "in.csv"
+    table.write_text("text\nis it the red cup\nyes\n", encoding="utf-8")
+    raw = tmp_path / "x.eaf"
+    raw.write_text("<ANNOTATION_DOCUMENT/>", encoding="utf-8")
+    for out, expected in ((table, "an input"), (raw, "not one corpus-tools predict-da wrote")):
+        before = out.read_bytes()
+        assert main(["predict-da", str(model), "--input", str(table), "--out", str(out)]) == 2
+        assert expected in one_error_line(capsys.readouterr().err, "predict-da")
+        assert out.read_bytes() == before
+    ours = tmp_path / "pred.csv"
+    for _ in range(2):  # its own output: replaced
+        assert main(["predict-da", str(model), "--input", str(table), "--out", str(ours)]) == 0
+    assert list(pd.read_csv(ours).columns) == ["text", "pred_label", "pred_prob"]
+
+
+def test_train_da_refuses_one_column_as_text_and_label(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    table = tmp_path / "t.csv"
+    table.write_text("text,label\n" + "".join(f"row {i},ready\n" for i in range(20)), encoding="utf-8")
+    assert main(["train-da", "--data", str(table), "--text-col", "label", "--label-col", "label",
+                 "--out", str(tmp_path / "m")]) == 2
+    assert "the same column 'label'" in one_error_line(capsys.readouterr().err, "train-da")
+    assert not (tmp_path / "m").exists()

@@ -24,6 +24,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+import pyarrow as pa  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
 import torch  # noqa: E402
 from safetensors import SafetensorError  # noqa: E402
 from safetensors.torch import load_file  # noqa: E402
@@ -136,6 +138,21 @@ def hf_tokenizer(base: PreTrainedTokenizerBase, normaliser: TextNormaliser | Non
     names = ["input_ids", "token_type_ids", "attention_mask"] if segments else ["input_ids", "attention_mask"]
     special = {name: str(getattr(base, name)) for name in SPECIAL_TOKENS if getattr(base, name, None) is not None}
     return TokenizersBackend(tokenizer_object=backend, model_input_names=names, model_max_length=max_length, **special)
+
+
+def is_prediction_table(path: Path) -> bool:
+    """Whether `path` is a table `predict-da --out` wrote (it has the pred_label and pred_prob columns)."""
+    try:
+        if path.suffix.lower() == ".parquet":
+            names = pq.read_schema(path).names
+        elif path.suffix.lower() == ".csv":
+            with open(path, encoding="utf-8") as fh:
+                names = fh.readline().strip().split(",")
+        else:
+            return False
+    except (OSError, UnicodeDecodeError, pa.ArrowException):
+        return False
+    return {"pred_label", "pred_prob"} <= set(names)
 
 
 def write_text_table(df: pd.DataFrame, path: str | Path) -> None:
@@ -283,6 +300,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(args.input, f"missing column {args.text_col!r} (columns: {list(df.columns)})")
     elif args.out is not None:
         raise InputError(args.out, "--out needs --input")
+    if args.out is not None:  # never an input, a raw file or another stage's output
+        tables.check_output_file(args.out, "predict-da", inputs=[args.input, args.model_dir], mine=is_prediction_table)
     clf = DAClassifier.load(args.model_dir, batch_size=args.batch_size)
     for label, text in zip(clf.predict(args.texts), args.texts):
         print(f"{label}\t{terminal_safe(text)}")

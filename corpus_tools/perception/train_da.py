@@ -94,6 +94,8 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     `context` ({"dialogue_col", "order_col", "speaker_col"}) adds a `context` column, the previous
     turn (`classifier.context_strings`); a split made here then keeps each dialogue on one side.
     """
+    if text_col == label_col:
+        raise InputError(source, f"the text and the label column are the same column {text_col!r}")
     for col in (text_col, label_col):
         if col not in df.columns:
             raise InputError(source, f"missing column {col!r} (columns: {list(df.columns)})")

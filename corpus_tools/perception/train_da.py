@@ -40,7 +40,6 @@ from sklearn.metrics import (  # noqa: E402
     precision_recall_fscore_support,
 )
 from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline  # noqa: E402
-from corpus_tools.core.progress import progress_bar  # noqa: E402
 from transformers import (  # noqa: E402
     AlbertConfig,
     AlbertForSequenceClassification,
@@ -52,10 +51,12 @@ from transformers import (  # noqa: E402
     get_linear_schedule_with_warmup,
     set_seed,
 )
+from transformers.utils import logging as hf_logging  # noqa: E402
 
 from corpus_tools.core.config import load_settings  # noqa: E402
 from corpus_tools.core.errors import InputError  # noqa: E402
 from corpus_tools.core.plotting import new_figure, save_png  # noqa: E402
+from corpus_tools.core.progress import progress_bar  # noqa: E402
 from corpus_tools.core.tables import check_output_dir, read_provenance, staged_dir  # noqa: E402
 from corpus_tools.corpus.split import SPLITS, session_splits, stratified_split  # noqa: E402
 from corpus_tools.perception.classifier import (  # noqa: E402
@@ -100,6 +101,8 @@ def prepare_table(df: pd.DataFrame, source: object, text_col: str = "text", labe
     `context` ({"dialogue_col", "order_col", "speaker_col"}) adds a `context` column, the previous
     turn (`classifier.context_strings`); a split made here then keeps each dialogue on one side.
     """
+    if text_col == label_col:
+        raise InputError(source, f"the text and the label column are the same column {text_col!r}")
     for col in (text_col, label_col):
         if col not in df.columns:
             raise InputError(source, f"missing column {col!r} (columns: {list(df.columns)})")
@@ -592,6 +595,7 @@ def train_da(data: pd.DataFrame, out: str | Path, cfg: DATrainConfig = DATrainCo
 
 
 def run(args: argparse.Namespace) -> int:
+    hf_logging.disable_progress_bar()  # its shard-writing bar would put carriage-return frames into logs
     cfg = load_settings(DATrainConfig, args)
     check_output_dir(args.out, STAGE)
     if (args.dialogue_col is None) != (args.order_col is None):

@@ -29,7 +29,7 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from corpus_tools.cli import STAGES  # noqa: E402
+from corpus_tools.core.stages import STAGES  # noqa: E402
 from corpus_tools.evaluation.timings import read_benchmarks  # noqa: E402
 
 
@@ -97,7 +97,7 @@ def main() -> int:
     print(f"job wall time: cold {jobs['wall_s_cold'].sum():.1f} s, warm {jobs['wall_s_warm'].sum():.1f} s; "
           f"CPU {jobs['cpu_s_cold'].sum():.1f} s / {jobs['cpu_s_warm'].sum():.1f} s\n")
     print(jobs.to_markdown(index=False, floatfmt=".1f"))
-    modules = sorted({module for module, _ in STAGES.values()})
+    modules = sorted({stage.module for stage in STAGES})
     rows = [{"module": m, "import_cold_s": import_seconds(args.venv, m, True),
              "import_warm_s": import_seconds(args.venv, m, False)} for m in modules]
     print("\nimporting each stage module in a fresh interpreter:\n")

@@ -76,8 +76,6 @@ def test_no_import_circle() -> None:
     for module in sorted(GRAPH):
         if module not in index:
             visit(module)
-    # a package's __init__ re-exporting its own modules is not a circle of design
-    circles = [c for c in circles if not all(m.startswith(c[0] + ".") or m == c[0] for m in c)]
     assert not circles, circles
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from corpus_tools.core.spec import ACTION_NAMES
 from corpus_tools.corpus.reftier import slots, target_slots
-from corpus_tools.corpus.synth import bank
+import corpus_tools.corpus.synth.bank as bank
 from corpus_tools.corpus.synth.bank import Phrase
 from corpus_tools.corpus.synth.talk import CORRECTION, RETRIEVAL, ROUTINE, phrase
 from corpus_tools.corpus.synth.task_state import TurnTaker

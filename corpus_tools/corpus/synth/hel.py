@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from corpus_tools.corpus.reftier import slots, target_slots
-from corpus_tools.corpus.synth import bank
+import corpus_tools.corpus.synth.bank as bank
 from corpus_tools.corpus.synth.talk import expand, phrase
 from corpus_tools.corpus.synth.task_state import TurnTaker, confusability
 from corpus_tools.corpus.synth.truth import ELD, HEL, Act

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from corpus_tools.core.config import Inventory
-from corpus_tools.corpus.synth import bank
+import corpus_tools.corpus.synth.bank as bank
 from corpus_tools.corpus.synth.bank import Phrase
 from corpus_tools.corpus.synth.config import SynthConfig
 from corpus_tools.corpus.synth.truth import ELD, HEL

@@ -65,7 +65,31 @@ def test_the_schema_types_every_section_field_by_field() -> None:
         assert schema[section]["additionalProperties"] is False
         assert list(schema[section]["properties"]) == [s.name for s in settings_of(cls)]
     assert schema["synth"]["oneOf"][1]["properties"]["preset"]["enum"] == ["fixture", "ood", "paper"]
-    assert schema["dqn"]["properties"]["loss"]["enum"] == ["mse", "huber"]
+    assert schema["dqn"]["properties"]["loss"]["enum"] == ["mse", "huber", None]  # null: the preset's own
+
+
+def _layered(base: dict, top: dict) -> dict:
+    """`top` merged into `base` key by key, nested mappings too (how Snakemake layers --configfile)."""
+    out = dict(base)
+    for key, value in top.items():
+        out[key] = _layered(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def test_paper_config_undoes_the_fixture_sizes_with_null() -> None:
+    """default.yaml shrinks DAgger and every DQN preset for the fixture; paper.yaml's nulls give each
+    preset its own size back (cold 10,000 episodes, the others 6,000), as if default.yaml had not set them."""
+    from corpus_tools.policy.settings import DAggerConfig, DQNConfig
+
+    base, paper = load_yaml(CONFIG / "default.yaml"), load_yaml(CONFIG / "paper.yaml")
+    merged = _layered(base, paper)
+    check_pipeline_config(merged, CONFIG / "schema.yaml")
+    for name, preset in DQNConfig.presets().items():
+        assert section_from_dict(DQNConfig, base["dqn"], base=preset).episodes < preset.episodes, name
+        assert section_from_dict(DQNConfig, merged["dqn"], base=preset) == preset, name
+    assert DQNConfig.cold().episodes == 10_000 and DQNConfig.paper().episodes == 6_000
+    assert section_from_dict(DAggerConfig, merged["dagger"]) == DAggerConfig()
+    assert section_from_dict(DAggerConfig, base["dagger"]).episodes < DAggerConfig().episodes
 
 
 def test_pipeline_configs_restate_no_default() -> None:

@@ -136,7 +136,9 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
     `source`, the section and field, the value and the expected type; invalid values (the
     dataclass's own `__post_init__` checks) one naming the section. YAML lists become tuples;
     a mapping given for a field whose value is a dataclass replaces that nested dataclass's fields
-    the same way (e.g. `env: {reward: {Z: 10}}`). `section` defaults to the registry's name of `cls`.
+    the same way (e.g. `env: {reward: {Z: 10}}`). A key set to null keeps `base`'s value (a
+    preset's, or the default): how a config layered on another undoes one of its settings (paper.yaml
+    on default.yaml). `section` defaults to the registry's name of `cls`.
     """
     name = section or section_of(cls)
     if data is None:
@@ -150,6 +152,8 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
     current = base if base is not None else cls()
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
+        if value is None:
+            continue
         old = getattr(current, key)
         if dataclasses.is_dataclass(old) and isinstance(value, Mapping):
             kwargs[key] = section_from_dict(type(old), value, source, base=old, section=f"{name}.{key}")

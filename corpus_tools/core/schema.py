@@ -79,9 +79,11 @@ def schema_error(error: Any) -> str:
     where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in error.absolute_path).lstrip(".")
     if error.validator == "type":
         kinds = error.validator_value if isinstance(error.validator_value, list) else [error.validator_value]
+        kinds = [k for k in kinds if k != "null"] or kinds  # null (keep the default) goes without saying
         reason = wrong_type(" or ".join(_JSON_TYPES[k] for k in kinds), error.instance, "number" in kinds)
     elif error.validator == "enum":
-        reason = wrong_type("one of " + ", ".join(json.dumps(v) for v in error.validator_value), error.instance, False)
+        reason = wrong_type("one of " + ", ".join(json.dumps(v) for v in error.validator_value if v is not None),
+                            error.instance, False)
     elif error.validator == "additionalProperties":
         known = error.schema.get("properties", {})
         unknown = sorted(set(error.instance) - set(known))

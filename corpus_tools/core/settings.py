@@ -274,11 +274,24 @@ def json_schema(hint: Any) -> dict[str, Any]:
     return {}
 
 
+def or_null(schema: dict[str, Any]) -> dict[str, Any]:
+    """`schema` that also accepts null (a section key set to null keeps the default)."""
+    kind = schema.get("type")
+    if isinstance(kind, str):
+        return {**schema, "type": [kind, "null"]}
+    if isinstance(kind, list):
+        return schema if "null" in kind else {**schema, "type": [*kind, "null"]}
+    if set(schema) == {"enum"}:
+        return schema if None in schema["enum"] else {"enum": [*schema["enum"], None]}
+    return {"anyOf": [schema, {"type": "null"}]}
+
+
 def section_schema(cls: type) -> dict[str, Any]:
-    """The JSON schema of one config section: an object of exactly `cls`'s fields, typed and described."""
+    """The JSON schema of one config section: an object of exactly `cls`'s fields, typed and described;
+    every field may also be null, which keeps its default (`config.section_from_dict`)."""
     properties = {}
     for s in settings_of(cls):
-        properties[s.name] = {**json_schema(s.hint), **({"description": s.doc} if s.doc else {})}
+        properties[s.name] = {**or_null(json_schema(s.hint)), **({"description": s.doc} if s.doc else {})}
     doc = inspect.getdoc(cls) or ""
     summary = "" if doc.startswith(f"{cls.__name__}(") else doc.split("\n\n")[0].replace("\n", " ")
     return {"type": "object", **({"description": summary} if summary else {}), "additionalProperties": False,

@@ -35,7 +35,13 @@ anvil:
   task: {track: task, attribute: task}
   speaker_labels: {ELD: ELD, HEL: HEL}
 
-# Smaller than their defaults, so the fixture pipeline stays quick.
+# Smaller than their defaults, so the fixture pipeline stays quick (a smoke run of the whole chain;
+# paper.yaml sets these keys to null, which restores the defaults and the DQN presets' own values).
+dagger:
+  episodes: 12          # DAgger iterations (the DQN warm start is iteration init_episode = 10)
+dqn:
+  episodes: 2000        # every preset (their own: 6,000; cold 10,000)
+  eps_decay_episodes: 1000
 fidelity:
   episodes: 300   # simulated dialogues per user model in the fidelity report
 record:

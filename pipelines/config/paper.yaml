@@ -10,3 +10,8 @@ split:
   protocol: random      # the paper's 80/10/10 of rows; held-out test sessions stay out
 fidelity:
   episodes: 1000        # the fidelity report at its full size (default.yaml makes the fixture's smaller)
+dagger:
+  episodes: null        # null: the default, not default.yaml's fixture size
+dqn:
+  episodes: null        # null: each preset's own (paper and alternative 6,000, cold 10,000)
+  eps_decay_episodes: null

@@ -34,27 +34,27 @@ properties:
     additionalProperties: false
     properties:
       da_tags:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: dialogue-act tags of the `*-da` tiers
       ho_actions:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: haptic-ostensive actions of the `*-ho` tiers
       types:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: object types of the scene
       attributes:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: object attributes (an object id is `<attribute>-<type>`)
       locations:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: locations of the scene
       synonyms:
-        type: object
+        type: [object, 'null']
         additionalProperties:
           type: array
           items: {type: string}
@@ -64,14 +64,26 @@ properties:
     description: Tier names per role; `{speaker}` is replaced by ELD or HEL.
     additionalProperties: false
     properties:
-      utt: {type: string, description: the utterance tier of a role}
-      da: {type: string, description: the dialogue-act tier (a child of the utterance tier)}
-      ref: {type: string, description: the gold-referent tier (a child of the utterance tier)}
-      point: {type: string, description: the pointing tier}
-      ho: {type: string, description: the haptic-ostensive action tier}
-      task: {type: string, description: the tier of the Find tasks}
+      utt:
+        type: [string, 'null']
+        description: the utterance tier of a role
+      da:
+        type: [string, 'null']
+        description: the dialogue-act tier (a child of the utterance tier)
+      ref:
+        type: [string, 'null']
+        description: the gold-referent tier (a child of the utterance tier)
+      point:
+        type: [string, 'null']
+        description: the pointing tier
+      ho:
+        type: [string, 'null']
+        description: the haptic-ostensive action tier
+      task:
+        type: [string, 'null']
+        description: the tier of the Find tasks
       speaker_labels:
-        type: object
+        type: [object, 'null']
         additionalProperties: {type: string}
         description: 'how each role is written in tier names, e.g. {"ELD": "Elder", "HEL": "Helper"}'
   anvil:
@@ -80,55 +92,61 @@ properties:
     additionalProperties: false
     properties:
       utt:
-        type: object
+        type: [object, 'null']
         description: 'Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute.'
         additionalProperties: false
         properties:
           track:
             type: [string, 'null']
-          attribute: {type: string}
+          attribute:
+            type: [string, 'null']
       da:
-        type: object
+        type: [object, 'null']
         description: 'Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute.'
         additionalProperties: false
         properties:
           track:
             type: [string, 'null']
-          attribute: {type: string}
+          attribute:
+            type: [string, 'null']
       ref:
-        type: object
+        type: [object, 'null']
         description: 'Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute.'
         additionalProperties: false
         properties:
           track:
             type: [string, 'null']
-          attribute: {type: string}
+          attribute:
+            type: [string, 'null']
       point:
-        type: object
+        type: [object, 'null']
         description: 'Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute.'
         additionalProperties: false
         properties:
           track:
             type: [string, 'null']
-          attribute: {type: string}
+          attribute:
+            type: [string, 'null']
       ho:
-        type: object
+        type: [object, 'null']
         description: 'Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute.'
         additionalProperties: false
         properties:
           track:
             type: [string, 'null']
-          attribute: {type: string}
+          attribute:
+            type: [string, 'null']
       task:
-        type: object
+        type: [object, 'null']
         description: 'Where one layer lives: the track (`{speaker}` is replaced; None: not read) and the attribute.'
         additionalProperties: false
         properties:
           track:
             type: [string, 'null']
-          attribute: {type: string}
+          attribute:
+            type: [string, 'null']
       speaker_labels:
-        type: object
+        type: [object, 'null']
         additionalProperties: {type: string}
         description: 'how each role is written in track names, e.g. {"ELD": "Elder", "HEL": "Helper"}'
   split:
@@ -136,94 +154,138 @@ properties:
     description: The corpus's one session split and how the DA rows follow it.
     additionalProperties: false
     properties:
-      seed: {type: integer, description: 'seed of both splits (sessions, and rows under the random protocol)'}
+      seed:
+        type: [integer, 'null']
+        description: seed of both splits (sessions, and rows under the random protocol)
       protocol:
-        enum: [session, random]
+        enum: [session, random, null]
         description: 'DA rows: `session` = each row takes its session''s split; `random` = the paper''s 80/10/10
           of rows, rows of held-out test sessions left out'
-      val: {type: number, description: 'validation fraction of the sessions (and, under `random`, of the remaining
-          rows)'}
-      test: {type: number, description: 'test fraction of the sessions (and, under `random`, of the remaining rows)'}
+      val:
+        type: [number, 'null']
+        description: validation fraction of the sessions (and, under `random`, of the remaining rows)
+      test:
+        type: [number, 'null']
+        description: test fraction of the sessions (and, under `random`, of the remaining rows)
   augment:
     type: object
     description: Hyperparameters of the augmentation of the training split.
     additionalProperties: false
     properties:
-      copies: {type: integer, description: augmented copies made per training row}
-      seed: {type: integer, description: seed of every augmentation draw}
+      copies:
+        type: [integer, 'null']
+        description: augmented copies made per training row
+      seed:
+        type: [integer, 'null']
+        description: seed of every augmentation draw
       synonym:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
       homophone:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
       swap:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
       delete:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
       spelling:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
       keyboard:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
       filler:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
       repeat:
-        type: object
+        type: [object, 'null']
         description: One augmenter's strength.
         additionalProperties: false
         properties:
-          p: {type: number, description: probability that a copy passes through this augmenter}
-          rate: {type: number, description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug
-              changes at least one word)}
-      keyboard_char_rate: {type: number, description: share of the characters of a chosen word that KeyboardAug
-          changes}
+          p:
+            type: [number, 'null']
+            description: probability that a copy passes through this augmenter
+          rate:
+            type: [number, 'null']
+            description: share of the copy's words it changes when applied (nlpaug `aug_p`; nlpaug changes at least
+              one word)
+      keyboard_char_rate:
+        type: [number, 'null']
+        description: share of the characters of a chosen word that KeyboardAug changes
       filler_words:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: the filled pauses `filler` draws from
-      asr: {type: number, description: probability that a copy is lower-cased and unpunctuated like ASR output}
+      asr:
+        type: [number, 'null']
+        description: probability that a copy is lower-cased and unpunctuated like ASR output
       protected_words:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: 'never replaced by a synonym or misspelling and never deleted (the CLI adds the inventory''s
           scene words: types, attributes, locations, synonyms)'
@@ -232,48 +294,99 @@ properties:
     description: Hyperparameters of the dialogue-act classifier.
     additionalProperties: false
     properties:
-      lr: {type: number, description: 'learning rate of AdamW: the default suits `tiny`; use about 3e-5 for a pretrained
-          backbone'}
-      batch_size: {type: integer, description: rows per minibatch}
-      dropout: {type: number, description: dropout of the network's hidden layers while training}
-      seed: {type: integer, description: seed of every random draw of the run}
-      backbone: {type: string, description: '`tiny` (random init, sized by the fields below), `minilm` (the hash-checked
-          all-MiniLM-L6-v2 snapshot of the `pretrained` extra) or a local folder with any pretrained Hugging Face
-          encoder (ALBERT, BERT, ...)'}
-      normalise: {type: boolean, description: train and predict on ASR-like normalised text (`textnorm.TextNormConfig`
-          defaults)}
-      embedding_size: {type: integer, description: embedding size of the `tiny` AlbertConfig}
-      hidden_size: {type: integer, description: hidden size of the `tiny` AlbertConfig}
-      num_layers: {type: integer, description: layers of the `tiny` AlbertConfig}
-      num_heads: {type: integer, description: attention heads of the `tiny` AlbertConfig}
-      intermediate_size: {type: integer, description: feed-forward size of the `tiny` AlbertConfig}
-      max_length: {type: integer, description: max_position_embeddings of the `tiny` model; texts are truncated
-          to it}
-      segment_ids: {type: boolean, description: 'with context, give the previous turn token type 1 (ALBERT''s second-segment
-          embedding), so the model tells the utterance from its context by more than position'}
-      vocab_size: {type: integer, description: 'SentencePiece pieces asked for (a soft limit: small corpora get
-          fewer). The context-aware classifier is measured with 500 (benchmarks/bench_da_context.py); the utterance-only
-          model loses about 1.7 points with it on the paper corpus, so it is not the default'}
-      epochs: {type: integer, description: at most this many passes over the training rows}
-      max_steps: {type: integer, description: at most this many optimizer steps}
-      weight_decay: {type: number, description: AdamW weight decay}
-      warmup_ratio: {type: number, description: share of the step budget spent warming the learning rate up}
-      max_grad_norm: {type: number, description: gradient-norm clipping}
-      sort_window: {type: integer, description: 'batches per window of shuffled rows sorted by length before being
-          cut into batches (each batch is padded to its longest row only; 1, or a table of fewer than two windows:
-          random batches)'}
-      eval_every: {type: integer, description: 'validation macro-F1 (then accuracy) every this many steps (at least
-          once an epoch, and after the last step); the best-scoring weights are kept'}
-      patience: {type: integer, description: 'stop after this many validations without a better score (0: never)'}
-      val: {type: number, description: validation fraction of the split made when the table has no split column}
-      test: {type: number, description: test fraction of the split made when the table has no split column}
-      baseline_c: {type: number, description: inverse regularisation of the TF-IDF logistic-regression baseline}
-      eval_batch_size: {type: integer, description: inference batch size}
-      threads: {type: integer, description: torch threads}
-      ece_bins: {type: integer, description: equal-width confidence bins of the expected calibration error (ECE)
-          in metrics.json}
+      lr:
+        type: [number, 'null']
+        description: 'learning rate of AdamW: the default suits `tiny`; use about 3e-5 for a pretrained backbone'
+      batch_size:
+        type: [integer, 'null']
+        description: rows per minibatch
+      dropout:
+        type: [number, 'null']
+        description: dropout of the network's hidden layers while training
+      seed:
+        type: [integer, 'null']
+        description: seed of every random draw of the run
+      backbone:
+        type: [string, 'null']
+        description: '`tiny` (random init, sized by the fields below), `minilm` (the hash-checked all-MiniLM-L6-v2
+          snapshot of the `pretrained` extra) or a local folder with any pretrained Hugging Face encoder (ALBERT,
+          BERT, ...)'
+      normalise:
+        type: [boolean, 'null']
+        description: train and predict on ASR-like normalised text (`textnorm.TextNormConfig` defaults)
+      embedding_size:
+        type: [integer, 'null']
+        description: embedding size of the `tiny` AlbertConfig
+      hidden_size:
+        type: [integer, 'null']
+        description: hidden size of the `tiny` AlbertConfig
+      num_layers:
+        type: [integer, 'null']
+        description: layers of the `tiny` AlbertConfig
+      num_heads:
+        type: [integer, 'null']
+        description: attention heads of the `tiny` AlbertConfig
+      intermediate_size:
+        type: [integer, 'null']
+        description: feed-forward size of the `tiny` AlbertConfig
+      max_length:
+        type: [integer, 'null']
+        description: max_position_embeddings of the `tiny` model; texts are truncated to it
+      segment_ids:
+        type: [boolean, 'null']
+        description: with context, give the previous turn token type 1 (ALBERT's second-segment embedding), so the
+          model tells the utterance from its context by more than position
+      vocab_size:
+        type: [integer, 'null']
+        description: 'SentencePiece pieces asked for (a soft limit: small corpora get fewer). The context-aware
+          classifier is measured with 500 (benchmarks/bench_da_context.py); the utterance-only model loses about
+          1.7 points with it on the paper corpus, so it is not the default'
+      epochs:
+        type: [integer, 'null']
+        description: at most this many passes over the training rows
+      max_steps:
+        type: [integer, 'null']
+        description: at most this many optimizer steps
+      weight_decay:
+        type: [number, 'null']
+        description: AdamW weight decay
+      warmup_ratio:
+        type: [number, 'null']
+        description: share of the step budget spent warming the learning rate up
+      max_grad_norm:
+        type: [number, 'null']
+        description: gradient-norm clipping
+      sort_window:
+        type: [integer, 'null']
+        description: 'batches per window of shuffled rows sorted by length before being cut into batches (each batch
+          is padded to its longest row only; 1, or a table of fewer than two windows: random batches)'
+      eval_every:
+        type: [integer, 'null']
+        description: validation macro-F1 (then accuracy) every this many steps (at least once an epoch, and after
+          the last step); the best-scoring weights are kept
+      patience:
+        type: [integer, 'null']
+        description: 'stop after this many validations without a better score (0: never)'
+      val:
+        type: [number, 'null']
+        description: validation fraction of the split made when the table has no split column
+      test:
+        type: [number, 'null']
+        description: test fraction of the split made when the table has no split column
+      baseline_c:
+        type: [number, 'null']
+        description: inverse regularisation of the TF-IDF logistic-regression baseline
+      eval_batch_size:
+        type: [integer, 'null']
+        description: inference batch size
+      threads:
+        type: [integer, 'null']
+        description: torch threads
+      ece_bins:
+        type: [integer, 'null']
+        description: equal-width confidence bins of the expected calibration error (ECE) in metrics.json
       confidence_edges:
-        type: array
+        type: [array, 'null']
         items: {type: number}
         description: inner edges of the confidence buckets of metrics.json's calibration table (share of rows and
           accuracy per bucket, calibrated confidence of the test rows)
@@ -282,69 +395,77 @@ properties:
     description: Hyperparameters of the action extractor's lexicon and rules.
     additionalProperties: false
     properties:
-      min_count: {type: integer, description: a corpus word joins the lexicon when it occurs in at least this many
-          training moves ...}
-      min_precision: {type: number, description: '... and at least this share of those moves carry the same gold
-          value for one slot (e.g. "beaker" -> type cup)'}
+      min_count:
+        type: [integer, 'null']
+        description: a corpus word joins the lexicon when it occurs in at least this many training moves ...
+      min_precision:
+        type: [number, 'null']
+        description: '... and at least this share of those moves carry the same gold value for one slot (e.g. "beaker"
+          -> type cup)'
       speakers:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: whose moves the lexicon learns from and the metrics score (the extractor perceives ELD, the
           user; every move is still extracted)
       deictic:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: phrases resolved by the move's pointing target, a location or an object ("that one", "over
           there")
       negators:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: words that negate the mentions after them ("not the red one")
       scope_breakers:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: tokens that end a negation's scope ("no, the blue one")
       determiners:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: a determiner after a negated mention starts a new noun phrase, ending the scope ("not the red
           one the blue one")
       question_subjects:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: '"n''t" right before one of these asks rather than negates ("isn''t it the red one?")'
       stop_words:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: added to scikit-learn's English stop-word list; neither list is ever learned
-      point_without_deictic: {type: boolean, description: pointing during words with no deictic still fills slots
-          that no spoken value contradicts ("the cup" + pointing at the drawer)}
-      point_only_moves: {type: boolean, description: 'a move with no words takes its slots from the pointing (the
-          gold referents annotate utterances, and the pointing reaches the interaction manager as the move''s point_target
-          anyway)'}
-      ho_deixis: {type: boolean, description: a deictic with no pointing is resolved by the target of the move's
-          own H-O action ("it's in here" while opening the drawer)}
+      point_without_deictic:
+        type: [boolean, 'null']
+        description: pointing during words with no deictic still fills slots that no spoken value contradicts ("the
+          cup" + pointing at the drawer)
+      point_only_moves:
+        type: [boolean, 'null']
+        description: a move with no words takes its slots from the pointing (the gold referents annotate utterances,
+          and the pointing reaches the interaction manager as the move's point_target anyway)
+      ho_deixis:
+        type: [boolean, 'null']
+        description: a deictic with no pointing is resolved by the target of the move's own H-O action ("it's in
+          here" while opening the drawer)
       landmarks:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: 'prepositions that introduce a landmark, not the referent: the mentions after one, up to and
           including the landmark''s head (a type or a location), are left out ("the cup next to the green bottle"
           is the cup; docs/ANNOTATION.md)'
       anaphors:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: words that refer to an object or place without naming it; in context mode a move with one and
           no gesture of its own takes the latest salient object or place
       place_words:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: anaphors that refer to a place
       contrast_words:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: '"the other one": the latest object''s type, not its colour'
       non_referring:
-        type: array
+        type: [array, 'null']
         items: {type: string}
         description: 'phrases whose anaphor refers to talk or to the task, not to an object or place ("say that
           again?", "forget it", "where did I put it"): no context is taken'
@@ -353,33 +474,57 @@ properties:
     description: Hyperparameters of the behaviour-cloned user simulator.
     additionalProperties: false
     properties:
-      lr: {type: number, description: learning rate of the optimiser}
-      batch_size: {type: integer, description: rows per minibatch}
-      dropout: {type: number, description: dropout of the network's hidden layers while training}
-      seed: {type: integer, description: seed of every random draw of the run}
+      lr:
+        type: [number, 'null']
+        description: learning rate of the optimiser
+      batch_size:
+        type: [integer, 'null']
+        description: rows per minibatch
+      dropout:
+        type: [number, 'null']
+        description: dropout of the network's hidden layers while training
+      seed:
+        type: [integer, 'null']
+        description: seed of every random draw of the run
       hidden:
-        type: array
+        type: [array, 'null']
         items: {type: integer}
         description: widths of the shared ReLU trunk (dropout after each layer while training)
-      weight_decay: {type: number, description: Adam weight decay}
-      epochs: {type: integer, description: at most this many epochs}
-      patience: {type: integer, description: stop after this many epochs without a better validation log-likelihood
-          (by more than min_delta)}
-      min_delta: {type: number, description: nats per row a validation log-likelihood must gain to count as better}
-      misunderstanding_ratio: {type: number, description: synthetic misunderstanding rows per eligible matching
-          context of the training rows (`misunderstand.synthesize`)}
-      smoothing: {type: number, description: pseudo-count of the baselines (add-`smoothing` unigram; bigram rows
-          shrunk towards the unigram with that many pseudo-observations)}
-      threads: {type: integer, description: torch threads}
+      weight_decay:
+        type: [number, 'null']
+        description: Adam weight decay
+      epochs:
+        type: [integer, 'null']
+        description: at most this many epochs
+      patience:
+        type: [integer, 'null']
+        description: stop after this many epochs without a better validation log-likelihood (by more than min_delta)
+      min_delta:
+        type: [number, 'null']
+        description: nats per row a validation log-likelihood must gain to count as better
+      misunderstanding_ratio:
+        type: [number, 'null']
+        description: synthetic misunderstanding rows per eligible matching context of the training rows (`misunderstand.synthesize`)
+      smoothing:
+        type: [number, 'null']
+        description: pseudo-count of the baselines (add-`smoothing` unigram; bigram rows shrunk towards the unigram
+          with that many pseudo-observations)
+      threads:
+        type: [integer, 'null']
+        description: torch threads
   record:
     type: object
     description: What `record --policy` writes to MCAP.
     additionalProperties: false
     properties:
-      episodes: {type: integer, description: episodes to record}
-      seed: {type: integer, description: episode i is reset with seed + i}
+      episodes:
+        type: [integer, 'null']
+        description: episodes to record
+      seed:
+        type: [integer, 'null']
+        description: episode i is reset with seed + i
       noise:
-        enum: [none, user-study]
+        enum: [none, user-study, null]
         description: perception noise (the user study's rates, or none)
       max_turns:
         type: [integer, 'null']
@@ -389,181 +534,319 @@ properties:
     description: How many dialogues the fidelity report simulates, and from which seed.
     additionalProperties: false
     properties:
-      episodes: {type: integer, description: simulated dialogues per user model}
-      seed: {type: integer, description: episode i is seeded seed + i}
+      episodes:
+        type: [integer, 'null']
+        description: simulated dialogues per user model
+      seed:
+        type: [integer, 'null']
+        description: episode i is seeded seed + i
   dagger:
     type: object
     description: DAgger hyperparameters (the seed's warm-up where it says, ours elsewhere).
     additionalProperties: false
     properties:
-      lr: {type: number, description: learning rate of the optimiser}
-      batch_size: {type: integer, description: rows per minibatch}
-      dropout: {type: number, description: dropout of the network's hidden layers while training}
-      seed: {type: integer, description: seed of every random draw of the run}
-      hidden1: {type: integer, description: width of the first hidden layer}
-      hidden2: {type: integer, description: width of the second hidden layer}
-      episodes: {type: integer, description: 'DAgger episodes (the seed''s: 25)'}
-      rollouts: {type: integer, description: dialogues collected per episode}
+      lr:
+        type: [number, 'null']
+        description: learning rate of the optimiser
+      batch_size:
+        type: [integer, 'null']
+        description: rows per minibatch
+      dropout:
+        type: [number, 'null']
+        description: dropout of the network's hidden layers while training
+      seed:
+        type: [integer, 'null']
+        description: seed of every random draw of the run
+      hidden1:
+        type: [integer, 'null']
+        description: width of the first hidden layer
+      hidden2:
+        type: [integer, 'null']
+        description: width of the second hidden layer
+      episodes:
+        type: [integer, 'null']
+        description: 'DAgger episodes (the seed''s: 25)'
+      rollouts:
+        type: [integer, 'null']
+        description: dialogues collected per episode
       env:
-        type: object
+        type: [object, 'null']
         description: 'the rollout environment (the seed''s: error module at 25 %, at most 25 turns; the paper''s
           reward, the reached-M penalty at the turn limit)'
         additionalProperties: false
         properties:
           reward:
-            type: object
+            type: [object, 'null']
             description: 'The paper''s reward: -r per action, +2r on success, -2r at M turns unsuccessful, -Z if
               illegal.'
             additionalProperties: false
             properties:
-              r: {type: number}
-              z: {type: number}
-              max_turns: {type: integer}
+              r:
+                type: [number, 'null']
+              z:
+                type: [number, 'null']
+              max_turns:
+                type: [integer, 'null']
           max_turns:
             type: [integer, 'null']
-          p_know: {type: number}
-          p_recall: {type: number}
-          n_objects: {type: integer}
-          same_type_weight: {type: number}
-          error_rate: {type: number}
-          ssre: {type: number}
-          wrong_da: {type: number}
-          wrong_point: {type: number}
-          state: {type: string}
-      beta0: {type: number, description: probability that the expert's action is executed in episode 1}
-      beta_decay: {type: number, description: factor of that probability from one episode to the next}
-      epochs: {type: integer, description: 'cross-entropy training epochs per episode (Adam), on everything aggregated
-          so far'}
-      eval_rollouts: {type: integer, description: greedy evaluation dialogues per checkpoint (fixed seeds)}
-      init_episode: {type: integer, description: 'the checkpoint DQN starts from (the seed''s: 10)'}
+          p_know:
+            type: [number, 'null']
+          p_recall:
+            type: [number, 'null']
+          n_objects:
+            type: [integer, 'null']
+          same_type_weight:
+            type: [number, 'null']
+          error_rate:
+            type: [number, 'null']
+          ssre:
+            type: [number, 'null']
+          wrong_da:
+            type: [number, 'null']
+          wrong_point:
+            type: [number, 'null']
+          state:
+            type: [string, 'null']
+      beta0:
+        type: [number, 'null']
+        description: probability that the expert's action is executed in episode 1
+      beta_decay:
+        type: [number, 'null']
+        description: factor of that probability from one episode to the next
+      epochs:
+        type: [integer, 'null']
+        description: cross-entropy training epochs per episode (Adam), on everything aggregated so far
+      eval_rollouts:
+        type: [integer, 'null']
+        description: greedy evaluation dialogues per checkpoint (fixed seeds)
+      init_episode:
+        type: [integer, 'null']
+        description: 'the checkpoint DQN starts from (the seed''s: 10)'
   dqn:
     type: object
     description: DQN hyperparameters; `paper()`, `alternative()` and `cold()` are the presets.
     additionalProperties: false
     properties:
-      lr: {type: number, description: learning rate of the optimiser}
-      batch_size: {type: integer, description: rows per minibatch}
-      dropout: {type: number, description: dropout of the network's hidden layers while training}
-      seed: {type: integer, description: seed of every random draw of the run}
-      hidden1: {type: integer, description: width of the first hidden layer}
-      hidden2: {type: integer, description: width of the second hidden layer}
-      episodes: {type: integer, description: dialogues to train on}
-      n_envs: {type: integer, description: dialogues stepped together by the per-step schedule (the per-episode
-          schedules play each phase's C dialogues together)}
+      lr:
+        type: [number, 'null']
+        description: learning rate of the optimiser
+      batch_size:
+        type: [integer, 'null']
+        description: rows per minibatch
+      dropout:
+        type: [number, 'null']
+        description: dropout of the network's hidden layers while training
+      seed:
+        type: [integer, 'null']
+        description: seed of every random draw of the run
+      hidden1:
+        type: [integer, 'null']
+        description: width of the first hidden layer
+      hidden2:
+        type: [integer, 'null']
+        description: width of the second hidden layer
+      episodes:
+        type: [integer, 'null']
+        description: dialogues to train on
+      n_envs:
+        type: [integer, 'null']
+        description: dialogues stepped together by the per-step schedule (the per-episode schedules play each phase's
+          C dialogues together)
       env:
-        type: object
+        type: [object, 'null']
         description: the training environment (the paper's reward with M = 20, the error module at 25 % as in the
           warm-up)
         additionalProperties: false
         properties:
           reward:
-            type: object
+            type: [object, 'null']
             description: 'The paper''s reward: -r per action, +2r on success, -2r at M turns unsuccessful, -Z if
               illegal.'
             additionalProperties: false
             properties:
-              r: {type: number}
-              z: {type: number}
-              max_turns: {type: integer}
+              r:
+                type: [number, 'null']
+              z:
+                type: [number, 'null']
+              max_turns:
+                type: [integer, 'null']
           max_turns:
             type: [integer, 'null']
-          p_know: {type: number}
-          p_recall: {type: number}
-          n_objects: {type: integer}
-          same_type_weight: {type: number}
-          error_rate: {type: number}
-          ssre: {type: number}
-          wrong_da: {type: number}
-          wrong_point: {type: number}
-          state: {type: string}
+          p_know:
+            type: [number, 'null']
+          p_recall:
+            type: [number, 'null']
+          n_objects:
+            type: [integer, 'null']
+          same_type_weight:
+            type: [number, 'null']
+          error_rate:
+            type: [number, 'null']
+          ssre:
+            type: [number, 'null']
+          wrong_da:
+            type: [number, 'null']
+          wrong_point:
+            type: [number, 'null']
+          state:
+            type: [string, 'null']
       init:
-        enum: [checkpoint, random]
+        enum: [checkpoint, random, null]
         description: '"checkpoint" (policy and target from --init) or "random"'
-      gamma: {type: number, description: discount factor}
+      gamma:
+        type: [number, 'null']
+        description: discount factor
       loss:
-        enum: [mse, huber]
+        enum: [mse, huber, null]
         description: 'TD loss: squared error or Huber'
-      max_grad_norm: {type: number, description: 'gradient-norm clipping (0: none)'}
-      buffer_size: {type: integer, description: replay capacity in transitions}
-      learning_starts: {type: integer, description: transitions in replay before the first update}
-      train_every_episodes: {type: integer, description: 'per-episode schedule: optimise every this many episodes
-          (C)'}
-      gradient_steps: {type: integer, description: 'per-episode schedule: gradient steps per optimisation (K)'}
-      target_sync_episodes: {type: integer, description: 'per-episode schedule: copy the target network every this
-          many episodes (mC)'}
-      train_every_steps: {type: integer, description: 'per-step schedule: one update per this many transitions'}
-      target_sync_steps: {type: integer, description: 'per-step schedule: copy the target network every this many
-          transitions'}
-      eps_start: {type: number, description: epsilon-greedy exploration rate at the start}
-      eps_end: {type: number, description: exploration rate after the decay}
-      eps_decay_episodes: {type: integer, description: episodes of the linear decay from eps_start to eps_end}
-      masked: {type: boolean, description: restrict argmax (acting and target) and random exploration to legal actions}
-      logit_scale: {type: number, description: 'output rescaling of a checkpoint init (docs/ARCHITECTURE.md, "DQN")'}
+      max_grad_norm:
+        type: [number, 'null']
+        description: 'gradient-norm clipping (0: none)'
+      buffer_size:
+        type: [integer, 'null']
+        description: replay capacity in transitions
+      learning_starts:
+        type: [integer, 'null']
+        description: transitions in replay before the first update
+      train_every_episodes:
+        type: [integer, 'null']
+        description: 'per-episode schedule: optimise every this many episodes (C)'
+      gradient_steps:
+        type: [integer, 'null']
+        description: 'per-episode schedule: gradient steps per optimisation (K)'
+      target_sync_episodes:
+        type: [integer, 'null']
+        description: 'per-episode schedule: copy the target network every this many episodes (mC)'
+      train_every_steps:
+        type: [integer, 'null']
+        description: 'per-step schedule: one update per this many transitions'
+      target_sync_steps:
+        type: [integer, 'null']
+        description: 'per-step schedule: copy the target network every this many transitions'
+      eps_start:
+        type: [number, 'null']
+        description: epsilon-greedy exploration rate at the start
+      eps_end:
+        type: [number, 'null']
+        description: exploration rate after the decay
+      eps_decay_episodes:
+        type: [integer, 'null']
+        description: episodes of the linear decay from eps_start to eps_end
+      masked:
+        type: [boolean, 'null']
+        description: restrict argmax (acting and target) and random exploration to legal actions
+      logit_scale:
+        type: [number, 'null']
+        description: output rescaling of a checkpoint init (docs/ARCHITECTURE.md, "DQN")
       value_offset:
         type: [number, 'null']
         description: 'value offset of a checkpoint init (none: the initial evaluation''s mean return)'
-      margin: {type: number, description: margin of the DQfD large-margin term towards the corpus expert's action}
-      margin_weight: {type: number, description: 'weight of the large-margin term (0: off)'}
-      log_every: {type: integer, description: episodes per metrics window}
-      eval_every: {type: integer, description: greedy evaluation every this many episodes (a multiple of log_every;
-          the last window always is)}
-      eval_episodes: {type: integer, description: fixed dialogues of each greedy evaluation}
-      checkpoint_every: {type: integer, description: 'episodes between checkpoints (0: the final one only)'}
+      margin:
+        type: [number, 'null']
+        description: margin of the DQfD large-margin term towards the corpus expert's action
+      margin_weight:
+        type: [number, 'null']
+        description: 'weight of the large-margin term (0: off)'
+      log_every:
+        type: [integer, 'null']
+        description: episodes per metrics window
+      eval_every:
+        type: [integer, 'null']
+        description: greedy evaluation every this many episodes (a multiple of log_every; the last window always
+          is)
+      eval_episodes:
+        type: [integer, 'null']
+        description: fixed dialogues of each greedy evaluation
+      checkpoint_every:
+        type: [integer, 'null']
+        description: 'episodes between checkpoints (0: the final one only)'
   evaluate:
     type: object
     description: 'Evaluation settings: every policy under the same seeds and conditions.'
     additionalProperties: false
     properties:
-      episodes: {type: integer, description: episodes per run and condition}
+      episodes:
+        type: [integer, 'null']
+        description: episodes per run and condition
       seeds:
-        type: array
+        type: [array, 'null']
         items: {type: integer}
         description: training seeds ({seed} policies) = the number of runs
-      eval_seed: {type: integer, description: seed of the evaluation episodes (`episode_seeds`)}
-      record_episodes: {type: integer, description: 'MCAP episodes per policy (0: none)'}
-      confidence: {type: number, description: 'level of the intervals (Wilson for rates, t for means)'}
-      eligible_share: {type: number, description: the least share of a belief key's held-out corpus counts that
-          makes an action eligible}
-      table_rows: {type: integer, description: rows of the policy table}
+      eval_seed:
+        type: [integer, 'null']
+        description: seed of the evaluation episodes (`episode_seeds`)
+      record_episodes:
+        type: [integer, 'null']
+        description: 'MCAP episodes per policy (0: none)'
+      confidence:
+        type: [number, 'null']
+        description: level of the intervals (Wilson for rates, t for means)
+      eligible_share:
+        type: [number, 'null']
+        description: the least share of a belief key's held-out corpus counts that makes an action eligible
+      table_rows:
+        type: [integer, 'null']
+        description: rows of the policy table
       env:
-        type: object
+        type: [object, 'null']
         description: the environment (the trainers' `env:` mapping); the noise rates are set per condition and the
           error module is switched off
         additionalProperties: false
         properties:
           reward:
-            type: object
+            type: [object, 'null']
             description: 'The paper''s reward: -r per action, +2r on success, -2r at M turns unsuccessful, -Z if
               illegal.'
             additionalProperties: false
             properties:
-              r: {type: number}
-              z: {type: number}
-              max_turns: {type: integer}
+              r:
+                type: [number, 'null']
+              z:
+                type: [number, 'null']
+              max_turns:
+                type: [integer, 'null']
           max_turns:
             type: [integer, 'null']
-          p_know: {type: number}
-          p_recall: {type: number}
-          n_objects: {type: integer}
-          same_type_weight: {type: number}
-          error_rate: {type: number}
-          ssre: {type: number}
-          wrong_da: {type: number}
-          wrong_point: {type: number}
-          state: {type: string}
+          p_know:
+            type: [number, 'null']
+          p_recall:
+            type: [number, 'null']
+          n_objects:
+            type: [integer, 'null']
+          same_type_weight:
+            type: [number, 'null']
+          error_rate:
+            type: [number, 'null']
+          ssre:
+            type: [number, 'null']
+          wrong_da:
+            type: [number, 'null']
+          wrong_point:
+            type: [number, 'null']
+          state:
+            type: [string, 'null']
   study:
     type: object
     description: Settings of the user-study analysis.
     additionalProperties: false
     properties:
-      first_trials: {type: integer, description: 'K, the trials counted as the learning phase'}
-      alpha: {type: number, description: level of the Shapiro–Wilk test that picks the paired test (and of the significance
-          marks)}
-      confidence: {type: number, description: level of Cronbach's alpha's interval}
+      first_trials:
+        type: [integer, 'null']
+        description: K, the trials counted as the learning phase
+      alpha:
+        type: [number, 'null']
+        description: level of the Shapiro–Wilk test that picks the paired test (and of the significance marks)
+      confidence:
+        type: [number, 'null']
+        description: level of Cronbach's alpha's interval
   simulated_study:
     type: object
     description: The simulated user study of the workflow (`evaluate --as-study`, then `study`).
     additionalProperties: false
     properties:
-      subjects: {type: integer, description: simulated subjects}
-      trials: {type: integer, description: trials per subject}
+      subjects:
+        type: [integer, 'null']
+        description: simulated subjects
+      trials:
+        type: [integer, 'null']
+        description: trials per subject

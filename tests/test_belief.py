@@ -73,8 +73,12 @@ def test_object_in_hand_rejected_refused_and_put_back() -> None:
     assert t.state[2] == U and t.hyp.object is None
     t = tracker_after(*base, ("user", Intent(da="clarify", attribute="blue")))
     assert t.state[2] == X  # the user describes another colour than the one shown
-    t = tracker_after(*base, ("user", Intent(da="acknowledge")), ("hel", "hand_over", None, True))
-    assert t.state[2] == X and t.hyp.object == "red-cup"  # a refused hand-over: still in hand
+    t = tracker_after(*base, ("user", Intent(da="acknowledge")), ("hel", "hand_over"))
+    assert t.state[2] == M and t.hyp.object == "red-cup"  # handed over: HEL cannot know it is refused
+    t.observe_user(Intent(da="reply-n"))
+    assert t.state[2] == X and t.hyp.object == "red-cup"  # ELD's "no" refuses it: still in hand
+    t = tracker_after(*base, ("hel", "hand_over"), ("user", Intent(da="clarify", attribute="blue")))
+    assert t.state[2] == X  # "the blue one": a correction refuses it too
 
 
 def test_speech_wins_over_pointing_and_pointing_over_the_object_slot() -> None:
@@ -150,30 +154,42 @@ def test_property_goal_invisible_to_belief(actions: list[int], seed_a: int, seed
         assert done == (A["acknowledge"] if nxt["illegal"] else a) or (a, done) == (A["verify_object"],
                                                                                A["search_location"])
         target = nxt["hel_target"]
-        refused = done == A["hand_over"]
-        t.observe_hel(done, target, refused)
+        t.observe_hel(done, target)
         t.observe_user(nxt["perceived_intent"])
         assert tuple(int(v) for v in t.state) == nxt["state"]
         info = nxt
 
 
-def test_wrong_hand_over_is_refused_and_costs_a_turn() -> None:
-    env = BatchedFindTaskEnv(400, EnvConfig(), INV, autoreset=False)
+@pytest.mark.parametrize("hears", [False, True])
+def test_wrong_hand_over_is_refused_and_costs_a_turn(hears: bool) -> None:
+    """A wrong hand-over goes on (a turn, reward -1, the object still in hand); HEL learns of the
+    refusal only from ELD's reaction: a "no" or a correction, never from the goal. HEL hears the
+    rule user clearly while it asks; then it is deaf to ELD's reactions to the object it shows (so
+    it holds wrong objects it believes right); for the hand-over it hears again, or stays deaf."""
+    hearing = {"on": True}
+    env = BatchedFindTaskEnv(400, EnvConfig(), INV, perceive=lambda c, rng: c if hearing["on"] else deaf(c, rng),
+                             autoreset=False)
     env.reset(seed=3)
-    holding = np.zeros(env.n, bool)
-    for _ in range(6):  # ask, ask, show: the rule user gives type and location
+    for _ in range(4):  # ask, ask: the rule user gives type and location
         st_ = env.state
-        act = np.where(st_[:, 0] != M, A["ask_object"], np.where(st_[:, 1] == U, A["ask_location"],
-                                                                  A["verify_object"]))
-        env.step(act)
-        holding = env.hyp[:, 3] >= 0
-    wrong = holding & (env.hyp[:, 3] != env.goal_obj) & env.active
-    assert wrong.any()
-    before_turn = env.turn.copy()
-    held = env.hyp[:, 3].copy()
+        env.step(np.where(st_[:, 0] != M, A["ask_object"], A["ask_location"]))
+    hearing["on"] = False
+    for _ in range(2):  # open the location, take the best match out and show it
+        env.step(np.where(env.state[:, 1] == M, A["verify_object"], A["ask_location"]))
+    wrong = (env.hyp[:, 3] >= 0) & (env.hyp[:, 3] != env.goal_obj) & env.active & (env.state[:, 2] == M)
+    assert wrong.sum() > 50
+    before_turn, held = env.turn.copy(), env.hyp[:, 3].copy()
+    hearing["on"] = hears
     _, r, term, _, info = env.step(np.full(env.n, A["hand_over"]))
     assert not term[wrong].any() and (r[wrong] == -1).all() and (env.turn[wrong] == before_turn[wrong] + 1).all()
-    assert (env.hyp[wrong, 3] == held[wrong]).all() and (info["belief_state"][wrong, 2] == X).all()
+    assert (env.hyp[wrong, 3] == held[wrong]).all()
+    o = info["belief_state"][:, 2]
+    if not hears:  # heard nothing: HEL still believes it right (nothing read from the goal)
+        assert (o[wrong] == M).all()
+    else:
+        said_no = info["perceived"].da == INV.da_tags.index("reply-n")
+        assert (o[wrong & said_no] == X).all() and (wrong & said_no).any()
+        assert (o[wrong] == X).mean() > 0.8  # the rule user says no (80 %), or names what it wants
 
 
 def test_oracle_ablation_and_true_state() -> None:

@@ -4,6 +4,7 @@ HEL never needs the goal: `--goal` only places and scores it."""
 from __future__ import annotations
 
 import io
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from corpus_tools.policy.policies import CorpusExpert, RulePolicy
 
 FIXTURE_RAW = Path(__file__).resolve().parents[1] / "data" / "raw" / "fixture"
 INV = Inventory()
-SCRIPT = "I want the red cup\nit is in the drawer\nyes that one\nyes\n"
+SCRIPT = "I want the red cup\nit is in the drawer\nyes that one\nyes\nyes thanks\n"
 GOAL = "red-cup@drawer"
 
 
@@ -97,8 +98,10 @@ def test_world_shows_the_best_match_at_the_location() -> None:
     done, target, what = world.execute(ACTION_ID["verify_object"])
     assert done == ACTION_ID["verify_object"] and target == "red-cup" and "drawer" in what
     assert world.tracker.hyp.object == "red-cup"
-    world.execute(ACTION_ID["hand_over"], refused=True)
-    assert world.tracker.hyp.object == "red-cup" and world.tracker.state[2] == 2  # refused: still in hand
+    world.execute(ACTION_ID["hand_over"])
+    assert world.tracker.hyp.object == "red-cup" and world.tracker.state[2] == 1  # until ELD answers: in hand
+    world.tracker.observe_user(perceiver()("no")[0])
+    assert world.tracker.state[2] == 2  # refused by ELD's no
 
 
 def test_scene_without_a_goal_is_seeded() -> None:
@@ -110,16 +113,32 @@ def test_scripted_session_with_rule_policy_succeeds() -> None:
     out = io.StringIO()
     outcome = chat(io.StringIO(SCRIPT), out, RulePolicy(), perceiver(), INV, parse_goal(GOAL, INV))
     text = out.getvalue()
-    assert outcome.success and outcome.turns == 4 and outcome.ended_by == "success"
+    assert outcome.success and outcome.turns == 4 and outcome.ended_by == "accepted"
     assert "ELD> it is in the drawer" in text and "HEL opens it first" in text  # the drawer was closed
     assert "verify_object: takes the red-cup out of the drawer" in text
     assert "state: O_T=MATCH L=MATCH O=MATCH" in text and "Task complete" in text
 
 
-def test_without_a_goal_the_session_ends_at_the_hand_over() -> None:
+def test_without_a_goal_the_session_ends_when_eld_takes_the_object() -> None:
     out = io.StringIO()
-    outcome = chat(io.StringIO("the blue ball\nin the shelf\nyes\nyes\n"), out, RulePolicy(), perceiver(), INV)
-    assert (outcome.success, outcome.ended_by) == (None, "handed_over") and "HEL handed over the" in out.getvalue()
+    outcome = chat(io.StringIO("the blue ball\nin the shelf\nyes\nyes\nyes\n"), out, RulePolicy(), perceiver(), INV)
+    assert (outcome.success, outcome.ended_by, outcome.turns) == (None, "accepted", 4)
+    assert re.search(r"\nELD takes the [a-z]+-[a-z]+ after 4 turns\.\n$", out.getvalue())  # no goal: no verdict
+
+
+def test_a_refused_hand_over_goes_on_and_the_goal_is_never_read() -> None:
+    """ELD says no to the object handed over, even to the goal itself: HEL keeps it, believes it wrong
+    (O = MISMATCH, from the "no" alone) and the dialogue goes on; an accepted wrong object scores False."""
+    goal = parse_goal(GOAL, INV)
+    out = io.StringIO()
+    outcome = chat(io.StringIO(SCRIPT.replace("yes thanks", "no") + "quit\n"), out, RulePolicy(), perceiver(), INV,
+                   goal)
+    text = out.getvalue()
+    assert "ELD does not take the red-cup: HEL still holds it; O = MISMATCH" in text
+    assert "[put_back:" in text and (outcome.success, outcome.ended_by, outcome.turns) == (False, "quit", 5)
+    wrong = chat(io.StringIO("I want the blue ball\nit is in the shelf\nyes\nyes\nthanks yes\n"), io.StringIO(),
+                 RulePolicy(), perceiver(), INV, goal)
+    assert (wrong.success, wrong.ended_by) == (False, "accepted")
 
 
 def test_scripted_session_with_the_corpus_expert_succeeds() -> None:
@@ -127,11 +146,11 @@ def test_scripted_session_with_the_corpus_expert_succeeds() -> None:
     expert = CorpusExpert.fit(replay_corpus(tables["moves"], tables["tasks"]))
     # (the expert fitted on the regenerated fixture acknowledges a pointing instruct in O_T=MATCH L=MATCH,
     # so the user stays silent while HEL looks instead of pointing)
-    lines = ["the red cup", "in the drawer", "", "yes"]
+    lines = ["the red cup", "in the drawer", "", "yes", "yes"]
     out = io.StringIO()
     outcome = chat(io.StringIO("\n".join(lines) + "\n"), out, expert, perceiver(), INV,
                    parse_goal("red-cup@drawer", INV))
-    assert outcome.success and outcome.turns == len(lines)
+    assert outcome.success and outcome.turns == len(lines) - 1  # the last line takes the object
     assert "verify_object: takes the red-cup out of the drawer" in out.getvalue()
 
 
@@ -170,7 +189,7 @@ def test_cli_session_with_the_trained_classifier(trained_perception, monkeypatch
     assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor),
                  "--goal", GOAL]) == 0
     text = capsys.readouterr().out
-    assert "Task complete: HEL handed over the red-cup in" in text and "perceived: da=" in text
+    assert "ELD takes the red-cup after 4 turns. Task complete." in text and "perceived: da=" in text
 
 
 def test_cli_runs_without_a_goal_and_refuses_a_bad_one(trained_perception, monkeypatch, capsys) -> None:

@@ -16,11 +16,12 @@ from gymnasium.utils.env_checker import check_env
 from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, Inventory
 from corpus_tools.core.errors import InputError
+from corpus_tools.core.spec import ACTION_NAMES
 from corpus_tools.core.tables import MARKER
 from corpus_tools.corpus import synth
 from corpus_tools.corpus.parse import parse_corpus, write_tables
 from corpus_tools.corpus.split import session_splits
-from corpus_tools.dialogue.belief import REF_MATCH, REF_MISMATCH
+from corpus_tools.dialogue.belief import HAND_OVER, REF_MATCH, REF_MISMATCH
 from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig, FindTaskEnv
@@ -34,6 +35,7 @@ from corpus_tools.simulator.bc_user import (
 )
 from corpus_tools.simulator.misunderstand import (
     REFERENT_VAR,
+    STAND_IN,
     TARGET_COLUMNS,
     context_codes,
     synthesize,
@@ -233,11 +235,17 @@ def test_augmentation_adds_the_ratio_of_mismatch_rows(small_rows):
     src_hel, src_ref = context_codes(src_x, LAYOUT)
     src = aug.rows["source_row"].to_numpy()
     react = aug.rows["reaction_row"].to_numpy()
-    assert (src_ref[src] == REF_MATCH).all() and (hel == src_hel[src]).all()
-    assert (src_ref[react] == REF_MISMATCH).all() and (src_hel[react] == hel).all()  # same HEL act
+    # the act a row's source and reaction show: its own, or its stand-in where the corpus has none
+    borrowed = {a for a, c in counts["per_act"].items() if "stand_in" in c}
+    shown = np.array([STAND_IN[h] if ACTION_NAMES[h] in borrowed else h for h in hel.tolist()])
+    assert (src_ref[src] == REF_MATCH).all() and (shown == src_hel[src]).all()
+    assert (src_ref[react] == REF_MISMATCH).all() and (src_hel[react] == shown).all()
     assert set(hel.tolist()) <= set(REFERENT_VAR)
-    keep = np.ones(LAYOUT.size, bool)  # everything but the referent block is the source's
+    # the corpus's helpers never hand over a rejected object: refused hand-overs come from rejected shows
+    assert borrowed == {"hand_over"} and (hel == HAND_OVER).any()
+    keep = np.ones(LAYOUT.size, bool)  # everything but HEL's act and the referent block is the source's
     keep[LAYOUT.slices["ref"]] = False
+    keep[LAYOUT.slices["hel_last"]] = False
     assert np.array_equal(x[:, keep], src_x[src][:, keep])
     for col in TARGET_COLUMNS:  # the reaction is a real mismatch reaction, copied whole
         assert (aug.rows[col].to_numpy() == small_rows[col].to_numpy()[react]).all()

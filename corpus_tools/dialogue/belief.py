@@ -140,10 +140,11 @@ def user_update(state: np.ndarray, hyp: np.ndarray, last_hel: np.ndarray, p: Int
 
 
 def hel_update(state: np.ndarray, hyp: np.ndarray, action: np.ndarray, search_loc: np.ndarray,
-               take_obj: np.ndarray, refused: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               take_obj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Belief and hypotheses after HEL's own (legal) action: `search_loc` is the location a
     search opens, `take_obj` the object verify_object takes out (-1 when it shows the one in
-    hand), `refused` marks hand-overs ELD did not take."""
+    hand). A hand-over changes nothing here: HEL learns that ELD refused it only from ELD's
+    perceived reaction (`user_update`: a "no" or a contradicting slot after it), never from the goal."""
     search = action == SEARCH_LOCATION
     take = (action == VERIFY_OBJECT) & (take_obj >= 0)
     put = action == PUT_BACK
@@ -152,7 +153,7 @@ def hel_update(state: np.ndarray, hyp: np.ndarray, action: np.ndarray, search_lo
     new_state[:, 1] = np.where(search, np.where(keep_l, MATCH, UNKNOWN), state[:, 1])
     new_hyp[:, H_LOC] = np.where(search, search_loc, hyp[:, H_LOC])
     new_hyp[:, H_OBJ] = np.where(put, -1, np.where(take, take_obj, hyp[:, H_OBJ]))
-    new_state[:, 2] = np.where(put, UNKNOWN, np.where(refused, MISMATCH, np.where(take, MATCH, state[:, 2])))
+    new_state[:, 2] = np.where(put, UNKNOWN, np.where(take, MATCH, state[:, 2]))
     return new_state, new_hyp
 
 
@@ -233,13 +234,13 @@ class BeliefTracker:
         last = np.array([-1 if self.last_hel is None else self.last_hel])
         self._state, self._hyp = user_update(self._state, self._hyp, last, codes, self.dims)
 
-    def observe_hel(self, action: int, target: str | None = None, refused: bool = False) -> None:
+    def observe_hel(self, action: int, target: str | None = None) -> None:
         """HEL's action; `target` is what it opened or showed (default: HEL's own hypothesis).
         Showing another object than the one in hand puts that one back first."""
         inv = self.inventory
         hyp = self.hyp
         if action == VERIFY_OBJECT and hyp.object is not None and target not in (None, hyp.object):
-            self._apply(PUT_BACK, -1, -1, False)
+            self._apply(PUT_BACK, -1, -1)
             hyp = self.hyp
         if target is None:
             target = {SEARCH_LOCATION: hyp.location or inv.locations[0], VERIFY_OBJECT: hyp.object,
@@ -252,9 +253,9 @@ class BeliefTracker:
                 action = ACKNOWLEDGE  # nothing to take out: a show without an object is only words
             else:
                 take = inv.objects.index(target)
-        self._apply(action, loc, take, refused)
+        self._apply(action, loc, take)
         self.last_hel, self.last_target = action, target
 
-    def _apply(self, action: int, loc: int, take: int, refused: bool) -> None:
+    def _apply(self, action: int, loc: int, take: int) -> None:
         self._state, self._hyp = hel_update(self._state, self._hyp, np.array([action]), np.array([loc]),
-                                            np.array([take]), np.array([refused]))
+                                            np.array([take]))

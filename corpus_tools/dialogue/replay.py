@@ -236,7 +236,7 @@ def _replay_turns(turns: list[tuple[Intent, int, str | None]], goal: Goal, inv: 
             success = action == HAND_OVER and (target or held) == goal.object
             if success:
                 break
-            tracker.observe_hel(action, target, refused=action == HAND_OVER)
+            tracker.observe_hel(action, target)
             ref = expressed_referent(action, tracker.last_target, goal, believed, codec)
     return steps
 

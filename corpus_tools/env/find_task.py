@@ -540,13 +540,12 @@ class BatchedFindTaskEnv:
             belief = np.where(look & (look_loc == goal_l), goal_l, belief)
 
         # success, HEL's belief after its own action, the referent it expressed
-        success = (act == HAND_OVER) & (held == goal_o)
-        refused = (act == HAND_OVER) & ~success
+        success = (act == HAND_OVER) & (held == goal_o)  # for the reward and the episode's end only
         kind = REFERENT_KIND.take(act)
         target = np.where(kind == REFERS_TYPE, h_t, np.where(
             kind == REFERS_LOCATION, np.where(srch, x_loc, h_l), np.where(kind == REFERS_OBJECT,
                                                                           np.where(take, x_obj, held), -1)))
-        self.state[sel], self.hyp[sel] = rules.hel_update(self.state[sel], hyp, act, x_loc, x_obj, refused)
+        self.state[sel], self.hyp[sel] = rules.hel_update(self.state[sel], hyp, act, x_loc, x_obj)
         self.belief[sel] = belief
         self.last_hel[sel] = act
         self.hel_target[sel] = target

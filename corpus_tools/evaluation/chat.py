@@ -47,6 +47,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 QUIT_WORDS = ("quit", "exit")
+#: ELD's acts that take a handed-over object ("yes", "thanks"); anything else leaves it with HEL.
+ACCEPTING_DAS = ("reply-y", "acknowledge")
 GESTURE = re.compile(r"@([A-Za-z][\w-]*)")
 _GOAL = re.compile(r"^\s*(?:goal\s*:?\s*)?(?P<attr>[a-z]+)[-\s]+(?P<type>[a-z]+)\s*(?:@|\bat\b|\bin\b|\bon\b)\s*"
                    r"(?:the\s+)?(?P<loc>[a-z]+)\s*\.?\s*$", re.IGNORECASE)
@@ -132,7 +134,7 @@ class ChatWorld:
         shown = np.array([[(location, j) in self.shown for j in range(objects.shape[1])]])
         return int(best_slot(objects, shown, np.array([t]), np.array([a]), len(inv.attributes))[0])
 
-    def execute(self, action: int, refused: bool = False) -> tuple[int, str | None, str]:
+    def execute(self, action: int) -> tuple[int, str | None, str]:
         """Carry out HEL's (legal) action: (the action carried out, its target, a description of the
         physical part). As in the environment, nothing comes out of a closed location: a
         verify_object with nothing in hand at a location HEL has not opened opens it instead."""
@@ -164,14 +166,14 @@ class ChatWorld:
             target, what = hyp.object, f"hands over the {hyp.object}"
         elif action == PUT_BACK:
             what = f"puts the {hyp.object} back"
-        self.tracker.observe_hel(action, target, refused=refused)
+        self.tracker.observe_hel(action, target)
         return action, self.tracker.last_target, what
 
 
 @dataclass(frozen=True)
 class ChatOutcome:
-    """How a session ended: success (None when no goal was given to score it), turns played, and
-    why it stopped (success / handed_over / quit / eof / max_turns)."""
+    """How a session ended: success (None when no goal was given to score it; else whether ELD took
+    the goal), HEL's turns played, and why it stopped (accepted / quit / eof / max_turns)."""
 
     success: bool | None
     turns: int
@@ -224,7 +226,10 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
     if goal is not None:
         console.print(f"(scored against the goal: the {goal.attribute} {goal.type} in the {goal.location})")
     console.print("Type what ELD says; point with @target (e.g. @drawer, @red-cup); empty line = silence; quit ends.")
-    for turn in range(max_turns):
+    console.print("After a hand-over, a yes or thanks takes the object; anything else leaves it with HEL.")
+    handed: str | None = None  # what HEL handed over, until ELD's next act takes or refuses it
+    turn = 0  # HEL's turns so far
+    while True:
         line = console.read("ELD> ")
         if line is None or line.strip().lower() in QUIT_WORDS:
             console.print("End of input." if line is None else "Bye.")
@@ -236,30 +241,41 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
         tracker.observe_user(intent)
         console.print(f"  perceived: {_describe(intent)}")
         state = tracker.state
+        if handed is not None:
+            if accepts(intent, state):
+                success = None if goal is None else handed == goal.object
+                verdict = "" if goal is None else " Task complete." if success else " It is not the goal."
+                console.print(f"ELD takes the {handed} after {turn} turns.{verdict}")
+                return ChatOutcome(success, turn, "accepted")
+            console.print(f"  (ELD does not take the {handed}: HEL still holds it; O = {state[2].name})")
+            handed = None
+        if turn == max_turns:
+            break
         action = int(policy.act(layout.encode(state, intent)[None], action_mask(state)[None], rng)[0])
         hyp_before = tracker.hyp
         if not action_mask(state)[action]:
             console.print(f"  ({ACTION_NAMES[action]} is illegal in this state: its preconditions fail; "
                           "HEL only acknowledges)")
             action = ACKNOWLEDGE
-        handed = hyp_before.object if action == HAND_OVER else None
-        refused = handed is not None and goal is not None and handed != goal.object
-        done, target, what = world.execute(action, refused=refused)
+        done, target, what = world.execute(action)
+        turn += 1
         if done != action:
             what = f"{what} (nothing comes out of a closed place: HEL opens it first)"
         utterance = hel_utterance(done, text_rng, **hel_slots(done, hyp_before, target, inventory))
         console.print(f"HEL: {utterance}  [{ACTION_NAMES[action]}: {what}]")
         console.print(f"  {_state_line(tracker.state)}")
-        if handed is not None and goal is None:
-            console.print(f"HEL handed over the {handed} in {turn + 1} turns.")
-            return ChatOutcome(None, turn + 1, "handed_over")
-        if handed is not None and not refused:
-            console.print(f"Task complete: HEL handed over the {handed} in {turn + 1} turns.")
-            return ChatOutcome(True, turn + 1, "success")
-        if refused:
-            console.print(f"  (the {handed} is not ELD's goal: ELD does not take it)")
-    console.print(f"Turn limit ({max_turns}) reached without success.")
+        if done == HAND_OVER:
+            handed = hyp_before.object  # ELD's next line answers it, also after the last turn
+        elif turn == max_turns:
+            break
+    console.print(f"Turn limit ({max_turns}) reached without an accepted hand-over.")
     return ChatOutcome(False if goal else None, max_turns, "max_turns")
+
+
+def accepts(intent: Intent, state: Sequence[Var]) -> bool:
+    """Whether ELD's act after a hand-over takes the object: a perceived yes or thanks
+    (reply-y, acknowledge) that the belief update did not read as a refusal (O stays MATCH)."""
+    return intent.da in ACCEPTING_DAS and state[2] == Var.MATCH
 
 
 # --------------------------------------------------------------------------- CLI

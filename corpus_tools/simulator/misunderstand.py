@@ -3,7 +3,10 @@
 A corpus holds few turns where HEL refers to the wrong thing, so a simulator cloned from it hardly
 knows how ELD reacts to one. `synthesize` flips corpus contexts where HEL's referent matched ELD's
 side to a mismatch and gives each the reaction of a real mismatch row after the same HEL action,
-drawn from the corpus (docs/ARCHITECTURE.md, "simulator").
+drawn from the corpus (docs/ARCHITECTURE.md, "simulator"). A corpus whose helpers never hand over
+an object the person does not want (the synthetic ones: a hand-over ends the task) has no refused
+hand-over at all; its stand-in is a rejected show (`STAND_IN`), so that the simulated ELD refuses a
+wrong hand-over the way it rejects a wrong object shown to it, and HEL hears the refusal.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ TARGET_COLUMNS = ("y_da", "y_type", "y_attribute", "y_location", "y_point", "y_h
 REFERENT_VAR: dict[int, int] = {VERIFY_TYPE: 0, VERIFY_LOCATION: 1, SEARCH_LOCATION: 1, VERIFY_OBJECT: 2,
                                 HAND_OVER: 2}
 DEFAULT_ACTS: tuple[int, ...] = tuple(REFERENT_VAR)
+#: An act without corpus rows of its own (matching contexts or mismatch reactions) borrows them from
+#: its stand-in: a refused hand-over is answered as a rejected show of the same object.
+STAND_IN: dict[int, int] = {HAND_OVER: VERIFY_OBJECT}
 
 
 @dataclass(frozen=True)
@@ -50,10 +56,14 @@ def context_codes(features: np.ndarray, layout: FeatureLayout) -> tuple[np.ndarr
 
 
 def flip_to_mismatch(features: np.ndarray, act: int, layout: FeatureLayout) -> np.ndarray:
-    """A copy of one context vector in which HEL's referent for `act` mismatches ELD's side."""
+    """A copy of one context vector in which HEL's last action is `act` and its referent
+    mismatches ELD's side."""
     if act not in REFERENT_VAR:
         raise ValueError(f"HEL action {act} has no referent to misunderstand")
     out = features.copy()
+    hel = out[layout.slices["hel_last"]]
+    hel[:] = 0.0
+    hel[act] = 1.0
     ref = out[layout.slices["ref"]]
     ref[:] = 0.0
     ref[REF_MISMATCH] = 1.0
@@ -70,22 +80,29 @@ def synthesize(rows: pd.DataFrame, layout: FeatureLayout, ratio: float, rng: np.
         raise ValueError(f"HEL actions {unknown} have no referent to misunderstand")
     feats = np.stack(rows["features"].to_numpy()) if len(rows) else np.zeros((0, layout.size), np.float32)
     hel, ref = context_codes(feats, layout)
-    per_act: dict[str, dict[str, int]] = {}
-    contexts, pools = [], {}
+    per_act: dict[str, dict[str, Any]] = {}
+    contexts, as_act, pools = [], [], {}
     for act in acts:
         matching = np.flatnonzero((hel == act) & (ref == REF_MATCH))
         reactions = np.flatnonzero((hel == act) & (ref == REF_MISMATCH))
-        usable = len(matching) > 0 and len(reactions) > 0
-        per_act[ACTION_NAMES[act]] = {"matching": len(matching), "mismatch_reactions": len(reactions), "added": 0}
-        if usable:
+        stand_in = STAND_IN.get(act)
+        borrowed = stand_in is not None and not (len(matching) and len(reactions))
+        if borrowed:
+            matching = np.flatnonzero((hel == stand_in) & (ref == REF_MATCH))
+            reactions = np.flatnonzero((hel == stand_in) & (ref == REF_MISMATCH))
+        per_act[ACTION_NAMES[act]] = {"matching": len(matching), "mismatch_reactions": len(reactions), "added": 0,
+                                      **({"stand_in": ACTION_NAMES[stand_in]} if borrowed else {})}
+        if len(matching) and len(reactions):
             contexts.append(matching)
+            as_act.append(np.full(len(matching), act))
             pools[act] = reactions
     eligible = np.concatenate(contexts) if contexts else np.zeros(0, np.int64)
+    acts_of = np.concatenate(as_act) if as_act else np.zeros(0, np.int64)
     n_add = int(round(ratio * len(eligible)))
-    chosen = np.sort(rng.choice(eligible, size=n_add, replace=n_add > len(eligible))) if n_add else eligible[:0]
+    picks = np.sort(rng.choice(len(eligible), size=n_add, replace=n_add > len(eligible))) if n_add else eligible[:0]
     out_rows = []
-    for src in chosen.tolist():
-        act = int(hel[src])
+    for pick in picks.tolist():
+        src, act = int(eligible[pick]), int(acts_of[pick])
         reaction = int(pools[act][rng.integers(len(pools[act]))])
         per_act[ACTION_NAMES[act]]["added"] += 1
         base = rows.iloc[src]

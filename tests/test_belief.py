@@ -116,11 +116,56 @@ def run_rule(env: BatchedFindTaskEnv, seed: int) -> tuple[np.ndarray, np.ndarray
     return success, info["turn"], actions
 
 
-def test_observations_never_depend_on_the_hidden_goal() -> None:
-    """Same perceived acts (silence) and HEL actions, different goals and scenes -> identical
-    observations and masks for as long as both episodes run."""
-    a = BatchedFindTaskEnv(64, EnvConfig(), INV, perceive=deaf, autoreset=False)
-    b = BatchedFindTaskEnv(64, EnvConfig(), INV, perceive=deaf, autoreset=False)
+def test_observations_never_depend_on_the_hidden_goal_paired() -> None:
+    """The same scene, seed, perceived acts (silence) and HEL actions, the goal moved to another
+    object of the scene -> identical observations, memory block included, and masks for as long as
+    both episodes run (HEL's camera sees the scene, never which object is wanted)."""
+    n = 400
+
+    def scripted(codes, rng):  # HEL hears every act as "the red cup, in the drawer" (then silence, then "no")
+        out = deaf(codes, rng)
+        step = scripted.calls = getattr(scripted, "calls", 0) + 1
+        if step % 4 == 1:
+            out.da[:], out.type[:], out.attribute[:], out.location[:] = INV.da_tags.index("instruct"), 0, 0, 0
+        elif step % 4 == 3:
+            out.da[:] = INV.da_tags.index("reply-n")
+        return out
+
+    a = BatchedFindTaskEnv(n, EnvConfig(), INV, perceive=scripted, autoreset=False)
+    b = BatchedFindTaskEnv(n, EnvConfig(), INV, perceive=scripted, autoreset=False)
+    oa, ia = a.reset(seed=0)
+    scripted.calls = 0
+    ob, ib = b.reset(seed=0)
+    flat = b.objects.reshape(n, -1)
+    other = (np.argmax(flat == b.goal_obj[:, None], axis=1) + 1 + np.arange(n) % (flat.shape[1] - 1)) % flat.shape[1]
+    b.goal_obj = flat[np.arange(n), other]
+    b.goal_type, b.goal_attr = b.goal_obj // len(INV.attributes), b.goal_obj % len(INV.attributes)
+    b.goal_loc = other // b.config.n_objects
+    assert (a.goal_obj != b.goal_obj).all() and np.array_equal(a.objects, b.objects)
+    rng = np.random.default_rng(1)
+    compared = differences = 0
+    mem = a.obs_layout.slices["memory"]
+    seen_mem = np.zeros(mem.stop - mem.start, bool)
+    for _ in range(20):
+        both = a.active & b.active
+        differences += int((oa[both] != ob[both]).any(1).sum() + (ia["action_mask"][both] != ib["action_mask"][both]).any(1).sum())
+        compared += int(both.sum())
+        act = rng.choice([A["ask_object"], A["ask_location"], A["search_location"], A["verify_object"],
+                          A["hand_over"], A["put_back"]], n)
+        calls = scripted.calls
+        oa, _, _, _, ia = a.step(act)
+        scripted.calls = calls
+        ob, _, _, _, ib = b.step(act)
+        seen_mem |= oa[:, mem].any(0)
+    assert differences == 0 and compared > 3000
+    assert seen_mem.all()  # every memory flag was set somewhere: the scene-dependent ones too
+
+
+def test_paper_state_observations_never_depend_on_the_hidden_goal() -> None:
+    """`state: paper` (no memory block): same perceived acts (silence) and HEL actions, different goals
+    and scenes -> identical observations and masks for as long as both episodes run."""
+    a = BatchedFindTaskEnv(64, EnvConfig(state="paper"), INV, perceive=deaf, autoreset=False)
+    b = BatchedFindTaskEnv(64, EnvConfig(state="paper"), INV, perceive=deaf, autoreset=False)
     oa, ia = a.reset(seed=0)
     ob, ib = b.reset(seed=10_000)
     assert (a.goal_obj != b.goal_obj).any() and (a.objects != b.objects).any()

@@ -89,7 +89,7 @@ def test_check_env_and_registration():
     env = gymnasium.make(ENV_ID)
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=3)
-    assert obs in env.observation_space and obs.shape == (OBSERVATION_LAYOUT.size,) == (35,)
+    assert obs in env.observation_space and obs.shape == (OBSERVATION_LAYOUT.size,) == (43,)  # 35 + memory 8
     assert info["action_mask"].dtype == np.int8
 
 
@@ -384,7 +384,7 @@ def test_batched_without_autoreset_freezes_finished_episodes():
     assert info["active"].all() and (info["turn"] == 0).all() and not np.array_equal(obs, frozen)
     obs, info = env.reset(seed=0)
     assert info["action_mask"].shape == (8, N_ACTIONS)
-    assert env.single_observation_space.shape == (35,) and obs in env.observation_space
+    assert env.single_observation_space.shape == (43,) and obs in env.observation_space
 
 
 # --------------------------------------------------------------------------- user model interface
@@ -582,3 +582,52 @@ def test_realise_fills_slots_from_goal_and_belief():
              "ho": np.array([0])}
     codes = realise_batch(heads, np.array([0]), np.array([0]), np.array([1]), codec, np.array([0.9]))
     assert codec.decode(tuple(c[0] for c in codes)) == Intent("instruct", "cup", None, "shelf", None, "cabinet")
+
+
+# --------------------------------------------------------------------------- HEL's memory
+
+@pytest.mark.parametrize("camera_miss", [0.0, 1.0])
+def test_memory_block_is_what_hel_did_and_saw(camera_miss: float) -> None:
+    """HEL hears "the red cup, in the drawer", opens the drawer, shows the best match and hears "no":
+    the memory block says the drawer is open, whether the camera saw a red cup there that is not
+    rejected (computed here from the scene), one object rejected, never asked where; a blind camera
+    sees nothing."""
+    from corpus_tools.dialogue.features import MEMORY_NAMES
+    from corpus_tools.env.find_task import none_codes
+
+    heard = {"act": "instruct"}
+
+    def hook(codes, rng):
+        out = none_codes(len(codes.da))
+        out.da[:] = INV.da_tags.index(heard["act"])
+        if heard["act"] == "instruct":
+            out.type[:], out.attribute[:], out.location[:] = (INV.types.index("cup"), INV.attributes.index("red"),
+                                                              INV.locations.index("drawer"))
+        return out
+
+    env = BatchedFindTaskEnv(300, EnvConfig(camera_miss=camera_miss), INV, perceive=hook, autoreset=False)
+    env.reset(seed=4)
+    mem = {name: i for i, name in enumerate(MEMORY_NAMES)}
+    block = env.obs_layout.slices["memory"]
+    heard["act"] = "acknowledge"
+    obs, *_ = env.step(np.full(env.n, ACTION_ID["search_location"]))
+    m = obs[:, block]
+    red_cup = INV.objects.index("red-cup")
+    drawer = INV.locations.index("drawer")
+    there = (env.objects[:, drawer] == red_cup).any(1)
+    assert (m[:, mem["mem.opened_here"]] == 1).all() and (m[:, mem["mem.all_opened"]] == 0).all()
+    assert np.array_equal(m[:, mem["mem.candidate_here"]] == 1, there & (camera_miss == 0))
+    assert there.any() and (~there).any() and (m[:, mem["mem.candidate_elsewhere"]] == 0).all()
+    env.step(np.full(env.n, ACTION_ID["verify_object"]))  # takes the best match out
+    heard["act"] = "reply-n"
+    obs, *_ = env.step(np.full(env.n, ACTION_ID["verify_object"]))  # shows it again: "no"
+    m = obs[:, block]
+    assert (m[:, mem["mem.rejected>=1"]] == 1).all() and (m[:, mem["mem.rejected>=2"]] == 0).all()
+    assert (m[:, mem["mem.candidate_here"]] == 0).all()  # the drawer's one red cup at most, now rejected
+    heard["act"] = "acknowledge"
+    obs, *_ = env.step(np.full(env.n, ACTION_ID["ask_location"]))
+    assert (obs[:, block][:, mem["mem.asked_location>=1"]] == 1).all()
+    paper = BatchedFindTaskEnv(8, EnvConfig(state="paper"), INV, perceive=hook, autoreset=False)
+    obs, _ = paper.reset(seed=4)
+    obs, *_ = paper.step(np.full(8, ACTION_ID["search_location"]))
+    assert not obs[:, block].any()  # the seed's three variables alone

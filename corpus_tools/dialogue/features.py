@@ -165,19 +165,29 @@ def point_class(point_target: str | None, goal: Goal, believed_location: str | N
     return POINT_ELSEWHERE
 
 
+#: HEL's memory block of the observation (flags of what HEL did and saw itself, never the goal;
+#: the environment fills it, `encode` leaves it zero): the hypothesised location is opened; HEL's
+#: camera saw an object there that fits its type / attribute hypotheses and was not rejected; such an
+#: object at another opened location; every location opened; objects rejected >= 1, >= 2; asked for
+#: the location >= 1, >= 2.
+MEMORY_NAMES = ("mem.opened_here", "mem.candidate_here", "mem.candidate_elsewhere", "mem.all_opened",
+                "mem.rejected>=1", "mem.rejected>=2", "mem.asked_location>=1", "mem.asked_location>=2")
+
+
 class ObservationLayout:
     """Offsets of the observation blocks (docs/ARCHITECTURE.md, "Encodings")."""
 
     def __init__(self, inventory: Inventory | None = None) -> None:
         inv = self.inventory = inventory or Inventory()
         self.n_da = len(inv.da_tags)
-        sizes = {"state": 9, "da": self.n_da + 1, "slots": 3, "point": 3, "ho": len(inv.ho_actions) + 1}
+        sizes = {"state": 9, "da": self.n_da + 1, "slots": 3, "point": 3, "ho": len(inv.ho_actions) + 1,
+                 "memory": len(MEMORY_NAMES)}
         self.slices, self.size = block_slices(sizes)
         self.names = (tuple(f"state.{v}={x.name.lower()}" for v in ("O_T", "L", "O") for x in Var)
                       + tuple(f"da={t}" for t in inv.da_tags + ("none",))
                       + ("slot.type", "slot.attribute", "slot.location", "point.present",
                          "point.location", "point.object")
-                      + tuple(f"ho={h}" for h in ("none",) + inv.ho_actions))
+                      + tuple(f"ho={h}" for h in ("none",) + inv.ho_actions) + MEMORY_NAMES)
         self._da = {t: self.slices["da"].start + i for i, t in enumerate(inv.da_tags)}
         self._ho = {h: self.slices["ho"].start + 1 + i for i, h in enumerate(inv.ho_actions)}
         self._locations = frozenset(inv.locations)

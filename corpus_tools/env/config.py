@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import RewardConfig
 
-STATE_MODES = ("belief", "oracle")
+STATE_MODES = ("belief", "paper", "oracle")
 
 
 @dataclass(frozen=True)
@@ -22,8 +22,10 @@ class EnvConfig:
     distractors relative to others. error_rate: the error module, MATCH -> MISMATCH in that
     share of the variables a turn makes MATCH (0.25 in the paper's training).
     ssre / wrong_da / wrong_point: perception noise (the user study had 0.064 / 0.151 /
-    0.136). state: "belief" (HEL's belief, the default) or "oracle" (the ablation that
-    compares HEL's hypotheses with the hidden goal).
+    0.136). state: "belief" (HEL's belief and its own memory, the default), "paper" (the
+    seed's three variables alone: the memory block stays zero) or "oracle" (the ablation that
+    compares HEL's hypotheses with the hidden goal). camera_miss: the share of HEL's looks into
+    a location in which its camera sees nothing there (what it sees feeds its memory).
     """
 
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -37,6 +39,7 @@ class EnvConfig:
     wrong_da: float = 0.0
     wrong_point: float = 0.0
     state: str = "belief"
+    camera_miss: float = 0.05
 
     def __post_init__(self) -> None:
         if self.state not in STATE_MODES:
@@ -53,6 +56,6 @@ class EnvConfig:
             raise ValueError(f"n_objects must lie in [2, {n_obj // n_loc}] for this inventory")
         if self.turn_limit < 1:
             raise ValueError("max_turns must be >= 1")
-        for name in ("p_know", "p_recall", "error_rate", "ssre", "wrong_da", "wrong_point"):
+        for name in ("p_know", "p_recall", "error_rate", "ssre", "wrong_da", "wrong_point", "camera_miss"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1]")

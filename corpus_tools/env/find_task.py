@@ -33,6 +33,7 @@ from corpus_tools.core.spec import (
 from corpus_tools.dialogue import belief as rules
 from corpus_tools.dialogue.belief import (
     ACKNOWLEDGE,
+    ASK_LOCATION,
     HAND_OVER,
     PUT_BACK,
     REF_NONE,
@@ -70,7 +71,8 @@ U_HEADS = slice(2, 8)
 U_ELSEWHERE = 8
 U_NOISE = slice(9, 21)
 U_INJECT = slice(21, 24)
-N_UNIFORMS = 24
+U_CAMERA = 24
+N_UNIFORMS = 25
 # Scene columns (stream 0): goal type, attribute, location, knows?, guess, goal slot, then one per object.
 N_SCENE_FIXED = 6
 #: ELD's H-O acts that need nothing in its hand: always / once a location is open.
@@ -337,9 +339,12 @@ class BatchedFindTaskEnv:
         self._rows = np.arange(n)
         self._loc_bit = 1 << np.arange(self._n_l)
         self._first_closed, self._n_in, self._kth_in = location_tables(self._n_l)
-        # uniform columns a turn uses: noise only with built-in noise, error injection only when on
+        # uniform columns a turn uses: noise only with built-in noise, error injection and the camera only when on
         noisy = not self._hooks and self.noise.active
-        self._n_u = N_UNIFORMS if self.config.error_rate > 0 else U_INJECT.start if noisy else U_NOISE.start
+        self._n_u = (N_UNIFORMS if self.config.camera_miss > 0 else U_CAMERA if self.config.error_rate > 0
+                     else U_INJECT.start if noisy else U_NOISE.start)
+        self._memory_on = self.config.state != "paper"
+        self._mem = self.obs_layout.slices["memory"]
         self._episode_block = n <= EPISODE_BLOCK_MAX_N
         self._streams: PCGStreams | None = None
         self._hook_rngs = [seeding.np_random(None)[0] for _ in self._hooks]
@@ -368,6 +373,12 @@ class BatchedFindTaskEnv:
         self.objects = np.zeros((n, n_l, n_s), np.int64)
         self.opened = np.zeros((n, n_l), bool)
         self.shown = np.zeros((n, n_l, n_s), bool)
+        # HEL's memory: what its camera saw at each slot, the objects it believes rejected, the slot
+        # of the object in hand (location * n_objects + slot; -1 none), how often it asked where
+        self.seen = np.zeros((n, n_l, n_s), bool)
+        self.rejected = np.zeros((n, n_l, n_s), bool)
+        self.held_slot = np.full(n, -1, np.int64)
+        self.asked_location = z()
         self.state, self.hyp = rules.initial(n)
         self.last_hel = np.full(n, HEL_NONE, np.int64)
         self.hel_target = np.full(n, -1, np.int64)
@@ -425,6 +436,10 @@ class BatchedFindTaskEnv:
         self.belief[rows], self.objects[rows] = sc["belief"], sc["objects"]
         self.opened[rows] = False
         self.shown[rows] = False
+        self.seen[rows] = False
+        self.rejected[rows] = False
+        self.held_slot[rows] = -1
+        self.asked_location[rows] = 0
         self.state[rows], self.hyp[rows] = rules.initial(len(rows))
         self.last_hel[rows] = HEL_NONE
         self.hel_target[rows] = -1
@@ -523,13 +538,17 @@ class BatchedFindTaskEnv:
             objs_at = rows_at(self.objects, rows, li)
             slot = best_slot(objs_at, rows_at(self.shown, rows, li), h_t, h_a, self._n_a)
             x_obj = np.where(take, rows_at(objs_at, idx, slot), -1)
-            self.shown.ravel()[((rows * self._n_l + li) * self.config.n_objects + slot)[take]] = True
+            flat_slot = li * self.config.n_objects + slot
+            self.shown.ravel()[(rows * self._n_l * self.config.n_objects + flat_slot)[take]] = True
+            self.held_slot[rows[take]] = flat_slot[take]
 
         # HEL looks into a location: ELD's belief reacts to what it (does not) see there
         look = srch | take
         if look.any():
             look_loc = np.where(srch, x_loc, li)
             self.opened.ravel()[(rows * self._n_l + look_loc)[look]] = True
+            sees = look & (u[:, U_CAMERA] >= self.config.camera_miss) if self.config.camera_miss > 0 else look
+            self.seen.reshape(-1, self.config.n_objects)[(rows * self._n_l + look_loc)[sees]] = True
             opened_bits |= np.where(look, self._loc_bit.take(look_loc), 0)
             untried = ~(opened_bits | self._loc_bit.take(goal_l)) & self._loc_bit.sum()  # neither opened nor the goal's
             count = self._n_in.take(untried)
@@ -546,6 +565,8 @@ class BatchedFindTaskEnv:
             kind == REFERS_LOCATION, np.where(srch, x_loc, h_l), np.where(kind == REFERS_OBJECT,
                                                                           np.where(take, x_obj, held), -1)))
         self.state[sel], self.hyp[sel] = rules.hel_update(self.state[sel], hyp, act, x_loc, x_obj)
+        self.held_slot[rows[act == PUT_BACK]] = -1
+        self.asked_location[sel] += act == ASK_LOCATION
         self.belief[sel] = belief
         self.last_hel[sel] = act
         self.hel_target[sel] = target
@@ -593,6 +614,11 @@ class BatchedFindTaskEnv:
             new_state, self.injected[rows] = rules.inject(before, new_state, self.config.error_rate, u_inject)
         else:  # no flip drawn (`inject` would change nothing)
             self.injected[rows] = False
+        newly_rejected = (new_state[:, 2] == rules.MISMATCH) & (state[:, 2] != rules.MISMATCH) & (new_hyp[:, 3] >= 0)
+        if newly_rejected.any():  # HEL believes the object in hand rejected: remembered with its slot
+            at = self._rows[rows][newly_rejected]
+            at = at[self.held_slot[at] >= 0]
+            self.rejected.reshape(len(self.rejected), -1)[at, self.held_slot[at]] = True
         self.state[rows], self.hyp[rows] = new_state, new_hyp
         t, a, loc = given
         self.provided[rows] |= (t >= 0).view(np.uint8) | (a >= 0).view(np.uint8) << 1 | (loc >= 0).view(np.uint8) << 2
@@ -600,6 +626,24 @@ class BatchedFindTaskEnv:
         self.prev_da[rows] = prev_da if respond is None else np.where(respond, prev_da, self.prev_da[rows])
         self._set_codes(rows, clean, perceived)
         self.obs[rows] = self.obs_layout.encode_batch(self._observed_state(rows), perceived)
+        if self._memory_on:
+            self.obs[rows, self._mem] = self.memory(self._rows[rows])
+
+    def memory(self, rows: np.ndarray) -> np.ndarray:
+        """The memory block [m, 8] of `rows` (`features.MEMORY_NAMES`): only what HEL did, saw with its
+        camera and believes of ELD's reactions; the goal never enters."""
+        hyp, n_a = self.hyp[rows], self._n_a
+        h_t, h_a, h_l = hyp[:, 0], hyp[:, 1], hyp[:, 2]
+        objs = self.objects[rows]
+        fits = (self.seen[rows] & ~self.rejected[rows] & (objs // n_a == h_t[:, None, None])
+                & ((h_a[:, None, None] < 0) | (objs % n_a == h_a[:, None, None])) & (h_t >= 0)[:, None, None])
+        fits_at = fits.any(axis=2)  # [m, n_locations]
+        here = np.arange(self._n_l)[None, :] == h_l[:, None]
+        opened = self.opened[rows]
+        n_rejected = self.rejected[rows].reshape(len(rows), -1).sum(1)
+        asked = self.asked_location[rows]
+        return np.stack([(opened & here).any(1), (fits_at & here).any(1), (fits_at & ~here).any(1), opened.all(1),
+                         n_rejected >= 1, n_rejected >= 2, asked >= 1, asked >= 2], axis=1).astype(np.float32)
 
     def _perceive(self, rows: np.ndarray | slice, clean: IntentCodes, u: np.ndarray,
                   respond: np.ndarray | None) -> IntentCodes:

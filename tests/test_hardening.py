@@ -37,7 +37,7 @@ from corpus_tools.core.mcap_io import (
     read_mcap,
     read_metadata,
 )
-from corpus_tools.core.tables import MARKER, read_df, staged_dir
+from corpus_tools.core.tables import MARKER, read_df, sha256_file, staged_dir
 from corpus_tools.corpus.parse import TABLES, parse_corpus, write_tables
 from corpus_tools.evaluation.chat import Perceiver, chat, parse_goal
 from corpus_tools.perception.classifier import DAClassifier
@@ -168,6 +168,30 @@ def test_da_loader_refuses_foreign_damaged_or_incomplete_folders(da_model: Path,
     assert str(folder) in str(info.value)
     assert main(["predict-da", str(folder), "where is the cup"]) == 2
     one_error_line(capsys.readouterr().err, "predict-da")
+
+
+def test_da_config_asking_for_huge_layers_is_refused_before_any_allocation(da_model: Path, tmp_path: Path) -> None:
+    """config.json edited to hidden_size 65,536 (a 16 GiB model): refused by shape against the weights
+    on disk, with the process's peak memory far below what building the model would take."""
+    folder = tmp_path / "m"
+    _copy(da_model, folder)
+    config = json.loads((folder / "config.json").read_text())
+    config.update(hidden_size=65536, intermediate_size=65536)
+    (folder / "config.json").write_text(json.dumps(config))
+    marker = json.loads((folder / MARKER).read_text())  # re-sealed, as a folder made by hand would be
+    marker["sha256"]["config.json"] = sha256_file(folder / "config.json")
+    (folder / MARKER).write_text(json.dumps(marker))
+    probe = ("import resource, sys\n"
+             "from corpus_tools.core.errors import InputError\n"
+             "from corpus_tools.perception.classifier import DAClassifier\n"
+             "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+             "try:\n    DAClassifier.load(sys.argv[1])\nexcept InputError as exc:\n    print(exc)\n"
+             "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)\n")
+    proc = subprocess.run([sys.executable, "-c", probe, str(folder)], capture_output=True, text=True, timeout=120,
+                          env=cli_env())
+    message, grown_mb = proc.stdout.strip().splitlines()
+    assert proc.returncode == 0 and "wrong shape" in message and str(folder) in message
+    assert int(grown_mb) < 500  # MB: building the model for real would take 16 GiB and more
 
 
 def test_da_loader_accepts_the_folder_train_da_wrote(da_model: Path) -> None:

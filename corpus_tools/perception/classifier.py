@@ -211,8 +211,10 @@ class DAClassifier:
             config = AutoConfig.from_pretrained(path, local_files_only=True)
             _check_labels(path, config)
             state = load_file(str(path / WEIGHTS_FILE))
-            model = AutoModelForSequenceClassification.from_config(config)
-            tables.check_state_dict(path / WEIGHTS_FILE, state, model.state_dict())
+            with torch.device("meta"):  # shapes only: a config.json that asks for huge layers allocates nothing
+                shapes = AutoModelForSequenceClassification.from_config(config).state_dict()
+            tables.check_state_dict(path / WEIGHTS_FILE, state, shapes)
+            model = AutoModelForSequenceClassification.from_config(config)  # as large as the weights on disk
             model.load_state_dict(state, strict=True)
             tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True)
             metrics = json.loads((path / "metrics.json").read_text(encoding="utf-8"))

@@ -241,8 +241,9 @@ class Scripted:
 
 
 def test_dialogue_metrics_of_a_scripted_episode(reference) -> None:
-    """Open the location, show a wrong object (ELD does not object), hand it over twice (two refusals),
-    put it back, ask: 2 wrong hand-overs, a first hand-over that missed, 2 rejections, 1 repair."""
+    """Open the location, show a wrong object (ELD does not object), hand it over twice (two refusals,
+    the first heard: O MISMATCH, the second changes nothing more), put it back, ask: 2 wrong
+    hand-overs, a first hand-over that missed, 1 rejection, 1 repair."""
     seed = SEEDS[139]  # ELD names type and location; the first object out is not the goal
     script = ["verify_object", "verify_object", "hand_over", "hand_over", "put_back", "ask_object"]
     env = BatchedFindTaskEnv(1, EnvConfig(max_turns=len(script)), autoreset=False)
@@ -253,7 +254,7 @@ def test_dialogue_metrics_of_a_scripted_episode(reference) -> None:
     log = run_policy(Scripted(script), reference, [seed], with_noise(EnvConfig(max_turns=len(script)), "none"))
     m = summarise(log)
     assert log.wrong_handovers.tolist() == [2] and not log.success[0] and log.turns.tolist() == [6]
-    assert log.repairs == (2, 1) and m["repair_rate"] == 0.5 and m["first_handover_precision"] == 0.0
+    assert log.repairs == (1, 1) and m["repair_rate"] == 1.0 and m["first_handover_precision"] == 0.0
 
 
 # --------------------------------------------------------------------------- the stage
@@ -261,7 +262,7 @@ def test_dialogue_metrics_of_a_scripted_episode(reference) -> None:
 def _qnet_checkpoints(folder: Path, seeds: list[int]) -> str:
     for s in seeds:
         torch.manual_seed(s)
-        QNetwork(QNetConfig(obs_dim=35, n_actions=9, hidden1=16, hidden2=8)).save(folder / f"q_s{s}")
+        QNetwork(QNetConfig(obs_dim=OBSERVATION_LAYOUT.size, n_actions=9, hidden1=16, hidden2=8)).save(folder / f"q_s{s}")
     return str(folder / "q_s{seed}")
 
 

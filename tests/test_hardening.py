@@ -39,6 +39,7 @@ from corpus_tools.core.mcap_io import (
 )
 from corpus_tools.core.tables import MARKER, read_df, sha256_file, staged_dir
 from corpus_tools.corpus.parse import TABLES, parse_corpus, write_tables
+from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
 from corpus_tools.evaluation.chat import Perceiver, chat, parse_goal
 from corpus_tools.perception.classifier import DAClassifier
 from corpus_tools.perception.extractor import ActionExtractor, Lexicon
@@ -135,7 +136,7 @@ def _flip(path: Path, at: float = 0.5) -> None:
 
 
 def _qnet_folder(path: Path) -> Path:
-    QNetwork(QNetConfig(obs_dim=35, n_actions=9, hidden1=16, hidden2=8)).save(path)
+    QNetwork(QNetConfig(obs_dim=OBSERVATION_LAYOUT.size, n_actions=9, hidden1=16, hidden2=8)).save(path)
     return path
 
 
@@ -206,7 +207,7 @@ def test_qnet_loader_refuses_nan_damaged_or_foreign_weights(da_model: Path, tmp_
     if damage == "da folder":
         _copy(da_model, folder)
     else:
-        net = QNetwork(QNetConfig(obs_dim=35, n_actions=9, hidden1=16, hidden2=8))
+        net = QNetwork(QNetConfig(obs_dim=OBSERVATION_LAYOUT.size, n_actions=9, hidden1=16, hidden2=8))
         if damage == "nan weight":
             with torch.no_grad():
                 net.net[0].weight[0, 0] = float("nan")

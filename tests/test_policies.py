@@ -159,7 +159,7 @@ def test_exhaustive_script_reads_no_observation_and_is_legal_everywhere():
     held = action_mask((M, M, M))[None]  # an object in hand: hand it over, put it back once refused
     assert script.decide(held, np.array([A["verify_object"]]))[0] == A["hand_over"]
     assert script.decide(held, np.array([A["hand_over"]]))[0] == A["put_back"]
-    assert script.decide(action_mask((M, U, U))[None])[0] == A["search_location"]
+    assert script.decide(action_mask((M, U, U))[None])[0] == A["ask_location"]
     assert script.decide(action_mask((U, M, U))[None])[0] == A["ask_object"]
     assert isinstance(load_policy("exhaustive"), ExhaustivePolicy)
 

@@ -103,10 +103,9 @@ class ExhaustivePolicy:
     no perceived act. In order: an object in hand that was just handed over (refused: the
     dialogue goes on) -> put it back; any other object in hand -> hand it over; verify_object
     legal -> show the next object (the env takes out the best match not yet shown at the
-    hypothesised location, or opens it first); no location yet (verify_location illegal) ->
-    search (the env opens the location the user gave, else the first unopened one in inventory
-    order); otherwise (no type yet, so nothing may be shown) -> ask for the object. Every choice
-    is legal. It succeeds by trying everything: a listening IM must match it in fewer turns and
+    hypothesised location, opening it first: the search); no type yet (verify_type illegal) ->
+    ask for the object; otherwise (no location yet) -> ask where it is (a search without a
+    location given leaves L unknown, so nothing could ever be shown there). Every choice is legal. It succeeds by trying everything: a listening IM must match it in fewer turns and
     wrong hand-overs. Without `last` (a single call, as `chat` makes) it hands over what it holds.
     """
 
@@ -120,8 +119,8 @@ class ExhaustivePolicy:
         prev = np.full(len(m), -1, np.int64) if last is None else np.asarray(last)
         holding = m[:, A["hand_over"]]
         return np.select(
-            [holding & (prev == A["hand_over"]), holding, m[:, A["verify_object"]], ~m[:, A["verify_location"]]],
-            [A["put_back"], A["hand_over"], A["verify_object"], A["search_location"]], A["ask_object"])
+            [holding & (prev == A["hand_over"]), holding, m[:, A["verify_object"]], ~m[:, A["verify_type"]]],
+            [A["put_back"], A["hand_over"], A["verify_object"], A["ask_object"]], A["ask_location"])
 
     def act(self, obs: np.ndarray, mask: np.ndarray, rng: np.random.Generator | None = None,
             last: np.ndarray | None = None) -> np.ndarray:

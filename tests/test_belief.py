@@ -144,11 +144,18 @@ def test_observations_never_depend_on_the_hidden_goal_paired() -> None:
     assert (a.goal_obj != b.goal_obj).all() and np.array_equal(a.objects, b.objects)
     rng = np.random.default_rng(1)
     compared = differences = 0
-    mem = a.obs_layout.slices["memory"]
+    mem, conf = a.obs_layout.slices["memory"], a.obs_layout.slices["confidence"]
+    rest = np.ones(a.obs_layout.size, bool)
+    rest[conf] = False
     seen_mem = np.zeros(mem.stop - mem.start, bool)
     for _ in range(20):
         both = a.active & b.active
-        differences += int((oa[both] != ob[both]).any(1).sum() + (ia["action_mask"][both] != ib["action_mask"][both]).any(1).sum())
+        differences += int((oa[both][:, rest] != ob[both][:, rest]).any(1).sum()
+                           + (ia["action_mask"][both] != ib["action_mask"][both]).any(1).sum())
+        # the DA's confidence is drawn given whether it was perceived right (as a classifier's confidence
+        # says of being right), the same draw in both: equal wherever both were right or both wrong
+        alike = both & ((ia["perceived"].da == ia["clean"].da) == (ib["perceived"].da == ib["clean"].da))
+        differences += int((oa[alike][:, conf] != ob[alike][:, conf]).any(1).sum())
         compared += int(both.sum())
         act = rng.choice([A["ask_object"], A["ask_location"], A["search_location"], A["verify_object"],
                           A["hand_over"], A["put_back"]], n)

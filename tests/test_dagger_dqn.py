@@ -363,7 +363,7 @@ def test_fit_classifier_equals_the_autograd_loop():
     rng = np.random.default_rng(0)
     obs = rng.random((300, OBSERVATION_LAYOUT.size), dtype=np.float32)
     labels = obs[:, :9].argmax(1)  # learnable labels
-    cfg = DAggerConfig(epochs=3, batch_size=64)
+    cfg = DAggerConfig(epochs=8, batch_size=64)
     loss, accuracy = fit_classifier(QNetTrainer(net, cfg.lr), obs, labels, cfg, torch.Generator().manual_seed(1),
                                     np.random.default_rng(2))
     opt = torch.optim.Adam(reference.parameters(), lr=cfg.lr, foreach=False)
@@ -381,7 +381,7 @@ def test_fit_classifier_equals_the_autograd_loop():
             opt.step()
             total += float(step_loss.detach()) * len(b)
     assert loss == pytest.approx(total / len(x), abs=1e-6) and loss < np.log(9)
-    for name, p in reference.state_dict().items():  # 15 Adam steps apart from rounding (lr 1e-3 a step)
+    for name, p in reference.state_dict().items():  # 40 Adam steps apart from rounding (lr 1e-3 a step)
         assert torch.allclose(net.state_dict()[name], p, atol=1e-5), name
     logits = torch.randn(64, 9, requires_grad=True)  # the gradient fit_classifier writes out
     F.cross_entropy(logits, y[:64]).backward()

@@ -89,7 +89,7 @@ def test_check_env_and_registration():
     env = gymnasium.make(ENV_ID)
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=3)
-    assert obs in env.observation_space and obs.shape == (OBSERVATION_LAYOUT.size,) == (43,)  # 35 + memory 8
+    assert obs in env.observation_space and obs.shape == (OBSERVATION_LAYOUT.size,) == (47,)  # 35 + memory 8 + confidence 4
     assert info["action_mask"].dtype == np.int8
 
 
@@ -384,7 +384,7 @@ def test_batched_without_autoreset_freezes_finished_episodes():
     assert info["active"].all() and (info["turn"] == 0).all() and not np.array_equal(obs, frozen)
     obs, info = env.reset(seed=0)
     assert info["action_mask"].shape == (8, N_ACTIONS)
-    assert env.single_observation_space.shape == (43,) and obs in env.observation_space
+    assert env.single_observation_space.shape == (47,) and obs in env.observation_space
 
 
 # --------------------------------------------------------------------------- user model interface
@@ -631,3 +631,21 @@ def test_memory_block_is_what_hel_did_and_saw(camera_miss: float) -> None:
     obs, _ = paper.reset(seed=4)
     obs, *_ = paper.step(np.full(8, ACTION_ID["search_location"]))
     assert not obs[:, block].any()  # the seed's three variables alone
+
+
+def test_da_confidence_bucket_says_how_likely_the_perceived_da_is_right() -> None:
+    """Drawn given whether the perceived DA is right, from `da_confidence`: the perceived DAs of
+    the lowest bucket are right far less often than those of the highest, the bucket shares follow
+    the table's, and silence has no bucket."""
+    env = BatchedFindTaskEnv(4000, EnvConfig(wrong_da=0.3), INV, autoreset=False)
+    obs, info = env.reset(seed=2)
+    bucket = env.obs_layout.confidence_bucket(obs)
+    right = info["perceived"].da == info["clean"].da
+    heard = info["perceived"].da >= 0
+    assert (bucket[~heard] == -1).all() and (bucket[heard] >= 0).all()
+    acc = [right[heard & (bucket == b)].mean() for b in range(4)]
+    assert acc[0] < acc[1] < acc[3] and acc[3] - acc[0] > 0.3
+    share, accuracy = np.array(EnvConfig().da_confidence).T
+    right_share = share * accuracy / (share * accuracy).sum()  # P(bucket | right)
+    observed = np.bincount(bucket[heard & right], minlength=4) / (heard & right).sum()
+    assert np.abs(observed - right_share).max() < 0.03

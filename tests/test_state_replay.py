@@ -151,7 +151,7 @@ def test_replay_features_and_heads():
     s1 = steps[1]
     assert s1.y_da == INV.da_tags.index("reply-w") and s1.y_slots == (False, False, True) and s1.y_ho == 0
     assert steps[2].y_da == len(INV.da_tags) and steps[2].y_slots == (False, False, False)
-    assert steps[0].obs.shape == (43,) and steps[0].obs[[0 + 1, 3 + 0, 6 + 0]].tolist() == [1, 1, 1]
+    assert steps[0].obs.shape == (47,) and steps[0].obs[[0 + 1, 3 + 0, 6 + 0]].tolist() == [1, 1, 1]
 
 
 def test_reply_n_after_verify_type_marks_the_type_rejected():

@@ -172,6 +172,9 @@ def point_class(point_target: str | None, goal: Goal, believed_location: str | N
 #: the location >= 1, >= 2.
 MEMORY_NAMES = ("mem.opened_here", "mem.candidate_here", "mem.candidate_elsewhere", "mem.all_opened",
                 "mem.rejected>=1", "mem.rejected>=2", "mem.asked_location>=1", "mem.asked_location>=2")
+#: The perceived DA's confidence bucket (one-hot; all zero for silence or without confidence): the
+#: calibrated top-class probability of train-da's buckets [0, .5), [.5, .7), [.7, .9), [.9, 1].
+CONFIDENCE_NAMES = ("conf.da<0.5", "conf.da<0.7", "conf.da<0.9", "conf.da>=0.9")
 
 
 class ObservationLayout:
@@ -181,13 +184,13 @@ class ObservationLayout:
         inv = self.inventory = inventory or Inventory()
         self.n_da = len(inv.da_tags)
         sizes = {"state": 9, "da": self.n_da + 1, "slots": 3, "point": 3, "ho": len(inv.ho_actions) + 1,
-                 "memory": len(MEMORY_NAMES)}
+                 "memory": len(MEMORY_NAMES), "confidence": len(CONFIDENCE_NAMES)}
         self.slices, self.size = block_slices(sizes)
         self.names = (tuple(f"state.{v}={x.name.lower()}" for v in ("O_T", "L", "O") for x in Var)
                       + tuple(f"da={t}" for t in inv.da_tags + ("none",))
                       + ("slot.type", "slot.attribute", "slot.location", "point.present",
                          "point.location", "point.object")
-                      + tuple(f"ho={h}" for h in ("none",) + inv.ho_actions) + MEMORY_NAMES)
+                      + tuple(f"ho={h}" for h in ("none",) + inv.ho_actions) + MEMORY_NAMES + CONFIDENCE_NAMES)
         self._da = {t: self.slices["da"].start + i for i, t in enumerate(inv.da_tags)}
         self._ho = {h: self.slices["ho"].start + 1 + i for i, h in enumerate(inv.ho_actions)}
         self._locations = frozenset(inv.locations)
@@ -229,6 +232,11 @@ class ObservationLayout:
             idx.append(p)
             idx.append(p + 1 if intent.point_target in self._locations else p + 2)
         return idx
+
+    def confidence_bucket(self, obs: np.ndarray) -> np.ndarray:
+        """The DA confidence bucket of each observation [B] (`CONFIDENCE_NAMES` index; -1 none)."""
+        block = np.asarray(obs).reshape(-1, self.size)[:, self.slices["confidence"]]
+        return np.where(block.any(1), block.argmax(1), -1)
 
     def encode(self, state: tuple[int, int, int], intent: Intent) -> np.ndarray:
         """Observation of an IM state and a (perceived) user act."""

@@ -26,6 +26,10 @@ class EnvConfig:
     seed's three variables alone: the memory block stays zero) or "oracle" (the ablation that
     compares HEL's hypotheses with the hidden goal). camera_miss: the share of HEL's looks into
     a location in which its camera sees nothing there (what it sees feeds its memory).
+    da_confidence: (share, accuracy) of the DA classifier's four confidence buckets (train-da's
+    calibration table, `confidence_buckets`); a perceived DA's bucket is drawn given whether it is
+    right (P(bucket | right) is proportional to share x accuracy, P(bucket | wrong) to share x
+    (1 - accuracy)). The default is the paper pipeline's tiny ALBERT on its test split.
     """
 
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -40,6 +44,7 @@ class EnvConfig:
     wrong_point: float = 0.0
     state: str = "belief"
     camera_miss: float = 0.05
+    da_confidence: tuple[tuple[float, float], ...] = ((0.23, 0.48), (0.17, 0.55), (0.28, 0.85), (0.32, 0.95))
 
     def __post_init__(self) -> None:
         if self.state not in STATE_MODES:
@@ -59,3 +64,7 @@ class EnvConfig:
         for name in ("p_know", "p_recall", "error_rate", "ssre", "wrong_da", "wrong_point", "camera_miss"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1]")
+        table = self.da_confidence
+        if (len(table) != 4 or any(len(row) != 2 or not 0 < row[0] <= 1 or not 0 < row[1] < 1 for row in table)):
+            raise ValueError("da_confidence must be four (share, accuracy) pairs, shares in (0, 1], accuracies "
+                             "in (0, 1)")

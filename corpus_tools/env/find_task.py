@@ -72,7 +72,8 @@ U_ELSEWHERE = 8
 U_NOISE = slice(9, 21)
 U_INJECT = slice(21, 24)
 U_CAMERA = 24
-N_UNIFORMS = 25
+U_CONFIDENCE = 25
+N_UNIFORMS = 26
 # Scene columns (stream 0): goal type, attribute, location, knows?, guess, goal slot, then one per object.
 N_SCENE_FIXED = 6
 #: ELD's H-O acts that need nothing in its hand: always / once a location is open.
@@ -341,10 +342,16 @@ class BatchedFindTaskEnv:
         self._first_closed, self._n_in, self._kth_in = location_tables(self._n_l)
         # uniform columns a turn uses: noise only with built-in noise, error injection and the camera only when on
         noisy = not self._hooks and self.noise.active
-        self._n_u = (N_UNIFORMS if self.config.camera_miss > 0 else U_CAMERA if self.config.error_rate > 0
-                     else U_INJECT.start if noisy else U_NOISE.start)
         self._memory_on = self.config.state != "paper"
+        self._n_u = (N_UNIFORMS if self._memory_on else U_CAMERA if self.config.error_rate > 0
+                     else U_INJECT.start if noisy else U_NOISE.start)
         self._mem = self.obs_layout.slices["memory"]
+        self._conf = self.obs_layout.slices["confidence"]
+        share, accuracy = np.array(self.config.da_confidence).T
+        right, wrong = share * accuracy, share * (1 - accuracy)
+        #: cumulative P(bucket | the perceived DA is right), P(bucket | wrong)
+        self._conf_cum = np.stack([np.cumsum(right) / right.sum(), np.cumsum(wrong) / wrong.sum()])
+        self._conf_cum[:, -1] = 1.0
         self._episode_block = n <= EPISODE_BLOCK_MAX_N
         self._streams: PCGStreams | None = None
         self._hook_rngs = [seeding.np_random(None)[0] for _ in self._hooks]
@@ -547,7 +554,8 @@ class BatchedFindTaskEnv:
         if look.any():
             look_loc = np.where(srch, x_loc, li)
             self.opened.ravel()[(rows * self._n_l + look_loc)[look]] = True
-            sees = look & (u[:, U_CAMERA] >= self.config.camera_miss) if self.config.camera_miss > 0 else look
+            blind = self._memory_on and self.config.camera_miss > 0  # (nothing to see without the memory)
+            sees = look & (u[:, U_CAMERA] >= self.config.camera_miss) if blind else look
             self.seen.reshape(-1, self.config.n_objects)[(rows * self._n_l + look_loc)[sees]] = True
             opened_bits |= np.where(look, self._loc_bit.take(look_loc), 0)
             untried = ~(opened_bits | self._loc_bit.take(goal_l)) & self._loc_bit.sum()  # neither opened nor the goal's
@@ -628,6 +636,18 @@ class BatchedFindTaskEnv:
         self.obs[rows] = self.obs_layout.encode_batch(self._observed_state(rows), perceived)
         if self._memory_on:
             self.obs[rows, self._mem] = self.memory(self._rows[rows])
+            self.obs[rows, self._conf] = self.confidence(clean, perceived, u[:, U_CONFIDENCE])
+
+    def confidence(self, clean: IntentCodes, perceived: IntentCodes, u: np.ndarray) -> np.ndarray:
+        """The confidence block [m, 4] of perceived acts: a bucket drawn from `da_confidence` given
+        whether the perceived DA is the clean one (what a calibrated classifier's confidence says
+        of being right); zero where no DA was perceived."""
+        wrong = (perceived.da != clean.da).astype(np.intp)
+        bucket = np.minimum((u[:, None] >= self._conf_cum[wrong]).sum(1), 3)
+        out = np.zeros((len(u), 4), np.float32)
+        heard = np.flatnonzero(perceived.da >= 0)
+        out[heard, bucket[heard]] = 1.0
+        return out
 
     def memory(self, rows: np.ndarray) -> np.ndarray:
         """The memory block [m, 8] of `rows` (`features.MEMORY_NAMES`): only what HEL did, saw with its

@@ -118,6 +118,8 @@ METRICS: tuple[Metric, ...] = (
                 ("im_share_non_eligible", "IM Contribution to Non-elig. Responses"),
                 ("agreement", "Expert Agreement"), ("scored_share", "Scored Responses"),
                 ("full_key_share", "Full-key Evidence"), ("verify_rate", "Verifications"),
+                ("verify_rate_low_confidence", "Verifications at DA Confidence < 0.5"),
+                ("verify_rate_high_confidence", "Verifications at DA Confidence >= 0.9"),
                 ("perceived_correctly", "Inputs Perceived Correctly"), ("da_error_rate", "DA Errors (measured)"),
                 ("slot_error_rate", "Slot Errors (measured)"), ("ssre_rate", "SSREs"), ("wrong_da_rate", "Wrong DAs"),
                 ("wrong_point_rate", "Wrong Pointing")),
@@ -148,6 +150,7 @@ def run_counts(run: RunLog) -> Counts:
     eligible, ok, scored = run.eligible & run.scored, run.perceived_ok, run.scored
     non_eligible = scored & ~eligible
     n, wrong = len(run.actions), run.wrong_handovers
+    confidence = run.confidence if len(run.confidence) == n else np.full(n, -1)  # (-1: none recorded)
     tally = run.tally
 
     def share(flags: np.ndarray, units: np.ndarray | int) -> tuple[int, int]:
@@ -161,7 +164,12 @@ def run_counts(run: RunLog) -> Counts:
             "system_accuracy": share(eligible, scored), "im_accuracy": share(eligible & ok, scored & ok),
             "im_share_non_eligible": share(non_eligible & ok, non_eligible), "agreement": share(run.agree, n),
             "scored_share": share(scored, n), "full_key_share": share(run.full_key & scored, scored),
-            "verify_rate": share(np.isin(run.actions, VERIFY_ACTIONS), n), "perceived_correctly": share(ok, n),
+            "verify_rate": share(np.isin(run.actions, VERIFY_ACTIONS), n),
+            "verify_rate_low_confidence": share(np.isin(run.actions, VERIFY_ACTIONS) & (confidence == 0),
+                                                confidence == 0),
+            "verify_rate_high_confidence": share(np.isin(run.actions, VERIFY_ACTIONS) & (confidence == 3),
+                                                 confidence == 3),
+            "perceived_correctly": share(ok, n),
             "da_error_rate": (run.errors["da"], run.errors["speech"]),
             "slot_error_rate": (run.errors["slots"], run.errors["acts"]),
             "ssre_rate": (tally.ssre, tally.speech), "wrong_da_rate": (tally.wrong_da, tally.speech - tally.ssre),

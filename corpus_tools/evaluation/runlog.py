@@ -72,6 +72,8 @@ class RunLog:
     errors: dict[str, int]
     keys: dict[int, int]
     tally: NoiseTally = field(default_factory=NoiseTally)
+    #: per HEL response: the DA confidence bucket of the observation it acted on (-1 none)
+    confidence: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 #: The counts behind da_error_rate and slot_error_rate (`perception_error_counts`), in order.
@@ -118,7 +120,8 @@ class RunLogger(Observer):
         self.group = np.repeat(np.arange(self.n_runs), np.diff(self.starts))
         self.tally = EpisodeTally(n)
         self.logs: dict[str, list[np.ndarray]] = {k: [] for k in ("eligible", "scored", "full_key", "agree", "ok",
-                                                                  "illegal", "actions", "keys", "group")}
+                                                                  "illegal", "actions", "keys", "group",
+                                                                  "confidence")}
         self.errors = np.zeros((self.n_runs, len(ERROR_COUNTS)), np.int64)
         self.wrong_handovers = np.zeros(n, np.int64)
         self.pending = np.zeros(n, bool)  # a rejection waits for HEL's answer
@@ -137,6 +140,7 @@ class RunLogger(Observer):
         logs["agree"].append(a == self.reference.expert.table[clean_keys])
         logs["ok"].append(np.all([c == p for c, p in zip(clean, perceived, strict=True)], axis=0))
         logs["actions"].append(a)
+        logs["confidence"].append(self.layout.confidence_bucket(step.obs[rows]))
         if self.observation_keys:
             logs["keys"].append(self.reference.expert.keys(step.obs[rows]))
         logs["group"].append(self.group[rows])
@@ -181,5 +185,6 @@ class RunLogger(Observer):
                               self.tally.turns[slots].copy(), self.tally.reward[slots].copy(),
                               self.wrong_handovers[slots].copy(), (int(self.repairs[g, 0]), int(self.repairs[g, 1])),
                               dict(zip(ERROR_COUNTS, self.errors[g].tolist(), strict=True)),
-                              dict(zip(seen.tolist(), counts.tolist(), strict=True)), tallies[g]))
+                              dict(zip(seen.tolist(), counts.tolist(), strict=True)), tallies[g],
+                              part["confidence"]))
         return out

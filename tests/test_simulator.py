@@ -266,3 +266,22 @@ def test_fit_reports_the_augmentation(small_fit):
     m = small_fit[1].metrics
     assert m["counts"]["synthetic_misunderstanding_rows"] == m["misunderstanding"]["added"] > 0
     assert m["misunderstanding"]["ratio"] == SimulatorConfig().misunderstanding_ratio
+
+
+def test_no_eld_answer_opens_a_dialogue() -> None:
+    """Before HEL's first action nothing was asked: the head table gives the answer tags no mass in
+    the opening contexts (the rest renormalised), and leaves every other context as the user gave it."""
+    from corpus_tools.dialogue.features import ANSWER_DAS, HEL_NONE
+    from corpus_tools.simulator.usermodel import HeadTable
+
+    class Uniform:
+        def probs(self, features):
+            return {h: np.full((len(features), n), 1.0 / n) for h, n in (("da", 13), ("point", 4), ("ho", 7))} | {
+                "slots": np.full((len(features), 3), 0.5)}
+
+    table = HeadTable(Uniform(), LAYOUT, np.ones((2, 7), bool))
+    da = np.diff(table.cum[0, :, :13], axis=1, prepend=0.0)
+    opening = LAYOUT.contexts()[0] == HEL_NONE
+    answers = [INV.da_tags.index(t) for t in ANSWER_DAS]
+    assert opening.any() and (da[opening][:, answers] == 0).all()
+    assert np.allclose(da[opening].sum(1), 1.0) and np.allclose(da[~opening], 1 / 13)

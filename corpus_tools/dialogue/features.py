@@ -67,6 +67,8 @@ def user_heads(inventory: Inventory) -> dict[str, tuple[str, ...]]:
 
 
 USER_HEADS = user_heads(Inventory())
+#: ELD's DA tags that answer a question or a verification of HEL's (none is asked before HEL acts).
+ANSWER_DAS = ("reply-y", "reply-n", "reply-w")
 
 
 def block_slices(sizes: dict[str, int]) -> tuple[dict[str, slice], int]:

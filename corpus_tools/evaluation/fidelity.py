@@ -33,7 +33,7 @@ from corpus_tools.core.tables import (
 )
 from corpus_tools.corpus.split import load_or_make_split, session_splits, sessions_of
 from corpus_tools.dialogue.eld_text import template_utterance
-from corpus_tools.dialogue.features import FeatureLayout, ObservationLayout
+from corpus_tools.dialogue.features import ANSWER_DAS, FeatureLayout, ObservationLayout
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.env.rollout import EpisodeTally, Observer, Step, rollout
@@ -45,8 +45,7 @@ from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
 log = logging.getLogger(__name__)
 
 STAGE = "fidelity"
-#: ELD's answers, and the HEL acts that ask for nothing (after them an answer answers nothing).
-ANSWERS = ("reply-y", "reply-n", "reply-w")
+#: HEL acts that ask for nothing (after them an answer, `features.ANSWER_DAS`, answers nothing).
 NOT_ASKING = ("acknowledge", "put_back")
 #: ELD H-O acts that need an object in ELD's hand (ELD never holds one in the task).
 NEEDS_OBJECT = ("show", "hand-over", "put-back")
@@ -114,7 +113,7 @@ def coherence(hel_last: np.ndarray, da: np.ndarray, ho: np.ndarray, opened: np.n
     Codes: hel_last = action id (N_ACTIONS = none), da = DA tag index (-1 or n_da = silence),
     ho = H-O index (-1 = none)."""
     tags, hos = inventory.da_tags, inventory.ho_actions
-    answer = np.isin(da, [tags.index(t) for t in ANSWERS if t in tags])
+    answer = np.isin(da, [tags.index(t) for t in ANSWER_DAS if t in tags])
     opening = hel_last == N_ACTIONS
     quiet = np.isin(hel_last, [ACTION_ID[a] for a in NOT_ASKING]) | opening
     needs = np.isin(ho, [hos.index(h) for h in NEEDS_OBJECT if h in hos])

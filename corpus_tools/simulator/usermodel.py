@@ -34,6 +34,8 @@ from corpus_tools.dialogue.belief import (
     VERIFY_TYPE,
 )
 from corpus_tools.dialogue.features import (
+    ANSWER_DAS,
+    HEL_NONE,
     POINT_BELIEF,
     POINT_ELSEWHERE,
     POINT_GOAL,
@@ -207,6 +209,17 @@ def restrict_ho(ho: np.ndarray, feasible: np.ndarray) -> np.ndarray:
     return np.where(total > 0, masked / np.where(total > 0, total, 1), fallback)
 
 
+def no_opening_answer(da: np.ndarray, opening: np.ndarray, answers: np.ndarray) -> np.ndarray:
+    """DA probabilities [K, n_da + 1] with the answer tags (`answers`, column indices) removed, and
+    the rest renormalised, in the `opening` contexts (before HEL's first action nothing was asked:
+    a behaviour-cloned model still gives "That one." a little mass there)."""
+    out = da.copy()
+    rows = np.flatnonzero(opening)
+    out[np.ix_(rows, answers)] = 0.0
+    out[rows] /= out[rows].sum(1, keepdims=True)
+    return out
+
+
 class HeadTable:
     """A user policy's head distributions for every context, computed once.
 
@@ -221,7 +234,11 @@ class HeadTable:
 
     def __init__(self, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> None:
         self.layout = layout
-        probs = user.probs(layout.encode_batch(*layout.contexts()))
+        contexts = layout.contexts()
+        probs = dict(user.probs(layout.encode_batch(*contexts)))
+        tags = user_heads(layout.inventory)["da"]
+        probs["da"] = no_opening_answer(np.asarray(probs["da"]), contexts[0] == HEL_NONE,
+                                        np.array([tags.index(t) for t in ANSWER_DAS if t in tags], np.intp))
         self.slots = np.array(probs["slots"])
         self.sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
         #: [opened, context, da | point | ho cumulative weights]

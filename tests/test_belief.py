@@ -152,9 +152,11 @@ def test_observations_never_depend_on_the_hidden_goal_paired() -> None:
         both = a.active & b.active
         differences += int((oa[both][:, rest] != ob[both][:, rest]).any(1).sum()
                            + (ia["action_mask"][both] != ib["action_mask"][both]).any(1).sum())
-        # the DA's confidence is drawn given whether it was perceived right (as a classifier's confidence
+        # the act's confidence is drawn given whether it was perceived right (as a calibrated confidence
         # says of being right), the same draw in both: equal wherever both were right or both wrong
-        alike = both & ((ia["perceived"].da == ia["clean"].da) == (ib["perceived"].da == ib["clean"].da))
+        right_a = np.all([c == p for c, p in zip(ia["clean"], ia["perceived"], strict=True)], axis=0)
+        right_b = np.all([c == p for c, p in zip(ib["clean"], ib["perceived"], strict=True)], axis=0)
+        alike = both & (right_a == right_b)
         differences += int((oa[alike][:, conf] != ob[alike][:, conf]).any(1).sum())
         compared += int(both.sum())
         act = rng.choice([A["ask_object"], A["ask_location"], A["search_location"], A["verify_object"],

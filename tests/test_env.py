@@ -633,10 +633,10 @@ def test_memory_block_is_what_hel_did_and_saw(camera_miss: float) -> None:
     assert not obs[:, block].any()  # the seed's three variables alone
 
 
-def test_da_confidence_bucket_says_how_likely_the_perceived_da_is_right() -> None:
-    """Drawn given whether the perceived DA is right, from `da_confidence`: the perceived DAs of
+def test_confidence_bucket_says_how_likely_the_perceived_act_is_right() -> None:
+    """Drawn given whether the perceived act is right, from `da_confidence`: the perceived acts of
     the lowest bucket are right far less often than those of the highest, the bucket shares follow
-    the table's, and silence has no bucket."""
+    the table's, and silence has no bucket (here only DAs are misperceived)."""
     env = BatchedFindTaskEnv(4000, EnvConfig(wrong_da=0.3), INV, autoreset=False)
     obs, info = env.reset(seed=2)
     bucket = env.obs_layout.confidence_bucket(obs)

@@ -174,9 +174,9 @@ def point_class(point_target: str | None, goal: Goal, believed_location: str | N
 #: the location >= 1, >= 2.
 MEMORY_NAMES = ("mem.opened_here", "mem.candidate_here", "mem.candidate_elsewhere", "mem.all_opened",
                 "mem.rejected>=1", "mem.rejected>=2", "mem.asked_location>=1", "mem.asked_location>=2")
-#: The perceived DA's confidence bucket (one-hot; all zero for silence or without confidence): the
-#: calibrated top-class probability of train-da's buckets [0, .5), [.5, .7), [.7, .9), [.9, 1].
-CONFIDENCE_NAMES = ("conf.da<0.5", "conf.da<0.7", "conf.da<0.9", "conf.da>=0.9")
+#: The perceived act's confidence bucket (one-hot; all zero for silence): a calibrated probability
+#: of being right in train-da's buckets [0, .5), [.5, .7), [.7, .9), [.9, 1].
+CONFIDENCE_NAMES = ("conf<0.5", "conf<0.7", "conf<0.9", "conf>=0.9")
 
 
 class ObservationLayout:
@@ -236,7 +236,7 @@ class ObservationLayout:
         return idx
 
     def confidence_bucket(self, obs: np.ndarray) -> np.ndarray:
-        """The DA confidence bucket of each observation [B] (`CONFIDENCE_NAMES` index; -1 none)."""
+        """The perception confidence bucket of each observation [B] (`CONFIDENCE_NAMES` index; -1 none)."""
         block = np.asarray(obs).reshape(-1, self.size)[:, self.slices["confidence"]]
         return np.where(block.any(1), block.argmax(1), -1)
 

@@ -26,10 +26,11 @@ class EnvConfig:
     seed's three variables alone: the memory block stays zero) or "oracle" (the ablation that
     compares HEL's hypotheses with the hidden goal). camera_miss: the share of HEL's looks into
     a location in which its camera sees nothing there (what it sees feeds its memory).
-    da_confidence: (share, accuracy) of the DA classifier's four confidence buckets (train-da's
-    calibration table, `confidence_buckets`); a perceived DA's bucket is drawn given whether it is
-    right (P(bucket | right) is proportional to share x accuracy, P(bucket | wrong) to share x
-    (1 - accuracy)). The default is the paper pipeline's tiny ALBERT on its test split.
+    da_confidence: (share, accuracy) of the four confidence buckets of perception (train-da's
+    calibration table, `confidence_buckets`); a perceived act's bucket is drawn given whether it
+    is right, DA and slots (P(bucket | right) is proportional to share x accuracy, P(bucket |
+    wrong) to share x (1 - accuracy)). The default is the paper pipeline's tiny ALBERT on its
+    test split.
     """
 
     reward: RewardConfig = field(default_factory=RewardConfig)

@@ -640,9 +640,11 @@ class BatchedFindTaskEnv:
 
     def confidence(self, clean: IntentCodes, perceived: IntentCodes, u: np.ndarray) -> np.ndarray:
         """The confidence block [m, 4] of perceived acts: a bucket drawn from `da_confidence` given
-        whether the perceived DA is the clean one (what a calibrated classifier's confidence says
-        of being right); zero where no DA was perceived."""
-        wrong = (perceived.da != clean.da).astype(np.intp)
+        whether the perceived act is the clean one, DA and slots (what a calibrated perception's
+        confidence says of being right); zero where no DA was perceived."""
+        wrong = np.zeros(len(u), np.intp)
+        for c, p in zip(clean, perceived, strict=True):
+            wrong |= c != p
         bucket = np.minimum((u[:, None] >= self._conf_cum[wrong]).sum(1), 3)
         out = np.zeros((len(u), 4), np.float32)
         heard = np.flatnonzero(perceived.da >= 0)

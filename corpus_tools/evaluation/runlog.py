@@ -72,7 +72,7 @@ class RunLog:
     errors: dict[str, int]
     keys: dict[int, int]
     tally: NoiseTally = field(default_factory=NoiseTally)
-    #: per HEL response: the DA confidence bucket of the observation it acted on (-1 none)
+    #: per HEL response: the perception confidence bucket of the observation it acted on (-1 none)
     confidence: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from corpus_tools.cli import main
 from corpus_tools.core.config import CorpusConfig, Inventory
-from corpus_tools.core.spec import ACTION_ID
+from corpus_tools.core.spec import ACTION_ID, Intent
 from corpus_tools.corpus.parse import parse_corpus
 from corpus_tools.dialogue.belief import Goal
 from corpus_tools.dialogue.replay import replay_corpus
@@ -199,3 +199,29 @@ def test_cli_runs_without_a_goal_and_refuses_a_bad_one(trained_perception, monke
     assert "Scene:" in capsys.readouterr().out
     assert main(["chat", "--policy", "rule", "--da-model", str(da), "--extractor", str(extractor),
                  "--goal", "purple-cup@drawer"]) == 2
+
+
+def test_chat_observation_holds_hels_memory_and_confidence() -> None:
+    """The policy sees in chat what it sees in the environment: the drawer opened, the red cup seen
+    there, then remembered rejected after a "no"; the words' confidence bucket; silence has none."""
+    from corpus_tools.dialogue.features import CONFIDENCE_NAMES, MEMORY_NAMES, ObservationLayout
+
+    layout = ObservationLayout(INV)
+    mem = {n: layout.slices["memory"].start + i for i, n in enumerate(MEMORY_NAMES)}
+    conf = layout.slices["confidence"]
+    world = ChatWorld(build_scene(parse_goal(GOAL, INV), INV, 3, np.random.default_rng(0)), INV)
+    sure = Perceiver(keyword_da, ActionExtractor(Lexicon.from_inventory(INV)), INV,
+                     confidence=lambda texts: np.full(len(texts), 0.95))
+    intent = sure("the red cup in the drawer")[0]
+    world.observe(intent)
+    obs = world.observation(layout, intent, sure.last_confidence)
+    assert obs[conf].tolist() == [0, 0, 0, 1] and CONFIDENCE_NAMES[3] == "conf>=0.9"
+    assert obs[mem["mem.opened_here"]] == 0 and obs[mem["mem.candidate_here"]] == 0  # nothing opened yet
+    world.execute(ACTION_ID["verify_object"])  # opens the drawer
+    obs = world.observation(layout, Intent(), None)
+    assert obs[mem["mem.opened_here"]] == 1 and obs[mem["mem.candidate_here"]] == 1 and not obs[conf].any()
+    world.execute(ACTION_ID["verify_object"])  # takes the red cup out
+    no = sure("no")[0]
+    world.observe(no)
+    obs = world.observation(layout, no, 0.3)
+    assert obs[mem["mem.rejected>=1"]] == 1 and obs[mem["mem.candidate_here"]] == 0 and obs[conf].tolist() == [1, 0, 0, 0]

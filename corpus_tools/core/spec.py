@@ -71,6 +71,11 @@ def legal(action: int, o_t: int, loc: int, obj: int) -> bool:
     return True
 
 
+#: Inner edges of the confidence buckets of perception: train-da's calibration table and the
+#: observation's confidence block ([0, .5), [.5, .7), [.7, .9), [.9, 1]).
+CONFIDENCE_EDGES = (0.5, 0.7, 0.9)
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """The paper's reward: -r per action, +2r on success, -2r at M turns unsuccessful, -Z if illegal."""

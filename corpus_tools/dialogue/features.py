@@ -175,7 +175,7 @@ def point_class(point_target: str | None, goal: Goal, believed_location: str | N
 MEMORY_NAMES = ("mem.opened_here", "mem.candidate_here", "mem.candidate_elsewhere", "mem.all_opened",
                 "mem.rejected>=1", "mem.rejected>=2", "mem.asked_location>=1", "mem.asked_location>=2")
 #: The perceived act's confidence bucket (one-hot; all zero for silence): a calibrated probability
-#: of being right in train-da's buckets [0, .5), [.5, .7), [.7, .9), [.9, 1].
+#: of being right in the buckets of `spec.CONFIDENCE_EDGES` (train-da's).
 CONFIDENCE_NAMES = ("conf<0.5", "conf<0.7", "conf<0.9", "conf>=0.9")
 
 

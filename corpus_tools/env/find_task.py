@@ -252,6 +252,23 @@ def any_opened(opened: np.ndarray) -> np.ndarray:
     return out
 
 
+def memory_flags(hyp: np.ndarray, objects: np.ndarray, seen: np.ndarray, rejected: np.ndarray, opened: np.ndarray,
+                 asked_location: np.ndarray, n_attr: int) -> np.ndarray:
+    """HEL's memory block [m, 8] (`features.MEMORY_NAMES`) from what it did, saw with its camera and
+    believes of ELD's reactions: hypotheses [m, 4], objects / seen / rejected [m, n_locations,
+    n_objects] (codes; what the camera saw; what HEL believes rejected), opened [m, n_locations],
+    how often it asked where. The goal never enters."""
+    h_t, h_a, h_l = hyp[:, 0], hyp[:, 1], hyp[:, 2]
+    fits = (seen & ~rejected & (objects // n_attr == h_t[:, None, None])
+            & ((h_a[:, None, None] < 0) | (objects % n_attr == h_a[:, None, None])) & (h_t >= 0)[:, None, None])
+    fits_at = fits.any(axis=2)  # [m, n_locations]
+    here = np.arange(opened.shape[1])[None, :] == h_l[:, None]
+    n_rejected = rejected.reshape(len(hyp), -1).sum(1)
+    return np.stack([(opened & here).any(1), (fits_at & here).any(1), (fits_at & ~here).any(1), opened.all(1),
+                     n_rejected >= 1, n_rejected >= 2, asked_location >= 1, asked_location >= 2],
+                    axis=1).astype(np.float32)
+
+
 PerceiveHook = Callable[[Intent, np.random.Generator], Intent]
 BatchPerceiveHook = Callable[[IntentCodes, np.random.Generator], IntentCodes]
 
@@ -652,20 +669,9 @@ class BatchedFindTaskEnv:
         return out
 
     def memory(self, rows: np.ndarray) -> np.ndarray:
-        """The memory block [m, 8] of `rows` (`features.MEMORY_NAMES`): only what HEL did, saw with its
-        camera and believes of ELD's reactions; the goal never enters."""
-        hyp, n_a = self.hyp[rows], self._n_a
-        h_t, h_a, h_l = hyp[:, 0], hyp[:, 1], hyp[:, 2]
-        objs = self.objects[rows]
-        fits = (self.seen[rows] & ~self.rejected[rows] & (objs // n_a == h_t[:, None, None])
-                & ((h_a[:, None, None] < 0) | (objs % n_a == h_a[:, None, None])) & (h_t >= 0)[:, None, None])
-        fits_at = fits.any(axis=2)  # [m, n_locations]
-        here = np.arange(self._n_l)[None, :] == h_l[:, None]
-        opened = self.opened[rows]
-        n_rejected = self.rejected[rows].reshape(len(rows), -1).sum(1)
-        asked = self.asked_location[rows]
-        return np.stack([(opened & here).any(1), (fits_at & here).any(1), (fits_at & ~here).any(1), opened.all(1),
-                         n_rejected >= 1, n_rejected >= 2, asked >= 1, asked >= 2], axis=1).astype(np.float32)
+        """The memory block [m, 8] of `rows` (`memory_flags`)."""
+        return memory_flags(self.hyp[rows], self.objects[rows], self.seen[rows], self.rejected[rows],
+                            self.opened[rows], self.asked_location[rows], self._n_a)
 
     def _perceive(self, rows: np.ndarray | slice, clean: IntentCodes, u: np.ndarray,
                   respond: np.ndarray | None) -> IntentCodes:

@@ -14,6 +14,7 @@ import argparse
 import logging
 import re
 import sys
+from bisect import bisect_right
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,9 +24,10 @@ import numpy as np
 
 from corpus_tools.core.config import Inventory, load_corpus_config
 from corpus_tools.core.errors import InputError, terminal_safe
-from corpus_tools.core.spec import ACTION_NAMES, STATE_VARS, Intent, Var
+from corpus_tools.core.spec import ACTION_NAMES, CONFIDENCE_EDGES, STATE_VARS, Intent, Var
 from corpus_tools.dialogue.belief import (
     ACKNOWLEDGE,
+    ASK_LOCATION,
     HAND_OVER,
     PUT_BACK,
     SEARCH_LOCATION,
@@ -37,7 +39,7 @@ from corpus_tools.dialogue.belief import (
 )
 from corpus_tools.dialogue.features import ObservationLayout
 from corpus_tools.dialogue.hel_text import hel_slots, hel_utterance
-from corpus_tools.env.find_task import EnvConfig, action_mask, best_slot, opens_first
+from corpus_tools.env.find_task import EnvConfig, action_mask, best_slot, memory_flags, opens_first
 from corpus_tools.evaluation.settings import POLICY_SPECS
 
 if TYPE_CHECKING:
@@ -90,12 +92,17 @@ def build_scene(goal: Goal | None, inventory: Inventory, n_objects: int, rng: np
 
 
 class Perceiver:
-    """One typed line -> the perceived Intent: `@target` gestures, DA classifier, action extractor."""
+    """One typed line -> the perceived Intent: `@target` gestures, DA classifier, action extractor.
+    `confidence` (texts -> the classifier's calibrated top-class probability) gives
+    `last_confidence`, the confidence of the last line's words (None without it or for silence)."""
 
-    def __init__(self, classify: Classify, extractor: ActionExtractor, inventory: Inventory) -> None:
+    def __init__(self, classify: Classify, extractor: ActionExtractor, inventory: Inventory,
+                 confidence: Callable[[Sequence[str]], np.ndarray] | None = None) -> None:
         self.classify = classify
         self.extractor = extractor
         self.inventory = inventory
+        self.confidence = confidence
+        self.last_confidence: float | None = None
 
     def __call__(self, line: str) -> tuple[Intent, list[str]]:
         """(intent, notes): the last valid gesture is the pointing; unknown targets give a note."""
@@ -108,8 +115,11 @@ class Perceiver:
                 notes.append(f"unknown gesture target @{target} ignored (a location or an object id, e.g. "
                              f"@{self.inventory.locations[0]} or @{self.inventory.objects[0]})")
         text = " ".join(GESTURE.sub(" ", line).split())
+        self.last_confidence = None
         if not text:
             return Intent(point_target=point), notes
+        if self.confidence is not None:
+            self.last_confidence = float(self.confidence([text])[0])
         ex = self.extractor.extract(text, point)
         return Intent(da=str(self.classify([text])[0]), type=ex.type, attribute=ex.attribute,
                       location=ex.location, object=ex.object, point_target=point), notes
@@ -124,6 +134,11 @@ class ChatWorld:
     tracker: BeliefTracker = field(init=False)
     opened: set[str] = field(default_factory=set)
     shown: set[tuple[str, int]] = field(default_factory=set)
+    #: HEL's memory: the (location, slot) of the object in hand, those it believes rejected, how
+    #: often it asked where
+    held: tuple[str, int] | None = None
+    rejected: set[tuple[str, int]] = field(default_factory=set)
+    asked_location: int = 0
 
     def __post_init__(self) -> None:
         self.tracker = BeliefTracker(self.inventory)
@@ -133,6 +148,30 @@ class ChatWorld:
         objects = np.array([[inv.objects.index(o) for o in self.scene.objects_at(location)]])
         shown = np.array([[(location, j) in self.shown for j in range(objects.shape[1])]])
         return int(best_slot(objects, shown, np.array([t]), np.array([a]), len(inv.attributes))[0])
+
+    def observe(self, intent: Intent) -> None:
+        """ELD's perceived act into the belief; an object in hand turned MISMATCH is remembered rejected."""
+        before = self.tracker.state[2]
+        self.tracker.observe_user(intent)
+        if self.held is not None and self.tracker.state[2] == Var.MISMATCH != before:
+            self.rejected.add(self.held)
+
+    def observation(self, layout: ObservationLayout, intent: Intent, confidence: float | None) -> np.ndarray:
+        """HEL's observation as the environment builds it: belief and perceived act, HEL's memory
+        (`memory_flags`; HEL sees everything in a location it opened) and the confidence bucket."""
+        inv, scene = self.inventory, self.scene
+        obs = layout.encode(self.tracker.state, intent)
+        objects = np.array([[[inv.objects.index(o) for o in scene.objects_at(loc)] for loc in scene.locations]])
+        opened = np.array([[loc in self.opened for loc in scene.locations]])
+        rejected = np.array([[[(loc, j) in self.rejected for j in range(objects.shape[2])]
+                              for loc in scene.locations]])
+        obs[layout.slices["memory"]] = memory_flags(np.array([self.tracker.hyp_codes]), objects,
+                                                    np.repeat(opened[:, :, None], objects.shape[2], axis=2),
+                                                    rejected, opened, np.array([self.asked_location]),
+                                                    len(inv.attributes))[0]
+        if confidence is not None and intent.da is not None:
+            obs[layout.slices["confidence"].start + bisect_right(CONFIDENCE_EDGES, confidence)] = 1.0
+        return obs
 
     def execute(self, action: int) -> tuple[int, str | None, str]:
         """Carry out HEL's (legal) action: (the action carried out, its target, a description of the
@@ -158,6 +197,7 @@ class ChatWorld:
                 slot = self._best_slot(hyp.location)
                 target = self.scene.objects_at(hyp.location)[slot]
                 self.shown.add((hyp.location, slot))
+                self.held = (hyp.location, slot)
                 self.opened.add(hyp.location)
                 what = f"takes the {target} out of the {hyp.location} and shows it"
         elif action == VERIFY_LOCATION:
@@ -166,6 +206,9 @@ class ChatWorld:
             target, what = hyp.object, f"hands over the {hyp.object}"
         elif action == PUT_BACK:
             what = f"puts the {hyp.object} back"
+            self.held = None
+        elif action == ASK_LOCATION:
+            self.asked_location += 1
         self.tracker.observe_hel(action, target)
         return action, self.tracker.last_target, what
 
@@ -238,7 +281,7 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
         for note in notes:
             console.print(f"  ({note})")
         tracker = world.tracker
-        tracker.observe_user(intent)
+        world.observe(intent)
         console.print(f"  perceived: {_describe(intent)}")
         state = tracker.state
         if handed is not None:
@@ -251,7 +294,8 @@ def chat(stdin: TextIO, out: TextIO, policy: Policy, perceive: Perceiver, invent
             handed = None
         if turn == max_turns:
             break
-        action = int(policy.act(layout.encode(state, intent)[None], action_mask(state)[None], rng)[0])
+        obs = world.observation(layout, intent, perceive.last_confidence)
+        action = int(policy.act(obs[None], action_mask(state)[None], rng)[0])
         hyp_before = tracker.hyp
         if not action_mask(state)[action]:
             console.print(f"  ({ACTION_NAMES[action]} is illegal in this state: its preconditions fail; "
@@ -318,7 +362,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--objects", str(exc)) from None
     policy = load_policy(args.policy, ObservationLayout(inventory))
     classifier = DAClassifier.load(args.da_model)
-    perceive = Perceiver(classifier.predict, load_extractor(args.extractor), inventory)
+    perceive = Perceiver(classifier.predict, load_extractor(args.extractor), inventory,
+                         confidence=lambda texts: classifier.predict_proba(texts).max(axis=1))
     outcome = chat(sys.stdin, sys.stdout, policy, perceive, inventory, goal, seed=args.seed,
                    max_turns=args.max_turns, n_objects=args.objects)
     verdict = {True: "success", False: "no success", None: "not scored (no --goal)"}[outcome.success]

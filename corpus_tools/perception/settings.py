@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+from corpus_tools.core.spec import CONFIDENCE_EDGES
 from corpus_tools.core.trainer import TrainerSettings
 
 # --------------------------------------------------------------------------- augment
@@ -168,7 +169,7 @@ class DATrainConfig(TrainerSettings):
     ece_bins: int = 15
     #: inner edges of the confidence buckets of metrics.json's calibration table (share of rows and
     #: accuracy per bucket, calibrated confidence of the test rows)
-    confidence_edges: tuple[float, ...] = (0.5, 0.7, 0.9)
+    confidence_edges: tuple[float, ...] = CONFIDENCE_EDGES
 
     def __post_init__(self) -> None:
         self.check(("embedding_size", "hidden_size", "num_layers", "num_heads", "intermediate_size", "max_length",

@@ -40,7 +40,7 @@ anvil:
 dagger:
   episodes: 12          # DAgger iterations (the DQN warm start is iteration init_episode = 10)
 dqn:
-  episodes: 2000        # every preset (their own: 6,000; cold 10,000)
+  episodes: 2000        # every preset (their own: paper 6,000, alternative 15,000, cold 10,000)
   eps_decay_episodes: 1000
 fidelity:
   episodes: 300   # simulated dialogues per user model in the fidelity report

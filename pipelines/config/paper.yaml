@@ -13,5 +13,5 @@ fidelity:
 dagger:
   episodes: null        # null: the default, not default.yaml's fixture size
 dqn:
-  episodes: null        # null: each preset's own (paper and alternative 6,000, cold 10,000)
+  episodes: null        # null: each preset's own (paper 6,000, alternative 15,000, cold 10,000)
   eps_decay_episodes: null

@@ -607,6 +607,17 @@ properties:
             type: [number, 'null']
           state:
             type: [string, 'null']
+          camera_miss:
+            type: [number, 'null']
+          da_confidence:
+            type: [array, 'null']
+            items:
+              type: array
+              prefixItems:
+              - {type: number}
+              - {type: number}
+              minItems: 2
+              maxItems: 2
       beta0:
         type: [number, 'null']
         description: probability that the expert's action is executed in episode 1
@@ -690,6 +701,17 @@ properties:
             type: [number, 'null']
           state:
             type: [string, 'null']
+          camera_miss:
+            type: [number, 'null']
+          da_confidence:
+            type: [array, 'null']
+            items:
+              type: array
+              prefixItems:
+              - {type: number}
+              - {type: number}
+              minItems: 2
+              maxItems: 2
       init:
         enum: [checkpoint, random, null]
         description: '"checkpoint" (policy and target from --init) or "random"'
@@ -825,6 +847,17 @@ properties:
             type: [number, 'null']
           state:
             type: [string, 'null']
+          camera_miss:
+            type: [number, 'null']
+          da_confidence:
+            type: [array, 'null']
+            items:
+              type: array
+              prefixItems:
+              - {type: number}
+              - {type: number}
+              minItems: 2
+              maxItems: 2
   study:
     type: object
     description: Settings of the user-study analysis.

@@ -302,3 +302,13 @@ def test_stage_config_jobs_write_the_registry_sections(tmp_path: Path) -> None:
         written[match.group(2)] = set(json.loads(match.group(1)))
     assert written == {name: {*CORPUS_SECTIONS, *secs} for name, secs in workflow_configs().items()
                        if name != "synth"}  # the fixture is committed: no synth rule
+
+
+def test_null_keeps_the_default_only_where_null_is_no_value() -> None:
+    """episodes: null keeps the base's episodes; value_offset (optional) and an Anvil layer's track
+    (None: the layer is not read) take null as the value None."""
+    from corpus_tools.policy.settings import DQNConfig
+
+    base = DQNConfig(episodes=123, value_offset=1.5)
+    cfg = section_from_dict(DQNConfig, {"episodes": None, "value_offset": None}, base=base)
+    assert cfg.episodes == 123 and cfg.value_offset is None

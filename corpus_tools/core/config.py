@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 import yaml
 
 from corpus_tools.core.errors import InputError
-from corpus_tools.core.settings import checked, did_you_mean, mismatch, settings_of
+from corpus_tools.core.settings import checked, did_you_mean, mismatch, optional, settings_of
 from corpus_tools.core.stages import SECTIONS, WORKFLOW_KEYS, section_of
 
 T = TypeVar("T")
@@ -137,8 +137,8 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
     dataclass's own `__post_init__` checks) one naming the section. YAML lists become tuples;
     a mapping given for a field whose value is a dataclass replaces that nested dataclass's fields
     the same way (e.g. `env: {reward: {Z: 10}}`). A key set to null keeps `base`'s value (a
-    preset's, or the default): how a config layered on another undoes one of its settings (paper.yaml
-    on default.yaml). `section` defaults to the registry's name of `cls`.
+    preset's, or the default) unless null is one of its values (an optional field: there null is
+    None): how a config layered on another undoes one of its settings (paper.yaml on default.yaml). `section` defaults to the registry's name of `cls`.
     """
     name = section or section_of(cls)
     if data is None:
@@ -152,8 +152,8 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
     current = base if base is not None else cls()
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
-        if value is None:
-            continue
+        if value is None and not optional(hints[key]):
+            continue  # null where null is no value: keep the base's
         old = getattr(current, key)
         if dataclasses.is_dataclass(old) and isinstance(value, Mapping):
             kwargs[key] = section_from_dict(type(old), value, source, base=old, section=f"{name}.{key}")

@@ -288,7 +288,7 @@ def or_null(schema: dict[str, Any]) -> dict[str, Any]:
 
 def section_schema(cls: type) -> dict[str, Any]:
     """The JSON schema of one config section: an object of exactly `cls`'s fields, typed and described;
-    every field may also be null, which keeps its default (`config.section_from_dict`)."""
+    every field may also be null: None for an optional field, else its default (`config.section_from_dict`)."""
     properties = {}
     for s in settings_of(cls):
         properties[s.name] = {**or_null(json_schema(s.hint)), **({"description": s.doc} if s.doc else {})}

@@ -558,3 +558,23 @@ def test_snakemake_timestamp_in_a_published_folder_is_not_foreign(tmp_path: Path
     with staged_dir(out, "fit-simulator") as tmp:
         (tmp / "weights.bin").write_bytes(b"v")
     assert (out / "weights.bin").read_bytes() == b"v"
+
+
+def test_qnet_config_asking_for_huge_layers_is_refused_before_any_allocation(tmp_path: Path) -> None:
+    """A Q-network config.json edited to 100,000 units per layer (a 40 GB network) beside its own
+    weights: refused by shape, with the process's peak memory far below what building it would take."""
+    folder = _qnet_folder(tmp_path / "q")
+    meta = json.loads((folder / "config.json").read_text())
+    meta["qnet"].update(hidden1=100_000, hidden2=100_000)
+    (folder / "config.json").write_text(json.dumps(meta))
+    probe = ("import resource, sys\n"
+             "from corpus_tools.core.errors import InputError\n"
+             "from corpus_tools.policy.qnet import QNetwork\n"
+             "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+             "try:\n    QNetwork.load(sys.argv[1])\nexcept InputError as exc:\n    print(exc)\n"
+             "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)\n")
+    proc = subprocess.run([sys.executable, "-c", probe, str(folder)], capture_output=True, text=True, timeout=120,
+                          env=cli_env())
+    message, grown_mb = proc.stdout.strip().splitlines()
+    assert proc.returncode == 0 and "wrong shape" in message and str(folder) in message
+    assert int(grown_mb) < 500  # MB

@@ -151,13 +151,16 @@ class QNetwork(nn.Module):
         weights = folder / WEIGHTS_FILE
         try:
             meta = json.loads((folder / "config.json").read_text())
-            net = cls(QNetConfig(**meta["qnet"]))
+            cfg = QNetConfig(**meta["qnet"])
             if not weights.is_file():
                 raise InputError(folder, f"no {WEIGHTS_FILE}: not a Q-network checkpoint (safetensors only)")
             if meta.get("weights_sha256") != sha256_file(weights):
                 raise InputError(weights, "checksum differs from the one in config.json (damaged or foreign weights)")
             state = load_file(str(weights))
-            check_state_dict(weights, state, net.state_dict())
+            with torch.device("meta"):  # shapes only: a config asking for huge layers allocates nothing
+                shapes = cls(cfg).state_dict()
+            check_state_dict(weights, state, shapes)
+            net = cls(cfg)  # as large as the weights on disk
             net.load_state_dict(state, strict=True)
         except (OSError, KeyError, TypeError, ValueError, RuntimeError, SafetensorError) as exc:
             raise InputError(folder, f"not a Q-network checkpoint ({exc.__class__.__name__}: {exc})") from None

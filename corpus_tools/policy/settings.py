@@ -173,12 +173,11 @@ class DQNConfig(NetworkSettings):
     @classmethod
     def alternative(cls) -> DQNConfig:
         """Per-step DQN (our choice): an update every 4 transitions, Huber loss, target copy every
-        1,000 transitions, masked argmax, 15,000 episodes from the same warm start (at 6,000 the paper
-        corpus's seed 0 made 0.19 wrong hand-overs per dialogue under the user-study noise, at 15,000
-        0.13; docs/ARCHITECTURE.md, "DQN")."""
+        1,000 transitions, masked argmax, 15,000 episodes from the same warm start with epsilon decaying
+        over the first 8,000 (chosen on the trainer's own greedy evaluation: docs/ARCHITECTURE.md, "DQN")."""
         return cls(loss="huber", train_every_episodes=0, gradient_steps=0, target_sync_episodes=0,
                    train_every_steps=4, target_sync_steps=1000, lr=5e-4, masked=True, max_grad_norm=10.0,
-                   episodes=15_000)
+                   episodes=15_000, eps_decay_episodes=8_000)
 
     @classmethod
     def cold(cls) -> DQNConfig:

@@ -90,6 +90,10 @@ def test_paper_config_undoes_the_fixture_sizes_with_null() -> None:
     assert DQNConfig.cold().episodes == 10_000 and DQNConfig.paper().episodes == 6_000
     assert section_from_dict(DAggerConfig, merged["dagger"]) == DAggerConfig()
     assert section_from_dict(DAggerConfig, base["dagger"]).episodes < DAggerConfig().episodes
+    from corpus_tools.evaluation.settings import EvalConfig
+
+    assert section_from_dict(EvalConfig, merged["evaluate"]) == EvalConfig()
+    assert section_from_dict(EvalConfig, base["evaluate"]).episodes < EvalConfig().episodes
 
 
 def test_pipeline_configs_restate_no_default() -> None:

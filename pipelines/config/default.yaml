@@ -46,3 +46,5 @@ fidelity:
   episodes: 300   # simulated dialogues per user model in the fidelity report
 record:
   episodes: 20    # simulated episodes recorded to MCAP with the corpus expert playing HEL
+evaluate:
+  episodes: 300   # evaluation episodes per run and condition (default 1,000)

@@ -15,3 +15,5 @@ dagger:
 dqn:
   episodes: null        # null: each preset's own (paper 6,000, alternative 15,000, cold 10,000)
   eps_decay_episodes: null
+evaluate:
+  episodes: null        # null: the default (1,000 per run and condition)

@@ -171,6 +171,22 @@ def test_da_loader_refuses_foreign_damaged_or_incomplete_folders(da_model: Path,
     one_error_line(capsys.readouterr().err, "predict-da")
 
 
+def _load_measuring_memory(module: str, cls: str, folder: Path) -> tuple[str, int]:
+    """(the InputError's line, the growth of the peak resident memory in MB) of `cls.load(folder)` in a
+    fresh interpreter (a model built for real would show in its peak memory)."""
+    probe = ("import resource, sys\n"
+             "from corpus_tools.core.errors import InputError\n"
+             f"from {module} import {cls}\n"
+             "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+             f"try:\n    {cls}.load(sys.argv[1])\nexcept InputError as exc:\n    print(exc)\n"
+             "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)\n")
+    proc = subprocess.run([sys.executable, "-c", probe, str(folder)], capture_output=True, text=True, timeout=120,
+                          env=cli_env())
+    assert proc.returncode == 0, proc.stderr
+    message, grown_mb = proc.stdout.strip().splitlines()
+    return message, int(grown_mb)
+
+
 def test_da_config_asking_for_huge_layers_is_refused_before_any_allocation(da_model: Path, tmp_path: Path) -> None:
     """config.json edited to hidden_size 65,536 (a 16 GiB model): refused by shape against the weights
     on disk, with the process's peak memory far below what building the model would take."""
@@ -182,17 +198,9 @@ def test_da_config_asking_for_huge_layers_is_refused_before_any_allocation(da_mo
     marker = json.loads((folder / MARKER).read_text())  # re-sealed, as a folder made by hand would be
     marker["sha256"]["config.json"] = sha256_file(folder / "config.json")
     (folder / MARKER).write_text(json.dumps(marker))
-    probe = ("import resource, sys\n"
-             "from corpus_tools.core.errors import InputError\n"
-             "from corpus_tools.perception.classifier import DAClassifier\n"
-             "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-             "try:\n    DAClassifier.load(sys.argv[1])\nexcept InputError as exc:\n    print(exc)\n"
-             "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)\n")
-    proc = subprocess.run([sys.executable, "-c", probe, str(folder)], capture_output=True, text=True, timeout=120,
-                          env=cli_env())
-    message, grown_mb = proc.stdout.strip().splitlines()
-    assert proc.returncode == 0 and "wrong shape" in message and str(folder) in message
-    assert int(grown_mb) < 500  # MB: building the model for real would take 16 GiB and more
+    message, grown_mb = _load_measuring_memory("corpus_tools.perception.classifier", "DAClassifier", folder)
+    assert "wrong shape" in message and str(folder) in message
+    assert grown_mb < 500  # MB: building the model for real would take 16 GiB and more
 
 
 def test_da_loader_accepts_the_folder_train_da_wrote(da_model: Path) -> None:
@@ -567,14 +575,6 @@ def test_qnet_config_asking_for_huge_layers_is_refused_before_any_allocation(tmp
     meta = json.loads((folder / "config.json").read_text())
     meta["qnet"].update(hidden1=100_000, hidden2=100_000)
     (folder / "config.json").write_text(json.dumps(meta))
-    probe = ("import resource, sys\n"
-             "from corpus_tools.core.errors import InputError\n"
-             "from corpus_tools.policy.qnet import QNetwork\n"
-             "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-             "try:\n    QNetwork.load(sys.argv[1])\nexcept InputError as exc:\n    print(exc)\n"
-             "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)\n")
-    proc = subprocess.run([sys.executable, "-c", probe, str(folder)], capture_output=True, text=True, timeout=120,
-                          env=cli_env())
-    message, grown_mb = proc.stdout.strip().splitlines()
-    assert proc.returncode == 0 and "wrong shape" in message and str(folder) in message
-    assert int(grown_mb) < 500  # MB
+    message, grown_mb = _load_measuring_memory("corpus_tools.policy.qnet", "QNetwork", folder)
+    assert "wrong shape" in message and str(folder) in message
+    assert grown_mb < 500  # MB

@@ -138,7 +138,8 @@ def section_from_dict(cls: type[T], data: Mapping[str, Any] | None, source: obje
     a mapping given for a field whose value is a dataclass replaces that nested dataclass's fields
     the same way (e.g. `env: {reward: {Z: 10}}`). A key set to null keeps `base`'s value (a
     preset's, or the default) unless null is one of its values (an optional field: there null is
-    None): how a config layered on another undoes one of its settings (paper.yaml on default.yaml). `section` defaults to the registry's name of `cls`.
+    None): how a config layered on another undoes one of its settings (paper.yaml on default.yaml).
+    `section` defaults to the registry's name of `cls`.
     """
     name = section or section_of(cls)
     if data is None:

@@ -4,7 +4,8 @@
 `ObservationLayout` is HEL's observation (what the policy sees; `ObsCodec` decodes it into the
 integer key codes the rule and expert policies key on); both are named one-hot blocks
 (`block_slices`). Block sizes in order, default inventory: context hel_last 10, provided 3,
-prev_da 13, ref 3, turn 6 (35 floats); observation state 9, da 13, slots 3, point 3, ho 7, memory 8 (43).
+prev_da 13, ref 3, turn 6 (35 floats); observation state 9, da 13, slots 3, point 3, ho 7, memory 8,
+confidence 4 (47).
 Offsets and meanings: docs/ARCHITECTURE.md, "Encodings".
 """
 

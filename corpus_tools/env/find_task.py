@@ -255,11 +255,11 @@ def any_opened(opened: np.ndarray) -> np.ndarray:
 def memory_flags(hyp: np.ndarray, objects: np.ndarray, seen: np.ndarray, rejected: np.ndarray, opened: np.ndarray,
                  asked_location: np.ndarray, n_attr: int) -> np.ndarray:
     """HEL's memory block [m, 8] (`features.MEMORY_NAMES`) from what it did, saw with its camera and
-    believes of ELD's reactions: hypotheses [m, 4], objects / seen / rejected [m, n_locations,
-    n_objects] (codes; what the camera saw; what HEL believes rejected), opened [m, n_locations],
-    how often it asked where. The goal never enters."""
+    believes of ELD's reactions: hypotheses [m, 4], objects / rejected [m, n_locations, n_objects]
+    (codes; what HEL believes rejected), seen / opened [m, n_locations] (the locations the camera
+    saw into; those HEL opened), how often it asked where. The goal never enters."""
     h_t, h_a, h_l = hyp[:, 0], hyp[:, 1], hyp[:, 2]
-    fits = (seen & ~rejected & (objects // n_attr == h_t[:, None, None])
+    fits = (seen[:, :, None] & ~rejected & (objects // n_attr == h_t[:, None, None])
             & ((h_a[:, None, None] < 0) | (objects % n_attr == h_a[:, None, None])) & (h_t >= 0)[:, None, None])
     fits_at = fits.any(axis=2)  # [m, n_locations]
     here = np.arange(opened.shape[1])[None, :] == h_l[:, None]
@@ -366,7 +366,7 @@ class BatchedFindTaskEnv:
         self._conf = self.obs_layout.slices["confidence"]
         share, accuracy = np.array(self.config.da_confidence).T
         right, wrong = share * accuracy, share * (1 - accuracy)
-        #: cumulative P(bucket | the perceived DA is right), P(bucket | wrong)
+        #: cumulative P(bucket | the perceived act is right), P(bucket | wrong)
         self._conf_cum = np.stack([np.cumsum(right) / right.sum(), np.cumsum(wrong) / wrong.sum()])
         self._conf_cum[:, -1] = 1.0
         self._episode_block = n <= EPISODE_BLOCK_MAX_N
@@ -397,9 +397,9 @@ class BatchedFindTaskEnv:
         self.objects = np.zeros((n, n_l, n_s), np.int64)
         self.opened = np.zeros((n, n_l), bool)
         self.shown = np.zeros((n, n_l, n_s), bool)
-        # HEL's memory: what its camera saw at each slot, the objects it believes rejected, the slot
+        # HEL's memory: the locations its camera saw into, the objects it believes rejected, the slot
         # of the object in hand (location * n_objects + slot; -1 none), how often it asked where
-        self.seen = np.zeros((n, n_l, n_s), bool)
+        self.seen = np.zeros((n, n_l), bool)
         self.rejected = np.zeros((n, n_l, n_s), bool)
         self.held_slot = np.full(n, -1, np.int64)
         self.asked_location = z()
@@ -573,7 +573,7 @@ class BatchedFindTaskEnv:
             self.opened.ravel()[(rows * self._n_l + look_loc)[look]] = True
             blind = self._memory_on and self.config.camera_miss > 0  # (nothing to see without the memory)
             sees = look & (u[:, U_CAMERA] >= self.config.camera_miss) if blind else look
-            self.seen.reshape(-1, self.config.n_objects)[(rows * self._n_l + look_loc)[sees]] = True
+            self.seen.ravel()[(rows * self._n_l + look_loc)[sees]] = True
             opened_bits |= np.where(look, self._loc_bit.take(look_loc), 0)
             untried = ~(opened_bits | self._loc_bit.take(goal_l)) & self._loc_bit.sum()  # neither opened nor the goal's
             count = self._n_in.take(untried)

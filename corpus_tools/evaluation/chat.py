@@ -165,10 +165,8 @@ class ChatWorld:
         opened = np.array([[loc in self.opened for loc in scene.locations]])
         rejected = np.array([[[(loc, j) in self.rejected for j in range(objects.shape[2])]
                               for loc in scene.locations]])
-        obs[layout.slices["memory"]] = memory_flags(np.array([self.tracker.hyp_codes]), objects,
-                                                    np.repeat(opened[:, :, None], objects.shape[2], axis=2),
-                                                    rejected, opened, np.array([self.asked_location]),
-                                                    len(inv.attributes))[0]
+        obs[layout.slices["memory"]] = memory_flags(np.array([self.tracker.hyp_codes]), objects, opened, rejected,
+                                                    opened, np.array([self.asked_location]), len(inv.attributes))[0]
         if confidence is not None and intent.da is not None:
             obs[layout.slices["confidence"].start + bisect_right(CONFIDENCE_EDGES, confidence)] = 1.0
         return obs

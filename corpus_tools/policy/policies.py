@@ -105,8 +105,9 @@ class ExhaustivePolicy:
     legal -> show the next object (the env takes out the best match not yet shown at the
     hypothesised location, opening it first: the search); no type yet (verify_type illegal) ->
     ask for the object; otherwise (no location yet) -> ask where it is (a search without a
-    location given leaves L unknown, so nothing could ever be shown there). Every choice is legal. It succeeds by trying everything: a listening IM must match it in fewer turns and
-    wrong hand-overs. Without `last` (a single call, as `chat` makes) it hands over what it holds.
+    location given leaves L unknown, so nothing could ever be shown there). Every choice is legal.
+    It succeeds by trying everything: a listening IM must match it in fewer turns and wrong
+    hand-overs. Without `last` (a single call, as `chat` makes) it hands over what it holds.
     """
 
     name = "exhaustive"

@@ -208,7 +208,8 @@ def test_slot_groups_play_what_separate_envs_play():
 def test_seeded_outcomes_equal_the_previous_implementation():
     """Success / truncation counts, summed reward and ended-episode turns of random legal play,
     as the env before the speed rework (per-turn model calls, one key draw per episode)
-    produced them for the same seeds: the rework changed the cost, not the episodes."""
+    produced them for the same seeds: the rework changed the cost, not the episodes. (Re-pinned
+    once since, when ELD's slot pattern came to be drawn given its DA: that changed the episodes.)"""
     def summary(config: EnvConfig) -> tuple[int, int, float, int]:
         env = BatchedFindTaskEnv(300, config)
         rng = np.random.default_rng(7)
@@ -222,9 +223,9 @@ def test_seeded_outcomes_equal_the_previous_implementation():
             turns += int(info["turn"][te | tr].sum())
         return succ, trunc, total, turns
 
-    assert summary(EnvConfig()) == (1345, 2011, -57976.0, 57532)
+    assert summary(EnvConfig()) == (1339, 2010, -57993.0, 57473)
     assert summary(EnvConfig(error_rate=0.25, ssre=0.064, wrong_da=0.151, wrong_point=0.136)) == (
-        1242, 2056, -58330.0, 57507)
+        1210, 2074, -58444.0, 57509)
 
 
 def test_info_state_describes_the_step_before_autoreset():
@@ -465,11 +466,11 @@ def test_rule_user_probabilities_and_sampling():
                      + [layout.encode(None, (False,) * 3, None, 0, 0)])
     p = user.probs(feats)
     assert p["da"].shape == (10, len(USER_HEADS["da"])) and p["ho"].shape == (10, len(USER_HEADS["ho"]))
-    for head in ("da", "point", "ho"):
+    for head in ("da", "ho"):
         assert np.allclose(p[head].sum(1), 1.0)
-    assert ((p["slots"] >= 0) & (p["slots"] <= 1)).all()
+    assert p["reference"].shape == (10, len(USER_HEADS["da"]), 32) and np.allclose(p["reference"].sum(2), 1.0)
     assert p["da"][A["ask_object"]].argmax() == INV.da_tags.index("reply-w")
-    u = np.random.default_rng(1).random((10, 6))
+    u = np.random.default_rng(1).random((10, 3))
     batch = sample_heads(p, u)
     for i in range(10):  # the same uniforms give the same samples whatever the batch size
         one = sample_heads({k: v[i:i + 1] for k, v in p.items()}, u[i:i + 1])
@@ -490,7 +491,7 @@ def test_head_table_samples_what_the_user_policy_gives():
     rng = np.random.default_rng(3)
     key = rng.integers(0, layout.n_contexts, 500)
     opened = rng.integers(0, 2, 500)
-    u = rng.random((500, 6))
+    u = rng.random((500, 3))
     probs = dict(user.probs(feats[key]))
     probs["ho"] = restrict_ho(probs["ho"], feasible[opened])
     want, got = sample_heads(probs, u), table.sample(key, opened, u)
@@ -507,7 +508,7 @@ def test_shared_head_tables_follow_the_users_content():
     shared = HeadTable.shared(RuleUser(INV), layout, feasible)
     assert HeadTable.shared(RuleUser(INV), FeatureLayout(INV), feasible.copy()) is shared
     own = HeadTable(RuleUser(INV), layout, feasible)
-    assert np.array_equal(shared.cum, own.cum) and np.array_equal(shared.slots, own.slots)
+    assert np.array_equal(shared.cum, own.cum) and np.array_equal(shared.reference, own.reference)
     with pytest.raises(ValueError):
         shared.cum[0, 0, 0] = 1.0  # read-only: envs cannot change each other's table
 

@@ -241,10 +241,10 @@ class Scripted:
 
 
 def test_dialogue_metrics_of_a_scripted_episode(reference) -> None:
-    """Open the location, show a wrong object (ELD does not object), hand it over twice (two refusals,
-    the first heard: O MISMATCH, the second changes nothing more), put it back, ask: 2 wrong
-    hand-overs, a first hand-over that missed, 1 rejection, 1 repair."""
-    seed = SEEDS[139]  # ELD names type and location; the first object out is not the goal
+    """Open the location, show a wrong object (ELD does not object), hand it over twice (both refused,
+    both heard: O MISMATCH after each), put it back, ask: 2 wrong hand-overs, a first hand-over that
+    missed, 2 rejections answered (by the second hand-over and by the question), 1 repair."""
+    seed = episode_seeds(0, 0, 1111)[1110]  # ELD names type and location; the first object out is not the goal
     script = ["verify_object", "verify_object", "hand_over", "hand_over", "put_back", "ask_object"]
     env = BatchedFindTaskEnv(1, EnvConfig(max_turns=len(script)), autoreset=False)
     env.reset(seed=[seed])
@@ -254,7 +254,7 @@ def test_dialogue_metrics_of_a_scripted_episode(reference) -> None:
     log = run_policy(Scripted(script), reference, [seed], with_noise(EnvConfig(max_turns=len(script)), "none"))
     m = summarise(log)
     assert log.wrong_handovers.tolist() == [2] and not log.success[0] and log.turns.tolist() == [6]
-    assert log.repairs == (1, 1) and m["repair_rate"] == 1.0 and m["first_handover_precision"] == 0.0
+    assert log.repairs == (2, 1) and m["repair_rate"] == 0.5 and m["first_handover_precision"] == 0.0
 
 
 # --------------------------------------------------------------------------- the stage

@@ -20,7 +20,10 @@ from corpus_tools.evaluation.fidelity import (
     dialogue_stats,
     js_distance,
     simulate,
+    words_intent_mismatch,
 )
+from corpus_tools.core.spec import Intent
+from corpus_tools.perception.end_to_end import Template, UtterancePool
 from corpus_tools.policy.policies import RulePolicy
 from corpus_tools.simulator.usermodel import RuleUser
 
@@ -61,6 +64,12 @@ def test_fidelity_on_the_fixture_writes_json_and_png(fitted, tmp_path):
         assert sum(s["da_bigram"].values()) == s["n_acts"]  # one bigram per act ("<s>" starts a dialogue)
         assert s["coherence"]["physical_needs_object"] == 0 and s["coherence"]["physical_nothing_open"] == 0
     assert set(res["corpus"]["coherence"]) == set(res["coherence_kinds"])
+    corpus_words = res["corpus"]["words"]
+    assert corpus_words["acts"] > 0 and 0 <= corpus_words["words_intent_mismatch"] <= 1000
+    for name in ("bc", "rule"):
+        words = res["simulated"][name]["words"]
+        assert 0 < words["acts"] <= res["simulated"][name]["n_acts"]
+        assert 0 <= words["words_intent_mismatch"] <= 1000 and 0 <= words["fallback"] <= 1000
     # same seed, same numbers
     again = tmp_path / "fid2"
     assert main(["fidelity", "--tables", str(tables), "--simulator", str(sim), "--out", str(again),
@@ -99,6 +108,20 @@ def test_simulate_records_every_user_act():
     for a, t, ok in zip(acts, turns, success):
         # the opening act plus one act per turn, except after the successful hand-over
         assert len(a) == t + 1 - int(ok)
+
+
+def test_words_intent_mismatch_counts_words_that_say_less_than_the_intent():
+    """A pool with "the {attribute} one" as its only clarification cannot say a type: a clarification
+    that carries a type mismatches unless it points at the object; one without a type is said."""
+    pool = UtterancePool([Template("the {attribute} one", "clarify", (False, True, False), frozenset(), 0),
+                          Template("Okay.", "acknowledge", (False, False, False), frozenset(), 1)], INV)
+    intents = [Intent(da="clarify", type="cup", attribute="red"),  # says no type: mismatch
+               Intent(da="clarify", attribute="red"),
+               Intent(da="clarify", type="cup", attribute="red", point_target="red-cup"),  # the pointing gives it
+               Intent(da="acknowledge")]
+    got = words_intent_mismatch(pool, intents, seed=0)
+    assert got == {"words_intent_mismatch": 250.0, "fallback": 0.0, "acts": 4}
+    assert words_intent_mismatch(pool, [Intent(da="query-w", type="cup")], 0)["fallback"] == 1000.0
 
 
 def test_coherence_counts_each_kind_per_thousand_acts():

@@ -97,11 +97,11 @@ def test_fit_simulator_cli_on_fixture(fixture_tables, tmp_path):
     assert c["training_rows"] == c["train_turns"] + c["synthetic_misunderstanding_rows"]
     assert metrics["misunderstanding"]["ratio"] == 0.5 and metrics["epochs"] <= 6
     for name in ("model", "majority", "bigram"):
-        for head in ("da", "slots", "point", "ho"):
+        for head in ("da", "reference", "slots", "point", "ho"):
             assert 0.0 <= metrics["heldout"][name][head]["accuracy"] <= 1.0
             assert metrics["heldout"][name][head]["log_likelihood"] <= 0.0
     user = BCUser.load(out)
-    assert user.head_sizes == {"da": 13, "slots": 3, "point": 4, "ho": 7}
+    assert user.head_sizes == {"da": 13, "reference": 13 * 8 * 4, "ho": 7}
 
 
 def test_fit_is_deterministic(fixture_tables, tmp_path):
@@ -150,10 +150,12 @@ def test_numpy_inference_equals_torch(small_fit, small_corpus):
         z = result.net(torch.from_numpy(x)).numpy()
     s = user._slices
     p = user.probs(x)
-    for head in ("da", "point", "ho"):
+    for head in ("da", "ho"):
         np.testing.assert_allclose(p[head], torch.softmax(torch.from_numpy(z[:, s[head]]), 1).numpy(), atol=1e-5)
         np.testing.assert_allclose(p[head].sum(1), 1.0, atol=1e-9)
-    np.testing.assert_allclose(p["slots"], 1 / (1 + np.exp(-z[:, s["slots"]])), atol=1e-5)
+    reference_logits = torch.from_numpy(z[:, s["reference"]]).reshape(len(x), 13, 32)
+    np.testing.assert_allclose(p["reference"], torch.softmax(reference_logits, 2).numpy(), atol=1e-5)
+    np.testing.assert_allclose(p["reference"].sum(2), 1.0, atol=1e-9)
     assert p["da"].dtype == np.float64
     # the single environment's batch of one gives the batch's row
     np.testing.assert_allclose(user.probs(x[3:4])["da"], p["da"][3:4], atol=1e-6)
@@ -276,8 +278,8 @@ def test_no_eld_answer_opens_a_dialogue() -> None:
 
     class Uniform:
         def probs(self, features):
-            return {h: np.full((len(features), n), 1.0 / n) for h, n in (("da", 13), ("point", 4), ("ho", 7))} | {
-                "slots": np.full((len(features), 3), 0.5)}
+            return {h: np.full((len(features), n), 1.0 / n) for h, n in (("da", 13), ("ho", 7))} | {
+                "reference": np.full((len(features), 13, 32), 1 / 32)}
 
     table = HeadTable(Uniform(), LAYOUT, np.ones((2, 7), bool))
     da = np.diff(table.cum[0, :, :13], axis=1, prepend=0.0)

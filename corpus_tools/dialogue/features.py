@@ -62,7 +62,8 @@ def turn_buckets(turn: np.ndarray) -> np.ndarray:
 
 
 def user_heads(inventory: Inventory) -> dict[str, tuple[str, ...]]:
-    """Labels of every output head for an inventory (categorical heads; `slots` = 3 Bernoullis)."""
+    """Labels of every target head for an inventory (`slots`: which of the three slots are said; the
+    simulator models slots and pointing jointly, given the DA: `usermodel.UserPolicy`)."""
     return {"da": tuple(inventory.da_tags) + ("none",), "slots": SLOT_NAMES,
             "point": POINT_CLASSES, "ho": ("none",) + tuple(inventory.ho_actions)}
 

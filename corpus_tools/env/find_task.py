@@ -67,13 +67,13 @@ from corpus_tools.simulator.usermodel import (
 
 # Uniform columns per turn (stream = turn index after HEL's action + 1; the opening act uses stream 1).
 U_BELIEF, U_BELIEF_CHOICE = 0, 1
-U_HEADS = slice(2, 8)
-U_ELSEWHERE = 8
-U_NOISE = slice(9, 21)
-U_INJECT = slice(21, 24)
-U_CAMERA = 24
-U_CONFIDENCE = 25
-N_UNIFORMS = 26
+U_HEADS = slice(2, 5)
+U_ELSEWHERE = 5
+U_NOISE = slice(6, 18)
+U_INJECT = slice(18, 21)
+U_CAMERA = 21
+U_CONFIDENCE = 22
+N_UNIFORMS = 23
 # Scene columns (stream 0): goal type, attribute, location, knows?, guess, goal slot, then one per object.
 N_SCENE_FIXED = 6
 #: ELD's H-O acts that need nothing in its hand: always / once a location is open.

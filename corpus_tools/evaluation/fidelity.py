@@ -24,7 +24,7 @@ from corpus_tools.core.progress import progress_bar
 from corpus_tools.core.config import Inventory, load_settings
 from corpus_tools.core.errors import InputError
 from corpus_tools.core.plotting import new_figure, save_png
-from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, N_ACTIONS, IntentCodes
+from corpus_tools.core.spec import ACTION_ID, ACTION_NAMES, N_ACTIONS, Intent, IntentCodes
 from corpus_tools.core.tables import (
     atomic_write_text,
     check_output_dir,
@@ -38,6 +38,7 @@ from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.env.rollout import EpisodeTally, Observer, Step, rollout
 from corpus_tools.evaluation.settings import FidelityConfig
+from corpus_tools.perception.end_to_end import UtterancePool, says_its_slots
 from corpus_tools.policy.policies import CorpusExpert, Policy, group_actor
 from corpus_tools.simulator.bc_user import BCUser
 from corpus_tools.simulator.usermodel import RuleUser, UserPolicy
@@ -134,14 +135,30 @@ def corpus_coherence(rows: pd.DataFrame, layout: FeatureLayout, inventory: Inven
                      rows["y_ho"].to_numpy(np.int64) - 1, None, inventory)
 
 
+def words_intent_mismatch(pool: UtterancePool, intents: list[Intent], seed: int) -> dict[str, float]:
+    """Per 1,000 ELD acts with words: how often the corpus words `pool` realises an intent with
+    (`UtterancePool.realise_text`, seeded) do not say every slot the intent carries
+    (`says_its_slots`): the pool has no utterance of the intent's DA saying that much, so it
+    backs off to one that says less. `fallback`: no utterance of the DA at all (bare slot words)."""
+    rng = np.random.default_rng(seed)
+    before, bad = pool.n_fallbacks, 0
+    for intent in intents:
+        bad += not says_its_slots(pool.realise_text(intent, rng), intent, pool.inventory)
+    n = max(len(intents), 1)
+    return {"words_intent_mismatch": 1000 * bad / n, "fallback": 1000 * (pool.n_fallbacks - before) / n,
+            "acts": len(intents)}
+
+
 @dataclass
 class Simulated:
-    """What `simulate` returns: ELD act codes per dialogue, turns, success, coherence and transcripts."""
+    """What `simulate` returns: ELD act codes per dialogue, turns, success, coherence, ELD's spoken
+    clean intents (in order) and transcripts."""
 
     dialogues: list[list[int]]
     lengths: list[int]
     successes: list[bool]
     coherence: dict[str, float]
+    spoken: list[Intent]
     transcripts: list[list[str]]
 
 
@@ -154,6 +171,7 @@ class _Notes(Observer):
         self.acts: list[list[int]] = [[] for _ in range(env.n)]
         self.transcripts: list[list[str]] = [[] for _ in range(min(n_transcripts, env.n))]
         self.seen: dict[str, list[np.ndarray]] = {"hel": [], "da": [], "ho": [], "opened": []}
+        self.spoken: list[Intent] = []
         self.tally = EpisodeTally(env.n)
 
     def note(self, rows: np.ndarray, clean: IntentCodes) -> None:
@@ -164,6 +182,8 @@ class _Notes(Observer):
         for key, value in (("hel", env.last_hel[rows]), ("da", clean.da[rows]), ("ho", clean.ho[rows]),
                            ("opened", env.opened[rows].any(1))):
             self.seen[key].append(value.copy())
+        for i in rows[clean.da[rows] >= 0].tolist():
+            self.spoken.append(env.codec.decode(tuple(int(c[i]) for c in clean)))
         for i in rows[rows < len(self.transcripts)].tolist():
             intent = env.codec.decode(tuple(int(c[i]) for c in clean))
             self.transcripts[i].append(f"ELD: {template_utterance(intent, inventory) or '(silence)'}"
@@ -194,7 +214,8 @@ def simulate(user: UserPolicy, policy: Policy, episodes: int, seed: int, invento
         transcripts[i].append("(success)" if ok else "(no success)")
     cat = {k: np.concatenate(v) for k, v in notes.seen.items()}
     return Simulated(notes.acts, notes.tally.turns.tolist(), success.tolist(),
-                     coherence(cat["hel"], cat["da"], cat["ho"], cat["opened"], inventory), transcripts)
+                     coherence(cat["hel"], cat["da"], cat["ho"], cat["opened"], inventory), notes.spoken,
+                     transcripts)
 
 
 # --------------------------------------------------------------------------- plot
@@ -255,6 +276,14 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     m = config.turn_limit
     corpus = dialogue_stats(*corpus_dialogues(test_rows, tasks), labels, m)
     corpus["coherence"] = corpus_coherence(test_rows, FeatureLayout(inv), inv)
+    try:  # the held-out sessions' ELD words; a corpus without words has no mismatch to measure
+        pool: UtterancePool | None = UtterancePool.from_moves(moves, inv, sessions=heldout)
+    except InputError as exc:
+        log.warning("fidelity: no words-intent mismatch measured (%s)", exc)
+        pool = None
+    corpus["words"] = None if pool is None else {
+        "words_intent_mismatch": 1000 * pool.n_dropped / (len(pool) + pool.n_dropped), "fallback": 0.0,
+        "acts": len(pool) + pool.n_dropped}
     expert = CorpusExpert.fit(train_rows, ObservationLayout(inv))
     sims: dict[str, dict[str, Any]] = {}
     texts: list[str] = []
@@ -262,7 +291,8 @@ def fidelity(moves: pd.DataFrame, tasks: pd.DataFrame, simulator_dir: str | Path
     for name, user in progress_bar(users.items(), desc="fidelity", unit="user model", enabled=progress):
         sim = simulate(user, expert, episodes, seed, inv, config)
         stats = dialogue_stats(sim.dialogues, sim.lengths, sim.successes, labels, m)
-        sims[name] = {**stats, **compare(corpus, stats), "coherence": sim.coherence}
+        sims[name] = {**stats, **compare(corpus, stats), "coherence": sim.coherence,
+                      "words": None if pool is None else words_intent_mismatch(pool, sim.spoken, seed)}
         texts += [f"== simulated user {name!r}, dialogue {i} (HEL: the corpus expert) ==\n" + "\n".join(t)
                   for i, t in enumerate(sim.transcripts)]
     result = {"simulator": str(simulator_dir), "episodes": episodes, "seed": seed, "max_turns": m,
@@ -289,4 +319,8 @@ def run(args: argparse.Namespace) -> int:
              bc["js_da_unigram"], rule["js_da_unigram"], bc["js_da_bigram"], rule["js_da_bigram"],
              bc["js_length"], rule["js_length"], c["length_mean"], bc["length_mean"], rule["length_mean"],
              c["success_rate"], bc["success_rate"], rule["success_rate"], args.out)
+    if c["words"] is not None:
+        log.info("fidelity: words that do not say the intent's slots per 1,000 ELD acts: corpus %.1f, bc %.1f, "
+                 "rule %.1f", c["words"]["words_intent_mismatch"], bc["words"]["words_intent_mismatch"],
+                 rule["words"]["words_intent_mismatch"])
     return 0

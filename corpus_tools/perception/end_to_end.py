@@ -22,7 +22,6 @@ from corpus_tools.core.errors import InputError
 from corpus_tools.core.spec import Intent, IntentCodec, IntentCodes
 from corpus_tools.core.tables import read_df
 from corpus_tools.corpus.split import load_or_make_split, sessions_of
-from corpus_tools.perception.classifier import DAClassifier
 from corpus_tools.perception.extractor import (
     ActionExtractor,
     Extraction,
@@ -90,6 +89,13 @@ def make_template(text: str, da: str, refs: dict[str, str | None], point: str | 
             deictic.add(need)
     slots = tuple(refs[s] is not None for s in SLOTS)
     return Template(out, da, slots, frozenset(deictic), source_row)  # type: ignore[arg-type]
+
+
+def says_its_slots(text: str, intent: Intent, inventory: Inventory) -> bool:
+    """Whether the words say (or the pointing gives) every slot the intent carries: the test a
+    corpus utterance passes to become a template, applied to any words for an intent."""
+    refs = {s: getattr(intent, s) for s in SLOTS}
+    return make_template(text, intent.da or "", refs, intent.point_target, inventory, -1) is not None
 
 
 class UtterancePool:
@@ -216,6 +222,8 @@ class EndToEndPerception:
 
     def __init__(self, pool: UtterancePool, da_model_dir: str | Path, extractor_dir: str | Path,
                  batch_size: int = 64) -> None:
+        from corpus_tools.perception.classifier import DAClassifier  # torch: only to classify, not to realise
+
         self.pool = pool
         self.inventory = pool.inventory
         self.classifier = DAClassifier.load(da_model_dir, batch_size=batch_size, cache_size=0)

@@ -42,15 +42,31 @@ from corpus_tools.dialogue.features import FeatureLayout, user_heads
 from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.simulator.misunderstand import TARGET_COLUMNS, synthesize
 from corpus_tools.simulator.settings import SimulatorConfig
-from corpus_tools.simulator.usermodel import UserPolicy
+from corpus_tools.simulator.usermodel import (
+    N_PATTERNS,
+    N_REFERENCES,
+    SLOT_PATTERNS,
+    UserPolicy,
+    pattern_codes,
+    reference_codes,
+)
 
 log = logging.getLogger(__name__)
 
 WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE = "model.safetensors", "config.json", "metrics.json"
 OUTPUT_FILES = (WEIGHTS_FILE, CONFIG_FILE, METRICS_FILE)
 STAGE = "fit-simulator"
-HEADS = ("da", "slots", "point", "ho")
-FORMAT = 1
+#: The model's heads: the DA, the reference given the DA (slot pattern x pointing), ELD's H-O act.
+HEADS = ("da", "reference", "ho")
+#: 2: one reference head given the DA (1 had slot Bernoullis and pointing independent of the DA).
+FORMAT = 2
+
+
+def head_sizes(heads: dict[str, tuple[str, ...] | list[str]]) -> dict[str, int]:
+    """Logits per model head for the labels `user_heads` gives: the reference head has one per
+    (DA label, slot pattern, pointing class)."""
+    return {"da": len(heads["da"]), "reference": len(heads["da"]) * N_PATTERNS * len(heads["point"]),
+            "ho": len(heads["ho"])}
 
 
 def inventory_hash(inventory: Inventory) -> str:
@@ -177,7 +193,7 @@ class BCUser:
             raise InputError(folder / WEIGHTS_FILE, f"unreadable weights ({exc.__class__.__name__})") from None
         if not all(np.isfinite(w).all() for w in weights.values()):
             raise InputError(folder / WEIGHTS_FILE, "weights hold NaN or infinite values")
-        return cls(weights, {h: len(cfg["heads"][h]) for h in HEADS}, layout)
+        return cls(weights, head_sizes(cfg["heads"]), layout)
 
     def logits(self, features: np.ndarray) -> np.ndarray:
         """[B, sum of head sizes] output logits (float32)."""
@@ -193,12 +209,21 @@ class BCUser:
     def probs(self, features: np.ndarray) -> dict[str, np.ndarray]:
         z = self.logits(features).astype(np.float64)
         s = self._slices
-        out = {h: _softmax(z[:, s[h]]) for h in ("da", "point", "ho")}
-        out["slots"] = 1.0 / (1.0 + np.exp(-z[:, s["slots"]]))
+        out = {h: _softmax(z[:, s[h]]) for h in ("da", "ho")}
+        n_da = out["da"].shape[1]
+        out["reference"] = _softmax(z[:, s["reference"]].reshape(-1, N_REFERENCES)).reshape(len(z), n_da, -1)
         return out
 
 
 # --------------------------------------------------------------------------- baselines
+
+def _smoothed(keys: np.ndarray, y: np.ndarray, k: int, n_keys: int, alpha: float) -> np.ndarray:
+    """[n_keys, k]: the distribution of y per key, smoothed towards y's marginal with weight alpha."""
+    uni = (np.bincount(y, minlength=k) + alpha) / (len(y) + alpha * k)
+    counts = np.zeros((n_keys, k))
+    np.add.at(counts, (keys, y), 1.0)
+    return (counts + alpha * uni) / (counts.sum(1, keepdims=True) + alpha)
+
 
 class CountUser:
     """Smoothed frequency baseline as a `UserPolicy`: per head, the empirical distribution of the
@@ -212,10 +237,12 @@ class CountUser:
         keys = self._keys(x)
         n_keys = layout.slices["hel_last"].stop - layout.slices["hel_last"].start
         self._tables: dict[str, np.ndarray] = {}
-        for head in ("da", "point", "ho"):
+        for head in ("da", "ho"):
             self._tables[head] = self._table(keys, getattr(y, head), head_sizes[head], n_keys, smoothing)
-        self._tables["slots"] = np.stack([self._table(keys, y.slots[:, i].astype(np.int64), 2, n_keys,
-                                                      smoothing)[:, 1] for i in range(3)], axis=1)
+        n_da = head_sizes["da"]  # the reference always given the DA (and the key, if conditional)
+        reference = _smoothed(keys * n_da + y.da, reference_codes(y.slots, y.point), N_REFERENCES,
+                              (n_keys if conditional else 1) * n_da, smoothing)
+        self._tables["reference"] = reference.reshape(-1, n_da, N_REFERENCES)
 
     def _keys(self, x: np.ndarray) -> np.ndarray:
         if not self.conditional:
@@ -223,12 +250,9 @@ class CountUser:
         return x[:, self.layout.slices["hel_last"]].argmax(1)
 
     def _table(self, keys: np.ndarray, y: np.ndarray, k: int, n_keys: int, alpha: float) -> np.ndarray:
-        uni = (np.bincount(y, minlength=k) + alpha) / (len(y) + alpha * k)
         if not self.conditional:
-            return uni[None, :]
-        counts = np.zeros((n_keys, k))
-        np.add.at(counts, (keys, y), 1.0)
-        return (counts + alpha * uni) / (counts.sum(1, keepdims=True) + alpha)
+            return ((np.bincount(y, minlength=k) + alpha) / (len(y) + alpha * k))[None, :]
+        return _smoothed(keys, y, k, n_keys, alpha)
 
     def probs(self, features: np.ndarray) -> dict[str, np.ndarray]:
         keys = self._keys(features)
@@ -238,23 +262,31 @@ class CountUser:
 # --------------------------------------------------------------------------- scoring
 
 def score(policy: UserPolicy, x: np.ndarray, y: Targets) -> dict[str, Any]:
-    """Accuracy (argmax, slots thresholded at 0.5) and mean log-likelihood (nats) per head; `move`
-    accuracy needs every head right; the slots head's log-likelihood sums its three Bernoullis."""
+    """Accuracy (argmax) and mean log-likelihood (nats) per model head; `move` accuracy needs every
+    head right. The reference head is scored given the true DA, whole and as its two marginals:
+    the slot pattern (`slots`: per slot and whole) and the pointing (`point`)."""
     p = policy.probs(x)
     rows = np.arange(len(x))
     out: dict[str, Any] = {}
     right = np.ones(len(x), bool)
-    for head in ("da", "point", "ho"):
-        hit = p[head].argmax(1) == getattr(y, head)
-        right &= hit
-        ll = np.log(np.clip(p[head][rows, getattr(y, head)], 1e-12, None))
-        out[head] = {"accuracy": float(hit.mean()), "log_likelihood": float(ll.mean())}
-    ps = np.clip(p["slots"], 1e-12, 1 - 1e-12)
-    bits = (ps > 0.5) == (y.slots > 0.5)
-    right &= bits.all(1)
-    ll = (y.slots * np.log(ps) + (1 - y.slots) * np.log(1 - ps)).sum(1)
-    out["slots"] = {"accuracy": float(bits.mean()), "pattern_accuracy": float(bits.all(1).mean()),
-                    "log_likelihood": float(ll.mean())}
+
+    def categorical(name: str, probs: np.ndarray, target: np.ndarray) -> np.ndarray:
+        hit = probs.argmax(1) == target
+        ll = np.log(np.clip(probs[rows, target], 1e-12, None))
+        out[name] = {"accuracy": float(hit.mean()), "log_likelihood": float(ll.mean())}
+        return hit
+
+    for head in ("da", "ho"):
+        right &= categorical(head, p[head], getattr(y, head))
+    given_da = p["reference"][rows, y.da]  # [n, N_REFERENCES]
+    right &= categorical("reference", given_da, reference_codes(y.slots, y.point))
+    by_point = given_da.reshape(len(x), -1, N_PATTERNS)  # [n, point, pattern]
+    categorical("point", by_point.sum(2), y.point)
+    pattern = by_point.sum(1)
+    categorical("slots", pattern, pattern_codes(y.slots))
+    bits = SLOT_PATTERNS[pattern.argmax(1)] == (y.slots > 0.5)
+    out["slots"]["pattern_accuracy"] = out["slots"]["accuracy"]
+    out["slots"]["accuracy"] = float(bits.mean())
     out["move_accuracy"] = float(right.mean())
     out["log_likelihood"] = float(sum(out[h]["log_likelihood"] for h in HEADS))
     return out
@@ -284,12 +316,13 @@ def export_weights(net: SimulatorNet) -> dict[str, np.ndarray]:
 
 
 def _loss(logits: torch.Tensor, y: tuple[torch.Tensor, ...], slices: dict[str, slice]) -> torch.Tensor:
-    """Sum of the heads' negative log-likelihoods (the slots head: three Bernoullis)."""
+    """Sum of the heads' negative log-likelihoods (the reference head given the true DA)."""
     f = nn.functional
     da, slots, point, ho = y
-    return (f.cross_entropy(logits[:, slices["da"]], da)
-            + f.binary_cross_entropy_with_logits(logits[:, slices["slots"]], slots, reduction="none").sum(1).mean()
-            + f.cross_entropy(logits[:, slices["point"]], point) + f.cross_entropy(logits[:, slices["ho"]], ho))
+    per_da = logits[:, slices["reference"]].reshape(len(da), -1, N_REFERENCES)[torch.arange(len(da)), da]
+    reference = (slots > 0.5).long() @ torch.tensor([1, 2, 4]) + N_PATTERNS * point
+    return (f.cross_entropy(logits[:, slices["da"]], da) + f.cross_entropy(per_da, reference)
+            + f.cross_entropy(logits[:, slices["ho"]], ho))
 
 
 def train_net(x: np.ndarray, y: Targets, x_val: np.ndarray, y_val: Targets, head_sizes: dict[str, int],
@@ -358,7 +391,7 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     inv = inventory or Inventory()
     layout = FeatureLayout(inv)
     heads = user_heads(inv)
-    head_sizes = {h: len(heads[h]) for h in HEADS}
+    sizes = head_sizes(heads)
     rows = replay_corpus(moves, tasks, inv)
     if rows.empty:
         raise InputError(source, "the corpus replay gives no turns (no tasks with moves)")
@@ -373,13 +406,13 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
     x_tr, y_tr = to_arrays(train_rows, layout.size)
     x_val, y_val = to_arrays(part["val"], layout.size)
     x_ho, y_ho = to_arrays(part["heldout"], layout.size)
-    net, history, best_epoch = train_net(x_tr, y_tr, x_val, y_val, head_sizes, layout, cfg, progress)
+    net, history, best_epoch = train_net(x_tr, y_tr, x_val, y_val, sizes, layout, cfg, progress)
     weights = export_weights(net)
-    user = BCUser(weights, head_sizes, layout)
+    user = BCUser(weights, sizes, layout)
     real = pd.concat([part["train"], part["val"]], ignore_index=True)
     x_real, y_real = to_arrays(real, layout.size)
-    baselines = {"majority": CountUser(x_real, y_real, head_sizes, layout, False, cfg.smoothing),
-                 "bigram": CountUser(x_real, y_real, head_sizes, layout, True, cfg.smoothing)}
+    baselines = {"majority": CountUser(x_real, y_real, sizes, layout, False, cfg.smoothing),
+                 "bigram": CountUser(x_real, y_real, sizes, layout, True, cfg.smoothing)}
     metrics = {
         "data": str(source),
         "heldout": {"model": score(user, x_ho, y_ho), **{k: score(b, x_ho, y_ho) for k, b in baselines.items()}},
@@ -393,8 +426,10 @@ def fit_simulator(moves: pd.DataFrame, tasks: pd.DataFrame, out: str | Path, cfg
         "wall_time_s": round(time.perf_counter() - start, 2),
     }
     config = {"format": FORMAT, "features": list(layout.names), "n_features": layout.size,
-              "heads": {h: list(heads[h]) for h in HEADS},
-              "head_kinds": {h: "bernoulli" if h == "slots" else "categorical" for h in HEADS},
+              "heads": {h: list(heads[h]) for h in heads},
+              "head_kinds": {"da": "categorical", "ho": "categorical",
+                             "reference": "categorical given the DA: slot pattern (type 1 + attribute 2 + "
+                                          "location 4) + 8 * pointing class"},
               "hidden": list(cfg.hidden), "activation": "relu", "inventory": dataclasses.asdict(inv),
               "inventory_hash": inventory_hash(inv), "split": split._asdict(),
               "config": dataclasses.asdict(cfg)}

@@ -47,8 +47,12 @@ from corpus_tools.dialogue.features import (
 class UserPolicy(Protocol):
     """What the environment calls: head probabilities for a batch of context vectors.
 
-    Returns {"da": [B, n_da+1], "slots": [B, 3] (Bernoulli p), "point": [B, 4], "ho": [B, n_ho+1]};
-    categorical rows sum to 1. Each row must depend on its feature vector only: the
+    Returns {"da": [B, n_da+1], "reference": [B, n_da+1, N_REFERENCES], "ho": [B, n_ho+1]}.
+    "reference" is the distribution of what ELD refers to given each DA: the slot pattern it says
+    (`SLOT_PATTERNS`: bit 0 type, 1 attribute, 2 location) and where it points (`POINT_CLASSES`),
+    as code pattern + 8 * point, so that what ELD says fits how it says it (an "Okay." says no
+    colour; "that one there" as a clarification comes with a pointing at the object). Categorical
+    rows sum to 1. Each row must depend on its feature vector only: the
     environment evaluates the policy once on every context (`HeadTable`).
     """
 
@@ -119,7 +123,7 @@ class RuleUser:
         heads = user_heads(self.inventory)
         n_sit = (N_ACTIONS + 1) * 3
         self._da = np.zeros((n_sit, len(heads["da"])))
-        self._slots = np.zeros((n_sit, 8, 3))  # [situation, need code, slot]
+        self._slots = np.zeros((n_sit, 8, 3))  # [situation, need code, slot]: independent Bernoullis
         self._point = np.zeros((n_sit, 4))
         need_bits = np.array([[(code >> i) & 1 for i in range(3)] for code in range(8)], bool)
         for hel, hel_name in enumerate(ACTION_NAMES + ("none",)):
@@ -143,7 +147,10 @@ class RuleUser:
         wrong_place = wrong & np.isin(hel, (VERIFY_LOCATION, SEARCH_LOCATION))
         code = ((~given[:, 0] | wrong_object).astype(np.int64) + 2 * (~given[:, 1] | wrong_object)
                 + 4 * (~given[:, 2] | wrong_place))
-        return {"da": self._da[s], "slots": self._slots[s, code], "point": self._point[s], "ho": self._ho[s]}
+        slots = patterns_from_bits(self._slots[s, code])  # the rule's slots and pointing: independent
+        reference = independent_references(slots, self._point[s])
+        return {"da": self._da[s], "reference": np.repeat(reference[:, None, :], self._da.shape[1], axis=1),
+                "ho": self._ho[s]}
 
 
 def _distribution(weights: dict[str | None, float], labels: tuple[str, ...], none_first: bool = False) -> np.ndarray:
@@ -162,12 +169,42 @@ def _distribution(weights: dict[str | None, float], labels: tuple[str, ...], non
 
 # --------------------------------------------------------------------------- sampling and realisation
 
+#: The slot patterns "slots" ranges over: pattern k says type if bit 0, attribute if bit 1,
+#: location if bit 2.
+SLOT_PATTERNS = np.array([[(k >> i) & 1 for i in range(3)] for k in range(8)], bool)
+
+
+def pattern_codes(bits: np.ndarray) -> np.ndarray:
+    """Pattern codes [n] of slot bits [n, 3] (type, attribute, location)."""
+    return (np.asarray(bits) > 0.5).astype(np.int64) @ np.array([1, 2, 4])
+
+
+def patterns_from_bits(p: np.ndarray) -> np.ndarray:
+    """Pattern probabilities [B, 8] of three independent Bernoulli slot probabilities p [B, 3]."""
+    return np.where(SLOT_PATTERNS[None], p[:, None, :], 1.0 - p[:, None, :]).prod(axis=2)
+
+
+#: Reference codes: slot pattern + N_PATTERNS * pointing class.
+N_PATTERNS, N_POINTS = len(SLOT_PATTERNS), 4
+N_REFERENCES = N_PATTERNS * N_POINTS
+
+
+def reference_codes(slot_bits: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Reference codes [n] of slot bits [n, 3] and pointing classes [n]."""
+    return pattern_codes(slot_bits) + N_PATTERNS * np.asarray(point, np.int64)
+
+
+def independent_references(patterns: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Reference probabilities [B, N_REFERENCES] of independent patterns [B, 8] and pointing [B, 4]."""
+    return (point[:, :, None] * patterns[:, None, :]).reshape(len(patterns), N_REFERENCES)
+
+
 #: Columns of the uniforms `sample_heads` consumes, in order.
-HEAD_UNIFORMS = ("da", "slot_type", "slot_attribute", "slot_location", "point", "ho")
+HEAD_UNIFORMS = ("da", "reference", "ho")
 
 
 #: The categorical heads, in the order their cumulative weights sit side by side.
-CATEGORICAL_HEADS = ("da", "point", "ho")
+CATEGORICAL_HEADS = ("da", "ho")
 _CATEGORICAL_U = [HEAD_UNIFORMS.index(h) for h in CATEGORICAL_HEADS]
 
 
@@ -188,16 +225,23 @@ def inverse_cdf(cum: np.ndarray, u: np.ndarray, sizes: np.ndarray) -> np.ndarray
     return out.T
 
 
-def _heads(categories: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:
-    return {"da": categories[:, 0], "slots": slots, "point": categories[:, 1], "ho": categories[:, 2]}
+_REFERENCE_U = HEAD_UNIFORMS.index("reference")
+
+
+def _heads(categories: np.ndarray, reference_cum: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+    """da, slots [B, 3] bool, point and ho from the categorical draws and the cumulative reference
+    weights [B, n_da+1, N_REFERENCES]: the reference is drawn given the DA just drawn."""
+    da = categories[:, 0]
+    ref = inverse_cdf(reference_cum[np.arange(len(da)), da], u[:, [_REFERENCE_U]], np.array([N_REFERENCES]))[:, 0]
+    return {"da": da, "slots": SLOT_PATTERNS[ref % N_PATTERNS], "point": ref // N_PATTERNS, "ho": categories[:, 1]}
 
 
 def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.ndarray]:
-    """Inverse-CDF sampling of every head from uniforms u [B, 6] (columns HEAD_UNIFORMS);
-    the same uniforms give the same samples whatever the batch size."""
+    """Inverse-CDF sampling of every head from uniforms u [B, 3] (columns HEAD_UNIFORMS), the
+    reference given the DA; the same uniforms give the same samples whatever the batch size."""
     sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
     cum = np.concatenate([np.cumsum(probs[h], axis=1) for h in CATEGORICAL_HEADS], axis=1)
-    return _heads(inverse_cdf(cum, u[:, _CATEGORICAL_U], sizes), u[:, 1:4] < probs["slots"])
+    return _heads(inverse_cdf(cum, u[:, _CATEGORICAL_U], sizes), np.cumsum(probs["reference"], axis=2), u)
 
 
 def restrict_ho(ho: np.ndarray, feasible: np.ndarray) -> np.ndarray:
@@ -239,17 +283,16 @@ class HeadTable:
         tags = user_heads(layout.inventory)["da"]
         probs["da"] = no_opening_answer(np.asarray(probs["da"]), contexts[0] == HEL_NONE,
                                         np.array([tags.index(t) for t in ANSWER_DAS if t in tags], np.intp))
-        self.slots = np.array(probs["slots"])
+        self.reference = np.cumsum(probs["reference"], axis=2)  # [context, da, reference] cumulative
         self.sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
-        #: [opened, context, da | point | ho cumulative weights]
-        self.cum = np.empty((len(ho_feasible), len(self.slots), self.sizes.sum()))
-        n_da_point = self.sizes[0] + self.sizes[1]
-        np.cumsum(probs["da"], axis=1, out=self.cum[0, :, :self.sizes[0]])
-        np.cumsum(probs["point"], axis=1, out=self.cum[0, :, self.sizes[0]:n_da_point])
-        self.cum[1:, :, :n_da_point] = self.cum[0, :, :n_da_point]
+        #: [opened, context, da | ho cumulative weights]
+        self.cum = np.empty((len(ho_feasible), len(self.reference), self.sizes.sum()))
+        n_da = self.sizes[0]
+        np.cumsum(probs["da"], axis=1, out=self.cum[0, :, :n_da])
+        self.cum[1:, :, :n_da] = self.cum[0, :, :n_da]
         for i, feasible in enumerate(ho_feasible):
-            np.cumsum(restrict_ho(probs["ho"], feasible[None, :]), axis=1, out=self.cum[i, :, n_da_point:])
-        for array in (self.slots, self.sizes, self.cum):
+            np.cumsum(restrict_ho(probs["ho"], feasible[None, :]), axis=1, out=self.cum[i, :, n_da:])
+        for array in (self.reference, self.sizes, self.cum):
             array.flags.writeable = False
         self._rows = self.cum.reshape(-1, self.cum.shape[2])  # [opened * n_contexts + context, ...]
 
@@ -275,14 +318,15 @@ class HeadTable:
 
     def sample(self, key: np.ndarray, opened: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Heads for context keys `key` (`FeatureLayout.context_key`), `opened` (int 0/1: a
-        location is open) and uniforms u [B, 6] (columns HEAD_UNIFORMS)."""
-        cum = self._rows.take(opened * len(self.slots) + key, axis=0)
+        location is open) and uniforms u [B, 3] (columns HEAD_UNIFORMS)."""
+        cum = self._rows.take(opened * len(self.reference) + key, axis=0)
         categories = inverse_cdf(cum, u[:, _CATEGORICAL_U], self.sizes)
-        return _heads(categories, u[:, 1:4] < self.slots.take(key, axis=0))
+        return _heads(categories, self.reference.take(key, axis=0), u)
 
 
-#: How many recently used head tables `HeadTable.shared` keeps (one is about 7 MB).
-SHARED_TABLES = 8
+#: How many recently used head tables `HeadTable.shared` keeps (one is about 70 MB, most of it the
+#: reference weights per context and DA).
+SHARED_TABLES = 4
 _TABLES: OrderedDict[tuple[Any, ...], HeadTable] = OrderedDict()
 
 

@@ -494,14 +494,24 @@ def test_dqn_presets_and_epsilon_schedule():
 
 
 def test_dqn_improves_reward_over_its_random_init():
+    """...and outputs the evaluated network with the best greedy return (`keep="best"`, the alternative
+    preset's): the checkpoint of that window, not necessarily the last network."""
     cfg = dataclasses.replace(DQNConfig.alternative(), init="random", episodes=300, n_envs=20, env=EnvConfig(),
                               learning_starts=200, target_sync_steps=200, eps_start=0.5, eps_decay_episodes=200,
-                              masked=False, log_every=50, eval_every=100, eval_episodes=100, checkpoint_every=0)
-    result = train_dqn(cfg)
+                              masked=False, log_every=50, eval_every=100, eval_episodes=100, checkpoint_every=100)
+    assert cfg.keep == "best"
+    saved: dict[int, dict] = {}
+    result = train_dqn(cfg, checkpoint=lambda ep, net: saved.setdefault(ep, copy.deepcopy(net.state_dict())))
     final = result.windows[-1]
     assert result.initial_eval["eval_success"] == 0.0
     assert final["eval_reward"] > result.initial_eval["eval_reward"] + 10 and final["eval_success"] >= 0.5
     assert len(result.episodes["reward"]) == 300 and [w["episode"] for w in result.windows][-1] == 300
+    evaluated = {w["episode"]: w["eval_reward"] for w in result.windows if w["eval_reward"] is not None}
+    assert sorted(evaluated) == [100, 200, 300] == sorted(saved)
+    best = max(evaluated.values())
+    assert result.kept_episode == max(ep for ep, r in evaluated.items() if r == best)
+    kept = result.net.state_dict()
+    assert all(torch.equal(kept[k], v) for k, v in saved[result.kept_episode].items())
 
 
 def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert, tmp_path):
@@ -513,6 +523,7 @@ def test_dqn_is_deterministic_and_checkpoints(dagger_run, expert, tmp_path):
                   checkpoint=lambda ep, net: saved.setdefault(ep, copy.deepcopy(net.state_dict())))
     b = train_dqn(cfg, init, expert=expert)
     assert a.windows == b.windows and np.array_equal(a.episodes["reward"], b.episodes["reward"])
+    assert cfg.keep == "last" and a.kept_episode == 200  # the paper preset outputs its last network
     for run, folder in ((a, tmp_path / "a"), (b, tmp_path / "b")):
         save_run(run, cfg, folder)
         run.net.save(folder / "final")

@@ -217,9 +217,11 @@ def td_updates(trainer: QNetTrainer, obs: torch.Tensor, actions: torch.Tensor, y
 
 @dataclass
 class DQNResult:
-    """What a run produced: the trained network, metric windows, per-episode records, evaluations."""
+    """What a run produced: the network it outputs (`DQNConfig.keep`) and the episode it was taken
+    at, metric windows, per-episode records, evaluations."""
 
     net: QNetwork
+    kept_episode: int
     windows: list[dict[str, Any]]
     episodes: dict[str, np.ndarray]
     initial_eval: dict[str, float]
@@ -446,7 +448,11 @@ class DQNRun:
         for (row, _), ev in zip(self.evaluated, evals, strict=True):
             row.update(ev.as_dict("eval_"))
         self.net.eval()
-        return DQNResult(self.net, self.windows, self.records.arrays(cfg.episodes), self.initial_eval, self.offset,
+        kept_row, kept = self.evaluated[-1][0], self.net  # the last window is always evaluated
+        if cfg.keep == "best":
+            kept_row, kept = max(reversed(self.evaluated), key=lambda rn: rn[0]["eval_reward"])
+        return DQNResult(kept, int(kept_row["episode"]), self.windows, self.records.arrays(cfg.episodes),
+                         self.initial_eval, self.offset,
                          time.perf_counter() - self.start, self.transitions, self.updates)
 
 
@@ -525,7 +531,8 @@ def train_dqn(cfg: DQNConfig, init: QNetwork | None = None, user: UserPolicy | N
 def save_run(result: DQNResult, cfg: DQNConfig, out: Path, meta: dict[str, Any] | None = None) -> None:
     """metrics.json / metrics.csv (windows) and episodes.csv (one row per dialogue) into `out`."""
     summary = {"wall_time_s": round(result.wall_time_s, 3), "transitions": result.transitions,
-               "updates": result.updates, "initial_eval": result.initial_eval, "value_offset": result.value_offset}
+               "updates": result.updates, "initial_eval": result.initial_eval, "value_offset": result.value_offset,
+               "kept_episode": result.kept_episode}
     write_history(result.windows, out, {"algo": "dqn", **(meta or {}), **summary,
                                         "config": dataclasses.asdict(cfg)})
     ep = result.episodes

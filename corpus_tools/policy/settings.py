@@ -138,11 +138,15 @@ class DQNConfig(NetworkSettings):
     eval_episodes: int = 200
     #: episodes between checkpoints (0: the final one only)
     checkpoint_every: int = 500
+    #: the network the run outputs ("final"): the last one, or the evaluated one with the best greedy
+    #: evaluation return (the trainer's own fixed dialogues; the later one on a tie)
+    keep: Literal["last", "best"] = "last"
 
     def __post_init__(self) -> None:
         self.check(("episodes", "n_envs", "buffer_size", "hidden1", "hidden2", "log_every", "eval_episodes"),
                    **{n: isinstance(getattr(self, n), int) and getattr(self, n) >= 0 for n in _SCHEDULES},
                    init=self.init in ("checkpoint", "random"), loss=self.loss in ("mse", "huber"),
+                   keep=self.keep in ("last", "best"),
                    eps_start=0 <= self.eps_end <= self.eps_start <= 1, gamma=0 <= self.gamma <= 1,
                    max_grad_norm=self.max_grad_norm >= 0, logit_scale=self.logit_scale > 0,
                    margin=self.margin >= 0, margin_weight=self.margin_weight >= 0)
@@ -174,10 +178,11 @@ class DQNConfig(NetworkSettings):
     def alternative(cls) -> DQNConfig:
         """Per-step DQN (our choice): an update every 4 transitions, Huber loss, target copy every
         1,000 transitions, masked argmax, 15,000 episodes from the same warm start with epsilon decaying
-        over the first 8,000 (chosen on the trainer's own greedy evaluation: docs/ARCHITECTURE.md, "DQN")."""
+        over the first 8,000, keeping the evaluated network with the best greedy return (all chosen on
+        the trainer's own greedy evaluation: docs/ARCHITECTURE.md, "DQN")."""
         return cls(loss="huber", train_every_episodes=0, gradient_steps=0, target_sync_episodes=0,
                    train_every_steps=4, target_sync_steps=1000, lr=5e-4, masked=True, max_grad_norm=10.0,
-                   episodes=15_000, eps_decay_episodes=8_000)
+                   episodes=15_000, eps_decay_episodes=8_000, keep="best")
 
     @classmethod
     def cold(cls) -> DQNConfig:

@@ -136,19 +136,19 @@ def run_dqn(args: argparse.Namespace, inventory: Inventory) -> None:
 
         result = train_dqn(cfg, init, user, inventory, expert, checkpoint, progress=True)
         result.net.save(tmp / "final", extra={"policy": {"masked": cfg.masked},
-                                              "dqn": {"episode": cfg.episodes, "preset": preset}})
+                                              "dqn": {"episode": result.kept_episode, "preset": preset}})
         save_run(result, cfg, tmp, {"preset": preset, "user": user_name,
                                     "init": str(args.init) if args.init else "random"})
         plot_dqn(result.windows, tmp, f"DQN ({preset})")
         return result
 
     result = _build(args.out, work)
-    last = result.windows[-1]
+    kept = next(w for w in result.windows if w["episode"] == result.kept_episode)
     log.info("dqn (%s) vs %s user: %d episodes, %d transitions, %d updates in %.1f s; initial greedy success %.3f "
-             "turns %.2f -> final success %.3f turns %.2f reward %.2f -> %s", preset, user_name, cfg.episodes,
-             result.transitions, result.updates, result.wall_time_s, result.initial_eval["eval_success"],
-             result.initial_eval["eval_turns"], last["eval_success"], last["eval_turns"], last["eval_reward"],
-             args.out)
+             "turns %.2f -> kept (%s, episode %d) success %.3f turns %.2f reward %.2f -> %s", preset, user_name,
+             cfg.episodes, result.transitions, result.updates, result.wall_time_s,
+             result.initial_eval["eval_success"], result.initial_eval["eval_turns"], cfg.keep, result.kept_episode,
+             kept["eval_success"], kept["eval_turns"], kept["eval_reward"], args.out)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -782,6 +782,10 @@ properties:
       checkpoint_every:
         type: [integer, 'null']
         description: 'episodes between checkpoints (0: the final one only)'
+      keep:
+        enum: [last, best, null]
+        description: 'the network the run outputs ("final"): the last one, or the evaluated one with the best greedy
+          evaluation return (the trainer''s own fixed dialogues; the later one on a tie)'
   evaluate:
     type: object
     description: 'Evaluation settings: every policy under the same seeds and conditions.'

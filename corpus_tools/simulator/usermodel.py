@@ -230,10 +230,10 @@ _REFERENCE_U = HEAD_UNIFORMS.index("reference")
 
 def _heads(categories: np.ndarray, reference_cum: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
     """da, slots [B, 3] bool, point and ho from the categorical draws and the cumulative reference
-    weights [B, n_da+1, N_REFERENCES]: the reference is drawn given the DA just drawn."""
-    da = categories[:, 0]
-    ref = inverse_cdf(reference_cum[np.arange(len(da)), da], u[:, [_REFERENCE_U]], np.array([N_REFERENCES]))[:, 0]
-    return {"da": da, "slots": SLOT_PATTERNS[ref % N_PATTERNS], "point": ref // N_PATTERNS, "ho": categories[:, 1]}
+    weights [B, N_REFERENCES] given the DA drawn (`categories[:, 0]`)."""
+    ref = inverse_cdf(reference_cum, u[:, [_REFERENCE_U]], np.array([N_REFERENCES]))[:, 0]
+    return {"da": categories[:, 0], "slots": SLOT_PATTERNS[ref % N_PATTERNS], "point": ref // N_PATTERNS,
+            "ho": categories[:, 1]}
 
 
 def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.ndarray]:
@@ -241,7 +241,9 @@ def sample_heads(probs: dict[str, np.ndarray], u: np.ndarray) -> dict[str, np.nd
     reference given the DA; the same uniforms give the same samples whatever the batch size."""
     sizes = np.array([probs[h].shape[1] for h in CATEGORICAL_HEADS])
     cum = np.concatenate([np.cumsum(probs[h], axis=1) for h in CATEGORICAL_HEADS], axis=1)
-    return _heads(inverse_cdf(cum, u[:, _CATEGORICAL_U], sizes), np.cumsum(probs["reference"], axis=2), u)
+    categories = inverse_cdf(cum, u[:, _CATEGORICAL_U], sizes)
+    given_da = probs["reference"][np.arange(len(categories)), categories[:, 0]]
+    return _heads(categories, np.cumsum(given_da, axis=1), u)
 
 
 def restrict_ho(ho: np.ndarray, feasible: np.ndarray) -> np.ndarray:
@@ -295,6 +297,8 @@ class HeadTable:
         for array in (self.reference, self.sizes, self.cum):
             array.flags.writeable = False
         self._rows = self.cum.reshape(-1, self.cum.shape[2])  # [opened * n_contexts + context, ...]
+        self._n_da = self.reference.shape[1]
+        self._reference_rows = self.reference.reshape(-1, N_REFERENCES)  # [context * (n_da+1) + da, ...]
 
     @classmethod
     def shared(cls, user: UserPolicy, layout: FeatureLayout, ho_feasible: np.ndarray) -> HeadTable:
@@ -321,7 +325,7 @@ class HeadTable:
         location is open) and uniforms u [B, 3] (columns HEAD_UNIFORMS)."""
         cum = self._rows.take(opened * len(self.reference) + key, axis=0)
         categories = inverse_cdf(cum, u[:, _CATEGORICAL_U], self.sizes)
-        return _heads(categories, self.reference.take(key, axis=0), u)
+        return _heads(categories, self._reference_rows.take(key * self._n_da + categories[:, 0], axis=0), u)
 
 
 #: How many recently used head tables `HeadTable.shared` keeps (one is about 70 MB, most of it the

@@ -9,14 +9,12 @@ import pandas as pd
 import pytest
 
 from corpus_tools.core.config import CorpusConfig, Inventory
-from corpus_tools.core.spec import Intent, IntentCodes
+from corpus_tools.core.spec import CONFIDENCE_EDGES, Intent, IntentCodes
 from corpus_tools.corpus.parse import parse_corpus
+from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
 from corpus_tools.env.find_task import BatchedFindTaskEnv, FindTaskEnv
-from corpus_tools.perception.end_to_end import (
-    EndToEndPerception,
-    UtterancePool,
-    make_template,
-)
+from corpus_tools.perception.end_to_end import EndToEndPerception
+from corpus_tools.perception.utterances import UtterancePool, make_template
 from corpus_tools.perception.extractor import Lexicon
 from corpus_tools.perception.train_da import DATrainConfig, prepare_table, train_da
 
@@ -146,3 +144,25 @@ def test_batched_hook(perception):
         obs, r, term, trunc, info = env.step(np.argmax(info["action_mask"], axis=1))
     assert isinstance(info["perceived"], IntentCodes) and len(perception.last_texts) <= 8
     assert np.array_equal(info["perceived"].point, info["clean"].point)
+
+
+def test_end_to_end_confidence_is_the_classifiers_own(perception):
+    """The batched hook hands the env the classifier's calibrated probability of each DA, and the
+    observation's confidence bucket is that probability's bucket (not one drawn from the table)."""
+    env = BatchedFindTaskEnv(16, perceive=perception.perceive_batch, autoreset=False)
+    obs, info = env.reset(seed=4)
+    checked = 0
+    for _ in range(4):
+        texts = perception.last_texts
+        probs = perception.classifier.predict_proba([t for t in texts if t]) if any(texts) else None
+        heard = info["perceived"].da >= 0
+        want = np.full(len(texts), -1)
+        if probs is not None:
+            want[[i for i, t in enumerate(texts) if t]] = np.searchsorted(CONFIDENCE_EDGES, probs.max(1), side="right")
+        rows = np.flatnonzero(heard)
+        assert np.array_equal(OBSERVATION_LAYOUT.confidence_bucket(obs)[rows], want[rows])
+        checked += len(rows)
+        obs, r, term, trunc, info = env.step(np.argmax(info["action_mask"], axis=1))
+        if not info["active"].all():
+            break
+    assert checked > 16

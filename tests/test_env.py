@@ -650,3 +650,21 @@ def test_confidence_bucket_says_how_likely_the_perceived_act_is_right() -> None:
     right_share = share * accuracy / (share * accuracy).sum()  # P(bucket | right)
     observed = np.bincount(bucket[heard & right], minlength=4) / (heard & right).sum()
     assert np.abs(observed - right_share).max() < 0.03
+
+
+def test_a_hooks_own_confidence_sets_the_bucket():
+    """A perceive hook that returns `Heard` sets the observation's confidence bucket from its own
+    probability (edges `CONFIDENCE_EDGES`); NaN leaves the bucket drawn from the calibration table."""
+    from corpus_tools.core.spec import Heard
+    from corpus_tools.dialogue.features import OBSERVATION_LAYOUT
+
+    def buckets(p: float) -> np.ndarray:
+        env = BatchedFindTaskEnv(200, perceive=lambda codes, rng: Heard(codes, np.full(len(codes.da), p)))
+        obs, info = env.reset(seed=0)
+        heard = info["perceived"].da >= 0
+        assert heard.sum() > 100
+        return OBSERVATION_LAYOUT.confidence_bucket(obs)[heard]
+
+    for p, bucket in ((0.3, 0), (0.5, 1), (0.8, 2), (0.95, 3)):
+        assert (buckets(p) == bucket).all()
+    assert len(set(buckets(float("nan")).tolist())) == 4

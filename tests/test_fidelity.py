@@ -23,7 +23,7 @@ from corpus_tools.evaluation.fidelity import (
     words_intent_mismatch,
 )
 from corpus_tools.core.spec import Intent
-from corpus_tools.perception.end_to_end import Template, UtterancePool
+from corpus_tools.perception.utterances import Template, UtterancePool
 from corpus_tools.policy.policies import RulePolicy
 from corpus_tools.simulator.usermodel import RuleUser
 

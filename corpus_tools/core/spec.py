@@ -128,6 +128,14 @@ class IntentCodes(NamedTuple):
     ho: np.ndarray
 
 
+class Heard(NamedTuple):
+    """What a perceive hook may return instead of bare codes: the perceived acts and perception's own
+    calibrated probability [n] that each is right (NaN: none; the env then draws a bucket)."""
+
+    codes: IntentCodes
+    confidence: np.ndarray
+
+
 class IntentCodec:
     """Intent <-> integer codes for an inventory (what the batched environment and noise use)."""
 

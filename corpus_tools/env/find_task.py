@@ -23,7 +23,9 @@ from gymnasium.utils import seeding
 from corpus_tools import ENV_ID  # noqa: F401  (registered on package import; re-exported)
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import (
+    CONFIDENCE_EDGES,
     N_ACTIONS,
+    Heard,
     Intent,
     IntentCodec,
     IntentCodes,
@@ -270,7 +272,14 @@ def memory_flags(hyp: np.ndarray, objects: np.ndarray, seen: np.ndarray, rejecte
 
 
 PerceiveHook = Callable[[Intent, np.random.Generator], Intent]
-BatchPerceiveHook = Callable[[IntentCodes, np.random.Generator], IntentCodes]
+BatchPerceiveHook = Callable[[IntentCodes, np.random.Generator], "IntentCodes | Heard"]
+
+
+def _heard(result: IntentCodes | Heard) -> tuple[IntentCodes, np.ndarray | None]:
+    """A hook's result as (codes, confidence or None)."""
+    if isinstance(result, Heard):
+        return result.codes, np.asarray(result.confidence, np.float64)
+    return result, None
 
 
 def none_codes(b: int) -> IntentCodes:
@@ -624,7 +633,7 @@ class BatchedFindTaskEnv:
             silent = np.flatnonzero(~respond)
             for x in clean:
                 x[silent] = -1
-        perceived = self._perceive(rows, clean, u, respond)
+        perceived, heard_confidence = self._perceive(rows, clean, u, respond)
         state, hyp, last = self.state[rows], self.hyp[rows], self.last_hel[rows]
         # silence changes nothing (success rows keep their state: the hand-over was the last act)
         given = rules.provided_values(clean, self.dims)
@@ -653,16 +662,21 @@ class BatchedFindTaskEnv:
         self.obs[rows] = self.obs_layout.encode_batch(self._observed_state(rows), perceived)
         if self._memory_on:
             self.obs[rows, self._mem] = self.memory(self._rows[rows])
-            self.obs[rows, self._conf] = self.confidence(clean, perceived, u[:, U_CONFIDENCE])
+            self.obs[rows, self._conf] = self.confidence(clean, perceived, u[:, U_CONFIDENCE], heard_confidence)
 
-    def confidence(self, clean: IntentCodes, perceived: IntentCodes, u: np.ndarray) -> np.ndarray:
-        """The confidence block [m, 4] of perceived acts: a bucket drawn from `da_confidence` given
-        whether the perceived act is the clean one, DA and slots (what a calibrated perception's
-        confidence says of being right); zero where no DA was perceived."""
+    def confidence(self, clean: IntentCodes, perceived: IntentCodes, u: np.ndarray,
+                   heard: np.ndarray | None = None) -> np.ndarray:
+        """The confidence block [m, 4] of perceived acts: the bucket (`CONFIDENCE_EDGES`) of the
+        perception's own calibrated probability `heard` where a hook gave one, else a bucket drawn
+        from `da_confidence` given whether the perceived act is the clean one, DA and slots (what a
+        calibrated perception's confidence says of being right); zero where no DA was perceived."""
         wrong = np.zeros(len(u), np.intp)
         for c, p in zip(clean, perceived, strict=True):
             wrong |= c != p
         bucket = np.minimum((u[:, None] >= self._conf_cum[wrong]).sum(1), 3)
+        if heard is not None:
+            known = np.isfinite(heard)
+            bucket[known] = np.searchsorted(CONFIDENCE_EDGES, heard[known], side="right")
         out = np.zeros((len(u), 4), np.float32)
         heard = np.flatnonzero(perceived.da >= 0)
         out[heard, bucket[heard]] = 1.0
@@ -674,34 +688,36 @@ class BatchedFindTaskEnv:
                             self.opened[rows], self.asked_location[rows], self._n_a)
 
     def _perceive(self, rows: np.ndarray | slice, clean: IntentCodes, u: np.ndarray,
-                  respond: np.ndarray | None) -> IntentCodes:
+                  respond: np.ndarray | None) -> tuple[IntentCodes, np.ndarray | None]:
         """What HEL perceives of `clean` (the acts of `rows`): the perceive hooks (called on the
-        answering rows only), the built-in noise, or the act itself."""
+        answering rows only), the built-in noise, or the act itself; and the hooks' confidence
+        (`Heard`; None without hooks, NaN where a hook gave none)."""
         if not self._hooks:
-            return self.noise.corrupt_batch(clean, u[:, U_NOISE]) if self.noise.active else clean
+            return (self.noise.corrupt_batch(clean, u[:, U_NOISE]) if self.noise.active else clean), None
         if respond is None:
             return self._hear(self._rows[rows], clean)
-        out = none_codes(len(respond))
+        out, confidence = none_codes(len(respond)), np.full(len(respond), np.nan)
         answering = np.flatnonzero(respond)
         if len(answering):
-            heard = self._hear(self._rows[rows][answering], IntentCodes(*(x[answering] for x in clean)))
+            heard, conf = self._hear(self._rows[rows][answering], IntentCodes(*(x[answering] for x in clean)))
             for dst, src in zip(out, heard, strict=True):
                 dst[answering] = src
-        return out
+            confidence[answering] = conf
+        return out, confidence
 
-    def _hear(self, slots: np.ndarray, clean: IntentCodes) -> IntentCodes:
-        """The hooks' perception of the acts `clean` of `slots` (ascending): each group's hook on
-        its own slots, with its own generator."""
-        if len(self._hooks) == 1:
-            return self._hooks[0](clean, self._hook_rngs[0])
-        cut = np.searchsorted(slots, self._group_start).tolist()
-        out = none_codes(len(slots))
+    def _hear(self, slots: np.ndarray, clean: IntentCodes) -> tuple[IntentCodes, np.ndarray]:
+        """The hooks' perception of the acts `clean` of `slots` (ascending) and its confidence (NaN
+        where a hook gave none): each group's hook on its own slots, with its own generator."""
+        cut = [0, len(slots)] if len(self._hooks) == 1 else np.searchsorted(slots, self._group_start).tolist()
+        out, confidence = none_codes(len(slots)), np.full(len(slots), np.nan)
         for g, (a, b) in enumerate(pairwise(cut)):
             if b > a:
-                heard = self._hooks[g](IntentCodes(*(x[a:b] for x in clean)), self._hook_rngs[g])
+                heard, conf = _heard(self._hooks[g](IntentCodes(*(x[a:b] for x in clean)), self._hook_rngs[g]))
                 for dst, src in zip(out, heard, strict=True):
                     dst[a:b] = src
-        return out
+                if conf is not None:
+                    confidence[a:b] = conf
+        return out, confidence
 
     # ------------------------------------------------------------------ outputs
     def _info(self, success: np.ndarray, illegal: np.ndarray) -> dict:

@@ -675,7 +675,8 @@ def load_end_to_end(args: argparse.Namespace, inventory: Inventory) -> EndToEndP
         return None
     if not all(given) or args.tables is None:
         raise InputError("command line", "the end-to-end condition needs --da-model, --extractor and --tables")
-    from corpus_tools.perception.end_to_end import EndToEndPerception, UtterancePool
+    from corpus_tools.perception.end_to_end import EndToEndPerception
+    from corpus_tools.perception.utterances import UtterancePool
 
     return EndToEndPerception(UtterancePool.held_out(args.tables, inventory, args.splits), args.da_model,
                               args.extractor)

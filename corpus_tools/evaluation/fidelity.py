@@ -38,7 +38,7 @@ from corpus_tools.dialogue.replay import replay_corpus
 from corpus_tools.env.find_task import BatchedFindTaskEnv, EnvConfig
 from corpus_tools.env.rollout import EpisodeTally, Observer, Step, rollout
 from corpus_tools.evaluation.settings import FidelityConfig
-from corpus_tools.perception.end_to_end import UtterancePool, says_its_slots
+from corpus_tools.perception.utterances import UtterancePool, says_its_slots
 from corpus_tools.policy.policies import CorpusExpert, Policy, group_actor
 from corpus_tools.simulator.bc_user import BCUser
 from corpus_tools.simulator.usermodel import RuleUser, UserPolicy

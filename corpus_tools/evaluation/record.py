@@ -84,9 +84,7 @@ def utterance_realiser(tables: Path | None, inventory: Inventory,
     templates. Returns the realiser and a name for the metadata."""
     if tables is None:
         return (lambda intent, rng: template_utterance(intent, inventory)), "template"
-    from corpus_tools.perception.end_to_end import (
-        UtterancePool,  # only needed with --tables
-    )
+    from corpus_tools.perception.utterances import UtterancePool  # only needed with --tables
 
     pool = UtterancePool.held_out(tables, inventory, splits)
     return (lambda intent, rng: pool.realise_text(intent, rng) or None), f"corpus:{Path(tables).name}:test"

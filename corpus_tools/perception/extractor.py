@@ -39,6 +39,7 @@ from corpus_tools.core.tables import (
 )
 from corpus_tools.corpus.split import load_or_make_split, sessions_of
 from corpus_tools.perception.settings import ExtractorConfig
+from corpus_tools.perception.utterances import plural_forms
 from corpus_tools.perception.wordnet_offline import wordnet_available
 
 log = logging.getLogger(__name__)
@@ -94,23 +95,6 @@ def lemma(token: str) -> str:
 
 def phrase_key(phrase: str) -> tuple[str, ...]:
     return tuple(lemma(t) for t in tokenize(phrase))
-
-
-def plural_forms(noun: str) -> tuple[str, ...]:
-    """English plural(s) of a noun, or of a phrase's last word ("shelf" -> shelfs, shelves)."""
-    head, _, last = noun.rpartition(" ")
-    prefix = f"{head} " if head else ""
-    if last.endswith(("s", "x", "z", "ch", "sh")):
-        forms = [last + "es"]
-    elif last.endswith("y") and last[-2:-1] not in tuple("aeiou"):
-        forms = [last[:-1] + "ies"]
-    elif last.endswith("fe"):
-        forms = [last + "s", last[:-2] + "ves"]
-    elif last.endswith("f"):
-        forms = [last + "s", last[:-1] + "ves"]
-    else:
-        forms = [last + "s"]
-    return tuple(prefix + f for f in forms)
 
 
 # ---------------------------------------------------------------- lexicon

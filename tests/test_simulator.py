@@ -161,6 +161,18 @@ def test_numpy_inference_equals_torch(small_fit, small_corpus):
     np.testing.assert_allclose(user.probs(x[3:4])["da"], p["da"][3:4], atol=1e-6)
 
 
+def test_load_asks_to_refit_a_simulator_of_an_older_format(small_fit, tmp_path):
+    """A folder of format 1 (slots and pointing independent of the DA) is refused with a line that says what to do."""
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(small_fit[0], old)
+    cfg = json.loads((old / "config.json").read_text())
+    (old / "config.json").write_text(json.dumps({**cfg, "format": 1}))
+    with pytest.raises(InputError, match="format 1 .*fit it again"):
+        BCUser.load(old)
+
+
 def test_load_refuses_another_inventory(small_fit):
     other = dataclasses.replace(INV, types=INV.types + ("fork",))
     with pytest.raises(InputError, match="inventory"):

@@ -173,6 +173,9 @@ class BCUser:
             raise InputError(folder, f"no {CONFIG_FILE}: not a simulator folder written by fit-simulator") from None
         except json.JSONDecodeError as exc:
             raise InputError(cfg_path, f"not valid JSON (line {exc.lineno})") from None
+        if isinstance(cfg.get("format"), int) and cfg["format"] < FORMAT:
+            raise InputError(cfg_path, f"a simulator of format {cfg['format']} (this version reads format {FORMAT}): "
+                                       "fit it again (fit-simulator; in the pipeline: --forcerun fit_simulator)")
         if cfg.get("format") != FORMAT or "inventory" not in cfg:
             raise InputError(cfg_path, f"not a fit-simulator config of format {FORMAT}")
         inv = inventory_from_dict(cfg["inventory"])

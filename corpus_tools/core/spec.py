@@ -76,6 +76,11 @@ def legal(action: int, o_t: int, loc: int, obj: int) -> bool:
 CONFIDENCE_EDGES = (0.5, 0.7, 0.9)
 
 
+def confidence_buckets(confidence: np.ndarray | float, edges: tuple[float, ...] = CONFIDENCE_EDGES) -> np.ndarray:
+    """The bucket index of each probability: the number of inner `edges` at or below it."""
+    return np.searchsorted(np.asarray(edges), confidence, side="right")
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """The paper's reward: -r per action, +2r on success, -2r at M turns unsuccessful, -Z if illegal."""

@@ -23,12 +23,12 @@ from gymnasium.utils import seeding
 from corpus_tools import ENV_ID  # noqa: F401  (registered on package import; re-exported)
 from corpus_tools.core.config import Inventory
 from corpus_tools.core.spec import (
-    CONFIDENCE_EDGES,
     N_ACTIONS,
     Heard,
     Intent,
     IntentCodec,
     IntentCodes,
+    confidence_buckets,
     legal,
     reward,
 )
@@ -666,7 +666,7 @@ class BatchedFindTaskEnv:
 
     def confidence(self, clean: IntentCodes, perceived: IntentCodes, u: np.ndarray,
                    heard: np.ndarray | None = None) -> np.ndarray:
-        """The confidence block [m, 4] of perceived acts: the bucket (`CONFIDENCE_EDGES`) of the
+        """The confidence block [m, 4] of perceived acts: the bucket (`confidence_buckets`) of the
         perception's own calibrated probability `heard` where a hook gave one, else a bucket drawn
         from `da_confidence` given whether the perceived act is the clean one, DA and slots (what a
         calibrated perception's confidence says of being right); zero where no DA was perceived."""
@@ -676,10 +676,10 @@ class BatchedFindTaskEnv:
         bucket = np.minimum((u[:, None] >= self._conf_cum[wrong]).sum(1), 3)
         if heard is not None:
             known = np.isfinite(heard)
-            bucket[known] = np.searchsorted(CONFIDENCE_EDGES, heard[known], side="right")
+            bucket[known] = confidence_buckets(heard[known])
         out = np.zeros((len(u), 4), np.float32)
-        heard = np.flatnonzero(perceived.da >= 0)
-        out[heard, bucket[heard]] = 1.0
+        spoken = np.flatnonzero(perceived.da >= 0)
+        out[spoken, bucket[spoken]] = 1.0
         return out
 
     def memory(self, rows: np.ndarray) -> np.ndarray:

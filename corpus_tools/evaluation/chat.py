@@ -14,7 +14,6 @@ import argparse
 import logging
 import re
 import sys
-from bisect import bisect_right
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +23,7 @@ import numpy as np
 
 from corpus_tools.core.config import Inventory, load_corpus_config
 from corpus_tools.core.errors import InputError, terminal_safe
-from corpus_tools.core.spec import ACTION_NAMES, CONFIDENCE_EDGES, STATE_VARS, Intent, Var
+from corpus_tools.core.spec import ACTION_NAMES, STATE_VARS, Intent, Var, confidence_buckets
 from corpus_tools.dialogue.belief import (
     ACKNOWLEDGE,
     ASK_LOCATION,
@@ -168,7 +167,7 @@ class ChatWorld:
         obs[layout.slices["memory"]] = memory_flags(np.array([self.tracker.hyp_codes]), objects, opened, rejected,
                                                     opened, np.array([self.asked_location]), len(inv.attributes))[0]
         if confidence is not None and intent.da is not None:
-            obs[layout.slices["confidence"].start + bisect_right(CONFIDENCE_EDGES, confidence)] = 1.0
+            obs[layout.slices["confidence"].start + int(confidence_buckets(confidence))] = 1.0
         return obs
 
     def execute(self, action: int) -> tuple[int, str | None, str]:
@@ -361,7 +360,7 @@ def run(args: argparse.Namespace) -> int:
     policy = load_policy(args.policy, ObservationLayout(inventory))
     classifier = DAClassifier.load(args.da_model)
     perceive = Perceiver(classifier.predict, load_extractor(args.extractor), inventory,
-                         confidence=lambda texts: classifier.predict_proba(texts).max(axis=1))
+                         confidence=lambda texts: classifier.predict_with_confidence(texts)[1])
     outcome = chat(sys.stdin, sys.stdout, policy, perceive, inventory, goal, seed=args.seed,
                    max_turns=args.max_turns, n_objects=args.objects)
     verdict = {True: "success", False: "no success", None: "not scored (no --goal)"}[outcome.success]

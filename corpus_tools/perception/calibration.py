@@ -17,6 +17,7 @@ from scipy.optimize import minimize_scalar
 from scipy.special import log_softmax, softmax
 
 from corpus_tools.core.plotting import new_figure, save_png
+from corpus_tools.core.spec import confidence_buckets
 
 #: Search range of log T (T from about 0.05 to 20).
 LOG_T_BOUNDS = (-3.0, 3.0)
@@ -65,7 +66,7 @@ def bucket_table(confidence: np.ndarray, correct: np.ndarray, edges: tuple[float
     and mean confidence (None where the bucket is empty); shares sum to 1 for any rows."""
     confidence, correct = np.asarray(confidence, float), np.asarray(correct, bool)
     bounds = [0.0, *edges, 1.0]
-    idx = np.searchsorted(np.asarray(edges), confidence, side="right")
+    idx = confidence_buckets(confidence, edges)
     n = max(len(confidence), 1)
     rows = []
     for b, (low, high) in enumerate(zip(bounds[:-1], bounds[1:])):

@@ -298,8 +298,13 @@ class DAClassifier:
 
     def predict(self, texts: Sequence[str], contexts: Sequence[str] | None = None) -> list[str]:
         """The most probable label per text (with its previous turn for a context-aware model)."""
+        return self.predict_with_confidence(texts, contexts)[0]
+
+    def predict_with_confidence(self, texts: Sequence[str], contexts: Sequence[str] | None = None
+                                ) -> tuple[list[str], np.ndarray]:
+        """The most probable label per text and its calibrated probability [n]."""
         proba = self.predict_proba(texts, contexts)
-        return [self.labels[i] for i in proba.argmax(axis=1)]
+        return [self.labels[i] for i in proba.argmax(axis=1)], proba.max(axis=1)
 
 
 def run(args: argparse.Namespace) -> int:

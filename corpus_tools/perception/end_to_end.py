@@ -58,10 +58,8 @@ class EndToEndPerception:
         the strings not classified before go to the classifier in one batch."""
         new = [t for t in dict.fromkeys(texts) if t and t not in self._da]
         if new:
-            probs = self.classifier.predict_proba(new)
-            top = probs.argmax(1)
-            self._da.update((t, (self.classifier.labels[k], float(probs[i, k])))
-                            for i, (t, k) in enumerate(zip(new, top.tolist())))
+            labels, probs = self.classifier.predict_with_confidence(new)
+            self._da.update(zip(new, zip(labels, probs.tolist())))
         return [self._da[t] if t else (None, float("nan")) for t in texts]
 
     def _extract(self, text: str, point: str | None) -> Extraction:

@@ -65,8 +65,7 @@ FORMAT = 2
 def head_sizes(heads: dict[str, tuple[str, ...] | list[str]]) -> dict[str, int]:
     """Logits per model head for the labels `user_heads` gives: the reference head has one per
     (DA label, slot pattern, pointing class)."""
-    return {"da": len(heads["da"]), "reference": len(heads["da"]) * N_PATTERNS * len(heads["point"]),
-            "ho": len(heads["ho"])}
+    return {"da": len(heads["da"]), "reference": len(heads["da"]) * N_REFERENCES, "ho": len(heads["ho"])}
 
 
 def inventory_hash(inventory: Inventory) -> str:
@@ -319,11 +318,11 @@ def export_weights(net: SimulatorNet) -> dict[str, np.ndarray]:
 
 
 def _loss(logits: torch.Tensor, y: tuple[torch.Tensor, ...], slices: dict[str, slice]) -> torch.Tensor:
-    """Sum of the heads' negative log-likelihoods (the reference head given the true DA)."""
+    """Sum of the heads' negative log-likelihoods; y = (da, reference code, ho), the reference head
+    read at the true DA."""
     f = nn.functional
-    da, slots, point, ho = y
+    da, reference, ho = y
     per_da = logits[:, slices["reference"]].reshape(len(da), -1, N_REFERENCES)[torch.arange(len(da)), da]
-    reference = (slots > 0.5).long() @ torch.tensor([1, 2, 4]) + N_PATTERNS * point
     return (f.cross_entropy(logits[:, slices["da"]], da) + f.cross_entropy(per_da, reference)
             + f.cross_entropy(logits[:, slices["ho"]], ho))
 
@@ -339,7 +338,7 @@ def train_net(x: np.ndarray, y: Targets, x_val: np.ndarray, y_val: Targets, head
     slices = {h: slice(int(bounds[i]), int(bounds[i + 1])) for i, h in enumerate(HEADS)}
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     xt = torch.from_numpy(np.array(x, np.float32))
-    yt = tuple(torch.from_numpy(np.array(a)) for a in y)
+    yt = tuple(torch.from_numpy(np.array(a)) for a in (y.da, reference_codes(y.slots, y.point), y.ho))
     rng = np.random.default_rng(cfg.seed)
     best_ll, best_state, best_epoch, bad = -np.inf, copy.deepcopy(net.state_dict()), 0, 0
     history: list[dict[str, float]] = []

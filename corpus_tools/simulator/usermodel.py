@@ -148,8 +148,9 @@ class RuleUser:
         code = ((~given[:, 0] | wrong_object).astype(np.int64) + 2 * (~given[:, 1] | wrong_object)
                 + 4 * (~given[:, 2] | wrong_place))
         slots = patterns_from_bits(self._slots[s, code])  # the rule's slots and pointing: independent
-        reference = independent_references(slots, self._point[s])
-        return {"da": self._da[s], "reference": np.repeat(reference[:, None, :], self._da.shape[1], axis=1),
+        reference = independent_references(slots, self._point[s])  # the same for every DA (a read-only view)
+        n_da = self._da.shape[1]
+        return {"da": self._da[s], "reference": np.broadcast_to(reference[:, None, :], (len(s), n_da, N_REFERENCES)),
                 "ho": self._ho[s]}
 
 
